@@ -1,0 +1,300 @@
+//! The robot and drive configuration (`config/*.toml`), and its validation.
+//!
+//! Loading is strict: unknown keys, missing keys, non-finite numbers and non-physical values are
+//! errors, and every error names the key path (`joints[2].stiffness`) and the offending value, so
+//! that a person editing a file by hand is told exactly what to fix.
+
+mod validate;
+
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+pub use validate::validate;
+
+/// Names of the presets shipped in `config/`, embedded at build time so the binary works from any
+/// directory.
+pub const PRESETS: &[(&str, &str)] = &[
+    ("ur3", include_str!("../../config/ur3.toml")),
+    ("ur5", include_str!("../../config/ur5.toml")),
+    ("ur10", include_str!("../../config/ur10.toml")),
+    ("ur3e", include_str!("../../config/ur3e.toml")),
+    ("ur5e", include_str!("../../config/ur5e.toml")),
+    ("ur10e", include_str!("../../config/ur10e.toml")),
+    ("ur16e", include_str!("../../config/ur16e.toml")),
+];
+
+/// A configuration error: which key, what value, what was expected.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("cannot read config file {path}: {source}")]
+    Io {
+        /// The file.
+        path: String,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// TOML syntax error, unknown key, missing key or wrong type.
+    #[error("{origin}: {message}")]
+    Parse {
+        /// File name or preset name.
+        origin: String,
+        /// Parser message, including the key path.
+        message: String,
+    },
+    /// A value that parses but makes no physical sense.
+    #[error("{origin}: {key} = {value}: {reason}")]
+    Invalid {
+        /// File name or preset name.
+        origin: String,
+        /// Key path, e.g. `joints[2].stiffness`.
+        key: String,
+        /// The offending value as written.
+        value: String,
+        /// What was expected.
+        reason: String,
+    },
+    /// `--model` named neither a preset nor an existing file.
+    #[error("unknown model '{0}': expected one of ur3, ur5, ur10, ur3e, ur5e, ur10e, ur16e or a path to a .toml file")]
+    UnknownModel(String),
+}
+
+/// Whole configuration file.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Config {
+    /// Human-readable robot name ("UR5").
+    pub name: String,
+    /// Denavit–Hartenberg geometry.
+    pub kinematics: Kinematics,
+    /// Rigid-body parameters of links 1..6 (in DH link frames).
+    pub links: Vec<Link>,
+    /// Tool payload at the flange.
+    pub payload: Payload,
+    /// Per-joint drive and transmission parameters, joints 1..6.
+    pub joints: Vec<Joint>,
+    /// Gravity vector in the base frame, m/s².
+    pub gravity: [f64; 3],
+}
+
+/// Standard (distal) DH parameters, as in UR's own table: frame i is attached to link i.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Kinematics {
+    /// Link offsets d_i along z_{i-1}, m.
+    pub d: [f64; 6],
+    /// Link lengths a_i along x_i, m (UR uses negative a2, a3).
+    pub a: [f64; 6],
+    /// Link twists α_i about x_i, rad.
+    pub alpha: [f64; 6],
+    /// Optional tool frame relative to the flange (DH frame 6): [x, y, z, rx, ry, rz] (m, rotation
+    /// vector). Absent means FK and IK refer to the flange itself.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tool: Option<[f64; 6]>,
+}
+
+/// Rigid-body parameters of one link, expressed in its DH frame.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Link {
+    /// Mass, kg.
+    pub mass: f64,
+    /// Centre of mass in the link's DH frame, m.
+    pub com: [f64; 3],
+    /// Inertia tensor about the centre of mass, in the link frame's axes:
+    /// [Ixx, Iyy, Izz, Ixy, Ixz, Iyz], kg·m².
+    pub inertia: [f64; 6],
+}
+
+/// Payload carried at the tool flange.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Payload {
+    /// Mass, kg (0 for none).
+    pub mass: f64,
+    /// Centre of mass in DH frame 6 (flange), m.
+    pub com: [f64; 3],
+}
+
+/// One joint: drive electronics, motor, harmonic drive, elasticity and limits.
+///
+/// Motor-side quantities (rated torque, current) are at the rotor; link-side quantities (stiffness,
+/// B, friction, torque limit) are after the gear, as DESIGN.md's table gives them.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Joint {
+    /// CANopen node id of this joint's drive, 1..=127.
+    pub node_id: u8,
+    /// Harmonic-drive ratio N (motor turns per link turn).
+    pub gear_ratio: f64,
+    /// Joint stiffness K, N·m/rad (link side).
+    pub stiffness: f64,
+    /// Spring damping, N·m·s/rad (link side).
+    pub spring_damping: f64,
+    /// Rotor inertia Jm, kg·m² (motor side); B = N²·Jm on the link side.
+    pub rotor_inertia: f64,
+    /// PMSM pole pairs np.
+    pub pole_pairs: u32,
+    /// Permanent-magnet flux linkage Ψf, Wb. kt = 1.5·np·Ψf (N·m per peak amp).
+    pub flux_linkage: f64,
+    /// Rated (continuous) q-axis current, A. CiA 402 0x6075 in mA.
+    pub rated_current: f64,
+    /// Rated motor torque, N·m (motor side) = kt × rated current. CiA 402 0x6076 in mN·m.
+    pub rated_torque: f64,
+    /// Peak q-axis current the drive allows, A.
+    pub max_current: f64,
+    /// Link-side torque limit, N·m (what the joint may be commanded, N × motor torque).
+    pub torque_limit: f64,
+    /// Viscous motor friction seen at the link, N·m·s/rad (the emulator's plant).
+    pub viscous_friction: f64,
+    /// Coulomb motor friction seen at the link, N·m (the emulator's plant).
+    pub coulomb_friction: f64,
+    /// Link position limits [min, max], rad.
+    pub position_limits: [f64; 2],
+    /// Link velocity limit, rad/s.
+    pub velocity_limit: f64,
+    /// Link acceleration limit, rad/s².
+    pub acceleration_limit: f64,
+    /// Motor encoder resolution, counts per motor revolution.
+    pub encoder_counts: u32,
+}
+
+impl Joint {
+    /// Torque constant kt = 1.5·np·Ψf, N·m per peak amp (motor side).
+    pub fn torque_constant(&self) -> f64 {
+        crate::model::motor::torque_constant(self.pole_pairs, self.flux_linkage)
+    }
+
+    /// Reflected rotor inertia B = N²·Jm, kg·m² (link side).
+    pub fn reflected_inertia(&self) -> f64 {
+        self.gear_ratio * self.gear_ratio * self.rotor_inertia
+    }
+}
+
+impl Config {
+    /// Parses and validates TOML text; `origin` names the source in error messages.
+    pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, ConfigError> {
+        let de = toml::Deserializer::new(text);
+        let cfg: Config = serde_path_to_error::deserialize(de).map_err(|e| {
+            let path = e.path().to_string();
+            let inner = e.into_inner();
+            let msg = inner.message().trim().to_string();
+            ConfigError::Parse {
+                origin: origin.to_string(),
+                message: if path.is_empty() || path == "." {
+                    msg
+                } else {
+                    format!("at key '{path}': {msg}")
+                },
+            }
+        })?;
+        validate(&cfg, origin)?;
+        Ok(cfg)
+    }
+
+    /// Loads and validates a file.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
+        Self::from_toml_str(&text, &path.display().to_string())
+    }
+
+    /// A shipped preset by name (`ur5`, `UR10e`, …).
+    pub fn preset(name: &str) -> Result<Self, ConfigError> {
+        let lower = name.to_ascii_lowercase();
+        let (_, text) = PRESETS
+            .iter()
+            .find(|(n, _)| *n == lower)
+            .ok_or_else(|| ConfigError::UnknownModel(name.to_string()))?;
+        Self::from_toml_str(text, &format!("preset {lower}"))
+    }
+
+    /// `--model` argument: a preset name, or else a path to a TOML file.
+    pub fn from_model_arg(arg: &str) -> Result<Self, ConfigError> {
+        let lower = arg.to_ascii_lowercase();
+        if PRESETS.iter().any(|(n, _)| *n == lower) {
+            return Self::preset(&lower);
+        }
+        let p = Path::new(arg);
+        if p.exists() {
+            Self::load(p)
+        } else {
+            Err(ConfigError::UnknownModel(arg.to_string()))
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_preset_loads() {
+        for (name, _) in PRESETS {
+            let c = Config::preset(name).unwrap_or_else(|e| panic!("{name}: {e}"));
+            assert_eq!(c.joints.len(), 6);
+            assert_eq!(c.links.len(), 6);
+        }
+    }
+
+    fn ur5_text() -> &'static str {
+        PRESETS.iter().find(|(n, _)| *n == "ur5").unwrap().1
+    }
+
+    #[test]
+    fn unknown_key_is_named() {
+        let text = ur5_text().replacen("name = ", "colour = \"red\"\nname = ", 1);
+        let e = Config::from_toml_str(&text, "t").unwrap_err().to_string();
+        assert!(e.contains("colour"), "{e}");
+    }
+
+    #[test]
+    fn missing_key_is_named() {
+        let text: String = ur5_text()
+            .lines()
+            .filter(|l| !l.starts_with("gravity"))
+            .collect::<Vec<_>>()
+            .join("\n");
+        let e = Config::from_toml_str(&text, "t").unwrap_err().to_string();
+        assert!(e.contains("gravity"), "{e}");
+    }
+
+    #[test]
+    fn negative_stiffness_is_named_with_path_and_value() {
+        let text = ur5_text().replacen("stiffness = 50000.0", "stiffness = -5.0", 1);
+        let e = Config::from_toml_str(&text, "t").unwrap_err().to_string();
+        assert!(e.contains("joints[0].stiffness"), "{e}");
+        assert!(e.contains("-5"), "{e}");
+    }
+
+    #[test]
+    fn non_finite_is_rejected() {
+        let text = ur5_text().replacen("stiffness = 50000.0", "stiffness = nan", 1);
+        let e = Config::from_toml_str(&text, "t").unwrap_err().to_string();
+        assert!(e.contains("joints[0].stiffness") && e.contains("NaN"), "{e}");
+        let text = ur5_text().replacen("mass = 3.7", "mass = inf", 1);
+        let e = Config::from_toml_str(&text, "t").unwrap_err().to_string();
+        assert!(e.contains("links[0].mass"), "{e}");
+    }
+
+    #[test]
+    fn inconsistent_rated_torque_is_rejected() {
+        let c = Config::preset("ur5").unwrap();
+        let rt = c.joints[1].rated_torque;
+        let text = ur5_text().replacen(
+            &format!("rated_torque = {rt:?}"),
+            &format!("rated_torque = {:?}", rt * 1.02),
+            1,
+        );
+        let e = Config::from_toml_str(&text, "t").unwrap_err().to_string();
+        assert!(e.contains("rated_torque") && e.contains("1.5"), "{e}");
+    }
+
+    #[test]
+    fn unknown_model_is_explained() {
+        let e = Config::from_model_arg("ur7").unwrap_err().to_string();
+        assert!(e.contains("ur7") && e.contains("ur5"), "{e}");
+    }
+}

@@ -1,0 +1,201 @@
+//! Semantic checks of a parsed [`Config`]: finiteness, physical signs, consistency.
+
+use super::{Config, ConfigError};
+
+struct Checker<'a> {
+    origin: &'a str,
+}
+
+impl Checker<'_> {
+    fn err(&self, key: &str, value: impl std::fmt::Display, reason: &str) -> ConfigError {
+        ConfigError::Invalid {
+            origin: self.origin.to_string(),
+            key: key.to_string(),
+            value: value.to_string(),
+            reason: reason.to_string(),
+        }
+    }
+
+    fn finite(&self, key: &str, v: f64) -> Result<f64, ConfigError> {
+        if v.is_finite() {
+            Ok(v)
+        } else {
+            Err(self.err(key, fmt_f(v), "must be a finite number"))
+        }
+    }
+
+    fn positive(&self, key: &str, v: f64) -> Result<f64, ConfigError> {
+        self.finite(key, v)?;
+        if v > 0.0 {
+            Ok(v)
+        } else {
+            Err(self.err(key, fmt_f(v), "must be > 0"))
+        }
+    }
+
+    fn non_negative(&self, key: &str, v: f64) -> Result<f64, ConfigError> {
+        self.finite(key, v)?;
+        if v >= 0.0 {
+            Ok(v)
+        } else {
+            Err(self.err(key, fmt_f(v), "must be >= 0"))
+        }
+    }
+
+    fn finite_all(&self, key: &str, vs: &[f64]) -> Result<(), ConfigError> {
+        for (i, v) in vs.iter().enumerate() {
+            self.finite(&format!("{key}[{i}]"), *v)?;
+        }
+        Ok(())
+    }
+}
+
+/// Formats floats so NaN and infinities read as TOML would write them.
+fn fmt_f(v: f64) -> String {
+    if v.is_nan() {
+        "NaN".into()
+    } else {
+        format!("{v:?}")
+    }
+}
+
+/// Checks a parsed configuration; the first problem found is returned.
+pub fn validate(cfg: &Config, origin: &str) -> Result<(), ConfigError> {
+    let c = Checker { origin };
+    let k = &cfg.kinematics;
+    c.finite_all("kinematics.d", &k.d)?;
+    c.finite_all("kinematics.a", &k.a)?;
+    c.finite_all("kinematics.alpha", &k.alpha)?;
+    for (i, al) in k.alpha.iter().enumerate() {
+        if al.abs() > std::f64::consts::PI + 1e-12 {
+            return Err(c.err(
+                &format!("kinematics.alpha[{i}]"),
+                fmt_f(*al),
+                "must lie in [-pi, pi] rad",
+            ));
+        }
+    }
+    if let Some(t) = &k.tool {
+        c.finite_all("kinematics.tool", t)?;
+    }
+    c.finite_all("gravity", &cfg.gravity)?;
+
+    if cfg.links.len() != 6 {
+        return Err(c.err("links", cfg.links.len(), "exactly 6 [[links]] tables are required"));
+    }
+    for (i, l) in cfg.links.iter().enumerate() {
+        let p = format!("links[{i}]");
+        c.positive(&format!("{p}.mass"), l.mass)?;
+        c.finite_all(&format!("{p}.com"), &l.com)?;
+        c.finite_all(&format!("{p}.inertia"), &l.inertia)?;
+        let [ixx, iyy, izz, ixy, ixz, iyz] = l.inertia;
+        for (n, v) in [("Ixx", ixx), ("Iyy", iyy), ("Izz", izz)] {
+            if v <= 0.0 {
+                return Err(c.err(
+                    &format!("{p}.inertia"),
+                    format!("{:?}", l.inertia),
+                    &format!("principal moment {n} must be > 0"),
+                ));
+            }
+        }
+        // A physical inertia tensor is positive definite and its diagonal satisfies the triangle
+        // inequality (each moment ≤ sum of the other two).
+        let m = nalgebra::Matrix3::new(ixx, ixy, ixz, ixy, iyy, iyz, ixz, iyz, izz);
+        let eig = m.symmetric_eigenvalues();
+        let tol = 1e-12 * (ixx + iyy + izz);
+        let triangle = ixx <= iyy + izz + tol && iyy <= ixx + izz + tol && izz <= ixx + iyy + tol;
+        if eig.iter().any(|e| *e <= 0.0) || !triangle {
+            return Err(c.err(
+                &format!("{p}.inertia"),
+                format!("{:?}", l.inertia),
+                "not a physical inertia tensor (must be positive definite and satisfy the triangle inequality)",
+            ));
+        }
+    }
+    c.non_negative("payload.mass", cfg.payload.mass)?;
+    c.finite_all("payload.com", &cfg.payload.com)?;
+
+    if cfg.joints.len() != 6 {
+        return Err(c.err("joints", cfg.joints.len(), "exactly 6 [[joints]] tables are required"));
+    }
+    let mut seen = [false; 128];
+    for (i, j) in cfg.joints.iter().enumerate() {
+        let p = format!("joints[{i}]");
+        if !(1..=127).contains(&j.node_id) {
+            return Err(c.err(&format!("{p}.node_id"), j.node_id, "CANopen node ids are 1..=127"));
+        }
+        if seen[j.node_id as usize] {
+            return Err(c.err(
+                &format!("{p}.node_id"),
+                j.node_id,
+                "node id used by another joint",
+            ));
+        }
+        seen[j.node_id as usize] = true;
+        let n = c.positive(&format!("{p}.gear_ratio"), j.gear_ratio)?;
+        if n < 1.0 {
+            return Err(c.err(&format!("{p}.gear_ratio"), fmt_f(n), "must be >= 1"));
+        }
+        c.positive(&format!("{p}.stiffness"), j.stiffness)?;
+        c.non_negative(&format!("{p}.spring_damping"), j.spring_damping)?;
+        c.positive(&format!("{p}.rotor_inertia"), j.rotor_inertia)?;
+        if j.pole_pairs == 0 {
+            return Err(c.err(&format!("{p}.pole_pairs"), 0, "must be >= 1"));
+        }
+        let psi = c.positive(&format!("{p}.flux_linkage"), j.flux_linkage)?;
+        let irated = c.positive(&format!("{p}.rated_current"), j.rated_current)?;
+        let trated = c.positive(&format!("{p}.rated_torque"), j.rated_torque)?;
+        let expect = 1.5 * j.pole_pairs as f64 * psi * irated;
+        if ((trated - expect) / expect).abs() > 0.01 {
+            return Err(c.err(
+                &format!("{p}.rated_torque"),
+                fmt_f(trated),
+                &format!(
+                    "inconsistent with 1.5*np*psi_f*rated_current = 1.5*{}*{}*{} = {:.6} N*m (more than 1 % apart)",
+                    j.pole_pairs, psi, irated, expect
+                ),
+            ));
+        }
+        let imax = c.positive(&format!("{p}.max_current"), j.max_current)?;
+        if imax < irated {
+            return Err(c.err(
+                &format!("{p}.max_current"),
+                fmt_f(imax),
+                &format!("must be >= rated_current ({irated})"),
+            ));
+        }
+        let tl = c.positive(&format!("{p}.torque_limit"), j.torque_limit)?;
+        let tmax = n * 1.5 * j.pole_pairs as f64 * psi * imax;
+        if tl > tmax * (1.0 + 1e-9) {
+            return Err(c.err(
+                &format!("{p}.torque_limit"),
+                fmt_f(tl),
+                &format!(
+                    "exceeds what the drive can produce, gear_ratio*kt*max_current = {tmax:.3} N*m"
+                ),
+            ));
+        }
+        c.non_negative(&format!("{p}.viscous_friction"), j.viscous_friction)?;
+        c.non_negative(&format!("{p}.coulomb_friction"), j.coulomb_friction)?;
+        let [lo, hi] = j.position_limits;
+        c.finite(&format!("{p}.position_limits[0]"), lo)?;
+        c.finite(&format!("{p}.position_limits[1]"), hi)?;
+        if lo >= hi {
+            return Err(c.err(
+                &format!("{p}.position_limits"),
+                format!("[{lo:?}, {hi:?}]"),
+                "min must be < max",
+            ));
+        }
+        c.positive(&format!("{p}.velocity_limit"), j.velocity_limit)?;
+        c.positive(&format!("{p}.acceleration_limit"), j.acceleration_limit)?;
+        if j.encoder_counts < 4 {
+            return Err(c.err(
+                &format!("{p}.encoder_counts"),
+                j.encoder_counts,
+                "must be >= 4 counts per revolution",
+            ));
+        }
+    }
+    Ok(())
+}

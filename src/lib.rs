@@ -1,0 +1,22 @@
+//! # urcan
+//!
+//! A CANopen master and drive emulator for a six-joint, UR-geometry arm with elastic
+//! (harmonic-drive) joints.
+//!
+//! ## CAN and CANopen in one paragraph
+//! CAN is a multi-master broadcast bus: every frame carries an 11-bit identifier (lower wins
+//! arbitration) and 0–8 data bytes. CANopen (CiA 301) assigns identifiers by function and node id
+//! (COB-IDs): NMT 0x000 starts and stops nodes, SYNC 0x080 paces cyclic traffic, PDOs
+//! (0x180–0x57F) carry process data without protocol overhead, SDOs (0x580/0x600 + node) read and
+//! write a node's object dictionary, heartbeats (0x700 + node) prove a node is alive. CiA 402 is the
+//! drive profile on top: a state machine driven by the controlword (0x6040), reported in the
+//! statusword (0x6041), and modes such as cyclic synchronous torque (CST, 10).
+//!
+//! ## Map
+//! - [`config`]: the robot and drive configuration, loaded from TOML and validated.
+//! - [`model`]: pure robot math — DH kinematics, analytic and numeric IK, Jacobian, dynamics, motor law.
+//! - [`canopen`]: sans-IO protocol code.
+
+pub mod canopen;
+pub mod config;
+pub mod model;
