@@ -17,6 +17,12 @@
 //! - [`model`]: pure robot math — DH kinematics, analytic and numeric IK, Jacobian, dynamics, motor law.
 //! - [`canopen`]: sans-IO protocol code.
 
+// Joint loops index several fixed-size arrays in lock-step (q[i], limits[i], links[i]); an index
+// reads more plainly there than zipped iterators.
+#![allow(clippy::needless_range_loop)]
+
+pub mod bench;
 pub mod canopen;
+pub mod commands;
 pub mod config;
 pub mod model;

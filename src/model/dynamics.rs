@@ -228,8 +228,10 @@ impl Dynamics {
         // Composites, outermost first.
         for i in (0..5).rev() {
             m[i] += m[i + 1];
-            h[i] = h[i] + h[i + 1];
-            jo[i] = jo[i] + jo[i + 1];
+            let hn = h[i + 1];
+            h[i] += hn;
+            let jn = jo[i + 1];
+            jo[i] += jn;
         }
         let mut out = Matrix6::zeros();
         for j in 0..6 {

@@ -213,8 +213,9 @@ pub fn solve_all_unchecked(
     };
     let r = &flange.rotation;
     let p = &flange.translation;
-    if !(r.iter().all(|v| v.is_finite()) && p.iter().all(|v| v.is_finite()))
-        || !seed.iter().all(|v| v.is_finite())
+    if !(r.iter().all(|v| v.is_finite())
+        && p.iter().all(|v| v.is_finite())
+        && seed.iter().all(|v| v.is_finite()))
     {
         return Err(IkError::NonFinite);
     }
@@ -537,7 +538,7 @@ mod tests {
     #[test]
     fn unreachable_poses_say_why() {
         let arm = ur5();
-        let far = Pose::from_position_rotvec([2.0, 0.0, 0.3], [0.0, 3.14, 0.0]);
+        let far = Pose::from_position_rotvec([2.0, 0.0, 0.3], [0.0, 3.0, 0.0]);
         let e = solve_all(&arm, &far, &[0.0; 6]).unwrap_err();
         assert!(
             matches!(

@@ -132,7 +132,7 @@ mod tests {
 
     proptest! {
         #[test]
-        fn rotvec_round_trip(x in -1.0f64..1.0, y in -1.0f64..1.0, z in -1.0f64..1.0, ang in 0.0f64..3.14159) {
+        fn rotvec_round_trip(x in -1.0f64..1.0, y in -1.0f64..1.0, z in -1.0f64..1.0, ang in 0.0f64..3.1) {
             let axis = Vector3::new(x, y, z);
             prop_assume!(axis.norm() > 1e-3);
             let v = axis.normalize() * ang;

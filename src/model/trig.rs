@@ -8,6 +8,9 @@
 //! gives both results in one pass, within 1–2 ulp. Arguments too large for the three-part
 //! reduction to stay exact, and non-finite ones, go to the standard library.
 
+// The coefficients are written with all the digits they were published with.
+#![allow(clippy::excessive_precision)]
+
 use std::f64::consts::FRAC_2_PI;
 
 // π/2 split so that k·P1 and k·P2 are exact for |k| < 2^20.
@@ -35,7 +38,7 @@ const FAST_LIMIT: f64 = 1.0e5;
 /// Returns `(sin x, cos x)`.
 #[inline]
 pub fn sin_cos(x: f64) -> (f64, f64) {
-    if !(x.abs() < FAST_LIMIT) {
+    if x.abs() >= FAST_LIMIT || x.is_nan() {
         return x.sin_cos();
     }
     let k = (x * FRAC_2_PI).round();

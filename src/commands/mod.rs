@@ -1,0 +1,37 @@
+//! One function per CLI subcommand. `main.rs` only parses arguments and calls these, so every
+//! command is usable (and testable) as a library call that writes to any `Write`.
+
+pub mod kinematics;
+
+/// An error a command reports to the person running it: printed without a backtrace, exit 1.
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct CommandError(pub String);
+
+impl CommandError {
+    /// From anything displayable.
+    pub fn msg(m: impl std::fmt::Display) -> Self {
+        Self(m.to_string())
+    }
+}
+
+impl From<std::io::Error> for CommandError {
+    fn from(e: std::io::Error) -> Self {
+        Self(format!("I/O error: {e}"))
+    }
+}
+
+impl From<crate::config::ConfigError> for CommandError {
+    fn from(e: crate::config::ConfigError) -> Self {
+        Self(e.to_string())
+    }
+}
+
+/// Formats a float array for people: fixed decimals, aligned.
+pub(crate) fn fmt_arr(v: &[f64], decimals: usize) -> String {
+    let parts: Vec<String> = v
+        .iter()
+        .map(|x| format!("{x:>w$.decimals$}", w = decimals + 4))
+        .collect();
+    format!("[{}]", parts.join(", "))
+}
