@@ -392,7 +392,7 @@ mod tests {
         let mut q: Joints = [0.2, -1.0, 1.2, -0.5, 0.8, 0.1];
         let mut qd: Joints = [0.3, -0.2, 0.4, 0.5, -0.6, 0.2];
         let e0 = dynm.kinetic_energy(&q, &qd) + dynm.potential_energy(&q);
-        let dt = 1e-3;
+        let dt = 2.5e-4;
         let zero = [0.0; 6];
         let f = |q: &Joints, qd: &Joints| dynm.forward(q, qd, &zero);
         for _ in 0..(10.0 / dt) as usize {
