@@ -3,8 +3,13 @@
 //! Everything here is pure: state machines are fed frames and a monotonic time in microseconds
 //! and return frames to send plus the next deadline. No sockets, no tokio, no wall clock.
 
+pub mod abort;
+pub mod cob;
 pub mod frame;
+pub mod nmt;
 
+pub use abort::AbortCode;
+pub use cob::{CobKind, NodeId};
 pub use frame::{CanFrame, FrameError};
 
 /// Monotonic time in microseconds, supplied by the caller (a real clock in `bridge/`, a virtual
