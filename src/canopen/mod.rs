@@ -5,8 +5,11 @@
 
 pub mod abort;
 pub mod cob;
+pub mod emcy;
 pub mod frame;
+pub mod heartbeat;
 pub mod nmt;
+pub mod sync;
 
 pub use abort::AbortCode;
 pub use cob::{CobKind, NodeId};
