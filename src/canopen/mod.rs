@@ -9,6 +9,8 @@ pub mod emcy;
 pub mod frame;
 pub mod heartbeat;
 pub mod nmt;
+pub mod od;
+pub mod pdo;
 pub mod sync;
 
 pub use abort::AbortCode;

@@ -1,0 +1,399 @@
+//! PDOs (CiA 301 §7.2.2): mappings, packing to and from the object dictionary, and the TPDO
+//! transmission scheduler.
+//!
+//! A PDO is a bare ≤ 8-byte frame whose layout is only known from its mapping, so packing is
+//! done bit by bit (LSB first, CiA 301 §7.2.2.1) and the mapping is validated once, when the
+//! master writes it, not on every frame.
+
+use std::fmt;
+
+use super::abort::AbortCode;
+use super::od::{DataType, ObjectDictionary, Value};
+use super::Micros;
+
+/// PDO direction, seen from the device owning the dictionary.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum PdoDirection {
+    /// Receive PDO: the device consumes it and writes mapped objects.
+    Rx,
+    /// Transmit PDO: the device produces it from mapped objects.
+    Tx,
+}
+
+/// Largest PDO payload on classic CAN, in bits.
+pub const MAX_PDO_BITS: u32 = 64;
+
+/// One mapped object: `index << 16 | sub << 8 | bit length` in 0x1600/0x1A00.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct MappingEntry {
+    /// Object index.
+    pub index: u16,
+    /// Sub-index.
+    pub sub: u8,
+    /// Length in bits.
+    pub bits: u8,
+}
+
+impl MappingEntry {
+    /// An entry.
+    pub fn new(index: u16, sub: u8, bits: u8) -> Self {
+        Self { index, sub, bits }
+    }
+
+    /// Parses a mapping-parameter value.
+    pub fn from_u32(v: u32) -> Self {
+        Self {
+            index: (v >> 16) as u16,
+            sub: (v >> 8) as u8,
+            bits: v as u8,
+        }
+    }
+
+    /// The mapping-parameter value.
+    pub fn to_u32(self) -> u32 {
+        (u32::from(self.index) << 16) | (u32::from(self.sub) << 8) | u32::from(self.bits)
+    }
+
+    /// Checks that the object exists, may be mapped in this direction, and that the bit length
+    /// equals its type's size. Returns the type.
+    pub fn validate(
+        &self,
+        od: &ObjectDictionary,
+        dir: PdoDirection,
+    ) -> Result<DataType, AbortCode> {
+        let e = od.entry(self.index, self.sub)?;
+        let access_ok = match dir {
+            PdoDirection::Rx => e.access.writable(),
+            PdoDirection::Tx => e.access.readable(),
+        };
+        if !e.pdo_mappable || !access_ok {
+            return Err(AbortCode::CannotMapToPdo);
+        }
+        let ty = e.data_type();
+        match ty.bit_size() {
+            None => Err(AbortCode::CannotMapToPdo),
+            Some(b) if b != u32::from(self.bits) => Err(AbortCode::GeneralParameterIncompatibility),
+            Some(_) => Ok(ty),
+        }
+    }
+}
+
+impl fmt::Display for MappingEntry {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "0x{:04X}:{} ({} bits)", self.index, self.sub, self.bits)
+    }
+}
+
+/// Why a received PDO could not be applied.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum PdoError {
+    /// Fewer bytes than the mapping needs (EMCY 0x8210).
+    #[error("PDO has {got} bytes, its mapping needs {expected}")]
+    TooShort {
+        /// Bytes the mapping needs.
+        expected: usize,
+        /// Bytes received.
+        got: usize,
+    },
+    /// More bytes than mapped (EMCY 0x8220).
+    #[error("PDO has {got} bytes, its mapping has only {expected}")]
+    TooLong {
+        /// Bytes the mapping needs.
+        expected: usize,
+        /// Bytes received.
+        got: usize,
+    },
+    /// A mapped object refused the value or is missing.
+    #[error("PDO object 0x{index:04X}:{sub}: {code}")]
+    Object {
+        /// Index.
+        index: u16,
+        /// Sub-index.
+        sub: u8,
+        /// Why.
+        code: AbortCode,
+    },
+    /// A transmission type CiA 301 reserves (241..=253 here).
+    #[error("PDO transmission type {0} is reserved or unsupported")]
+    InvalidTransmissionType(u8),
+}
+
+impl PdoError {
+    /// The EMCY error code a device reports for this error, if any.
+    pub fn emcy_code(&self) -> Option<u16> {
+        match self {
+            PdoError::TooShort { .. } => Some(0x8210),
+            PdoError::TooLong { .. } => Some(0x8220),
+            _ => None,
+        }
+    }
+}
+
+/// An ordered PDO mapping.
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub struct PdoMapping {
+    entries: Vec<MappingEntry>,
+}
+
+fn mask(bits: u32) -> u64 {
+    if bits >= 64 {
+        u64::MAX
+    } else {
+        (1u64 << bits) - 1
+    }
+}
+
+impl PdoMapping {
+    /// A mapping (not yet validated).
+    pub fn new(entries: Vec<MappingEntry>) -> Self {
+        Self { entries }
+    }
+
+    /// Reads the mapping stored at `mapping_index` (0x1600.. / 0x1A00..), sub 0 entries.
+    pub fn from_od(od: &ObjectDictionary, mapping_index: u16) -> Result<Self, AbortCode> {
+        let n = od.get_u64(mapping_index, 0)? as u8;
+        let entries = (1..=n)
+            .map(|s| {
+                od.get_u64(mapping_index, s)
+                    .map(|v| MappingEntry::from_u32(v as u32))
+            })
+            .collect::<Result<_, _>>()?;
+        Ok(Self { entries })
+    }
+
+    /// The entries in PDO order.
+    pub fn entries(&self) -> &[MappingEntry] {
+        &self.entries
+    }
+
+    /// Sum of the entries' bit lengths.
+    pub fn total_bits(&self) -> u32 {
+        self.entries.iter().map(|e| u32::from(e.bits)).sum()
+    }
+
+    /// PDO length in bytes.
+    pub fn byte_len(&self) -> usize {
+        self.total_bits().div_ceil(8) as usize
+    }
+
+    /// Validates every entry and the total length (≤ 64 bits, abort 0x06040042 otherwise).
+    pub fn validate(&self, od: &ObjectDictionary, dir: PdoDirection) -> Result<(), AbortCode> {
+        if self.entries.len() > 8 || self.total_bits() > MAX_PDO_BITS {
+            return Err(AbortCode::PdoLengthExceeded);
+        }
+        for e in &self.entries {
+            e.validate(od, dir)?;
+        }
+        Ok(())
+    }
+
+    /// Builds the PDO payload from the dictionary's current values. Assumes a mapping
+    /// validated for [`PdoDirection::Tx`]; a missing object is reported, never a panic.
+    pub fn pack(&self, od: &ObjectDictionary) -> Result<Vec<u8>, PdoError> {
+        if self.total_bits() > MAX_PDO_BITS {
+            return Err(PdoError::Object {
+                index: 0,
+                sub: 0,
+                code: AbortCode::PdoLengthExceeded,
+            });
+        }
+        let mut whole = 0u64;
+        let mut offset = 0u32;
+        for e in &self.entries {
+            let v = od.get(e.index, e.sub).map_err(|code| PdoError::Object {
+                index: e.index,
+                sub: e.sub,
+                code,
+            })?;
+            let mut b = [0u8; 8];
+            let bytes = v.to_bytes();
+            let n = bytes.len().min(8);
+            b[..n].copy_from_slice(&bytes[..n]);
+            let bits = u32::from(e.bits);
+            whole |= (u64::from_le_bytes(b) & mask(bits)) << offset;
+            offset += bits;
+        }
+        Ok(whole.to_le_bytes()[..self.byte_len()].to_vec())
+    }
+
+    /// Decodes a received PDO into the dictionary. All values are checked before any is
+    /// stored, so a refused PDO leaves the dictionary unchanged.
+    pub fn unpack(&self, od: &mut ObjectDictionary, data: &[u8]) -> Result<(), PdoError> {
+        let expected = self.byte_len();
+        if data.len() < expected {
+            return Err(PdoError::TooShort {
+                expected,
+                got: data.len(),
+            });
+        }
+        if data.len() > expected || expected > 8 {
+            return Err(PdoError::TooLong {
+                expected,
+                got: data.len(),
+            });
+        }
+        let mut b = [0u8; 8];
+        b[..data.len()].copy_from_slice(data);
+        let whole = u64::from_le_bytes(b);
+        let mut offset = 0u32;
+        let mut values = Vec::with_capacity(self.entries.len());
+        for e in &self.entries {
+            let err = |code| PdoError::Object {
+                index: e.index,
+                sub: e.sub,
+                code,
+            };
+            let ty = od.entry(e.index, e.sub).map_err(err)?.data_type();
+            let bits = u32::from(e.bits);
+            let raw = (whole >> offset) & mask(bits);
+            offset += bits;
+            let n = ty.byte_size().ok_or(err(AbortCode::CannotMapToPdo))?;
+            let v = Value::from_bytes(ty, &raw.to_le_bytes()[..n]).map_err(err)?;
+            od.check(e.index, e.sub, &v).map_err(err)?;
+            values.push((e.index, e.sub, v));
+        }
+        for (index, sub, v) in values {
+            od.set(index, sub, v)
+                .map_err(|code| PdoError::Object { index, sub, code })?;
+        }
+        Ok(())
+    }
+}
+
+/// When a TPDO is sent, from its transmission type (0x1800 sub 2).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Transmission {
+    /// 0: at the next SYNC after an event (change of data).
+    SyncAcyclic,
+    /// 1..=240: at every n-th SYNC.
+    SyncCyclic(u8),
+    /// 254 (manufacturer event) / 255 (profile event): on change, limited by the inhibit
+    /// time, and at least every event-timer period if one is set.
+    Event,
+}
+
+impl Transmission {
+    /// Parses a transmission type (RTR types 252/253 and reserved 241..=251 are refused).
+    pub fn from_type(t: u8) -> Result<Self, PdoError> {
+        match t {
+            0 => Ok(Transmission::SyncAcyclic),
+            1..=240 => Ok(Transmission::SyncCyclic(t)),
+            254 | 255 => Ok(Transmission::Event),
+            _ => Err(PdoError::InvalidTransmissionType(t)),
+        }
+    }
+}
+
+/// The transmit decision of one TPDO, as a pure state machine: the caller feeds SYNCs and the
+/// current packed payload, and sends when told to.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct TpdoScheduler {
+    transmission: Transmission,
+    inhibit: Micros,
+    event_timer: Micros,
+    sync_count: u8,
+    last_sent: Option<Vec<u8>>,
+    event_pending: bool,
+    inhibit_until: Micros,
+    timer_deadline: Option<Micros>,
+}
+
+impl TpdoScheduler {
+    /// From 0x1800 sub 2 (type), sub 3 (inhibit, 100 µs units), sub 5 (event timer, ms).
+    /// `now` starts the event timer.
+    pub fn new(
+        transmission_type: u8,
+        inhibit_100us: u16,
+        event_timer_ms: u16,
+        now: Micros,
+    ) -> Result<Self, PdoError> {
+        let event_timer = Micros::from(event_timer_ms) * 1000;
+        let transmission = Transmission::from_type(transmission_type)?;
+        Ok(Self {
+            transmission,
+            inhibit: Micros::from(inhibit_100us) * 100,
+            event_timer,
+            sync_count: 0,
+            last_sent: None,
+            event_pending: false,
+            inhibit_until: 0,
+            timer_deadline: (transmission == Transmission::Event && event_timer > 0)
+                .then(|| now.saturating_add(event_timer)),
+        })
+    }
+
+    /// The transmission type.
+    pub fn transmission(&self) -> Transmission {
+        self.transmission
+    }
+
+    /// Flags an application event (e.g. a manufacturer-specific trigger, type 254/0).
+    pub fn request(&mut self) {
+        self.event_pending = true;
+    }
+
+    fn changed(&self, data: &[u8]) -> bool {
+        self.last_sent.as_deref() != Some(data)
+    }
+
+    fn record(&mut self, now: Micros, data: &[u8]) {
+        self.last_sent = Some(data.to_vec());
+        self.event_pending = false;
+        self.inhibit_until = now.saturating_add(self.inhibit);
+        if self.event_timer > 0 && self.transmission == Transmission::Event {
+            self.timer_deadline = Some(now.saturating_add(self.event_timer));
+        }
+    }
+
+    /// A SYNC was received; `data` is the payload sampled now. True = send it now.
+    pub fn on_sync(&mut self, now: Micros, data: &[u8]) -> bool {
+        let send = match self.transmission {
+            Transmission::SyncAcyclic => self.event_pending || self.changed(data),
+            Transmission::SyncCyclic(n) => {
+                self.sync_count += 1;
+                if self.sync_count >= n {
+                    self.sync_count = 0;
+                    true
+                } else {
+                    false
+                }
+            }
+            Transmission::Event => false,
+        };
+        if send {
+            self.record(now, data);
+        }
+        send
+    }
+
+    /// Event-driven check with the current payload (call when data may have changed and at
+    /// [`TpdoScheduler::next_deadline`]). True = send it now.
+    pub fn poll(&mut self, now: Micros, data: &[u8]) -> bool {
+        if self.transmission != Transmission::Event {
+            return false;
+        }
+        if self.changed(data) {
+            self.event_pending = true;
+        }
+        let timer_due = self.timer_deadline.is_some_and(|d| now >= d);
+        let due = self.event_pending || timer_due;
+        if due && now >= self.inhibit_until {
+            self.record(now, data);
+            return true;
+        }
+        false
+    }
+
+    /// When [`TpdoScheduler::poll`] next needs calling even without new data: the event
+    /// timer, or the end of the inhibit time if a change is waiting behind it.
+    pub fn next_deadline(&self) -> Option<Micros> {
+        if self.transmission != Transmission::Event {
+            return None;
+        }
+        let inhibit = self.event_pending.then_some(self.inhibit_until);
+        match (inhibit, self.timer_deadline) {
+            (Some(a), Some(b)) => Some(a.min(b).max(self.inhibit_until)),
+            (a, b) => a.or(b.map(|b| b.max(self.inhibit_until))),
+        }
+    }
+}
