@@ -205,12 +205,22 @@ impl PdoMapping {
                 sub: e.sub,
                 code,
             })?;
+            if v.data_type().bit_size() != Some(u32::from(e.bits)) {
+                return Err(PdoError::Object {
+                    index: e.index,
+                    sub: e.sub,
+                    code: AbortCode::GeneralParameterIncompatibility,
+                });
+            }
             let mut b = [0u8; 8];
             let bytes = v.to_bytes();
             let n = bytes.len().min(8);
             b[..n].copy_from_slice(&bytes[..n]);
             let bits = u32::from(e.bits);
-            whole |= (u64::from_le_bytes(b) & mask(bits)) << offset;
+            // checked: a zero-length entry may sit at offset 64.
+            whole |= (u64::from_le_bytes(b) & mask(bits))
+                .checked_shl(offset)
+                .unwrap_or(0);
             offset += bits;
         }
         Ok(whole.to_le_bytes()[..self.byte_len()].to_vec())
@@ -245,7 +255,10 @@ impl PdoMapping {
             };
             let ty = od.entry(e.index, e.sub).map_err(err)?.data_type();
             let bits = u32::from(e.bits);
-            let raw = (whole >> offset) & mask(bits);
+            if ty.bit_size() != Some(bits) {
+                return Err(err(AbortCode::GeneralParameterIncompatibility));
+            }
+            let raw = whole.checked_shr(offset).unwrap_or(0) & mask(bits);
             offset += bits;
             let n = ty.byte_size().ok_or(err(AbortCode::CannotMapToPdo))?;
             let v = Value::from_bytes(ty, &raw.to_le_bytes()[..n]).map_err(err)?;
@@ -394,6 +407,241 @@ impl TpdoScheduler {
         match (inhibit, self.timer_deadline) {
             (Some(a), Some(b)) => Some(a.min(b).max(self.inhibit_until)),
             (a, b) => a.or(b.map(|b| b.max(self.inhibit_until))),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::canopen::od::{Access, Entry, Object};
+    use proptest::prelude::*;
+
+    fn var(od: &mut ObjectDictionary, index: u16, v: Value) {
+        od.insert(
+            index,
+            Object::var(Entry::new("x", Access::Rw, v).mappable()),
+        );
+    }
+
+    fn rpdo1_od() -> ObjectDictionary {
+        let mut od = ObjectDictionary::new();
+        var(&mut od, 0x6040, Value::Unsigned16(0));
+        var(&mut od, 0x6071, Value::Integer16(0));
+        od
+    }
+
+    #[test]
+    fn pack_by_hand() {
+        let mut od = rpdo1_od();
+        od.set(0x6040, 0, Value::Unsigned16(0x000F)).unwrap();
+        od.set(0x6071, 0, Value::Integer16(-100)).unwrap();
+        let m = PdoMapping::new(vec![
+            MappingEntry::new(0x6040, 0, 16),
+            MappingEntry::new(0x6071, 0, 16),
+        ]);
+        assert_eq!(MappingEntry::new(0x6040, 0, 16).to_u32(), 0x6040_0010);
+        assert_eq!(m.validate(&od, PdoDirection::Rx), Ok(()));
+        assert_eq!(m.pack(&od), Ok(vec![0x0F, 0x00, 0x9C, 0xFF]));
+
+        let mut other = rpdo1_od();
+        m.unpack(&mut other, &[0x06, 0x00, 0xE8, 0x03]).unwrap();
+        assert_eq!(other.get(0x6040, 0), Ok(&Value::Unsigned16(6)));
+        assert_eq!(other.get(0x6071, 0), Ok(&Value::Integer16(1000)));
+    }
+
+    #[test]
+    fn bit_granular_packing() {
+        let mut od = ObjectDictionary::new();
+        var(&mut od, 0x2000, Value::Boolean(true));
+        var(&mut od, 0x2001, Value::Unsigned8(0xAB));
+        var(&mut od, 0x2002, Value::Boolean(true));
+        let m = PdoMapping::new(vec![
+            MappingEntry::new(0x2000, 0, 1),
+            MappingEntry::new(0x2001, 0, 8),
+            MappingEntry::new(0x2002, 0, 1),
+        ]);
+        // bit 0 = 1; bits 1..8 = 0xAB; bit 9 = 1 → 0x357 LE.
+        assert_eq!(m.byte_len(), 2);
+        assert_eq!(m.pack(&od), Ok(vec![0x57, 0x03]));
+    }
+
+    #[test]
+    fn unpack_errors_leave_od_unchanged() {
+        let mut od = rpdo1_od();
+        let m = PdoMapping::new(vec![
+            MappingEntry::new(0x6040, 0, 16),
+            MappingEntry::new(0x6071, 0, 16),
+        ]);
+        let e = m.unpack(&mut od, &[1, 2, 3]).unwrap_err();
+        assert_eq!(
+            e,
+            PdoError::TooShort {
+                expected: 4,
+                got: 3
+            }
+        );
+        assert_eq!(e.emcy_code(), Some(0x8210));
+        let e = m.unpack(&mut od, &[1, 2, 3, 4, 5]).unwrap_err();
+        assert_eq!(e.emcy_code(), Some(0x8220));
+        // Second value out of limits: the first is not stored either.
+        od.insert(
+            0x6071,
+            Object::var(
+                Entry::new("Target torque", Access::Rw, Value::Integer16(0))
+                    .mappable()
+                    .limits(Some(Value::Integer16(-1000)), Some(Value::Integer16(1000))),
+            ),
+        );
+        let e = m.unpack(&mut od, &[0x0F, 0x00, 0xE9, 0x03]).unwrap_err();
+        assert_eq!(
+            e,
+            PdoError::Object {
+                index: 0x6071,
+                sub: 0,
+                code: AbortCode::ValueTooHigh
+            }
+        );
+        assert_eq!(od.get(0x6040, 0), Ok(&Value::Unsigned16(0)));
+        // Missing object.
+        let bad = PdoMapping::new(vec![MappingEntry::new(0x7777, 0, 8)]);
+        assert!(matches!(
+            bad.unpack(&mut od, &[0]),
+            Err(PdoError::Object { .. })
+        ));
+        assert!(bad.pack(&od).is_err());
+    }
+
+    #[test]
+    fn validation() {
+        let od = rpdo1_od();
+        let long = PdoMapping::new(vec![MappingEntry::new(0x6040, 0, 16); 5]);
+        assert_eq!(
+            long.validate(&od, PdoDirection::Tx),
+            Err(AbortCode::PdoLengthExceeded)
+        );
+        let wrong = PdoMapping::new(vec![MappingEntry::new(0x6040, 0, 32)]);
+        assert_eq!(
+            wrong.validate(&od, PdoDirection::Tx),
+            Err(AbortCode::GeneralParameterIncompatibility)
+        );
+        let mut od8 = rpdo1_od();
+        var(&mut od8, 0x2000, Value::Unsigned64(u64::MAX));
+        let full = PdoMapping::new(vec![
+            MappingEntry::new(0x2000, 0, 64),
+            MappingEntry::new(0x2000, 0, 0),
+        ]);
+        assert!(full.pack(&od8).is_err());
+        assert!(full.unpack(&mut od8, &[0; 8]).is_err());
+        let sub = PdoMapping::new(vec![MappingEntry::new(0x6040, 1, 16)]);
+        assert_eq!(
+            sub.validate(&od, PdoDirection::Tx),
+            Err(AbortCode::SubIndexDoesNotExist)
+        );
+    }
+
+    #[test]
+    fn cyclic_sync_schedule() {
+        let mut s = TpdoScheduler::new(3, 0, 0, 0).unwrap();
+        let sent: Vec<bool> = (0..7).map(|i| s.on_sync(i * 2000, &[1])).collect();
+        assert_eq!(sent, [false, false, true, false, false, true, false]);
+        assert!(!s.poll(100_000, &[2]));
+        assert_eq!(s.next_deadline(), None);
+
+        let mut every = TpdoScheduler::new(1, 0, 0, 0).unwrap();
+        assert!((0..5).all(|i| every.on_sync(i, &[0])));
+    }
+
+    #[test]
+    fn acyclic_sync_schedule() {
+        let mut s = TpdoScheduler::new(0, 0, 0, 0).unwrap();
+        assert!(s.on_sync(0, &[1]));
+        assert!(!s.on_sync(1, &[1]));
+        assert!(s.on_sync(2, &[2]));
+        s.request();
+        assert!(s.on_sync(3, &[2]));
+    }
+
+    #[test]
+    fn event_schedule_with_inhibit_and_timer() {
+        // Inhibit 10 ms (100 × 100 µs), event timer 50 ms.
+        let mut s = TpdoScheduler::new(255, 100, 50, 0).unwrap();
+        assert_eq!(s.next_deadline(), Some(50_000));
+        assert!(s.poll(1_000, &[1]), "first payload is a change");
+        assert!(!s.poll(2_000, &[1]), "unchanged");
+        assert!(!s.poll(5_000, &[2]), "changed but inhibited");
+        assert_eq!(s.next_deadline(), Some(11_000));
+        assert!(s.poll(11_000, &[2]));
+        assert_eq!(s.next_deadline(), Some(61_000));
+        assert!(!s.poll(60_999, &[2]));
+        assert!(s.poll(61_000, &[2]), "event timer");
+        assert!(!s.on_sync(61_500, &[3]), "SYNC does not trigger event PDOs");
+        assert!(matches!(
+            TpdoScheduler::new(252, 0, 0, 0),
+            Err(PdoError::InvalidTransmissionType(252))
+        ));
+        assert!(TpdoScheduler::new(241, 0, 0, 0).is_err());
+    }
+
+    fn any_value() -> impl Strategy<Value = Value> {
+        prop_oneof![
+            any::<bool>().prop_map(Value::Boolean),
+            any::<i8>().prop_map(Value::Integer8),
+            any::<u8>().prop_map(Value::Unsigned8),
+            any::<i16>().prop_map(Value::Integer16),
+            any::<u16>().prop_map(Value::Unsigned16),
+            any::<i32>().prop_map(Value::Integer32),
+            any::<u32>().prop_map(Value::Unsigned32),
+            any::<u32>().prop_map(|b| Value::Real32(f32::from_bits(b))),
+            any::<i64>().prop_map(Value::Integer64),
+            any::<u64>().prop_map(Value::Unsigned64),
+            any::<u64>().prop_map(|b| Value::Real64(f64::from_bits(b))),
+        ]
+    }
+
+    proptest! {
+        #[test]
+        fn pack_unpack_roundtrip(values in proptest::collection::vec(any_value(), 1..=8)) {
+            // Keep a prefix that fits into 64 bits.
+            let mut total = 0;
+            let values: Vec<Value> = values
+                .into_iter()
+                .take_while(|v| {
+                    total += v.data_type().bit_size().unwrap();
+                    total <= 64
+                })
+                .collect();
+            prop_assume!(!values.is_empty());
+            let mut src = ObjectDictionary::new();
+            let mut dst = ObjectDictionary::new();
+            let mut entries = Vec::new();
+            for (i, v) in values.iter().enumerate() {
+                let index = 0x2000 + i as u16;
+                var(&mut src, index, v.clone());
+                // Destination starts from a zero of the same type.
+                let zero = Value::from_bytes(v.data_type(), &vec![0; v.data_type().byte_size().unwrap()]).unwrap();
+                var(&mut dst, index, zero);
+                entries.push(MappingEntry::new(index, 0, v.data_type().bit_size().unwrap() as u8));
+            }
+            let m = PdoMapping::new(entries);
+            prop_assert_eq!(m.validate(&src, PdoDirection::Tx), Ok(()));
+            prop_assert_eq!(m.validate(&dst, PdoDirection::Rx), Ok(()));
+            let data = m.pack(&src).unwrap();
+            prop_assert!(data.len() <= 8);
+            prop_assert_eq!(data.len(), m.byte_len());
+            m.unpack(&mut dst, &data).unwrap();
+            for (i, v) in values.iter().enumerate() {
+                prop_assert_eq!(dst.get(0x2000 + i as u16, 0).unwrap().to_bytes(), v.to_bytes());
+            }
+        }
+
+        #[test]
+        fn unpack_never_panics(raw in proptest::collection::vec(any::<u32>(), 0..=8),
+                               data in proptest::collection::vec(any::<u8>(), 0..=8)) {
+            let mut od = rpdo1_od();
+            let m = PdoMapping::new(raw.into_iter().map(MappingEntry::from_u32).collect());
+            let _ = m.unpack(&mut od, &data);
+            let _ = m.pack(&od);
         }
     }
 }
