@@ -4,6 +4,7 @@
 //! and return frames to send plus the next deadline. No sockets, no tokio, no wall clock.
 
 pub mod abort;
+pub mod cia402;
 pub mod cob;
 pub mod emcy;
 pub mod frame;
