@@ -2,10 +2,20 @@
 //!
 //! Everything here is pure: state machines are fed frames and a monotonic time in microseconds
 //! and return frames to send plus the next deadline. No sockets, no tokio, no wall clock.
+//!
+//! - [`cob`]: COB-IDs of the pre-defined connection set, [`NodeId`].
+//! - [`nmt`], [`sync`], [`heartbeat`], [`emcy`]: the CiA 301 services, each encode/decode plus
+//!   its producer/consumer state machine.
+//! - [`od`]: the object dictionary and the communication objects with CiA 301's write rules;
+//!   [`abort`]: SDO abort codes it answers with.
+//! - [`pdo`]: mappings, packing, TPDO scheduling.
+//! - [`cia402`]: drive state machine (drive side) and enable sequencer (master side).
+//! - [`decode`]: [`decode_any`], one fuzzable entry point for every frame.
 
 pub mod abort;
 pub mod cia402;
 pub mod cob;
+pub mod decode;
 pub mod emcy;
 pub mod frame;
 pub mod heartbeat;
@@ -16,6 +26,7 @@ pub mod sync;
 
 pub use abort::AbortCode;
 pub use cob::{CobKind, NodeId};
+pub use decode::{decode_any, DecodeError, Decoded};
 pub use frame::{CanFrame, FrameError};
 
 /// Monotonic time in microseconds, supplied by the caller (a real clock in `bridge/`, a virtual
