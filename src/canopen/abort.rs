@@ -10,8 +10,9 @@ use std::fmt;
 macro_rules! abort_codes {
     ($( $(#[$m:meta])* $name:ident = $code:literal, $text:literal; )*) => {
         /// An SDO abort code. `Other` keeps codes outside CiA 301's table (manufacturer codes,
-        /// newer revisions) representable.
-        #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+        /// newer revisions) representable. Equality and hashing go by the wire value, so a
+        /// hand-built `Other(0x0602_0000)` equals `ObjectDoesNotExist`.
+        #[derive(Debug, Clone, Copy)]
         pub enum AbortCode {
             $( $(#[$m])* #[doc = $text] $name, )*
             /// A code not in CiA 301's table.
@@ -83,6 +84,20 @@ abort_codes! {
     NoDataAvailable = 0x0800_0024, "No data available";
 }
 
+impl PartialEq for AbortCode {
+    fn eq(&self, other: &Self) -> bool {
+        self.as_u32() == other.as_u32()
+    }
+}
+
+impl Eq for AbortCode {}
+
+impl std::hash::Hash for AbortCode {
+    fn hash<H: std::hash::Hasher>(&self, state: &mut H) {
+        self.as_u32().hash(state);
+    }
+}
+
 impl From<u32> for AbortCode {
     fn from(v: u32) -> Self {
         Self::from_u32(v)
@@ -131,6 +146,7 @@ mod tests {
         assert_eq!(c, AbortCode::Other(0x1234_5678));
         assert_eq!(c.as_u32(), 0x1234_5678);
         assert_eq!(c.description(), "Unknown abort code");
+        assert_eq!(AbortCode::Other(0x0602_0000), AbortCode::ObjectDoesNotExist);
     }
 
     #[test]
