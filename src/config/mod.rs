@@ -75,6 +75,52 @@ pub struct Config {
     pub joints: Vec<Joint>,
     /// Gravity vector in the base frame, m/s².
     pub gravity: [f64; 3],
+    /// CAN bus and CANopen timing; defaults when the table is absent.
+    #[serde(default)]
+    pub bus: BusConfig,
+}
+
+/// CAN bus and CANopen communication parameters.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct BusConfig {
+    /// Bit rate, bit/s (classic CAN: ≤ 1 000 000).
+    pub bitrate: u32,
+    /// SYNC period, µs (0x1006). Default 2000 (500 Hz), the fastest the default PDO set fits.
+    pub sync_period_us: u32,
+    /// Heartbeat period each drive produces (0x1017), ms.
+    pub drive_heartbeat_ms: u16,
+    /// Heartbeat period the master produces, ms; drives consume it (0x1016).
+    pub master_heartbeat_ms: u16,
+    /// How long a drive or the master waits for a missing heartbeat, as a multiple of its period.
+    pub heartbeat_timeout_factor: f64,
+    /// Node id the master uses for its own heartbeat (0x700 + id).
+    pub master_node_id: u8,
+    /// Consecutive cycles with a missing TPDO1 from a drive before the bridge stops the arm.
+    pub missed_tpdo_limit: u32,
+    /// SDO request timeout, ms.
+    pub sdo_timeout_ms: u32,
+    /// Inhibit time of the event-driven status TPDO2, in 100 µs units (0x1801:03).
+    pub tpdo2_inhibit_100us: u16,
+    /// Time to wait for every drive's boot-up after NMT reset, ms.
+    pub boot_timeout_ms: u32,
+}
+
+impl Default for BusConfig {
+    fn default() -> Self {
+        Self {
+            bitrate: 1_000_000,
+            sync_period_us: 2000,
+            drive_heartbeat_ms: 100,
+            master_heartbeat_ms: 100,
+            heartbeat_timeout_factor: 3.0,
+            master_node_id: 127,
+            missed_tpdo_limit: 3,
+            sdo_timeout_ms: 500,
+            tpdo2_inhibit_100us: 10,
+            boot_timeout_ms: 3000,
+        }
+    }
 }
 
 /// Standard (distal) DH parameters, as in UR's own table: frame i is attached to link i.

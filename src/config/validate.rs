@@ -209,5 +209,53 @@ pub fn validate(cfg: &Config, origin: &str) -> Result<(), ConfigError> {
             ));
         }
     }
+    let b = &cfg.bus;
+    if b.bitrate == 0 || b.bitrate > 1_000_000 {
+        return Err(c.err(
+            "bus.bitrate",
+            b.bitrate,
+            "classic CAN bit rates are 1..=1000000 bit/s",
+        ));
+    }
+    if b.sync_period_us < 100 {
+        return Err(c.err("bus.sync_period_us", b.sync_period_us, "must be >= 100 us"));
+    }
+    if b.sync_period_us % 50 != 0 {
+        return Err(c.err(
+            "bus.sync_period_us",
+            b.sync_period_us,
+            "must be a multiple of 50 us (the plant's sub-step)",
+        ));
+    }
+    if b.drive_heartbeat_ms == 0 || b.master_heartbeat_ms == 0 {
+        return Err(c.err(
+            "bus.drive_heartbeat_ms/master_heartbeat_ms",
+            format!("{}/{}", b.drive_heartbeat_ms, b.master_heartbeat_ms),
+            "heartbeats must be enabled (> 0 ms): they are how a lost drive or master is detected",
+        ));
+    }
+    let f = c.finite("bus.heartbeat_timeout_factor", b.heartbeat_timeout_factor)?;
+    if f < 1.5 {
+        return Err(c.err("bus.heartbeat_timeout_factor", fmt_f(f), "must be >= 1.5"));
+    }
+    if !(1..=127).contains(&b.master_node_id)
+        || cfg.joints.iter().any(|j| j.node_id == b.master_node_id)
+    {
+        return Err(c.err(
+            "bus.master_node_id",
+            b.master_node_id,
+            "must be 1..=127 and differ from every drive's node id",
+        ));
+    }
+    if b.missed_tpdo_limit == 0 {
+        return Err(c.err("bus.missed_tpdo_limit", 0, "must be >= 1"));
+    }
+    if b.sdo_timeout_ms == 0 || b.boot_timeout_ms == 0 {
+        return Err(c.err(
+            "bus.sdo_timeout_ms/boot_timeout_ms",
+            format!("{}/{}", b.sdo_timeout_ms, b.boot_timeout_ms),
+            "timeouts must be > 0",
+        ));
+    }
     Ok(())
 }
