@@ -59,10 +59,122 @@ pub fn sin_cos(x: f64) -> (f64, f64) {
     }
 }
 
+const AT: [f64; 11] = [
+    3.333_333_333_333_293_180_27e-1,
+    -1.999_999_999_987_648_324_76e-1,
+    1.428_571_427_250_346_637_11e-1,
+    -1.111_111_040_546_235_578_80e-1,
+    9.090_887_133_436_506_561_96e-2,
+    -7.691_876_205_044_829_994_95e-2,
+    6.661_073_137_387_531_206_69e-2,
+    -5.833_570_133_790_573_486_45e-2,
+    4.976_877_994_615_932_360_17e-2,
+    -3.653_157_274_421_691_552_70e-2,
+    1.628_582_011_536_578_236_23e-2,
+];
+/// atan(0.5), atan(1), atan(1.5), atan(∞), each split into a high and a low part.
+const ATAN_HI: [f64; 4] = [
+    4.636_476_090_008_060_935_15e-1,
+    7.853_981_633_974_482_789_99e-1,
+    9.827_937_232_473_290_540_82e-1,
+    1.570_796_326_794_896_558_00e0,
+];
+const ATAN_LO: [f64; 4] = [
+    2.269_877_745_296_168_709_24e-17,
+    3.061_616_997_868_383_017_93e-17,
+    1.390_331_103_123_099_845_16e-17,
+    6.123_233_995_736_766_035_87e-17,
+];
+const PI_LO: f64 = 1.224_646_799_147_353_207_2e-16;
+
+/// atan of a non-negative argument (including +∞): reduction to |t| ≤ 7/16 around one of four
+/// breakpoints, then an odd minimax polynomial.
+#[inline]
+fn atan_nonneg(x: f64) -> f64 {
+    let (id, t) = if x < 0.4375 {
+        (usize::MAX, x)
+    } else if x < 0.6875 {
+        (0, (2.0 * x - 1.0) / (2.0 + x))
+    } else if x < 1.1875 {
+        (1, (x - 1.0) / (x + 1.0))
+    } else if x < 2.4375 {
+        (2, (x - 1.5) / (1.0 + 1.5 * x))
+    } else {
+        (3, -1.0 / x)
+    };
+    let z = t * t;
+    let w = z * z;
+    let s1 = z * (AT[0] + w * (AT[2] + w * (AT[4] + w * (AT[6] + w * (AT[8] + w * AT[10])))));
+    let s2 = w * (AT[1] + w * (AT[3] + w * (AT[5] + w * (AT[7] + w * AT[9]))));
+    if id == usize::MAX {
+        t - t * (s1 + s2)
+    } else {
+        ATAN_HI[id] - ((t * (s1 + s2) - ATAN_LO[id]) - t)
+    }
+}
+
+/// atan2(y, x) in (−π, π], within about 1 ulp of the standard library's; the closed-form IK
+/// calls it some thirty times per pose. Zeros and non-finite inputs go to the standard library,
+/// which owns their sign conventions.
+#[inline]
+pub fn atan2(y: f64, x: f64) -> f64 {
+    let (ax, ay) = (x.abs(), y.abs());
+    if !(ax.is_finite() && ay.is_finite()) || ax == 0.0 {
+        return y.atan2(x);
+    }
+    let a = atan_nonneg(ay / ax);
+    let a = if x < 0.0 { std::f64::consts::PI - (a - PI_LO) } else { a };
+    a.copysign(y)
+}
+
+/// acos(x) for x in [−1, 1] (NaN outside), through atan2 so that it stays accurate near ±1.
+#[inline]
+pub fn acos(x: f64) -> f64 {
+    if !(-1.0..=1.0).contains(&x) {
+        return f64::NAN;
+    }
+    atan2(((1.0 - x) * (1.0 + x)).sqrt(), x)
+}
+
+/// asin(x) for x in [−1, 1] (NaN outside).
+#[inline]
+pub fn asin(x: f64) -> f64 {
+    if !(-1.0..=1.0).contains(&x) {
+        return f64::NAN;
+    }
+    atan2(x, ((1.0 - x) * (1.0 + x)).sqrt())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use proptest::prelude::*;
+
+    #[test]
+    fn atan2_special_cases() {
+        for (y, x) in [(0.0, 1.0), (0.0, -1.0), (-0.0, -1.0), (1.0, 0.0), (-1.0, 0.0), (0.0, 0.0), (1.0, f64::INFINITY), (f64::INFINITY, -1.0), (1e-300, 1e300), (1e300, 1e-300)] {
+            let (a, b) = (atan2(y, x), y.atan2(x));
+            assert!((a - b).abs() <= 1e-15 && a.is_sign_negative() == b.is_sign_negative(), "atan2({y}, {x}) = {a}, std {b}");
+        }
+        assert!(atan2(f64::NAN, 1.0).is_nan());
+        assert!(acos(1.0 + 1e-12).is_nan());
+        assert_eq!(acos(1.0), 0.0);
+        assert!((acos(-1.0) - std::f64::consts::PI).abs() < 1e-16);
+        assert!((asin(1.0) - std::f64::consts::FRAC_PI_2).abs() < 1e-16);
+    }
+
+    proptest! {
+        #[test]
+        fn atan2_matches_std(y in -1e3f64..1e3, x in -1e3f64..1e3) {
+            let (a, b) = (atan2(y, x), y.atan2(x));
+            prop_assert!((a - b).abs() <= 4.5e-16, "atan2({}, {}) = {}, std {}", y, x, a, b);
+        }
+        #[test]
+        fn acos_asin_match_std(x in -1.0f64..=1.0) {
+            prop_assert!((acos(x) - x.acos()).abs() <= 4.5e-16);
+            prop_assert!((asin(x) - x.asin()).abs() <= 4.5e-16);
+        }
+    }
 
     fn check(x: f64) {
         let (s, c) = sin_cos(x);
