@@ -16,7 +16,9 @@
 //! - [`config`]: the robot and drive configuration, loaded from TOML and validated.
 //! - [`model`]: pure robot math — DH kinematics, analytic and numeric IK, Jacobian, dynamics, motor law.
 //! - [`canopen`]: sans-IO protocol code.
+//! - [`bus`]: the only I/O to CAN — SocketCAN, the in-process bus (async and lockstep), candump logs.
 
+pub mod bus;
 pub mod canopen;
 pub mod config;
 pub mod model;
