@@ -407,6 +407,7 @@ mod tests {
     async fn open_missing_interface_names_it_and_the_cause() {
         let e = SocketCanBus::open("urcan-nonexistent0").unwrap_err();
         let msg = e.to_string();
+        eprintln!("{msg}");
         assert!(msg.contains("urcan-nonexistent0"), "{msg}");
         assert!(
             matches!(
