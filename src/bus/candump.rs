@@ -292,8 +292,10 @@ fn parse_line_inner(line: &str) -> Result<Option<LogLine>, LineError> {
     let content = match rest.as_slice() {
         [] => return Err(LineError::MissingFrame),
         [compact, more @ ..] if compact.contains('#') => {
-            if let Some(extra) = more.first() {
-                return Err(LineError::Trailing((*extra).to_owned()));
+            // `candump -L -x` appends the direction, R (received) or T (transmitted).
+            match more {
+                [] | ["R"] | ["T"] => {}
+                _ => return Err(LineError::Trailing(more.join(" "))),
             }
             parse_compact(compact)?
         }
@@ -730,7 +732,7 @@ mod tests {
             LogContent::Frame(fr(0x181, b"AB"))
         );
         assert_eq!(
-            one("(1.000000) vcan0 181#41.42\r\n").content,
+            one("(1.000000) vcan0 181#41.42 T\r\n").content,
             LogContent::Frame(fr(0x181, b"AB"))
         );
         assert_eq!(
@@ -854,6 +856,7 @@ mod tests {
             ("(1.0) vcan0 20000000##1", |e| matches!(e, E::BadId { .. })),
             ("(1.0) vcan0 20000000#R", |e| matches!(e, E::BadId { .. })),
             ("(1.0) vcan0 181#00 extra", |e| matches!(e, E::Trailing(_))),
+            ("(1.0) vcan0 181#00 R T", |e| matches!(e, E::Trailing(_))),
             ("  vcan0  181", |e| matches!(e, E::BadLength { .. })),
             ("  vcan0  181  8  00", |e| matches!(e, E::BadLength { .. })),
             ("  vcan0  181  [9]", |e| matches!(e, E::BadLength { .. })),
