@@ -16,12 +16,14 @@
 //! - [`config`]: the robot and drive configuration, loaded from TOML and validated.
 //! - [`model`]: pure robot math — DH kinematics, analytic and numeric IK, Jacobian, dynamics, motor law.
 //! - [`canopen`]: sans-IO protocol code.
+//! - [`bus`]: the only I/O to CAN — SocketCAN, the in-process bus (async and lockstep), candump logs.
 
 // Joint loops index several fixed-size arrays in lock-step (q[i], limits[i], links[i]); an index
 // reads more plainly there than zipped iterators.
 #![allow(clippy::needless_range_loop)]
 
 pub mod bench;
+pub mod bus;
 pub mod canopen;
 pub mod commands;
 pub mod config;
