@@ -4,6 +4,7 @@
 //! and return frames to send plus the next deadline. No sockets, no tokio, no wall clock.
 
 pub mod frame;
+pub mod sdo;
 
 pub use frame::{CanFrame, FrameError};
 

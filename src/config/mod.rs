@@ -273,7 +273,10 @@ mod tests {
     fn non_finite_is_rejected() {
         let text = ur5_text().replacen("stiffness = 50000.0", "stiffness = nan", 1);
         let e = Config::from_toml_str(&text, "t").unwrap_err().to_string();
-        assert!(e.contains("joints[0].stiffness") && e.contains("NaN"), "{e}");
+        assert!(
+            e.contains("joints[0].stiffness") && e.contains("NaN"),
+            "{e}"
+        );
         let text = ur5_text().replacen("mass = 3.7", "mass = inf", 1);
         let e = Config::from_toml_str(&text, "t").unwrap_err().to_string();
         assert!(e.contains("links[0].mass"), "{e}");

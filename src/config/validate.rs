@@ -81,7 +81,11 @@ pub fn validate(cfg: &Config, origin: &str) -> Result<(), ConfigError> {
     c.finite_all("gravity", &cfg.gravity)?;
 
     if cfg.links.len() != 6 {
-        return Err(c.err("links", cfg.links.len(), "exactly 6 [[links]] tables are required"));
+        return Err(c.err(
+            "links",
+            cfg.links.len(),
+            "exactly 6 [[links]] tables are required",
+        ));
     }
     for (i, l) in cfg.links.iter().enumerate() {
         let p = format!("links[{i}]");
@@ -116,13 +120,21 @@ pub fn validate(cfg: &Config, origin: &str) -> Result<(), ConfigError> {
     c.finite_all("payload.com", &cfg.payload.com)?;
 
     if cfg.joints.len() != 6 {
-        return Err(c.err("joints", cfg.joints.len(), "exactly 6 [[joints]] tables are required"));
+        return Err(c.err(
+            "joints",
+            cfg.joints.len(),
+            "exactly 6 [[joints]] tables are required",
+        ));
     }
     let mut seen = [false; 128];
     for (i, j) in cfg.joints.iter().enumerate() {
         let p = format!("joints[{i}]");
         if !(1..=127).contains(&j.node_id) {
-            return Err(c.err(&format!("{p}.node_id"), j.node_id, "CANopen node ids are 1..=127"));
+            return Err(c.err(
+                &format!("{p}.node_id"),
+                j.node_id,
+                "CANopen node ids are 1..=127",
+            ));
         }
         if seen[j.node_id as usize] {
             return Err(c.err(
