@@ -213,10 +213,13 @@ impl InitiateData {
         let s = b[0] & 0b01 != 0;
         let payload = [b[4], b[5], b[6], b[7]];
         match (e, s) {
-            (true, true) => InitiateData::Expedited {
-                data: payload,
-                len: 4 - ((b[0] >> 2) & 0b11),
-            },
+            (true, true) => {
+                let len = 4 - ((b[0] >> 2) & 0b11);
+                // The n unused bytes are padding: drop whatever the sender left there.
+                let mut data = [0; 4];
+                data[..len as usize].copy_from_slice(&payload[..len as usize]);
+                InitiateData::Expedited { data, len }
+            }
             (true, false) => InitiateData::ExpeditedUnsized(payload),
             (false, true) => InitiateData::Segmented {
                 size: Some(u32::from_le_bytes(payload)),
