@@ -1011,6 +1011,24 @@ mod tests {
     }
 
     #[test]
+    fn crc16_matches_python_canopen() {
+        // End frames recorded from python-canopen 2.4.1 (binascii.crc_hqx) in block transfers
+        // with urcan: block download of (i*13)&0xFF, 2000 bytes, ended with 605#C978B1…;
+        // block upload of (i*7)&0xFF, 1000 bytes, whose CRC 0x5362 python accepted.
+        let down: Vec<u8> = (0..2000u32).map(|i| (i * 13) as u8).collect();
+        assert_eq!(
+            Request::decode(&hex("C978B10000000000")),
+            Ok(Request::BlockDownloadEnd {
+                unused: 2,
+                crc: 0xB178
+            })
+        );
+        assert_eq!(crc16(&down), 0xB178);
+        let up: Vec<u8> = (0..1000u32).map(|i| (i * 7) as u8).collect();
+        assert_eq!(crc16(&up), 0x5362);
+    }
+
+    #[test]
     fn mux_display() {
         assert_eq!(Mux::new(0x6040, 0).to_string(), "0x6040:00");
         assert_eq!(Mux::new(0x1A00, 0x1F).to_string(), "0x1A00:1F");

@@ -1270,6 +1270,36 @@ mod tests {
     }
 
     #[test]
+    fn python_canopen_transcripts() {
+        // Request frames recorded from python-canopen 2.4.1's SdoClient talking to this server.
+        let (mut s, mut od) = server();
+        // download(0x2000, 1, b"") → segmented, size 0, one empty last segment.
+        assert_eq!(
+            frames(&s.handle(&frame("605#2100200100000000"), 0, &mut od)),
+            ["585#6000200100000000"]
+        );
+        assert_eq!(
+            frames(&s.handle(&frame("605#0F00000000000000"), 1, &mut od)),
+            ["585#2000000000000000"]
+        );
+        // open(0x1008, 0, "rb", block_transfer=True): CRC requested, blksize 127, pst 0.
+        let step = s.handle(&frame("605#A40810007F000000"), 2, &mut od);
+        assert_eq!(frames(&step), ["585#C608100014000000"]);
+        assert_eq!(
+            s.handle(&frame("605#A300000000000000"), 3, &mut od)
+                .frames
+                .len(),
+            3
+        );
+        let step = s.handle(&frame("605#A2037F0000000000"), 4, &mut od);
+        assert_eq!(step.frames[0].data()[0], 0xC5);
+        let step = s.handle(&frame("605#A100000000000000"), 5, &mut od);
+        assert!(step.frames.is_empty());
+        assert_eq!(s.counters().protocol_errors(), 0);
+        assert_eq!(s.counters().completed, 2);
+    }
+
+    #[test]
     fn block_upload_pst_switches_to_normal_upload() {
         let (mut s, mut od) = server();
         // pst = 4 and the object is 4 bytes: expedited answer.
