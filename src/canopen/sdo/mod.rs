@@ -2,7 +2,7 @@
 //! dictionary, one client ↔ one server per channel.
 //!
 //! Sans-IO like the rest of [`crate::canopen`]: [`SdoClient`] and [`SdoServer`] are state
-//! machines fed frames and a monotonic time ([`Micros`]); they return frames to send, results
+//! machines fed frames and a monotonic time ([`Micros`](crate::canopen::Micros)); they return frames to send, results
 //! or events, and the next deadline. The caller owns sockets and clocks.
 //!
 //! - [`codec`]: byte-exact encode/decode of every SDO frame, CRC-16 for block transfer.
