@@ -9,6 +9,7 @@
 //! - [`od`]: the object dictionary and the communication objects with CiA 301's write rules;
 //!   [`abort`]: SDO abort codes it answers with.
 //! - [`pdo`]: mappings, packing, TPDO scheduling.
+//! - [`sdo`]: SDO client and server (expedited, segmented, block), codec.
 //! - [`cia402`]: drive state machine (drive side) and enable sequencer (master side).
 //! - [`decode`]: [`decode_any`], one fuzzable entry point for every frame.
 
@@ -22,6 +23,7 @@ pub mod heartbeat;
 pub mod nmt;
 pub mod od;
 pub mod pdo;
+pub mod sdo;
 pub mod sync;
 
 pub use abort::AbortCode;
