@@ -67,11 +67,11 @@ impl MappingEntry {
             PdoDirection::Tx => e.access.readable(),
         };
         if !e.pdo_mappable || !access_ok {
-            return Err(AbortCode::CannotMapToPdo);
+            return Err(AbortCode::CannotBeMapped);
         }
         let ty = e.data_type();
         match ty.bit_size() {
-            None => Err(AbortCode::CannotMapToPdo),
+            None => Err(AbortCode::CannotBeMapped),
             Some(b) if b != u32::from(self.bits) => Err(AbortCode::GeneralParameterIncompatibility),
             Some(_) => Ok(ty),
         }
@@ -179,7 +179,7 @@ impl PdoMapping {
     /// Validates every entry and the total length (≤ 64 bits, abort 0x06040042 otherwise).
     pub fn validate(&self, od: &ObjectDictionary, dir: PdoDirection) -> Result<(), AbortCode> {
         if self.entries.len() > 8 || self.total_bits() > MAX_PDO_BITS {
-            return Err(AbortCode::PdoLengthExceeded);
+            return Err(AbortCode::MappingLengthExceeded);
         }
         for e in &self.entries {
             e.validate(od, dir)?;
@@ -194,7 +194,7 @@ impl PdoMapping {
             return Err(PdoError::Object {
                 index: 0,
                 sub: 0,
-                code: AbortCode::PdoLengthExceeded,
+                code: AbortCode::MappingLengthExceeded,
             });
         }
         let mut whole = 0u64;
@@ -260,7 +260,7 @@ impl PdoMapping {
             }
             let raw = whole.checked_shr(offset).unwrap_or(0) & mask(bits);
             offset += bits;
-            let n = ty.byte_size().ok_or(err(AbortCode::CannotMapToPdo))?;
+            let n = ty.byte_size().ok_or(err(AbortCode::CannotBeMapped))?;
             let v = Value::from_bytes(ty, &raw.to_le_bytes()[..n]).map_err(err)?;
             od.check(e.index, e.sub, &v).map_err(err)?;
             values.push((e.index, e.sub, v));
@@ -518,7 +518,7 @@ mod tests {
         let long = PdoMapping::new(vec![MappingEntry::new(0x6040, 0, 16); 5]);
         assert_eq!(
             long.validate(&od, PdoDirection::Tx),
-            Err(AbortCode::PdoLengthExceeded)
+            Err(AbortCode::MappingLengthExceeded)
         );
         let wrong = PdoMapping::new(vec![MappingEntry::new(0x6040, 0, 32)]);
         assert_eq!(

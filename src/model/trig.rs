@@ -123,7 +123,11 @@ pub fn atan2(y: f64, x: f64) -> f64 {
         return y.atan2(x);
     }
     let a = atan_nonneg(ay / ax);
-    let a = if x < 0.0 { std::f64::consts::PI - (a - PI_LO) } else { a };
+    let a = if x < 0.0 {
+        std::f64::consts::PI - (a - PI_LO)
+    } else {
+        a
+    };
     a.copysign(y)
 }
 
@@ -152,9 +156,23 @@ mod tests {
 
     #[test]
     fn atan2_special_cases() {
-        for (y, x) in [(0.0, 1.0), (0.0, -1.0), (-0.0, -1.0), (1.0, 0.0), (-1.0, 0.0), (0.0, 0.0), (1.0, f64::INFINITY), (f64::INFINITY, -1.0), (1e-300, 1e300), (1e300, 1e-300)] {
+        for (y, x) in [
+            (0.0, 1.0),
+            (0.0, -1.0),
+            (-0.0, -1.0),
+            (1.0, 0.0),
+            (-1.0, 0.0),
+            (0.0, 0.0),
+            (1.0, f64::INFINITY),
+            (f64::INFINITY, -1.0),
+            (1e-300, 1e300),
+            (1e300, 1e-300),
+        ] {
             let (a, b) = (atan2(y, x), y.atan2(x));
-            assert!((a - b).abs() <= 1e-15 && a.is_sign_negative() == b.is_sign_negative(), "atan2({y}, {x}) = {a}, std {b}");
+            assert!(
+                (a - b).abs() <= 1e-15 && a.is_sign_negative() == b.is_sign_negative(),
+                "atan2({y}, {x}) = {a}, std {b}"
+            );
         }
         assert!(atan2(f64::NAN, 1.0).is_nan());
         assert!(acos(1.0 + 1e-12).is_nan());

@@ -445,7 +445,10 @@ mod tests {
         assert_eq!(od.read(0x1A03, 0), Ok(vec![0]));
         assert_eq!(od.read(0x1800, 4), Err(AbortCode::SubIndexDoesNotExist));
         assert_eq!(od.read(0x1800, 0), Ok(vec![5]));
-        assert_eq!(od.write(0x1018, 1, &[0; 4]), Err(AbortCode::WriteReadOnly));
+        assert_eq!(
+            od.write(0x1018, 1, &[0; 4]),
+            Err(AbortCode::WriteOfReadOnly)
+        );
     }
 
     #[test]
@@ -488,7 +491,7 @@ mod tests {
         let e = |i, s, b| MappingEntry::new(i, s, b).to_u32();
         assert_eq!(
             w32(&mut od, 0x1A00, 1, e(0x6502, 0, 32)),
-            Err(AbortCode::CannotMapToPdo)
+            Err(AbortCode::CannotBeMapped)
         );
         assert_eq!(
             w32(&mut od, 0x1A00, 1, e(0x7000, 0, 32)),
@@ -496,7 +499,7 @@ mod tests {
         );
         assert_eq!(
             w32(&mut od, 0x1600, 1, e(0x6041, 0, 16)),
-            Err(AbortCode::CannotMapToPdo)
+            Err(AbortCode::CannotBeMapped)
         );
         assert_eq!(
             w32(&mut od, 0x1A00, 1, e(0x6041, 0, 8)),
@@ -506,7 +509,10 @@ mod tests {
         for s in 1..=3 {
             assert_eq!(w32(&mut od, 0x1A00, s, e(0x6064, 0, 32)), Ok(()));
         }
-        assert_eq!(od.write(0x1A00, 0, &[3]), Err(AbortCode::PdoLengthExceeded));
+        assert_eq!(
+            od.write(0x1A00, 0, &[3]),
+            Err(AbortCode::MappingLengthExceeded)
+        );
         assert_eq!(od.write(0x1A00, 0, &[2]), Ok(()));
         assert_eq!(od.write(0x1A01, 0, &[9]), Err(AbortCode::ValueTooHigh));
     }

@@ -241,7 +241,7 @@ impl ObjectDictionary {
     pub fn read(&self, index: u16, sub: u8) -> Result<Vec<u8>, AbortCode> {
         let e = self.entry(index, sub)?;
         if !e.access.readable() {
-            return Err(AbortCode::ReadWriteOnly);
+            return Err(AbortCode::ReadOfWriteOnly);
         }
         Ok(e.value.to_bytes())
     }
@@ -251,7 +251,7 @@ impl ObjectDictionary {
     pub fn write(&mut self, index: u16, sub: u8, data: &[u8]) -> Result<(), AbortCode> {
         let e = self.entry(index, sub)?;
         if !e.access.writable() {
-            return Err(AbortCode::WriteReadOnly);
+            return Err(AbortCode::WriteOfReadOnly);
         }
         let v = Value::from_bytes(e.data_type(), data)?;
         e.check(&v)?;
@@ -341,9 +341,15 @@ mod tests {
         assert_eq!(od.read(0x6502, 0), Ok(vec![0x80, 0x03, 0, 0]));
         assert_eq!(od.read(0x1234, 0), Err(AbortCode::ObjectDoesNotExist));
         assert_eq!(od.read(0x6040, 1), Err(AbortCode::SubIndexDoesNotExist));
-        assert_eq!(od.read(0x2000, 0), Err(AbortCode::ReadWriteOnly));
-        assert_eq!(od.write(0x6041, 0, &[0, 0]), Err(AbortCode::WriteReadOnly));
-        assert_eq!(od.write(0x6502, 0, &[0; 4]), Err(AbortCode::WriteReadOnly));
+        assert_eq!(od.read(0x2000, 0), Err(AbortCode::ReadOfWriteOnly));
+        assert_eq!(
+            od.write(0x6041, 0, &[0, 0]),
+            Err(AbortCode::WriteOfReadOnly)
+        );
+        assert_eq!(
+            od.write(0x6502, 0, &[0; 4]),
+            Err(AbortCode::WriteOfReadOnly)
+        );
         assert_eq!(od.write(0x6040, 0, &[0]), Err(AbortCode::LengthTooLow));
         assert_eq!(od.write(0x6040, 0, &[0; 3]), Err(AbortCode::LengthTooHigh));
         assert_eq!(

@@ -8,14 +8,14 @@
 //! - [`codec`]: byte-exact encode/decode of every SDO frame, CRC-16 for block transfer.
 //! - [`server`]: the drive side; reaches the object dictionary through [`ObjectAccess`].
 //! - [`client`]: the master side; one transfer at a time per server node.
-//! - [`abort`]: the CiA 301 abort codes.
+//! - abort codes: [`crate::canopen::abort`] (shared with the object dictionary).
 //!
 //! Errors keep a device's answer ([`SdoError::Aborted`], an abort code) apart from a broken
 //! link ([`SdoError::Timeout`]) and from a peer speaking bad protocol
 //! ([`SdoError::Protocol`]), because the remedies differ: fix the request, check the wiring,
 //! or report the peer's bug.
 
-pub mod abort;
+pub use crate::canopen::abort;
 pub mod client;
 pub mod codec;
 pub mod server;
