@@ -16,6 +16,7 @@
 //! - [`config`]: the robot and drive configuration, loaded from TOML and validated.
 //! - [`model`]: pure robot math — DH kinematics, analytic and numeric IK, Jacobian, dynamics, motor law.
 //! - [`canopen`]: sans-IO protocol code.
+//! - [`emulator`]: six CiA 402 drives over one coupled flexible-joint arm plant (pure core).
 //! - [`bus`]: the only I/O to CAN — SocketCAN, the in-process bus (async and lockstep), candump logs.
 
 // Joint loops index several fixed-size arrays in lock-step (q[i], limits[i], links[i]); an index
@@ -27,4 +28,5 @@ pub mod bus;
 pub mod canopen;
 pub mod commands;
 pub mod config;
+pub mod emulator;
 pub mod model;

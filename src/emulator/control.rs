@@ -1,0 +1,280 @@
+//! What runs inside one drive at its loop rate: the joint-torque loop (the fast half of the
+//! singular-perturbation controller), the CSP position loop, the CSV velocity loop and the
+//! stop ramp. Pure: one [`DriveLoop::tick`] per drive tick, sensors in, current command out.
+//!
+//! Joint-torque loop (CST with 0x2010:1 = 1), link side, τd the target joint torque:
+//!
+//! ```text
+//! τm_link = τd − Kτ (τ − τd) − Dτ τ̇
+//! ```
+//!
+//! with τ from the drive's own joint-torque sensor (quantised) and τ̇ from its filtered
+//! difference. Like every digital drive the closed loops (torque loop, CSP, CSV) have one
+//! tick of computation delay: the torque computed from the samples of tick k reaches the
+//! current command at tick k+1. Open-loop CST (loop disabled) is a pure set-point: the target
+//! torque becomes the motor torque command at once, as CiA 402 has it.
+
+use crate::emulator::plant::JointParams;
+
+/// Parameters of the joint-torque loop (object 0x2010).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TorqueLoopParams {
+    /// Sub 1: loop on (CST target = desired joint torque) or off (target = motor torque).
+    pub enabled: bool,
+    /// Sub 2: Kτ, dimensionless, ≥ 0.
+    pub k_tau: f64,
+    /// Sub 3: Dτ, s, ≥ 0.
+    pub d_tau: f64,
+    /// Sub 4: loop rate, Hz.
+    pub rate_hz: u32,
+    /// Sub 5: cutoff of the first-order filter on the differenced torque, Hz.
+    pub filter_hz: f64,
+}
+
+impl Default for TorqueLoopParams {
+    fn default() -> Self {
+        Self {
+            enabled: false,
+            k_tau: 0.0,
+            d_tau: 0.0,
+            rate_hz: 4000,
+            filter_hz: 500.0,
+        }
+    }
+}
+
+/// Loop rates a drive accepts: each tick is a whole number of 50 µs plant sub-steps.
+pub const SUPPORTED_RATES_HZ: [u32; 6] = [1000, 2000, 4000, 5000, 10000, 20000];
+
+/// Gains of the drive's own position loop (object 0x2040), link side.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PositionLoopParams {
+    /// Kp, N·m/rad.
+    pub kp: f64,
+    /// Kd, N·m·s/rad (also the CSV velocity gain).
+    pub kd: f64,
+}
+
+impl PositionLoopParams {
+    /// Defaults for a joint: a collocated PD on the motor angle with a 20 Hz natural frequency
+    /// and damping 0.7 against the reflected rotor inertia B alone (the spring makes the link
+    /// follow; the slow mode is left to the master).
+    pub fn default_for(b: f64) -> Self {
+        let w = 2.0 * std::f64::consts::PI * 20.0;
+        Self {
+            kp: b * w * w,
+            kd: 2.0 * 0.7 * b * w,
+        }
+    }
+}
+
+/// The command a drive follows this tick (already converted to SI, link side).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Command {
+    /// No torque (drive disabled, faulted, braked).
+    Off,
+    /// CST: target joint torque τd, N·m link side.
+    Torque(f64),
+    /// CSP: target motor angle (θ, link side, rad) and torque offset, N·m.
+    Position {
+        /// θ target, rad.
+        theta: f64,
+        /// Feed-forward torque, N·m.
+        offset: f64,
+    },
+    /// CSV: target motor velocity (θ̇, rad/s) and torque offset.
+    Velocity {
+        /// θ̇ target, rad/s.
+        theta_dot: f64,
+        /// Feed-forward torque, N·m.
+        offset: f64,
+    },
+    /// Stop ramp: bring the motor to standstill.
+    Stop,
+}
+
+/// What the drive measures at a tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sensors {
+    /// Joint torque, N·m (quantised by the sensor).
+    pub tau: f64,
+    /// Motor angle θ (link side), rad (quantised by the encoder).
+    pub theta: f64,
+}
+
+/// Natural frequency of the stop ramp's velocity damping, rad/s: stops in ~3/50 s.
+const STOP_RATE: f64 = 50.0;
+
+/// One drive's loop state.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DriveLoop {
+    joint: JointParams,
+    /// Torque-loop parameters.
+    pub torque: TorqueLoopParams,
+    /// Position-loop gains.
+    pub position: PositionLoopParams,
+    /// Link-side torque limit (0x6072 converted), N·m.
+    pub torque_limit: f64,
+    prev_tau: Option<f64>,
+    tau_dot: f64,
+    prev_theta: Option<f64>,
+    theta_dot: f64,
+    delayed: f64,
+    last_torque: f64,
+}
+
+impl DriveLoop {
+    /// A loop for a joint with default parameters.
+    pub fn new(joint: JointParams, torque_limit: f64) -> Self {
+        Self {
+            joint,
+            torque: TorqueLoopParams::default(),
+            position: PositionLoopParams::default_for(joint.rotor_inertia),
+            torque_limit,
+            prev_tau: None,
+            tau_dot: 0.0,
+            prev_theta: None,
+            theta_dot: 0.0,
+            delayed: 0.0,
+            last_torque: 0.0,
+        }
+    }
+
+    /// Tick period, s.
+    pub fn tick_s(&self) -> f64 {
+        1.0 / f64::from(self.torque.rate_hz)
+    }
+
+    /// Filtered τ̇ estimate, N·m/s.
+    pub fn tau_dot(&self) -> f64 {
+        self.tau_dot
+    }
+
+    /// Filtered θ̇ estimate, rad/s.
+    pub fn theta_dot(&self) -> f64 {
+        self.theta_dot
+    }
+
+    /// The link-side torque commanded at the last tick, N·m.
+    pub fn last_torque(&self) -> f64 {
+        self.last_torque
+    }
+
+    /// Forgets the filter and delay state (drive re-enabled, parameters changed).
+    pub fn reset(&mut self) {
+        self.prev_tau = None;
+        self.prev_theta = None;
+        self.tau_dot = 0.0;
+        self.theta_dot = 0.0;
+        self.delayed = 0.0;
+        self.last_torque = 0.0;
+    }
+
+    fn filter(&self, prev: Option<f64>, now: f64, state: f64) -> f64 {
+        let ts = self.tick_s();
+        let Some(p) = prev else { return 0.0 };
+        let raw = (now - p) / ts;
+        let wc = 2.0 * std::f64::consts::PI * self.torque.filter_hz.max(1.0);
+        let a = ts * wc / (1.0 + ts * wc);
+        state + a * (raw - state)
+    }
+
+    /// One drive tick: updates the estimators and returns the q-axis current command, A.
+    pub fn tick(&mut self, cmd: Command, s: Sensors) -> f64 {
+        self.tau_dot = self.filter(self.prev_tau, s.tau, self.tau_dot);
+        self.theta_dot = self.filter(self.prev_theta, s.theta, self.theta_dot);
+        self.prev_tau = Some(s.tau);
+        self.prev_theta = Some(s.theta);
+        let lim = self.torque_limit;
+        let sat = |t: f64| t.clamp(-lim, lim);
+        let (immediate, computed) = match cmd {
+            Command::Off => {
+                self.delayed = 0.0;
+                self.last_torque = 0.0;
+                return 0.0;
+            }
+            Command::Torque(td) if !self.torque.enabled => (Some(sat(td)), 0.0),
+            Command::Torque(td) => (
+                None,
+                td - self.torque.k_tau * (s.tau - td) - self.torque.d_tau * self.tau_dot,
+            ),
+            Command::Position { theta, offset } => (
+                None,
+                self.position.kp * (theta - s.theta) - self.position.kd * self.theta_dot + offset,
+            ),
+            Command::Velocity { theta_dot, offset } => (
+                None,
+                self.position.kd * (theta_dot - self.theta_dot) + offset,
+            ),
+            Command::Stop => (None, -self.joint.rotor_inertia * STOP_RATE * self.theta_dot),
+        };
+        let out = match immediate {
+            Some(t) => {
+                self.delayed = t;
+                t
+            }
+            None => std::mem::replace(&mut self.delayed, sat(computed)),
+        };
+        self.last_torque = out;
+        self.joint
+            .motor
+            .current_for_link_torque(out)
+            .clamp(-self.joint.max_current, self.joint.max_current)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Config;
+
+    fn lp() -> DriveLoop {
+        let cfg = Config::preset("ur5").unwrap();
+        DriveLoop::new(JointParams::of_joint(&cfg.joints[0]), 150.0)
+    }
+
+    #[test]
+    fn open_loop_torque_is_immediate_and_limited() {
+        let mut l = lp();
+        let s = Sensors {
+            tau: 0.0,
+            theta: 0.0,
+        };
+        let i = l.tick(Command::Torque(101.0 * 0.09), s);
+        // 9.09 N·m link = 0.09 N·m motor = 1 A at kt = 0.09.
+        assert!((i - 1.0).abs() < 1e-12, "{i}");
+        let i = l.tick(Command::Torque(1e6), s);
+        assert!((i - 150.0 / 101.0 / 0.09).abs() < 1e-9);
+    }
+
+    #[test]
+    fn closed_loops_have_one_tick_of_delay() {
+        let mut l = lp();
+        l.torque.enabled = true;
+        l.torque.k_tau = 1.0;
+        let s = Sensors {
+            tau: 0.0,
+            theta: 0.0,
+        };
+        assert_eq!(l.tick(Command::Torque(10.0), s), 0.0);
+        let i = l.tick(Command::Torque(10.0), s);
+        // τd − Kτ(0 − τd) = 20 N·m link.
+        assert!((l.last_torque() - 20.0).abs() < 1e-12);
+        assert!(i > 0.0);
+    }
+
+    #[test]
+    fn differentiator_tracks_a_ramp() {
+        let mut l = lp();
+        l.torque.enabled = true;
+        let ts = l.tick_s();
+        for k in 0..400 {
+            let s = Sensors {
+                tau: 100.0 * k as f64 * ts,
+                theta: 0.0,
+            };
+            l.tick(Command::Torque(0.0), s);
+        }
+        assert!((l.tau_dot() - 100.0).abs() < 1e-6, "{}", l.tau_dot());
+    }
+}

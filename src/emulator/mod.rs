@@ -1,0 +1,622 @@
+//! Six CiA 402 drives over one coupled flexible-joint arm ([`plant::ArmPlant`]).
+//!
+//! Sans-IO: [`Emulator`] is fed frames and a monotonic time and returns the frames the drives
+//! send. In lockstep (the default) the plant advances by exactly one communication cycle
+//! period (0x1006, default `bus.sync_period_us`) each time a SYNC arrives, in RK4 sub-steps of
+//! [`SUBSTEP_US`] with every drive's loop ticking at its own rate inside the period, so a run
+//! is reproducible frame for frame whatever the host's speed. CST timing follows CiA 402:
+//! TPDOs sent at SYNC n carry the state sampled at SYNC n (before the step), and a target
+//! received between SYNC n and n+1 is applied from SYNC n+1.
+//!
+//! - [`plant`]: the physics. [`control`]: the loops inside a drive.
+//! - [`node`]: one drive's CANopen stack. [`objects`]: its object dictionary;
+//!   [`eds`]: the EDS generated from it (`config/drive.eds`).
+//! - [`fault`]: fault injection.
+
+pub mod control;
+pub mod eds;
+pub mod fault;
+pub mod node;
+pub mod objects;
+pub mod plant;
+
+use std::collections::VecDeque;
+use std::fmt;
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use crate::canopen::cia402::{DriveState, ModeOfOperation};
+use crate::canopen::cob;
+use crate::canopen::emcy::codes;
+use crate::canopen::nmt::NmtState;
+use crate::canopen::sync::Sync;
+use crate::canopen::{CanFrame, Micros, NodeId};
+use crate::config::Config;
+
+pub use fault::FaultPlan;
+pub use node::Node;
+pub use plant::{ArmPlant, PlantState};
+
+/// RK4 sub-step, µs. Divides every supported drive tick (1000..=20000 Hz).
+pub const SUBSTEP_US: u64 = 50;
+
+/// Sensor noise (seeded, Gaussian).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Noise {
+    /// RNG seed.
+    pub seed: u64,
+    /// Joint-torque sensor noise, N·m (standard deviation, before quantisation).
+    pub torque_std: f64,
+    /// Motor encoder noise, counts (standard deviation).
+    pub encoder_std: f64,
+}
+
+/// How the emulator runs.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EmulatorOptions {
+    /// Node ids to emulate (`None`: every joint of the config). Joints without a drive stay
+    /// braked.
+    pub nodes: Option<Vec<u8>>,
+    /// Advance the plant one period per SYNC (true) or only through [`Emulator::advance`]
+    /// (the CLI's `--realtime`, which calls it from the wall clock).
+    pub lockstep: bool,
+    /// Link-side encoder (0x60E4:1) resolution, counts per link revolution; `None`: absent
+    /// (reads 0).
+    pub link_encoder_counts: Option<u32>,
+    /// Sensor noise; `None`: ideal sensors (quantisation only).
+    pub noise: Option<Noise>,
+    /// Faults to inject.
+    pub faults: FaultPlan,
+}
+
+impl Default for EmulatorOptions {
+    fn default() -> Self {
+        Self {
+            nodes: None,
+            lockstep: true,
+            link_encoder_counts: None,
+            noise: None,
+            faults: FaultPlan::default(),
+        }
+    }
+}
+
+/// What a drive reports at one instant, in drive units.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Measurement {
+    /// Joint-torque sensor, 0.01 N·m.
+    pub torque_lsb: i16,
+    /// Motor encoder, counts (N·θ/2π·counts per rev).
+    pub motor_counts: i64,
+    /// Link encoder, counts.
+    pub link_counts: i64,
+}
+
+/// Something that happened to a drive, for the log the CLI prints.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Event {
+    /// When, µs.
+    pub time: Micros,
+    /// Node id.
+    pub node: u8,
+    /// What.
+    pub kind: EventKind,
+}
+
+/// Kinds of [`Event`].
+#[derive(Debug, Clone, PartialEq)]
+pub enum EventKind {
+    /// NMT state change (boot-up included).
+    Nmt {
+        /// Before.
+        from: NmtState,
+        /// After.
+        to: NmtState,
+    },
+    /// CiA 402 state change.
+    Drive {
+        /// Before.
+        from: DriveState,
+        /// After.
+        to: DriveState,
+    },
+    /// Mode of operation changed.
+    Mode(ModeOfOperation),
+    /// EMCY sent (code 0 = error reset).
+    Emcy {
+        /// Error code.
+        code: u16,
+        /// Error register.
+        register: u8,
+    },
+    /// The master's heartbeat stopped.
+    HeartbeatLost {
+        /// The master's node id.
+        master: u8,
+    },
+    /// A malformed or unexpected frame (counted, never fatal).
+    Protocol(String),
+    /// A fault of the plan was injected.
+    Injected(String),
+}
+
+impl fmt::Display for Event {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "{:>10.6} s node {:>3}: ",
+            self.time as f64 * 1e-6,
+            self.node
+        )?;
+        match &self.kind {
+            EventKind::Nmt { from, to } => write!(f, "NMT {from:?} -> {to:?}"),
+            EventKind::Drive { from, to } => write!(f, "CiA 402 {from:?} -> {to:?}"),
+            EventKind::Mode(m) => write!(f, "mode of operation {} ({m:?})", m.as_i8()),
+            EventKind::Emcy { code: 0, .. } => write!(f, "EMCY error reset"),
+            EventKind::Emcy { code, register } => write!(
+                f,
+                "EMCY 0x{code:04X} ({}), error register 0x{register:02X}",
+                crate::canopen::emcy::describe_error_code(*code)
+            ),
+            EventKind::HeartbeatLost { master } => {
+                write!(f, "heartbeat of master {master} lost")
+            }
+            EventKind::Protocol(m) => write!(f, "protocol error: {m}"),
+            EventKind::Injected(m) => write!(f, "injected fault: {m}"),
+        }
+    }
+}
+
+/// Counters for metrics and tests.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Stats {
+    /// Frames received.
+    pub rx: u64,
+    /// Frames sent (after fault injection).
+    pub tx: u64,
+    /// SYNCs processed.
+    pub syncs: u64,
+    /// Frames dropped by fault injection.
+    pub dropped: u64,
+    /// Frames delayed by fault injection.
+    pub delayed: u64,
+    /// Protocol errors (bad DLC, malformed NMT/SYNC/heartbeat, SDO protocol).
+    pub protocol_errors: u64,
+}
+
+#[derive(Debug, Clone)]
+struct Noiser {
+    rng: ChaCha8Rng,
+    n: Noise,
+}
+
+impl Noiser {
+    fn gauss(&mut self) -> f64 {
+        // Box–Muller; one sample per call is plenty at these rates.
+        let u1: f64 = self.rng.gen_range(f64::EPSILON..1.0);
+        let u2: f64 = self.rng.gen();
+        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+    }
+}
+
+/// The emulator: drives, plant, fault injection.
+#[derive(Debug)]
+pub struct Emulator {
+    cfg: Config,
+    opts: EmulatorOptions,
+    plant: ArmPlant,
+    nodes: Vec<Node>,
+    events: Vec<Event>,
+    stats: Stats,
+    rng: ChaCha8Rng,
+    noise: Option<Noiser>,
+    delayed: VecDeque<(Micros, CanFrame)>,
+    plant_us: Micros,
+    carry_us: Micros,
+    reboots_done: Vec<bool>,
+    faults_done: Vec<bool>,
+}
+
+impl Emulator {
+    /// Drives for the joints of `cfg` (or the subset in `opts.nodes`) over one plant at rest
+    /// at q = 0. Nothing is sent until [`Emulator::power_on`].
+    pub fn new(cfg: &Config, opts: EmulatorOptions) -> Self {
+        let mut nodes = Vec::new();
+        for (i, j) in cfg.joints.iter().enumerate() {
+            if opts
+                .nodes
+                .as_ref()
+                .is_some_and(|ns| !ns.contains(&j.node_id))
+            {
+                continue;
+            }
+            if let Ok(id) = NodeId::new(j.node_id) {
+                nodes.push(Node::new(i, id, j, &cfg.bus));
+            }
+        }
+        let f = &opts.faults;
+        Self {
+            cfg: cfg.clone(),
+            plant: ArmPlant::new(cfg),
+            nodes,
+            events: Vec::new(),
+            stats: Stats::default(),
+            rng: ChaCha8Rng::seed_from_u64(f.seed),
+            noise: opts.noise.map(|n| Noiser {
+                rng: ChaCha8Rng::seed_from_u64(n.seed),
+                n,
+            }),
+            delayed: VecDeque::new(),
+            plant_us: 0,
+            carry_us: 0,
+            reboots_done: vec![false; f.reboot.len()],
+            faults_done: vec![false; f.drive_fault.len()],
+            opts,
+        }
+    }
+
+    /// Powers every drive on: boot-up messages, Pre-operational, Switch on disabled.
+    pub fn power_on(&mut self, now: Micros) -> Vec<CanFrame> {
+        let mut out = Vec::new();
+        for k in 0..self.nodes.len() {
+            let mut o = Vec::new();
+            self.nodes[k].power_on(now, &mut o, &mut self.events);
+            self.emit(k, o, now, &mut out);
+        }
+        self.timers(now, &mut out);
+        out
+    }
+
+    /// Everything a received frame causes (including the TPDOs after a SYNC and whatever
+    /// timers were due at `now`).
+    pub fn handle(&mut self, frame: &CanFrame, now: Micros) -> Vec<CanFrame> {
+        let mut out = Vec::new();
+        self.stats.rx += 1;
+        self.timers(now, &mut out);
+        let id = frame.id();
+        if id == cob::SYNC {
+            self.on_sync(frame, now, &mut out);
+        } else {
+            for k in 0..self.nodes.len() {
+                if self.nodes[k].silent || !Self::concerns(&self.nodes[k], id) {
+                    continue;
+                }
+                let mut o = Vec::new();
+                if let Err(e) = self.nodes[k].handle(frame, now, &mut o, &mut self.events) {
+                    self.protocol_error(k, now, e);
+                }
+                self.emit(k, o, now, &mut out);
+            }
+        }
+        self.event_tpdos(now, &mut out);
+        out
+    }
+
+    fn concerns(n: &Node, id: u16) -> bool {
+        let node = u16::from(n.id().get());
+        id == 0
+            || (0x701..=0x77F).contains(&id)
+            || id == 0x600 + node
+            || (0x200..0x580).contains(&id)
+    }
+
+    fn protocol_error(&mut self, k: usize, now: Micros, e: String) {
+        self.stats.protocol_errors += 1;
+        self.events.push(Event {
+            time: now,
+            node: self.nodes[k].id().get(),
+            kind: EventKind::Protocol(e),
+        });
+    }
+
+    /// Timers due at `now`: heartbeats, consumer timeouts, SDO timeouts, event timers,
+    /// scheduled faults, delayed frames.
+    pub fn poll(&mut self, now: Micros) -> Vec<CanFrame> {
+        let mut out = Vec::new();
+        self.timers(now, &mut out);
+        self.event_tpdos(now, &mut out);
+        out
+    }
+
+    /// When [`Emulator::poll`] must be called next.
+    pub fn next_deadline(&self) -> Option<Micros> {
+        let f = &self.opts.faults;
+        let nodes = self.nodes.iter().filter_map(Node::next_deadline);
+        let delayed = self.delayed.iter().map(|(t, _)| *t);
+        let reboots = f
+            .reboot
+            .iter()
+            .zip(&self.reboots_done)
+            .filter(|(_, d)| !**d)
+            .map(|(r, _)| r.at);
+        let faults = f
+            .drive_fault
+            .iter()
+            .zip(&self.faults_done)
+            .filter(|(_, d)| !**d)
+            .map(|(r, _)| r.at);
+        nodes.chain(delayed).chain(reboots).chain(faults).min()
+    }
+
+    /// The plant (true angles, velocities, torques, currents).
+    pub fn plant(&self) -> &ArmPlant {
+        &self.plant
+    }
+
+    /// The plant, mutable (tests: clamps, external torques, parameters).
+    pub fn plant_mut(&mut self) -> &mut ArmPlant {
+        &mut self.plant
+    }
+
+    /// Replaces the plant state (tests, scenario set-up).
+    pub fn set_plant_state(&mut self, s: PlantState) {
+        self.plant.set_state(s);
+    }
+
+    /// The drives.
+    pub fn nodes(&self) -> &[Node] {
+        &self.nodes
+    }
+
+    /// The drive with node id `id`.
+    pub fn node(&self, id: u8) -> Option<&Node> {
+        self.nodes.iter().find(|n| n.id().get() == id)
+    }
+
+    /// Takes the events logged since the last call.
+    pub fn take_events(&mut self) -> Vec<Event> {
+        std::mem::take(&mut self.events)
+    }
+
+    /// The events logged and not yet taken.
+    pub fn events(&self) -> &[Event] {
+        &self.events
+    }
+
+    /// Counters.
+    pub fn stats(&self) -> Stats {
+        self.stats
+    }
+
+    /// Plant time, µs.
+    pub fn plant_time_us(&self) -> Micros {
+        self.plant_us
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &Config {
+        &self.cfg
+    }
+
+    /// The SYNC period the plant steps per SYNC, µs: the lowest-numbered drive's 0x1006 if
+    /// set, else the config's.
+    pub fn cycle_period_us(&self) -> Micros {
+        let p = self.nodes.first().map_or(0, Node::cycle_period_us);
+        Micros::from(if p == 0 {
+            self.cfg.bus.sync_period_us
+        } else {
+            p
+        })
+    }
+
+    /// What drive `k` measures now.
+    fn measure(&mut self, k: usize) -> Measurement {
+        let n = &self.nodes[k];
+        let i = n.joint;
+        let j = &self.cfg.joints[i];
+        let s = self.plant.state();
+        let tau = self.plant.joint_torque()[i];
+        let cpr = f64::from(j.encoder_counts);
+        let mut counts = s.theta[i] * j.gear_ratio * cpr / std::f64::consts::TAU;
+        let mut t = tau;
+        if let Some(nz) = self.noise.as_mut() {
+            t += nz.n.torque_std * nz.gauss();
+            counts += nz.n.encoder_std * nz.gauss();
+        }
+        let link = self
+            .opts
+            .link_encoder_counts
+            .map_or(0.0, |c| s.q[i] * f64::from(c) / std::f64::consts::TAU);
+        Measurement {
+            torque_lsb: (t / objects::TORQUE_SENSOR_RESOLUTION)
+                .round()
+                .clamp(-32768.0, 32767.0) as i16,
+            motor_counts: counts.floor() as i64,
+            link_counts: link.floor() as i64,
+        }
+    }
+
+    fn on_sync(&mut self, frame: &CanFrame, now: Micros, out: &mut Vec<CanFrame>) {
+        if let Err(e) = Sync::decode(frame) {
+            // CiA 301: a SYNC of the wrong length is not processed; every drive reports it.
+            for k in 0..self.nodes.len() {
+                if self.nodes[k].silent {
+                    continue;
+                }
+                self.protocol_error(k, now, format!("SYNC: {e}"));
+                let mut o = Vec::new();
+                self.nodes[k].raise_emcy_only(codes::SYNC_LENGTH, now, &mut o, &mut self.events);
+                self.emit(k, o, now, out);
+            }
+            return;
+        }
+        self.stats.syncs += 1;
+        for k in 0..self.nodes.len() {
+            if self.nodes[k].silent {
+                continue;
+            }
+            let m = self.measure(k);
+            self.nodes[k].sample(&m, &self.plant);
+            let mut o = Vec::new();
+            self.nodes[k].on_sync(now, &mut o, &mut self.events);
+            self.emit(k, o, now, out);
+        }
+        if self.opts.lockstep {
+            let p = self.cycle_period_us();
+            let mut o = Vec::new();
+            self.step_plant(p, &mut o);
+            out.extend(o);
+        }
+    }
+
+    /// Advances the plant by `dt_us` (rounded down to whole sub-steps; the rest is carried
+    /// to the next call), ticking the drives. For `--realtime`; in lockstep SYNC does this.
+    pub fn advance(&mut self, dt_us: Micros) -> Vec<CanFrame> {
+        let mut out = Vec::new();
+        let total = dt_us + self.carry_us;
+        self.carry_us = total % SUBSTEP_US;
+        self.step_plant(total - self.carry_us, &mut out);
+        out
+    }
+
+    fn step_plant(&mut self, dt_us: Micros, out: &mut Vec<CanFrame>) {
+        let steps = dt_us / SUBSTEP_US;
+        // Joints without a drive stay braked and unpowered.
+        for i in 0..6 {
+            if !self.nodes.iter().any(|n| n.joint == i) {
+                self.plant.set_brake(i, true);
+                self.plant.set_current_command(i, 0.0);
+            }
+        }
+        for _ in 0..steps {
+            let t = self.plant_us;
+            for k in 0..self.nodes.len() {
+                if t % self.nodes[k].tick_us() == 0 {
+                    let m = self.measure(k);
+                    let mut o = Vec::new();
+                    self.nodes[k].tick(t, &m, &mut self.plant, &mut o, &mut self.events);
+                    // Frames a tick causes (EMCY reset…) leave at the tick's time on the
+                    // plant clock; the caller's clock is not advanced inside a step.
+                    self.emit(k, o, t, out);
+                }
+            }
+            self.plant.step(SUBSTEP_US as f64 * 1e-6);
+            self.plant_us += SUBSTEP_US;
+        }
+    }
+
+    fn timers(&mut self, now: Micros, out: &mut Vec<CanFrame>) {
+        self.inject(now, out);
+        while let Some(&(t, f)) = self.delayed.front() {
+            if t > now {
+                break;
+            }
+            self.delayed.pop_front();
+            self.stats.tx += 1;
+            out.push(f);
+        }
+        for k in 0..self.nodes.len() {
+            let mut o = Vec::new();
+            self.nodes[k].poll(now, &mut o, &mut self.events);
+            self.emit(k, o, now, out);
+        }
+    }
+
+    fn event_tpdos(&mut self, now: Micros, out: &mut Vec<CanFrame>) {
+        for k in 0..self.nodes.len() {
+            let mut o = Vec::new();
+            self.nodes[k].event_tpdos(now, &mut o);
+            self.emit(k, o, now, out);
+        }
+    }
+
+    fn find(&self, id: u8) -> Option<usize> {
+        self.nodes.iter().position(|n| n.id().get() == id)
+    }
+
+    fn injected(&mut self, now: Micros, node: u8, what: String) {
+        self.events.push(Event {
+            time: now,
+            node,
+            kind: EventKind::Injected(what),
+        });
+    }
+
+    fn inject(&mut self, now: Micros, out: &mut Vec<CanFrame>) {
+        let plan = self.opts.faults.clone();
+        for s in &plan.silent {
+            let Some(k) = self.find(s.node) else { continue };
+            let on = now >= s.at && s.until.map_or(true, |u| now < u);
+            if on != self.nodes[k].silent {
+                self.nodes[k].silent = on;
+                let what = if on { "falls silent" } else { "speaks again" };
+                self.injected(now, s.node, what.into());
+            }
+        }
+        for c in &plan.corrupt_pdo {
+            let Some(k) = self.find(c.node) else { continue };
+            if now >= c.at && self.nodes[k].corrupt_tpdo.is_none() {
+                self.nodes[k].corrupt_tpdo = Some((c.tpdo, c.len));
+                self.injected(
+                    now,
+                    c.node,
+                    format!("TPDO{} sent with {} bytes", c.tpdo, c.len),
+                );
+            }
+        }
+        for (r, done) in plan.reboot.iter().zip(0..) {
+            if self.reboots_done[done] || now < r.at {
+                continue;
+            }
+            self.reboots_done[done] = true;
+            let Some(k) = self.find(r.node) else { continue };
+            self.injected(now, r.node, "reboot".into());
+            let mut o = Vec::new();
+            self.nodes[k].power_on(now, &mut o, &mut self.events);
+            self.emit(k, o, now, out);
+        }
+        for (f, done) in plan.drive_fault.iter().zip(0..) {
+            if self.faults_done[done] || now < f.at {
+                continue;
+            }
+            self.faults_done[done] = true;
+            let Some(k) = self.find(f.node) else { continue };
+            self.injected(now, f.node, format!("drive fault 0x{:04X}", f.code));
+            let mut o = Vec::new();
+            self.nodes[k].raise_fault(f.code, now, &mut o, &mut self.events);
+            self.emit(k, o, now, out);
+        }
+    }
+
+    /// Sends a node's frames through the fault plan: silence, drops, delays.
+    fn emit(&mut self, k: usize, frames: Vec<CanFrame>, now: Micros, out: &mut Vec<CanFrame>) {
+        let id = self.nodes[k].id().get();
+        for f in frames {
+            if self.nodes[k].silent {
+                self.stats.dropped += 1;
+                continue;
+            }
+            let p_drop: f64 = self
+                .opts
+                .faults
+                .drop
+                .iter()
+                .filter(|d| d.node == id)
+                .map(|d| d.fraction)
+                .sum();
+            if p_drop > 0.0 && self.rng.gen::<f64>() < p_drop {
+                self.stats.dropped += 1;
+                continue;
+            }
+            let delay = self
+                .opts
+                .faults
+                .delay
+                .iter()
+                .find(|d| d.node == id)
+                .copied();
+            if let Some(d) = delay {
+                if d.fraction > 0.0 && self.rng.gen::<f64>() < d.fraction {
+                    self.stats.delayed += 1;
+                    let at = now + d.delay_us;
+                    let pos = self.delayed.partition_point(|(t, _)| *t <= at);
+                    self.delayed.insert(pos, (at, f));
+                    continue;
+                }
+            }
+            self.stats.tx += 1;
+            out.push(f);
+        }
+    }
+}

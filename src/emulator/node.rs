@@ -1,0 +1,877 @@
+//! One emulated drive: NMT slave, heartbeat producer and consumer, SDO server, PDOs, EMCY
+//! producer, the CiA 402 state machine and the drive's loops, all over one object dictionary.
+//!
+//! The node never touches the plant directly except in [`Node::tick`] (read sensors, set the
+//! current command and the brake) and [`Node::sample`] (copy measurements into the OD for the
+//! TPDOs). Everything else is frames in, frames out.
+
+use crate::canopen::cia402::{
+    objects as o402, Drive, DriveState, FaultReaction, ModeOfOperation, QuickStopOption,
+};
+use crate::canopen::emcy::{codes, error_register as er, Emcy};
+use crate::canopen::heartbeat::{
+    ConsumerEntry, HeartbeatConsumer, HeartbeatEvent, HeartbeatProducer,
+};
+use crate::canopen::nmt::{NmtSlave, NmtState, ResetScope, Service};
+use crate::canopen::od::{comm, ObjectDictionary, Value};
+use crate::canopen::pdo::{PdoDirection, PdoMapping, TpdoScheduler, Transmission};
+use crate::canopen::sdo::{ObjectAccess, SdoServer, ServerEvent};
+use crate::canopen::{AbortCode, CanFrame, Micros, NodeId};
+use crate::config::{BusConfig, Joint};
+use crate::emulator::control::{self, Command, DriveLoop, Sensors, SUPPORTED_RATES_HZ};
+use crate::emulator::objects::{self, drive_od};
+use crate::emulator::plant::{ArmPlant, JointParams};
+use crate::emulator::{Event, EventKind, Measurement};
+
+/// A received RPDO's runtime configuration.
+#[derive(Debug, Clone)]
+struct Rpdo {
+    cob: u16,
+    sync: bool,
+    mapping: PdoMapping,
+    pending: Option<Vec<u8>>,
+}
+
+/// A TPDO's runtime configuration.
+#[derive(Debug, Clone)]
+struct Tpdo {
+    n: u8,
+    cob: u16,
+    mapping: PdoMapping,
+    sched: TpdoScheduler,
+}
+
+/// The set point latched at SYNC, SI units, link side.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+struct Setpoint {
+    torque: f64,
+    theta: f64,
+    offset: f64,
+    theta_dot: f64,
+}
+
+/// Standstill threshold that ends a stop ramp, rad/s (link side).
+const STANDSTILL: f64 = 0.01;
+/// A stop ramp that has not reached standstill after this long ends anyway, µs.
+const STOP_TIMEOUT: Micros = 1_000_000;
+
+/// The OD as the SDO server sees it: checks the drive-specific rules before storing, and
+/// records what was written so that the node can apply side effects afterwards.
+struct Access<'a> {
+    od: &'a mut ObjectDictionary,
+    written: Vec<(u16, u8)>,
+}
+
+fn check_drive_write(index: u16, sub: u8, data: &[u8]) -> Result<(), AbortCode> {
+    let u32v = || -> Option<u32> { data.try_into().ok().map(u32::from_le_bytes) };
+    match (index, sub) {
+        (o402::MODES_OF_OPERATION, 0) => {
+            let m = ModeOfOperation::from_i8(*data.first().unwrap_or(&0) as i8);
+            let ok = m
+                .supported_bit()
+                .is_some_and(|b| objects::SUPPORTED_MODES & b != 0);
+            if data.len() == 1 && !ok {
+                return Err(AbortCode::InvalidValue);
+            }
+        }
+        (objects::TORQUE_LOOP, 4) => {
+            if let Some(v) = u32v() {
+                if (1000..=20000).contains(&v) && !SUPPORTED_RATES_HZ.contains(&v) {
+                    return Err(AbortCode::InvalidValue);
+                }
+            }
+        }
+        (0x1006, 0) => {
+            if let Some(v) = u32v() {
+                if v % 50 != 0 {
+                    return Err(AbortCode::InvalidValue);
+                }
+            }
+        }
+        _ => {}
+    }
+    Ok(())
+}
+
+impl ObjectAccess for Access<'_> {
+    fn read(&mut self, index: u16, sub: u8) -> Result<Vec<u8>, AbortCode> {
+        self.od.read(index, sub)
+    }
+
+    fn write(&mut self, index: u16, sub: u8, data: &[u8]) -> Result<(), AbortCode> {
+        check_drive_write(index, sub, data)?;
+        self.od.write(index, sub, data)?;
+        self.written.push((index, sub));
+        Ok(())
+    }
+
+    fn check_write(&mut self, index: u16, sub: u8, _size: Option<u32>) -> Result<(), AbortCode> {
+        let e = self.od.entry(index, sub)?;
+        if !e.access.writable() {
+            return Err(AbortCode::WriteOfReadOnly);
+        }
+        Ok(())
+    }
+}
+
+/// One emulated drive.
+#[derive(Debug)]
+pub struct Node {
+    /// Index of the joint (0..6) this drive moves.
+    pub joint: usize,
+    id: NodeId,
+    cfg: Joint,
+    bus: BusConfig,
+    params: JointParams,
+    nmt: NmtSlave,
+    od: ObjectDictionary,
+    drive: Drive,
+    sdo: SdoServer,
+    hb: HeartbeatProducer,
+    hb_cons: HeartbeatConsumer,
+    rpdo: Vec<Rpdo>,
+    tpdo: Vec<Tpdo>,
+    ctl: DriveLoop,
+    setpoint: Setpoint,
+    options_pending: bool,
+    stop_since: Option<Micros>,
+    pdo_len_error: bool,
+    /// Silent nodes neither send nor receive (fault injection).
+    pub silent: bool,
+    /// Fault injection: (TPDO number, DLC) sent instead of the mapped length.
+    pub corrupt_tpdo: Option<(u8, u8)>,
+}
+
+fn u16_at(od: &ObjectDictionary, i: u16, s: u8) -> u16 {
+    od.get_u64(i, s).unwrap_or(0) as u16
+}
+
+fn i64_at(od: &ObjectDictionary, i: u16, s: u8) -> i64 {
+    od.get(i, s).ok().and_then(Value::as_i64).unwrap_or(0)
+}
+
+fn f64_at(od: &ObjectDictionary, i: u16, s: u8) -> f64 {
+    match od.get(i, s) {
+        Ok(Value::Real32(v)) => f64::from(*v),
+        _ => 0.0,
+    }
+}
+
+impl Node {
+    /// A drive at `id` for joint `joint` (configuration `cfg`), not yet powered.
+    pub fn new(joint: usize, id: NodeId, cfg: &Joint, bus: &BusConfig) -> Self {
+        let params = JointParams::of_joint(cfg);
+        let od = drive_od(cfg, id, bus);
+        let drive = Self::drive_from(&od);
+        let mut n = Self {
+            joint,
+            id,
+            cfg: cfg.clone(),
+            bus: bus.clone(),
+            params,
+            nmt: NmtSlave::new(id),
+            od,
+            drive,
+            sdo: SdoServer::new(id.get()).expect("NodeId is 1..=127"),
+            hb: HeartbeatProducer::new(id, 0, 0),
+            hb_cons: HeartbeatConsumer::new(),
+            rpdo: Vec::new(),
+            tpdo: Vec::new(),
+            ctl: DriveLoop::new(params, 0.0),
+            setpoint: Setpoint::default(),
+            options_pending: false,
+            stop_since: None,
+            pdo_len_error: false,
+            silent: false,
+            corrupt_tpdo: None,
+        };
+        n.load_all(0);
+        n
+    }
+
+    fn drive_from(od: &ObjectDictionary) -> Drive {
+        let qs = i64_at(od, o402::QUICK_STOP_OPTION, 0) as i16;
+        let fr = i64_at(od, o402::FAULT_REACTION_OPTION, 0) as i16;
+        Drive::new(
+            QuickStopOption::from_i16(qs).unwrap_or(QuickStopOption::ThenDisable(
+                crate::canopen::cia402::StopRamp::QuickStop,
+            )),
+            FaultReaction::from_i16(fr)
+                .unwrap_or(FaultReaction(crate::canopen::cia402::StopRamp::QuickStop)),
+        )
+    }
+
+    /// Node id.
+    pub fn id(&self) -> NodeId {
+        self.id
+    }
+
+    /// NMT state.
+    pub fn nmt_state(&self) -> NmtState {
+        self.nmt.state()
+    }
+
+    /// CiA 402 state.
+    pub fn drive_state(&self) -> DriveState {
+        self.drive.state()
+    }
+
+    /// The object dictionary (read-only view; writes go over SDO or PDO).
+    pub fn od(&self) -> &ObjectDictionary {
+        &self.od
+    }
+
+    /// The drive's loop (parameters, estimator state).
+    pub fn control(&self) -> &DriveLoop {
+        &self.ctl
+    }
+
+    /// The SYNC period this node's 0x1006 asks for, µs (0 = not set).
+    pub fn cycle_period_us(&self) -> u32 {
+        self.od.get_u64(0x1006, 0).unwrap_or(0) as u32
+    }
+
+    /// Loop tick, µs.
+    pub fn tick_us(&self) -> u64 {
+        1_000_000 / u64::from(self.ctl.torque.rate_hz.max(1))
+    }
+
+    fn ev(&self, now: Micros, kind: EventKind, events: &mut Vec<Event>) {
+        events.push(Event {
+            time: now,
+            node: self.id.get(),
+            kind,
+        });
+    }
+
+    /// Re-reads every parameter from the OD (power-on, resets).
+    fn load_all(&mut self, now: Micros) {
+        self.hb.set_period(u16_at(&self.od, 0x1017, 0), now);
+        self.load_consumer();
+        self.load_pdos(now);
+        self.load_loop_params();
+        self.drive.set_mode(ModeOfOperation::from_i8(
+            i64_at(&self.od, o402::MODES_OF_OPERATION, 0) as i8,
+        ));
+        self.refresh_status();
+    }
+
+    fn load_consumer(&mut self) {
+        self.hb_cons = HeartbeatConsumer::new();
+        let subs: Vec<u8> = self
+            .od
+            .object(0x1016)
+            .map(|o| o.sub_indices().filter(|&s| s != 0).collect())
+            .unwrap_or_default();
+        for s in subs {
+            let v = self.od.get_u64(0x1016, s).unwrap_or(0) as u32;
+            if let Ok(Some(e)) = ConsumerEntry::from_u32(v) {
+                self.hb_cons.add(e);
+            }
+        }
+    }
+
+    fn load_pdos(&mut self, now: Micros) {
+        self.rpdo.clear();
+        self.tpdo.clear();
+        for n in 1..=4u8 {
+            for dir in [PdoDirection::Rx, PdoDirection::Tx] {
+                let ci = comm::pdo_comm_index(dir, n);
+                let cob = self
+                    .od
+                    .get_u64(ci, 1)
+                    .unwrap_or(u64::from(comm::COB_ID_INVALID)) as u32;
+                if cob & comm::COB_ID_INVALID != 0 {
+                    continue;
+                }
+                let Ok(mapping) = PdoMapping::from_od(&self.od, comm::pdo_mapping_index(dir, n))
+                else {
+                    continue;
+                };
+                let ttype = self.od.get_u64(ci, 2).unwrap_or(255) as u8;
+                let id = (cob & 0x7FF) as u16;
+                match dir {
+                    PdoDirection::Rx => self.rpdo.push(Rpdo {
+                        cob: id,
+                        sync: ttype <= 240,
+                        mapping,
+                        pending: None,
+                    }),
+                    PdoDirection::Tx => {
+                        let inhibit = u16_at(&self.od, ci, 3);
+                        let timer = u16_at(&self.od, ci, 5);
+                        if let Ok(sched) = TpdoScheduler::new(ttype, inhibit, timer, now) {
+                            self.tpdo.push(Tpdo {
+                                n,
+                                cob: id,
+                                mapping,
+                                sched,
+                            });
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    fn load_loop_params(&mut self) {
+        let od = &self.od;
+        let t = &mut self.ctl.torque;
+        let old_rate = t.rate_hz;
+        t.enabled = od.get_u64(objects::TORQUE_LOOP, 1).unwrap_or(0) != 0;
+        t.k_tau = f64_at(od, objects::TORQUE_LOOP, 2);
+        t.d_tau = f64_at(od, objects::TORQUE_LOOP, 3);
+        let rate = od.get_u64(objects::TORQUE_LOOP, 4).unwrap_or(4000) as u32;
+        t.rate_hz = if SUPPORTED_RATES_HZ.contains(&rate) {
+            rate
+        } else {
+            4000
+        };
+        t.filter_hz = f64_at(od, objects::TORQUE_LOOP, 5);
+        self.ctl.position = control::PositionLoopParams {
+            kp: f64_at(od, objects::POSITION_LOOP, 1),
+            kd: f64_at(od, objects::POSITION_LOOP, 2),
+        };
+        self.ctl.torque_limit = f64::from(u16_at(od, o402::MAX_TORQUE, 0)) / 1000.0
+            * self.cfg.rated_torque
+            * self.cfg.gear_ratio;
+        if old_rate != self.ctl.torque.rate_hz {
+            self.ctl.reset();
+        }
+    }
+
+    /// Copies the CiA 402 state into 0x6041/0x6061/0x603F.
+    fn refresh_status(&mut self) {
+        let sw = self.drive.statusword();
+        let _ = self.od.set(o402::STATUSWORD, 0, Value::Unsigned16(sw));
+        let _ = self.od.set(
+            o402::MODES_OF_OPERATION_DISPLAY,
+            0,
+            Value::Integer8(self.drive.mode().as_i8()),
+        );
+    }
+
+    fn sends(&self, service: Service) -> bool {
+        self.nmt.state().allows(service)
+    }
+
+    /// Power-on (or a reboot injected by a fault plan): everything back to its defaults,
+    /// initialisation, boot-up message, self-test done.
+    pub fn power_on(&mut self, now: Micros, out: &mut Vec<CanFrame>, events: &mut Vec<Event>) {
+        let silent = self.silent;
+        let corrupt = self.corrupt_tpdo;
+        *self = Self::new(self.joint, self.id, &self.cfg.clone(), &self.bus.clone());
+        self.silent = silent;
+        self.corrupt_tpdo = corrupt;
+        if let Some(f) = self.nmt.boot() {
+            out.push(f);
+        }
+        self.load_all(now);
+        self.drive.init_complete();
+        self.refresh_status();
+        self.ev(
+            now,
+            EventKind::Nmt {
+                from: NmtState::BootUp,
+                to: self.nmt.state(),
+            },
+            events,
+        );
+        self.ev(
+            now,
+            EventKind::Drive {
+                from: DriveState::NotReadyToSwitchOn,
+                to: self.drive.state(),
+            },
+            events,
+        );
+    }
+
+    fn emcy(
+        &mut self,
+        code: u16,
+        reg_bits: u8,
+        out: &mut Vec<CanFrame>,
+        events: &mut Vec<Event>,
+        now: Micros,
+    ) {
+        let reg = u16_at(&self.od, 0x1001, 0) as u8 | er::GENERIC | reg_bits;
+        let _ = self.od.set(0x1001, 0, Value::Unsigned8(reg));
+        let _ = comm::push_error(&mut self.od, u32::from(code));
+        if self.sends(Service::Emcy) {
+            out.push(Emcy::new(code, reg).encode(self.id));
+        }
+        self.ev(
+            now,
+            EventKind::Emcy {
+                code,
+                register: reg,
+            },
+            events,
+        );
+    }
+
+    /// Sends an EMCY (and records it in 0x1001/0x1003) without a fault reaction: errors the
+    /// drive survives, like a SYNC of the wrong length.
+    pub fn raise_emcy_only(
+        &mut self,
+        code: u16,
+        now: Micros,
+        out: &mut Vec<CanFrame>,
+        events: &mut Vec<Event>,
+    ) {
+        self.emcy(code, er::COMMUNICATION, out, events, now);
+    }
+
+    fn emcy_reset(&mut self, out: &mut Vec<CanFrame>, events: &mut Vec<Event>, now: Micros) {
+        let _ = self.od.set(0x1001, 0, Value::Unsigned8(0));
+        let _ = self.od.set(objects::ERROR_CODE, 0, Value::Unsigned16(0));
+        if self.sends(Service::Emcy) {
+            out.push(Emcy::reset(0).encode(self.id));
+        }
+        self.ev(
+            now,
+            EventKind::Emcy {
+                code: 0,
+                register: 0,
+            },
+            events,
+        );
+    }
+
+    /// Raises a drive fault with an EMCY code (over-current, sensor fault, heartbeat loss…)
+    /// and starts the fault reaction.
+    pub fn raise_fault(
+        &mut self,
+        code: u16,
+        now: Micros,
+        out: &mut Vec<CanFrame>,
+        events: &mut Vec<Event>,
+    ) {
+        let bits = match code >> 12 {
+            0x2 => er::CURRENT,
+            0x3 => er::VOLTAGE,
+            0x4 => er::TEMPERATURE,
+            0x8 => er::COMMUNICATION,
+            _ => er::MANUFACTURER,
+        };
+        let _ = self.od.set(objects::ERROR_CODE, 0, Value::Unsigned16(code));
+        self.emcy(code, bits, out, events, now);
+        let from = self.drive.state();
+        self.drive.raise_fault();
+        self.after_drive_change(from, now, out, events);
+    }
+
+    fn after_drive_change(
+        &mut self,
+        from: DriveState,
+        now: Micros,
+        out: &mut Vec<CanFrame>,
+        events: &mut Vec<Event>,
+    ) {
+        let to = self.drive.state();
+        if from == to {
+            self.refresh_status();
+            return;
+        }
+        if matches!(
+            to,
+            DriveState::QuickStopActive | DriveState::FaultReactionActive
+        ) {
+            self.stop_since = Some(now);
+        }
+        if to == DriveState::OperationEnabled {
+            self.ctl.reset();
+        }
+        if from == DriveState::Fault && to == DriveState::SwitchOnDisabled {
+            self.emcy_reset(out, events, now);
+        }
+        if to == DriveState::SwitchOnDisabled && self.options_pending {
+            // Quick-stop and fault-reaction options are taken over where the machine is idle.
+            self.options_pending = false;
+            let mode = self.drive.mode();
+            self.drive = Self::drive_from(&self.od);
+            self.drive.init_complete();
+            self.drive.set_mode(mode);
+        }
+        self.refresh_status();
+        self.ev(now, EventKind::Drive { from, to }, events);
+    }
+
+    fn apply_controlword(&mut self, now: Micros, out: &mut Vec<CanFrame>, events: &mut Vec<Event>) {
+        let cw = u16_at(&self.od, o402::CONTROLWORD, 0);
+        let from = self.drive.state();
+        self.drive.on_controlword(cw);
+        self.after_drive_change(from, now, out, events);
+    }
+
+    /// Side effects of a write to (index, sub), from SDO or an event-driven RPDO.
+    fn apply_write(
+        &mut self,
+        index: u16,
+        sub: u8,
+        now: Micros,
+        out: &mut Vec<CanFrame>,
+        events: &mut Vec<Event>,
+    ) {
+        match index {
+            0x1016 => self.load_consumer(),
+            0x1017 => self.hb.set_period(u16_at(&self.od, 0x1017, 0), now),
+            0x1400..=0x1BFF => self.load_pdos(now),
+            o402::CONTROLWORD => self.apply_controlword(now, out, events),
+            o402::MODES_OF_OPERATION => {
+                let m = ModeOfOperation::from_i8(i64_at(&self.od, index, 0) as i8);
+                if m != self.drive.mode() {
+                    self.drive.set_mode(m);
+                    self.ctl.reset();
+                    self.refresh_status();
+                    self.ev(now, EventKind::Mode(m), events);
+                }
+            }
+            o402::QUICK_STOP_OPTION | o402::FAULT_REACTION_OPTION => {
+                self.options_pending = true;
+                if self.drive.state() == DriveState::SwitchOnDisabled {
+                    let from = self.drive.state();
+                    self.after_drive_change(from, now, out, events);
+                    self.options_pending = false;
+                    let mode = self.drive.mode();
+                    self.drive = Self::drive_from(&self.od);
+                    self.drive.init_complete();
+                    self.drive.set_mode(mode);
+                }
+            }
+            objects::TORQUE_LOOP | objects::POSITION_LOOP | o402::MAX_TORQUE => {
+                self.load_loop_params()
+            }
+            _ => {}
+        }
+        let _ = sub;
+    }
+
+    fn nmt_transition(
+        &mut self,
+        t: crate::canopen::nmt::NmtTransition,
+        now: Micros,
+        out: &mut Vec<CanFrame>,
+        events: &mut Vec<Event>,
+    ) {
+        match t.reset {
+            Some(ResetScope::Application) => {
+                self.power_on(now, out, events);
+                return;
+            }
+            Some(ResetScope::Communication) => {
+                self.od.restore_defaults(0x1000..=0x1FFF);
+                self.load_all(now);
+                if let Some(f) = t.boot_up {
+                    out.push(f);
+                }
+            }
+            None => {}
+        }
+        if t.from != t.to {
+            if t.to == NmtState::Operational {
+                self.load_pdos(now);
+            }
+            self.ev(
+                now,
+                EventKind::Nmt {
+                    from: t.from,
+                    to: t.to,
+                },
+                events,
+            );
+        }
+    }
+
+    /// Handles a received frame addressed to (or broadcast for) this node. SYNC is handled by
+    /// [`Node::on_sync`].
+    pub fn handle(
+        &mut self,
+        frame: &CanFrame,
+        now: Micros,
+        out: &mut Vec<CanFrame>,
+        events: &mut Vec<Event>,
+    ) -> Result<(), String> {
+        let id = frame.id();
+        if id == 0 {
+            return match self.nmt.on_frame(frame) {
+                Ok(Some(t)) => {
+                    self.nmt_transition(t, now, out, events);
+                    Ok(())
+                }
+                Ok(None) => Ok(()),
+                Err(e) => Err(format!("NMT: {e}")),
+            };
+        }
+        if (0x701..=0x77F).contains(&id) {
+            return self
+                .hb_cons
+                .on_frame(frame, now)
+                .map(|_| ())
+                .map_err(|e| format!("heartbeat: {e}"));
+        }
+        if id == self.sdo.request_cob_id() {
+            if !self.sends(Service::Sdo) {
+                return Ok(());
+            }
+            let mut acc = Access {
+                od: &mut self.od,
+                written: Vec::new(),
+            };
+            let step = self.sdo.handle(frame, now, &mut acc);
+            let written = acc.written;
+            out.extend(step.frames);
+            for (i, s) in written {
+                self.apply_write(i, s, now, out, events);
+            }
+            for e in step.events {
+                if let ServerEvent::Protocol { error, .. } = e {
+                    return Err(format!("SDO: {error}"));
+                }
+            }
+            return Ok(());
+        }
+        if let Some(k) = self.rpdo.iter().position(|r| r.cob == id) {
+            if !self.sends(Service::Pdo) {
+                return Ok(());
+            }
+            let expected = self.rpdo[k].mapping.byte_len();
+            if frame.len() != expected {
+                let code = if frame.len() < expected {
+                    codes::PDO_LENGTH_ERROR
+                } else {
+                    codes::PDO_LENGTH_EXCEEDED
+                };
+                self.pdo_len_error = true;
+                self.emcy(code, er::COMMUNICATION, out, events, now);
+                return Err(format!(
+                    "RPDO 0x{id:03X} has {} bytes, its mapping needs {expected}",
+                    frame.len()
+                ));
+            }
+            if std::mem::take(&mut self.pdo_len_error) {
+                self.emcy_reset(out, events, now);
+            }
+            if self.rpdo[k].sync {
+                self.rpdo[k].pending = Some(frame.data().to_vec());
+            } else {
+                self.unpack_rpdo(k, frame.data(), now, out, events)?;
+            }
+        }
+        Ok(())
+    }
+
+    fn unpack_rpdo(
+        &mut self,
+        k: usize,
+        data: &[u8],
+        now: Micros,
+        out: &mut Vec<CanFrame>,
+        events: &mut Vec<Event>,
+    ) -> Result<(), String> {
+        let mapping = self.rpdo[k].mapping.clone();
+        mapping
+            .unpack(&mut self.od, data)
+            .map_err(|e| format!("RPDO 0x{:03X}: {e}", self.rpdo[k].cob))?;
+        for e in mapping.entries() {
+            self.apply_write(e.index, e.sub, now, out, events);
+        }
+        Ok(())
+    }
+
+    /// Copies the measurements into the OD (what TPDOs and SDO reads of actual values see).
+    pub fn sample(&mut self, m: &Measurement, plant: &ArmPlant) {
+        let s = plant.state();
+        let i = self.joint;
+        let cpr = f64::from(self.cfg.encoder_counts);
+        let n = self.cfg.gear_ratio;
+        let per_rad = n * cpr / std::f64::consts::TAU;
+        let sat16 = |x: f64| x.round().clamp(-32768.0, 32767.0) as i16;
+        let sat32 = |x: f64| x.round().clamp(f64::from(i32::MIN), f64::from(i32::MAX)) as i32;
+        let od = &mut self.od;
+        let _ = od.set(
+            o402::POSITION_ACTUAL,
+            0,
+            Value::Integer32(m.motor_counts as i32),
+        );
+        let _ = od.set(
+            o402::VELOCITY_ACTUAL,
+            0,
+            Value::Integer32(sat32(s.thetad[i] * per_rad)),
+        );
+        let _ = od.set(
+            o402::CURRENT_ACTUAL,
+            0,
+            Value::Integer16(sat16(s.isq[i] / self.cfg.rated_current * 1000.0)),
+        );
+        let tm = self.params.motor.motor_torque(s.isq[i]);
+        let _ = od.set(
+            o402::TORQUE_ACTUAL,
+            0,
+            Value::Integer16(sat16(tm / self.cfg.rated_torque * 1000.0)),
+        );
+        let _ = od.set(objects::JOINT_TORQUE, 0, Value::Integer16(m.torque_lsb));
+        let _ = od.set(
+            o402::ADDITIONAL_POSITION,
+            1,
+            Value::Integer32(m.link_counts as i32),
+        );
+    }
+
+    /// SYNC: send synchronous TPDOs (the OD was sampled by the caller), then take over the
+    /// set points of synchronous RPDOs received since the last SYNC.
+    pub fn on_sync(&mut self, now: Micros, out: &mut Vec<CanFrame>, events: &mut Vec<Event>) {
+        if !self.sends(Service::Sync) {
+            return;
+        }
+        if self.sends(Service::Pdo) {
+            for k in 0..self.tpdo.len() {
+                if self.tpdo[k].sched.transmission() == Transmission::Event {
+                    continue;
+                }
+                if let Ok(data) = self.tpdo[k].mapping.pack(&self.od) {
+                    if self.tpdo[k].sched.on_sync(now, &data) {
+                        out.push(self.tpdo_frame(k, &data));
+                    }
+                }
+            }
+            for k in 0..self.rpdo.len() {
+                if let Some(d) = self.rpdo[k].pending.take() {
+                    let _ = self.unpack_rpdo(k, &d, now, out, events);
+                }
+            }
+        }
+        self.latch_setpoint();
+    }
+
+    fn tpdo_frame(&self, k: usize, data: &[u8]) -> CanFrame {
+        let t = &self.tpdo[k];
+        let mut d = data.to_vec();
+        if let Some((n, len)) = self.corrupt_tpdo {
+            if n == t.n {
+                d.resize(usize::from(len.min(8)), 0xAA);
+            }
+        }
+        CanFrame::new_unchecked(t.cob, &d)
+    }
+
+    fn latch_setpoint(&mut self) {
+        let od = &self.od;
+        let rated_link = self.cfg.rated_torque * self.cfg.gear_ratio;
+        let rad_per_count =
+            std::f64::consts::TAU / (f64::from(self.cfg.encoder_counts) * self.cfg.gear_ratio);
+        self.setpoint = Setpoint {
+            torque: i64_at(od, o402::TARGET_TORQUE, 0) as f64 / 1000.0 * rated_link,
+            theta: i64_at(od, objects::TARGET_POSITION, 0) as f64 * rad_per_count,
+            offset: i64_at(od, objects::TORQUE_OFFSET, 0) as f64 / 1000.0 * rated_link,
+            theta_dot: i64_at(od, objects::TARGET_VELOCITY, 0) as f64 * rad_per_count,
+        };
+    }
+
+    /// One drive tick at plant time `t`: brake, loop, current command.
+    pub fn tick(
+        &mut self,
+        t: Micros,
+        m: &Measurement,
+        plant: &mut ArmPlant,
+        out: &mut Vec<CanFrame>,
+        events: &mut Vec<Event>,
+    ) {
+        let o = self.drive.outputs();
+        let i = self.joint;
+        if plant.brake(i) != o.brake_engaged {
+            plant.set_brake(i, o.brake_engaged);
+        }
+        let sp = self.setpoint;
+        let cmd = if !o.torque_enabled {
+            Command::Off
+        } else if o.stopping.is_some() {
+            Command::Stop
+        } else if o.follow_target {
+            match self.drive.mode() {
+                ModeOfOperation::CyclicSyncTorque => Command::Torque(sp.torque),
+                ModeOfOperation::CyclicSyncPosition => Command::Position {
+                    theta: sp.theta,
+                    offset: sp.offset,
+                },
+                ModeOfOperation::CyclicSyncVelocity => Command::Velocity {
+                    theta_dot: sp.theta_dot,
+                    offset: sp.offset,
+                },
+                _ => Command::Off,
+            }
+        } else {
+            // Quick stop options 5..8 after the stop: hold the motor where it is.
+            Command::Velocity {
+                theta_dot: 0.0,
+                offset: 0.0,
+            }
+        };
+        let sensors = Sensors {
+            tau: f64::from(m.torque_lsb) * objects::TORQUE_SENSOR_RESOLUTION,
+            theta: m.motor_counts as f64 * std::f64::consts::TAU
+                / (f64::from(self.cfg.encoder_counts) * self.cfg.gear_ratio),
+        };
+        let amps = self.ctl.tick(cmd, sensors);
+        plant.set_current_command(i, amps);
+        if o.stopping.is_some() {
+            let since = *self.stop_since.get_or_insert(t);
+            let still = plant.state().thetad[i].abs() < STANDSTILL && t > since;
+            if still || t.saturating_sub(since) >= STOP_TIMEOUT {
+                let from = self.drive.state();
+                self.drive.stop_complete();
+                self.stop_since = None;
+                self.after_drive_change(from, t, out, events);
+            }
+        }
+    }
+
+    /// Timers: heartbeat production and consumption, SDO timeout, event-driven TPDOs.
+    pub fn poll(&mut self, now: Micros, out: &mut Vec<CanFrame>, events: &mut Vec<Event>) {
+        if let Some(f) = self.hb.poll(now, self.nmt.state()) {
+            if self.sends(Service::ErrorControl) {
+                out.push(f);
+            }
+        }
+        for e in self.hb_cons.poll(now) {
+            if let HeartbeatEvent::Timeout { node, .. } = e {
+                self.ev(now, EventKind::HeartbeatLost { master: node.get() }, events);
+                self.raise_fault(codes::HEARTBEAT, now, out, events);
+            }
+        }
+        let step = self.sdo.poll(now);
+        out.extend(step.frames);
+        self.event_tpdos(now, out);
+    }
+
+    /// Sends event-driven TPDOs whose data changed (subject to their inhibit times).
+    pub fn event_tpdos(&mut self, now: Micros, out: &mut Vec<CanFrame>) {
+        if !self.sends(Service::Pdo) {
+            return;
+        }
+        for k in 0..self.tpdo.len() {
+            if self.tpdo[k].sched.transmission() != Transmission::Event {
+                continue;
+            }
+            if let Ok(data) = self.tpdo[k].mapping.pack(&self.od) {
+                if self.tpdo[k].sched.poll(now, &data) {
+                    out.push(self.tpdo_frame(k, &data));
+                }
+            }
+        }
+    }
+
+    /// The earliest time this node needs [`Node::poll`].
+    pub fn next_deadline(&self) -> Option<Micros> {
+        [
+            self.hb.next_deadline(),
+            self.hb_cons.next_deadline(),
+            self.sdo.next_deadline(),
+        ]
+        .into_iter()
+        .chain(self.tpdo.iter().map(|t| t.sched.next_deadline()))
+        .flatten()
+        .min()
+    }
+}
