@@ -1,0 +1,103 @@
+//! Helpers for the emulator integration tests: frames written out byte by byte.
+#![allow(dead_code)]
+
+use urcan::canopen::CanFrame;
+use urcan::config::Config;
+use urcan::emulator::{Emulator, EmulatorOptions};
+
+pub fn f(id: u16, data: &[u8]) -> CanFrame {
+    CanFrame::new(id, data).unwrap()
+}
+
+pub fn sync() -> CanFrame {
+    f(0x080, &[])
+}
+
+pub fn ur5() -> Config {
+    Config::preset("ur5").unwrap()
+}
+
+/// An emulator powered on at t = 0.
+pub fn booted(opts: EmulatorOptions) -> Emulator {
+    let mut e = Emulator::new(&ur5(), opts);
+    e.power_on(0);
+    e
+}
+
+/// Expedited SDO download of 1, 2 or 4 bytes to `node`; returns the server's answer.
+pub fn sdo_write(
+    e: &mut Emulator,
+    node: u8,
+    index: u16,
+    sub: u8,
+    data: &[u8],
+    now: u64,
+) -> Vec<u8> {
+    let cs = match data.len() {
+        1 => 0x2F,
+        2 => 0x2B,
+        3 => 0x27,
+        4 => 0x23,
+        n => panic!("expedited download of {n} bytes"),
+    };
+    let i = index.to_le_bytes();
+    let mut d = vec![cs, i[0], i[1], sub];
+    d.extend_from_slice(data);
+    d.resize(8, 0);
+    let out = e.handle(&f(0x600 + u16::from(node), &d), now);
+    out.iter()
+        .find(|fr| fr.id() == 0x580 + u16::from(node))
+        .map(|fr| fr.data().to_vec())
+        .expect("SDO answer")
+}
+
+/// Expedited SDO upload; returns the answer's data bytes 4..8 (or panics on abort).
+pub fn sdo_read(e: &mut Emulator, node: u8, index: u16, sub: u8, now: u64) -> Vec<u8> {
+    let i = index.to_le_bytes();
+    let out = e.handle(
+        &f(
+            0x600 + u16::from(node),
+            &[0x40, i[0], i[1], sub, 0, 0, 0, 0],
+        ),
+        now,
+    );
+    let a = out
+        .iter()
+        .find(|fr| fr.id() == 0x580 + u16::from(node))
+        .expect("SDO answer")
+        .data()
+        .to_vec();
+    assert_ne!(a[0], 0x80, "abort {:02X?}", a);
+    let n = if a[0] & 0x01 != 0 {
+        4 - usize::from((a[0] >> 2) & 3)
+    } else {
+        4
+    };
+    a[4..4 + n].to_vec()
+}
+
+/// Runs `n` SYNC periods from `*t`, returning every frame sent.
+pub fn run_syncs(e: &mut Emulator, t: &mut u64, n: usize) -> Vec<CanFrame> {
+    let p = e.cycle_period_us();
+    let mut all = Vec::new();
+    for _ in 0..n {
+        all.extend(e.handle(&sync(), *t));
+        *t += p;
+        all.extend(e.poll(*t));
+    }
+    all
+}
+
+/// NMT start for all, then controlwords 6, 7, 15 with target torque `permille` to every node
+/// via RPDO1, one SYNC after each.
+pub fn enable_all(e: &mut Emulator, t: &mut u64, permille: i16) {
+    e.handle(&f(0x000, &[0x01, 0x00]), *t);
+    for cw in [0x0006u16, 0x0007, 0x000F] {
+        for n in 1..=6u16 {
+            let c = cw.to_le_bytes();
+            let p = permille.to_le_bytes();
+            e.handle(&f(0x200 + n, &[c[0], c[1], p[0], p[1]]), *t);
+        }
+        run_syncs(e, t, 1);
+    }
+}
