@@ -22,7 +22,7 @@
 
 use super::kinematics::{Arm, Joints};
 use super::pose::Pose;
-use super::trig::sin_cos;
+use super::trig::{acos, asin, atan2, sin_cos};
 use nalgebra::{Matrix6, Vector3, Vector6};
 use serde::Serialize;
 use std::f64::consts::{PI, TAU};
@@ -233,8 +233,8 @@ pub fn solve_all_unchecked(
         });
     }
     let rxy = rxy2.sqrt();
-    let phi = p5.y.atan2(p5.x);
-    let asn = (d4 / rxy).clamp(-1.0, 1.0).asin();
+    let phi = atan2(p5.y, p5.x);
+    let asn = asin((d4 / rxy).clamp(-1.0, 1.0));
     let q1s = [phi + asn, phi + PI - asn];
     let n_q1 = if (rxy2 - d4 * d4) <= 0.0 { 1 } else { 2 };
 
@@ -273,7 +273,7 @@ pub fn solve_all_unchecked(
         let zx = s1 * x6.x - c1 * x6.y;
         let zy = s1 * y6.x - c1 * y6.y;
         let s5abs = zx.hypot(zy);
-        let q5a = s5abs.atan2(c5);
+        let q5a = atan2(s5abs, c5);
         let n_q5 = if s5abs <= WRIST_SINGULAR_EPS { 1 } else { 2 };
         for k5 in 0..n_q5 {
             let (q5, s5) = if k5 == 0 {
@@ -290,13 +290,13 @@ pub fn solve_all_unchecked(
                 out.wrist_singular = true;
                 seed[5]
             } else {
-                (-zy / s5).atan2(zx / s5)
+                atan2(-zy / s5, zx / s5)
             };
             let (s6, c6) = sin_cos(q6);
             // x4 = c5c6·x6 − c5s6·y6 − s5·z6 ; z4 = −s6·x6 − c6·y6.
             let x4 = (c5 * c6) * x6 - (c5 * s6) * y6 - s5 * z6;
             let z4 = -s6 * x6 - c6 * y6;
-            let q234 = x4.z.atan2(c1 * x4.x + s1 * x4.y);
+            let q234 = atan2(x4.z, c1 * x4.x + s1 * x4.y);
             // Origin of frame 3 relative to frame 1, in frame 1 (x1 horizontal, y1 = up).
             let p3: Vector3<f64> = p5 - d5 * z4 - d4 * Vector3::new(s1, -c1, 0.0);
             let px = c1 * p3.x + s1 * p3.y;
@@ -313,16 +313,16 @@ pub fn solve_all_unchecked(
             }
             let c3 = c3.clamp(-1.0, 1.0);
             let s3abs = (1.0 - c3 * c3).sqrt();
-            let q3a = c3.acos();
+            let q3a = acos(c3);
             let n_q3 = if s3abs == 0.0 { 1 } else { 2 };
-            let base = py.atan2(px);
+            let base = atan2(py, px);
             for k3 in 0..n_q3 {
                 let (q3, s3) = if k3 == 0 {
                     (q3a, s3abs)
                 } else {
                     (-q3a, -s3abs)
                 };
-                let q2 = base - (a3 * s3).atan2(a2 + a3 * c3);
+                let q2 = base - atan2(a3 * s3, a2 + a3 * c3);
                 let q4 = q234 - q2 - q3;
                 // Elbow above the shoulder–wrist line iff −a2·a3·sin q3·px > 0.
                 let elbow = if -a2 * a3 * s3 * px >= 0.0 {

@@ -25,6 +25,8 @@ pub struct Arm {
     sa: [f64; 6],
     tool: Option<Pose>,
     tool_inv: Option<Pose>,
+    /// UR structure: FK takes the closed-form path.
+    ur: bool,
     /// Joint position limits [min, max] per joint, rad.
     pub limits: [[f64; 2]; 6],
 }
@@ -49,8 +51,15 @@ impl Arm {
             sa,
             tool: None,
             tool_inv: None,
+            ur: false,
             limits: [[-two_pi, two_pi]; 6],
         }
+        .detect_structure()
+    }
+
+    fn detect_structure(mut self) -> Self {
+        self.ur = self.is_ur_structure();
+        self
     }
 
     /// From a validated configuration: geometry, tool and joint limits.
@@ -99,6 +108,56 @@ impl Arm {
     /// Pose of the flange (DH frame 6) in the base frame.
     #[inline]
     pub fn fk_flange(&self, q: &Joints) -> Pose {
+        if self.ur {
+            self.fk_flange_ur(q)
+        } else {
+            self.fk_flange_chain(q)
+        }
+    }
+
+    /// Closed-form FK of UR-structured arms: joints 2–4 are parallel, so the arm is a planar
+    /// 3R chain (angle sums q23, q234 from products of the six sines and cosines) between a base
+    /// rotation and a two-axis wrist. About a third of the general chain's arithmetic.
+    #[inline]
+    fn fk_flange_ur(&self, q: &Joints) -> Pose {
+        let (s1, c1) = sin_cos(q[0]);
+        let (s2, c2) = sin_cos(q[1]);
+        let (s3, c3) = sin_cos(q[2]);
+        let (s4, c4) = sin_cos(q[3]);
+        let (s5, c5) = sin_cos(q[4]);
+        let (s6, c6) = sin_cos(q[5]);
+        let (d1, a2, a3, d4, d5, d6) = (self.d[0], self.a[1], self.a[2], self.d[3], self.d[4], self.d[5]);
+        let c23 = c2 * c3 - s2 * s3;
+        let s23 = s2 * c3 + c2 * s3;
+        let c234 = c23 * c4 - s23 * s4;
+        let s234 = s23 * c4 + c23 * s4;
+        // Frame 6 in frame 1 (x1 horizontal, y1 up, z1 the common axis of joints 2–4).
+        let r1 = [c234 * c5 * c6 - s234 * s6, -c234 * c5 * s6 - s234 * c6, -c234 * s5];
+        let r2 = [s234 * c5 * c6 + c234 * s6, -s234 * c5 * s6 + c234 * c6, -s234 * s5];
+        let r3 = [s5 * c6, -s5 * s6, c5];
+        let px = a2 * c2 + a3 * c23 - d6 * s5 * c234 + d5 * s234;
+        let py = a2 * s2 + a3 * s23 - d6 * s5 * s234 - d5 * c234;
+        let pz = d4 + d6 * c5;
+        // Frame 1 in the base: rows [c1, 0, s1], [s1, 0, −c1], [0, 1, 0].
+        Pose {
+            rotation: Matrix3::new(
+                c1 * r1[0] + s1 * r3[0],
+                c1 * r1[1] + s1 * r3[1],
+                c1 * r1[2] + s1 * r3[2],
+                s1 * r1[0] - c1 * r3[0],
+                s1 * r1[1] - c1 * r3[1],
+                s1 * r1[2] - c1 * r3[2],
+                r2[0],
+                r2[1],
+                r2[2],
+            ),
+            translation: Vector3::new(c1 * px + s1 * pz, s1 * px - c1 * pz, d1 + py),
+        }
+    }
+
+    /// FK by composing the six DH transforms (any geometry).
+    #[inline]
+    pub fn fk_flange_chain(&self, q: &Joints) -> Pose {
         let mut r = Matrix3::identity();
         let mut p = Vector3::zeros();
         for i in 0..6 {
@@ -266,6 +325,21 @@ mod tests {
         let q = [0.3, -1.1, 1.4, -0.7, 0.9, 0.2];
         assert!(arm.condition_number(&q).is_finite());
         assert!(arm.manipulability(&q) > 1e-4);
+    }
+
+    #[test]
+    fn closed_form_fk_equals_chain() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        for (n, _) in crate::config::PRESETS {
+            let arm = Arm::from_config(&Config::preset(n).unwrap());
+            for _ in 0..2000 {
+                let q: Joints = std::array::from_fn(|_| rng.gen_range(-7.0..7.0));
+                let (a, b) = (arm.fk_flange(&q), arm.fk_flange_chain(&q));
+                assert!((a.rotation - b.rotation).amax() < 1e-14);
+                assert!((a.translation - b.translation).amax() < 1e-14);
+            }
+        }
     }
 
     #[test]
