@@ -28,3 +28,4 @@ pub mod canopen;
 pub mod commands;
 pub mod config;
 pub mod model;
+pub mod units;

@@ -126,14 +126,24 @@ impl Arm {
         let (s4, c4) = sin_cos(q[3]);
         let (s5, c5) = sin_cos(q[4]);
         let (s6, c6) = sin_cos(q[5]);
-        let (d1, a2, a3, d4, d5, d6) = (self.d[0], self.a[1], self.a[2], self.d[3], self.d[4], self.d[5]);
+        let (d1, a2, a3, d4, d5, d6) = (
+            self.d[0], self.a[1], self.a[2], self.d[3], self.d[4], self.d[5],
+        );
         let c23 = c2 * c3 - s2 * s3;
         let s23 = s2 * c3 + c2 * s3;
         let c234 = c23 * c4 - s23 * s4;
         let s234 = s23 * c4 + c23 * s4;
         // Frame 6 in frame 1 (x1 horizontal, y1 up, z1 the common axis of joints 2–4).
-        let r1 = [c234 * c5 * c6 - s234 * s6, -c234 * c5 * s6 - s234 * c6, -c234 * s5];
-        let r2 = [s234 * c5 * c6 + c234 * s6, -s234 * c5 * s6 + c234 * c6, -s234 * s5];
+        let r1 = [
+            c234 * c5 * c6 - s234 * s6,
+            -c234 * c5 * s6 - s234 * c6,
+            -c234 * s5,
+        ];
+        let r2 = [
+            s234 * c5 * c6 + c234 * s6,
+            -s234 * c5 * s6 + c234 * c6,
+            -s234 * s5,
+        ];
         let r3 = [s5 * c6, -s5 * s6, c5];
         let px = a2 * c2 + a3 * c23 - d6 * s5 * c234 + d5 * s234;
         let py = a2 * s2 + a3 * s23 - d6 * s5 * s234 - d5 * c234;

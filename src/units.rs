@@ -1,0 +1,134 @@
+//! Drive units ↔ SI: the one place where encoder counts, per-mille of rated torque/current and
+//! the torque sensor's 0.01 N·m steps are converted. Everything inside urcan is SI (rad, N·m,
+//! A); these conversions happen only at the PDO/SDO boundary, on both sides of the bus (bridge
+//! and emulator), so the two cannot disagree.
+
+use crate::config::Joint;
+use crate::model::motor::MotorLaw;
+use std::f64::consts::TAU;
+
+/// Resolution of the joint-torque sensor object 0x2000 (INTEGER16), N·m (link side).
+pub const TORQUE_SENSOR_LSB: f64 = 0.01;
+
+/// Scaling of one drive's objects.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DriveScaling {
+    /// Motor encoder counts per motor revolution.
+    pub counts_per_rev: f64,
+    /// Gear ratio N.
+    pub gear_ratio: f64,
+    /// Rated current, A (0x6075 in mA).
+    pub rated_current: f64,
+    /// Rated motor torque, N·m (0x6076 in mN·m).
+    pub rated_torque: f64,
+    /// Motor law (kt, N).
+    pub motor: MotorLaw,
+}
+
+fn sat_i16(x: f64) -> i16 {
+    if x.is_nan() {
+        0
+    } else {
+        x.round().clamp(i16::MIN as f64, i16::MAX as f64) as i16
+    }
+}
+
+fn sat_i32(x: f64) -> i32 {
+    if x.is_nan() {
+        0
+    } else {
+        x.round().clamp(i32::MIN as f64, i32::MAX as f64) as i32
+    }
+}
+
+impl DriveScaling {
+    /// From one joint of the configuration.
+    pub fn of_joint(j: &Joint) -> Self {
+        Self {
+            counts_per_rev: j.encoder_counts as f64,
+            gear_ratio: j.gear_ratio,
+            rated_current: j.rated_current,
+            rated_torque: j.rated_torque,
+            motor: MotorLaw::of_joint(j),
+        }
+    }
+
+    /// Motor encoder counts (0x6064) → motor angle in link units θ = motor angle / N, rad.
+    pub fn counts_to_theta(&self, counts: i32) -> f64 {
+        counts as f64 / self.counts_per_rev * TAU / self.gear_ratio
+    }
+
+    /// θ (link units) → motor encoder counts, rounded, saturated to i32.
+    pub fn theta_to_counts(&self, theta: f64) -> i32 {
+        sat_i32(theta * self.gear_ratio / TAU * self.counts_per_rev)
+    }
+
+    /// Link-side velocity rad/s → motor counts/s (0x606C).
+    pub fn omega_to_counts_per_s(&self, omega: f64) -> i32 {
+        sat_i32(omega * self.gear_ratio / TAU * self.counts_per_rev)
+    }
+
+    /// Current actual 0x6078 (‰ of rated current) → A.
+    pub fn permille_to_current(&self, pm: i16) -> f64 {
+        pm as f64 * self.rated_current / 1000.0
+    }
+
+    /// A → ‰ of rated current, saturated to i16.
+    pub fn current_to_permille(&self, amps: f64) -> i16 {
+        sat_i16(amps / self.rated_current * 1000.0)
+    }
+
+    /// Torque objects 0x6071/0x6077/0x60B2 (‰ of rated motor torque) → link-side N·m (N·τm).
+    pub fn permille_to_link_torque(&self, pm: i16) -> f64 {
+        self.motor
+            .link_torque(pm as f64 * self.rated_torque / 1000.0)
+    }
+
+    /// Link-side N·m → ‰ of rated motor torque, saturated to i16.
+    pub fn link_torque_to_permille(&self, tau: f64) -> i16 {
+        sat_i16(self.motor.motor_torque_for_link(tau) / self.rated_torque * 1000.0)
+    }
+
+    /// Link-side torque limit (N·m) → 0x6072 max torque (‰ of rated motor torque), rounded
+    /// down so the drive's limit never exceeds the configured one.
+    pub fn max_torque_permille(&self, torque_limit: f64) -> u16 {
+        let pm =
+            (self.motor.motor_torque_for_link(torque_limit) / self.rated_torque * 1000.0).floor();
+        pm.clamp(0.0, u16::MAX as f64) as u16
+    }
+
+    /// Joint-torque sensor 0x2000 (0.01 N·m) → N·m.
+    pub fn sensor_to_joint_torque(raw: i16) -> f64 {
+        raw as f64 * TORQUE_SENSOR_LSB
+    }
+
+    /// N·m → joint-torque sensor value, rounded, saturated.
+    pub fn joint_torque_to_sensor(tau: f64) -> i16 {
+        sat_i16(tau / TORQUE_SENSOR_LSB)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Config;
+
+    #[test]
+    fn ur5_joint1_scaling() {
+        let cfg = Config::preset("ur5").unwrap();
+        let s = DriveScaling::of_joint(&cfg.joints[0]);
+        // One link revolution = 101 motor revolutions = 101·131072 counts.
+        assert_eq!(s.theta_to_counts(TAU), 101 * 131072);
+        assert!((s.counts_to_theta(101 * 131072) - TAU).abs() < 1e-12);
+        // Rated torque 0.72 N·m ×101 = 72.72 N·m at 1000 ‰.
+        assert!((s.permille_to_link_torque(1000) - 72.72).abs() < 1e-9);
+        assert_eq!(s.link_torque_to_permille(72.72), 1000);
+        // 150 N·m limit → 150/101/0.72·1000 = 2062.7 → 2062 ‰ (rounded down).
+        assert_eq!(s.max_torque_permille(150.0), 2062);
+        assert!(s.permille_to_link_torque(2062) <= 150.0);
+        assert_eq!(s.current_to_permille(4.0), 500);
+        assert_eq!(DriveScaling::joint_torque_to_sensor(-12.34), -1234);
+        assert_eq!(s.link_torque_to_permille(f64::NAN), 0);
+        assert_eq!(s.link_torque_to_permille(1e9), i16::MAX);
+    }
+}
