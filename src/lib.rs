@@ -23,6 +23,7 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod bench;
+pub mod bridge;
 pub mod bus;
 pub mod canopen;
 pub mod commands;

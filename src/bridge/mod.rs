@@ -1,0 +1,9 @@
+//! The master service: boot, configure, cyclic loop, watchdogs.
+//!
+//! [`master`] is the pure state machine; [`plan`] and [`pdo_map`] say what goes on the wire;
+//! [`budget`] checks that the cycle fits the bus.
+
+pub mod budget;
+pub mod master;
+pub mod pdo_map;
+pub mod plan;

@@ -1,0 +1,304 @@
+//! What the bridge writes to each drive at boot, in the order CiA 301 requires, and what it reads
+//! back to verify.
+//!
+//! PDO reconfiguration follows CiA 301 §7.5.2.35/36: invalidate the PDO (COB-ID bit 31), set the
+//! mapping count to 0, write the entries, write the count (which validates the mapping), set the
+//! transmission type, validate the PDO. Drives that enforce the order (ours does, real ones do)
+//! abort any other sequence.
+
+use super::pdo_map::{CSP_GAINS, RPDO1_MAP, RPDO2_MAP, TORQUE_LOOP, TPDO1_MAP, TPDO2_MAP};
+use crate::canopen::cia402::word::ModeOfOperation;
+use crate::config::Config;
+use crate::units::DriveScaling;
+
+/// CiA 402 device profile number in the low 16 bits of 0x1000.
+pub const PROFILE_402: u32 = 0x0192;
+/// Identity the emulated drives report (0x1018:01/02), and what the bridge expects by default.
+pub const VENDOR_ID: u32 = 0x0055_5243;
+/// Product code of the emulated drive.
+pub const PRODUCT_CODE: u32 = 0x0000_0402;
+
+/// What the selected controller needs from the drives.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DriveSetup {
+    /// Mode of operation (CST = 10 or CSP = 8).
+    pub mode: i8,
+    /// Joint-torque loop in the drive: (Kτ, Dτ in s) per joint, or off.
+    pub torque_loop: Option<[(f64, f64); 6]>,
+    /// Drive loop rate, Hz.
+    pub loop_rate_hz: u32,
+    /// CSP position-loop gains (Kp, Kd) per joint.
+    pub csp_gains: Option<[(f64, f64); 6]>,
+}
+
+impl DriveSetup {
+    /// Plain CST without the drive's torque loop.
+    pub fn cst() -> Self {
+        Self {
+            mode: ModeOfOperation::CST,
+            torque_loop: None,
+            loop_rate_hz: 4000,
+            csp_gains: None,
+        }
+    }
+}
+
+/// One SDO step of a drive's boot.
+#[derive(Debug, Clone, PartialEq)]
+pub enum SdoStep {
+    /// Read and check a value.
+    Check {
+        /// Object index.
+        index: u16,
+        /// Sub-index.
+        sub: u8,
+        /// What is checked, for messages.
+        what: &'static str,
+        /// The check.
+        check: Check,
+    },
+    /// Write a value.
+    Write {
+        /// Object index.
+        index: u16,
+        /// Sub-index.
+        sub: u8,
+        /// Little-endian bytes.
+        data: Vec<u8>,
+    },
+    /// Read back and compare with what was written.
+    Verify {
+        /// Object index.
+        index: u16,
+        /// Sub-index.
+        sub: u8,
+        /// Expected bytes.
+        data: Vec<u8>,
+    },
+}
+
+/// A check on an uploaded value.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Check {
+    /// 0x1000: a CiA 402 device (low 16 bits = 0x0192).
+    Profile402,
+    /// The value (as u32 LE) equals this.
+    Equals(u32),
+}
+
+impl Check {
+    /// Checks uploaded bytes; `Err` says what was found.
+    pub fn check(&self, data: &[u8]) -> Result<(), String> {
+        let mut b = [0u8; 4];
+        let n = data.len().min(4);
+        b[..n].copy_from_slice(&data[..n]);
+        let v = u32::from_le_bytes(b);
+        match self {
+            Check::Profile402 if v & 0xFFFF == PROFILE_402 => Ok(()),
+            Check::Profile402 => Err(format!(
+                "device type 0x{v:08X} is not a CiA 402 drive (low 16 bits must be 0x0192)"
+            )),
+            Check::Equals(e) if v == *e => Ok(()),
+            Check::Equals(e) => Err(format!("expected 0x{e:08X}, found 0x{v:08X}")),
+        }
+    }
+}
+
+fn w(index: u16, sub: u8, data: &[u8]) -> SdoStep {
+    SdoStep::Write {
+        index,
+        sub,
+        data: data.to_vec(),
+    }
+}
+
+fn map_entry((index, sub, bits): (u16, u8, u8)) -> [u8; 4] {
+    (((index as u32) << 16) | ((sub as u32) << 8) | bits as u32).to_le_bytes()
+}
+
+/// Writes that configure one PDO: invalidate, remap, type, (inhibit), validate.
+fn pdo_steps(
+    comm: u16,
+    mapping: u16,
+    cob: u32,
+    entries: &[(u16, u8, u8)],
+    ttype: u8,
+    inhibit: Option<u16>,
+) -> Vec<SdoStep> {
+    let mut v = vec![
+        w(comm, 1, &(cob | 0x8000_0000).to_le_bytes()),
+        w(mapping, 0, &[0]),
+    ];
+    for (i, e) in entries.iter().enumerate() {
+        v.push(w(mapping, i as u8 + 1, &map_entry(*e)));
+    }
+    v.push(w(mapping, 0, &[entries.len() as u8]));
+    v.push(w(comm, 2, &[ttype]));
+    if let Some(t) = inhibit {
+        v.push(w(comm, 3, &t.to_le_bytes()));
+    }
+    v.push(w(comm, 1, &cob.to_le_bytes()));
+    v
+}
+
+/// The boot plan of joint `j` (0-based): checks, writes in CiA 301 order, then read-back of the
+/// final value of every object written.
+pub fn plan(cfg: &Config, j: usize, setup: &DriveSetup) -> Vec<SdoStep> {
+    let joint = &cfg.joints[j];
+    let n = joint.node_id as u32;
+    let b = &cfg.bus;
+    let mut v = vec![
+        SdoStep::Check {
+            index: 0x1000,
+            sub: 0,
+            what: "device type",
+            check: Check::Profile402,
+        },
+        SdoStep::Check {
+            index: 0x1018,
+            sub: 1,
+            what: "vendor id",
+            check: Check::Equals(VENDOR_ID),
+        },
+        SdoStep::Check {
+            index: 0x1018,
+            sub: 2,
+            what: "product code",
+            check: Check::Equals(PRODUCT_CODE),
+        },
+        w(0x6060, 0, &[setup.mode as u8]),
+    ];
+    v.extend(pdo_steps(0x1400, 0x1600, 0x200 + n, &RPDO1_MAP, 1, None));
+    if setup.mode == ModeOfOperation::CSP {
+        v.extend(pdo_steps(0x1401, 0x1601, 0x300 + n, &RPDO2_MAP, 1, None));
+    }
+    // TPDOs: bit 30 (no RTR) set.
+    v.extend(pdo_steps(
+        0x1800,
+        0x1A00,
+        0x4000_0180 + n,
+        &TPDO1_MAP,
+        1,
+        None,
+    ));
+    v.extend(pdo_steps(
+        0x1801,
+        0x1A01,
+        0x4000_0280 + n,
+        &TPDO2_MAP,
+        255,
+        Some(b.tpdo2_inhibit_100us),
+    ));
+    v.push(w(0x1017, 0, &b.drive_heartbeat_ms.to_le_bytes()));
+    let consumer_ms = (b.master_heartbeat_ms as f64 * b.heartbeat_timeout_factor)
+        .round()
+        .min(65535.0) as u32;
+    v.push(w(
+        0x1016,
+        1,
+        &(((b.master_node_id as u32) << 16) | consumer_ms).to_le_bytes(),
+    ));
+    let scaling = DriveScaling::of_joint(joint);
+    v.push(w(
+        0x6072,
+        0,
+        &scaling
+            .max_torque_permille(joint.torque_limit)
+            .to_le_bytes(),
+    ));
+    v.push(w(0x1006, 0, &b.sync_period_us.to_le_bytes()));
+    match setup.torque_loop {
+        Some(g) => {
+            let (kt, dt) = g[j];
+            v.push(w(TORQUE_LOOP, 2, &(kt as f32).to_le_bytes()));
+            v.push(w(TORQUE_LOOP, 3, &(dt as f32).to_le_bytes()));
+            v.push(w(TORQUE_LOOP, 4, &setup.loop_rate_hz.to_le_bytes()));
+            v.push(w(TORQUE_LOOP, 1, &[1]));
+        }
+        None => v.push(w(TORQUE_LOOP, 1, &[0])),
+    }
+    if let Some(g) = setup.csp_gains {
+        let (kp, kd) = g[j];
+        v.push(w(CSP_GAINS, 1, &(kp as f32).to_le_bytes()));
+        v.push(w(CSP_GAINS, 2, &(kd as f32).to_le_bytes()));
+    }
+    // Read back the final value of every object written.
+    let mut finals: Vec<(u16, u8, Vec<u8>)> = Vec::new();
+    for s in &v {
+        if let SdoStep::Write { index, sub, data } = s {
+            match finals.iter_mut().find(|(i, s2, _)| i == index && s2 == sub) {
+                Some(f) => f.2 = data.clone(),
+                None => finals.push((*index, *sub, data.clone())),
+            }
+        }
+    }
+    v.extend(
+        finals
+            .into_iter()
+            .map(|(index, sub, data)| SdoStep::Verify { index, sub, data }),
+    );
+    v
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn plan_follows_cia301_order_and_verifies_everything() {
+        let cfg = Config::preset("ur5").unwrap();
+        let p = plan(&cfg, 2, &DriveSetup::cst());
+        let writes: Vec<(u16, u8, Vec<u8>)> = p
+            .iter()
+            .filter_map(|s| match s {
+                SdoStep::Write { index, sub, data } => Some((*index, *sub, data.clone())),
+                _ => None,
+            })
+            .collect();
+        // RPDO1 of node 3: invalidate 0x80000203, count 0, entries, count 2, type 1, validate.
+        let r: Vec<_> = writes
+            .iter()
+            .filter(|w| w.0 == 0x1400 || w.0 == 0x1600)
+            .collect();
+        assert_eq!(r[0], &(0x1400, 1, vec![0x03, 0x02, 0x00, 0x80]));
+        assert_eq!(r[1], &(0x1600, 0, vec![0]));
+        assert_eq!(r[2], &(0x1600, 1, vec![0x10, 0x00, 0x40, 0x60]));
+        assert_eq!(r[3], &(0x1600, 2, vec![0x10, 0x00, 0x71, 0x60]));
+        assert_eq!(r[4], &(0x1600, 0, vec![2]));
+        assert_eq!(r[5], &(0x1400, 2, vec![1]));
+        assert_eq!(r[6], &(0x1400, 1, vec![0x03, 0x02, 0x00, 0x00]));
+        // Mode CST.
+        assert!(writes.contains(&(0x6060, 0, vec![10])));
+        // Heartbeat consumer: master 127, 3 × 100 ms.
+        assert!(writes.contains(&(0x1016, 1, (((127u32) << 16) | 300).to_le_bytes().to_vec())));
+        // Every written object is verified with its final value.
+        let verifies = p
+            .iter()
+            .filter(|s| matches!(s, SdoStep::Verify { .. }))
+            .count();
+        let mut distinct: Vec<(u16, u8)> = writes.iter().map(|w| (w.0, w.1)).collect();
+        distinct.sort();
+        distinct.dedup();
+        assert_eq!(verifies, distinct.len());
+        assert!(p.contains(&SdoStep::Verify {
+            index: 0x1600,
+            sub: 0,
+            data: vec![2]
+        }));
+    }
+
+    #[test]
+    fn checks_explain_mismatch() {
+        assert!(Check::Profile402
+            .check(&0x0002_0192u32.to_le_bytes())
+            .is_ok());
+        let e = Check::Profile402
+            .check(&0x0000_0191u32.to_le_bytes())
+            .unwrap_err();
+        assert!(e.contains("0x00000191") && e.contains("402"));
+        assert!(Check::Equals(5)
+            .check(&[6, 0, 0, 0])
+            .unwrap_err()
+            .contains("expected 0x00000005"));
+    }
+}
