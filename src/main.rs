@@ -100,6 +100,24 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Decode candump output (default or -L format) from stdin into CANopen meaning.
+    Decode {
+        /// Preset or config file whose drives the PDOs are scaled for.
+        #[arg(long, visible_alias = "model", default_value = "ur5")]
+        config: String,
+    },
+    /// Frames and worst-case bits per cycle, and the bus load at the configured bit rate.
+    Busload {
+        /// Preset or config file.
+        #[arg(long, visible_alias = "model", default_value = "ur5")]
+        config: String,
+        /// Include the CSP RPDO2 (controller pd-drive).
+        #[arg(long)]
+        csp: bool,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
     /// Emulator and bridge in one process: the paper's paths with PD and SP control (not built yet).
     Demo,
 }
@@ -139,6 +157,32 @@ fn run(cli: Cli) -> Result<(), CommandError> {
                 }
             }
             Ok(())
+        }
+        Command::Decode { config } => {
+            let cfg = Config::from_model_arg(&config)?;
+            let input = std::io::stdin();
+            commands::decode::run(&cfg, &mut input.lock(), &mut out)
+        }
+        Command::Busload { config, csp, json } => {
+            let cfg = Config::from_model_arg(&config)?;
+            let b = urcan::bridge::budget::compute(&cfg, csp.then_some(6));
+            if json {
+                writeln!(out, "{}", serde_json::to_string(&b).expect("serialisable"))?;
+            } else {
+                writeln!(out, "{} at {} bit/s, SYNC every {} us", cfg.name, b.bitrate, b.period_us)?;
+                writeln!(out, "  frames per cycle:      {}", b.frames_per_cycle)?;
+                writeln!(out, "  bits per cycle:        {} (no stuffing) .. {} (worst-case stuffing)", b.bits_min, b.bits_max)?;
+                writeln!(out, "  heartbeats (avg):      {:.1} bits per cycle", b.heartbeat_bits_per_cycle)?;
+                writeln!(out, "  load:                  {:.1} % .. {:.1} %", b.load_min * 100.0, b.load_max * 100.0)?;
+            }
+            match b.verdict() {
+                urcan::bridge::budget::Verdict::Ok => Ok(()),
+                urcan::bridge::budget::Verdict::Warn(m) => {
+                    writeln!(std::io::stderr(), "warning: {m}")?;
+                    Ok(())
+                }
+                urcan::bridge::budget::Verdict::Refuse(m) => Err(CommandError(m)),
+            }
         }
         Command::Demo => Err(CommandError::msg(
             "urcan demo is not built yet: it will run the emulator and the bridge in one process on the \

@@ -4,6 +4,7 @@
 //! [`budget`] checks that the cycle fits the bus.
 
 pub mod budget;
+pub mod lockstep;
 pub mod master;
 pub mod pdo_map;
 pub mod plan;

@@ -1,6 +1,7 @@
 //! One function per CLI subcommand. `main.rs` only parses arguments and calls these, so every
 //! command is usable (and testable) as a library call that writes to any `Write`.
 
+pub mod decode;
 pub mod kinematics;
 
 /// An error a command reports to the person running it: printed without a backtrace, exit 1.

@@ -75,9 +75,9 @@ const AT: [f64; 11] = [
 /// atan(0.5), atan(1), atan(1.5), atan(∞), each split into a high and a low part.
 const ATAN_HI: [f64; 4] = [
     4.636_476_090_008_060_935_15e-1,
-    7.853_981_633_974_482_789_99e-1,
+    std::f64::consts::FRAC_PI_4,
     9.827_937_232_473_290_540_82e-1,
-    1.570_796_326_794_896_558_00e0,
+    std::f64::consts::FRAC_PI_2,
 ];
 const ATAN_LO: [f64; 4] = [
     2.269_877_745_296_168_709_24e-17,

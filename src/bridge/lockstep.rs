@@ -1,0 +1,152 @@
+//! Lock-step execution of sans-IO peers (the master, the emulated drives) on a virtual clock,
+//! exchanging frames over the in-process [`SyncBus`]: as fast as the CPU allows, identical frame
+//! for frame on every run, whatever the host's speed.
+//!
+//! Frames take no bus time here; ordering is FIFO per receiver, and everything a frame causes is
+//! delivered before the clock advances. The CST timing (targets received in cycle n applied from
+//! SYNC n + 1) lives in the drives, so it is the same as on a real bus.
+
+use crate::bus::candump::format_line;
+use crate::bus::sync::{SyncBus, SyncEndpoint};
+use crate::canopen::{CanFrame, Micros};
+
+/// A sans-IO participant on the bus.
+pub trait Peer {
+    /// Frames caused by a received frame.
+    fn handle(&mut self, frame: &CanFrame, now: Micros) -> Vec<CanFrame>;
+    /// Time-driven frames.
+    fn poll(&mut self, now: Micros) -> Vec<CanFrame>;
+    /// When `poll` must next be called.
+    fn next_deadline(&self) -> Option<Micros>;
+}
+
+impl Peer for super::master::Master {
+    fn handle(&mut self, frame: &CanFrame, now: Micros) -> Vec<CanFrame> {
+        super::master::Master::handle(self, frame, now)
+    }
+    fn poll(&mut self, now: Micros) -> Vec<CanFrame> {
+        super::master::Master::poll(self, now)
+    }
+    fn next_deadline(&self) -> Option<Micros> {
+        super::master::Master::next_deadline(self)
+    }
+}
+
+/// The virtual-clock loop over a set of peers.
+pub struct Lockstep {
+    bus: SyncBus,
+    endpoints: Vec<SyncEndpoint>,
+    now: Micros,
+    /// candump `-L` lines of every frame, if recording.
+    pub log: Option<Vec<String>>,
+    frames: u64,
+}
+
+/// Safety valve: a frame storm (peers answering each other forever) is a bug, not a run.
+const MAX_FRAMES_PER_INSTANT: usize = 100_000;
+
+impl Lockstep {
+    /// A loop for `n` peers; peer i sends on endpoint i.
+    pub fn new(n: usize, record: bool) -> Self {
+        let bus = SyncBus::new();
+        let endpoints = (0..n).map(|i| bus.endpoint(&format!("peer{i}"))).collect();
+        Self {
+            bus,
+            endpoints,
+            now: 0,
+            log: record.then(Vec::new),
+            frames: 0,
+        }
+    }
+
+    /// Virtual time, µs.
+    pub fn now(&self) -> Micros {
+        self.now
+    }
+
+    /// Frames carried so far.
+    pub fn frames(&self) -> u64 {
+        self.frames
+    }
+
+    /// Sends frames from peer `i` at the current instant.
+    pub fn inject(&mut self, i: usize, frames: &[CanFrame]) {
+        for f in frames {
+            self.send(i, f);
+        }
+    }
+
+    fn send(&mut self, i: usize, f: &CanFrame) {
+        self.frames += 1;
+        if let Some(log) = self.log.as_mut() {
+            log.push(format_line(self.now, "vcan0", f));
+        }
+        self.endpoints[i].send(f);
+    }
+
+    /// Delivers queued frames until every queue is empty.
+    pub fn settle(&mut self, peers: &mut [&mut dyn Peer]) {
+        let mut delivered = 0usize;
+        loop {
+            let mut any = false;
+            for i in 0..peers.len() {
+                while let Some(f) = self.endpoints[i].try_recv() {
+                    any = true;
+                    delivered += 1;
+                    assert!(
+                        delivered < MAX_FRAMES_PER_INSTANT,
+                        "frame storm at t = {} us",
+                        self.now
+                    );
+                    let out = peers[i].handle(&f, self.now);
+                    for o in &out {
+                        self.send(i, o);
+                    }
+                }
+            }
+            if !any {
+                return;
+            }
+        }
+    }
+
+    /// Advances to the earliest deadline (not beyond `until`), polls every peer due, delivers.
+    /// Returns false when `until` is reached.
+    pub fn step(&mut self, peers: &mut [&mut dyn Peer], until: Micros) -> bool {
+        let next = peers
+            .iter()
+            .filter_map(|p| p.next_deadline())
+            .min()
+            .unwrap_or(until)
+            .max(self.now);
+        if next > until {
+            self.now = until;
+            self.bus.set_time_us(until);
+            return false;
+        }
+        self.now = next;
+        self.bus.set_time_us(next);
+        for i in 0..peers.len() {
+            if peers[i].next_deadline().is_some_and(|d| d <= self.now) {
+                let out = peers[i].poll(self.now);
+                for o in &out {
+                    self.send(i, o);
+                }
+            }
+        }
+        self.settle(peers);
+        true
+    }
+
+    /// Runs until virtual time `until`, calling `each` after every instant.
+    pub fn run_until(
+        &mut self,
+        peers: &mut [&mut dyn Peer],
+        until: Micros,
+        mut each: impl FnMut(Micros, &mut [&mut dyn Peer]),
+    ) {
+        while self.step(peers, until) {
+            each(self.now, peers);
+        }
+    }
+}
