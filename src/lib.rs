@@ -24,9 +24,11 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod bench;
+pub mod bridge;
 pub mod bus;
 pub mod canopen;
 pub mod commands;
 pub mod config;
 pub mod emulator;
 pub mod model;
+pub mod units;
