@@ -118,6 +118,8 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Six emulated CiA 402 drives over one arm model on a CAN interface (Ctrl-C stops).
+    Emulate(commands::emulate::EmulateArgs),
     /// Emulator and bridge in one process: the paper's paths with PD and SP control (not built yet).
     Demo,
 }
@@ -184,6 +186,7 @@ fn run(cli: Cli) -> Result<(), CommandError> {
                 urcan::bridge::budget::Verdict::Refuse(m) => Err(CommandError(m)),
             }
         }
+        Command::Emulate(args) => commands::emulate::main(&args, &mut out),
         Command::Demo => Err(CommandError::msg(
             "urcan demo is not built yet: it will run the emulator and the bridge in one process on the \
              in-process bus, track the paper's circle and sine paths with PD and with SP control, and \

@@ -2,6 +2,7 @@
 //! command is usable (and testable) as a library call that writes to any `Write`.
 
 pub mod decode;
+pub mod emulate;
 pub mod kinematics;
 
 /// An error a command reports to the person running it: printed without a backtrace, exit 1.

@@ -1,0 +1,270 @@
+//! `urcan emulate`: the six emulated drives on a CAN bus, for any CANopen master.
+//!
+//! The thin async shell around the pure [`Emulator`]: frames from the bus go to
+//! [`Emulator::handle`], its deadlines are slept on and served by [`Emulator::poll`], every
+//! frame it returns is sent, and every state change it logs is printed. In lockstep (the
+//! default) the plant advances one period per SYNC; with `--realtime` it follows the wall clock
+//! instead (one [`Emulator::advance`] per millisecond). Ctrl-C (or the `stop` future) ends it.
+
+use std::future::Future;
+use std::io::Write;
+use std::time::{Duration, Instant};
+
+use crate::bus::{Bus, BusEvent};
+use crate::commands::CommandError;
+use crate::config::Config;
+use crate::emulator::{fault, Emulator, EmulatorOptions, FaultPlan, Noise};
+
+/// Arguments of `urcan emulate`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct EmulateArgs {
+    /// CAN interface (SocketCAN), e.g. vcan0.
+    #[arg(long, default_value = "vcan0")]
+    pub iface: String,
+    /// Preset or config file.
+    #[arg(long, visible_alias = "model", default_value = "ur5")]
+    pub config: String,
+    /// Node ids to emulate, comma-separated (default: every joint of the config).
+    #[arg(long, value_delimiter = ',')]
+    pub nodes: Option<Vec<u8>>,
+    /// Run the plant on the wall clock instead of one period per SYNC.
+    #[arg(long)]
+    pub realtime: bool,
+    /// Link encoder on every joint, counts per link revolution (0x60E4:1).
+    #[arg(long)]
+    pub link_encoder: Option<u32>,
+    /// Seeded sensor noise: torque sensor σ in N·m.
+    #[arg(long)]
+    pub torque_noise: Option<f64>,
+    /// Seed for noise and random fault injection.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Drop a fraction of a node's frames: NODE:FRACTION.
+    #[arg(long = "drop")]
+    pub drop_frames: Vec<fault::DropFrames>,
+    /// Delay a fraction of a node's frames: NODE:FRACTION:MICROS.
+    #[arg(long)]
+    pub delay: Vec<fault::DelayFrames>,
+    /// Make a node fall silent: NODE@SECONDS[..SECONDS].
+    #[arg(long)]
+    pub silent: Vec<fault::Silence>,
+    /// Reboot a node (boot-up mid-run): NODE@SECONDS.
+    #[arg(long)]
+    pub reboot: Vec<fault::AtTime>,
+    /// Raise a drive fault: NODE@SECONDS[:CODE] (default 0x2310 over-current; 0x73xx sensor).
+    #[arg(long)]
+    pub drive_fault: Vec<fault::DriveFault>,
+    /// Send a TPDO with a wrong length: NODE:TPDO:LEN@SECONDS.
+    #[arg(long)]
+    pub corrupt_pdo: Vec<fault::CorruptPdo>,
+    /// Write the drive's EDS (generated from its object dictionary) to this file and exit.
+    #[arg(long)]
+    pub write_eds: Option<std::path::PathBuf>,
+}
+
+impl EmulateArgs {
+    /// The emulator options these arguments ask for.
+    pub fn options(&self) -> EmulatorOptions {
+        EmulatorOptions {
+            nodes: self.nodes.clone(),
+            lockstep: !self.realtime,
+            link_encoder_counts: self.link_encoder,
+            noise: self.torque_noise.map(|s| Noise {
+                seed: self.seed,
+                torque_std: s,
+                encoder_std: 0.0,
+            }),
+            faults: FaultPlan {
+                seed: self.seed,
+                drop: self.drop_frames.clone(),
+                delay: self.delay.clone(),
+                silent: self.silent.clone(),
+                reboot: self.reboot.clone(),
+                drive_fault: self.drive_fault.clone(),
+                corrupt_pdo: self.corrupt_pdo.clone(),
+            },
+        }
+    }
+}
+
+/// `urcan emulate`: loads the config, then writes the EDS or serves on the interface.
+pub fn main(args: &EmulateArgs, out: &mut dyn Write) -> Result<(), CommandError> {
+    let cfg = Config::from_model_arg(&args.config)?;
+    if let Some(p) = &args.write_eds {
+        std::fs::write(p, crate::emulator::eds::drive_eds(&cfg))
+            .map_err(|e| CommandError::msg(format!("writing {}: {e}", p.display())))?;
+        writeln!(out, "wrote {}", p.display())?;
+        return Ok(());
+    }
+    if let Some(ns) = &args.nodes {
+        for n in ns {
+            if !cfg.joints.iter().any(|j| j.node_id == *n) {
+                return Err(CommandError::msg(format!(
+                    "--nodes: node {n} is not a joint of {} (node ids {:?})",
+                    cfg.name,
+                    cfg.joints.iter().map(|j| j.node_id).collect::<Vec<_>>()
+                )));
+            }
+        }
+    }
+    run(&args.iface, &cfg, args.options(), out)
+}
+
+/// Runs the emulator on `bus` until `stop` completes. Returns the emulator (for its stats).
+pub async fn serve(
+    bus: &Bus,
+    cfg: &Config,
+    opts: EmulatorOptions,
+    out: &mut dyn Write,
+    stop: impl Future<Output = ()>,
+) -> Result<Emulator, CommandError> {
+    let realtime = !opts.lockstep;
+    let mut emu = Emulator::new(cfg, opts);
+    let start = Instant::now();
+    let now = || start.elapsed().as_micros() as u64;
+    let send = |frames: Vec<crate::canopen::CanFrame>| async move {
+        for f in frames {
+            bus.send(&f)
+                .await
+                .map_err(|e| CommandError::msg(format!("sending {f}: {e}")))?;
+        }
+        Ok::<(), CommandError>(())
+    };
+    writeln!(
+        out,
+        "urcan emulate on {}: nodes {:?}, {} (SYNC period {} µs)",
+        bus.name(),
+        emu.nodes().iter().map(|n| n.id().get()).collect::<Vec<_>>(),
+        if realtime { "real time" } else { "lockstep" },
+        emu.cycle_period_us()
+    )?;
+    send(emu.power_on(now())).await?;
+    tokio::pin!(stop);
+    let mut last_advance = now();
+    let mut tick = tokio::time::interval(Duration::from_millis(1));
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    loop {
+        for ev in emu.take_events() {
+            writeln!(out, "{ev}")?;
+        }
+        let deadline = emu.next_deadline();
+        let sleep_for = deadline
+            .map(|d| Duration::from_micros(d.saturating_sub(now())))
+            .unwrap_or(Duration::from_secs(3600));
+        tokio::select! {
+            _ = &mut stop => break,
+            ev = bus.recv() => {
+                match ev.map_err(|e| CommandError::msg(format!("receiving on {}: {e}", bus.name())))? {
+                    BusEvent::Frame { frame, .. } => {
+                        let frames = emu.handle(&frame, now());
+                        send(frames).await?;
+                    }
+                    BusEvent::Error(kind) => writeln!(out, "bus: {kind}")?,
+                }
+            }
+            _ = tokio::time::sleep(sleep_for) => {
+                let frames = emu.poll(now());
+                send(frames).await?;
+            }
+            _ = tick.tick(), if realtime => {
+                let t = now();
+                let frames = emu.advance(t - last_advance);
+                last_advance = t;
+                send(frames).await?;
+            }
+        }
+    }
+    let s = emu.stats();
+    writeln!(
+        out,
+        "stopped: {} frames in, {} out, {} SYNCs, {} protocol errors, {} dropped, {} delayed",
+        s.rx, s.tx, s.syncs, s.protocol_errors, s.dropped, s.delayed
+    )?;
+    Ok(emu)
+}
+
+/// `urcan emulate --iface IFACE`: opens SocketCAN and serves until Ctrl-C.
+#[cfg(target_os = "linux")]
+pub fn run(
+    iface: &str,
+    cfg: &Config,
+    opts: EmulatorOptions,
+    out: &mut dyn Write,
+) -> Result<(), CommandError> {
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .map_err(|e| CommandError::msg(format!("tokio runtime: {e}")))?;
+    rt.block_on(async {
+        let bus = Bus::socketcan(iface).map_err(CommandError::msg)?;
+        let stop = async {
+            let _ = tokio::signal::ctrl_c().await;
+        };
+        serve(&bus, cfg, opts, out, stop).await.map(|_| ())
+    })
+}
+
+/// `urcan emulate` needs SocketCAN, which exists only on Linux.
+#[cfg(not(target_os = "linux"))]
+pub fn run(
+    iface: &str,
+    _cfg: &Config,
+    _opts: EmulatorOptions,
+    _out: &mut dyn Write,
+) -> Result<(), CommandError> {
+    Err(CommandError::msg(format!(
+        "cannot open {iface}: SocketCAN is Linux-only"
+    )))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bus::InProcessBus;
+    use crate::canopen::CanFrame;
+
+    #[tokio::test]
+    async fn serves_boot_and_sdo_over_the_in_process_bus() {
+        let bus = InProcessBus::new();
+        let emu_end: Bus = bus.endpoint("emulator").into();
+        let master = bus.endpoint("master");
+        let cfg = Config::preset("ur5").unwrap();
+        let mut log = Vec::new();
+        let stop = async {
+            // Six boot-ups, then read 0x1000 of node 2 over SDO.
+            let mut boots = 0;
+            while boots < 6 {
+                if let BusEvent::Frame { frame, .. } = master.recv().await {
+                    if frame.data() == [0] && frame.id() > 0x700 {
+                        boots += 1;
+                    }
+                }
+            }
+            master.send(&CanFrame::new(0x602, &[0x40, 0x00, 0x10, 0, 0, 0, 0, 0]).unwrap());
+            loop {
+                if let BusEvent::Frame { frame, .. } = master.recv().await {
+                    if frame.id() == 0x582 {
+                        assert_eq!(
+                            frame.data(),
+                            [0x43, 0x00, 0x10, 0x00, 0x92, 0x01, 0x02, 0x00]
+                        );
+                        break;
+                    }
+                }
+            }
+        };
+        let emu = tokio::time::timeout(
+            Duration::from_secs(10),
+            serve(&emu_end, &cfg, EmulatorOptions::default(), &mut log, stop),
+        )
+        .await
+        .expect("finished")
+        .unwrap();
+        let text = String::from_utf8(log).unwrap();
+        assert!(
+            text.contains("node   2: NMT BootUp -> PreOperational"),
+            "{text}"
+        );
+        assert!(emu.stats().rx >= 1);
+    }
+}
