@@ -8,3 +8,4 @@ pub mod lockstep;
 pub mod master;
 pub mod pdo_map;
 pub mod plan;
+pub mod service;

@@ -1,0 +1,235 @@
+//! The async shell around [`Master`]: a real clock, a [`Bus`], signals, and the once-a-second
+//! status line. All protocol decisions stay in the pure core; this file only moves frames and
+//! time, and measures what only a real clock can (period jitter, compute time, SYNC-to-RPDO
+//! latency).
+
+use super::budget::{self, Verdict};
+use super::master::{Master, Phase};
+use crate::bus::{Bus, BusEvent};
+use crate::canopen::{CanFrame, CobKind, Micros};
+use crate::config::Config;
+use serde::Serialize;
+use std::time::{Duration, Instant};
+use tokio::time::sleep_until;
+
+/// Percentiles of a sample set, µs.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct Percentiles {
+    /// Samples.
+    pub count: usize,
+    /// Median.
+    pub p50: f64,
+    /// 99th percentile.
+    pub p99: f64,
+    /// Maximum.
+    pub max: f64,
+}
+
+impl Percentiles {
+    /// From samples (sorted in place).
+    pub fn of(samples: &mut [f64]) -> Self {
+        if samples.is_empty() {
+            return Self::default();
+        }
+        samples.sort_by(|a, b| a.total_cmp(b));
+        let at = |q: f64| samples[((samples.len() - 1) as f64 * q).round() as usize];
+        Self {
+            count: samples.len(),
+            p50: at(0.5),
+            p99: at(0.99),
+            max: samples[samples.len() - 1],
+        }
+    }
+}
+
+/// What a run measured.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct RunReport {
+    /// SYNC cycles.
+    pub cycles: u64,
+    /// Cycles with every TPDO present.
+    pub complete_cycles: u64,
+    /// Missing TPDOs.
+    pub tpdo_missing: u64,
+    /// Late TPDOs.
+    pub tpdo_late: u64,
+    /// SYNC send time minus its ideal time, µs.
+    pub sync_jitter_us: Percentiles,
+    /// Time inside the master for the frame that completed a cycle (decode 6 TPDOs → 6 RPDOs), µs.
+    pub compute_us: Percentiles,
+    /// SYNC sent → last RPDO of that cycle sent, µs.
+    pub sync_to_last_rpdo_us: Percentiles,
+    /// Final phase.
+    pub phase: Option<Phase>,
+    /// Latched fault, if any.
+    pub fault: Option<String>,
+}
+
+/// Options of [`run`].
+#[derive(Debug, Clone)]
+pub struct RunOptions {
+    /// Stop by itself after this long in Running (None: until a signal).
+    pub duration: Option<Duration>,
+    /// Print the status line every second.
+    pub status: bool,
+}
+
+async fn send_all(bus: &Bus, frames: &[CanFrame]) -> Result<(), String> {
+    for f in frames {
+        bus.send(f)
+            .await
+            .map_err(|e| format!("sending {f} on {}: {e}", bus.name()))?;
+    }
+    Ok(())
+}
+
+/// Runs the master on a bus until stopped (signal, duration) or faulted, then stops the drives.
+/// Refuses a configuration over the bus budget.
+pub async fn run(
+    cfg: &Config,
+    mut master: Master,
+    bus: Bus,
+    opts: RunOptions,
+) -> Result<RunReport, String> {
+    let csp =
+        (master.setup().mode == crate::canopen::cia402::word::ModeOfOperation::CSP).then_some(6);
+    match budget::compute(cfg, csp).verdict() {
+        Verdict::Refuse(m) => return Err(m),
+        Verdict::Warn(m) => tracing::warn!("{m}"),
+        Verdict::Ok => {}
+    }
+    let epoch = tokio::time::Instant::now();
+    let now_us = |t: tokio::time::Instant| t.duration_since(epoch).as_micros() as Micros;
+    let period = cfg.bus.sync_period_us as f64;
+    let mut jitter = Vec::new();
+    let mut compute = Vec::new();
+    let mut latency = Vec::new();
+    let mut first_sync: Option<Micros> = None;
+    let mut last_sync_at: Micros = 0;
+    let mut sync_count: u64 = 0;
+    let mut running_since: Option<Micros> = None;
+    let mut stop_requested = false;
+    let mut last_status = Instant::now();
+    let mut last_cycles = 0u64;
+    #[cfg(unix)]
+    let mut sigterm = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
+        .map_err(|e| e.to_string())?;
+    let ctrl_c = tokio::signal::ctrl_c();
+    tokio::pin!(ctrl_c);
+
+    let out = master.start(0);
+    send_all(&bus, &out).await?;
+    loop {
+        for e in master.drain_events() {
+            let who = e.node.map_or(String::new(), |n| format!("node {n}: "));
+            if e.error {
+                tracing::error!("{who}{}", e.text);
+            } else {
+                tracing::info!("{who}{}", e.text);
+            }
+        }
+        let phase = master.phase();
+        if phase == Phase::Stopped || (phase == Phase::Fault && stop_requested) {
+            break;
+        }
+        if phase == Phase::Running && running_since.is_none() {
+            running_since = Some(now_us(tokio::time::Instant::now()));
+        }
+        if let (Some(d), Some(s)) = (opts.duration, running_since) {
+            if !stop_requested && now_us(tokio::time::Instant::now()) >= s + d.as_micros() as Micros
+            {
+                stop_requested = true;
+                let f = master.request_stop(now_us(tokio::time::Instant::now()));
+                send_all(&bus, &f).await?;
+            }
+        }
+        if phase == Phase::Fault && opts.duration.is_some() {
+            // Unattended run: report the fault instead of waiting for a person.
+            break;
+        }
+        if opts.status && last_status.elapsed() >= Duration::from_secs(1) {
+            let st = master.stats();
+            let rate = (st.cycles - last_cycles) as f64 / last_status.elapsed().as_secs_f64();
+            let mut j = jitter.clone();
+            let p = Percentiles::of(&mut j);
+            let words: Vec<String> = master
+                .statuswords()
+                .iter()
+                .map(|s| s.map_or("----".into(), |w| format!("{w:04X}")))
+                .collect();
+            tracing::info!(
+                "{:?}: {:.0} cycles/s, jitter p50 {:.0} us p99 {:.0} us, missing {} late {}, statuswords [{}], bus load {:.0} % worst case",
+                master.phase(), rate, p.p50, p.p99, st.tpdo_missing, st.tpdo_late, words.join(" "),
+                budget::compute(cfg, csp).load_max * 100.0
+            );
+            last_cycles = st.cycles;
+            last_status = Instant::now();
+        }
+        let deadline = master
+            .next_deadline()
+            .map(|d| epoch + Duration::from_micros(d));
+        let sleep = sleep_until(
+            deadline.unwrap_or_else(|| tokio::time::Instant::now() + Duration::from_millis(50)),
+        );
+        #[cfg(unix)]
+        let term = sigterm.recv();
+        #[cfg(not(unix))]
+        let term = std::future::pending::<Option<()>>();
+        tokio::select! {
+            ev = bus.recv() => {
+                match ev {
+                    Ok(BusEvent::Frame { frame, .. }) => {
+                        let t = Instant::now();
+                        let now = now_us(tokio::time::Instant::now());
+                        let out = master.handle(&frame, now);
+                        let spent = t.elapsed().as_secs_f64() * 1e6;
+                        let rpdos = out.iter().filter(|f| matches!(CobKind::classify(f.id()), CobKind::Rpdo(..))).count();
+                        send_all(&bus, &out).await?;
+                        if rpdos > 0 && matches!(CobKind::classify(frame.id()), CobKind::Tpdo(1, _)) {
+                            compute.push(spent);
+                            latency.push((now_us(tokio::time::Instant::now()) - last_sync_at) as f64);
+                        }
+                    }
+                    Ok(BusEvent::Error(e)) => tracing::warn!("bus {}: {e}", bus.name()),
+                    Err(e) => return Err(format!("bus {} failed: {e}", bus.name())),
+                }
+            }
+            _ = sleep => {
+                let now = now_us(tokio::time::Instant::now());
+                let out = master.poll(now);
+                if out.iter().any(|f| f.id() == 0x080) {
+                    let first = *first_sync.get_or_insert(now);
+                    let ideal = first as f64 + sync_count as f64 * period;
+                    jitter.push((now as f64 - ideal).abs());
+                    sync_count += 1;
+                    last_sync_at = now;
+                }
+                send_all(&bus, &out).await?;
+            }
+            _ = &mut ctrl_c, if !stop_requested => {
+                tracing::info!("interrupt: stopping the arm");
+                stop_requested = true;
+                let f = master.request_stop(now_us(tokio::time::Instant::now()));
+                send_all(&bus, &f).await?;
+            }
+            _ = term, if !stop_requested => {
+                tracing::info!("SIGTERM: stopping the arm");
+                stop_requested = true;
+                let f = master.request_stop(now_us(tokio::time::Instant::now()));
+                send_all(&bus, &f).await?;
+            }
+        }
+    }
+    let st = master.stats().clone();
+    Ok(RunReport {
+        cycles: st.cycles,
+        complete_cycles: st.complete_cycles,
+        tpdo_missing: st.tpdo_missing,
+        tpdo_late: st.tpdo_late,
+        sync_jitter_us: Percentiles::of(&mut jitter),
+        compute_us: Percentiles::of(&mut compute),
+        sync_to_last_rpdo_us: Percentiles::of(&mut latency),
+        phase: Some(master.phase()),
+        fault: master.fault().map(str::to_string),
+    })
+}
