@@ -118,6 +118,26 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Read or write one object of a node over SDO on a CAN interface.
+    Sdo {
+        /// CAN interface (e.g. vcan0).
+        #[arg(long)]
+        iface: String,
+        /// Node id of the server.
+        #[arg(long)]
+        node: u8,
+        /// Object as hex INDEX:SUB, e.g. 0x1018:01.
+        object: String,
+        /// Value to write as TYPE:VALUE (u8 i8 u16 i16 u32 i32 f32 str hex); omit to read.
+        #[arg(allow_hyphen_values = true)]
+        value: Option<String>,
+        /// Use SDO block transfer.
+        #[arg(long)]
+        block: bool,
+        /// Timeout per response, ms.
+        #[arg(long, default_value_t = 1000)]
+        timeout_ms: u32,
+    },
     /// Emulator and bridge in one process: the paper's paths with PD and SP control (not built yet).
     Demo,
 }
@@ -184,6 +204,22 @@ fn run(cli: Cli) -> Result<(), CommandError> {
                 urcan::bridge::budget::Verdict::Refuse(m) => Err(CommandError(m)),
             }
         }
+        Command::Sdo { iface, node, object, value, block, timeout_ms } => {
+            let (index, sub) = commands::sdo::parse_mux(&object)?;
+            let data = value.as_deref().map(commands::sdo::parse_value).transpose()?;
+            let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
+            rt.block_on(async {
+                let bus = urcan::bus::Bus::socketcan(&iface).map_err(CommandError::msg)?;
+                let writing = data.is_some();
+                let got = commands::sdo::transfer(&bus, node, index, sub, data, block, timeout_ms).await?;
+                if writing {
+                    writeln!(out, "node {node} 0x{index:04X}:{sub:02X} written")?;
+                } else {
+                    writeln!(out, "node {node} 0x{index:04X}:{sub:02X} = {}", commands::sdo::format_bytes(&got))?;
+                }
+                Ok(())
+            })
+        }
         Command::Demo => Err(CommandError::msg(
             "urcan demo is not built yet: it will run the emulator and the bridge in one process on the \
              in-process bus, track the paper's circle and sine paths with PD and with SP control, and \
@@ -194,6 +230,13 @@ fn run(cli: Cli) -> Result<(), CommandError> {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_env("URCAN_LOG")
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .init();
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

@@ -3,6 +3,7 @@
 
 pub mod decode;
 pub mod kinematics;
+pub mod sdo;
 
 /// An error a command reports to the person running it: printed without a backtrace, exit 1.
 #[derive(Debug, thiserror::Error)]
