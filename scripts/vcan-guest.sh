@@ -36,13 +36,19 @@ command -v qemu-system-x86_64 >/dev/null 2>&1 ||
     guest_fail "qemu-system-x86_64 not found (run scripts/deps.sh)"
 "$URCAN_ROOT/scripts/guest/build.sh" || guest_fail "could not build the guest kernel/initramfs"
 
+case $(pwd -P)/ in
+    /tmp/* | /run/* | /dev/* | /proc/* | /sys/*)
+        urcan_log "warning: $(pwd -P) is hidden in the guest by its own /tmp, /run, /dev, /proc or /sys" ;;
+esac
+
 work=$(mktemp -d "${TMPDIR:-/tmp}/urcan-guest.XXXXXX")
 out=$work/out
 mkdir "$out"
 qpid=
 tails=()
+# shellcheck disable=SC2317 # called by the trap
 cleanup() {
-    [ -n "$qpid" ] && kill "$qpid" 2>/dev/null || true
+    if [ -n "$qpid" ]; then kill "$qpid" 2>/dev/null || true; fi
     for t in "${tails[@]}"; do kill "$t" 2>/dev/null || true; done
     rm -rf "$work"
 }
