@@ -81,8 +81,8 @@ timeout -k 10 "$timeout_s" qemu-system-x86_64 \
     -machine q35,accel=tcg -cpu max -smp "$smp" -m "$mem" \
     -nodefaults -no-reboot -display none \
     -serial "file:$console" \
-    -kernel "$gdir/vmlinuz" -initrd "$gdir/initrd.cpio" \
-    -append "console=ttyS0 panic=-1 quiet loglevel=4" \
+    -kernel "$gdir/kernel" -initrd "$gdir/initrd.cpio" \
+    -append "console=ttyS0 panic=-1 quiet loglevel=4 cryptomgr.notests" \
     -virtfs "local,path=/,mount_tag=hostroot,security_model=none,readonly=on,multidevs=remap" \
     -virtfs "local,path=$out,mount_tag=urcanout,security_model=none,multidevs=remap" \
     </dev/null >"$work/qemu.log" 2>&1 &

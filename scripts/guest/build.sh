@@ -2,6 +2,7 @@
 # Build, or reuse from the cache, the qemu guest that gives the vcan tests a kernel with CAN:
 #   .cache/guest/kernel-<pkg>/vmlinuz + modules/  Debian's linux-image-<version>-amd64, fetched with
 #                                                  `apt-get download` and unpacked, never installed
+#   .cache/guest/kernel                            what qemu boots: the uncompressed vmlinux (PVH)
 #   .cache/guest/initrd.cpio                       busybox-static + scripts/guest/init + the modules
 # Rebuilds only what changed (kernel package, module list, init, busybox). Prints nothing when
 # everything is cached. Env: URCAN_GUEST_KERNEL_PKG overrides the kernel package (default: what
@@ -65,6 +66,7 @@ if [ "$(cat "$kdir/.stamp" 2>/dev/null)" != "$kstamp" ]; then
     rm -rf "$kdir.new"
     mkdir -p "$kdir.new/modules"
     cp "$tmp/root/boot/vmlinuz-$kver" "$kdir.new/vmlinuz"
+    cp "$tmp/root/boot/config-$kver" "$kdir.new/config"
     grep -qE '^CONFIG_CAN_VCAN=[my]' "$tmp/root/boot/config-$kver" ||
         urcan_die "$pkg has no CONFIG_CAN_VCAN"
 
@@ -113,6 +115,31 @@ fi
 # (re)written whenever resolved, so the -newer test above skips apt-cache until the lists change
 [ "$resolved" = 0 ] || echo "$pkg" >"$gdir/kernel.pkg"
 
+# --- uncompressed kernel for PVH boot ---------------------------------------------------------
+# qemu boots an ELF vmlinux directly through its PVH entry (CONFIG_PVH), skipping the bzImage's
+# self-decompression, which under TCG emulation costs several seconds per boot. Falls back to the
+# bzImage when the payload cannot be found.
+if [ ! -s "$kdir/vmlinux" ] && [ ! -e "$kdir/vmlinux.none" ]; then
+    off=$(LC_ALL=C grep -obUaP '\xfd7zXZ\x00' "$kdir/vmlinuz" | head -n1 | cut -d: -f1 || true)
+    if [ -n "$off" ]; then
+        # xz stops after the payload's stream, so tail may die of SIGPIPE: judge by the output.
+        tail -c +$((off + 1)) "$kdir/vmlinuz" | xz -dc --single-stream >"$kdir/vmlinux.new" 2>/dev/null || true
+    fi
+    if [ -n "$off" ] && [ "$(head -c 4 "$kdir/vmlinux.new" | od -An -c | tr -d ' ')" = '177ELF' ] &&
+        grep -qE '^CONFIG_PVH=y' "$kdir/config" 2>/dev/null; then
+        mv "$kdir/vmlinux.new" "$kdir/vmlinux"
+    else
+        rm -f "$kdir/vmlinux.new"
+        urcan_log "no xz-compressed ELF payload with PVH in $pkg; booting the bzImage (slower)"
+        : >"$kdir/vmlinux.none"
+    fi
+fi
+if [ -s "$kdir/vmlinux" ]; then
+    ln -sfn "kernel-$pkg/vmlinux" "$gdir/kernel"
+else
+    ln -sfn "kernel-$pkg/vmlinuz" "$gdir/kernel"
+fi
+
 # --- initramfs -------------------------------------------------------------------------------
 bb=$(command -v busybox || true)
 [ -n "$bb" ] || urcan_die "no busybox (install busybox-static: scripts/deps.sh)"
@@ -133,9 +160,7 @@ if [ "$(cat "$gdir/initrd.stamp" 2>/dev/null)" != "$istamp" ] || [ ! -f "$gdir/i
     cp "$kdir"/modules/* "$stage/modules/"
     (cd "$stage" && find . -mindepth 1 | busybox cpio -o -H newc -R 0:0 2>/dev/null) >"$gdir/initrd.cpio.new"
     mv "$gdir/initrd.cpio.new" "$gdir/initrd.cpio"
-    ln -sfn "kernel-$pkg/vmlinuz" "$gdir/vmlinuz"
     echo "$istamp" >"$gdir/initrd.stamp"
     rm -rf "$stage"
     trap - EXIT
 fi
-ln -sfn "kernel-$pkg/vmlinuz" "$gdir/vmlinuz"
