@@ -15,6 +15,7 @@
 #      URCAN_GUEST_MEM      guest memory in MiB (default 2048)
 #      URCAN_GUEST_SMP      guest CPUs (default: the host's, at most 4)
 #      URCAN_GUEST_VERBOSE  1: print boot timing to stderr
+#      URCAN_GUEST_APPEND   extra kernel command line (e.g. "initcall_debug ignore_loglevel")
 # Exit status: CMD's; 125 when the guest failed (did not boot, modules did not load, timed out,
 # no exit status came back).
 set -euo pipefail
@@ -82,7 +83,7 @@ timeout -k 10 "$timeout_s" qemu-system-x86_64 \
     -nodefaults -no-reboot -display none \
     -serial "file:$console" \
     -kernel "$gdir/kernel" -initrd "$gdir/initrd.cpio" \
-    -append "console=ttyS0 panic=-1 quiet loglevel=4 cryptomgr.notests" \
+    -append "console=ttyS0 panic=-1 quiet loglevel=4 cryptomgr.notests ${URCAN_GUEST_APPEND:-}" \
     -virtfs "local,path=/,mount_tag=hostroot,security_model=none,readonly=on,multidevs=remap" \
     -virtfs "local,path=$out,mount_tag=urcanout,security_model=none,multidevs=remap" \
     </dev/null >"$work/qemu.log" 2>&1 &
