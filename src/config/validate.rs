@@ -81,7 +81,11 @@ pub fn validate(cfg: &Config, origin: &str) -> Result<(), ConfigError> {
     c.finite_all("gravity", &cfg.gravity)?;
 
     if cfg.links.len() != 6 {
-        return Err(c.err("links", cfg.links.len(), "exactly 6 [[links]] tables are required"));
+        return Err(c.err(
+            "links",
+            cfg.links.len(),
+            "exactly 6 [[links]] tables are required",
+        ));
     }
     for (i, l) in cfg.links.iter().enumerate() {
         let p = format!("links[{i}]");
@@ -116,13 +120,21 @@ pub fn validate(cfg: &Config, origin: &str) -> Result<(), ConfigError> {
     c.finite_all("payload.com", &cfg.payload.com)?;
 
     if cfg.joints.len() != 6 {
-        return Err(c.err("joints", cfg.joints.len(), "exactly 6 [[joints]] tables are required"));
+        return Err(c.err(
+            "joints",
+            cfg.joints.len(),
+            "exactly 6 [[joints]] tables are required",
+        ));
     }
     let mut seen = [false; 128];
     for (i, j) in cfg.joints.iter().enumerate() {
         let p = format!("joints[{i}]");
         if !(1..=127).contains(&j.node_id) {
-            return Err(c.err(&format!("{p}.node_id"), j.node_id, "CANopen node ids are 1..=127"));
+            return Err(c.err(
+                &format!("{p}.node_id"),
+                j.node_id,
+                "CANopen node ids are 1..=127",
+            ));
         }
         if seen[j.node_id as usize] {
             return Err(c.err(
@@ -196,6 +208,54 @@ pub fn validate(cfg: &Config, origin: &str) -> Result<(), ConfigError> {
                 "must be >= 4 counts per revolution",
             ));
         }
+    }
+    let b = &cfg.bus;
+    if b.bitrate == 0 || b.bitrate > 1_000_000 {
+        return Err(c.err(
+            "bus.bitrate",
+            b.bitrate,
+            "classic CAN bit rates are 1..=1000000 bit/s",
+        ));
+    }
+    if b.sync_period_us < 100 {
+        return Err(c.err("bus.sync_period_us", b.sync_period_us, "must be >= 100 us"));
+    }
+    if b.sync_period_us % 50 != 0 {
+        return Err(c.err(
+            "bus.sync_period_us",
+            b.sync_period_us,
+            "must be a multiple of 50 us (the plant's sub-step)",
+        ));
+    }
+    if b.drive_heartbeat_ms == 0 || b.master_heartbeat_ms == 0 {
+        return Err(c.err(
+            "bus.drive_heartbeat_ms/master_heartbeat_ms",
+            format!("{}/{}", b.drive_heartbeat_ms, b.master_heartbeat_ms),
+            "heartbeats must be enabled (> 0 ms): they are how a lost drive or master is detected",
+        ));
+    }
+    let f = c.finite("bus.heartbeat_timeout_factor", b.heartbeat_timeout_factor)?;
+    if f < 1.5 {
+        return Err(c.err("bus.heartbeat_timeout_factor", fmt_f(f), "must be >= 1.5"));
+    }
+    if !(1..=127).contains(&b.master_node_id)
+        || cfg.joints.iter().any(|j| j.node_id == b.master_node_id)
+    {
+        return Err(c.err(
+            "bus.master_node_id",
+            b.master_node_id,
+            "must be 1..=127 and differ from every drive's node id",
+        ));
+    }
+    if b.missed_tpdo_limit == 0 {
+        return Err(c.err("bus.missed_tpdo_limit", 0, "must be >= 1"));
+    }
+    if b.sdo_timeout_ms == 0 || b.boot_timeout_ms == 0 {
+        return Err(c.err(
+            "bus.sdo_timeout_ms/boot_timeout_ms",
+            format!("{}/{}", b.sdo_timeout_ms, b.boot_timeout_ms),
+            "timeouts must be > 0",
+        ));
     }
     Ok(())
 }
