@@ -5,8 +5,9 @@
 # The guest (Debian's kernel, pure TCG emulation) sees the host's root read-only over 9p and
 # chroots into it, so host-built binaries, can-utils and the project's Python venv run unchanged.
 # CMD runs in the current directory with the current environment (PATH, HOME, URCAN_VCAN, ...;
-# TMPDIR is set to /tmp, a tmpfs in the guest, and URCAN_IN_GUEST=1). Only paths the guest can see
-# work: anything under the host's /tmp is hidden by the guest's own /tmp.
+# TMPDIR is set to /tmp, a tmpfs in the guest, and URCAN_IN_GUEST=1). The host's /tmp is hidden by
+# the guest's own, except the current directory, the repository, CARGO_TARGET_DIR and the
+# directories in URCAN_GUEST_KEEP (colon-separated), which are carried over read-only.
 # Nothing the guest writes reaches the host except CMD's stdout and stderr, which are streamed to
 # this script's stdout and stderr; kernel/console output goes to a log file
 # (.cache/guest/last-console.log) that is printed when the guest itself fails.
@@ -38,8 +39,8 @@ command -v qemu-system-x86_64 >/dev/null 2>&1 ||
 "$URCAN_ROOT/scripts/guest/build.sh" || guest_fail "could not build the guest kernel/initramfs"
 
 case $(pwd -P)/ in
-    /tmp/* | /run/* | /dev/* | /proc/* | /sys/*)
-        urcan_log "warning: $(pwd -P) is hidden in the guest by its own /tmp, /run, /dev, /proc or /sys" ;;
+    /run/* | /dev/* | /proc/* | /sys/*)
+        urcan_log "warning: $(pwd -P) is hidden in the guest by its own /run, /dev, /proc or /sys" ;;
 esac
 
 work=$(mktemp -d "${TMPDIR:-/tmp}/urcan-guest.XXXXXX")
@@ -73,6 +74,13 @@ trap 'exit 130' INT TERM
     printf ' %q' "$@"
     echo
 } >"$out/cmd.sh"
+# Directories under the host's /tmp that must stay visible over the guest's tmpfs /tmp.
+keep=("$(pwd -P)" "$URCAN_ROOT" "${CARGO_TARGET_DIR:-}" "$URCAN_CACHE_DIR")
+IFS=: read -r -a extra <<<"${URCAN_GUEST_KEEP:-}"
+keep+=("${extra[@]}")
+for d in "${keep[@]}"; do
+    [ -n "$d" ] && [ -d "$d" ] && (cd "$d" && pwd -P)
+done | sort -u >"$out/keep"
 : >"$out/stdout"
 : >"$out/stderr"
 
