@@ -22,12 +22,17 @@ apt_install() {
     done
     [ ${#missing[@]} -eq 0 ] && return 0
     urcan_log "installing Debian packages: ${missing[*]}"
+    local log
+    log=$(mktemp)
     if [ "$apt_updated" = 0 ]; then
-        urcan_as_root apt-get update -qq
+        urcan_as_root apt-get update -qq >"$log" 2>&1 || { cat "$log" >&2; rm -f "$log"; urcan_die "apt-get update failed"; }
         apt_updated=1
     fi
+    # apt's chatter (debconf warnings included) is shown only when the install fails.
     urcan_as_root env DEBIAN_FRONTEND=noninteractive \
-        apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
+        apt-get install -y -qq --no-install-recommends "${missing[@]}" >"$log" 2>&1 ||
+        { cat "$log" >&2; rm -f "$log"; urcan_die "apt-get install ${missing[*]} failed"; }
+    rm -f "$log"
 }
 
 # --- Debian packages -------------------------------------------------------------------------
