@@ -1,10 +1,33 @@
 #!/usr/bin/env bash
-# The project's test command (minimal version; the main branch owns the real one).
+# urcan's test command (README): everything CI runs, in order. Fails on the first failure.
+#   1. scripts/deps.sh      Debian/PyPI packages and the vcan guest kernel, idempotently
+#   2. cargo fmt --check, cargo clippy --all-targets -D warnings
+#   3. cargo test           unit, integration and property tests (in-process, deterministic)
+#   4. scripts/vcan-tests.sh   tests on a real kernel vcan (host, or a qemu guest) incl. can-utils,
+#                           python-canopen and cantools; fails if none ran
+#   5. scripts/fuzz.sh      every cargo-fuzz target for a bounded time (URCAN_FUZZ_SECONDS, default 10)
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
+
+step() { printf '\n=== %s ===\n' "$*"; }
+
+step "dependencies"
 scripts/deps.sh
 export PATH="$PWD/.cache/venv/bin:$PATH"
+
+step "cargo fmt --check"
 cargo fmt --check
+
+step "cargo clippy --all-targets -- -D warnings"
 cargo clippy --all-targets -- -D warnings
+
+step "cargo test"
 cargo test
+
+step "vcan tests (real SocketCAN)"
 scripts/vcan-tests.sh
+
+step "fuzz (bounded)"
+scripts/fuzz.sh "${URCAN_FUZZ_SECONDS:-10}"
+
+step "all tests passed"
