@@ -16,6 +16,7 @@
 //! - [`config`]: the robot and drive configuration, loaded from TOML and validated.
 //! - [`model`]: pure robot math — DH kinematics, analytic and numeric IK, Jacobian, dynamics, motor law.
 //! - [`canopen`]: sans-IO protocol code.
+//! - [`control`]: trajectories, estimator, PD and singular-perturbation controllers, metrics.
 
 // Joint loops index several fixed-size arrays in lock-step (q[i], limits[i], links[i]); an index
 // reads more plainly there than zipped iterators.
@@ -25,4 +26,5 @@ pub mod bench;
 pub mod canopen;
 pub mod commands;
 pub mod config;
+pub mod control;
 pub mod model;

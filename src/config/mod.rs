@@ -78,6 +78,9 @@ pub struct Config {
     /// CAN bus and CANopen timing; defaults when the table is absent.
     #[serde(default)]
     pub bus: BusConfig,
+    /// Controller choice, gains and estimator filters (`[control]`); defaults when absent.
+    #[serde(default)]
+    pub control: crate::control::ControlConfig,
 }
 
 /// CAN bus and CANopen communication parameters.
@@ -339,6 +342,25 @@ mod tests {
         );
         let e = Config::from_toml_str(&text, "t").unwrap_err().to_string();
         assert!(e.contains("rated_torque") && e.contains("1.5"), "{e}");
+    }
+
+    #[test]
+    fn control_table_is_optional_strict_and_validated() {
+        let c = Config::preset("ur5").unwrap();
+        assert_eq!(c.control, crate::control::ControlConfig::default());
+        let text = format!("{}\n[control]\ncontroller = \"pd\"\n[control.pd]\nkp = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]\nkd = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]\n", ur5_text());
+        let c = Config::from_toml_str(&text, "t").unwrap();
+        assert_eq!(c.control.controller, crate::control::ControllerKind::Pd);
+        assert_eq!(c.control.pd.kp[5], 6.0);
+        assert_eq!(c.control.sp, crate::control::ControlConfig::default().sp);
+        let bad = text.replace("kd = [0.0, 0.0, 0.0", "kd = [0.0, -1.0, 0.0");
+        let e = Config::from_toml_str(&bad, "t").unwrap_err().to_string();
+        assert!(e.contains("control.pd.kd[1]") && e.contains("-1"), "{e}");
+        let bad = text.replace("controller = \"pd\"", "controller = \"pd\"\ngain = 3");
+        let e = Config::from_toml_str(&bad, "t").unwrap_err().to_string();
+        assert!(e.contains("gain"), "{e}");
+        let bad = text.replace("controller = \"pd\"", "controller = \"pid\"");
+        assert!(Config::from_toml_str(&bad, "t").is_err());
     }
 
     #[test]

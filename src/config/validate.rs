@@ -257,5 +257,8 @@ pub fn validate(cfg: &Config, origin: &str) -> Result<(), ConfigError> {
             "timeouts must be > 0",
         ));
     }
+    if let Err((key, value, reason)) = cfg.control.check() {
+        return Err(c.err(&key, fmt_f(value), reason));
+    }
     Ok(())
 }

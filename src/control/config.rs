@@ -1,0 +1,355 @@
+//! `[control]` in `config/*.toml`: every controller's gains as plain data.
+//!
+//! Gains are data, not code, because the shipped values are picked by a closed-loop tuning search
+//! (each controller at its own best, required to stay stable with every loop's bandwidth raised
+//! 20 %, see DESIGN.md "Control"). The tuner writes these structs; [`ControlConfig::bandwidth_scaled`]
+//! produces the +20 % variant for the margin check.
+//!
+//! ## Units (all link side)
+//! - `kp`: N·m/rad, `kd`: N·m·s/rad, on the link angle q (`pd`, `sp`, `sp_central`) or on the
+//!   motor angle θ in link units (`pd_motor`, `pd_drive`).
+//! - `k_tau`: dimensionless torque-feedback gain Kτ of eq. 17.
+//! - `d_tau`: s, the joint-torque-rate damping. In the paper it is written ε·Dτ with K = Kε/ε²;
+//!   ε is a device of the analysis (it orders the time scales), not something a loop can see, so
+//!   urcan takes Kε = K (ε = 1) and stores the product ε·Dτ as one number.
+//!
+//! ## Why these defaults
+//! Hand-picked, conservative, stable on the default UR5 plant with one bus period of delay
+//! (checked on single-joint models in the tests of `controllers.rs`), not optimal:
+//! - bus-rate PD loops (`pd`, `pd_motor`, outer loop of `sp`/`sp_central`): about 5 Hz closed-loop
+//!   bandwidth on the inertia each joint sees near the comfortable pose (link + reflected rotor
+//!   inertia B ≈ 1.33 kg·m² for joints 1–3, ≈ 0.31 kg·m² for 4–6), critically damped. Higher
+//!   bandwidth over a 2 ms bus with one period of delay quickly meets the 15–60 Hz joint modes.
+//! - `sp` drive loop (4 kHz): Kτ = 3 (motor inertia seen by the slow model divided by 4), Dτ
+//!   for ζ ≈ 0.7 of the torque mode ω² = K(1+Kτ)/B.
+//! - `sp_central` (bus rate): Kτ = 0.25, small Dτ: DESIGN.md reports the usable Kτ over the bus
+//!   falls to ~0.25 at K = 5e4 N·m/rad.
+//! - `pd_drive` (drive position loop at 4 kHz, collocated on θ): ~20 Hz on B, ζ ≈ 0.7.
+
+use serde::{Deserialize, Serialize};
+
+/// Which controller runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum ControllerKind {
+    /// PD + g(q) on the link angle at the bus rate (the paper's baseline), CST.
+    Pd,
+    /// PD + g(q) on the motor angle (collocated) at the bus rate, CST.
+    PdMotor,
+    /// Slow part of eq. 17 in the bridge, fast torque loop in the drives, CST.
+    #[default]
+    Sp,
+    /// All of eq. 17 in the bridge at the bus rate, CST.
+    SpCentral,
+    /// CSP: the drive's own position loop, targets streamed one period ahead.
+    PdDrive,
+}
+
+impl ControllerKind {
+    /// All kinds, in DESIGN.md's order.
+    pub const ALL: [ControllerKind; 5] = [
+        ControllerKind::Pd,
+        ControllerKind::PdMotor,
+        ControllerKind::Sp,
+        ControllerKind::SpCentral,
+        ControllerKind::PdDrive,
+    ];
+
+    /// The name used in config files and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            ControllerKind::Pd => "pd",
+            ControllerKind::PdMotor => "pd-motor",
+            ControllerKind::Sp => "sp",
+            ControllerKind::SpCentral => "sp-central",
+            ControllerKind::PdDrive => "pd-drive",
+        }
+    }
+
+    /// Parses a name as written by [`ControllerKind::name`].
+    pub fn from_name(s: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|k| k.name() == s)
+    }
+
+    /// True for controllers that command position (CSP) rather than torque (CST).
+    pub fn is_position_mode(self) -> bool {
+        matches!(self, ControllerKind::PdDrive)
+    }
+}
+
+impl std::fmt::Display for ControllerKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// PD gains per joint (link side).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PdGains {
+    /// Stiffness, N·m/rad.
+    pub kp: [f64; 6],
+    /// Damping, N·m·s/rad.
+    pub kd: [f64; 6],
+}
+
+impl PdGains {
+    /// Raises the loop bandwidth by `f`: the closed loop of I·s² + kd·s + kp has ωn = √(kp/I)
+    /// and ζ = kd/(2√(kp·I)), so kp·f², kd·f scales ωn by f and keeps ζ.
+    pub fn bandwidth_scaled(&self, f: f64) -> Self {
+        Self {
+            kp: self.kp.map(|k| k * f * f),
+            kd: self.kd.map(|k| k * f),
+        }
+    }
+}
+
+/// Gains of the singular-perturbation composite controller (eq. 17).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SpGains {
+    /// Outer (slow) loop stiffness on the link angle, N·m/rad.
+    pub kp: [f64; 6],
+    /// Outer loop damping, N·m·s/rad.
+    pub kd: [f64; 6],
+    /// Torque feedback gain Kτ (dimensionless).
+    pub k_tau: [f64; 6],
+    /// Torque-rate damping ε·Dτ, s.
+    pub d_tau: [f64; 6],
+    /// Add the rigid feed-forward M(q)q̈d + C(q,q̇d)q̇d to τd. Off by default (DESIGN.md: with
+    /// perfect rigid feed-forward every controller comes close, which hides the feedback).
+    #[serde(default)]
+    pub feed_forward: bool,
+}
+
+impl SpGains {
+    /// Raises every loop's bandwidth by `f`. Outer loop as [`PdGains::bandwidth_scaled`]. The
+    /// torque loop, with the link held, is (B/K)·τ̈ + Dτ·τ̇ + (1+Kτ)·τ = (1+Kτ)·τd: its
+    /// ω² = K(1+Kτ)/B and 2ζω = Dτ·K/B, so ω·f with ζ kept is (1+Kτ)·f² − 1 and Dτ·f.
+    pub fn bandwidth_scaled(&self, f: f64) -> Self {
+        Self {
+            kp: self.kp.map(|k| k * f * f),
+            kd: self.kd.map(|k| k * f),
+            k_tau: self.k_tau.map(|k| ((1.0 + k) * f * f - 1.0).max(0.0)),
+            d_tau: self.d_tau.map(|d| d * f),
+            feed_forward: self.feed_forward,
+        }
+    }
+}
+
+/// Estimator filter settings.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EstimatorConfig {
+    /// Cut-off of the low-pass on the differenced link angle q and motor angle θ, Hz.
+    pub velocity_cutoff_hz: f64,
+    /// Cut-off of the low-pass on the differenced joint torque τ, Hz.
+    pub torque_rate_cutoff_hz: f64,
+}
+
+impl Default for EstimatorConfig {
+    fn default() -> Self {
+        // 150 Hz at 500 Hz sampling: α = 0.85, lag 18° at 60 Hz from the low-pass (plus the
+        // backward difference's half sample). τ comes from a strain gauge and is noisier than
+        // the 17-bit encoder, so its derivative is filtered harder.
+        Self {
+            velocity_cutoff_hz: 150.0,
+            torque_rate_cutoff_hz: 100.0,
+        }
+    }
+}
+
+/// The `[control]` table.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ControlConfig {
+    /// Controller the bridge starts with.
+    pub controller: ControllerKind,
+    /// After a controller switch the difference between the old and the new controller's command
+    /// decays with this time constant, s (bumpless transfer).
+    pub bumpless_time_constant_s: f64,
+    /// Velocity and torque-rate filters.
+    pub estimator: EstimatorConfig,
+    /// `pd`: link-angle PD at the bus rate.
+    pub pd: PdGains,
+    /// `pd-motor`: motor-angle PD at the bus rate.
+    pub pd_motor: PdGains,
+    /// `sp`: outer loop in the bridge, torque loop (k_tau, d_tau) in each drive.
+    pub sp: SpGains,
+    /// `sp-central`: all of eq. 17 in the bridge.
+    pub sp_central: SpGains,
+    /// `pd-drive`: the drives' own position-loop gains (CSP), on the motor angle.
+    pub pd_drive: PdGains,
+}
+
+const BIG: f64 = 1.0; // joints 1–3 scale
+const SMALL: f64 = 0.25; // joints 4–6 scale (B = 0.31 vs 1.33 kg·m², and lighter links)
+
+fn per_joint(big: f64, small: f64) -> [f64; 6] {
+    [big, big, big, small, small, small]
+}
+
+impl Default for ControlConfig {
+    fn default() -> Self {
+        // ≈ 5 Hz on I ≈ 3 kg·m² (joints 1–3) / 0.35 kg·m² (4–6): kp = I·ω², kd = 2·I·ω.
+        let pd = PdGains {
+            kp: per_joint(3000.0 * BIG, 1000.0 * SMALL),
+            kd: per_joint(180.0 * BIG, 80.0 * SMALL),
+        };
+        Self {
+            controller: ControllerKind::default(),
+            bumpless_time_constant_s: 0.1,
+            estimator: EstimatorConfig::default(),
+            pd,
+            pd_motor: pd,
+            sp: SpGains {
+                kp: pd.kp,
+                kd: pd.kd,
+                k_tau: [3.0; 6],
+                d_tau: per_joint(0.014, 0.013),
+                feed_forward: false,
+            },
+            sp_central: SpGains {
+                kp: pd.kp,
+                kd: pd.kd,
+                k_tau: [0.25; 6],
+                d_tau: per_joint(0.002, 0.002),
+                feed_forward: false,
+            },
+            pd_drive: PdGains {
+                kp: per_joint(20000.0, 5000.0),
+                kd: per_joint(250.0, 55.0),
+            },
+        }
+    }
+}
+
+impl ControlConfig {
+    /// Every loop's bandwidth raised by `factor` (1.2 for the stability-margin check); the
+    /// estimator cut-offs and the controller choice are kept.
+    pub fn bandwidth_scaled(&self, factor: f64) -> Self {
+        Self {
+            pd: self.pd.bandwidth_scaled(factor),
+            pd_motor: self.pd_motor.bandwidth_scaled(factor),
+            sp: self.sp.bandwidth_scaled(factor),
+            sp_central: self.sp_central.bandwidth_scaled(factor),
+            pd_drive: self.pd_drive.bandwidth_scaled(factor),
+            ..self.clone()
+        }
+    }
+
+    /// Checks every number is finite and ≥ 0 (time constant and cut-offs > 0); the error is the
+    /// key path under `control`, the value, and the reason.
+    pub fn check(&self) -> Result<(), (String, f64, &'static str)> {
+        fn arr(key: &str, v: &[f64; 6]) -> Result<(), (String, f64, &'static str)> {
+            for (i, x) in v.iter().enumerate() {
+                if !x.is_finite() {
+                    return Err((format!("{key}[{i}]"), *x, "must be a finite number"));
+                }
+                if *x < 0.0 {
+                    return Err((format!("{key}[{i}]"), *x, "must be >= 0"));
+                }
+            }
+            Ok(())
+        }
+        fn pos(key: &str, x: f64) -> Result<(), (String, f64, &'static str)> {
+            if !x.is_finite() {
+                return Err((key.to_string(), x, "must be a finite number"));
+            }
+            if x <= 0.0 {
+                return Err((key.to_string(), x, "must be > 0"));
+            }
+            Ok(())
+        }
+        pos(
+            "control.bumpless_time_constant_s",
+            self.bumpless_time_constant_s,
+        )?;
+        pos(
+            "control.estimator.velocity_cutoff_hz",
+            self.estimator.velocity_cutoff_hz,
+        )?;
+        pos(
+            "control.estimator.torque_rate_cutoff_hz",
+            self.estimator.torque_rate_cutoff_hz,
+        )?;
+        for (name, g) in [
+            ("pd", &self.pd),
+            ("pd_motor", &self.pd_motor),
+            ("pd_drive", &self.pd_drive),
+        ] {
+            arr(&format!("control.{name}.kp"), &g.kp)?;
+            arr(&format!("control.{name}.kd"), &g.kd)?;
+        }
+        for (name, g) in [("sp", &self.sp), ("sp_central", &self.sp_central)] {
+            arr(&format!("control.{name}.kp"), &g.kp)?;
+            arr(&format!("control.{name}.kd"), &g.kd)?;
+            arr(&format!("control.{name}.k_tau"), &g.k_tau)?;
+            arr(&format!("control.{name}.d_tau"), &g.d_tau)?;
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_pass_check() {
+        ControlConfig::default().check().unwrap();
+    }
+
+    #[test]
+    fn bandwidth_scaled_pd_and_sp() {
+        let c = ControlConfig::default();
+        let s = c.bandwidth_scaled(1.2);
+        for i in 0..6 {
+            assert!((s.pd.kp[i] - c.pd.kp[i] * 1.44).abs() < 1e-9);
+            assert!((s.pd.kd[i] - c.pd.kd[i] * 1.2).abs() < 1e-9);
+            assert!((s.pd_drive.kp[i] - c.pd_drive.kp[i] * 1.44).abs() < 1e-9);
+            // Torque mode: (1 + Kτ) scales with f², Dτ with f.
+            assert!((1.0 + s.sp.k_tau[i] - (1.0 + c.sp.k_tau[i]) * 1.44).abs() < 1e-12);
+            assert!((s.sp.d_tau[i] - c.sp.d_tau[i] * 1.2).abs() < 1e-15);
+            assert!((s.sp_central.kp[i] - c.sp_central.kp[i] * 1.44).abs() < 1e-9);
+        }
+        assert_eq!(s.estimator, c.estimator);
+        assert_eq!(s.controller, c.controller);
+        // f = 1 is the identity.
+        assert_eq!(c.bandwidth_scaled(1.0), c);
+    }
+
+    #[test]
+    fn bandwidth_scaled_keeps_damping_ratio() {
+        // I·s² + kd·s + kp: ζ = kd / (2√(kp·I)) is independent of f; ωn = √(kp/I) scales by f.
+        let g = PdGains {
+            kp: [100.0; 6],
+            kd: [10.0; 6],
+        };
+        let s = g.bandwidth_scaled(1.7);
+        let zeta = |kp: f64, kd: f64| kd / (2.0 * (kp * 2.0_f64).sqrt());
+        assert!((zeta(g.kp[0], g.kd[0]) - zeta(s.kp[0], s.kd[0])).abs() < 1e-12);
+        assert!(((s.kp[0] / 2.0).sqrt() / (g.kp[0] / 2.0).sqrt() - 1.7).abs() < 1e-12);
+    }
+
+    #[test]
+    fn check_names_key_path() {
+        let mut c = ControlConfig::default();
+        c.sp.k_tau[3] = -1.0;
+        let (k, v, _) = c.check().unwrap_err();
+        assert_eq!(k, "control.sp.k_tau[3]");
+        assert_eq!(v, -1.0);
+        let mut c = ControlConfig::default();
+        c.pd_motor.kd[0] = f64::NAN;
+        assert_eq!(c.check().unwrap_err().0, "control.pd_motor.kd[0]");
+    }
+
+    #[test]
+    fn kind_names_round_trip() {
+        for k in ControllerKind::ALL {
+            assert_eq!(ControllerKind::from_name(k.name()), Some(k));
+            let j = serde_json::to_string(&k).unwrap();
+            assert_eq!(j, format!("\"{}\"", k.name()));
+        }
+    }
+}
