@@ -18,6 +18,7 @@
 //! - [`canopen`]: sans-IO protocol code.
 //! - [`emulator`]: six CiA 402 drives over one coupled flexible-joint arm plant (pure core).
 //! - [`bus`]: the only I/O to CAN — SocketCAN, the in-process bus (async and lockstep), candump logs.
+//! - [`control`]: trajectories, estimator, PD and singular-perturbation controllers, metrics.
 
 // Joint loops index several fixed-size arrays in lock-step (q[i], limits[i], links[i]); an index
 // reads more plainly there than zipped iterators.
@@ -29,6 +30,7 @@ pub mod bus;
 pub mod canopen;
 pub mod commands;
 pub mod config;
+pub mod control;
 pub mod emulator;
 pub mod model;
 pub mod units;
