@@ -16,14 +16,20 @@
 //! ## Why these defaults
 //! Hand-picked, conservative, stable on the default UR5 plant with one bus period of delay
 //! (checked on single-joint models in the tests of `controllers.rs`), not optimal:
-//! - bus-rate PD loops (`pd`, `pd_motor`, outer loop of `sp`/`sp_central`): about 5 Hz closed-loop
-//!   bandwidth on the inertia each joint sees near the comfortable pose (link + reflected rotor
-//!   inertia B ≈ 1.33 kg·m² for joints 1–3, ≈ 0.31 kg·m² for 4–6), critically damped. Higher
-//!   bandwidth over a 2 ms bus with one period of delay quickly meets the 15–60 Hz joint modes.
-//! - `sp` drive loop (4 kHz): Kτ = 3 (motor inertia seen by the slow model divided by 4), Dτ
-//!   for ζ ≈ 0.7 of the torque mode ω² = K(1+Kτ)/B.
-//! - `sp_central` (bus rate): Kτ = 0.25, small Dτ: DESIGN.md reports the usable Kτ over the bus
-//!   falls to ~0.25 at K = 5e4 N·m/rad.
+//! - bus-rate PD loops (`pd`, `pd_motor`, outer loop of `sp`/`sp_central`): kp = 3000 / 300
+//!   N·m/rad, kd = 40 / 20 N·m·s/rad (joints 1–3 / 4–6), about 5–6 Hz on the inertia each joint
+//!   sees near the comfortable pose (link + reflected rotor inertia B ≈ 1.33 kg·m² for joints
+//!   1–3, ≈ 0.31 kg·m² for 4–6). Damping is capped by the non-collocated elastic joint (see
+//!   `Default for ControlConfig`), bandwidth by the 2 ms bus with a period of delay against the
+//!   15–60 Hz joint modes.
+//! - `sp` drive loop (4 kHz): Kτ = 1 (motor inertia seen by the slow model halved), Dτ
+//!   = 0.010 / 0.009 s for ζ ≈ 0.7 of the torque mode ω² = K(1+Kτ)/B. Kτ = 3 settled at the
+//!   nominal gains but not with the +20 % margin at the PD's outer gains: with less rotor
+//!   inertia in the slow model the same outer gains mean a faster outer loop.
+//! - `sp_central` (bus rate): Kτ = 0.05, Dτ = 0.001 s. On the decoupled delayed plant of the
+//!   controller tests Kτ = 0.25 was unstable at any Dτ and 0.1 lost the +20 % margin (DESIGN.md
+//!   reports the usable Kτ over the bus falling to ~0.25 at K = 5e4 N·m/rad at tuned gains):
+//!   torque feedback behind a period of delay buys little.
 //! - `pd_drive` (drive position loop at 4 kHz, collocated on θ): ~20 Hz on B, ζ ≈ 0.7.
 
 use serde::{Deserialize, Serialize};
@@ -124,13 +130,18 @@ pub struct SpGains {
 
 impl SpGains {
     /// Raises every loop's bandwidth by `f`. Outer loop as [`PdGains::bandwidth_scaled`]. The
-    /// torque loop, with the link held, is (B/K)·τ̈ + Dτ·τ̇ + (1+Kτ)·τ = (1+Kτ)·τd: its
-    /// ω² = K(1+Kτ)/B and 2ζω = Dτ·K/B, so ω·f with ζ kept is (1+Kτ)·f² − 1 and Dτ·f.
+    /// torque loop τm = τd − Kτ(τ − τd) − Dτ·τ̇ is a PD on the torque error, so by the same rule
+    /// its proportional gain Kτ goes to Kτ·f² and its derivative gain Dτ to Dτ·f.
+    ///
+    /// (The alternative, raising the torque mode's frequency √(K(1+Kτ)/B) by f, needs
+    /// (1+Kτ)·f² − 1: it would switch a torque loop that is off (Kτ = 0) on at Kτ = 0.44 and is
+    /// discontinuous at 0 for a tuner; for the large Kτ of a drive loop the two rules agree to
+    /// within (f² − 1).)
     pub fn bandwidth_scaled(&self, f: f64) -> Self {
         Self {
             kp: self.kp.map(|k| k * f * f),
             kd: self.kd.map(|k| k * f),
-            k_tau: self.k_tau.map(|k| ((1.0 + k) * f * f - 1.0).max(0.0)),
+            k_tau: self.k_tau.map(|k| k * f * f),
             d_tau: self.d_tau.map(|d| d * f),
             feed_forward: self.feed_forward,
         }
@@ -191,10 +202,15 @@ fn per_joint(big: f64, small: f64) -> [f64; 6] {
 
 impl Default for ControlConfig {
     fn default() -> Self {
-        // ≈ 5 Hz on I ≈ 3 kg·m² (joints 1–3) / 0.35 kg·m² (4–6): kp = I·ω², kd = 2·I·ω.
+        // Joints 1–3 see I ≈ M_ii + B ≈ 1.9–2.9 kg·m² at the comfortable pose, joints 4–6
+        // I ≈ B ≈ 0.31 kg·m². kd is capped by the elastic joint itself: with link-side PD the
+        // characteristic polynomial B·M·s⁴ + a3·s³ + K(B+M)·s² + K·kd·s + K·kp has an s³
+        // coefficient from the spring and motor damping alone, and Routh's a3·a2 > a4·a1 bounds
+        // kd to a few tens of N·m·s/rad (80 went unstable in the decoupled-plant check). Within
+        // that, kp = 3000 / 300 (≈ 6 / 5 Hz) settles and keeps the +20 % margin.
         let pd = PdGains {
-            kp: per_joint(3000.0 * BIG, 1000.0 * SMALL),
-            kd: per_joint(180.0 * BIG, 80.0 * SMALL),
+            kp: per_joint(3000.0 * BIG, 1200.0 * SMALL),
+            kd: per_joint(40.0 * BIG, 80.0 * SMALL),
         };
         Self {
             controller: ControllerKind::default(),
@@ -205,15 +221,15 @@ impl Default for ControlConfig {
             sp: SpGains {
                 kp: pd.kp,
                 kd: pd.kd,
-                k_tau: [3.0; 6],
-                d_tau: per_joint(0.014, 0.013),
+                k_tau: [1.0; 6],
+                d_tau: per_joint(0.010, 0.009),
                 feed_forward: false,
             },
             sp_central: SpGains {
                 kp: pd.kp,
                 kd: pd.kd,
-                k_tau: [0.25; 6],
-                d_tau: per_joint(0.002, 0.002),
+                k_tau: [0.05; 6],
+                d_tau: [0.001; 6],
                 feed_forward: false,
             },
             pd_drive: PdGains {
@@ -308,8 +324,8 @@ mod tests {
             assert!((s.pd.kp[i] - c.pd.kp[i] * 1.44).abs() < 1e-9);
             assert!((s.pd.kd[i] - c.pd.kd[i] * 1.2).abs() < 1e-9);
             assert!((s.pd_drive.kp[i] - c.pd_drive.kp[i] * 1.44).abs() < 1e-9);
-            // Torque mode: (1 + Kτ) scales with f², Dτ with f.
-            assert!((1.0 + s.sp.k_tau[i] - (1.0 + c.sp.k_tau[i]) * 1.44).abs() < 1e-12);
+            // Torque loop: Kτ scales with f², Dτ with f.
+            assert!((s.sp.k_tau[i] - c.sp.k_tau[i] * 1.44).abs() < 1e-12);
             assert!((s.sp.d_tau[i] - c.sp.d_tau[i] * 1.2).abs() < 1e-15);
             assert!((s.sp_central.kp[i] - c.sp_central.kp[i] * 1.44).abs() < 1e-9);
         }

@@ -22,8 +22,8 @@
 //! Substituting eq. 17 into the motor equation B·θ̈ + τ = τm and taking the quasi-steady state
 //! gives (M(q) + (I + Kτ)⁻¹·B)·q̈ + C·q̇ + g = τd (eq. 16 with τs = (I + Kτ)τd/N): the rotor
 //! inertia B = N²·Jm that the outer loop has to move is divided by (1 + Kτ). For the UR5's joints
-//! 1–3, B ≈ 1.33 kg·m² is comparable to the link inertia, so Kτ = 3 removes most of the "motor
-//! mass" from the slow loop, which is what lets its gains rise. Dτ damps the torque mode, whose
+//! 1–3, B ≈ 1.33 kg·m² is comparable to the link inertia, so Kτ = 1 halves the "motor
+//! mass" the slow loop has to move, which is what lets its gains rise. Dτ damps the torque mode, whose
 //! frequency √(K(1 + Kτ)/B) rises with Kτ.
 //!
 //! ## Safety
@@ -396,44 +396,53 @@ impl Controller {
             self.last = Some(c);
             return c;
         }
+        // On the first step after a switch the output is the anchor itself (exactly the last
+        // command, or its cross-mode equivalent) and the offset is what separates it from the
+        // new law; from then on the offset decays.
+        let mut anchor: Option<Command> = None;
         if self.bump == Bump::Pending {
-            self.bump = match (self.last, raw) {
-                (None, _) => Bump::None,
-                (Some(last), Command::Torque { tau }) => {
-                    let t_last = self.torque_of(&last, meas);
-                    Bump::Torque(std::array::from_fn(|i| t_last[i] - tau[i]))
+            let a = match (self.last, raw) {
+                (None, _) => None,
+                (Some(last), Command::Torque { .. }) => Some(Command::Torque {
+                    tau: self.torque_of(&last, meas),
+                }),
+                (Some(last @ Command::Position { .. }), Command::Position { .. }) => Some(last),
+                // CST → CSP: target the motor where it is, with the last torque as offset.
+                (Some(Command::Torque { tau }), Command::Position { .. }) => {
+                    Some(Command::Position {
+                        theta: meas.theta,
+                        torque_offset: tau,
+                    })
+                }
+            };
+            self.bump = match (a, raw) {
+                (Some(Command::Torque { tau: at }), Command::Torque { tau }) => {
+                    Bump::Torque(std::array::from_fn(|i| at[i] - tau[i]))
                 }
                 (
                     Some(Command::Position {
-                        theta: lt,
-                        torque_offset: lo,
+                        theta: at,
+                        torque_offset: ao,
                     }),
                     Command::Position {
                         theta,
                         torque_offset,
                     },
                 ) => Bump::Position {
-                    theta: std::array::from_fn(|i| lt[i] - theta[i]),
-                    offset: std::array::from_fn(|i| lo[i] - torque_offset[i]),
+                    theta: std::array::from_fn(|i| at[i] - theta[i]),
+                    offset: std::array::from_fn(|i| ao[i] - torque_offset[i]),
                 },
-                (
-                    Some(Command::Torque { tau: lt }),
-                    Command::Position {
-                        theta,
-                        torque_offset,
-                    },
-                ) => Bump::Position {
-                    // CST → CSP: target the motor where it is, with the last torque as offset.
-                    theta: std::array::from_fn(|i| meas.theta[i] - theta[i]),
-                    offset: std::array::from_fn(|i| lt[i] - torque_offset[i]),
-                },
+                _ => Bump::None,
             };
+            anchor = a;
         }
-        let with_bump = match (raw, self.bump) {
-            (Command::Torque { tau }, Bump::Torque(b)) => Command::Torque {
+        let with_bump = match (anchor, raw, self.bump) {
+            (Some(a), _, _) => a,
+            (None, Command::Torque { tau }, Bump::Torque(b)) => Command::Torque {
                 tau: std::array::from_fn(|i| tau[i] + b[i]),
             },
             (
+                None,
                 Command::Position {
                     theta,
                     torque_offset,
@@ -443,7 +452,7 @@ impl Controller {
                 theta: std::array::from_fn(|i| theta[i] + bt[i]),
                 torque_offset: std::array::from_fn(|i| torque_offset[i] + offset[i]),
             },
-            (c, _) => c,
+            (None, c, _) => c,
         };
         // Decay the offset for the next cycle.
         let decay = (-dt / self.cfg.bumpless_time_constant_s).exp();
@@ -464,5 +473,592 @@ impl Controller {
         }
         self.last = Some(out);
         out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Config;
+    use crate::control::trajectory::COMFORTABLE_POSE as Q0;
+    use crate::control::{Estimator, InstabilityDetector, RawSample};
+    use nalgebra::Vector3;
+    use proptest::prelude::*;
+
+    fn setup() -> (Config, JointParams, Dynamics) {
+        let cfg = Config::preset("ur5").unwrap();
+        let p = JointParams::from_config(&cfg);
+        let d = Dynamics::from_config(&cfg);
+        (cfg, p, d)
+    }
+
+    fn ctl(kind: ControllerKind) -> (Controller, JointParams, Dynamics) {
+        let (cfg, p, d) = setup();
+        (Controller::new(kind, &cfg.control, &p, d.clone()), p, d)
+    }
+
+    fn torque(c: Command) -> Joints {
+        match c {
+            Command::Torque { tau } => tau,
+            other => panic!("expected torque, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn gravity_compensation_at_zero_error() {
+        for kind in ControllerKind::ALL {
+            let (mut c, p, d) = ctl(kind);
+            let g = d.gravity_torque(&Q0);
+            // At rest at q = q_d with the joints carrying gravity: θ = q + g/K, τ = g.
+            let m = JointMeasurements::at_rest(&Q0, &g, &p);
+            let out = c.step(&m, &Reference::hold(Q0), 0.002);
+            match out {
+                Command::Torque { tau } => {
+                    for i in 0..6 {
+                        assert!(
+                            (tau[i] - g[i]).abs() < 1e-9,
+                            "{kind} joint {i}: {tau:?} vs {g:?}"
+                        );
+                    }
+                }
+                Command::Position {
+                    theta,
+                    torque_offset,
+                } => {
+                    assert_eq!(kind, ControllerKind::PdDrive);
+                    for i in 0..6 {
+                        assert!((torque_offset[i] - g[i]).abs() < 1e-12);
+                        // The target includes the static deflection: the motor where it is.
+                        assert!((theta[i] - m.theta[i]).abs() < 1e-12);
+                    }
+                }
+            }
+            assert_eq!(c.fault(), None);
+        }
+    }
+
+    #[test]
+    fn pd_sign_convention() {
+        for kind in [
+            ControllerKind::Pd,
+            ControllerKind::PdMotor,
+            ControllerKind::Sp,
+            ControllerKind::SpCentral,
+        ] {
+            let (mut c, p, d) = ctl(kind);
+            let g = d.gravity_torque(&Q0);
+            let m = JointMeasurements::at_rest(&Q0, &g, &p);
+            let mut r = Reference::hold(Q0);
+            for i in 0..6 {
+                r.q[i] += 1e-3; // reference ahead of the arm
+            }
+            let tau = torque(c.step(&m, &r, 0.002));
+            for i in 0..6 {
+                assert!(tau[i] > g[i], "{kind} joint {i}");
+            }
+            let mut r = Reference::hold(Q0);
+            r.qd = [0.1; 6]; // reference moving, arm at rest
+            let tau = torque(c.step(&m, &r, 0.002));
+            for i in 0..6 {
+                assert!(tau[i] > g[i], "{kind} joint {i} (velocity)");
+            }
+        }
+        // pd-drive: reference ahead gives the motor target ahead.
+        let (mut c, p, d) = ctl(ControllerKind::PdDrive);
+        let m = JointMeasurements::at_rest(&Q0, &d.gravity_torque(&Q0), &p);
+        let mut r = Reference::hold(Q0);
+        r.q_next[2] += 1e-3;
+        let Command::Position { theta, .. } = c.step(&m, &r, 0.002) else {
+            panic!()
+        };
+        assert!(theta[2] > m.theta[2]);
+    }
+
+    #[test]
+    fn outputs_saturate_at_limits() {
+        for kind in ControllerKind::ALL {
+            let (mut c, p, _) = ctl(kind);
+            let m = JointMeasurements::at_rest(&Q0, &[0.0; 6], &p);
+            let mut r = Reference::hold(Q0);
+            for i in 0..6 {
+                let s = if i % 2 == 0 { 1.0 } else { -1.0 };
+                r.q[i] += s * 3.0;
+                r.q_next[i] = r.q[i];
+                r.qd[i] = s * 50.0;
+            }
+            match c.step(&m, &r, 0.002) {
+                Command::Torque { tau } => {
+                    for i in 0..6 {
+                        let s = if i % 2 == 0 { 1.0 } else { -1.0 };
+                        assert_eq!(tau[i], s * p.torque_limit[i], "{kind} joint {i}");
+                    }
+                    assert_eq!(c.saturated(), [true; 6]);
+                }
+                Command::Position {
+                    theta,
+                    torque_offset,
+                } => {
+                    for i in 0..6 {
+                        let [lo, hi] = p.position_limits[i];
+                        let defl = p.torque_limit[i] / p.stiffness[i];
+                        assert!(theta[i] >= lo - defl && theta[i] <= hi + defl);
+                        assert!(torque_offset[i].abs() <= p.torque_limit[i]);
+                    }
+                }
+            }
+        }
+        // A target beyond the position limits is clamped.
+        let (mut c, p, _) = ctl(ControllerKind::PdDrive);
+        let m = JointMeasurements::at_rest(&Q0, &[0.0; 6], &p);
+        let mut r = Reference::hold(Q0);
+        r.q_next[0] = 100.0;
+        let Command::Position { theta, .. } = c.step(&m, &r, 0.002) else {
+            panic!()
+        };
+        assert!(theta[0] <= p.position_limits[0][1] + p.torque_limit[0] / p.stiffness[0]);
+        assert!(c.saturated()[0]);
+    }
+
+    #[test]
+    fn nan_input_gives_safe_output_and_latched_fault() {
+        for kind in ControllerKind::ALL {
+            let (mut c, p, d) = ctl(kind);
+            let g = d.gravity_torque(&Q0);
+            let good = JointMeasurements::at_rest(&Q0, &g, &p);
+            let r = Reference::hold(Q0);
+            let before = c.step(&good, &r, 0.002);
+            let mut bad = good;
+            bad.tau_d[3] = f64::NAN;
+            let out = c.step(&bad, &r, 0.002);
+            assert!(out.is_finite());
+            assert_eq!(c.fault(), Some(ControlFault::NonFiniteMeasurement));
+            match out {
+                Command::Torque { tau } => assert_eq!(tau, [0.0; 6], "{kind}"),
+                Command::Position { .. } => assert_eq!(out, before, "{kind} holds"),
+            }
+            // Latched: good input keeps the safe command until the fault is cleared.
+            assert_eq!(c.step(&good, &r, 0.002), out);
+            let mut bad_r = r;
+            bad_r.qdd[0] = f64::INFINITY;
+            c.clear_fault();
+            assert!(c.step(&good, &bad_r, 0.002).is_finite());
+            assert_eq!(c.fault(), Some(ControlFault::NonFiniteReference));
+            c.clear_fault();
+            assert!(c.step(&good, &r, f64::NAN).is_finite());
+            assert_eq!(c.fault(), Some(ControlFault::BadTimeStep));
+            // Cleared: the first command re-anchors on the safe one, then returns to the law.
+            c.clear_fault();
+            let first = c.step(&good, &r, 0.002);
+            assert_eq!(first, out, "{kind}: bumpless from the safe command");
+            let mut last = first;
+            for _ in 0..500 {
+                last = c.step(&good, &r, 0.002);
+            }
+            let want = c.law(&good, &r);
+            match (last, want) {
+                (Command::Torque { tau: a }, Command::Torque { tau: b }) => {
+                    for i in 0..6 {
+                        assert!((a[i] - b[i]).abs() < 1e-3, "{kind}");
+                    }
+                }
+                (a, b) => assert_eq!(a, b),
+            }
+        }
+    }
+
+    #[test]
+    fn overflowing_gains_never_give_nan() {
+        let (cfg, p, d) = setup();
+        let mut cc = cfg.control.clone();
+        cc.pd.kp = [f64::MAX; 6];
+        cc.pd.kd = [f64::MAX; 6];
+        let mut c = Controller::new(ControllerKind::Pd, &cc, &p, d);
+        let m = JointMeasurements::at_rest(&Q0, &[0.0; 6], &p);
+        let mut r = Reference::hold(Q0);
+        r.q[0] += 1e300;
+        r.qd[0] = -1e300;
+        let out = c.step(&m, &r, 0.002);
+        assert!(out.is_finite());
+        assert_eq!(c.fault(), Some(ControlFault::NonFiniteOutput));
+    }
+
+    #[test]
+    fn sp_central_reduces_to_tau_d() {
+        let (mut sp, p, _) = ctl(ControllerKind::Sp);
+        let (mut spc, _, _) = ctl(ControllerKind::SpCentral);
+        // Same outer gains in both, so τd is the same law.
+        let mut cc = sp.config().clone();
+        cc.sp_central.kp = cc.sp.kp;
+        cc.sp_central.kd = cc.sp.kd;
+        spc.set_config(&cc);
+        let mut m = JointMeasurements::at_rest(&Q0, &[0.0; 6], &p);
+        m.q[1] -= 2e-3;
+        m.qd[4] = 0.05;
+        let r = Reference::hold(Q0);
+        let td = torque(sp.step(&m, &r, 0.002));
+        // τ = τd, τ̇ = 0: the torque feedback terms vanish.
+        m.tau = td;
+        m.tau_d = [0.0; 6];
+        let tm = torque(spc.step(&m, &r, 0.002));
+        for i in 0..6 {
+            assert!((tm[i] - td[i]).abs() < 1e-9);
+        }
+        // τ below τd: torque feedback adds Kτ·(τd − τ); a rising τ is damped by ε·Dτ·τ̇.
+        m.tau[1] = td[1] - 10.0;
+        m.tau_d[1] = 100.0;
+        let tm = torque(spc.step(&m, &r, 0.002));
+        let g = &cc.sp_central;
+        assert!((tm[1] - (td[1] + g.k_tau[1] * 10.0 - g.d_tau[1] * 100.0)).abs() < 1e-9);
+    }
+
+    #[test]
+    fn sp_feed_forward_is_rigid_inverse_dynamics() {
+        let (cfg, p, d) = setup();
+        let mut cc = cfg.control.clone();
+        cc.sp.feed_forward = true;
+        let mut c = Controller::new(ControllerKind::Sp, &cc, &p, d.clone());
+        let r = Reference {
+            q: Q0,
+            qd: [0.1, -0.2, 0.3, 0.0, 0.1, 0.0],
+            qdd: [1.0, 0.5, -0.5, 0.2, 0.0, 1.0],
+            q_next: Q0,
+        };
+        let mut m = JointMeasurements::at_rest(&Q0, &[0.0; 6], &p);
+        m.qd = r.qd;
+        let tau = torque(c.step(&m, &r, 0.002));
+        let want = d.rnea(&Q0, &r.qd, &r.qdd);
+        for i in 0..6 {
+            assert!((tau[i] - want[i]).abs() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn drive_gains_are_exposed_for_the_split_controllers() {
+        let (c, _, _) = ctl(ControllerKind::Sp);
+        let l = c.drive_torque_loop().unwrap();
+        assert_eq!(l.k_tau, c.config().sp.k_tau);
+        assert_eq!(l.d_tau, c.config().sp.d_tau);
+        assert!(c.drive_position_loop().is_none());
+        let (c, _, _) = ctl(ControllerKind::PdDrive);
+        assert_eq!(c.drive_position_loop().unwrap().kp, c.config().pd_drive.kp);
+        assert!(c.drive_torque_loop().is_none());
+        let (c, _, _) = ctl(ControllerKind::Pd);
+        assert!(c.drive_torque_loop().is_none() && c.drive_position_loop().is_none());
+    }
+
+    #[test]
+    fn bumpless_switch_between_controllers() {
+        let (mut c, p, d) = ctl(ControllerKind::Pd);
+        let g = d.gravity_torque(&Q0);
+        let mut m = JointMeasurements::at_rest(&Q0, &g, &p);
+        m.q[1] += 3e-3;
+        m.qd[2] = 0.2;
+        m.tau_d[1] = 500.0;
+        let r = Reference::hold(Q0);
+        let mut last = c.step(&m, &r, 0.002);
+        for next in [
+            ControllerKind::SpCentral,
+            ControllerKind::PdMotor,
+            ControllerKind::PdDrive,
+            ControllerKind::Sp,
+            ControllerKind::Pd,
+        ] {
+            let prev_kind = c.kind();
+            c.switch_to(next);
+            let first = c.step(&m, &r, 0.002);
+            if prev_kind.is_position_mode() == next.is_position_mode() {
+                assert_eq!(first, last, "{prev_kind} -> {next}");
+            } else if let (
+                Command::Torque { tau },
+                Command::Position {
+                    theta,
+                    torque_offset,
+                },
+            ) = (last, first)
+            {
+                // CST → CSP: the motor held where it is, the last torque as the offset.
+                assert_eq!(theta, m.theta);
+                assert_eq!(torque_offset, tau);
+            } else if let (Command::Position { .. }, Command::Torque { tau }) = (last, first) {
+                // CSP → CST: the torque the drive's PD was producing.
+                assert_eq!(tau, c.torque_of(&last, &m));
+            }
+            // The offset decays: after 1 s (10 time constants) the new law rules.
+            let mut out = first;
+            for _ in 0..500 {
+                out = c.step(&m, &r, 0.002);
+            }
+            let want = c.saturate(c.law(&m, &r));
+            match (out, want) {
+                (Command::Torque { tau: a }, Command::Torque { tau: b }) => {
+                    for i in 0..6 {
+                        assert!((a[i] - b[i]).abs() < 1e-2 * (1.0 + b[i].abs()), "{next}");
+                    }
+                }
+                (
+                    Command::Position {
+                        theta: a,
+                        torque_offset: ao,
+                    },
+                    Command::Position {
+                        theta: b,
+                        torque_offset: bo,
+                    },
+                ) => {
+                    for i in 0..6 {
+                        assert!((a[i] - b[i]).abs() < 1e-5, "{next}");
+                        assert!((ao[i] - bo[i]).abs() < 1e-2 * (1.0 + bo[i].abs()), "{next}");
+                    }
+                }
+                other => panic!("{other:?}"),
+            }
+            last = out;
+        }
+    }
+
+    fn arb_joints(r: f64) -> impl Strategy<Value = Joints> {
+        proptest::array::uniform6(-r..r)
+    }
+
+    fn arb_kind() -> impl Strategy<Value = ControllerKind> {
+        (0usize..5).prop_map(|i| ControllerKind::ALL[i])
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(256))]
+        #[test]
+        fn never_nan_never_above_limits(
+            kind in arb_kind(),
+            q in arb_joints(7.0), qd in arb_joints(100.0), th in arb_joints(7.0),
+            thd in arb_joints(100.0), tau in arb_joints(1e4), taud in arb_joints(1e6),
+            rq in arb_joints(7.0), rqd in arb_joints(100.0), rqdd in arb_joints(1e3),
+            rqn in arb_joints(7.0), dt in 1e-5f64..0.1, gain_scale in 0.0f64..100.0,
+            nan_at in proptest::option::of(0usize..6),
+        ) {
+            let (cfg, p, d) = setup();
+            let cc = cfg.control.bandwidth_scaled(gain_scale.sqrt());
+            let mut c = Controller::new(kind, &cc, &p, d);
+            let mut m = JointMeasurements {
+                q, qd, theta: th, theta_d: thd, tau, tau_d: taud, tau_m: tau, current: [0.0; 6],
+            };
+            if let Some(j) = nan_at {
+                m.q[j] = f64::NAN;
+            }
+            let r = Reference { q: rq, qd: rqd, qdd: rqdd, q_next: rqn };
+            for _ in 0..3 {
+                let out = c.step(&m, &r, dt);
+                prop_assert!(out.is_finite());
+                match out {
+                    Command::Torque { tau } => for i in 0..6 {
+                        prop_assert!(tau[i].abs() <= p.torque_limit[i]);
+                    },
+                    Command::Position { theta, torque_offset } => for i in 0..6 {
+                        let [lo, hi] = p.position_limits[i];
+                        let defl = p.torque_limit[i] / p.stiffness[i];
+                        prop_assert!(theta[i] >= lo - defl && theta[i] <= hi + defl);
+                        prop_assert!(torque_offset[i].abs() <= p.torque_limit[i]);
+                    },
+                }
+            }
+            prop_assert_eq!(c.fault().is_some(), nan_at.is_some());
+        }
+    }
+
+    /// Six decoupled elastic joints (link inertia = the mass-matrix diagonal at the comfortable
+    /// pose, the configured B, K, spring damping and viscous motor friction unknown to the
+    /// controller; no gravity), the real estimator, one bus period of delay (a command computed
+    /// from the samples of SYNC n acts from SYNC n+1), and for `sp`/`pd-drive` the drive's own
+    /// loop at 4 kHz with a one-tick-delayed, low-passed τ̇ / θ̇. Semi-implicit Euler at 50 µs.
+    /// Returns (max |e| over the last 0.5 s, detector verdict).
+    fn simulate_step(kind: ControllerKind, cc: &ControlConfig, step: f64) -> (f64, bool) {
+        let (cfg, p, d) = setup();
+        let m_link: Joints = {
+            let mm = d.mass_matrix(&Q0);
+            std::array::from_fn(|i| mm[(i, i)])
+        };
+        let mut d0 = d;
+        d0.gravity = Vector3::zeros();
+        let mut c = Controller::new(kind, cc, &p, d0);
+        let mut est = Estimator::new(&p, &cc.estimator);
+        let mut det = InstabilityDetector::default();
+        let (period, sub, drive_tick): (f64, f64, f64) = (0.002, 50e-6, 250e-6);
+        let n_sub = (period / sub).round() as usize;
+        let sub_per_tick = (drive_tick / sub).round() as usize;
+        let (mut q, mut qd, mut th, mut thd) = ([0.0; 6], [0.0; 6], [0.0; 6], [0.0; 6]);
+        let mut applied = Command::Torque { tau: [0.0; 6] };
+        let mut pending = applied;
+        let mut tau_m = [0.0; 6];
+        let mut drive_taud = [crate::control::estimator::DiffFilter::new(1000.0); 6];
+        let mut drive_taud_v = [0.0; 6];
+        let mut prev_target: Option<Joints> = None;
+        let mut target_rate = [0.0; 6];
+        let mut worst: f64 = 0.0;
+        let t_end = 2.0;
+        let cycles = (t_end / period) as usize;
+        let reference = Reference::hold([step; 6]);
+        let spring = |q: &Joints, qd: &Joints, th: &Joints, thd: &Joints, i: usize| {
+            cfg.joints[i].stiffness * (th[i] - q[i])
+                + cfg.joints[i].spring_damping * (thd[i] - qd[i])
+        };
+        for n in 0..cycles {
+            let t = n as f64 * period;
+            // SYNC n: sample, then the command computed last cycle takes effect.
+            let tau_s: Joints = std::array::from_fn(|i| cfg.joints[i].stiffness * (th[i] - q[i]));
+            let raw = RawSample {
+                theta: th,
+                current: std::array::from_fn(|i| p.motor[i].current_for_link_torque(tau_m[i])),
+                tau: Some(tau_s),
+                q_link: None,
+            };
+            let meas = est.update(&raw, period).unwrap();
+            if let Some(_why) = det.update(t, &reference, &meas) {
+                return (f64::INFINITY, false);
+            }
+            if t > t_end - 0.5 {
+                for i in 0..6 {
+                    worst = worst.max((step - q[i]).abs());
+                }
+            }
+            applied = pending;
+            if let Command::Position { theta, .. } = applied {
+                if let Some(pt) = prev_target {
+                    target_rate = std::array::from_fn(|i| (theta[i] - pt[i]) / period);
+                }
+                prev_target = Some(theta);
+            }
+            pending = c.step(&meas, &reference, period);
+            for s in 0..n_sub {
+                if s % sub_per_tick == 0 {
+                    // Drive tick: the drive's own loop from its sensors.
+                    for i in 0..6 {
+                        let tau_i = cfg.joints[i].stiffness * (th[i] - q[i]);
+                        drive_taud_v[i] = drive_taud[i].update(tau_i, drive_tick);
+                    }
+                    tau_m = match applied {
+                        Command::Torque { tau } => match c.drive_torque_loop() {
+                            Some(l) => std::array::from_fn(|i| {
+                                let tau_i = cfg.joints[i].stiffness * (th[i] - q[i]);
+                                tau[i]
+                                    - l.k_tau[i] * (tau_i - tau[i])
+                                    - l.d_tau[i] * drive_taud_v[i]
+                            }),
+                            None => tau,
+                        },
+                        Command::Position {
+                            theta,
+                            torque_offset,
+                        } => {
+                            let g = c.drive_position_loop().unwrap();
+                            std::array::from_fn(|i| {
+                                g.kp[i] * (theta[i] - th[i])
+                                    + g.kd[i] * (target_rate[i] - thd[i])
+                                    + torque_offset[i]
+                            })
+                        }
+                    };
+                    for i in 0..6 {
+                        tau_m[i] = tau_m[i].clamp(-p.torque_limit[i], p.torque_limit[i]);
+                    }
+                }
+                for i in 0..6 {
+                    let ts = spring(&q, &qd, &th, &thd, i);
+                    let qdd = ts / m_link[i];
+                    let thdd = (tau_m[i] - ts - cfg.joints[i].viscous_friction * thd[i])
+                        / p.reflected_inertia[i];
+                    qd[i] += qdd * sub;
+                    thd[i] += thdd * sub;
+                    q[i] += qd[i] * sub;
+                    th[i] += thd[i] * sub;
+                }
+            }
+        }
+        (worst, true)
+    }
+
+    #[test]
+    fn pd_tracks_a_small_step_stably_on_a_delayed_elastic_plant() {
+        let cc = ControlConfig::default();
+        let (err, stable) = simulate_step(ControllerKind::Pd, &cc, 0.005);
+        assert!(stable);
+        assert!(err < 5e-5, "residual {err} rad after a 5 mrad step");
+        // With every loop 20 % faster it still settles (the tuner's margin requirement).
+        let (err, stable) = simulate_step(ControllerKind::Pd, &cc.bandwidth_scaled(1.2), 0.005);
+        assert!(stable && err < 5e-5, "{err}");
+    }
+
+    #[test]
+    fn every_default_controller_settles_with_margin() {
+        let cc = ControlConfig::default();
+        for kind in ControllerKind::ALL {
+            for f in [1.0, 1.2] {
+                let (err, stable) = simulate_step(kind, &cc.bandwidth_scaled(f), 0.005);
+                assert!(stable, "{kind} x{f} unstable");
+                assert!(err < 1e-4, "{kind} x{f}: residual {err}");
+            }
+        }
+    }
+
+    #[test]
+    #[ignore]
+    fn gain_grid() {
+        let (_, _, d) = setup();
+        let mm = d.mass_matrix(&Q0);
+        eprintln!(
+            "M diag {:?}",
+            (0..6).map(|i| mm[(i, i)]).collect::<Vec<_>>()
+        );
+        let kind =
+            ControllerKind::from_name(&std::env::var("KIND").unwrap_or("pd".into())).unwrap();
+        let wrist = std::env::var("WRIST").is_ok();
+        for kp in [100.0, 300.0, 1000.0, 2000.0, 3000.0, 5000.0] {
+            for kd in [5.0, 10.0, 20.0, 40.0, 60.0] {
+                let mut cc = ControlConfig::default();
+                let g = if wrist {
+                    crate::control::PdGains {
+                        kp: [3000.0, 3000.0, 3000.0, kp, kp, kp],
+                        kd: [40.0, 40.0, 40.0, kd, kd, kd],
+                    }
+                } else {
+                    crate::control::PdGains {
+                        kp: [kp, kp, kp, 300.0, 300.0, 300.0],
+                        kd: [kd, kd, kd, 20.0, 20.0, 20.0],
+                    }
+                };
+                cc.pd = g;
+                cc.pd_motor = g;
+                cc.sp.kp = g.kp;
+                cc.sp.kd = g.kd;
+                cc.sp_central.kp = g.kp;
+                cc.sp_central.kd = g.kd;
+                let (e1, s1) = simulate_step(kind, &cc, 0.005);
+                let (e2, s2) = simulate_step(kind, &cc.bandwidth_scaled(1.2), 0.005);
+                eprintln!("kp {kp} kd {kd}: {e1:.2e} {s1} | x1.2 {e2:.2e} {s2}");
+            }
+        }
+    }
+
+    #[test]
+    #[ignore]
+    fn sp_central_grid() {
+        for kt in [0.0, 0.05, 0.1, 0.25, 0.5] {
+            for dt in [0.0, 0.0005, 0.001, 0.002] {
+                let mut cc = ControlConfig::default();
+                cc.sp_central.k_tau = [kt; 6];
+                cc.sp_central.d_tau = [dt; 6];
+                let (e1, s1) = simulate_step(ControllerKind::SpCentral, &cc, 0.005);
+                let (e2, s2) =
+                    simulate_step(ControllerKind::SpCentral, &cc.bandwidth_scaled(1.2), 0.005);
+                eprintln!("kt {kt} dt {dt}: {e1:.2e} {s1} | x1.2 {e2:.2e} {s2}");
+            }
+        }
+    }
+
+    #[test]
+    fn the_simulation_detects_instability() {
+        // Sanity of the harness: PD on the link angle with 30× the bandwidth does not settle
+        // (it diverges or ends in a saturated limit cycle).
+        let cc = ControlConfig::default().bandwidth_scaled(30.0);
+        let (err, stable) = simulate_step(ControllerKind::Pd, &cc, 0.005);
+        assert!(!stable || err > 1e-2, "{err}");
     }
 }
