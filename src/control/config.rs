@@ -24,8 +24,9 @@
 //!   15–60 Hz joint modes.
 //! - `sp` drive loop (4 kHz): Kτ = 1 (motor inertia seen by the slow model halved), Dτ
 //!   = 0.010 / 0.009 s for ζ ≈ 0.7 of the torque mode ω² = K(1+Kτ)/B. Kτ = 3 settled at the
-//!   nominal gains but not with the +20 % margin at the PD's outer gains: with less rotor
-//!   inertia in the slow model the same outer gains mean a faster outer loop.
+//!   nominal gains but lost the +20 % margin in a first check (made with the stricter
+//!   (1+Kτ)f² − 1 scaling, not re-checked since): with less rotor inertia in the slow model the
+//!   same outer gains mean a faster outer loop.
 //! - `sp_central` (bus rate): Kτ = 0.05, Dτ = 0.001 s. On the decoupled delayed plant of the
 //!   controller tests Kτ = 0.25 was unstable at any Dτ and 0.1 lost the +20 % margin (DESIGN.md
 //!   reports the usable Kτ over the bus falling to ~0.25 at K = 5e4 N·m/rad at tuned gains):
