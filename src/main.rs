@@ -140,6 +140,30 @@ enum Command {
         #[arg(long, default_value_t = 1000)]
         timeout_ms: u32,
     },
+    /// The closed loop (bridge + emulated drives over the in-process bus) on a virtual clock.
+    Sim {
+        /// Preset or config file.
+        #[arg(long, visible_alias = "model", default_value = "ur5")]
+        config: String,
+        /// pd, pd-motor, sp, sp-central or pd-drive.
+        #[arg(long, default_value = "sp")]
+        controller: String,
+        /// Path to track.
+        #[arg(long, value_enum, default_value = "circle")]
+        trajectory: urcan::bridge::sim::PathKind,
+        /// Total simulated time, s (default: boot + path + 0.5 s residual window).
+        #[arg(long)]
+        duration: Option<f64>,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+        /// Write an SVG plot of reference vs actual and the tracking error.
+        #[arg(long)]
+        plot: Option<std::path::PathBuf>,
+        /// Write every frame as a candump -L log.
+        #[arg(long)]
+        log: Option<std::path::PathBuf>,
+    },
     /// Emulator and bridge in one process: the paper's paths with PD and SP control (not built yet).
     Demo,
 }
@@ -222,6 +246,20 @@ fn run(cli: Cli) -> Result<(), CommandError> {
                 }
                 Ok(())
             })
+        }
+        Command::Sim { config, controller, trajectory, duration, json, plot, log } => {
+            let cfg = Config::from_model_arg(&config)?;
+            let kind = urcan::control::ControllerKind::from_name(&controller).ok_or_else(|| {
+                CommandError(format!("unknown controller '{controller}': expected pd, pd-motor, sp, sp-central or pd-drive"))
+            })?;
+            if let Some(d) = duration {
+                if !(d.is_finite() && d > 0.0) {
+                    return Err(CommandError(format!("--duration {d}: must be a positive number of seconds")));
+                }
+            }
+            let mut o = urcan::bridge::sim::SimOptions::new(kind, trajectory);
+            o.duration_s = duration;
+            commands::sim::run(&cfg, &o, json, plot.as_deref(), log.as_deref(), &mut out).map(|_| ())
         }
         Command::Demo => Err(CommandError::msg(
             "urcan demo is not built yet: it will run the emulator and the bridge in one process on the \

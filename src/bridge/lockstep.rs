@@ -150,3 +150,15 @@ impl Lockstep {
         }
     }
 }
+
+impl Peer for crate::emulator::Emulator {
+    fn handle(&mut self, frame: &CanFrame, now: Micros) -> Vec<CanFrame> {
+        crate::emulator::Emulator::handle(self, frame, now)
+    }
+    fn poll(&mut self, now: Micros) -> Vec<CanFrame> {
+        crate::emulator::Emulator::poll(self, now)
+    }
+    fn next_deadline(&self) -> Option<Micros> {
+        crate::emulator::Emulator::next_deadline(self)
+    }
+}

@@ -73,6 +73,8 @@ pub trait CycleController {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Phase {
+    /// Not started yet ([`Master::start`] not called): frames are only observed.
+    Idle,
     /// NMT reset sent; waiting for boot-ups.
     Booting,
     /// SDO configuration of the drives.
@@ -105,6 +107,7 @@ struct NodeCtl {
     id: NodeId,
     phase: NodePhase,
     plan: Vec<SdoStep>,
+    retries: u32,
     seq: Sequencer,
     statusword: Option<u16>,
     tpdo: Option<Tpdo1>,
@@ -180,6 +183,7 @@ impl Master {
                 id: NodeId::new(jc.node_id).expect("validated config"),
                 phase: NodePhase::WaitBootUp,
                 plan: plan(cfg, j, &setup),
+                retries: 0,
                 seq: Sequencer::new(ENABLE_TIMEOUT_US),
                 statusword: None,
                 tpdo: None,
@@ -207,7 +211,7 @@ impl Master {
             hb,
             hb_out: None,
             sync: None,
-            phase: Phase::Booting,
+            phase: Phase::Idle,
             phase_deadline: None,
             ctl,
             setup,
@@ -600,7 +604,7 @@ impl Master {
                     self.phase = Phase::Recovering;
                 }
             }
-            Phase::Fault | Phase::Stopping | Phase::Stopped => {
+            Phase::Idle | Phase::Fault | Phase::Stopping | Phase::Stopped => {
                 self.log(
                     now,
                     Some(id),
@@ -612,6 +616,13 @@ impl Master {
     }
 
     fn begin_sdo(&mut self, i: usize, now: Micros, out: &mut Vec<CanFrame>) {
+        let id = self.nodes[i].id.get();
+        if self.sdo.is_busy(id) {
+            // The node reset under a running transfer: it has forgotten it, so no abort is sent.
+            let _ = self
+                .sdo
+                .cancel(id, crate::canopen::abort::AbortCode::GeneralError);
+        }
         self.nodes[i].phase = NodePhase::Sdo {
             idx: 0,
             busy: false,
@@ -672,6 +683,20 @@ impl Master {
             let id = c.node;
             let step = self.nodes[i].plan[idx].clone();
             let ok = match (&step, c.result) {
+                // A broken exchange (timeout, a stale answer from before a reset) is retried
+                // twice; a device's refusal (an abort) is final.
+                (_, Err(e)) if !e.is_device_answer() && self.nodes[i].retries < 2 => {
+                    self.nodes[i].retries += 1;
+                    self.log(
+                        now,
+                        Some(id),
+                        format!("{e}; retrying ({} of 2)", self.nodes[i].retries),
+                        true,
+                    );
+                    self.nodes[i].phase = NodePhase::Sdo { idx, busy: false };
+                    self.advance_sdo(i, now, out);
+                    continue;
+                }
                 (_, Err(e)) => Err(e.to_string()),
                 (
                     SdoStep::Check {
@@ -704,6 +729,7 @@ impl Master {
             };
             match ok {
                 Ok(()) => {
+                    self.nodes[i].retries = 0;
                     if let SdoStep::Check {
                         index, sub, what, ..
                     } = step

@@ -6,6 +6,8 @@
 pub mod budget;
 pub mod lockstep;
 pub mod master;
+pub mod motion;
 pub mod pdo_map;
 pub mod plan;
 pub mod service;
+pub mod sim;

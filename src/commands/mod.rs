@@ -4,7 +4,9 @@
 pub mod decode;
 pub mod emulate;
 pub mod kinematics;
+pub mod plot;
 pub mod sdo;
+pub mod sim;
 
 /// An error a command reports to the person running it: printed without a backtrace, exit 1.
 #[derive(Debug, thiserror::Error)]

@@ -1,0 +1,272 @@
+//! `urcan sim`: the whole closed loop — the same master and emulator code exchanging the same
+//! frames over the in-process bus, PDO quantisation and the one-cycle CST delay included — on a
+//! virtual clock, as fast as the CPU allows.
+//!
+//! Metrics use the plant's true link angles (what a laser tracker would see), compared with the
+//! reference of the cycle whose SYNC sampled that state. The controllers know nominal parameters
+//! only: the plant has friction they do not model.
+
+use super::lockstep::{Lockstep, Peer};
+use super::master::{Master, Phase};
+use super::motion::{Motion, Probe, Program};
+use crate::config::Config;
+use crate::control::trajectory::{CircleParams, SineParams, COMFORTABLE_POSE};
+use crate::control::{
+    ControllerKind, JointMeasurements, JointParams, Metrics, TrackingResult, Trajectory,
+};
+use crate::emulator::{Emulator, EmulatorOptions};
+use crate::model::Arm;
+use serde::Serialize;
+use std::cell::RefCell;
+use std::rc::Rc;
+use std::time::Instant;
+
+/// Which path to run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum PathKind {
+    /// The paper's circle.
+    Circle,
+    /// The paper's sine.
+    Sine,
+    /// Stand still at the start pose.
+    Hold,
+}
+
+/// Options of one simulation.
+#[derive(Debug, Clone)]
+pub struct SimOptions {
+    /// Controller.
+    pub controller: ControllerKind,
+    /// Path.
+    pub path: PathKind,
+    /// Extra time after the path's residual window, s.
+    pub tail_s: f64,
+    /// Record a candump log of every frame.
+    pub record_log: bool,
+    /// Keep per-cycle series for plots.
+    pub series: bool,
+    /// Override the total simulated time, s.
+    pub duration_s: Option<f64>,
+}
+
+impl SimOptions {
+    /// Defaults for a controller and path.
+    pub fn new(controller: ControllerKind, path: PathKind) -> Self {
+        Self {
+            controller,
+            path,
+            tail_s: 0.1,
+            record_log: false,
+            series: false,
+            duration_s: None,
+        }
+    }
+}
+
+/// One cycle of the series.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct SeriesPoint {
+    /// Time since the path started, s.
+    pub t: f64,
+    /// Reference link angles.
+    pub q_ref: [f64; 6],
+    /// True link angles.
+    pub q: [f64; 6],
+}
+
+/// What a simulation measured.
+#[derive(Debug, Clone, Serialize)]
+pub struct SimReport {
+    /// Controller name.
+    pub controller: String,
+    /// Path.
+    pub trajectory: PathKind,
+    /// Tracking metrics (true link angles).
+    #[serde(flatten)]
+    pub metrics: TrackingResult,
+    /// SYNC cycles run.
+    pub cycles: u64,
+    /// Frames on the bus.
+    pub frames: u64,
+    /// TPDOs missing at their deadline.
+    pub tpdo_missing: u64,
+    /// Simulated time, s.
+    pub sim_time_s: f64,
+    /// Wall-clock time, s.
+    pub wall_time_s: f64,
+    /// Median wall-clock cost of one SYNC cycle (master + emulator + physics), µs.
+    pub cycle_wall_us: f64,
+    /// Fault, if the run ended in one.
+    pub fault: Option<String>,
+    /// Planning/estimation errors.
+    pub errors: Vec<String>,
+    /// True if the run never reached the path (boot or enable failed).
+    pub incomplete: bool,
+    /// Per-cycle series (only with `series`).
+    #[serde(skip)]
+    pub series: Vec<SeriesPoint>,
+    /// candump -L lines (only with `record_log`).
+    #[serde(skip)]
+    pub log: Vec<String>,
+}
+
+/// Builds the path of a kind from the comfortable pose.
+pub fn build_path(cfg: &Config, kind: PathKind) -> Result<Trajectory, String> {
+    let arm = Arm::from_config(cfg);
+    let params = JointParams::from_config(cfg);
+    match kind {
+        PathKind::Circle => {
+            Trajectory::circle(&arm, &params, &COMFORTABLE_POSE, &CircleParams::default())
+        }
+        PathKind::Sine => {
+            Trajectory::sine(&arm, &params, &COMFORTABLE_POSE, &SineParams::default())
+        }
+        PathKind::Hold => Ok(Trajectory::Hold(COMFORTABLE_POSE)),
+    }
+    .map_err(|e| format!("{kind:?} path: {e}"))
+}
+
+/// Runs one closed-loop simulation.
+pub fn simulate(cfg: &Config, opts: &SimOptions) -> Result<SimReport, String> {
+    let path = build_path(cfg, opts.path)?;
+    let start_q = path.sample(0.0).q;
+    let path_len = path.duration();
+    let (motion, probe) = Motion::new(
+        cfg,
+        opts.controller,
+        Program::Path {
+            path,
+            settle_s: 0.1,
+        },
+    );
+    let mut master = Master::new(cfg, Box::new(motion));
+    let mut emu = Emulator::new(cfg, EmulatorOptions::default());
+    emu.plant_mut().settle_at(&start_q);
+    let period_us = cfg.bus.sync_period_us as u64;
+    let mut ls = Lockstep::new(2, opts.record_log);
+    let boot = emu.power_on(0);
+    ls.inject(1, &boot);
+    // The drives power on first; the master starts 1 ms later, as a master process would.
+    {
+        let mut peers: [&mut dyn Peer; 2] = [&mut master, &mut emu];
+        ls.settle(&mut peers);
+    }
+    let mut started = false;
+    let arm = Arm::from_config(cfg);
+    let mut metrics: Option<Metrics> = None;
+    let mut series = Vec::new();
+    let mut truths: std::collections::VecDeque<(u64, JointMeasurements)> =
+        std::collections::VecDeque::new();
+    let mut seen_cycles = 0u64;
+    let mut cycle_walls = Vec::new();
+    let wall = Instant::now();
+    let mut last_wall = Instant::now();
+    // Boot takes ~0.1–0.3 s of bus time; the budget covers boot + settle + path + residual.
+    let limit_us = opts
+        .duration_s
+        .map_or(((2.0 + path_len + 0.5 + opts.tail_s) * 1e6) as u64, |d| {
+            (d * 1e6) as u64
+        });
+    let mut done_at: Option<u64> = None;
+    loop {
+        // The plant's state now is what the drives will sample if this instant brings a SYNC.
+        let pt = emu.plant_time_us();
+        if truths.back().is_none_or(|(t, _)| *t != pt) {
+            let s = emu.plant().state();
+            let tau = emu.plant().joint_torque();
+            let jm = JointMeasurements {
+                q: s.q,
+                qd: s.qd,
+                theta: s.theta,
+                tau,
+                current: s.isq,
+                ..Default::default()
+            };
+            truths.clear();
+            truths.push_back((pt, jm));
+        }
+        let mut peers: [&mut dyn Peer; 2] = [&mut master, &mut emu];
+        if !started {
+            // Run the bus alone until t = 1 ms, then start the master.
+            while ls.step(&mut peers, 1000) {}
+            let f = master.start(ls.now());
+            ls.inject(0, &f);
+            started = true;
+            continue;
+        }
+        if !ls.step(&mut peers, limit_us) {
+            break;
+        }
+        let now = ls.now();
+        let p = probe.borrow();
+        if p.cycles != seen_cycles {
+            seen_cycles = p.cycles;
+            cycle_walls.push(last_wall.elapsed().as_secs_f64() * 1e6);
+            last_wall = Instant::now();
+            if let (Some(sample), Some((t0, t1))) = (p.last, p.path_window) {
+                let m = metrics.get_or_insert_with(|| Metrics::new(&arm, t1 - t0));
+                // The sample's reference is for SYNC time t; the truth stamped with that SYNC's
+                // time is the plant before it advanced past it.
+                if let Some((_, jm)) = truths.back() {
+                    let tp = sample.t - t0;
+                    if tp > period_us as f64 * 1e-6 && tp <= t1 - t0 + 0.5 {
+                        m.record(tp, &sample.reference, jm);
+                        if opts.series {
+                            series.push(SeriesPoint {
+                                t: tp,
+                                q_ref: sample.reference.q,
+                                q: jm.q,
+                            });
+                        }
+                    }
+                }
+                if sample.t > t1 + 0.5 + opts.tail_s
+                    && done_at.is_none()
+                    && opts.duration_s.is_none()
+                {
+                    done_at = Some(now);
+                }
+            }
+        }
+        drop(p);
+        if master.phase() == Phase::Fault || done_at.is_some() {
+            break;
+        }
+        let _ = now;
+    }
+    let p: std::cell::Ref<'_, Probe> = probe.borrow();
+    let st = master.stats();
+    cycle_walls.sort_by(|a, b| a.total_cmp(b));
+    let result = metrics.as_ref().map(|m| m.result());
+    let incomplete = result.is_none() || metrics.as_ref().is_some_and(|m| m.samples() == 0);
+    Ok(SimReport {
+        controller: opts.controller.name().to_string(),
+        trajectory: opts.path,
+        metrics: result.unwrap_or(TrackingResult {
+            rms_tracking_error_rad: f64::NAN,
+            max_tracking_error_rad: f64::NAN,
+            rms_cartesian_error_m: f64::NAN,
+            residual_error_rad: f64::NAN,
+            residual_torque_ripple_nm: f64::NAN,
+            peak_current_a: f64::NAN,
+        }),
+        cycles: st.cycles,
+        frames: ls.frames(),
+        tpdo_missing: st.tpdo_missing,
+        sim_time_s: ls.now() as f64 * 1e-6,
+        wall_time_s: wall.elapsed().as_secs_f64(),
+        cycle_wall_us: cycle_walls
+            .get(cycle_walls.len() / 2)
+            .copied()
+            .unwrap_or(0.0),
+        fault: master.fault().map(str::to_string),
+        errors: p.errors.clone(),
+        incomplete,
+        series,
+        log: ls.log.take().unwrap_or_default(),
+    })
+}
+
+/// Shared probe type, re-exported for callers that build their own loops.
+pub type SharedProbe = Rc<RefCell<Probe>>;

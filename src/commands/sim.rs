@@ -1,0 +1,82 @@
+//! `urcan sim`: one closed-loop run on the virtual clock, JSON or a readable summary, optional plot.
+
+use super::CommandError;
+use crate::bridge::sim::{simulate, SimOptions, SimReport};
+use crate::config::Config;
+use std::io::Write;
+
+/// Prints a report for people.
+pub fn print_report(r: &SimReport, out: &mut dyn Write) -> std::io::Result<()> {
+    writeln!(out, "controller {} on the {:?} path: {} cycles, {:.2} s simulated in {:.2} s wall ({:.1}x real time)",
+        r.controller, r.trajectory, r.cycles, r.sim_time_s, r.wall_time_s, r.sim_time_s / r.wall_time_s.max(1e-9))?;
+    let m = &r.metrics;
+    writeln!(
+        out,
+        "  RMS link tracking error   {:.3e} rad",
+        m.rms_tracking_error_rad
+    )?;
+    writeln!(
+        out,
+        "  max link tracking error   {:.3e} rad",
+        m.max_tracking_error_rad
+    )?;
+    writeln!(
+        out,
+        "  RMS Cartesian error       {:.3e} m",
+        m.rms_cartesian_error_m
+    )?;
+    writeln!(
+        out,
+        "  residual error (0.5 s)    {:.3e} rad",
+        m.residual_error_rad
+    )?;
+    writeln!(
+        out,
+        "  residual torque ripple    {:.3e} N*m",
+        m.residual_torque_ripple_nm
+    )?;
+    writeln!(out, "  peak current              {:.2} A", m.peak_current_a)?;
+    if let Some(f) = &r.fault {
+        writeln!(out, "  FAULT: {f}")?;
+    }
+    for e in &r.errors {
+        writeln!(out, "  error: {e}")?;
+    }
+    Ok(())
+}
+
+/// Runs `urcan sim`.
+pub fn run(
+    cfg: &Config,
+    opts: &SimOptions,
+    json: bool,
+    plot: Option<&std::path::Path>,
+    log: Option<&std::path::Path>,
+    out: &mut dyn Write,
+) -> Result<SimReport, CommandError> {
+    let mut o = opts.clone();
+    o.series |= plot.is_some();
+    o.record_log |= log.is_some();
+    let r = simulate(cfg, &o).map_err(CommandError)?;
+    if json {
+        writeln!(out, "{}", serde_json::to_string(&r).expect("serialisable"))?;
+    } else {
+        print_report(&r, out)?;
+    }
+    if let Some(p) = plot {
+        crate::commands::plot::tracking_svg(p, &[&r]).map_err(CommandError::msg)?;
+    }
+    if let Some(p) = log {
+        std::fs::write(p, r.log.join("\n") + "\n")
+            .map_err(|e| CommandError(format!("writing {}: {e}", p.display())))?;
+    }
+    if r.incomplete {
+        return Err(CommandError(format!(
+            "the run never reached its path{}",
+            r.fault
+                .as_deref()
+                .map_or(String::new(), |f| format!(": {f}"))
+        )));
+    }
+    Ok(r)
+}
