@@ -91,7 +91,7 @@ impl NmtCommand {
 
     /// Whether the command concerns `node`.
     pub fn addresses(&self, node: NodeId) -> bool {
-        self.target.map_or(true, |t| t == node)
+        self.target.is_none_or(|t| t == node)
     }
 
     /// `000#<cs><node>`.

@@ -228,7 +228,7 @@ trait ObjType7 {
 
 impl ObjType7 for Option<&String> {
     fn is_none_or_7(&self) -> bool {
-        self.map_or(true, |v| v == "0x7" || v == "7")
+        self.is_none_or(|v| v == "0x7" || v == "7")
     }
 }
 

@@ -537,7 +537,7 @@ impl Emulator {
         let plan = self.opts.faults.clone();
         for s in &plan.silent {
             let Some(k) = self.find(s.node) else { continue };
-            let on = now >= s.at && s.until.map_or(true, |u| now < u);
+            let on = now >= s.at && s.until.is_none_or(|u| now < u);
             if on != self.nodes[k].silent {
                 self.nodes[k].silent = on;
                 let what = if on { "falls silent" } else { "speaks again" };
