@@ -164,6 +164,21 @@ enum Command {
         #[arg(long)]
         log: Option<std::path::PathBuf>,
     },
+    /// Search a controller's gains on the simulated plant (one procedure for all, 20 % margin).
+    Tune {
+        /// Preset or config file.
+        #[arg(long, visible_alias = "model", default_value = "ur5")]
+        config: String,
+        /// pd, pd-motor, sp, sp-central or pd-drive.
+        #[arg(long)]
+        controller: String,
+        /// Write the best gains into this config file's [control] table.
+        #[arg(long)]
+        write: Option<std::path::PathBuf>,
+        /// Print JSON (every candidate).
+        #[arg(long)]
+        json: bool,
+    },
     /// Emulator and bridge in one process: the paper's paths with PD and SP control (not built yet).
     Demo,
 }
@@ -260,6 +275,41 @@ fn run(cli: Cli) -> Result<(), CommandError> {
             let mut o = urcan::bridge::sim::SimOptions::new(kind, trajectory);
             o.duration_s = duration;
             commands::sim::run(&cfg, &o, json, plot.as_deref(), log.as_deref(), &mut out).map(|_| ())
+        }
+        Command::Tune { config, controller, write, json } => {
+            let cfg = Config::from_model_arg(&config)?;
+            let kind = urcan::control::ControllerKind::from_name(&controller).ok_or_else(|| {
+                CommandError(format!("unknown controller '{controller}': expected pd, pd-motor, sp, sp-central or pd-drive"))
+            })?;
+            let r = urcan::bridge::tune::tune(&cfg, kind, |c| {
+                tracing::info!(
+                    "omega {:6.2} zeta {:.1} k_tau {:.2}: {}",
+                    c.omega, c.zeta, c.k_tau,
+                    c.rejected.clone().unwrap_or_else(|| format!("{:.4e} rad", c.score))
+                )
+            });
+            if json {
+                writeln!(out, "{}", serde_json::to_string(&r).expect("serialisable"))?;
+            }
+            let Some(best) = &r.best else {
+                return Err(CommandError(format!("no candidate for {controller} passed the checks with the 20 % margin")));
+            };
+            writeln!(out, "{controller}: best omega {:.2} rad/s, zeta {:.1}, k_tau {:.2}: mean RMS {:.4e} rad", best.omega, best.zeta, best.k_tau, best.score)?;
+            if let (Some(path), Some(g)) = (write, &r.gains) {
+                // Keep the file's other controllers' gains: start from its own [control].
+                let file_cfg = Config::load(&path)?;
+                let mut merged = file_cfg.control.clone();
+                match kind {
+                    urcan::control::ControllerKind::Pd => merged.pd = g.pd,
+                    urcan::control::ControllerKind::PdMotor => merged.pd_motor = g.pd_motor,
+                    urcan::control::ControllerKind::Sp => merged.sp = g.sp,
+                    urcan::control::ControllerKind::SpCentral => merged.sp_central = g.sp_central,
+                    urcan::control::ControllerKind::PdDrive => merged.pd_drive = g.pd_drive,
+                }
+                urcan::bridge::tune::write_control_table(&path, &merged).map_err(CommandError)?;
+                writeln!(out, "wrote the {controller} gains to {}", path.display())?;
+            }
+            Ok(())
         }
         Command::Demo => Err(CommandError::msg(
             "urcan demo is not built yet: it will run the emulator and the bridge in one process on the \

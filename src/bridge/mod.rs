@@ -11,3 +11,4 @@ pub mod pdo_map;
 pub mod plan;
 pub mod service;
 pub mod sim;
+pub mod tune;

@@ -42,6 +42,8 @@ pub struct Probe {
     pub path_window: Option<(f64, f64)>,
     /// Planning or estimation errors (reported once each).
     pub errors: Vec<String>,
+    /// Cycles in which the controller clamped some joint to its torque limit.
+    pub saturated_cycles: u64,
 }
 
 /// What to do after anchoring.
@@ -74,9 +76,13 @@ pub struct Motion {
 impl Motion {
     /// A motion layer for `kind` with the configuration's gains.
     pub fn new(cfg: &Config, kind: ControllerKind, program: Program) -> (Self, Rc<RefCell<Probe>>) {
+        Self::with_gains(cfg, &cfg.control, kind, program)
+    }
+
+    /// With explicit gains (the tuner's candidates) instead of the configuration's.
+    pub fn with_gains(cfg: &Config, gains: &crate::control::ControlConfig, kind: ControllerKind, program: Program) -> (Self, Rc<RefCell<Probe>>) {
         let params = JointParams::from_config(cfg);
-        let mut ctl = Controller::from_config(cfg);
-        ctl.switch_to(kind);
+        let mut ctl = Controller::new(kind, gains, &params, crate::model::Dynamics::from_config(cfg));
         ctl.reset();
         let probe = Rc::new(RefCell::new(Probe::default()));
         (
@@ -218,6 +224,9 @@ impl CycleController for Motion {
         };
         let mut p = self.probe.borrow_mut();
         p.cycles += 1;
+        if self.ctl.saturated().iter().any(|s| *s) {
+            p.saturated_cycles += 1;
+        }
         p.last = Some(Sample {
             t,
             reference: r,

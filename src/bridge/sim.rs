@@ -48,6 +48,8 @@ pub struct SimOptions {
     pub series: bool,
     /// Override the total simulated time, s.
     pub duration_s: Option<f64>,
+    /// Gains to use instead of the configuration's `[control]`.
+    pub gains: Option<crate::control::ControlConfig>,
 }
 
 impl SimOptions {
@@ -60,6 +62,7 @@ impl SimOptions {
             record_log: false,
             series: false,
             duration_s: None,
+            gains: None,
         }
     }
 }
@@ -103,6 +106,8 @@ pub struct SimReport {
     pub errors: Vec<String>,
     /// True if the run never reached the path (boot or enable failed).
     pub incomplete: bool,
+    /// Cycles in which the controller clamped a joint to its torque limit.
+    pub saturated_cycles: u64,
     /// Per-cycle series (only with `series`).
     #[serde(skip)]
     pub series: Vec<SeriesPoint>,
@@ -263,6 +268,7 @@ pub fn simulate(cfg: &Config, opts: &SimOptions) -> Result<SimReport, String> {
         fault: master.fault().map(str::to_string),
         errors: p.errors.clone(),
         incomplete,
+        saturated_cycles: p.saturated_cycles,
         series,
         log: ls.log.take().unwrap_or_default(),
     })

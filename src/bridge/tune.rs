@@ -1,0 +1,204 @@
+//! `urcan tune`: one documented gain search, the same for every controller.
+//!
+//! ## Procedure
+//! 1. Each controller's outer loop is parametrised by a bandwidth ω and a damping ratio ζ on the
+//!    inertia the loop sees at the start pose: kp_j = I_j·ω², kd_j = 2ζ·I_j·ω with
+//!    I_j = M_jj(q0) + B_j (rigid link plus reflected rotor), and for `sp` I_j = M_jj + B_j/(1+Kτ)
+//!    (torque feedback divides the rotor inertia the slow model sees by 1 + Kτ).
+//! 2. Controllers with torque feedback also search Kτ; their Dτ is set for a damping ratio of 0.7
+//!    of the fast (torque) mode with the link held: ωτ² = K(1+Kτ)/B, Dτ = 2·0.7·ωτ·B/K.
+//! 3. Every candidate runs the closed-loop simulation (the real master and emulated drives over
+//!    the in-process bus) on the circle and on the sine. A candidate is rejected when a run
+//!    faults, becomes unstable (max error > 0.05 rad or non-finite), saturates a joint's torque
+//!    in more than 1 % of the cycles, or leaves a residual error > 2 mrad or a torque ripple
+//!    > 1 N·m after the stop.
+//! 4. The score is the mean RMS link tracking error of the two paths. A candidate is kept only if
+//!    it also passes step 3 with every loop's bandwidth raised 20 % (the stability margin).
+//! 5. The grid: ω from 4 to 60 rad/s in 11 geometric steps, ζ ∈ {0.5, 0.8, 1.2}, Kτ ∈ {0.5, 1, 2, 4}
+//!    (`sp`) or {0.05, 0.1, 0.25, 0.5} (`sp-central`). Same grid, same checks, for all.
+
+use super::sim::{build_path, simulate, PathKind, SimOptions, SimReport};
+use crate::control::{ControlConfig, ControllerKind, PdGains, SpGains};
+use crate::config::Config;
+use crate::model::Dynamics;
+use serde::Serialize;
+
+/// Outcome of one candidate.
+#[derive(Debug, Clone, Serialize)]
+pub struct Candidate {
+    /// Bandwidth, rad/s.
+    pub omega: f64,
+    /// Damping ratio.
+    pub zeta: f64,
+    /// Torque feedback gain (0 when not applicable).
+    pub k_tau: f64,
+    /// Mean RMS tracking error over both paths, rad (∞ if rejected).
+    pub score: f64,
+    /// Why it was rejected, if it was.
+    pub rejected: Option<String>,
+}
+
+/// What the search found.
+#[derive(Debug, Clone, Serialize)]
+pub struct TuneReport {
+    /// Controller tuned.
+    pub controller: String,
+    /// Best candidate (with margin).
+    pub best: Option<Candidate>,
+    /// Every candidate tried.
+    pub tried: Vec<Candidate>,
+    /// Gains of the best candidate.
+    #[serde(skip)]
+    pub gains: Option<ControlConfig>,
+}
+
+fn inertias(cfg: &Config) -> ([f64; 6], [f64; 6]) {
+    let q0 = build_path(cfg, PathKind::Circle).map(|p| p.sample(0.0).q).unwrap_or(crate::control::trajectory::COMFORTABLE_POSE);
+    let m = Dynamics::from_config(cfg).mass_matrix(&q0);
+    (std::array::from_fn(|j| m[(j, j)]), std::array::from_fn(|j| cfg.joints[j].reflected_inertia()))
+}
+
+/// The gains of one grid point, written into a copy of `base`.
+pub fn candidate_gains(cfg: &Config, base: &ControlConfig, kind: ControllerKind, omega: f64, zeta: f64, k_tau: f64) -> ControlConfig {
+    let (m, b) = inertias(cfg);
+    let mut g = base.clone();
+    let pd = |scale_b: f64| PdGains {
+        kp: std::array::from_fn(|j| (m[j] + b[j] * scale_b) * omega * omega),
+        kd: std::array::from_fn(|j| 2.0 * zeta * (m[j] + b[j] * scale_b) * omega),
+    };
+    let sp = |kt: f64, scale_b: f64| {
+        let p = pd(scale_b);
+        SpGains {
+            kp: p.kp,
+            kd: p.kd,
+            k_tau: [kt; 6],
+            d_tau: std::array::from_fn(|j| {
+                let k = cfg.joints[j].stiffness;
+                let wt = (k * (1.0 + kt) / b[j]).sqrt();
+                2.0 * 0.7 * wt * b[j] / k
+            }),
+            feed_forward: false,
+        }
+    };
+    match kind {
+        ControllerKind::Pd => g.pd = pd(1.0),
+        ControllerKind::PdMotor => g.pd_motor = pd(1.0),
+        ControllerKind::PdDrive => g.pd_drive = pd(1.0),
+        ControllerKind::Sp => g.sp = sp(k_tau, 1.0 / (1.0 + k_tau)),
+        ControllerKind::SpCentral => g.sp_central = sp(k_tau, 1.0 / (1.0 + k_tau)),
+    }
+    g
+}
+
+fn check(r: &SimReport) -> Result<f64, String> {
+    let m = &r.metrics;
+    if let Some(f) = &r.fault {
+        return Err(format!("fault: {f}"));
+    }
+    if r.incomplete {
+        return Err("never reached the path".into());
+    }
+    if !(m.max_tracking_error_rad.is_finite() && m.max_tracking_error_rad < 0.05) {
+        return Err(format!("unstable: max error {:.3e} rad", m.max_tracking_error_rad));
+    }
+    if r.saturated_cycles as f64 > 0.01 * r.cycles as f64 {
+        return Err(format!("torque saturated in {} of {} cycles", r.saturated_cycles, r.cycles));
+    }
+    if !(m.residual_error_rad < 2e-3) {
+        return Err(format!("residual error {:.3e} rad", m.residual_error_rad));
+    }
+    if !(m.residual_torque_ripple_nm < 1.0) {
+        return Err(format!("residual ripple {:.3e} N*m", m.residual_torque_ripple_nm));
+    }
+    Ok(m.rms_tracking_error_rad)
+}
+
+/// Runs both paths with `gains`; Ok(mean RMS) or the first rejection.
+pub fn evaluate(cfg: &Config, kind: ControllerKind, gains: &ControlConfig) -> Result<f64, String> {
+    let mut sum = 0.0;
+    for path in [PathKind::Circle, PathKind::Sine] {
+        let mut o = SimOptions::new(kind, path);
+        o.gains = Some(gains.clone());
+        let r = simulate(cfg, &o)?;
+        sum += check(&r).map_err(|e| format!("{path:?}: {e}"))?;
+    }
+    Ok(sum / 2.0)
+}
+
+/// The search of the module docs.
+pub fn tune(cfg: &Config, kind: ControllerKind, mut progress: impl FnMut(&Candidate)) -> TuneReport {
+    let omegas: Vec<f64> = (0..11).map(|i| 4.0 * (15.0f64).powf(i as f64 / 10.0)).collect();
+    let zetas = [0.5, 0.8, 1.2];
+    let ktaus: Vec<f64> = match kind {
+        ControllerKind::Sp => vec![0.5, 1.0, 2.0, 4.0],
+        ControllerKind::SpCentral => vec![0.05, 0.1, 0.25, 0.5],
+        _ => vec![0.0],
+    };
+    let mut tried = Vec::new();
+    let mut best: Option<(Candidate, ControlConfig)> = None;
+    for &kt in &ktaus {
+        for &z in &zetas {
+            for &w in &omegas {
+                let g = candidate_gains(cfg, &cfg.control, kind, w, z, kt);
+                let mut c = Candidate { omega: w, zeta: z, k_tau: kt, score: f64::INFINITY, rejected: None };
+                match evaluate(cfg, kind, &g) {
+                    Ok(s) => {
+                        if best.as_ref().is_none_or(|(b, _)| s < b.score) {
+                            match evaluate(cfg, kind, &g.bandwidth_scaled(1.2)) {
+                                Ok(_) => {
+                                    c.score = s;
+                                    best = Some((c.clone(), g));
+                                }
+                                Err(e) => c.rejected = Some(format!("no 20 % margin: {e}")),
+                            }
+                        } else {
+                            c.score = s;
+                        }
+                    }
+                    Err(e) => c.rejected = Some(e),
+                }
+                progress(&c);
+                tried.push(c);
+            }
+        }
+    }
+    TuneReport {
+        controller: kind.name().to_string(),
+        best: best.as_ref().map(|b| b.0.clone()),
+        gains: best.map(|b| b.1),
+        tried,
+    }
+}
+
+/// Writes `gains` as the `[control]` table of a config file, replacing any existing one and
+/// keeping everything else (comments included).
+pub fn write_control_table(path: &std::path::Path, gains: &ControlConfig) -> Result<(), String> {
+    let text = std::fs::read_to_string(path).map_err(|e| format!("reading {}: {e}", path.display()))?;
+    let mut kept = Vec::new();
+    let mut in_control = false;
+    for line in text.lines() {
+        let t = line.trim_start();
+        if t.starts_with('[') {
+            let name = t.trim_start_matches('[').trim_start_matches('[');
+            in_control = name.starts_with("control]") || name.starts_with("control.");
+        }
+        if !in_control {
+            kept.push(line);
+        }
+    }
+    while kept.last().is_some_and(|l| l.trim().is_empty() || l.starts_with("# Controller gains")) {
+        kept.pop();
+    }
+    #[derive(Serialize)]
+    struct Wrap<'a> {
+        control: &'a ControlConfig,
+    }
+    let table = toml::to_string(&Wrap { control: gains }).map_err(|e| e.to_string())?;
+    let out = format!(
+        "{}\n\n# Controller gains: found by `urcan tune --controller NAME --write FILE` (see src/bridge/tune.rs).\n{table}",
+        kept.join("\n")
+    );
+    // Refuse to write something the loader would reject.
+    Config::from_toml_str(&out, &path.display().to_string()).map_err(|e| e.to_string())?;
+    std::fs::write(path, out).map_err(|e| format!("writing {}: {e}", path.display()))
+}
