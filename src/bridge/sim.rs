@@ -137,8 +137,10 @@ pub fn simulate(cfg: &Config, opts: &SimOptions) -> Result<SimReport, String> {
     let path = build_path(cfg, opts.path)?;
     let start_q = path.sample(0.0).q;
     let path_len = path.duration();
-    let (motion, probe) = Motion::new(
+    let gains = opts.gains.clone().unwrap_or_else(|| cfg.control.clone());
+    let (motion, probe) = Motion::with_gains(
         cfg,
+        &gains,
         opts.controller,
         Program::Path {
             path,

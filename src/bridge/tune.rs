@@ -9,12 +9,13 @@
 //!    of the fast (torque) mode with the link held: ωτ² = K(1+Kτ)/B, Dτ = 2·0.7·ωτ·B/K.
 //! 3. Every candidate runs the closed-loop simulation (the real master and emulated drives over
 //!    the in-process bus) on the circle and on the sine. A candidate is rejected when a run
-//!    faults, becomes unstable (max error > 0.05 rad or non-finite), saturates a joint's torque
-//!    in more than 1 % of the cycles, or leaves a residual error > 2 mrad or a torque ripple
-//!    > 1 N·m after the stop.
+//!    faults, diverges (max error > 0.5 rad or non-finite), saturates a joint's torque in more
+//!    than 1 % of the cycles (a limit cycle), or leaves a residual error > 10 mrad or a torque
+//!    ripple > 5 N·m in the 0.5 s after the stop.
 //! 4. The score is the mean RMS link tracking error of the two paths. A candidate is kept only if
 //!    it also passes step 3 with every loop's bandwidth raised 20 % (the stability margin).
-//! 5. The grid: ω from 4 to 60 rad/s in 11 geometric steps, ζ ∈ {0.5, 0.8, 1.2}, Kτ ∈ {0.5, 1, 2, 4}
+//! 5. The grid: ω from 5 to 80 rad/s in 11 geometric steps, ζ ∈ {0.15, 0.3, 0.5, 0.8} (link-side
+//!    velocity is a differenced, delayed signal, so the useful damping is low), Kτ ∈ {0.5, 1, 2, 4}
 //!    (`sp`) or {0.05, 0.1, 0.25, 0.5} (`sp-central`). Same grid, same checks, for all.
 
 use super::sim::{build_path, simulate, PathKind, SimOptions, SimReport};
@@ -98,16 +99,16 @@ fn check(r: &SimReport) -> Result<f64, String> {
     if r.incomplete {
         return Err("never reached the path".into());
     }
-    if !(m.max_tracking_error_rad.is_finite() && m.max_tracking_error_rad < 0.05) {
-        return Err(format!("unstable: max error {:.3e} rad", m.max_tracking_error_rad));
+    if !(m.max_tracking_error_rad.is_finite() && m.max_tracking_error_rad < 0.5) {
+        return Err(format!("diverged: max error {:.3e} rad", m.max_tracking_error_rad));
     }
     if r.saturated_cycles as f64 > 0.01 * r.cycles as f64 {
         return Err(format!("torque saturated in {} of {} cycles", r.saturated_cycles, r.cycles));
     }
-    if !(m.residual_error_rad < 2e-3) {
+    if !(m.residual_error_rad < 1e-2) {
         return Err(format!("residual error {:.3e} rad", m.residual_error_rad));
     }
-    if !(m.residual_torque_ripple_nm < 1.0) {
+    if !(m.residual_torque_ripple_nm < 5.0) {
         return Err(format!("residual ripple {:.3e} N*m", m.residual_torque_ripple_nm));
     }
     Ok(m.rms_tracking_error_rad)
@@ -127,8 +128,8 @@ pub fn evaluate(cfg: &Config, kind: ControllerKind, gains: &ControlConfig) -> Re
 
 /// The search of the module docs.
 pub fn tune(cfg: &Config, kind: ControllerKind, mut progress: impl FnMut(&Candidate)) -> TuneReport {
-    let omegas: Vec<f64> = (0..11).map(|i| 4.0 * (15.0f64).powf(i as f64 / 10.0)).collect();
-    let zetas = [0.5, 0.8, 1.2];
+    let omegas: Vec<f64> = (0..11).map(|i| 5.0 * (16.0f64).powf(i as f64 / 10.0)).collect();
+    let zetas = [0.15, 0.3, 0.5, 0.8];
     let ktaus: Vec<f64> = match kind {
         ControllerKind::Sp => vec![0.5, 1.0, 2.0, 4.0],
         ControllerKind::SpCentral => vec![0.05, 0.1, 0.25, 0.5],
