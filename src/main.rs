@@ -179,8 +179,36 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
-    /// Emulator and bridge in one process: the paper's paths with PD and SP control (not built yet).
-    Demo,
+    /// The bridge: boot, configure and drive the arm on a CAN interface until Ctrl-C/SIGTERM.
+    Run {
+        /// CAN interface (e.g. vcan0).
+        #[arg(long)]
+        iface: String,
+        /// Preset or config file.
+        #[arg(long, visible_alias = "model", default_value = "ur5")]
+        config: String,
+        /// pd, pd-motor, sp, sp-central or pd-drive.
+        #[arg(long, default_value = "sp")]
+        controller: String,
+        /// What to do once enabled: hold the pose, or move to a path's start and run it.
+        #[arg(long, value_enum, default_value = "hold")]
+        trajectory: urcan::bridge::sim::PathKind,
+        /// Stop by itself after this many seconds of running.
+        #[arg(long)]
+        duration: Option<f64>,
+        /// Print the final report as JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Emulator and bridge in one process: the paper's circle and sine with PD and SP control.
+    Demo {
+        /// Preset or config file.
+        #[arg(long, visible_alias = "model", default_value = "ur5")]
+        config: String,
+        /// Where to write demo.log (candump -L) and demo.svg.
+        #[arg(long, default_value = "out")]
+        out: std::path::PathBuf,
+    },
 }
 
 fn run(cli: Cli) -> Result<(), CommandError> {
@@ -192,7 +220,13 @@ fn run(cli: Cli) -> Result<(), CommandError> {
             let q: [f64; 6] = q.try_into().expect("clap enforces six values");
             commands::kinematics::fk(&cfg, &q, json, &mut out)
         }
-        Command::Ik { model, pose, seed, stdin, json } => {
+        Command::Ik {
+            model,
+            pose,
+            seed,
+            stdin,
+            json,
+        } => {
             let cfg = Config::from_model_arg(&model)?;
             if stdin {
                 let input = std::io::stdin();
@@ -202,7 +236,14 @@ fn run(cli: Cli) -> Result<(), CommandError> {
                 commands::kinematics::ik_one(&cfg, &p, &seed, json, &mut out)
             }
         }
-        Command::Dyn { model, q, qd, qdd, payload, json } => {
+        Command::Dyn {
+            model,
+            q,
+            qd,
+            qdd,
+            payload,
+            json,
+        } => {
             let cfg = Config::from_model_arg(&model)?;
             commands::kinematics::dynamics(&cfg, &q, &qd, &qdd, payload, json, &mut out)
         }
@@ -230,11 +271,28 @@ fn run(cli: Cli) -> Result<(), CommandError> {
             if json {
                 writeln!(out, "{}", serde_json::to_string(&b).expect("serialisable"))?;
             } else {
-                writeln!(out, "{} at {} bit/s, SYNC every {} us", cfg.name, b.bitrate, b.period_us)?;
+                writeln!(
+                    out,
+                    "{} at {} bit/s, SYNC every {} us",
+                    cfg.name, b.bitrate, b.period_us
+                )?;
                 writeln!(out, "  frames per cycle:      {}", b.frames_per_cycle)?;
-                writeln!(out, "  bits per cycle:        {} (no stuffing) .. {} (worst-case stuffing)", b.bits_min, b.bits_max)?;
-                writeln!(out, "  heartbeats (avg):      {:.1} bits per cycle", b.heartbeat_bits_per_cycle)?;
-                writeln!(out, "  load:                  {:.1} % .. {:.1} %", b.load_min * 100.0, b.load_max * 100.0)?;
+                writeln!(
+                    out,
+                    "  bits per cycle:        {} (no stuffing) .. {} (worst-case stuffing)",
+                    b.bits_min, b.bits_max
+                )?;
+                writeln!(
+                    out,
+                    "  heartbeats (avg):      {:.1} bits per cycle",
+                    b.heartbeat_bits_per_cycle
+                )?;
+                writeln!(
+                    out,
+                    "  load:                  {:.1} % .. {:.1} %",
+                    b.load_min * 100.0,
+                    b.load_max * 100.0
+                )?;
             }
             match b.verdict() {
                 urcan::bridge::budget::Verdict::Ok => Ok(()),
@@ -246,37 +304,70 @@ fn run(cli: Cli) -> Result<(), CommandError> {
             }
         }
         Command::Emulate(args) => commands::emulate::main(&args, &mut out),
-        Command::Sdo { iface, node, object, value, block, timeout_ms } => {
+        Command::Sdo {
+            iface,
+            node,
+            object,
+            value,
+            block,
+            timeout_ms,
+        } => {
             let (index, sub) = commands::sdo::parse_mux(&object)?;
-            let data = value.as_deref().map(commands::sdo::parse_value).transpose()?;
-            let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
+            let data = value
+                .as_deref()
+                .map(commands::sdo::parse_value)
+                .transpose()?;
+            let rt = tokio::runtime::Builder::new_current_thread()
+                .enable_all()
+                .build()?;
             rt.block_on(async {
                 let bus = urcan::bus::Bus::socketcan(&iface).map_err(CommandError::msg)?;
                 let writing = data.is_some();
-                let got = commands::sdo::transfer(&bus, node, index, sub, data, block, timeout_ms).await?;
+                let got = commands::sdo::transfer(&bus, node, index, sub, data, block, timeout_ms)
+                    .await?;
                 if writing {
                     writeln!(out, "node {node} 0x{index:04X}:{sub:02X} written")?;
                 } else {
-                    writeln!(out, "node {node} 0x{index:04X}:{sub:02X} = {}", commands::sdo::format_bytes(&got))?;
+                    writeln!(
+                        out,
+                        "node {node} 0x{index:04X}:{sub:02X} = {}",
+                        commands::sdo::format_bytes(&got)
+                    )?;
                 }
                 Ok(())
             })
         }
-        Command::Sim { config, controller, trajectory, duration, json, plot, log } => {
+        Command::Sim {
+            config,
+            controller,
+            trajectory,
+            duration,
+            json,
+            plot,
+            log,
+        } => {
             let cfg = Config::from_model_arg(&config)?;
             let kind = urcan::control::ControllerKind::from_name(&controller).ok_or_else(|| {
                 CommandError(format!("unknown controller '{controller}': expected pd, pd-motor, sp, sp-central or pd-drive"))
             })?;
             if let Some(d) = duration {
                 if !(d.is_finite() && d > 0.0) {
-                    return Err(CommandError(format!("--duration {d}: must be a positive number of seconds")));
+                    return Err(CommandError(format!(
+                        "--duration {d}: must be a positive number of seconds"
+                    )));
                 }
             }
             let mut o = urcan::bridge::sim::SimOptions::new(kind, trajectory);
             o.duration_s = duration;
-            commands::sim::run(&cfg, &o, json, plot.as_deref(), log.as_deref(), &mut out).map(|_| ())
+            commands::sim::run(&cfg, &o, json, plot.as_deref(), log.as_deref(), &mut out)
+                .map(|_| ())
         }
-        Command::Tune { config, controller, write, json } => {
+        Command::Tune {
+            config,
+            controller,
+            write,
+            json,
+        } => {
             let cfg = Config::from_model_arg(&config)?;
             let kind = urcan::control::ControllerKind::from_name(&controller).ok_or_else(|| {
                 CommandError(format!("unknown controller '{controller}': expected pd, pd-motor, sp, sp-central or pd-drive"))
@@ -284,15 +375,21 @@ fn run(cli: Cli) -> Result<(), CommandError> {
             let r = urcan::bridge::tune::tune(&cfg, kind, |c| {
                 tracing::info!(
                     "omega {:6.2} zeta {:.1} k_tau {:.2}: {}",
-                    c.omega, c.zeta, c.k_tau,
-                    c.rejected.clone().unwrap_or_else(|| format!("{:.4e} rad", c.score))
+                    c.omega,
+                    c.zeta,
+                    c.k_tau,
+                    c.rejected
+                        .clone()
+                        .unwrap_or_else(|| format!("{:.4e} rad", c.score))
                 )
             });
             if json {
                 writeln!(out, "{}", serde_json::to_string(&r).expect("serialisable"))?;
             }
             let Some(best) = &r.best else {
-                return Err(CommandError(format!("no candidate for {controller} passed the checks with the 20 % margin")));
+                return Err(CommandError(format!(
+                    "no candidate for {controller} passed the checks with the 20 % margin"
+                )));
             };
             writeln!(out, "{controller}: best omega {:.2} rad/s, zeta {:.1}, k_tau {:.2}: mean RMS {:.4e} rad", best.omega, best.zeta, best.k_tau, best.score)?;
             if let (Some(path), Some(g)) = (write, &r.gains) {
@@ -311,11 +408,31 @@ fn run(cli: Cli) -> Result<(), CommandError> {
             }
             Ok(())
         }
-        Command::Demo => Err(CommandError::msg(
-            "urcan demo is not built yet: it will run the emulator and the bridge in one process on the \
-             in-process bus, track the paper's circle and sine paths with PD and with SP control, and \
-             print their tracking errors. Available now: fk, ik, dyn, bench.",
-        )),
+        Command::Run {
+            iface,
+            config,
+            controller,
+            trajectory,
+            duration,
+            json,
+        } => {
+            let cfg = Config::from_model_arg(&config)?;
+            let kind = urcan::control::ControllerKind::from_name(&controller).ok_or_else(|| {
+                CommandError(format!("unknown controller '{controller}': expected pd, pd-motor, sp, sp-central or pd-drive"))
+            })?;
+            if let Some(d) = duration {
+                if !(d.is_finite() && d > 0.0) {
+                    return Err(CommandError(format!(
+                        "--duration {d}: must be a positive number of seconds"
+                    )));
+                }
+            }
+            commands::run::run(&cfg, &iface, kind, trajectory, duration, json, &mut out).map(|_| ())
+        }
+        Command::Demo { config, out: dir } => {
+            let cfg = Config::from_model_arg(&config)?;
+            commands::run::demo(&cfg, &dir, &mut out).map(|_| ())
+        }
     }
 }
 

@@ -80,9 +80,19 @@ impl Motion {
     }
 
     /// With explicit gains (the tuner's candidates) instead of the configuration's.
-    pub fn with_gains(cfg: &Config, gains: &crate::control::ControlConfig, kind: ControllerKind, program: Program) -> (Self, Rc<RefCell<Probe>>) {
+    pub fn with_gains(
+        cfg: &Config,
+        gains: &crate::control::ControlConfig,
+        kind: ControllerKind,
+        program: Program,
+    ) -> (Self, Rc<RefCell<Probe>>) {
         let params = JointParams::from_config(cfg);
-        let mut ctl = Controller::new(kind, gains, &params, crate::model::Dynamics::from_config(cfg));
+        let mut ctl = Controller::new(
+            kind,
+            gains,
+            &params,
+            crate::model::Dynamics::from_config(cfg),
+        );
         ctl.reset();
         let probe = Rc::new(RefCell::new(Probe::default()));
         (

@@ -19,8 +19,8 @@
 //!    (`sp`) or {0.05, 0.1, 0.25, 0.5} (`sp-central`). Same grid, same checks, for all.
 
 use super::sim::{build_path, simulate, PathKind, SimOptions, SimReport};
-use crate::control::{ControlConfig, ControllerKind, PdGains, SpGains};
 use crate::config::Config;
+use crate::control::{ControlConfig, ControllerKind, PdGains, SpGains};
 use crate::model::Dynamics;
 use serde::Serialize;
 
@@ -54,13 +54,25 @@ pub struct TuneReport {
 }
 
 fn inertias(cfg: &Config) -> ([f64; 6], [f64; 6]) {
-    let q0 = build_path(cfg, PathKind::Circle).map(|p| p.sample(0.0).q).unwrap_or(crate::control::trajectory::COMFORTABLE_POSE);
+    let q0 = build_path(cfg, PathKind::Circle)
+        .map(|p| p.sample(0.0).q)
+        .unwrap_or(crate::control::trajectory::COMFORTABLE_POSE);
     let m = Dynamics::from_config(cfg).mass_matrix(&q0);
-    (std::array::from_fn(|j| m[(j, j)]), std::array::from_fn(|j| cfg.joints[j].reflected_inertia()))
+    (
+        std::array::from_fn(|j| m[(j, j)]),
+        std::array::from_fn(|j| cfg.joints[j].reflected_inertia()),
+    )
 }
 
 /// The gains of one grid point, written into a copy of `base`.
-pub fn candidate_gains(cfg: &Config, base: &ControlConfig, kind: ControllerKind, omega: f64, zeta: f64, k_tau: f64) -> ControlConfig {
+pub fn candidate_gains(
+    cfg: &Config,
+    base: &ControlConfig,
+    kind: ControllerKind,
+    omega: f64,
+    zeta: f64,
+    k_tau: f64,
+) -> ControlConfig {
     let (m, b) = inertias(cfg);
     let mut g = base.clone();
     let pd = |scale_b: f64| PdGains {
@@ -100,16 +112,25 @@ fn check(r: &SimReport) -> Result<f64, String> {
         return Err("never reached the path".into());
     }
     if !(m.max_tracking_error_rad.is_finite() && m.max_tracking_error_rad < 0.5) {
-        return Err(format!("diverged: max error {:.3e} rad", m.max_tracking_error_rad));
+        return Err(format!(
+            "diverged: max error {:.3e} rad",
+            m.max_tracking_error_rad
+        ));
     }
     if r.saturated_cycles as f64 > 0.01 * r.cycles as f64 {
-        return Err(format!("torque saturated in {} of {} cycles", r.saturated_cycles, r.cycles));
+        return Err(format!(
+            "torque saturated in {} of {} cycles",
+            r.saturated_cycles, r.cycles
+        ));
     }
     if !(m.residual_error_rad < 1e-2) {
         return Err(format!("residual error {:.3e} rad", m.residual_error_rad));
     }
     if !(m.residual_torque_ripple_nm < 5.0) {
-        return Err(format!("residual ripple {:.3e} N*m", m.residual_torque_ripple_nm));
+        return Err(format!(
+            "residual ripple {:.3e} N*m",
+            m.residual_torque_ripple_nm
+        ));
     }
     Ok(m.rms_tracking_error_rad)
 }
@@ -127,8 +148,14 @@ pub fn evaluate(cfg: &Config, kind: ControllerKind, gains: &ControlConfig) -> Re
 }
 
 /// The search of the module docs.
-pub fn tune(cfg: &Config, kind: ControllerKind, mut progress: impl FnMut(&Candidate)) -> TuneReport {
-    let omegas: Vec<f64> = (0..11).map(|i| 5.0 * (16.0f64).powf(i as f64 / 10.0)).collect();
+pub fn tune(
+    cfg: &Config,
+    kind: ControllerKind,
+    mut progress: impl FnMut(&Candidate),
+) -> TuneReport {
+    let omegas: Vec<f64> = (0..11)
+        .map(|i| 5.0 * (16.0f64).powf(i as f64 / 10.0))
+        .collect();
     let zetas = [0.15, 0.3, 0.5, 0.8];
     let ktaus: Vec<f64> = match kind {
         ControllerKind::Sp => vec![0.5, 1.0, 2.0, 4.0],
@@ -141,7 +168,13 @@ pub fn tune(cfg: &Config, kind: ControllerKind, mut progress: impl FnMut(&Candid
         for &z in &zetas {
             for &w in &omegas {
                 let g = candidate_gains(cfg, &cfg.control, kind, w, z, kt);
-                let mut c = Candidate { omega: w, zeta: z, k_tau: kt, score: f64::INFINITY, rejected: None };
+                let mut c = Candidate {
+                    omega: w,
+                    zeta: z,
+                    k_tau: kt,
+                    score: f64::INFINITY,
+                    rejected: None,
+                };
                 match evaluate(cfg, kind, &g) {
                     Ok(s) => {
                         if best.as_ref().is_none_or(|(b, _)| s < b.score) {
@@ -174,7 +207,8 @@ pub fn tune(cfg: &Config, kind: ControllerKind, mut progress: impl FnMut(&Candid
 /// Writes `gains` as the `[control]` table of a config file, replacing any existing one and
 /// keeping everything else (comments included).
 pub fn write_control_table(path: &std::path::Path, gains: &ControlConfig) -> Result<(), String> {
-    let text = std::fs::read_to_string(path).map_err(|e| format!("reading {}: {e}", path.display()))?;
+    let text =
+        std::fs::read_to_string(path).map_err(|e| format!("reading {}: {e}", path.display()))?;
     let mut kept = Vec::new();
     let mut in_control = false;
     for line in text.lines() {
@@ -187,7 +221,10 @@ pub fn write_control_table(path: &std::path::Path, gains: &ControlConfig) -> Res
             kept.push(line);
         }
     }
-    while kept.last().is_some_and(|l| l.trim().is_empty() || l.starts_with("# Controller gains")) {
+    while kept
+        .last()
+        .is_some_and(|l| l.trim().is_empty() || l.starts_with("# Controller gains"))
+    {
         kept.pop();
     }
     #[derive(Serialize)]

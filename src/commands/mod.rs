@@ -5,6 +5,7 @@ pub mod decode;
 pub mod emulate;
 pub mod kinematics;
 pub mod plot;
+pub mod run;
 pub mod sdo;
 pub mod sim;
 
