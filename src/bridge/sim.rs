@@ -50,6 +50,10 @@ pub struct SimOptions {
     pub duration_s: Option<f64>,
     /// Gains to use instead of the configuration's `[control]`.
     pub gains: Option<crate::control::ControlConfig>,
+    /// Faults the emulated drives inject (times on the bus clock, µs).
+    pub faults: crate::emulator::fault::FaultPlan,
+    /// Keep running after a fault (to watch what follows) instead of ending the run.
+    pub continue_after_fault: bool,
 }
 
 impl SimOptions {
@@ -63,6 +67,8 @@ impl SimOptions {
             series: false,
             duration_s: None,
             gains: None,
+            faults: Default::default(),
+            continue_after_fault: false,
         }
     }
 }
@@ -108,6 +114,10 @@ pub struct SimReport {
     pub incomplete: bool,
     /// Cycles in which the controller clamped a joint to its torque limit.
     pub saturated_cycles: u64,
+    /// Phase the master ended in.
+    pub phase: Phase,
+    /// The master's log (boot steps, faults, recoveries).
+    pub events: Vec<String>,
     /// Per-cycle series (only with `series`).
     #[serde(skip)]
     pub series: Vec<SeriesPoint>,
@@ -148,7 +158,14 @@ pub fn simulate(cfg: &Config, opts: &SimOptions) -> Result<SimReport, String> {
         },
     );
     let mut master = Master::new(cfg, Box::new(motion));
-    let mut emu = Emulator::new(cfg, EmulatorOptions::default());
+    let mut emu = Emulator::new(
+        cfg,
+        EmulatorOptions {
+            faults: opts.faults.clone(),
+            ..EmulatorOptions::default()
+        },
+    );
+    let mut events = Vec::new();
     emu.plant_mut().settle_at(&start_q);
     let period_us = cfg.bus.sync_period_us as u64;
     let mut ls = Lockstep::new(2, opts.record_log);
@@ -237,7 +254,16 @@ pub fn simulate(cfg: &Config, opts: &SimOptions) -> Result<SimReport, String> {
             }
         }
         drop(p);
-        if master.phase() == Phase::Fault || done_at.is_some() {
+        for e in master.drain_events() {
+            events.push(format!(
+                "{:>9.4} s {}{}{}",
+                e.at as f64 * 1e-6,
+                if e.error { "ERROR " } else { "" },
+                e.node.map_or(String::new(), |n| format!("node {n}: ")),
+                e.text
+            ));
+        }
+        if (master.phase() == Phase::Fault && !opts.continue_after_fault) || done_at.is_some() {
             break;
         }
         let _ = now;
@@ -271,6 +297,8 @@ pub fn simulate(cfg: &Config, opts: &SimOptions) -> Result<SimReport, String> {
         errors: p.errors.clone(),
         incomplete,
         saturated_cycles: p.saturated_cycles,
+        phase: master.phase(),
+        events,
         series,
         log: ls.log.take().unwrap_or_default(),
     })

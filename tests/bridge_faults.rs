@@ -1,0 +1,137 @@
+//! The bridge against injected faults, closed loop on the virtual clock: heartbeat loss, a
+//! dropped TPDO burst (short: ridden out and counted; long: stop), a drive fault EMCY, and a
+//! drive rebooting mid-run (brought back while the others hold).
+
+use urcan::bridge::master::Phase;
+use urcan::bridge::sim::{simulate, PathKind, SimOptions, SimReport};
+use urcan::config::Config;
+use urcan::control::ControllerKind;
+use urcan::emulator::fault::{AtTime, DriveFault, Silence};
+
+const T_FAULT: u64 = 1_000_000;
+
+fn run(cfg: &Config, f: impl FnOnce(&mut SimOptions)) -> SimReport {
+    let mut o = SimOptions::new(ControllerKind::Pd, PathKind::Hold);
+    o.duration_s = Some(2.5);
+    f(&mut o);
+    simulate(cfg, &o).expect("simulation runs")
+}
+
+fn ur5() -> Config {
+    Config::preset("ur5").unwrap()
+}
+
+#[test]
+fn healthy_run_has_no_fault() {
+    let r = run(&ur5(), |_| {});
+    assert_eq!(r.phase, Phase::Running, "{:#?}", r.events);
+    assert!(r.fault.is_none());
+    assert_eq!(r.tpdo_missing, 0);
+    assert!(r.metrics.max_tracking_error_rad < 1e-3, "{:?}", r.metrics);
+}
+
+#[test]
+fn heartbeat_loss_stops_the_arm_and_names_the_node() {
+    let mut cfg = ur5();
+    // Let the heartbeat watchdog, not the TPDO watchdog, see the silence first.
+    cfg.bus.missed_tpdo_limit = 10_000;
+    let r = run(&cfg, |o| {
+        o.faults.silent.push(Silence {
+            node: 3,
+            at: T_FAULT,
+            until: None,
+        })
+    });
+    assert_eq!(r.phase, Phase::Fault);
+    let f = r.fault.unwrap();
+    assert!(f.contains("heartbeat of node 3 lost"), "{f}");
+    assert!(
+        r.events
+            .iter()
+            .any(|e| e.contains("quick stop of all drives")),
+        "{:#?}",
+        r.events
+    );
+}
+
+#[test]
+fn short_tpdo_burst_is_ridden_out_and_counted() {
+    let r = run(&ur5(), |o| {
+        o.faults.silent.push(Silence {
+            node: 2,
+            at: T_FAULT,
+            until: Some(T_FAULT + 4_000),
+        })
+    });
+    assert_eq!(r.phase, Phase::Running, "{:?} {:#?}", r.fault, r.events);
+    assert!(
+        r.tpdo_missing >= 1 && r.tpdo_missing < 3,
+        "missing {}",
+        r.tpdo_missing
+    );
+}
+
+#[test]
+fn long_tpdo_burst_stops_the_arm() {
+    let r = run(&ur5(), |o| {
+        o.faults.silent.push(Silence {
+            node: 2,
+            at: T_FAULT,
+            until: Some(T_FAULT + 40_000),
+        })
+    });
+    assert_eq!(r.phase, Phase::Fault);
+    let f = r.fault.unwrap();
+    assert!(
+        f.contains("node 2: TPDO1 missing for 3 consecutive cycles"),
+        "{f}"
+    );
+}
+
+#[test]
+fn drive_fault_emcy_stops_the_arm() {
+    let r = run(&ur5(), |o| {
+        o.faults.drive_fault.push(DriveFault {
+            node: 4,
+            at: T_FAULT,
+            code: 0x2310,
+        })
+    });
+    assert_eq!(r.phase, Phase::Fault);
+    let f = r.fault.unwrap();
+    assert!(f.contains("node 4") && f.contains("0x2310"), "{f}");
+}
+
+#[test]
+fn rebooted_drive_is_brought_back_while_the_others_hold() {
+    let r = run(&ur5(), |o| {
+        o.duration_s = Some(3.0);
+        o.faults.reboot.push(AtTime {
+            node: 5,
+            at: T_FAULT,
+        });
+    });
+    assert!(r.fault.is_none(), "{:?} {:#?}", r.fault, r.events);
+    assert_eq!(r.phase, Phase::Running, "{:#?}", r.events);
+    let i = r
+        .events
+        .iter()
+        .position(|e| e.contains("rebooted mid-run"))
+        .expect("reboot seen");
+    assert!(
+        r.events[i..]
+            .iter()
+            .any(|e| e.contains("node 5: configured and verified")),
+        "{:#?}",
+        r.events
+    );
+    assert!(
+        r.events[i..]
+            .iter()
+            .any(|e| e.contains("all drives in Operation enabled")),
+        "{:#?}",
+        r.events
+    );
+    // The others held: the arm stayed put.
+    assert!(r.metrics.max_tracking_error_rad < 0.02, "{:?}", r.metrics);
+}
