@@ -114,6 +114,8 @@ pub struct SimReport {
     pub incomplete: bool,
     /// Cycles in which the controller clamped a joint to its torque limit.
     pub saturated_cycles: u64,
+    /// RMS link tracking error per joint over the same samples, rad.
+    pub rms_per_joint_rad: [f64; 6],
     /// Phase the master ended in.
     pub phase: Phase,
     /// The master's log (boot steps, faults, recoveries).
@@ -166,6 +168,7 @@ pub fn simulate(cfg: &Config, opts: &SimOptions) -> Result<SimReport, String> {
         },
     );
     let mut events = Vec::new();
+    let mut per_joint = ([0.0f64; 6], 0usize);
     emu.plant_mut().settle_at(&start_q);
     let period_us = cfg.bus.sync_period_us as u64;
     let mut ls = Lockstep::new(2, opts.record_log);
@@ -236,6 +239,10 @@ pub fn simulate(cfg: &Config, opts: &SimOptions) -> Result<SimReport, String> {
                     let tp = sample.t - t0;
                     if tp > period_us as f64 * 1e-6 && tp <= t1 - t0 + 0.5 {
                         m.record(tp, &sample.reference, jm);
+                        for j in 0..6 {
+                            per_joint.0[j] += (sample.reference.q[j] - jm.q[j]).powi(2);
+                        }
+                        per_joint.1 += 1;
                         if opts.series {
                             series.push(SeriesPoint {
                                 t: tp,
@@ -297,6 +304,9 @@ pub fn simulate(cfg: &Config, opts: &SimOptions) -> Result<SimReport, String> {
         errors: p.errors.clone(),
         incomplete,
         saturated_cycles: p.saturated_cycles,
+        rms_per_joint_rad: std::array::from_fn(|j| {
+            (per_joint.0[j] / per_joint.1.max(1) as f64).sqrt()
+        }),
         phase: master.phase(),
         events,
         series,

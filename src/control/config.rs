@@ -192,6 +192,11 @@ pub struct ControlConfig {
     pub sp_central: SpGains,
     /// `pd-drive`: the drives' own position-loop gains (CSP), on the motor angle.
     pub pd_drive: PdGains,
+    /// Rigid feed-forward M(q)q̈d + C(q,q̇d)q̇d for every controller (in place of g(q) alone).
+    /// Off by default: DESIGN.md found that with it every controller comes close, which hides
+    /// what the feedback does. `sp.feed_forward` switches it for `sp`/`sp-central` alone.
+    #[serde(default)]
+    pub feed_forward: bool,
 }
 
 const BIG: f64 = 1.0; // joints 1–3 scale
@@ -237,6 +242,7 @@ impl Default for ControlConfig {
                 kp: per_joint(20000.0, 5000.0),
                 kd: per_joint(250.0, 55.0),
             },
+            feed_forward: false,
         }
     }
 }

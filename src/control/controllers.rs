@@ -256,10 +256,14 @@ impl Controller {
         };
         match self.kind {
             ControllerKind::Pd => Command::Torque {
-                tau: pd(&self.cfg.pd.kp, &self.cfg.pd.kd, false),
+                tau: pd(&self.cfg.pd.kp, &self.cfg.pd.kd, self.cfg.feed_forward),
             },
             ControllerKind::PdMotor => {
-                let g = self.dynamics.gravity_torque(&m.q);
+                let g = if self.cfg.feed_forward {
+                    self.dynamics.rnea(&m.q, &r.qd, &r.qdd)
+                } else {
+                    self.dynamics.gravity_torque(&m.q)
+                };
                 let gd = self.dynamics.gravity_torque(&r.q);
                 let (kp, kd) = (&self.cfg.pd_motor.kp, &self.cfg.pd_motor.kd);
                 Command::Torque {
@@ -272,12 +276,12 @@ impl Controller {
             ControllerKind::Sp => {
                 let g = &self.cfg.sp;
                 Command::Torque {
-                    tau: pd(&g.kp, &g.kd, g.feed_forward),
+                    tau: pd(&g.kp, &g.kd, g.feed_forward || self.cfg.feed_forward),
                 }
             }
             ControllerKind::SpCentral => {
                 let g = &self.cfg.sp_central;
-                let td = pd(&g.kp, &g.kd, g.feed_forward);
+                let td = pd(&g.kp, &g.kd, g.feed_forward || self.cfg.feed_forward);
                 Command::Torque {
                     tau: std::array::from_fn(|i| {
                         let td = clamp(td[i], lim[i]);
@@ -287,9 +291,14 @@ impl Controller {
             }
             ControllerKind::PdDrive => {
                 let gn = self.dynamics.gravity_torque(&r.q_next);
+                let offset = if self.cfg.feed_forward {
+                    self.dynamics.rnea(&r.q_next, &r.qd, &r.qdd)
+                } else {
+                    gn
+                };
                 Command::Position {
                     theta: std::array::from_fn(|i| r.q_next[i] + gn[i] / k[i]),
-                    torque_offset: gn,
+                    torque_offset: offset,
                 }
             }
         }
