@@ -76,3 +76,151 @@ pub fn run_model() -> BenchReport {
         }),
     }
 }
+
+/// A master in Running state with the emulator that got it there, for the cycle benchmarks.
+pub struct CycleRig {
+    /// The master, Running, holding the pose.
+    pub master: crate::bridge::master::Master,
+    /// The emulated drives.
+    pub emu: crate::emulator::Emulator,
+    /// Bus time of the next SYNC, µs.
+    pub now: u64,
+    period: u64,
+    tpdos: Vec<crate::canopen::CanFrame>,
+}
+
+impl CycleRig {
+    /// Boots the closed loop (controller `kind`, hold) on the lock-step bus until Running.
+    pub fn new(kind: crate::control::ControllerKind) -> Self {
+        use crate::bridge::lockstep::{Lockstep, Peer};
+        use crate::bridge::master::{Master, Phase};
+        use crate::bridge::motion::{Motion, Program};
+        let cfg = Config::preset("ur5").expect("shipped preset loads");
+        let (motion, _) = Motion::new(&cfg, kind, Program::Hold);
+        let mut master = Master::new(&cfg, Box::new(motion));
+        let mut emu =
+            crate::emulator::Emulator::new(&cfg, crate::emulator::EmulatorOptions::default());
+        emu.plant_mut()
+            .settle_at(&crate::control::trajectory::COMFORTABLE_POSE);
+        let mut ls = Lockstep::new(2, false);
+        let b = emu.power_on(0);
+        ls.inject(1, &b);
+        let s = master.start(0);
+        ls.inject(0, &s);
+        let mut t_end = 0;
+        while master.phase() != Phase::Running {
+            t_end += 2000;
+            assert!(
+                t_end < 5_000_000,
+                "the rig did not reach Running: {:?}",
+                master.fault()
+            );
+            let mut peers: [&mut dyn Peer; 2] = [&mut master, &mut emu];
+            while ls.step(&mut peers, t_end) {}
+        }
+        let period = cfg.bus.sync_period_us as u64;
+        // One cycle's TPDO1s, as the drives sent them.
+        let mut tpdos = Vec::new();
+        let sync = crate::canopen::CanFrame::new_unchecked(0x080, &[]);
+        for f in emu.handle(&sync, ls.now()) {
+            if (0x181..=0x1FF).contains(&f.id()) {
+                tpdos.push(f);
+            }
+        }
+        let now = master.next_deadline().unwrap_or(ls.now()).max(ls.now());
+        Self {
+            master,
+            emu,
+            now,
+            period,
+            tpdos,
+        }
+    }
+
+    /// One cycle of the master alone: SYNC out, six TPDO1 in, six RPDO1 out. Returns the RPDOs.
+    pub fn cycle(&mut self) -> usize {
+        // Poll until the SYNC of the next cycle goes out (heartbeats may be due first).
+        loop {
+            let out = self.master.poll(self.now);
+            if out.iter().any(|f| f.id() == 0x080) {
+                break;
+            }
+            self.now = self
+                .master
+                .next_deadline()
+                .unwrap_or(self.now + self.period)
+                .max(self.now);
+        }
+        let mut rpdos = 0;
+        for f in &self.tpdos {
+            rpdos += self
+                .master
+                .handle(f, self.now + 300)
+                .iter()
+                .filter(|f| (0x201..=0x27F).contains(&f.id()))
+                .count();
+        }
+        self.now += self.period;
+        rpdos
+    }
+}
+
+/// Controller step, master cycle and emulator SYNC costs (median ns).
+#[derive(Debug, Clone, Serialize)]
+pub struct CycleReport {
+    /// One `sp` controller step for six joints (estimate → reference → command).
+    pub controller_step_ns: f64,
+    /// The master's whole cycle: SYNC, decode six TPDO1, estimator, controller, encode six RPDO1.
+    pub cycle_compute_ns: f64,
+    /// The emulator's SYNC handling: six drives' TPDOs, drive loops at 4 kHz, 2 ms of physics.
+    pub emulator_sync_ns: f64,
+}
+
+/// Runs the cycle benchmarks.
+pub fn run_cycle() -> CycleReport {
+    use crate::control::{Controller, ControllerKind, JointMeasurements, JointParams, Reference};
+    let cfg = Config::preset("ur5").expect("shipped preset loads");
+    let params = JointParams::from_config(&cfg);
+    let mut ctl = Controller::new(
+        ControllerKind::Sp,
+        &cfg.control,
+        &params,
+        Dynamics::from_config(&cfg),
+    );
+    let q = crate::control::trajectory::COMFORTABLE_POSE;
+    let g = Dynamics::from_config(&cfg).gravity_torque(&q);
+    let m = JointMeasurements::at_rest(&q, &g, &params);
+    let r = Reference::hold(q);
+    let controller_step_ns = median_ns(31, 20_000, |_| {
+        black_box(ctl.step(black_box(&m), &r, 0.002));
+    });
+    let mut rig = CycleRig::new(ControllerKind::Sp);
+    let cycle_compute_ns = median_ns(31, 2_000, |_| {
+        black_box(rig.cycle());
+    });
+    let sync = crate::canopen::CanFrame::new_unchecked(0x080, &[]);
+    let mut t = rig.now;
+    let emulator_sync_ns = median_ns(11, 50, |_| {
+        t += 2000;
+        black_box(rig.emu.handle(&sync, t));
+    });
+    CycleReport {
+        controller_step_ns,
+        cycle_compute_ns,
+        emulator_sync_ns,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rig_cycle_computes_six_rpdos() {
+        let mut rig = CycleRig::new(crate::control::ControllerKind::Sp);
+        for _ in 0..10 {
+            assert_eq!(rig.cycle(), 6);
+        }
+        assert_eq!(rig.master.phase(), crate::bridge::master::Phase::Running);
+    }
+}

@@ -249,11 +249,18 @@ fn run(cli: Cli) -> Result<(), CommandError> {
         }
         Command::Bench { json } => {
             let r = urcan::bench::run_model();
+            let c = urcan::bench::run_cycle();
+            let mut v = serde_json::to_value(&r).expect("serialisable");
+            if let (Some(o), serde_json::Value::Object(c)) = (
+                v.as_object_mut(),
+                serde_json::to_value(&c).expect("serialisable"),
+            ) {
+                o.extend(c);
+            }
             if json {
-                writeln!(out, "{}", serde_json::to_string(&r).expect("serialisable"))?;
+                writeln!(out, "{v}")?;
             } else {
                 writeln!(out, "median ns per call (UR5, random inputs):")?;
-                let v = serde_json::to_value(&r).expect("serialisable");
                 for (k, x) in v.as_object().expect("struct") {
                     writeln!(out, "  {k:<16} {:>10.1}", x.as_f64().unwrap_or(f64::NAN))?;
                 }
