@@ -381,10 +381,11 @@ fn run(cli: Cli) -> Result<(), CommandError> {
             })?;
             let r = urcan::bridge::tune::tune(&cfg, kind, |c| {
                 tracing::info!(
-                    "omega {:6.2} zeta {:.1} k_tau {:.2}: {}",
+                    "omega {:6.2} zeta {:.2} k_tau {:.2} d_tau x{:.1}: {}",
                     c.omega,
                     c.zeta,
                     c.k_tau,
+                    c.d_tau_factor,
                     c.rejected
                         .clone()
                         .unwrap_or_else(|| format!("{:.4e} rad", c.score))
@@ -398,7 +399,7 @@ fn run(cli: Cli) -> Result<(), CommandError> {
                     "no candidate for {controller} passed the checks with the 20 % margin"
                 )));
             };
-            writeln!(out, "{controller}: best omega {:.2} rad/s, zeta {:.1}, k_tau {:.2}: mean RMS {:.4e} rad", best.omega, best.zeta, best.k_tau, best.score)?;
+            writeln!(out, "{controller}: best omega {:.2} rad/s, zeta {:.2}, k_tau {:.2}, d_tau x{:.1}: mean RMS {:.4e} rad", best.omega, best.zeta, best.k_tau, best.d_tau_factor, best.score)?;
             if let (Some(path), Some(g)) = (write, &r.gains) {
                 // Keep the file's other controllers' gains: start from its own [control].
                 let file_cfg = Config::load(&path)?;

@@ -5,8 +5,10 @@
 //!    inertia the loop sees at the start pose: kp_j = I_j·ω², kd_j = 2ζ·I_j·ω with
 //!    I_j = M_jj(q0) + B_j (rigid link plus reflected rotor), and for `sp` I_j = M_jj + B_j/(1+Kτ)
 //!    (torque feedback divides the rotor inertia the slow model sees by 1 + Kτ).
-//! 2. Controllers with torque feedback also search Kτ; their Dτ is set for a damping ratio of 0.7
-//!    of the fast (torque) mode with the link held: ωτ² = K(1+Kτ)/B, Dτ = 2·0.7·ωτ·B/K.
+//! 2. Controllers with torque feedback also search Kτ and Dτ, the latter as a fraction
+//!    {0.1, 0.3, 1} of the value that damps the fast (torque) mode with the link held to
+//!    ζτ = 0.7: ωτ² = K(1+Kτ)/B, Dτ = 2·0.7·ωτ·B/K (over the bus, with a period of delay and a
+//!    filtered τ̇, the full value can destabilise; inside the drive it rarely does).
 //! 3. Every candidate runs the closed-loop simulation (the real master and emulated drives over
 //!    the in-process bus) on the circle and on the sine. A candidate is rejected when a run
 //!    faults, diverges (max error > 0.5 rad or non-finite), saturates a joint's torque in more
@@ -14,7 +16,7 @@
 //!    ripple > 5 N·m in the 0.5 s after the stop.
 //! 4. The score is the mean RMS link tracking error of the two paths. A candidate is kept only if
 //!    it also passes step 3 with every loop's bandwidth raised 20 % (the stability margin).
-//! 5. The grid: ω from 5 to 80 rad/s in 11 geometric steps, ζ ∈ {0.15, 0.3, 0.5, 0.8} (link-side
+//! 5. The grid: ω from 5 to 80 rad/s in 11 geometric steps, ζ ∈ {0.15, 0.3, 0.5} (link-side
 //!    velocity is a differenced, delayed signal, so the useful damping is low), Kτ ∈ {0.5, 1, 2, 4}
 //!    (`sp`) or {0.05, 0.1, 0.25, 0.5} (`sp-central`). Same grid, same checks, for all.
 
@@ -33,6 +35,8 @@ pub struct Candidate {
     pub zeta: f64,
     /// Torque feedback gain (0 when not applicable).
     pub k_tau: f64,
+    /// Dτ as a fraction of the fast-mode damping value (0 when not applicable).
+    pub d_tau_factor: f64,
     /// Mean RMS tracking error over both paths, rad (∞ if rejected).
     pub score: f64,
     /// Why it was rejected, if it was.
@@ -72,6 +76,7 @@ pub fn candidate_gains(
     omega: f64,
     zeta: f64,
     k_tau: f64,
+    d_tau_factor: f64,
 ) -> ControlConfig {
     let (m, b) = inertias(cfg);
     let mut g = base.clone();
@@ -88,7 +93,7 @@ pub fn candidate_gains(
             d_tau: std::array::from_fn(|j| {
                 let k = cfg.joints[j].stiffness;
                 let wt = (k * (1.0 + kt) / b[j]).sqrt();
-                2.0 * 0.7 * wt * b[j] / k
+                d_tau_factor * 2.0 * 0.7 * wt * b[j] / k
             }),
             feed_forward: false,
         }
@@ -156,22 +161,29 @@ pub fn tune(
     let omegas: Vec<f64> = (0..11)
         .map(|i| 5.0 * (16.0f64).powf(i as f64 / 10.0))
         .collect();
-    let zetas = [0.15, 0.3, 0.5, 0.8];
-    let ktaus: Vec<f64> = match kind {
-        ControllerKind::Sp => vec![0.5, 1.0, 2.0, 4.0],
-        ControllerKind::SpCentral => vec![0.05, 0.1, 0.25, 0.5],
-        _ => vec![0.0],
+    let zetas = [0.15, 0.3, 0.5];
+    let (ktaus, dfs): (Vec<f64>, Vec<f64>) = match kind {
+        ControllerKind::Sp => (vec![0.5, 1.0, 2.0, 4.0], vec![0.1, 0.3, 1.0]),
+        ControllerKind::SpCentral => (vec![0.05, 0.1, 0.25, 0.5], vec![0.1, 0.3, 1.0]),
+        _ => (vec![0.0], vec![0.0]),
     };
     let mut tried = Vec::new();
     let mut best: Option<(Candidate, ControlConfig)> = None;
-    for &kt in &ktaus {
-        for &z in &zetas {
-            for &w in &omegas {
-                let g = candidate_gains(cfg, &cfg.control, kind, w, z, kt);
+    let grid: Vec<(f64, f64, f64, f64)> = ktaus
+        .iter()
+        .flat_map(|&kt| dfs.iter().map(move |&df| (kt, df)))
+        .flat_map(|(kt, df)| zetas.iter().map(move |&z| (kt, df, z)))
+        .flat_map(|(kt, df, z)| omegas.iter().map(move |&w| (kt, df, z, w)))
+        .collect();
+    for (kt, df, z, w) in grid {
+        {
+            {
+                let g = candidate_gains(cfg, &cfg.control, kind, w, z, kt, df);
                 let mut c = Candidate {
                     omega: w,
                     zeta: z,
                     k_tau: kt,
+                    d_tau_factor: df,
                     score: f64::INFINITY,
                     rejected: None,
                 };
