@@ -152,19 +152,33 @@ pub fn evaluate(cfg: &Config, kind: ControllerKind, gains: &ControlConfig) -> Re
     Ok(sum / 2.0)
 }
 
-/// The search of the module docs.
+/// The search of the module docs. `quick` uses a coarser grid (ω in 6 steps from 10 to 80 rad/s,
+/// ζ ∈ {0.15, 0.3}, Kτ ∈ {1, 4} or {0.05, 0.25}, Dτ factor ∈ {0.3, 1}) for stiffness sweeps.
 pub fn tune(
     cfg: &Config,
     kind: ControllerKind,
+    quick: bool,
     mut progress: impl FnMut(&Candidate),
 ) -> TuneReport {
-    let omegas: Vec<f64> = (0..11)
-        .map(|i| 5.0 * (16.0f64).powf(i as f64 / 10.0))
-        .collect();
-    let zetas = [0.15, 0.3, 0.5];
-    let (ktaus, dfs): (Vec<f64>, Vec<f64>) = match kind {
-        ControllerKind::Sp => (vec![0.5, 1.0, 2.0, 4.0], vec![0.1, 0.3, 1.0]),
-        ControllerKind::SpCentral => (vec![0.05, 0.1, 0.25, 0.5], vec![0.1, 0.3, 1.0]),
+    let omegas: Vec<f64> = if quick {
+        (0..6)
+            .map(|i| 10.0 * (8.0f64).powf(i as f64 / 5.0))
+            .collect()
+    } else {
+        (0..11)
+            .map(|i| 5.0 * (16.0f64).powf(i as f64 / 10.0))
+            .collect()
+    };
+    let zetas: Vec<f64> = if quick {
+        vec![0.15, 0.3]
+    } else {
+        vec![0.15, 0.3, 0.5]
+    };
+    let (ktaus, dfs): (Vec<f64>, Vec<f64>) = match (kind, quick) {
+        (ControllerKind::Sp, false) => (vec![0.5, 1.0, 2.0, 4.0], vec![0.1, 0.3, 1.0]),
+        (ControllerKind::SpCentral, false) => (vec![0.05, 0.1, 0.25, 0.5], vec![0.1, 0.3, 1.0]),
+        (ControllerKind::Sp, true) => (vec![1.0, 4.0], vec![0.3, 1.0]),
+        (ControllerKind::SpCentral, true) => (vec![0.05, 0.25], vec![0.3, 1.0]),
         _ => (vec![0.0], vec![0.0]),
     };
     let mut tried = Vec::new();
