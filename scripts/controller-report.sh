@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # Every controller on both paths, with and without rigid feed-forward, per joint, at joint
 # stiffness 1e4 / 2.5e4 / 5e4 / 1e5 N*m/rad (every joint's K scaled by the same factor; 5e4 is the
-# shipped config/ur5.toml, tuned with the full grid). Each other stiffness is re-tuned with
-# `urcan tune --quick` (same procedure, coarser grid) so that every controller is compared at
+# shipped config/ur5.toml, tuned by the same search). Each other stiffness is re-tuned with
+# `urcan tune` (the same procedure) so that every controller is compared at
 # its own best gains. Writes docs/controllers.md. Takes ~10 minutes on 2 cores.
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
@@ -24,7 +24,7 @@ PY
     if [ "$K" != 5e4 ]; then
         for c in "${ctls[@]}"; do
             echo "tuning $c at K = $K ..." >&2
-            URCAN_LOG=warn "$URCAN" tune --config "$cfg" --controller "$c" --quick --write "$cfg" >&2 || echo "no stable gains for $c at K = $K" >&2
+            URCAN_LOG=warn "$URCAN" tune --config "$cfg" --controller "$c" --write "$cfg" >&2 || echo "no stable gains for $c at K = $K" >&2
         done
     fi
     ff="$work/k$K-ff.toml"

@@ -178,9 +178,6 @@ enum Command {
         /// Print JSON (every candidate).
         #[arg(long)]
         json: bool,
-        /// Coarser grid (for stiffness sweeps).
-        #[arg(long)]
-        quick: bool,
     },
     /// The bridge: boot, configure and drive the arm on a CAN interface until Ctrl-C/SIGTERM.
     Run {
@@ -377,13 +374,12 @@ fn run(cli: Cli) -> Result<(), CommandError> {
             controller,
             write,
             json,
-            quick,
         } => {
             let cfg = Config::from_model_arg(&config)?;
             let kind = urcan::control::ControllerKind::from_name(&controller).ok_or_else(|| {
                 CommandError(format!("unknown controller '{controller}': expected pd, pd-motor, sp, sp-central or pd-drive"))
             })?;
-            let r = urcan::bridge::tune::tune(&cfg, kind, quick, |c| {
+            let r = urcan::bridge::tune::tune(&cfg, kind, |c| {
                 tracing::info!(
                     "omega {:6.2} zeta {:.2} k_tau {:.2} d_tau x{:.1}: {}",
                     c.omega,

@@ -6,7 +6,7 @@
 //!    I_j = M_jj(q0) + B_j (rigid link plus reflected rotor), and for `sp` I_j = M_jj + B_j/(1+Kτ)
 //!    (torque feedback divides the rotor inertia the slow model sees by 1 + Kτ).
 //! 2. Controllers with torque feedback also search Kτ and Dτ, the latter as a fraction
-//!    {0.1, 0.3, 1} of the value that damps the fast (torque) mode with the link held to
+//!    {0.3, 1} of the value that damps the fast (torque) mode with the link held to
 //!    ζτ = 0.7: ωτ² = K(1+Kτ)/B, Dτ = 2·0.7·ωτ·B/K (over the bus, with a period of delay and a
 //!    filtered τ̇, the full value can destabilise; inside the drive it rarely does).
 //! 3. Every candidate runs the closed-loop simulation (the real master and emulated drives over
@@ -16,9 +16,10 @@
 //!    ripple > 5 N·m in the 0.5 s after the stop.
 //! 4. The score is the mean RMS link tracking error of the two paths. A candidate is kept only if
 //!    it also passes step 3 with every loop's bandwidth raised 20 % (the stability margin).
-//! 5. The grid: ω from 5 to 80 rad/s in 11 geometric steps, ζ ∈ {0.15, 0.3, 0.5} (link-side
-//!    velocity is a differenced, delayed signal, so the useful damping is low), Kτ ∈ {0.5, 1, 2, 4}
-//!    (`sp`) or {0.05, 0.1, 0.25, 0.5} (`sp-central`). Same grid, same checks, for all.
+//! 5. The grid: ω from 10 to 80 rad/s in 7 geometric steps, ζ ∈ {0.15, 0.3, 0.5} (link-side
+//!    velocity is a differenced, delayed signal, so the useful damping is low), Kτ ∈ {1, 4}
+//!    (`sp`, in the drive) or {0.05, 0.25} (`sp-central`, over the bus). Same grid, same checks,
+//!    for all; 21 candidates per PD-type controller, 84 per torque-feedback controller.
 
 use super::sim::{build_path, simulate, PathKind, SimOptions, SimReport};
 use crate::config::Config;
@@ -152,33 +153,19 @@ pub fn evaluate(cfg: &Config, kind: ControllerKind, gains: &ControlConfig) -> Re
     Ok(sum / 2.0)
 }
 
-/// The search of the module docs. `quick` uses a coarser grid (ω in 6 steps from 10 to 80 rad/s,
-/// ζ ∈ {0.15, 0.3}, Kτ ∈ {1, 4} or {0.05, 0.25}, Dτ factor ∈ {0.3, 1}) for stiffness sweeps.
+/// The search of the module docs.
 pub fn tune(
     cfg: &Config,
     kind: ControllerKind,
-    quick: bool,
     mut progress: impl FnMut(&Candidate),
 ) -> TuneReport {
-    let omegas: Vec<f64> = if quick {
-        (0..6)
-            .map(|i| 10.0 * (8.0f64).powf(i as f64 / 5.0))
-            .collect()
-    } else {
-        (0..11)
-            .map(|i| 5.0 * (16.0f64).powf(i as f64 / 10.0))
-            .collect()
-    };
-    let zetas: Vec<f64> = if quick {
-        vec![0.15, 0.3]
-    } else {
-        vec![0.15, 0.3, 0.5]
-    };
-    let (ktaus, dfs): (Vec<f64>, Vec<f64>) = match (kind, quick) {
-        (ControllerKind::Sp, false) => (vec![0.5, 1.0, 2.0, 4.0], vec![0.1, 0.3, 1.0]),
-        (ControllerKind::SpCentral, false) => (vec![0.05, 0.1, 0.25, 0.5], vec![0.1, 0.3, 1.0]),
-        (ControllerKind::Sp, true) => (vec![1.0, 4.0], vec![0.3, 1.0]),
-        (ControllerKind::SpCentral, true) => (vec![0.05, 0.25], vec![0.3, 1.0]),
+    let omegas: Vec<f64> = (0..7)
+        .map(|i| 10.0 * (8.0f64).powf(i as f64 / 6.0))
+        .collect();
+    let zetas = [0.15, 0.3, 0.5];
+    let (ktaus, dfs): (Vec<f64>, Vec<f64>) = match kind {
+        ControllerKind::Sp => (vec![1.0, 4.0], vec![0.3, 1.0]),
+        ControllerKind::SpCentral => (vec![0.05, 0.25], vec![0.3, 1.0]),
         _ => (vec![0.0], vec![0.0]),
     };
     let mut tried = Vec::new();
