@@ -129,10 +129,10 @@ fn check(r: &SimReport) -> Result<f64, String> {
             r.saturated_cycles, r.cycles
         ));
     }
-    if !(m.residual_error_rad < 1e-2) {
+    if m.residual_error_rad.is_nan() || m.residual_error_rad >= 1e-2 {
         return Err(format!("residual error {:.3e} rad", m.residual_error_rad));
     }
-    if !(m.residual_torque_ripple_nm < 5.0) {
+    if m.residual_torque_ripple_nm.is_nan() || m.residual_torque_ripple_nm >= 5.0 {
         return Err(format!(
             "residual ripple {:.3e} N*m",
             m.residual_torque_ripple_nm
