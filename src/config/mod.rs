@@ -346,9 +346,11 @@ mod tests {
 
     #[test]
     fn control_table_is_optional_strict_and_validated() {
-        let c = Config::preset("ur5").unwrap();
+        // ur10 ships without a [control] table (ur5 carries the tuned one).
+        let ur10 = PRESETS.iter().find(|(n, _)| *n == "ur10").unwrap().1;
+        let c = Config::preset("ur10").unwrap();
         assert_eq!(c.control, crate::control::ControlConfig::default());
-        let text = format!("{}\n[control]\ncontroller = \"pd\"\n[control.pd]\nkp = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]\nkd = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]\n", ur5_text());
+        let text = format!("{}\n[control]\ncontroller = \"pd\"\n[control.pd]\nkp = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]\nkd = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]\n", ur10);
         let c = Config::from_toml_str(&text, "t").unwrap();
         assert_eq!(c.control.controller, crate::control::ControllerKind::Pd);
         assert_eq!(c.control.pd.kp[5], 6.0);
