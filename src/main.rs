@@ -28,6 +28,22 @@ fn six(s: &str) -> Result<[f64; 6], String> {
         .map_err(|v: Vec<f64>| format!("expected 6 comma-separated numbers, got {}", v.len()))
 }
 
+/// A controller name (`--controller`).
+fn controller(s: &str) -> Result<urcan::control::ControllerKind, String> {
+    urcan::control::ControllerKind::from_name(s).ok_or_else(|| {
+        format!("unknown controller '{s}': expected pd, pd-motor, sp, sp-central or pd-drive")
+    })
+}
+
+/// A positive, finite number of seconds (`--duration`).
+fn seconds(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(d) if d.is_finite() && d > 0.0 => Ok(d),
+        Ok(d) => Err(format!("{d}: must be a positive number of seconds")),
+        Err(e) => Err(format!("'{s}': {e}")),
+    }
+}
+
 #[derive(Subcommand)]
 enum Command {
     /// Forward kinematics: pose of the tool flange for six joint angles (rad).
@@ -146,13 +162,13 @@ enum Command {
         #[arg(long, visible_alias = "model", default_value = "ur5")]
         config: String,
         /// pd, pd-motor, sp, sp-central or pd-drive.
-        #[arg(long, default_value = "sp")]
-        controller: String,
+        #[arg(long, default_value = "sp", value_parser = controller)]
+        controller: urcan::control::ControllerKind,
         /// Path to track.
         #[arg(long, value_enum, default_value = "circle")]
         trajectory: urcan::bridge::sim::PathKind,
         /// Total simulated time, s (default: boot + path + 0.5 s residual window).
-        #[arg(long)]
+        #[arg(long, value_parser = seconds)]
         duration: Option<f64>,
         /// Print JSON.
         #[arg(long)]
@@ -170,8 +186,8 @@ enum Command {
         #[arg(long, visible_alias = "model", default_value = "ur5")]
         config: String,
         /// pd, pd-motor, sp, sp-central or pd-drive.
-        #[arg(long)]
-        controller: String,
+        #[arg(long, value_parser = controller)]
+        controller: urcan::control::ControllerKind,
         /// Write the best gains into this config file's [control] table.
         #[arg(long)]
         write: Option<std::path::PathBuf>,
@@ -188,13 +204,13 @@ enum Command {
         #[arg(long, visible_alias = "model", default_value = "ur5")]
         config: String,
         /// pd, pd-motor, sp, sp-central or pd-drive.
-        #[arg(long, default_value = "sp")]
-        controller: String,
+        #[arg(long, default_value = "sp", value_parser = controller)]
+        controller: urcan::control::ControllerKind,
         /// What to do once enabled: hold the pose, or move to a path's start and run it.
         #[arg(long, value_enum, default_value = "hold")]
         trajectory: urcan::bridge::sim::PathKind,
         /// Stop by itself after this many seconds of running.
-        #[arg(long)]
+        #[arg(long, value_parser = seconds)]
         duration: Option<f64>,
         /// Print the final report as JSON.
         #[arg(long)]
@@ -354,16 +370,7 @@ fn run(cli: Cli) -> Result<(), CommandError> {
             log,
         } => {
             let cfg = Config::from_model_arg(&config)?;
-            let kind = urcan::control::ControllerKind::from_name(&controller).ok_or_else(|| {
-                CommandError(format!("unknown controller '{controller}': expected pd, pd-motor, sp, sp-central or pd-drive"))
-            })?;
-            if let Some(d) = duration {
-                if !(d.is_finite() && d > 0.0) {
-                    return Err(CommandError(format!(
-                        "--duration {d}: must be a positive number of seconds"
-                    )));
-                }
-            }
+            let kind = controller;
             let mut o = urcan::bridge::sim::SimOptions::new(kind, trajectory);
             o.duration_s = duration;
             commands::sim::run(&cfg, &o, json, plot.as_deref(), log.as_deref(), &mut out)
@@ -376,9 +383,7 @@ fn run(cli: Cli) -> Result<(), CommandError> {
             json,
         } => {
             let cfg = Config::from_model_arg(&config)?;
-            let kind = urcan::control::ControllerKind::from_name(&controller).ok_or_else(|| {
-                CommandError(format!("unknown controller '{controller}': expected pd, pd-motor, sp, sp-central or pd-drive"))
-            })?;
+            let kind = controller;
             let r = urcan::bridge::tune::tune(&cfg, kind, |c| {
                 tracing::info!(
                     "omega {:6.2} zeta {:.2} k_tau {:.2} d_tau x{:.1}: {}",
@@ -425,16 +430,7 @@ fn run(cli: Cli) -> Result<(), CommandError> {
             json,
         } => {
             let cfg = Config::from_model_arg(&config)?;
-            let kind = urcan::control::ControllerKind::from_name(&controller).ok_or_else(|| {
-                CommandError(format!("unknown controller '{controller}': expected pd, pd-motor, sp, sp-central or pd-drive"))
-            })?;
-            if let Some(d) = duration {
-                if !(d.is_finite() && d > 0.0) {
-                    return Err(CommandError(format!(
-                        "--duration {d}: must be a positive number of seconds"
-                    )));
-                }
-            }
+            let kind = controller;
             commands::run::run(&cfg, &iface, kind, trajectory, duration, json, &mut out).map(|_| ())
         }
         Command::Demo { config, out: dir } => {
