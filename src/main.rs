@@ -168,7 +168,7 @@ enum Command {
         #[arg(long, value_enum, default_value = "circle")]
         trajectory: urcan::bridge::sim::PathKind,
         /// Total simulated time, s (default: boot + path + 0.5 s residual window).
-        #[arg(long, value_parser = seconds)]
+        #[arg(long, value_parser = seconds, allow_hyphen_values = true)]
         duration: Option<f64>,
         /// Print JSON.
         #[arg(long)]
@@ -210,7 +210,7 @@ enum Command {
         #[arg(long, value_enum, default_value = "hold")]
         trajectory: urcan::bridge::sim::PathKind,
         /// Stop by itself after this many seconds of running.
-        #[arg(long, value_parser = seconds)]
+        #[arg(long, value_parser = seconds, allow_hyphen_values = true)]
         duration: Option<f64>,
         /// Print the final report as JSON.
         #[arg(long)]
