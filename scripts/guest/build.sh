@@ -15,7 +15,9 @@ gdir=$URCAN_CACHE_DIR/guest
 mkdir -p "$gdir"
 
 # Modules the init loads; their dependencies are added from each module's .modinfo.
-WANT_MODULES="virtio_pci 9pnet_virtio 9p can-raw vcan"
+# can-bcm: the broadcast manager, which python-can uses for send_periodic (python-canopen's SYNC
+# producer and periodic RPDOs).
+WANT_MODULES="virtio_pci 9pnet_virtio 9p can-raw can-bcm vcan"
 
 # --- which kernel ----------------------------------------------------------------------------
 resolve_kernel_pkg() {
