@@ -15,6 +15,8 @@
 #   - every wait has a timeout: under emulation a SYNC->reply round trip is ~0.2 ms median,
 #     ~0.5 ms p99, and a process start can take a second.
 # Python checks: tests/python/*.py, each run as `python3 FILE` in the same environment; exit 0 = pass.
+# They find the urcan binary in $URCAN_BIN (the release binary built with the vcan tests); helpers
+# shared by them live in tests/python/lib/ (not run as checks).
 #
 # Where they run: on the host if its kernel has vcan (after scripts/vcan-up.sh), else inside the
 # qemu guest of scripts/vcan-guest.sh (one boot for everything). URCAN_VCAN_MODE=host|guest forces
@@ -47,6 +49,23 @@ for line in open(sys.argv[1]):
 PY
 )
 [ ${#exes[@]} -ge 1 ] || urcan_die "no tests/vcan_*.rs test executables were built"
+# The urcan binary Cargo built for those tests (CARGO_BIN_EXE_urcan): the Python checks spawn it
+# too, through URCAN_BIN (tests/python/lib/urcan_proc.py).
+URCAN_BIN=$(python3 - "$log.json" <<'PY'
+import json, sys
+for line in open(sys.argv[1]):
+    try:
+        m = json.loads(line)
+    except ValueError:
+        continue
+    t = m.get("target") or {}
+    if (m.get("reason") == "compiler-artifact" and t.get("kind") == ["bin"]
+            and t.get("name") == "urcan" and m.get("executable")):
+        print(m["executable"])
+PY
+)
+[ -n "$URCAN_BIN" ] && [ -x "$URCAN_BIN" ] || urcan_die "cargo did not report the urcan binary it built"
+export URCAN_BIN
 urcan_log "${#exes[@]} vcan test executable(s); running them on the $mode"
 
 # --- run ---------------------------------------------------------------------------------------
