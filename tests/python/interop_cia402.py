@@ -20,11 +20,11 @@ from urcan_proc import EDS, IFACE, Emulator  # noqa: E402
 
 NODES = range(1, 7)
 # SYNC period in s (python-can's send_periodic: the kernel's broadcast manager). 10 ms on a host
-# with vcan; 50 ms in the qemu guest, where pure TCG emulation makes one SYNC of the six-joint
+# with vcan; 80 ms in the qemu guest, where pure TCG emulation makes one SYNC of the six-joint
 # plant cost ~17 ms of CPU (vs ~0.16 ms natively): at 10 ms the emulator would fall behind and
 # queue SYNCs (and SDO requests behind them). URCAN_SYNC_PERIOD overrides.
 SYNC_PERIOD = float(os.environ.get("URCAN_SYNC_PERIOD")
-                    or (0.05 if os.environ.get("URCAN_IN_GUEST") else 0.01))
+                    or (0.08 if os.environ.get("URCAN_IN_GUEST") else 0.01))
 
 
 def check(cond, what):
@@ -85,6 +85,14 @@ def main() -> int:
                       f"node {n}: 0x6502 = 0x{modes:08X} (CSP, CSV, CST)")
 
             # BaseNode402: PDO configuration read over SDO; the statusword comes by TPDO2.
+            # TPDO2 (statusword, mode display) is event-driven. Once python-canopen has received
+            # it twice it takes it for periodic and waits at most 0.2 s for the next one after
+            # each controlword; under TCG emulation a state change can take longer than that. So
+            # this master, like many, configures an event timer (0x1801:05, ms) that refreshes
+            # TPDO2 every 100 ms even without a change; the drive applies it on NMT start.
+            for node in nodes.values():
+                node.sdo[0x1801][5].raw = 100
+                check(node.sdo[0x1801][5].raw == 100, f"node {node.id}: TPDO2 event timer 100 ms")
             for node in nodes.values():
                 node.setup_402_state_machine()
                 check(0x6041 in node.tpdo_values and 0x6040 in node.rpdo_pointers
