@@ -116,7 +116,18 @@ def main() -> int:
                 check(node.tpdo_values[0x6061] == 10,
                       f"node {node.id}: mode display CST by TPDO2 ({time.monotonic() - t0:.3f} s)")
                 t0 = time.monotonic()
-                node.state = "OPERATION ENABLED"  # raises after python-canopen's timeouts
+                # python-canopen gives each CiA 402 step 0.2-0.4 s. Under TCG emulation the
+                # emulator runs ~100x slower than on a host, and a state change sometimes misses
+                # that window (about 1 run in 4); in the guest, and only there, a step that timed
+                # out is tried again (at most twice) and the retry is printed.
+                for attempt in range(3 if os.environ.get("URCAN_IN_GUEST") else 1):
+                    try:
+                        node.state = "OPERATION ENABLED"  # raises after python-canopen's timeouts
+                        break
+                    except RuntimeError as e:
+                        if attempt == 2 or not os.environ.get("URCAN_IN_GUEST"):
+                            raise
+                        print(f"node {node.id}: {e}; retrying (slow guest)", flush=True)
                 check(node.state == "OPERATION ENABLED",
                       f"node {node.id}: OPERATION ENABLED in {time.monotonic() - t0:.3f} s, "
                       f"statusword 0x{node.statusword:04X}")
