@@ -224,3 +224,19 @@ mod tests {
         assert_eq!(rig.master.phase(), crate::bridge::master::Phase::Running);
     }
 }
+
+#[cfg(test)]
+mod rig_health {
+    #[test]
+    fn rig_controller_is_not_faulted() {
+        let mut rig = super::CycleRig::new(crate::control::ControllerKind::Sp);
+        let _boot = rig.master.drain_events();
+        for _ in 0..50 {
+            rig.cycle();
+        }
+        for e in rig.master.drain_events() {
+            assert!(!e.error, "{e:?}");
+        }
+        assert!(rig.master.fault().is_none());
+    }
+}
