@@ -1,0 +1,620 @@
+//! The bridge (`urcan run`) and the emulated drives (`urcan emulate`) as separate processes on a
+//! real SocketCAN vcan: boot, configuration, a path with no missed cycle, a clean stop, the frame
+//! sequence as candump sees it, SYNC-to-RPDO latency over 10 000 cycles, and faults on the wire.
+//!
+//! Needs vcan, so every test is ignored by a plain `cargo test`; `scripts/vcan-tests.sh` runs
+//! them (in the qemu guest where the host kernel has no CAN). Interface: `URCAN_VCAN` (default
+//! `vcan0`). The SYNC period is `URCAN_BRIDGE_SYNC_US` (default 4000 µs, the rate the TCG guest
+//! sustains; the bridge's default is 2000 µs), written into a temporary config under `$TMPDIR`.
+//! Every spawned process is killed by a drop guard if a test fails.
+#![cfg(target_os = "linux")]
+
+use std::fs::File;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::thread::sleep;
+use std::time::{Duration, Instant};
+
+use socketcan::{CanFrame, CanSocket, EmbeddedFrame, Socket, StandardId};
+
+const URCAN: &str = env!("CARGO_BIN_EXE_urcan");
+
+fn iface() -> String {
+    std::env::var("URCAN_VCAN").unwrap_or_else(|_| "vcan0".to_string())
+}
+
+fn sync_us() -> u32 {
+    std::env::var("URCAN_BRIDGE_SYNC_US")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(4000)
+}
+
+/// A fresh directory under `$TMPDIR` for one test's files.
+fn workdir(test: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("urcan-vcan-bridge-{}-{test}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).expect("create work dir");
+    d
+}
+
+/// The UR5 preset with `[bus]` overrides, as a config file in `dir`.
+fn config(dir: &Path, bus: &str) -> PathBuf {
+    let base = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/config/ur5.toml"))
+        .expect("config/ur5.toml");
+    assert!(!base.contains("\n[bus]"), "ur5.toml grew a [bus] table");
+    let p = dir.join("bridge.toml");
+    std::fs::write(
+        &p,
+        format!(
+            "{base}\n[bus]\nsync_period_us = {}\n{bus}\n",
+            sync_us()
+        ),
+    )
+    .expect("write config");
+    p
+}
+
+/// A spawned process whose stdout and stderr go to files; killed when dropped.
+struct Proc {
+    name: String,
+    child: Child,
+    out: PathBuf,
+    err: PathBuf,
+    status: Option<ExitStatus>,
+}
+
+impl Proc {
+    fn spawn(dir: &Path, name: &str, program: &str, args: &[&str]) -> Proc {
+        Self::spawn_env(dir, name, program, args, &[])
+    }
+
+    fn spawn_env(
+        dir: &Path,
+        name: &str,
+        program: &str,
+        args: &[&str],
+        env: &[(&str, &str)],
+    ) -> Proc {
+        let out = dir.join(format!("{name}.out"));
+        let err = dir.join(format!("{name}.err"));
+        let child = Command::new(program)
+            .args(args)
+            .envs(env.iter().copied())
+            .stdin(Stdio::null())
+            .stdout(File::create(&out).expect("stdout file"))
+            .stderr(File::create(&err).expect("stderr file"))
+            .spawn()
+            .unwrap_or_else(|e| panic!("cannot run {program}: {e}"));
+        Proc {
+            name: name.to_string(),
+            child,
+            out,
+            err,
+            status: None,
+        }
+    }
+
+    fn stdout(&self) -> String {
+        std::fs::read_to_string(&self.out).unwrap_or_default()
+    }
+
+    fn stderr(&self) -> String {
+        std::fs::read_to_string(&self.err).unwrap_or_default()
+    }
+
+    /// Both outputs, for failure messages.
+    fn logs(&self) -> String {
+        format!(
+            "---- {} stdout ----\n{}\n---- {} stderr ----\n{}",
+            self.name,
+            tail(&self.stdout(), 60),
+            self.name,
+            tail(&self.stderr(), 60)
+        )
+    }
+
+    fn running(&mut self) -> bool {
+        if self.status.is_some() {
+            return false;
+        }
+        match self.child.try_wait().expect("try_wait") {
+            Some(s) => {
+                self.status = Some(s);
+                false
+            }
+            None => true,
+        }
+    }
+
+    fn signal(&self, sig: libc::c_int) {
+        // SAFETY: kill(2) on our own child's pid; it has not been reaped (status is None).
+        if self.status.is_none() {
+            unsafe {
+                libc::kill(self.child.id() as libc::pid_t, sig);
+            }
+        }
+    }
+
+    /// Waits for the exit; panics (after killing it) when it takes longer than `limit`.
+    fn wait(&mut self, limit: Duration) -> ExitStatus {
+        let deadline = Instant::now() + limit;
+        while self.running() {
+            if Instant::now() >= deadline {
+                let _ = self.child.kill();
+                let _ = self.child.wait();
+                panic!(
+                    "{} did not exit within {limit:?}\n{}",
+                    self.name,
+                    self.logs()
+                );
+            }
+            sleep(Duration::from_millis(20));
+        }
+        self.status.expect("exited")
+    }
+
+    /// Waits until `pred` holds for the stderr or stdout text, or panics after `limit`.
+    fn wait_for(&mut self, what: &str, limit: Duration, pred: impl Fn(&str) -> bool) {
+        let deadline = Instant::now() + limit;
+        loop {
+            if pred(&self.stdout()) || pred(&self.stderr()) {
+                return;
+            }
+            if !self.running() {
+                panic!(
+                    "{} exited ({:?}) before {what}\n{}",
+                    self.name,
+                    self.status,
+                    self.logs()
+                );
+            }
+            if Instant::now() >= deadline {
+                panic!("{}: no {what} within {limit:?}\n{}", self.name, self.logs());
+            }
+            sleep(Duration::from_millis(20));
+        }
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        if self.running() {
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
+    }
+}
+
+fn tail(s: &str, n: usize) -> String {
+    let lines: Vec<&str> = s.lines().collect();
+    lines[lines.len().saturating_sub(n)..].join("\n")
+}
+
+/// `urcan emulate` on the interface, started and listening.
+fn emulator(dir: &Path, cfg: &Path, extra: &[&str]) -> Proc {
+    let ifname = iface();
+    let mut args = vec![
+        "emulate",
+        "--iface",
+        &ifname,
+        "--config",
+        cfg.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    let mut p = Proc::spawn(dir, "emulate", URCAN, &args);
+    p.wait_for("start-up line", Duration::from_secs(30), |s| {
+        s.contains("urcan emulate on")
+    });
+    p
+}
+
+/// `urcan run ... --json`.
+fn bridge(dir: &Path, cfg: &Path, extra: &[&str]) -> Proc {
+    let ifname = iface();
+    let mut args = vec![
+        "run",
+        "--iface",
+        &ifname,
+        "--config",
+        cfg.to_str().unwrap(),
+        "--json",
+    ];
+    args.extend_from_slice(extra);
+    Proc::spawn(dir, "run", URCAN, &args)
+}
+
+/// The JSON report `urcan run --json` printed.
+fn report(run: &Proc) -> serde_json::Value {
+    let out = run.stdout();
+    let line = out
+        .lines()
+        .rev()
+        .find(|l| l.trim_start().starts_with('{'))
+        .unwrap_or_else(|| panic!("no JSON report on stdout\n{}", run.logs()));
+    serde_json::from_str(line).unwrap_or_else(|e| panic!("report {line:?}: {e}"))
+}
+
+fn num(v: &serde_json::Value, path: &[&str]) -> f64 {
+    let mut x = v;
+    for k in path {
+        x = &x[*k];
+    }
+    x.as_f64()
+        .unwrap_or_else(|| panic!("report has no number at {path:?}: {v}"))
+}
+
+/// candump -L on the interface into a file; returns once it demonstrably receives.
+fn candump(dir: &Path) -> Proc {
+    let ifname = iface();
+    let mut p = Proc::spawn(dir, "candump", "candump", &["-L", &ifname]);
+    // candump gives no sign that it listens: send a marker until it shows up in the file.
+    // 0x7F1 is outside every CANopen service the bridge and the emulator use.
+    let sock = CanSocket::open(&ifname).unwrap_or_else(|e| panic!("open {ifname}: {e}"));
+    let marker = CanFrame::new(StandardId::new(0x7F1).unwrap(), &[0xCA, 0xFE]).unwrap();
+    let deadline = Instant::now() + Duration::from_secs(20);
+    loop {
+        sock.write_frame(&marker).expect("write marker");
+        sleep(Duration::from_millis(50));
+        if p.stdout().contains("7F1#CAFE") {
+            return p;
+        }
+        assert!(p.running(), "candump exited\n{}", p.logs());
+        assert!(
+            Instant::now() < deadline,
+            "candump printed nothing within 20 s\n{}",
+            p.logs()
+        );
+    }
+}
+
+/// One frame of a candump -L log.
+#[derive(Debug, Clone, PartialEq)]
+struct Logged {
+    id: u16,
+    data: Vec<u8>,
+}
+
+fn parse_candump(text: &str) -> Vec<Logged> {
+    text.lines()
+        .filter_map(|l| {
+            let f = l.split_whitespace().nth(2)?;
+            let (id, data) = f.split_once('#')?;
+            let id = u16::from_str_radix(id, 16).ok()?;
+            let data = (0..data.len() / 2)
+                .map(|i| u8::from_str_radix(&data[2 * i..2 * i + 2], 16))
+                .collect::<Result<Vec<u8>, _>>()
+                .ok()?;
+            Some(Logged { id, data })
+        })
+        .collect()
+}
+
+/// Reads one object with `urcan sdo`.
+fn sdo_read(dir: &Path, node: u8, object: &str) -> Vec<u8> {
+    let ifname = iface();
+    let n = node.to_string();
+    let mut p = Proc::spawn(
+        dir,
+        &format!("sdo-{node}"),
+        URCAN,
+        &["sdo", "--iface", &ifname, "--node", &n, object],
+    );
+    let st = p.wait(Duration::from_secs(30));
+    assert!(st.success(), "urcan sdo failed: {st}\n{}", p.logs());
+    // "node 1 0x6041:00 = hex 4002, u16 576, i16 576".
+    let out = p.stdout();
+    let hex = out
+        .split_once("= hex ")
+        .and_then(|(_, r)| r.split([',', '\n']).next())
+        .unwrap_or_else(|| panic!("urcan sdo printed {out:?}"))
+        .trim();
+    let bytes: Vec<u8> = (0..hex.len() / 2)
+        .map(|i| u8::from_str_radix(&hex[2 * i..2 * i + 2], 16).expect("hex"))
+        .collect();
+    assert!(!bytes.is_empty(), "no bytes in {out:?}");
+    bytes
+}
+
+/// CiA 402 "Switch on disabled": xxxx xxxx x1xx 0000.
+fn switch_on_disabled(sw: u16) -> bool {
+    sw & 0x004F == 0x0040
+}
+
+/// CiA 402 "Operation enabled": xxxx xxxx x01x 0111.
+fn operation_enabled(sw: u16) -> bool {
+    sw & 0x006F == 0x0027
+}
+
+const NODES: [u16; 6] = [1, 2, 3, 4, 5, 6];
+
+/// Checks the order of a whole bridge run in the candump log; returns the number of SYNCs.
+fn check_sequence(log: &[Logged]) -> usize {
+    let find = |from: usize, pred: &dyn Fn(&Logged) -> bool| -> Option<usize> {
+        log.iter().skip(from).position(pred).map(|i| i + from)
+    };
+    let show = |from: usize, to: usize| -> String {
+        log[from.min(log.len())..to.min(log.len())]
+            .iter()
+            .map(|f| format!("{:03X}#{:02X?}", f.id, f.data))
+            .collect::<Vec<_>>()
+            .join("\n")
+    };
+    let reset = find(0, &|f| f.id == 0 && f.data == [0x82, 0x00])
+        .unwrap_or_else(|| panic!("no NMT reset communication 000#8200\n{}", show(0, 40)));
+    let start = find(reset, &|f| f.id == 0 && f.data == [0x01, 0x00])
+        .unwrap_or_else(|| panic!("no NMT start 000#0100 after the reset"));
+    for n in NODES {
+        let boot = find(reset, &|f| f.id == 0x700 + n && f.data == [0])
+            .unwrap_or_else(|| panic!("no boot-up {:03X}#00 after the reset", 0x700 + n));
+        assert!(boot < start, "boot-up of node {n} after NMT start");
+        // Configuration: mode 0x6060 = 10 (CST), RPDO1 COB-ID 0x1400:01 and mapping 0x1600,
+        // each request answered by the node, all after its boot-up and before NMT start.
+        for (what, prefix) in [
+            ("0x6060:00 = 10", vec![0x2F, 0x60, 0x60, 0x00, 0x0A]),
+            ("0x1400:01", vec![0x23, 0x00, 0x14, 0x01]),
+            ("0x1600:01", vec![0x23, 0x00, 0x16, 0x01]),
+            ("0x1600:00 = 2", vec![0x2F, 0x00, 0x16, 0x00, 0x02]),
+        ] {
+            let req = find(boot, &|f| f.id == 0x600 + n && f.data.starts_with(&prefix))
+                .unwrap_or_else(|| panic!("no SDO write of {what} to node {n}"));
+            let resp = find(req, &|f| {
+                f.id == 0x580 + n && f.data.len() == 8 && f.data[0] == 0x60 && f.data[1..4] == prefix[1..4]
+            })
+            .unwrap_or_else(|| panic!("node {n} did not confirm the write of {what}"));
+            assert!(resp < start, "write of {what} to node {n} confirmed after NMT start");
+        }
+    }
+    let sync = find(start, &|f| f.id == 0x080 && f.data.is_empty())
+        .unwrap_or_else(|| panic!("no SYNC 080# after NMT start"));
+    let preop = log
+        .iter()
+        .rposition(|f| f.id == 0 && f.data == [0x80, 0x00])
+        .unwrap_or_else(|| panic!("no NMT enter pre-operational 000#8000 at the end"));
+    assert!(preop > sync, "pre-operational before the first SYNC");
+    let syncs = log[start..preop]
+        .iter()
+        .filter(|f| f.id == 0x080)
+        .count();
+    for n in NODES {
+        // Cycling: TPDO1 (8 bytes) and RPDO1 (4 bytes) of every node throughout the run.
+        let tpdo1 = log[sync..preop]
+            .iter()
+            .filter(|f| f.id == 0x180 + n && f.data.len() == 8)
+            .count();
+        let rpdo1 = log[sync..preop]
+            .iter()
+            .filter(|f| f.id == 0x200 + n && f.data.len() == 4)
+            .count();
+        assert!(
+            tpdo1 * 100 >= syncs * 99 && rpdo1 * 100 >= syncs * 99,
+            "node {n}: {tpdo1} TPDO1 and {rpdo1} RPDO1 for {syncs} SYNCs"
+        );
+        // No SDO during the run (the configuration is done before NMT start).
+        assert!(
+            !log[start..preop].iter().any(|f| f.id == 0x600 + n),
+            "SDO request to node {n} while operational"
+        );
+        // The stop: quick stop (controlword 0x0002), then disable voltage (0x0000), then
+        // pre-operational.
+        let qs = log[sync..preop]
+            .iter()
+            .rposition(|f| f.id == 0x200 + n && f.data.starts_with(&[0x02, 0x00]))
+            .unwrap_or_else(|| panic!("no quick stop RPDO1 to node {n}\n{}", show(preop - 40, preop + 5)));
+        let dis = log[sync..preop]
+            .iter()
+            .rposition(|f| f.id == 0x200 + n && f.data.starts_with(&[0x00, 0x00]))
+            .unwrap_or_else(|| panic!("no disable-voltage RPDO1 to node {n}"));
+        assert!(qs < dis, "node {n}: disable voltage before the quick stop");
+        // Enabled during the run (a TPDO2 statusword in Operation enabled).
+        assert!(
+            log[sync..preop].iter().any(|f| f.id == 0x280 + n
+                && f.data.len() >= 2
+                && operation_enabled(u16::from_le_bytes([f.data[0], f.data[1]]))),
+            "node {n} never reported Operation enabled"
+        );
+    }
+    assert!(
+        !log[preop..].iter().any(|f| f.id == 0x080),
+        "SYNC after pre-operational"
+    );
+    syncs
+}
+
+/// The last TPDO2 statusword of a node in the log.
+fn last_statusword(log: &[Logged], n: u16) -> Option<u16> {
+    log.iter()
+        .rev()
+        .find(|f| f.id == 0x280 + n && f.data.len() >= 2)
+        .map(|f| u16::from_le_bytes([f.data[0], f.data[1]]))
+}
+
+/// Must-show 1 + 2: separate processes boot, run 10 s of the circle with no missed cycle, stop
+/// cleanly; the emulator survives with its drives disabled; candump saw the whole sequence.
+#[test]
+#[ignore = "needs vcan: run by scripts/vcan-tests.sh"]
+fn bridge_runs_a_circle_against_the_emulator_and_stops_cleanly() {
+    let dir = workdir("circle");
+    let cfg = config(&dir, "");
+    let mut dump = candump(&dir);
+    let mut emu = emulator(&dir, &cfg, &[]);
+    let t0 = Instant::now();
+    let mut run = bridge(
+        &dir,
+        &cfg,
+        &["--controller", "sp", "--trajectory", "circle", "--duration", "10"],
+    );
+    let st = run.wait(Duration::from_secs(120));
+    let wall = t0.elapsed();
+    assert!(st.success(), "urcan run exited with {st}\n{}\n{}", run.logs(), emu.logs());
+    let r = report(&run);
+    eprintln!(
+        "circle at {} us SYNC ({:.0} Hz) in {wall:.1?}: {}",
+        sync_us(),
+        1e6 / sync_us() as f64,
+        r
+    );
+    let cycles = num(&r, &["cycles"]);
+    assert!(
+        cycles >= 10.0e6 / sync_us() as f64 * 0.95,
+        "only {cycles} cycles in 10 s of running\n{}",
+        run.logs()
+    );
+    assert_eq!(num(&r, &["tpdo_missing"]), 0.0, "missed cycles: {r}\n{}", run.logs());
+    assert!(r["fault"].is_null(), "fault: {r}");
+    assert_eq!(r["phase"], "stopped", "{r}");
+    let err = run.stderr();
+    for n in NODES {
+        assert!(
+            err.contains(&format!("node {n}: configured and verified")),
+            "node {n} not configured\n{}",
+            run.logs()
+        );
+    }
+    // The emulator survives the bridge, its drives disabled.
+    sleep(Duration::from_millis(200));
+    assert!(emu.running(), "the emulator died\n{}", emu.logs());
+    for n in [1u8, 6] {
+        let b = sdo_read(&dir, n, "0x6041:00");
+        let sw = u16::from_le_bytes([b[0], b[1]]);
+        assert!(
+            switch_on_disabled(sw),
+            "node {n} statusword 0x{sw:04X} after the stop: not Switch on disabled"
+        );
+    }
+    // SIGINT stops the emulator with status 0.
+    emu.signal(libc::SIGINT);
+    let est = emu.wait(Duration::from_secs(20));
+    assert!(est.success(), "emulator exited with {est}\n{}", emu.logs());
+    assert!(emu.stdout().contains("stopped:"), "{}", emu.logs());
+    sleep(Duration::from_millis(200));
+    dump.signal(libc::SIGINT);
+    dump.wait(Duration::from_secs(10));
+
+    let log = parse_candump(&dump.stdout());
+    let syncs = check_sequence(&log);
+    assert_eq!(
+        syncs as f64, cycles,
+        "candump saw {syncs} SYNCs, the bridge reports {cycles} cycles"
+    );
+    for n in NODES {
+        let sw = last_statusword(&log, n).unwrap_or_else(|| panic!("no TPDO2 of node {n}"));
+        assert!(
+            !operation_enabled(sw),
+            "node {n}: last TPDO2 statusword 0x{sw:04X} is still Operation enabled"
+        );
+    }
+}
+
+/// Must-show 4: SYNC → last RPDO latency over ≥ 10 000 cycles, as `urcan run --json` measures
+/// it. Prints the figures; asserts only that the cycles ran without a missing TPDO.
+#[test]
+#[ignore = "needs vcan: run by scripts/vcan-tests.sh"]
+fn bridge_latency_over_ten_thousand_cycles() {
+    let dir = workdir("latency");
+    let cfg = config(&dir, "");
+    let cycles_wanted = 10_000.0;
+    let secs = cycles_wanted * sync_us() as f64 * 1e-6 + 1.0;
+    let mut emu = emulator(&dir, &cfg, &[]);
+    let d = format!("{secs:.1}");
+    let mut run = bridge(&dir, &cfg, &["--controller", "pd", "--duration", &d]);
+    let st = run.wait(Duration::from_secs_f64(secs + 90.0));
+    assert!(st.success(), "urcan run exited with {st}\n{}\n{}", run.logs(), emu.logs());
+    let r = report(&run);
+    let cycles = num(&r, &["cycles"]);
+    let lat = &r["sync_to_last_rpdo_us"];
+    let jit = &r["sync_jitter_us"];
+    let cmp = &r["compute_us"];
+    println!(
+        "vcan latency ({}, SYNC every {} us, guest={}): {cycles} cycles, {} complete, {} TPDOs missing, {} late; \
+         SYNC->last RPDO p50 {} us p99 {} us max {} us ({} samples); SYNC jitter p50 {} us p99 {} us max {} us; \
+         compute p50 {} us p99 {} us",
+        iface(),
+        sync_us(),
+        std::env::var("URCAN_IN_GUEST").unwrap_or_else(|_| "0".into()),
+        r["complete_cycles"],
+        r["tpdo_missing"],
+        r["tpdo_late"],
+        lat["p50"],
+        lat["p99"],
+        lat["max"],
+        lat["count"],
+        jit["p50"],
+        jit["p99"],
+        jit["max"],
+        cmp["p50"],
+        cmp["p99"],
+    );
+    assert!(cycles >= cycles_wanted, "only {cycles} cycles: {r}");
+    assert!(num(&r, &["sync_to_last_rpdo_us", "count"]) >= cycles_wanted * 0.99, "{r}");
+    assert_eq!(num(&r, &["tpdo_missing"]), 0.0, "missed cycles: {r}");
+    emu.signal(libc::SIGINT);
+    assert!(emu.wait(Duration::from_secs(20)).success(), "{}", emu.logs());
+}
+
+/// Runs the bridge against an emulator with a fault flag; returns (bridge, emulator, report).
+fn faulted_run(test: &str, fault: &[&str]) -> (Proc, Proc, serde_json::Value, PathBuf) {
+    let dir = workdir(test);
+    let cfg = config(&dir, "");
+    let mut emu = emulator(&dir, &cfg, fault);
+    let mut run = bridge(&dir, &cfg, &["--controller", "pd", "--duration", "30"]);
+    run.wait_for("Running", Duration::from_secs(30), |s| {
+        s.contains("controller running")
+    });
+    let st = run.wait(Duration::from_secs(60));
+    let r = report(&run);
+    assert!(
+        !st.success(),
+        "urcan run exited with {st} after a fault: {r}\n{}",
+        run.logs()
+    );
+    assert_eq!(r["phase"], "fault", "{r}\n{}", run.logs());
+    assert!(emu.running(), "the emulator died\n{}", emu.logs());
+    (run, emu, r, dir)
+}
+
+/// Must-show 5a: a drive fault (EMCY 0x2310 from node 3) stops the bridge with a report naming
+/// both and a non-zero exit status; the other drives are left disabled, not running.
+#[test]
+#[ignore = "needs vcan: run by scripts/vcan-tests.sh"]
+fn drive_fault_on_the_wire_stops_the_bridge() {
+    let (run, mut emu, r, dir) = faulted_run("drive-fault", &["--drive-fault", "3@6"]);
+    let f = r["fault"].as_str().unwrap_or_default().to_string();
+    assert!(f.contains("node 3") && f.contains("0x2310"), "fault {f:?}\n{}", run.logs());
+    assert!(
+        run.stderr().contains("urcan: stopped by a fault") && run.stderr().contains("0x2310"),
+        "{}",
+        run.logs()
+    );
+    let sw3 = u16::from_le_bytes(sdo_read(&dir, 3, "0x6041:00")[..2].try_into().unwrap());
+    assert!(sw3 & 0x0008 != 0, "node 3 statusword 0x{sw3:04X}: not Fault");
+    let sw1 = u16::from_le_bytes(sdo_read(&dir, 1, "0x6041:00")[..2].try_into().unwrap());
+    assert!(
+        switch_on_disabled(sw1),
+        "node 1 statusword 0x{sw1:04X} after the bridge stopped on node 3's fault"
+    );
+    emu.signal(libc::SIGINT);
+    assert!(emu.wait(Duration::from_secs(20)).success(), "{}", emu.logs());
+}
+
+/// Must-show 5b: node 2 falls silent (no heartbeat, no TPDO): the bridge stops with a report
+/// naming node 2 and a non-zero exit status.
+#[test]
+#[ignore = "needs vcan: run by scripts/vcan-tests.sh"]
+fn silent_node_on_the_wire_stops_the_bridge() {
+    let (run, mut emu, r, dir) = faulted_run("silent", &["--silent", "2@6"]);
+    let f = r["fault"].as_str().unwrap_or_default().to_string();
+    assert!(
+        f.contains("node 2") && (f.contains("TPDO1 missing") || f.contains("heartbeat")),
+        "fault {f:?}\n{}",
+        run.logs()
+    );
+    assert!(num(&r, &["tpdo_missing"]) >= 1.0, "{r}");
+    let sw1 = u16::from_le_bytes(sdo_read(&dir, 1, "0x6041:00")[..2].try_into().unwrap());
+    assert!(
+        switch_on_disabled(sw1),
+        "node 1 statusword 0x{sw1:04X} after the bridge stopped on node 2's silence"
+    );
+    emu.signal(libc::SIGINT);
+    assert!(emu.wait(Duration::from_secs(20)).success(), "{}", emu.logs());
+}
