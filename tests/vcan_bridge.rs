@@ -46,10 +46,7 @@ fn config(dir: &Path, bus: &str) -> PathBuf {
     let p = dir.join("bridge.toml");
     std::fs::write(
         &p,
-        format!(
-            "{base}\n[bus]\nsync_period_us = {}\n{bus}\n",
-            sync_us()
-        ),
+        format!("{base}\n[bus]\nsync_period_us = {}\n{bus}\n", sync_us()),
     )
     .expect("write config");
     p
@@ -359,10 +356,16 @@ fn check_sequence(log: &[Logged]) -> usize {
             let req = find(boot, &|f| f.id == 0x600 + n && f.data.starts_with(&prefix))
                 .unwrap_or_else(|| panic!("no SDO write of {what} to node {n}"));
             let resp = find(req, &|f| {
-                f.id == 0x580 + n && f.data.len() == 8 && f.data[0] == 0x60 && f.data[1..4] == prefix[1..4]
+                f.id == 0x580 + n
+                    && f.data.len() == 8
+                    && f.data[0] == 0x60
+                    && f.data[1..4] == prefix[1..4]
             })
             .unwrap_or_else(|| panic!("node {n} did not confirm the write of {what}"));
-            assert!(resp < start, "write of {what} to node {n} confirmed after NMT start");
+            assert!(
+                resp < start,
+                "write of {what} to node {n} confirmed after NMT start"
+            );
         }
     }
     let sync = find(start, &|f| f.id == 0x080 && f.data.is_empty())
@@ -372,10 +375,7 @@ fn check_sequence(log: &[Logged]) -> usize {
         .rposition(|f| f.id == 0 && f.data == [0x80, 0x00])
         .unwrap_or_else(|| panic!("no NMT enter pre-operational 000#8000 at the end"));
     assert!(preop > sync, "pre-operational before the first SYNC");
-    let syncs = log[start..preop]
-        .iter()
-        .filter(|f| f.id == 0x080)
-        .count();
+    let syncs = log[start..preop].iter().filter(|f| f.id == 0x080).count();
     for n in NODES {
         // Cycling: TPDO1 (8 bytes) and RPDO1 (4 bytes) of every node throughout the run.
         let tpdo1 = log[sync..preop]
@@ -400,7 +400,12 @@ fn check_sequence(log: &[Logged]) -> usize {
         let qs = log[sync..preop]
             .iter()
             .rposition(|f| f.id == 0x200 + n && f.data.starts_with(&[0x02, 0x00]))
-            .unwrap_or_else(|| panic!("no quick stop RPDO1 to node {n}\n{}", show(preop - 40, preop + 5)));
+            .unwrap_or_else(|| {
+                panic!(
+                    "no quick stop RPDO1 to node {n}\n{}",
+                    show(preop - 40, preop + 5)
+                )
+            });
         let dis = log[sync..preop]
             .iter()
             .rposition(|f| f.id == 0x200 + n && f.data.starts_with(&[0x00, 0x00]))
@@ -442,11 +447,23 @@ fn bridge_runs_a_circle_against_the_emulator_and_stops_cleanly() {
     let mut run = bridge(
         &dir,
         &cfg,
-        &["--controller", "sp", "--trajectory", "circle", "--duration", "10"],
+        &[
+            "--controller",
+            "sp",
+            "--trajectory",
+            "circle",
+            "--duration",
+            "10",
+        ],
     );
     let st = run.wait(Duration::from_secs(120));
     let wall = t0.elapsed();
-    assert!(st.success(), "urcan run exited with {st}\n{}\n{}", run.logs(), emu.logs());
+    assert!(
+        st.success(),
+        "urcan run exited with {st}\n{}\n{}",
+        run.logs(),
+        emu.logs()
+    );
     let r = report(&run);
     eprintln!(
         "circle at {} us SYNC ({:.0} Hz) in {wall:.1?}: {}",
@@ -460,7 +477,12 @@ fn bridge_runs_a_circle_against_the_emulator_and_stops_cleanly() {
         "only {cycles} cycles in 10 s of running\n{}",
         run.logs()
     );
-    assert_eq!(num(&r, &["tpdo_missing"]), 0.0, "missed cycles: {r}\n{}", run.logs());
+    assert_eq!(
+        num(&r, &["tpdo_missing"]),
+        0.0,
+        "missed cycles: {r}\n{}",
+        run.logs()
+    );
     assert!(r["fault"].is_null(), "fault: {r}");
     assert_eq!(r["phase"], "stopped", "{r}");
     let err = run.stderr();
@@ -519,7 +541,12 @@ fn bridge_latency_over_ten_thousand_cycles() {
     let d = format!("{secs:.1}");
     let mut run = bridge(&dir, &cfg, &["--controller", "pd", "--duration", &d]);
     let st = run.wait(Duration::from_secs_f64(secs + 90.0));
-    assert!(st.success(), "urcan run exited with {st}\n{}\n{}", run.logs(), emu.logs());
+    assert!(
+        st.success(),
+        "urcan run exited with {st}\n{}\n{}",
+        run.logs(),
+        emu.logs()
+    );
     let r = report(&run);
     let cycles = num(&r, &["cycles"]);
     let lat = &r["sync_to_last_rpdo_us"];
@@ -546,10 +573,17 @@ fn bridge_latency_over_ten_thousand_cycles() {
         cmp["p99"],
     );
     assert!(cycles >= cycles_wanted, "only {cycles} cycles: {r}");
-    assert!(num(&r, &["sync_to_last_rpdo_us", "count"]) >= cycles_wanted * 0.99, "{r}");
+    assert!(
+        num(&r, &["sync_to_last_rpdo_us", "count"]) >= cycles_wanted * 0.99,
+        "{r}"
+    );
     assert_eq!(num(&r, &["tpdo_missing"]), 0.0, "missed cycles: {r}");
     emu.signal(libc::SIGINT);
-    assert!(emu.wait(Duration::from_secs(20)).success(), "{}", emu.logs());
+    assert!(
+        emu.wait(Duration::from_secs(20)).success(),
+        "{}",
+        emu.logs()
+    );
 }
 
 /// Runs the bridge against an emulator with a fault flag; returns (bridge, emulator, report).
@@ -580,21 +614,32 @@ fn faulted_run(test: &str, fault: &[&str]) -> (Proc, Proc, serde_json::Value, Pa
 fn drive_fault_on_the_wire_stops_the_bridge() {
     let (run, mut emu, r, dir) = faulted_run("drive-fault", &["--drive-fault", "3@6"]);
     let f = r["fault"].as_str().unwrap_or_default().to_string();
-    assert!(f.contains("node 3") && f.contains("0x2310"), "fault {f:?}\n{}", run.logs());
+    assert!(
+        f.contains("node 3") && f.contains("0x2310"),
+        "fault {f:?}\n{}",
+        run.logs()
+    );
     assert!(
         run.stderr().contains("urcan: stopped by a fault") && run.stderr().contains("0x2310"),
         "{}",
         run.logs()
     );
     let sw3 = u16::from_le_bytes(sdo_read(&dir, 3, "0x6041:00")[..2].try_into().unwrap());
-    assert!(sw3 & 0x0008 != 0, "node 3 statusword 0x{sw3:04X}: not Fault");
+    assert!(
+        sw3 & 0x0008 != 0,
+        "node 3 statusword 0x{sw3:04X}: not Fault"
+    );
     let sw1 = u16::from_le_bytes(sdo_read(&dir, 1, "0x6041:00")[..2].try_into().unwrap());
     assert!(
         switch_on_disabled(sw1),
         "node 1 statusword 0x{sw1:04X} after the bridge stopped on node 3's fault"
     );
     emu.signal(libc::SIGINT);
-    assert!(emu.wait(Duration::from_secs(20)).success(), "{}", emu.logs());
+    assert!(
+        emu.wait(Duration::from_secs(20)).success(),
+        "{}",
+        emu.logs()
+    );
 }
 
 /// Must-show 5b: node 2 falls silent (no heartbeat, no TPDO): the bridge stops with a report
@@ -616,5 +661,9 @@ fn silent_node_on_the_wire_stops_the_bridge() {
         "node 1 statusword 0x{sw1:04X} after the bridge stopped on node 2's silence"
     );
     emu.signal(libc::SIGINT);
-    assert!(emu.wait(Duration::from_secs(20)).success(), "{}", emu.logs());
+    assert!(
+        emu.wait(Duration::from_secs(20)).success(),
+        "{}",
+        emu.logs()
+    );
 }

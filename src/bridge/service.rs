@@ -65,6 +65,10 @@ pub struct RunReport {
     pub fault: Option<String>,
 }
 
+/// How long an unattended run (with a duration) keeps sending quick stop after a fault before
+/// it disables the drives, puts them pre-operational and returns, µs.
+pub const FAULT_QUICK_STOP_US: Micros = 300_000;
+
 /// Options of [`run`].
 #[derive(Debug, Clone)]
 pub struct RunOptions {
@@ -109,6 +113,7 @@ pub async fn run(
     let mut sync_count: u64 = 0;
     let mut running_since: Option<Micros> = None;
     let mut stop_requested = false;
+    let mut fault_since: Option<Micros> = None;
     let mut last_status = Instant::now();
     let mut last_cycles = 0u64;
     #[cfg(unix)]
@@ -144,8 +149,17 @@ pub async fn run(
             }
         }
         if phase == Phase::Fault && opts.duration.is_some() {
-            // Unattended run: report the fault instead of waiting for a person.
-            break;
+            // Unattended run: nobody will reset the fault, so finish the stop the fault began.
+            // The cycle keeps running for the quick-stop time (the master sends quick stop to
+            // every drive each cycle while faulted), then the drives are disabled and put
+            // pre-operational, and the fault is reported.
+            let now = now_us(tokio::time::Instant::now());
+            let since = *fault_since.get_or_insert(now);
+            if now >= since + FAULT_QUICK_STOP_US {
+                let f = master.request_stop(now);
+                send_all(&bus, &f).await?;
+                break;
+            }
         }
         if opts.status && last_status.elapsed() >= Duration::from_secs(1) {
             let st = master.stats();
@@ -221,6 +235,12 @@ pub async fn run(
         }
     }
     let st = master.stats().clone();
+    // A fault stopped by an unattended run is still the outcome to report.
+    let phase = if fault_since.is_some() {
+        Phase::Fault
+    } else {
+        master.phase()
+    };
     Ok(RunReport {
         cycles: st.cycles,
         complete_cycles: st.complete_cycles,
@@ -229,7 +249,96 @@ pub async fn run(
         sync_jitter_us: Percentiles::of(&mut jitter),
         compute_us: Percentiles::of(&mut compute),
         sync_to_last_rpdo_us: Percentiles::of(&mut latency),
-        phase: Some(master.phase()),
+        phase: Some(phase),
         fault: master.fault().map(str::to_string),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bridge::motion::{Motion, Program};
+    use crate::bus::InProcessBus;
+    use crate::control::ControllerKind;
+    use crate::emulator::fault::DriveFault;
+    use crate::emulator::{EmulatorOptions, FaultPlan};
+
+    /// An unattended run (with a duration) that faults must still stop the arm: quick stop to
+    /// every drive, then disable and NMT pre-operational, and report the fault. It used to
+    /// return at once, leaving the healthy drives enabled with their last torque.
+    #[tokio::test(flavor = "current_thread")]
+    async fn unattended_fault_quick_stops_disables_and_reports() {
+        let cfg = Config::preset("ur5").unwrap();
+        let bus = InProcessBus::with_capacity(1 << 20);
+        let emu_end: Bus = bus.endpoint("emulator").into();
+        let master_end: Bus = bus.endpoint("master").into();
+        let probe = bus.endpoint("probe");
+        let opts = EmulatorOptions {
+            faults: FaultPlan {
+                drive_fault: vec![DriveFault {
+                    node: 3,
+                    at: 1_500_000,
+                    code: 0x2310,
+                }],
+                ..FaultPlan::default()
+            },
+            ..EmulatorOptions::default()
+        };
+        let (motion, _) = Motion::new(&cfg, ControllerKind::Pd, Program::Hold);
+        let master = Master::new(&cfg, Box::new(motion));
+        let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+        let mut sink = Vec::new();
+        let emu = crate::commands::emulate::serve(&emu_end, &cfg, opts, &mut sink, async {
+            let _ = stop_rx.await;
+        });
+        let bridge = async {
+            let r = run(
+                &cfg,
+                master,
+                master_end,
+                RunOptions {
+                    duration: Some(Duration::from_secs(20)),
+                    status: false,
+                },
+            )
+            .await;
+            let _ = stop_tx.send(());
+            r
+        };
+        let (r, e) =
+            tokio::time::timeout(Duration::from_secs(30), async { tokio::join!(bridge, emu) })
+                .await
+                .expect("finished");
+        let r = r.expect("run");
+        e.expect("emulator");
+        assert_eq!(r.phase, Some(Phase::Fault), "{r:?}");
+        let f = r.fault.unwrap_or_default();
+        assert!(f.contains("node 3") && f.contains("0x2310"), "{f}");
+        let mut frames = Vec::new();
+        while let Some(ev) = probe.try_recv() {
+            if let BusEvent::Frame { frame, .. } = ev {
+                frames.push(frame);
+            }
+        }
+        let emcy = frames
+            .iter()
+            .position(|f| f.id() == 0x083 && f.data()[..2] == [0x10, 0x23])
+            .expect("EMCY 0x2310 from node 3");
+        let after = &frames[emcy..];
+        let quick = after
+            .iter()
+            .position(|f| f.id() == 0x201 && f.data()[..2] == [0x02, 0x00])
+            .expect("quick stop to node 1 after the fault");
+        let preop = after
+            .iter()
+            .position(|f| f.id() == 0 && f.data() == [0x80, 0x00])
+            .expect("NMT pre-operational after the fault");
+        assert!(quick < preop);
+        assert!(
+            after[quick..preop]
+                .iter()
+                .any(|f| f.id() == 0x201 && f.data()[..2] == [0x00, 0x00]),
+            "disable voltage to node 1 before pre-operational"
+        );
+    }
 }
