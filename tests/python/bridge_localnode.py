@@ -37,7 +37,10 @@ import canopen
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 IFACE = os.environ.get("URCAN_VCAN", "vcan0")
 # Python callbacks under TCG emulation are slow: 10 ms SYNC (the bridge's default is 2 ms).
-SYNC_US = int(os.environ.get("URCAN_LOCALNODE_SYNC_US", "10000"))
+# In the TCG guest even the bridge's controller takes milliseconds per cycle (software floating
+# point): 50 ms there.
+IN_GUEST = os.environ.get("URCAN_IN_GUEST") == "1"
+SYNC_US = int(os.environ.get("URCAN_LOCALNODE_SYNC_US", "50000" if IN_GUEST else "10000"))
 RUN_S = 5.0
 
 
@@ -261,7 +264,7 @@ def check(local_ids, tmp, urcan):
                 return [f"{label}: the emulator did not start"]
         run_out, run_err = os.path.join(tmp, "run.out"), os.path.join(tmp, "run.err")
         run = subprocess.Popen(
-            [urcan, "run", "--iface", IFACE, "--config", cfg, "--controller", "sp",
+            [urcan, "run", "--iface", IFACE, "--config", cfg, "--controller", "pd",
              "--duration", str(RUN_S), "--json"],
             stdout=open(run_out, "w"), stderr=open(run_err, "w"), stdin=subprocess.DEVNULL,
         )
