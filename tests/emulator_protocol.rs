@@ -85,7 +85,9 @@ fn cst_target_received_in_cycle_n_is_applied_from_sync_n_plus_1() {
     // The TPDO at this SYNC still shows the old current (sampled before the step).
     let tp = out.iter().find(|f| f.id() == 0x181).unwrap();
     assert_eq!(&tp.data()[4..6], &[0, 0]);
-    // ...and the command was applied during the period after it: rated current 8 A.
+    // ...and the command was applied during the period after it (the physics runs once the
+    // TPDOs are out): rated current 8 A.
+    e.run_pending();
     assert!((e.plant().current_command(0) - 8.0).abs() < 1e-9);
     let out = e.handle(&sync(), t + 4000);
     let tp = out.iter().find(|f| f.id() == 0x181).unwrap();

@@ -153,7 +153,10 @@ impl Lockstep {
 
 impl Peer for crate::emulator::Emulator {
     fn handle(&mut self, frame: &CanFrame, now: Micros) -> Vec<CanFrame> {
-        crate::emulator::Emulator::handle(self, frame, now)
+        let mut out = crate::emulator::Emulator::handle(self, frame, now);
+        // On the virtual clock the physics is part of the same instant.
+        out.extend(self.run_pending());
+        out
     }
     fn poll(&mut self, now: Micros) -> Vec<CanFrame> {
         crate::emulator::Emulator::poll(self, now)

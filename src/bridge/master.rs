@@ -350,6 +350,11 @@ impl Master {
         for n in &self.nodes {
             out.push(rpdo1(n.id.get(), cw::CMD_DISABLE_VOLTAGE, 0));
         }
+        // RPDO1 is synchronous: the drives act on it at the next SYNC, so one more goes out
+        // before the drives are put pre-operational (where PDOs are no longer processed).
+        if self.sync.is_some() {
+            out.push(crate::canopen::sync::Sync { counter: None }.encode());
+        }
         out.push(NmtCommand::broadcast(NmtCommandKind::EnterPreOperational).encode());
         self.sync = None;
         self.phase = Phase::Stopped;

@@ -158,6 +158,9 @@ pub async fn serve(
                     BusEvent::Frame { frame, .. } => {
                         let frames = emu.handle(&frame, now());
                         send(frames).await?;
+                        // A SYNC's physics, now that its TPDOs are on the bus.
+                        let frames = emu.run_pending();
+                        send(frames).await?;
                     }
                     BusEvent::Error(kind) => writeln!(out, "bus: {kind}")?,
                 }

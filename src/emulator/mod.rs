@@ -214,6 +214,9 @@ pub struct Emulator {
     delayed: VecDeque<(Micros, CanFrame)>,
     plant_us: Micros,
     carry_us: Micros,
+    /// Physics owed since the last SYNC, µs: stepped by [`Emulator::run_pending`] (or at the
+    /// start of the next frame or poll), so that a SYNC's TPDOs leave before the plant computes.
+    pending_step_us: Micros,
     reboots_done: Vec<bool>,
     faults_done: Vec<bool>,
 }
@@ -250,6 +253,7 @@ impl Emulator {
             delayed: VecDeque::new(),
             plant_us: 0,
             carry_us: 0,
+            pending_step_us: 0,
             reboots_done: vec![false; f.reboot.len()],
             faults_done: vec![false; f.drive_fault.len()],
             opts,
@@ -271,7 +275,7 @@ impl Emulator {
     /// Everything a received frame causes (including the TPDOs after a SYNC and whatever
     /// timers were due at `now`).
     pub fn handle(&mut self, frame: &CanFrame, now: Micros) -> Vec<CanFrame> {
-        let mut out = Vec::new();
+        let mut out = self.run_pending();
         self.stats.rx += 1;
         self.timers(now, &mut out);
         let id = frame.id();
@@ -313,7 +317,7 @@ impl Emulator {
     /// Timers due at `now`: heartbeats, consumer timeouts, SDO timeouts, event timers,
     /// scheduled faults, delayed frames.
     pub fn poll(&mut self, now: Micros) -> Vec<CanFrame> {
-        let mut out = Vec::new();
+        let mut out = self.run_pending();
         self.timers(now, &mut out);
         self.event_tpdos(now, &mut out);
         out
@@ -453,11 +457,21 @@ impl Emulator {
             self.emit(k, o, now, out);
         }
         if self.opts.lockstep {
-            let p = self.cycle_period_us();
-            let mut o = Vec::new();
-            self.step_plant(p, &mut o);
-            out.extend(o);
+            // The period's physics runs after the TPDOs are sent (run_pending), with the targets
+            // latched at this SYNC: same result, and the replies do not wait for the plant.
+            self.pending_step_us += self.cycle_period_us();
         }
+    }
+
+    /// Steps the physics owed since the last SYNC (lock-step mode). Shells call it right after
+    /// sending a SYNC's TPDOs; `handle` and `poll` call it first, so nothing sees a stale plant.
+    pub fn run_pending(&mut self) -> Vec<CanFrame> {
+        let mut out = Vec::new();
+        let p = std::mem::take(&mut self.pending_step_us);
+        if p > 0 {
+            self.step_plant(p, &mut out);
+        }
+        out
     }
 
     /// Advances the plant by `dt_us` (rounded down to whole sub-steps; the rest is carried
