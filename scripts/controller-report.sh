@@ -28,13 +28,13 @@ PY
         done
     fi
     ff="$work/k$K-ff.toml"
-    sed 's/^\[control\]$/[control]\nfeed_forward = true/' "$cfg" > "$ff"
+    sed 's/^feed_forward = false$/feed_forward = true/' "$cfg" > "$ff"
     for c in "${ctls[@]}"; do
         for p in circle sine; do
             for mode in off on; do
                 f=$cfg; [ $mode = on ] && f=$ff
-                r=$(URCAN_LOG=warn "$URCAN" sim --config "$f" --controller "$c" --trajectory "$p" --json 2>/dev/null || true)
-                [ -n "$r" ] || r='{"controller":"'$c'","trajectory":"'$p'","fault":"run failed"}'
+                r=$(URCAN_LOG=warn "$URCAN" sim --config "$f" --controller "$c" --trajectory "$p" --json 2>"$work/err" || true)
+                [ -n "$r" ] || r=$(python3 -c 'import json, sys; print(json.dumps({"controller": sys.argv[1], "trajectory": sys.argv[2], "fault": open(sys.argv[3]).read().strip()[-200:] or "run failed"}))' "$c" "$p" "$work/err")
                 echo "{\"k\":$K,\"ff\":\"$mode\",\"r\":$r}"
             done
         done
