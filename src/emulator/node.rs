@@ -687,7 +687,6 @@ impl Node {
         let cpr = f64::from(self.cfg.encoder_counts);
         let n = self.cfg.gear_ratio;
         let per_rad = n * cpr / std::f64::consts::TAU;
-        let sat16 = |x: f64| x.round().clamp(-32768.0, 32767.0) as i16;
         let sat32 = |x: f64| x.round().clamp(f64::from(i32::MIN), f64::from(i32::MAX)) as i32;
         let od = &mut self.od;
         let _ = od.set(
@@ -703,13 +702,16 @@ impl Node {
         let _ = od.set(
             o402::CURRENT_ACTUAL,
             0,
-            Value::Integer16(sat16(s.isq[i] / self.cfg.rated_current * 1000.0)),
+            Value::Integer16(
+                crate::units::DriveScaling::of_joint(&self.cfg).current_to_permille(s.isq[i]),
+            ),
         );
+        let scaling = crate::units::DriveScaling::of_joint(&self.cfg);
         let tm = self.params.motor.motor_torque(s.isq[i]);
         let _ = od.set(
             o402::TORQUE_ACTUAL,
             0,
-            Value::Integer16(sat16(tm / self.cfg.rated_torque * 1000.0)),
+            Value::Integer16(scaling.link_torque_to_permille(scaling.motor.link_torque(tm))),
         );
         let _ = od.set(objects::JOINT_TORQUE, 0, Value::Integer16(m.torque_lsb));
         let _ = od.set(
@@ -757,15 +759,16 @@ impl Node {
     }
 
     fn latch_setpoint(&mut self) {
+        // Drive units → SI in the one place the bridge uses too (src/units.rs).
         let od = &self.od;
-        let rated_link = self.cfg.rated_torque * self.cfg.gear_ratio;
-        let rad_per_count =
-            std::f64::consts::TAU / (f64::from(self.cfg.encoder_counts) * self.cfg.gear_ratio);
+        let sc = crate::units::DriveScaling::of_joint(&self.cfg);
+        let pm = |idx| i64_at(od, idx, 0).clamp(i16::MIN as i64, i16::MAX as i64) as i16;
+        let counts = |idx| i64_at(od, idx, 0).clamp(i32::MIN as i64, i32::MAX as i64) as i32;
         self.setpoint = Setpoint {
-            torque: i64_at(od, o402::TARGET_TORQUE, 0) as f64 / 1000.0 * rated_link,
-            theta: i64_at(od, objects::TARGET_POSITION, 0) as f64 * rad_per_count,
-            offset: i64_at(od, objects::TORQUE_OFFSET, 0) as f64 / 1000.0 * rated_link,
-            theta_dot: i64_at(od, objects::TARGET_VELOCITY, 0) as f64 * rad_per_count,
+            torque: sc.permille_to_link_torque(pm(o402::TARGET_TORQUE)),
+            theta: sc.counts_to_theta(counts(objects::TARGET_POSITION)),
+            offset: sc.permille_to_link_torque(pm(objects::TORQUE_OFFSET)),
+            theta_dot: sc.counts_to_theta(counts(objects::TARGET_VELOCITY)),
         };
     }
 
