@@ -11,6 +11,10 @@
 # Nothing the guest writes reaches the host except CMD's stdout and stderr, which are streamed to
 # this script's stdout and stderr; kernel/console output goes to a log file
 # (.cache/guest/last-console.log) that is printed when the guest itself fails.
+# The guest's clock is the TSC (tsc=reliable clocksource=tsc): under TCG the kernel otherwise
+# picks the HPET, and every clock read becomes a trapped MMIO access (measured: a Python
+# time.monotonic() loop 2.4 µs per call on hpet, 1.1 µs on tsc; the bridge's and emulator's
+# system time fell 3-4x).
 #
 # Env: URCAN_GUEST_TIMEOUT  seconds before the guest is killed (default 600)
 #      URCAN_GUEST_MEM      guest memory in MiB (default 2048)
@@ -91,7 +95,7 @@ timeout -k 10 "$timeout_s" qemu-system-x86_64 \
     -nodefaults -no-reboot -display none \
     -serial "file:$console" \
     -kernel "$gdir/kernel" -initrd "$gdir/initrd.cpio" \
-    -append "console=ttyS0 panic=-1 quiet loglevel=4 cryptomgr.notests ${URCAN_GUEST_APPEND:-}" \
+    -append "console=ttyS0 panic=-1 quiet loglevel=4 cryptomgr.notests tsc=reliable clocksource=tsc ${URCAN_GUEST_APPEND:-}" \
     -virtfs "local,path=/,mount_tag=hostroot,security_model=none,readonly=on,multidevs=remap" \
     -virtfs "local,path=$out,mount_tag=urcanout,security_model=none,multidevs=remap" \
     </dev/null >"$work/qemu.log" 2>&1 &

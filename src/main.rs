@@ -179,6 +179,10 @@ enum Command {
         /// Write every frame as a candump -L log.
         #[arg(long)]
         log: Option<std::path::PathBuf>,
+        /// The emulator's plant integrator: reference (what every figure is measured with) or
+        /// fast (multirate; `urcan emulate --plant fast`).
+        #[arg(long, default_value = "reference")]
+        plant: urcan::emulator::Solver,
     },
     /// Search a controller's gains on the simulated plant (one procedure for all, 20 % margin).
     Tune {
@@ -368,11 +372,13 @@ fn run(cli: Cli) -> Result<(), CommandError> {
             json,
             plot,
             log,
+            plant,
         } => {
             let cfg = Config::from_model_arg(&config)?;
             let kind = controller;
             let mut o = urcan::bridge::sim::SimOptions::new(kind, trajectory);
             o.duration_s = duration;
+            o.solver = plant;
             commands::sim::run(&cfg, &o, json, plot.as_deref(), log.as_deref(), &mut out)
                 .map(|_| ())
         }

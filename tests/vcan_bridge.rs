@@ -4,8 +4,9 @@
 //!
 //! Needs vcan, so every test is ignored by a plain `cargo test`; `scripts/vcan-tests.sh` runs
 //! them (in the qemu guest where the host kernel has no CAN). Interface: `URCAN_VCAN` (default
-//! `vcan0`). The SYNC period is `URCAN_BRIDGE_SYNC_US` (default 4000 µs, the rate the TCG guest
-//! sustains; the bridge's default is 2000 µs), written into a temporary config under `$TMPDIR`.
+//! `vcan0`). The configuration is `config/ur5.toml` (500 Hz) on a host and
+//! `config/ur5-250hz.toml` (4 ms, every controller tuned for that period) in the TCG guest, or
+//! `URCAN_BRIDGE_CONFIG`; the test adds its `[bus]` settings and writes it under `$TMPDIR`.
 //! Every spawned process is killed by a drop guard if a test fails.
 #![cfg(target_os = "linux")]
 
@@ -19,17 +20,47 @@ use socketcan::{CanFrame, CanSocket, EmbeddedFrame, Socket, StandardId};
 
 const URCAN: &str = env!("CARGO_BIN_EXE_urcan");
 
-/// True in the qemu TCG guest of scripts/vcan-guest.sh. Measured there (2 vCPUs, TCG): the
-/// emulator's plant runs about 24 times slower than real time (`urcan sim`: 48 ms of wall time
-/// per 2 ms cycle, 168 µs natively; floating point is software-emulated), and the cost grows
-/// with the SYNC period, so no SYNC period lets `urcan emulate` answer every SYNC in time there.
-/// The guest checks what is true: boot, configuration and the stop on missing TPDOs. Override
-/// with URCAN_BRIDGE_REALTIME=1 (or 0).
+/// Whether the emulator can be expected to answer every SYNC in time, so that the real-time
+/// checks apply. Measured in the qemu TCG guest of scripts/vcan-guest.sh (2 vCPUs, floating
+/// point emulated in software): one 2 ms period of the emulator costs ~0.74 ms with the
+/// multirate `fast` plant (`cargo bench --bench emulator` run inside the guest; 605 µs of it
+/// the plant) against ~20–48 ms with the reference plant, so the guest runs the emulator with
+/// `--plant fast` (see [`plant`]) and keeps real time. Override with URCAN_BRIDGE_REALTIME=0
+/// on a machine too slow even for that.
 fn realtime() -> bool {
-    match std::env::var("URCAN_BRIDGE_REALTIME").ok().as_deref() {
-        Some("1") => true,
-        Some("0") => false,
-        _ => std::env::var("URCAN_IN_GUEST").ok().as_deref() != Some("1"),
+    std::env::var("URCAN_BRIDGE_REALTIME").ok().as_deref() != Some("0")
+}
+
+fn in_guest() -> bool {
+    std::env::var("URCAN_IN_GUEST").ok().as_deref() == Some("1")
+}
+
+/// The emulator's plant solver: `URCAN_EMULATE_PLANT`, else `fast` in the guest and
+/// `reference` (what every control figure is measured with) on a host with vcan.
+fn plant() -> String {
+    std::env::var("URCAN_EMULATE_PLANT")
+        .unwrap_or_else(|_| if in_guest() { "fast" } else { "reference" }.to_string())
+}
+
+/// `bus.missed_tpdo_limit` for these runs: `URCAN_BRIDGE_MISS_LIMIT`, else the shipped 3 on a
+/// host and 10 in the guest. The guest's machine stalls: a 2 ms sleep loop in an idle guest
+/// overshoots by up to 6 ms, and with the bridge and the emulator both busy single stalls of
+/// 20–80 ms were seen (the host itself, outside the guest, overshoots by up to 3.3 ms); a
+/// limit of 3 turns one such stall into a fault (measured with a Python sleep loop, 15 s, 2026-12-14).
+fn miss_limit() -> u32 {
+    std::env::var("URCAN_BRIDGE_MISS_LIMIT")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(if in_guest() { 10 } else { 3 })
+}
+
+/// The most missed TPDOs a run of `cycles` may have: none on a host; in the guest, the
+/// machine's stalls only (each stall costs one cycle of all six nodes), at most 1 % of cycles.
+fn allowed_misses(cycles: f64) -> f64 {
+    if in_guest() {
+        (cycles * 0.01).max(6.0)
+    } else {
+        0.0
     }
 }
 
@@ -37,10 +68,7 @@ fn skip_unless_realtime(test: &str) -> bool {
     if realtime() {
         return false;
     }
-    println!(
-        "{test}: SKIPPED: the emulated plant cannot keep real time here (TCG guest, about 24x \
-         slower than real time at any SYNC period); set URCAN_BRIDGE_REALTIME=1 to force"
-    );
+    println!("{test}: SKIPPED: URCAN_BRIDGE_REALTIME=0 (the emulator cannot keep real time here)");
     true
 }
 
@@ -48,11 +76,31 @@ fn iface() -> String {
     std::env::var("URCAN_VCAN").unwrap_or_else(|_| "vcan0".to_string())
 }
 
+/// The configuration the runs start from (see the module docs).
+fn base_config() -> PathBuf {
+    std::env::var_os("URCAN_BRIDGE_CONFIG")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| {
+            let name = if in_guest() {
+                "ur5-250hz.toml"
+            } else {
+                "ur5.toml"
+            };
+            Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("config")
+                .join(name)
+        })
+}
+
+/// The SYNC period of the runs, µs: the base configuration's (2000 when it sets none).
 fn sync_us() -> u32 {
-    std::env::var("URCAN_BRIDGE_SYNC_US")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(4000)
+    let text = std::fs::read_to_string(base_config()).expect("base config");
+    text.lines()
+        .find_map(|l| {
+            let (k, v) = l.split_once('=')?;
+            (k.trim() == "sync_period_us").then(|| v.trim().parse().ok())?
+        })
+        .unwrap_or(2000)
 }
 
 /// A fresh directory under `$TMPDIR` for one test's files.
@@ -64,16 +112,20 @@ fn workdir(test: &str) -> PathBuf {
 }
 
 /// The UR5 preset with `[bus]` overrides, as a config file in `dir`.
+/// The base configuration with `missed_tpdo_limit` (and the lines in `bus`) added to its
+/// `[bus]` table, as a config file in `dir`.
 fn config(dir: &Path, bus: &str) -> PathBuf {
-    let base = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/config/ur5.toml"))
-        .expect("config/ur5.toml");
-    assert!(!base.contains("\n[bus]"), "ur5.toml grew a [bus] table");
+    let base = std::fs::read_to_string(base_config()).expect("base config");
+    let add = format!("missed_tpdo_limit = {}\n{bus}\n", miss_limit());
+    let text = match base.find("\n[bus]\n") {
+        Some(i) => {
+            let at = i + "\n[bus]\n".len();
+            format!("{}{add}{}", &base[..at], &base[at..])
+        }
+        None => format!("{base}\n[bus]\n{add}"),
+    };
     let p = dir.join("bridge.toml");
-    std::fs::write(
-        &p,
-        format!("{base}\n[bus]\nsync_period_us = {}\n{bus}\n", sync_us()),
-    )
-    .expect("write config");
+    std::fs::write(&p, text).expect("write config");
     p
 }
 
@@ -216,12 +268,15 @@ fn tail(s: &str, n: usize) -> String {
 /// `urcan emulate` on the interface, started and listening.
 fn emulator(dir: &Path, cfg: &Path, extra: &[&str]) -> Proc {
     let ifname = iface();
+    let solver = plant();
     let mut args = vec![
         "emulate",
         "--iface",
         &ifname,
         "--config",
         cfg.to_str().unwrap(),
+        "--plant",
+        &solver,
     ];
     args.extend_from_slice(extra);
     let mut p = Proc::spawn(dir, "emulate", URCAN, &args);
@@ -269,7 +324,16 @@ fn num(v: &serde_json::Value, path: &[&str]) -> f64 {
 /// candump -L on the interface into a file; returns once it demonstrably receives.
 fn candump(dir: &Path) -> Proc {
     let ifname = iface();
-    let mut p = Proc::spawn(dir, "candump", "candump", &["-L", &ifname]);
+    // At the lowest priority with a large receive buffer: in the guest the capture otherwise
+    // takes the CPU the bridge and the emulator need (measured there: 20 % of cycles missed
+    // with candump at normal priority, ~1 % without it) and a backlog waits in the socket.
+    // `-d` makes candump report any frame the kernel still had to drop.
+    let mut p = Proc::spawn(
+        dir,
+        "candump",
+        "nice",
+        &["-n", "19", "candump", "-d", "-r", "8388608", "-L", &ifname],
+    );
     // candump gives no sign that it listens: send a marker until it shows up in the file.
     // 0x7F1 is outside every CANopen service the bridge and the emulator use.
     let sock = CanSocket::open(&ifname).unwrap_or_else(|e| panic!("open {ifname}: {e}"));
@@ -344,6 +408,13 @@ fn switch_on_disabled(sw: u16) -> bool {
 }
 
 /// CiA 402 "Operation enabled": xxxx xxxx x01x 0111.
+/// A drive the bridge left after a fault stop: Switch on disabled, or — once the exited
+/// bridge's heartbeat has timed out at the drive (EMCY 0x8130) — Fault / Fault reaction active.
+/// Never Operation enabled.
+fn disabled_or_comm_fault(sw: u16) -> bool {
+    switch_on_disabled(sw) || (sw & 0x004F == 0x0008) || (sw & 0x004F == 0x000F)
+}
+
 fn operation_enabled(sw: u16) -> bool {
     sw & 0x006F == 0x0027
 }
@@ -507,10 +578,11 @@ fn bridge_runs_a_circle_against_the_emulator_and_stops_cleanly() {
             "only {cycles} cycles in 10 s of running\n{}",
             run.logs()
         );
-        assert_eq!(
-            num(&r, &["tpdo_missing"]),
-            0.0,
-            "missed cycles: {r}\n{}",
+        let missing = num(&r, &["tpdo_missing"]);
+        assert!(
+            missing <= allowed_misses(cycles),
+            "{missing} TPDOs missing in {cycles} cycles (allowed {}): {r}\n{}",
+            allowed_misses(cycles),
             run.logs()
         );
         assert!(r["fault"].is_null(), "fault: {r}");
@@ -624,7 +696,12 @@ fn bridge_latency_over_ten_thousand_cycles() {
         num(&r, &["sync_to_last_rpdo_us", "count"]) >= cycles_wanted * 0.99,
         "{r}"
     );
-    assert_eq!(num(&r, &["tpdo_missing"]), 0.0, "missed cycles: {r}");
+    let missing = num(&r, &["tpdo_missing"]);
+    assert!(
+        missing <= allowed_misses(cycles),
+        "{missing} TPDOs missing in {cycles} cycles (allowed {}): {r}",
+        allowed_misses(cycles)
+    );
     emu.signal(libc::SIGINT);
     assert!(
         emu.wait(Duration::from_secs(20)).success(),
@@ -683,7 +760,7 @@ fn drive_fault_on_the_wire_stops_the_bridge() {
     );
     let sw1 = u16::from_le_bytes(sdo_read(&dir, 1, "0x6041:00")[..2].try_into().unwrap());
     assert!(
-        switch_on_disabled(sw1),
+        disabled_or_comm_fault(sw1),
         "node 1 statusword 0x{sw1:04X} after the bridge stopped on node 3's fault"
     );
     emu.signal(libc::SIGINT);
@@ -711,8 +788,89 @@ fn silent_node_on_the_wire_stops_the_bridge() {
     assert!(num(&r, &["tpdo_missing"]) >= 1.0, "{r}");
     let sw1 = u16::from_le_bytes(sdo_read(&dir, 1, "0x6041:00")[..2].try_into().unwrap());
     assert!(
-        switch_on_disabled(sw1),
+        disabled_or_comm_fault(sw1),
         "node 1 statusword 0x{sw1:04X} after the bridge stopped on node 2's silence"
+    );
+    emu.signal(libc::SIGINT);
+    assert!(
+        emu.wait(Duration::from_secs(20)).success(),
+        "{}",
+        emu.logs()
+    );
+}
+
+/// Starts the emulator (with `fault`) and a 12 s `pd` hold run that must end cleanly: for
+/// faults the bridge rides through. Returns (bridge, emulator, report).
+fn ridden_run(test: &str, fault: &[&str]) -> Option<(Proc, Proc, serde_json::Value)> {
+    if skip_unless_realtime(test) {
+        return None;
+    }
+    let dir = workdir(test);
+    let cfg = config(&dir, "");
+    let emu = emulator(&dir, &cfg, fault);
+    let mut run = bridge(&dir, &cfg, &["--controller", "pd", "--duration", "12"]);
+    let st = run.wait(Duration::from_secs(90));
+    let r = report(&run);
+    assert!(
+        st.success(),
+        "urcan run exited with {st}: {r}\n{}\n{}",
+        run.logs(),
+        emu.logs()
+    );
+    assert!(r["fault"].is_null(), "fault: {r}");
+    assert_eq!(r["phase"], "stopped", "{r}");
+    Some((run, emu, r))
+}
+
+/// Must-show 5c: node 4 reboots mid-run (boot-up on the wire at 6 s of emulator time): the
+/// bridge sees the boot-up, reconfigures node 4 over SDO while the others hold, enables it
+/// again, finishes the run and stops cleanly.
+#[test]
+#[ignore = "needs vcan: run by scripts/vcan-tests.sh"]
+fn drive_reboot_on_the_wire_is_recovered() {
+    let Some((run, mut emu, r)) = ridden_run("reboot", &["--reboot", "4@6"]) else {
+        return;
+    };
+    let err = run.stderr();
+    let at = err
+        .find("rebooted mid-run")
+        .unwrap_or_else(|| panic!("no reboot seen: {r}\n{}", run.logs()));
+    let after = &err[at..];
+    assert!(
+        after.contains("node 4: configured and verified")
+            && after.contains("all drives in Operation enabled"),
+        "node 4 not brought back\n{}",
+        run.logs()
+    );
+    assert!(
+        emu.stdout().contains("node   4: NMT"),
+        "the emulator did not log node 4's reboot\n{}",
+        emu.logs()
+    );
+    emu.signal(libc::SIGINT);
+    assert!(
+        emu.wait(Duration::from_secs(20)).success(),
+        "{}",
+        emu.logs()
+    );
+}
+
+/// Must-show 5d: node 3 drops out for 1.5 periods (a burst of one or two lost TPDOs, shorter
+/// than the configured limit): the bridge counts and logs the missing TPDOs, holds on, and
+/// finishes the run without a fault.
+#[test]
+#[ignore = "needs vcan: run by scripts/vcan-tests.sh"]
+fn tpdo_burst_below_the_limit_is_ridden_through() {
+    let burst_s = 1.5 * sync_us() as f64 * 1e-6;
+    let window = format!("3@6..{:.4}", 6.0 + burst_s);
+    let Some((run, mut emu, r)) = ridden_run("burst", &["--silent", &window]) else {
+        return;
+    };
+    assert!(num(&r, &["tpdo_missing"]) >= 1.0, "{r}");
+    assert!(
+        run.stderr().contains("node 3: TPDO1 missing at cycle"),
+        "the missing TPDOs were not logged\n{}",
+        run.logs()
     );
     emu.signal(libc::SIGINT);
     assert!(

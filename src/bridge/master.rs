@@ -927,14 +927,27 @@ impl Master {
         let active = |p: &NodePhase| matches!(p, NodePhase::Started | NodePhase::Enabled);
         let limit = self.cfg.bus.missed_tpdo_limit;
         let mut lost = None;
+        let mut missed = Vec::new();
         for n in &mut self.nodes {
             if active(&n.phase) && !n.fresh {
                 self.stats.tpdo_missing += 1;
                 n.consecutive_missing += 1;
+                if n.consecutive_missing == 1 {
+                    // The first of a run is logged (the limit, if reached, faults below).
+                    missed.push(n.id.get());
+                }
                 if n.consecutive_missing >= limit && lost.is_none() {
                     lost = Some((n.id.get(), n.consecutive_missing));
                 }
             }
+        }
+        for id in missed {
+            let msg = format!(
+                "TPDO1 missing at cycle {} ({} µs after SYNC)",
+                self.stats.cycles,
+                now.saturating_sub(self.cycle_sync_at)
+            );
+            self.log(now, Some(id), msg, false);
         }
         if let Some((id, k)) = lost {
             if matches!(

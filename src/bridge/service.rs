@@ -108,7 +108,6 @@ pub async fn run(
     let mut jitter = Vec::new();
     let mut compute = Vec::new();
     let mut latency = Vec::new();
-    let mut first_sync: Option<Micros> = None;
     let mut last_sync_at: Micros = 0;
     let mut sync_count: u64 = 0;
     let mut running_since: Option<Micros> = None;
@@ -212,9 +211,10 @@ pub async fn run(
                 let now = now_us(tokio::time::Instant::now());
                 let out = master.poll(now);
                 if out.iter().any(|f| f.id() == 0x080) {
-                    let first = *first_sync.get_or_insert(now);
-                    let ideal = first as f64 + sync_count as f64 * period;
-                    jitter.push((now as f64 - ideal).abs());
+                    // Period jitter: how far each SYNC-to-SYNC interval is from the period.
+                    if sync_count > 0 {
+                        jitter.push(((now - last_sync_at) as f64 - period).abs());
+                    }
                     sync_count += 1;
                     last_sync_at = now;
                 }

@@ -54,6 +54,8 @@ pub struct SimOptions {
     pub faults: crate::emulator::fault::FaultPlan,
     /// Keep running after a fault (to watch what follows) instead of ending the run.
     pub continue_after_fault: bool,
+    /// The emulator's plant integrator.
+    pub solver: crate::emulator::Solver,
 }
 
 impl SimOptions {
@@ -69,6 +71,7 @@ impl SimOptions {
             gains: None,
             faults: Default::default(),
             continue_after_fault: false,
+            solver: crate::emulator::Solver::Reference,
         }
     }
 }
@@ -164,6 +167,7 @@ pub fn simulate(cfg: &Config, opts: &SimOptions) -> Result<SimReport, String> {
         cfg,
         EmulatorOptions {
             faults: opts.faults.clone(),
+            solver: opts.solver,
             ..EmulatorOptions::default()
         },
     );

@@ -212,15 +212,16 @@ impl PdoMapping {
                     code: AbortCode::GeneralParameterIncompatibility,
                 });
             }
-            let mut b = [0u8; 8];
-            let bytes = v.to_bytes();
-            let n = bytes.len().min(8);
-            b[..n].copy_from_slice(&bytes[..n]);
+            let raw = v.to_le_u64().unwrap_or_else(|| {
+                let mut b = [0u8; 8];
+                let bytes = v.to_bytes();
+                let n = bytes.len().min(8);
+                b[..n].copy_from_slice(&bytes[..n]);
+                u64::from_le_bytes(b)
+            });
             let bits = u32::from(e.bits);
             // checked: a zero-length entry may sit at offset 64.
-            whole |= (u64::from_le_bytes(b) & mask(bits))
-                .checked_shl(offset)
-                .unwrap_or(0);
+            whole |= (raw & mask(bits)).checked_shl(offset).unwrap_or(0);
             offset += bits;
         }
         Ok(whole.to_le_bytes()[..self.byte_len()].to_vec())

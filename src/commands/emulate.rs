@@ -30,6 +30,11 @@ pub struct EmulateArgs {
     /// Run the plant on the wall clock instead of one period per SYNC.
     #[arg(long)]
     pub realtime: bool,
+    /// Plant integrator: `reference` (full model every RK4 stage, 50 µs) or `fast`
+    /// (multirate, 125 µs, ~1/15 of the cost: for hosts too slow for the reference in real
+    /// time, such as the instruction-set-emulated vcan guest).
+    #[arg(long, default_value = "reference")]
+    pub plant: crate::emulator::Solver,
     /// Link encoder on every joint, counts per link revolution (0x60E4:1).
     #[arg(long)]
     pub link_encoder: Option<u32>,
@@ -83,6 +88,7 @@ impl EmulateArgs {
                 drive_fault: self.drive_fault.clone(),
                 corrupt_pdo: self.corrupt_pdo.clone(),
             },
+            solver: self.plant,
         }
     }
 }

@@ -2,8 +2,9 @@
 //!
 //! Sans-IO: [`Emulator`] is fed frames and a monotonic time and returns the frames the drives
 //! send. In lockstep (the default) the plant advances by exactly one communication cycle
-//! period (0x1006, default `bus.sync_period_us`) each time a SYNC arrives, in RK4 sub-steps of
-//! [`SUBSTEP_US`] with every drive's loop ticking at its own rate inside the period, so a run
+//! period (0x1006, default `bus.sync_period_us`) each time a SYNC arrives, in RK4 sub-steps
+//! ([`Emulator::substep_us`]: the solver's step, or the largest divisor of every drive tick
+//! below it) with every drive's loop ticking at its own rate inside the period, so a run
 //! is reproducible frame for frame whatever the host's speed. CST timing follows CiA 402:
 //! TPDOs sent at SYNC n carry the state sampled at SYNC n (before the step), and a target
 //! received between SYNC n and n+1 is applied from SYNC n+1.
@@ -36,10 +37,18 @@ use crate::config::Config;
 
 pub use fault::FaultPlan;
 pub use node::Node;
-pub use plant::{ArmPlant, PlantState};
+pub use plant::{ArmPlant, PlantState, Solver};
 
-/// RK4 sub-step, µs. Divides every supported drive tick (1000..=20000 Hz).
+/// The reference solver's RK4 sub-step, µs. Divides every supported drive tick
+/// (1000..=20000 Hz).
 pub const SUBSTEP_US: u64 = 50;
+
+fn gcd(mut a: u64, mut b: u64) -> u64 {
+    while b != 0 {
+        (a, b) = (b, a % b);
+    }
+    a
+}
 
 /// Sensor noise (seeded, Gaussian).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -68,6 +77,9 @@ pub struct EmulatorOptions {
     pub noise: Option<Noise>,
     /// Faults to inject.
     pub faults: FaultPlan,
+    /// How the plant integrates: [`Solver::Reference`] for measurements, [`Solver::FAST`]
+    /// where the host is too slow for the reference in real time (the vcan guest).
+    pub solver: Solver,
 }
 
 impl Default for EmulatorOptions {
@@ -78,6 +90,7 @@ impl Default for EmulatorOptions {
             link_encoder_counts: None,
             noise: None,
             faults: FaultPlan::default(),
+            solver: Solver::Reference,
         }
     }
 }
@@ -241,7 +254,11 @@ impl Emulator {
         let f = &opts.faults;
         Self {
             cfg: cfg.clone(),
-            plant: ArmPlant::new(cfg),
+            plant: {
+                let mut p = ArmPlant::new(cfg);
+                p.set_solver(opts.solver);
+                p
+            },
             nodes,
             events: Vec::new(),
             stats: Stats::default(),
@@ -479,13 +496,23 @@ impl Emulator {
     pub fn advance(&mut self, dt_us: Micros) -> Vec<CanFrame> {
         let mut out = Vec::new();
         let total = dt_us + self.carry_us;
-        self.carry_us = total % SUBSTEP_US;
+        self.carry_us = total % self.substep_us();
         self.step_plant(total - self.carry_us, &mut out);
         out
     }
 
+    /// The plant's RK4 sub-step now, µs: the solver's step, reduced to the largest value that
+    /// divides every drive's loop tick (so each tick falls on a sub-step boundary).
+    pub fn substep_us(&self) -> u64 {
+        self.nodes
+            .iter()
+            .fold(self.plant.solver().substep_us(), |h, n| gcd(h, n.tick_us()))
+            .max(1)
+    }
+
     fn step_plant(&mut self, dt_us: Micros, out: &mut Vec<CanFrame>) {
-        let steps = dt_us / SUBSTEP_US;
+        let h = gcd(self.substep_us(), dt_us).max(1);
+        let steps = dt_us / h;
         // Joints without a drive stay braked and unpowered.
         for i in 0..6 {
             if !self.nodes.iter().any(|n| n.joint == i) {
@@ -505,8 +532,8 @@ impl Emulator {
                     self.emit(k, o, t, out);
                 }
             }
-            self.plant.step(SUBSTEP_US as f64 * 1e-6);
-            self.plant_us += SUBSTEP_US;
+            self.plant.step(h as f64 * 1e-6);
+            self.plant_us += h;
         }
     }
 

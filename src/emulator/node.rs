@@ -39,6 +39,8 @@ struct Tpdo {
     cob: u16,
     mapping: PdoMapping,
     sched: TpdoScheduler,
+    /// Dictionary generation at the last change-of-state check (`None`: never checked).
+    checked: Option<u64>,
 }
 
 /// The set point latched at SYNC, SI units, link side.
@@ -306,6 +308,7 @@ impl Node {
                                 cob: id,
                                 mapping,
                                 sched,
+                                checked: None,
                             });
                         }
                     }
@@ -857,6 +860,13 @@ impl Node {
             if self.tpdo[k].sched.transmission() != Transmission::Event {
                 continue;
             }
+            // Nothing to look at when no value can have changed and no timer is due.
+            let gen = self.od.generation();
+            let due = self.tpdo[k].sched.next_deadline().is_some_and(|d| now >= d);
+            if self.tpdo[k].checked == Some(gen) && !due {
+                continue;
+            }
+            self.tpdo[k].checked = Some(gen);
             if let Ok(data) = self.tpdo[k].mapping.pack(&self.od) {
                 if self.tpdo[k].sched.poll(now, &data) {
                     out.push(self.tpdo_frame(k, &data));

@@ -180,9 +180,19 @@ impl Object {
 }
 
 /// The dictionary: objects by index.
-#[derive(Debug, Clone, Default, PartialEq)]
+#[derive(Debug, Clone, Default)]
 pub struct ObjectDictionary {
     objects: BTreeMap<u16, Object>,
+    /// Bumped by every mutable access, so that change-of-state PDOs need not re-pack an
+    /// unchanged dictionary to find out.
+    generation: u64,
+}
+
+/// Two dictionaries are equal when their objects are; the history counter is not content.
+impl PartialEq for ObjectDictionary {
+    fn eq(&self, other: &Self) -> bool {
+        self.objects == other.objects
+    }
 }
 
 impl ObjectDictionary {
@@ -193,6 +203,7 @@ impl ObjectDictionary {
 
     /// Adds or replaces an object.
     pub fn insert(&mut self, index: u16, object: Object) {
+        self.generation += 1;
         self.objects.insert(index, object);
     }
 
@@ -216,7 +227,13 @@ impl ObjectDictionary {
             .ok_or(AbortCode::SubIndexDoesNotExist)
     }
 
+    /// A counter that changes whenever any value may have changed (not only when one did).
+    pub fn generation(&self) -> u64 {
+        self.generation
+    }
+
     fn entry_mut(&mut self, index: u16, sub: u8) -> Result<&mut Entry, AbortCode> {
+        self.generation += 1;
         self.objects
             .get_mut(&index)
             .ok_or(AbortCode::ObjectDoesNotExist)?
@@ -277,6 +294,7 @@ impl ObjectDictionary {
     /// Restores defaults of every object whose index is in `range` (NMT resets:
     /// 0x1000..=0x1FFF for reset communication, 0x2000..=0x9FFF for reset application).
     pub fn restore_defaults(&mut self, range: std::ops::RangeInclusive<u16>) {
+        self.generation += 1;
         for (_, obj) in self.objects.range_mut(range) {
             for e in obj.subs.values_mut() {
                 e.value = e.default.clone();

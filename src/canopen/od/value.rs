@@ -149,6 +149,25 @@ impl Value {
         }
     }
 
+    /// The little-endian wire bytes of a value of at most 8 bytes, zero-extended into a u64
+    /// (what a PDO packs, without allocating); `None` for strings and domains.
+    pub fn to_le_u64(&self) -> Option<u64> {
+        Some(match self {
+            Value::Boolean(b) => u64::from(*b),
+            Value::Integer8(v) => u64::from(*v as u8),
+            Value::Integer16(v) => u64::from(*v as u16),
+            Value::Integer32(v) => u64::from(*v as u32),
+            Value::Integer64(v) => *v as u64,
+            Value::Unsigned8(v) => u64::from(*v),
+            Value::Unsigned16(v) => u64::from(*v),
+            Value::Unsigned32(v) => u64::from(*v),
+            Value::Unsigned64(v) => *v,
+            Value::Real32(v) => u64::from(v.to_bits()),
+            Value::Real64(v) => v.to_bits(),
+            Value::VisibleString(_) | Value::OctetString(_) | Value::Domain(_) => return None,
+        })
+    }
+
     /// Little-endian wire bytes (BOOLEAN as one byte 0/1).
     pub fn to_bytes(&self) -> Vec<u8> {
         match self {
@@ -240,6 +259,34 @@ impl Value {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        /// The allocation-free PDO path packs exactly the wire bytes.
+        #[test]
+        fn le_u64_is_the_wire_bytes(x in any::<u64>(), f in any::<f64>()) {
+            let vals = [
+                Value::Boolean(x & 1 == 1),
+                Value::Integer8(x as i8),
+                Value::Integer16(x as i16),
+                Value::Integer32(x as i32),
+                Value::Integer64(x as i64),
+                Value::Unsigned8(x as u8),
+                Value::Unsigned16(x as u16),
+                Value::Unsigned32(x as u32),
+                Value::Unsigned64(x),
+                Value::Real32(f as f32),
+                Value::Real64(f),
+            ];
+            for v in vals {
+                let mut b = [0u8; 8];
+                let w = v.to_bytes();
+                b[..w.len()].copy_from_slice(&w);
+                prop_assert_eq!(v.to_le_u64(), Some(u64::from_le_bytes(b)), "{:?}", v);
+            }
+            prop_assert_eq!(Value::VisibleString("ab".into()).to_le_u64(), None);
+        }
+    }
 
     #[test]
     fn wire_bytes_by_hand() {
