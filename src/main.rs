@@ -228,6 +228,14 @@ enum Command {
         /// Where to write demo.log (candump -L) and demo.svg.
         #[arg(long, default_value = "out")]
         out: std::path::PathBuf,
+        /// Run on this SocketCAN interface (e.g. vcan0) on the wall clock, the bridge and the
+        /// drives each on their own socket (watch it with `candump -L vcan0`); default: the
+        /// in-process bus on the virtual clock.
+        #[arg(long)]
+        iface: Option<String>,
+        /// The emulator's plant solver: reference or fast (for slow hosts, such as the guest).
+        #[arg(long, default_value = "reference")]
+        plant: urcan::emulator::Solver,
     },
 }
 
@@ -439,9 +447,18 @@ fn run(cli: Cli) -> Result<(), CommandError> {
             let kind = controller;
             commands::run::run(&cfg, &iface, kind, trajectory, duration, json, &mut out).map(|_| ())
         }
-        Command::Demo { config, out: dir } => {
+        Command::Demo {
+            config,
+            out: dir,
+            iface,
+            plant,
+        } => {
             let cfg = Config::from_model_arg(&config)?;
-            commands::run::demo(&cfg, &dir, &mut out).map(|_| ())
+            let opts = commands::run::DemoOptions {
+                iface,
+                solver: plant,
+            };
+            commands::run::demo(&cfg, &dir, &opts, &mut out).map(|_| ())
         }
     }
 }

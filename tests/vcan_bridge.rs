@@ -54,14 +54,35 @@ fn miss_limit() -> u32 {
         .unwrap_or(if in_guest() { 10 } else { 3 })
 }
 
-/// The most missed TPDOs a run of `cycles` may have: none on a host; in the guest, the
-/// machine's stalls only (each stall costs one cycle of all six nodes), at most 1 % of cycles.
-fn allowed_misses(cycles: f64) -> f64 {
+/// The most missed cycles (cycles in which some drive's TPDO1 did not arrive in time) a run
+/// of `cycles` may have: none on a host; in the guest only the machine's stalls, at most 1 %.
+/// Measured there (2026-12-14, 4 ms SYNC): 0.25–0.5 % of cycles, each one a stall of the whole
+/// guest (the bridge's own SYNC timer woke up to 50 ms late in the same runs).
+fn allowed_missed_cycles(cycles: f64) -> f64 {
     if in_guest() {
-        (cycles * 0.01).max(6.0)
+        (cycles * 0.01).max(1.0)
     } else {
         0.0
     }
+}
+
+/// Checks a `urcan run --json` report's missed cycles against [`allowed_missed_cycles`].
+fn check_missed_cycles(r: &serde_json::Value, logs: &str) {
+    let cycles = num(r, &["cycles"]);
+    let complete = num(r, &["complete_cycles"]);
+    let missing = num(r, &["tpdo_missing"]);
+    // The first cycle after NMT start may find the drives not yet operational.
+    let missed = (cycles - complete - 1.0).max(0.0);
+    eprintln!(
+        "missed cycles: {missed} of {cycles} ({:.2} %), {missing} TPDOs missing",
+        100.0 * missed / cycles.max(1.0)
+    );
+    assert!(
+        missed <= allowed_missed_cycles(cycles),
+        "{missed} missed cycles in {cycles} (allowed {}): {r}\n{logs}",
+        allowed_missed_cycles(cycles)
+    );
+    assert!(missing <= 6.0 * (cycles - complete), "{r}");
 }
 
 fn skip_unless_realtime(test: &str) -> bool {
@@ -578,13 +599,7 @@ fn bridge_runs_a_circle_against_the_emulator_and_stops_cleanly() {
             "only {cycles} cycles in 10 s of running\n{}",
             run.logs()
         );
-        let missing = num(&r, &["tpdo_missing"]);
-        assert!(
-            missing <= allowed_misses(cycles),
-            "{missing} TPDOs missing in {cycles} cycles (allowed {}): {r}\n{}",
-            allowed_misses(cycles),
-            run.logs()
-        );
+        check_missed_cycles(&r, &run.logs());
         assert!(r["fault"].is_null(), "fault: {r}");
         assert_eq!(r["phase"], "stopped", "{r}");
     } else {
@@ -696,12 +711,7 @@ fn bridge_latency_over_ten_thousand_cycles() {
         num(&r, &["sync_to_last_rpdo_us", "count"]) >= cycles_wanted * 0.99,
         "{r}"
     );
-    let missing = num(&r, &["tpdo_missing"]);
-    assert!(
-        missing <= allowed_misses(cycles),
-        "{missing} TPDOs missing in {cycles} cycles (allowed {}): {r}",
-        allowed_misses(cycles)
-    );
+    check_missed_cycles(&r, "");
     emu.signal(libc::SIGINT);
     assert!(
         emu.wait(Duration::from_secs(20)).success(),
@@ -878,4 +888,94 @@ fn tpdo_burst_below_the_limit_is_ridden_through() {
         "{}",
         emu.logs()
     );
+}
+
+/// `urcan demo --iface`: the README's demo on the wire, the bridge and the drives in one
+/// process on their own sockets. Every frame it logs is on the bus as candump sees it, each
+/// run ends without a fault and (on a host) without a missing TPDO, and the table, the log and
+/// the plot are written.
+#[test]
+#[ignore = "needs vcan: run by scripts/vcan-tests.sh"]
+fn demo_runs_on_the_wire() {
+    if skip_unless_realtime("demo_runs_on_the_wire") {
+        return;
+    }
+    let dir = workdir("demo");
+    let cfg = config(&dir, "");
+    let mut dump = candump(&dir);
+    let ifname = iface();
+    let solver = plant();
+    let outdir = dir.join("out");
+    let mut demo = Proc::spawn(
+        &dir,
+        "demo",
+        URCAN,
+        &[
+            "demo",
+            "--iface",
+            &ifname,
+            "--config",
+            cfg.to_str().unwrap(),
+            "--plant",
+            &solver,
+            "--out",
+            outdir.to_str().unwrap(),
+        ],
+    );
+    let st = demo.wait(Duration::from_secs(180));
+    sleep(Duration::from_millis(300));
+    dump.signal(libc::SIGINT);
+    dump.wait(Duration::from_secs(10));
+    assert!(st.success(), "urcan demo exited with {st}\n{}", demo.logs());
+    let text = demo.stdout();
+    eprintln!("{text}");
+    let runs: Vec<&str> = text
+        .lines()
+        .filter(|l| l.contains("TPDOs missing"))
+        .collect();
+    assert_eq!(runs.len(), 4, "{text}");
+    for l in &runs {
+        let cycles: f64 = l
+            .split("... ")
+            .nth(1)
+            .and_then(|r| r.split_whitespace().next())
+            .and_then(|n| n.parse().ok())
+            .unwrap_or_else(|| panic!("no cycle count in {l:?}"));
+        let missing: f64 = l
+            .split(", ")
+            .last()
+            .and_then(|r| r.split_whitespace().next())
+            .and_then(|n| n.parse().ok())
+            .unwrap_or_else(|| panic!("no missing count in {l:?}"));
+        assert!(cycles > 500.0, "{l}");
+        assert!(missing <= 6.0 * allowed_missed_cycles(cycles), "{l}");
+    }
+    assert!(text.contains("| circle | sp "), "{text}");
+    let log = std::fs::read_to_string(outdir.join("demo.log")).expect("demo.log");
+    let logged: Vec<&str> = log.lines().collect();
+    let seen = parse_candump(&dump.stdout());
+    // Every frame the demo sent is on the wire (candump also saw its own start-up markers).
+    let wire: std::collections::HashSet<String> = seen
+        .iter()
+        .map(|f| format!("{:03X}#{}", f.id, hex(&f.data)))
+        .collect();
+    let mut absent = 0;
+    for l in &logged {
+        let frame = l.split_whitespace().nth(2).unwrap_or_default();
+        if !wire.contains(frame) {
+            absent += 1;
+        }
+    }
+    assert_eq!(absent, 0, "{absent} logged frames never seen on {ifname}");
+    assert!(
+        seen.len() >= logged.len(),
+        "candump saw {} frames, the demo logged {}",
+        seen.len(),
+        logged.len()
+    );
+    assert!(outdir.join("demo.svg").exists());
+}
+
+fn hex(b: &[u8]) -> String {
+    b.iter().map(|x| format!("{x:02X}")).collect()
 }

@@ -14,6 +14,11 @@ use crate::canopen::{CanFrame, Micros};
 pub trait Peer {
     /// Frames caused by a received frame.
     fn handle(&mut self, frame: &CanFrame, now: Micros) -> Vec<CanFrame>;
+    /// Work a received frame started that may run once its replies are on the bus (the
+    /// emulator's physics after a SYNC's TPDOs), and the frames it causes.
+    fn deferred(&mut self) -> Vec<CanFrame> {
+        Vec::new()
+    }
     /// Time-driven frames.
     fn poll(&mut self, now: Micros) -> Vec<CanFrame>;
     /// When `poll` must next be called.
@@ -29,6 +34,53 @@ impl Peer for super::master::Master {
     }
     fn next_deadline(&self) -> Option<Micros> {
         super::master::Master::next_deadline(self)
+    }
+}
+
+/// How a closed loop's peers are connected and clocked: [`Lockstep`] (virtual clock, in-process
+/// bus) or, on Linux, [`super::wall::WallLink`] (wall clock, one SocketCAN socket per peer).
+/// `simulate` runs the same loop over either.
+pub trait Link {
+    /// Bus time, µs.
+    fn now(&self) -> Micros;
+    /// Frames the peers have sent so far.
+    fn frames(&self) -> u64;
+    /// Sends frames from peer `i` now.
+    fn inject(&mut self, i: usize, frames: &[CanFrame]) -> Result<(), String>;
+    /// Delivers what is waiting, and what that causes, until nothing is.
+    fn settle(&mut self, peers: &mut [&mut dyn Peer]) -> Result<(), String>;
+    /// Runs to the earliest deadline (not beyond `until`), polling the peers due and
+    /// delivering frames. Ok(false) once `until` is reached.
+    fn step(&mut self, peers: &mut [&mut dyn Peer], until: Micros) -> Result<bool, String>;
+    /// The candump `-L` lines of every frame sent, if recording.
+    fn take_log(&mut self) -> Vec<String>;
+    /// What the link is, for reports ("in-process bus, virtual clock", "vcan0, wall clock").
+    fn describe(&self) -> String;
+}
+
+impl Link for Lockstep {
+    fn now(&self) -> Micros {
+        self.now
+    }
+    fn frames(&self) -> u64 {
+        self.frames
+    }
+    fn inject(&mut self, i: usize, frames: &[CanFrame]) -> Result<(), String> {
+        Lockstep::inject(self, i, frames);
+        Ok(())
+    }
+    fn settle(&mut self, peers: &mut [&mut dyn Peer]) -> Result<(), String> {
+        Lockstep::settle(self, peers);
+        Ok(())
+    }
+    fn step(&mut self, peers: &mut [&mut dyn Peer], until: Micros) -> Result<bool, String> {
+        Ok(Lockstep::step(self, peers, until))
+    }
+    fn take_log(&mut self) -> Vec<String> {
+        self.log.take().unwrap_or_default()
+    }
+    fn describe(&self) -> String {
+        "in-process bus, lock-step virtual clock".to_string()
     }
 }
 
@@ -102,6 +154,10 @@ impl Lockstep {
                     for o in &out {
                         self.send(i, o);
                     }
+                    // On the virtual clock the deferred work is part of the same instant.
+                    for o in &peers[i].deferred() {
+                        self.send(i, o);
+                    }
                 }
             }
             if !any {
@@ -153,10 +209,10 @@ impl Lockstep {
 
 impl Peer for crate::emulator::Emulator {
     fn handle(&mut self, frame: &CanFrame, now: Micros) -> Vec<CanFrame> {
-        let mut out = crate::emulator::Emulator::handle(self, frame, now);
-        // On the virtual clock the physics is part of the same instant.
-        out.extend(self.run_pending());
-        out
+        crate::emulator::Emulator::handle(self, frame, now)
+    }
+    fn deferred(&mut self) -> Vec<CanFrame> {
+        self.run_pending()
     }
     fn poll(&mut self, now: Micros) -> Vec<CanFrame> {
         crate::emulator::Emulator::poll(self, now)

@@ -167,9 +167,14 @@ pub struct Master {
     fault: Option<String>,
     last_meas: Measured,
     stop_at: Option<Micros>,
+    /// The drives are disabled and pre-operational; their heartbeat consumers of this master
+    /// are being switched off over SDO before the master leaves the bus.
+    releasing: bool,
 }
 
 const ENABLE_TIMEOUT_US: Micros = 2_000_000;
+/// How long a stop waits for the drives to confirm their heartbeat-consumer release.
+const RELEASE_TIMEOUT_US: Micros = 500_000;
 
 impl Master {
     /// A master for the configured drives with a controller.
@@ -224,6 +229,7 @@ impl Master {
             fault: None,
             last_meas: Measured::default(),
             stop_at: None,
+            releasing: false,
         }
     }
 
@@ -357,6 +363,42 @@ impl Master {
         }
         out.push(NmtCommand::broadcast(NmtCommandKind::EnterPreOperational).encode());
         self.sync = None;
+        // A master that simply went silent would leave every drive to time out on its
+        // heartbeat and fault (EMCY 0x8130) after a clean stop: switch the drives' consumer
+        // of this master off first (0x1016:01 = 0), then stop. Drives that never booted have
+        // nothing to release.
+        let booted: Vec<usize> = (0..self.nodes.len())
+            .filter(|&i| self.nodes[i].phase != NodePhase::WaitBootUp)
+            .collect();
+        if booted.is_empty() || self.phase == Phase::Idle {
+            self.complete_stop(now);
+            return out;
+        }
+        self.phase = Phase::Stopping;
+        self.releasing = true;
+        self.phase_deadline = Some(now + RELEASE_TIMEOUT_US);
+        for i in booted {
+            self.nodes[i].plan = vec![SdoStep::Write {
+                index: 0x1016,
+                sub: 1,
+                data: 0u32.to_le_bytes().to_vec(),
+            }];
+            self.nodes[i].retries = 0;
+            self.begin_sdo(i, now, &mut out);
+        }
+        self.log(
+            now,
+            None,
+            "drives disabled, NMT pre-operational; releasing their heartbeat consumers",
+            false,
+        );
+        out
+    }
+
+    /// The last step of a stop: every drive released (or given up on).
+    fn complete_stop(&mut self, now: Micros) {
+        self.releasing = false;
+        self.phase_deadline = None;
         self.phase = Phase::Stopped;
         self.log(
             now,
@@ -364,7 +406,27 @@ impl Master {
             "drives disabled, NMT pre-operational; stopped",
             false,
         );
-        out
+    }
+
+    /// A node's release write completed (or failed: `err`); stops once all have.
+    fn on_released(&mut self, i: usize, now: Micros, err: Option<String>) {
+        let id = self.nodes[i].id.get();
+        self.nodes[i].phase = NodePhase::Configured;
+        if let Some(e) = err {
+            self.log(
+                now,
+                Some(id),
+                format!("heartbeat consumer not released: {e}"),
+                true,
+            );
+        }
+        if !self
+            .nodes
+            .iter()
+            .any(|n| matches!(n.phase, NodePhase::Sdo { .. }))
+        {
+            self.complete_stop(now);
+        }
     }
 
     /// Earliest time [`Master::poll`] must be called.
@@ -484,7 +546,24 @@ impl Master {
                     ),
                 );
             }
-            Phase::Stopping => {}
+            Phase::Stopping if self.releasing => {
+                let late: Vec<String> = self
+                    .nodes
+                    .iter()
+                    .filter(|n| matches!(n.phase, NodePhase::Sdo { .. }))
+                    .map(|n| n.id.get().to_string())
+                    .collect();
+                self.log(
+                    now,
+                    None,
+                    format!(
+                        "no confirmation of the heartbeat-consumer release from node(s) {}",
+                        late.join(", ")
+                    ),
+                    true,
+                );
+                self.complete_stop(now);
+            }
             _ => {}
         }
     }
@@ -642,6 +721,10 @@ impl Master {
         };
         let id = self.nodes[i].id.get();
         if idx >= self.nodes[i].plan.len() {
+            if self.releasing {
+                self.on_released(i, now, None);
+                return;
+            }
             self.nodes[i].phase = NodePhase::Configured;
             self.log(
                 now,
@@ -752,6 +835,7 @@ impl Master {
                     };
                     self.advance_sdo(i, now, out);
                 }
+                Err(m) if self.releasing => self.on_released(i, now, Some(m)),
                 Err(m) => {
                     self.nodes[i].phase = NodePhase::Sdo { idx, busy: false };
                     self.enter_fault(now, Some(id), format!("configuration failed: {m}"));
@@ -1057,7 +1141,9 @@ impl Master {
                     false,
                 );
             }
-            Phase::Stopping if self.stop_at.is_some_and(|s| now >= s + 400_000) => {
+            Phase::Stopping
+                if !self.releasing && self.stop_at.is_some_and(|s| now >= s + 400_000) =>
+            {
                 out.extend(self.finish_stop(now));
             }
             _ => {}

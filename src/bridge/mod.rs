@@ -12,3 +12,5 @@ pub mod plan;
 pub mod service;
 pub mod sim;
 pub mod tune;
+#[cfg(target_os = "linux")]
+pub mod wall;

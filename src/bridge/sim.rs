@@ -6,7 +6,7 @@
 //! reference of the cycle whose SYNC sampled that state. The controllers know nominal parameters
 //! only: the plant has friction they do not model.
 
-use super::lockstep::{Lockstep, Peer};
+use super::lockstep::{Link, Lockstep, Peer};
 use super::master::{Master, Phase};
 use super::motion::{Motion, Probe, Program};
 use crate::config::Config;
@@ -147,8 +147,20 @@ pub fn build_path(cfg: &Config, kind: PathKind) -> Result<Trajectory, String> {
     .map_err(|e| format!("{kind:?} path: {e}"))
 }
 
-/// Runs one closed-loop simulation.
+/// Runs one closed-loop simulation on the virtual clock (in-process bus, lock-step).
 pub fn simulate(cfg: &Config, opts: &SimOptions) -> Result<SimReport, String> {
+    let mut ls = Lockstep::new(2, opts.record_log);
+    simulate_on(cfg, opts, &mut ls)
+}
+
+/// Runs the closed loop over `link`: the virtual clock ([`Lockstep`]) or a real interface on
+/// the wall clock (`super::wall::WallLink`). The metrics come from the emulator's true plant
+/// as its drives sampled it at each SYNC, whatever the clock.
+pub fn simulate_on(
+    cfg: &Config,
+    opts: &SimOptions,
+    ls: &mut dyn Link,
+) -> Result<SimReport, String> {
     let path = build_path(cfg, opts.path)?;
     let start_q = path.sample(0.0).q;
     let path_len = path.duration();
@@ -175,20 +187,17 @@ pub fn simulate(cfg: &Config, opts: &SimOptions) -> Result<SimReport, String> {
     let mut per_joint = ([0.0f64; 6], 0usize);
     emu.plant_mut().settle_at(&start_q);
     let period_us = cfg.bus.sync_period_us as u64;
-    let mut ls = Lockstep::new(2, opts.record_log);
-    let boot = emu.power_on(0);
-    ls.inject(1, &boot);
+    let boot = emu.power_on(ls.now());
+    ls.inject(1, &boot)?;
     // The drives power on first; the master starts 1 ms later, as a master process would.
     {
         let mut peers: [&mut dyn Peer; 2] = [&mut master, &mut emu];
-        ls.settle(&mut peers);
+        ls.settle(&mut peers)?;
     }
     let mut started = false;
     let arm = Arm::from_config(cfg);
     let mut metrics: Option<Metrics> = None;
     let mut series = Vec::new();
-    let mut truths: std::collections::VecDeque<(u64, JointMeasurements)> =
-        std::collections::VecDeque::new();
     let mut seen_cycles = 0u64;
     let mut cycle_walls = Vec::new();
     let wall = Instant::now();
@@ -201,32 +210,17 @@ pub fn simulate(cfg: &Config, opts: &SimOptions) -> Result<SimReport, String> {
         });
     let mut done_at: Option<u64> = None;
     loop {
-        // The plant's state now is what the drives will sample if this instant brings a SYNC.
-        let pt = emu.plant_time_us();
-        if truths.back().is_none_or(|(t, _)| *t != pt) {
-            let s = emu.plant().state();
-            let tau = emu.plant().joint_torque();
-            let jm = JointMeasurements {
-                q: s.q,
-                qd: s.qd,
-                theta: s.theta,
-                tau,
-                current: s.isq,
-                ..Default::default()
-            };
-            truths.clear();
-            truths.push_back((pt, jm));
-        }
         let mut peers: [&mut dyn Peer; 2] = [&mut master, &mut emu];
         if !started {
             // Run the bus alone until t = 1 ms, then start the master.
-            while ls.step(&mut peers, 1000) {}
+            let t_start = ls.now() + 1000;
+            while ls.step(&mut peers, t_start)? {}
             let f = master.start(ls.now());
-            ls.inject(0, &f);
+            ls.inject(0, &f)?;
             started = true;
             continue;
         }
-        if !ls.step(&mut peers, limit_us) {
+        if !ls.step(&mut peers, limit_us)? {
             break;
         }
         let now = ls.now();
@@ -237,9 +231,17 @@ pub fn simulate(cfg: &Config, opts: &SimOptions) -> Result<SimReport, String> {
             last_wall = Instant::now();
             if let (Some(sample), Some((t0, t1))) = (p.last, p.path_window) {
                 let m = metrics.get_or_insert_with(|| Metrics::new(&arm, t1 - t0));
-                // The sample's reference is for SYNC time t; the truth stamped with that SYNC's
-                // time is the plant before it advanced past it.
-                if let Some((_, jm)) = truths.back() {
+                // The sample's reference is for SYNC time t; the truth is the plant as the
+                // drives sampled it at that SYNC, before it advanced past it.
+                if let Some(jm) = emu.sync_truth().map(|t| JointMeasurements {
+                    q: t.state.q,
+                    qd: t.state.qd,
+                    theta: t.state.theta,
+                    tau: t.tau,
+                    current: t.state.isq,
+                    ..Default::default()
+                }) {
+                    let jm = &jm;
                     let tp = sample.t - t0;
                     if tp > period_us as f64 * 1e-6 && tp <= t1 - t0 + 0.5 {
                         m.record(tp, &sample.reference, jm);
@@ -314,7 +316,7 @@ pub fn simulate(cfg: &Config, opts: &SimOptions) -> Result<SimReport, String> {
         phase: master.phase(),
         events,
         series,
-        log: ls.log.take().unwrap_or_default(),
+        log: ls.take_log(),
     })
 }
 

@@ -75,16 +75,57 @@ pub fn run(
     Ok(report)
 }
 
-/// `urcan demo` on the in-process bus: both paths, `pd` then `sp`.
+/// Where `urcan demo` runs the loop.
+#[derive(Debug, Clone, Default)]
+pub struct DemoOptions {
+    /// A SocketCAN interface (e.g. vcan0): bridge and drives each on their own socket, on the
+    /// wall clock. `None`: the in-process bus on the lock-step virtual clock.
+    pub iface: Option<String>,
+    /// The emulator's plant solver.
+    pub solver: crate::emulator::Solver,
+}
+
+/// One closed-loop run on the link `opts` asks for.
+fn demo_run(cfg: &Config, o: &SimOptions, opts: &DemoOptions) -> Result<SimReport, CommandError> {
+    match &opts.iface {
+        None => simulate(cfg, o).map_err(CommandError),
+        #[cfg(target_os = "linux")]
+        Some(iface) => {
+            let mut link = crate::bridge::wall::WallLink::open(iface, 2, o.record_log)
+                .map_err(CommandError)?;
+            let r = crate::bridge::sim::simulate_on(cfg, o, &mut link).map_err(CommandError)?;
+            for n in link.notes() {
+                tracing::warn!("{n}");
+            }
+            Ok(r)
+        }
+        #[cfg(not(target_os = "linux"))]
+        Some(iface) => Err(CommandError(format!(
+            "--iface {iface}: SocketCAN needs Linux; run the demo without --iface"
+        ))),
+    }
+}
+
+/// `urcan demo`: both paths, `pd` then `sp`, on the in-process bus (virtual clock) or on a
+/// SocketCAN interface (wall clock).
 pub fn demo(
     cfg: &Config,
     out_dir: &Path,
+    opts: &DemoOptions,
     out: &mut dyn Write,
 ) -> Result<Vec<SimReport>, CommandError> {
     std::fs::create_dir_all(out_dir)
         .map_err(|e| CommandError(format!("creating {}: {e}", out_dir.display())))?;
     let b = budget::compute(cfg, None);
-    writeln!(out, "urcan demo: {} with six emulated CiA 402 drives on the in-process bus, lock-step virtual clock", cfg.name)?;
+    let on = match &opts.iface {
+        None => "the in-process bus, lock-step virtual clock".to_string(),
+        Some(i) => format!("{i} (SocketCAN: bridge and drives on their own sockets), wall clock"),
+    };
+    writeln!(
+        out,
+        "urcan demo: {} with six emulated CiA 402 drives on {on}",
+        cfg.name
+    )?;
     writeln!(
         out,
         "bus: {} frames per {} us cycle, {:.0}-{:.0} % of {} bit/s (worst case incl. heartbeats)",
@@ -108,11 +149,12 @@ pub fn demo(
             let mut o = SimOptions::new(kind, path);
             o.series = true;
             o.record_log = true;
-            let mut r = simulate(cfg, &o).map_err(CommandError)?;
+            o.solver = opts.solver;
+            let mut r = demo_run(cfg, &o, opts)?;
             writeln!(
                 out,
-                "{} cycles, {:.2} s simulated in {:.2} s",
-                r.cycles, r.sim_time_s, r.wall_time_s
+                "{} cycles, {:.2} s of bus time in {:.2} s, {} TPDOs missing",
+                r.cycles, r.sim_time_s, r.wall_time_s, r.tpdo_missing
             )?;
             if let Some(f) = &r.fault {
                 return Err(CommandError(format!(

@@ -232,6 +232,19 @@ pub struct Emulator {
     pending_step_us: Micros,
     reboots_done: Vec<bool>,
     faults_done: Vec<bool>,
+    sync_truth: Option<SyncTruth>,
+}
+
+/// The true plant state at the last SYNC the drives sampled (before that period's physics):
+/// what a run's tracking error is measured against, on any clock.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SyncTruth {
+    /// SYNCs seen so far, this one included.
+    pub syncs: u64,
+    /// The plant's state.
+    pub state: PlantState,
+    /// Joint (spring) torques, N·m.
+    pub tau: [f64; 6],
 }
 
 impl Emulator {
@@ -273,6 +286,7 @@ impl Emulator {
             pending_step_us: 0,
             reboots_done: vec![false; f.reboot.len()],
             faults_done: vec![false; f.drive_fault.len()],
+            sync_truth: None,
             opts,
         }
     }
@@ -400,6 +414,11 @@ impl Emulator {
         self.stats
     }
 
+    /// The plant as the drives sampled it at the last SYNC.
+    pub fn sync_truth(&self) -> Option<&SyncTruth> {
+        self.sync_truth.as_ref()
+    }
+
     /// Plant time, µs.
     pub fn plant_time_us(&self) -> Micros {
         self.plant_us
@@ -463,6 +482,11 @@ impl Emulator {
             return;
         }
         self.stats.syncs += 1;
+        self.sync_truth = Some(SyncTruth {
+            syncs: self.stats.syncs,
+            state: *self.plant.state(),
+            tau: self.plant.joint_torque(),
+        });
         for k in 0..self.nodes.len() {
             if self.nodes[k].silent {
                 continue;

@@ -53,9 +53,10 @@ pub const CURRENT_LOOP_TIME_CONSTANT: f64 = 0.3e-3;
 pub const COULOMB_V_EPS: f64 = 0.01;
 
 /// How [`ArmPlant::step`] integrates (see the module docs).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Solver {
     /// The full coupled model at every RK4 stage.
+    #[default]
     Reference,
     /// The stiff joint subsystem every step, the rigid-body terms every `refresh_us`.
     Multirate {

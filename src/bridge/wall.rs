@@ -1,0 +1,184 @@
+//! The closed loop on a real SocketCAN interface and the wall clock: each peer (the master, the
+//! emulated drives) gets its own socket on the interface, so every frame crosses the kernel
+//! exactly as between two processes, and `candump` on the interface sees all of it. Used by
+//! `urcan demo --iface vcan0`; the loop itself is `sim::simulate_on`, the same code the virtual
+//! clock runs.
+//!
+//! One peer at a time runs (a single thread): a frame is handed to the peer whose socket
+//! received it, a deadline polls the peers that are due, and each peer's replies are written
+//! before its deferred work (the emulator's physics) runs, as `urcan emulate` does.
+
+use std::time::Duration;
+
+use tokio::runtime::Runtime;
+use tokio::time::Instant;
+
+use super::lockstep::{Link, Peer};
+use crate::bus::candump::format_line;
+use crate::bus::{BusEvent, SocketCanBus};
+use crate::canopen::{CanFrame, Micros};
+
+/// Two peers on one SocketCAN interface, on the wall clock.
+pub struct WallLink {
+    rt: Runtime,
+    iface: String,
+    buses: Vec<SocketCanBus>,
+    epoch: Instant,
+    frames: u64,
+    log: Option<Vec<String>>,
+    /// Bus errors and foreign frames seen, for the report.
+    notes: Vec<String>,
+}
+
+impl WallLink {
+    /// Opens one socket per peer on `iface` (two peers). `record` keeps a candump `-L` log of
+    /// every frame the peers send.
+    pub fn open(iface: &str, peers: usize, record: bool) -> Result<Self, String> {
+        assert_eq!(peers, 2, "the wall-clock link joins two peers");
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .map_err(|e| format!("tokio runtime: {e}"))?;
+        let buses = rt.block_on(async {
+            (0..peers)
+                .map(|_| SocketCanBus::open(iface).map_err(|e| e.to_string()))
+                .collect::<Result<Vec<_>, _>>()
+        })?;
+        Ok(Self {
+            rt,
+            iface: iface.to_string(),
+            buses,
+            epoch: Instant::now(),
+            frames: 0,
+            log: record.then(Vec::new),
+            notes: Vec::new(),
+        })
+    }
+
+    /// What the link saw that was not a frame of the two peers (bus errors).
+    pub fn notes(&self) -> &[String] {
+        &self.notes
+    }
+
+    fn micros(&self, t: Instant) -> Micros {
+        t.duration_since(self.epoch).as_micros() as Micros
+    }
+
+    fn send(&mut self, i: usize, frames: &[CanFrame]) -> Result<(), String> {
+        for f in frames {
+            self.rt
+                .block_on(self.buses[i].send(f))
+                .map_err(|e| format!("sending {f} on {}: {e}", self.iface))?;
+            self.frames += 1;
+            let now = self.micros(Instant::now());
+            if let Some(log) = self.log.as_mut() {
+                log.push(format_line(now, &self.iface, f));
+            }
+        }
+        Ok(())
+    }
+
+    /// Hands a received frame to peer `i`, writes its replies, then runs its deferred work.
+    fn deliver(
+        &mut self,
+        peers: &mut [&mut dyn Peer],
+        i: usize,
+        frame: &CanFrame,
+    ) -> Result<(), String> {
+        let now = Link::now(self);
+        let out = peers[i].handle(frame, now);
+        self.send(i, &out)?;
+        let out = peers[i].deferred();
+        self.send(i, &out)
+    }
+
+    /// Waits up to `until` (bus µs) for an event on either socket.
+    fn wait(&mut self, until: Micros) -> Result<Option<(usize, BusEvent)>, String> {
+        let deadline = self.epoch + Duration::from_micros(until);
+        let (a, b) = (&self.buses[0], &self.buses[1]);
+        self.rt.block_on(async {
+            tokio::select! {
+                biased;
+                ev = a.recv() => ev.map(|e| Some((0, e))).map_err(|e| e.to_string()),
+                ev = b.recv() => ev.map(|e| Some((1, e))).map_err(|e| e.to_string()),
+                _ = tokio::time::sleep_until(deadline) => Ok(None),
+            }
+        })
+    }
+
+    fn handle_event(
+        &mut self,
+        peers: &mut [&mut dyn Peer],
+        i: usize,
+        ev: BusEvent,
+    ) -> Result<(), String> {
+        match ev {
+            BusEvent::Frame { frame, .. } => self.deliver(peers, i, &frame),
+            BusEvent::Error(kind) => {
+                if i == 0 {
+                    self.notes.push(format!("{}: {kind}", self.iface));
+                }
+                Ok(())
+            }
+        }
+    }
+}
+
+impl Link for WallLink {
+    fn now(&self) -> Micros {
+        self.micros(Instant::now())
+    }
+
+    fn frames(&self) -> u64 {
+        self.frames
+    }
+
+    fn inject(&mut self, i: usize, frames: &[CanFrame]) -> Result<(), String> {
+        self.send(i, frames)
+    }
+
+    fn settle(&mut self, peers: &mut [&mut dyn Peer]) -> Result<(), String> {
+        // Whatever is already queued at the sockets; a frame in flight arrives within
+        // microseconds on vcan, so a zero wait would race it: allow 200 µs of quiet.
+        loop {
+            let until = Link::now(self) + 200;
+            match self.wait(until)? {
+                Some((i, ev)) => self.handle_event(peers, i, ev)?,
+                None => return Ok(()),
+            }
+        }
+    }
+
+    fn step(&mut self, peers: &mut [&mut dyn Peer], until: Micros) -> Result<bool, String> {
+        let now = Link::now(self);
+        if now >= until {
+            return Ok(false);
+        }
+        let next = peers
+            .iter()
+            .filter_map(|p| p.next_deadline())
+            .min()
+            .unwrap_or(until)
+            .clamp(now, until);
+        if let Some((i, ev)) = self.wait(next)? {
+            self.handle_event(peers, i, ev)?;
+            return Ok(true);
+        }
+        let now = Link::now(self);
+        for i in 0..peers.len() {
+            if peers[i].next_deadline().is_some_and(|d| d <= now) {
+                let out = peers[i].poll(now);
+                self.send(i, &out)?;
+            }
+        }
+        Ok(now < until)
+    }
+
+    fn take_log(&mut self) -> Vec<String> {
+        self.log.take().unwrap_or_default()
+    }
+
+    fn describe(&self) -> String {
+        format!("{} (SocketCAN), wall clock", self.iface)
+    }
+}
