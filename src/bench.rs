@@ -172,8 +172,11 @@ pub struct CycleReport {
     pub controller_step_ns: f64,
     /// The master's whole cycle: SYNC, decode six TPDO1, estimator, controller, encode six RPDO1.
     pub cycle_compute_ns: f64,
-    /// The emulator's SYNC handling: six drives' TPDOs, drive loops at 4 kHz, 2 ms of physics.
+    /// The emulator's SYNC handling: six drives' TPDOs, drive loops at 4 kHz, 2 ms of physics
+    /// with the reference plant solver.
     pub emulator_sync_ns: f64,
+    /// The same with the multirate plant solver (`--plant fast`).
+    pub emulator_sync_fast_ns: f64,
 }
 
 /// Runs the cycle benchmarks.
@@ -204,10 +207,18 @@ pub fn run_cycle() -> CycleReport {
         t += 2000;
         black_box(rig.emu.handle(&sync, t));
     });
+    rig.emu
+        .plant_mut()
+        .set_solver(crate::emulator::Solver::FAST);
+    let emulator_sync_fast_ns = median_ns(11, 200, |_| {
+        t += 2000;
+        black_box(rig.emu.handle(&sync, t));
+    });
     CycleReport {
         controller_step_ns,
         cycle_compute_ns,
         emulator_sync_ns,
+        emulator_sync_fast_ns,
     }
 }
 

@@ -290,7 +290,7 @@ fn run(cli: Cli) -> Result<(), CommandError> {
             } else {
                 writeln!(out, "median ns per call (UR5, random inputs):")?;
                 for (k, x) in v.as_object().expect("struct") {
-                    writeln!(out, "  {k:<16} {:>10.1}", x.as_f64().unwrap_or(f64::NAN))?;
+                    writeln!(out, "  {k:<22} {:>10.1}", x.as_f64().unwrap_or(f64::NAN))?;
                 }
             }
             Ok(())

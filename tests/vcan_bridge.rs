@@ -646,9 +646,12 @@ fn bridge_runs_a_circle_against_the_emulator_and_stops_cleanly() {
     if !rt {
         return;
     }
+    // The stop sends one SYNC more than the cycles it counts: the one that makes the drives
+    // act on the final disable RPDOs before they go pre-operational.
     assert_eq!(
-        syncs as f64, cycles,
-        "candump saw {syncs} SYNCs, the bridge reports {cycles} cycles"
+        syncs as f64,
+        cycles + 1.0,
+        "candump saw {syncs} SYNCs, the bridge reports {cycles} cycles (+1 for the stop)"
     );
     for n in NODES {
         let sw = last_statusword(&log, n).unwrap_or_else(|| panic!("no TPDO2 of node {n}"));
