@@ -322,6 +322,13 @@ fn bridge(dir: &Path, cfg: &Path, extra: &[&str]) -> Proc {
     Proc::spawn(dir, "run", URCAN, &args)
 }
 
+/// SIGINT stops the emulator with status 0.
+fn stop_emulator(emu: &mut Proc) {
+    emu.signal(libc::SIGINT);
+    let st = emu.wait(Duration::from_secs(20));
+    assert!(st.success(), "emulator exited with {st}\n{}", emu.logs());
+}
+
 /// The JSON report `urcan run --json` printed.
 fn report(run: &Proc) -> serde_json::Value {
     let out = run.stdout();
@@ -715,12 +722,7 @@ fn bridge_latency_over_ten_thousand_cycles() {
         "{r}"
     );
     check_missed_cycles(&r, "");
-    emu.signal(libc::SIGINT);
-    assert!(
-        emu.wait(Duration::from_secs(20)).success(),
-        "{}",
-        emu.logs()
-    );
+    stop_emulator(&mut emu);
 }
 
 /// Runs the bridge against an emulator with a fault flag; returns (bridge, emulator, report).
@@ -776,12 +778,7 @@ fn drive_fault_on_the_wire_stops_the_bridge() {
         disabled_or_comm_fault(sw1),
         "node 1 statusword 0x{sw1:04X} after the bridge stopped on node 3's fault"
     );
-    emu.signal(libc::SIGINT);
-    assert!(
-        emu.wait(Duration::from_secs(20)).success(),
-        "{}",
-        emu.logs()
-    );
+    stop_emulator(&mut emu);
 }
 
 /// Must-show 5b: node 2 falls silent (no heartbeat, no TPDO): the bridge stops with a report
@@ -804,12 +801,7 @@ fn silent_node_on_the_wire_stops_the_bridge() {
         disabled_or_comm_fault(sw1),
         "node 1 statusword 0x{sw1:04X} after the bridge stopped on node 2's silence"
     );
-    emu.signal(libc::SIGINT);
-    assert!(
-        emu.wait(Duration::from_secs(20)).success(),
-        "{}",
-        emu.logs()
-    );
+    stop_emulator(&mut emu);
 }
 
 /// Starts the emulator (with `fault`) and a 12 s `pd` hold run that must end cleanly: for
@@ -860,12 +852,7 @@ fn drive_reboot_on_the_wire_is_recovered() {
         "the emulator did not log node 4's reboot\n{}",
         emu.logs()
     );
-    emu.signal(libc::SIGINT);
-    assert!(
-        emu.wait(Duration::from_secs(20)).success(),
-        "{}",
-        emu.logs()
-    );
+    stop_emulator(&mut emu);
 }
 
 /// Must-show 5d: node 3 drops out for 1.5 periods (a burst of one or two lost TPDOs, shorter
@@ -885,12 +872,7 @@ fn tpdo_burst_below_the_limit_is_ridden_through() {
         "the missing TPDOs were not logged\n{}",
         run.logs()
     );
-    emu.signal(libc::SIGINT);
-    assert!(
-        emu.wait(Duration::from_secs(20)).success(),
-        "{}",
-        emu.logs()
-    );
+    stop_emulator(&mut emu);
 }
 
 /// `urcan demo --iface`: the README's demo on the wire, the bridge and the drives in one

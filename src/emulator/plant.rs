@@ -376,7 +376,7 @@ impl ArmPlant {
         let q: [f64; 6] = std::array::from_fn(|i| x[i]);
         let qd: [f64; 6] = std::array::from_fn(|i| x[6 + i]);
         let bias = self.dynamics.rnea(&q, &qd, &[0.0; 6]);
-        let mut m: Matrix6<f64> = self.dynamics.mass_matrix(&q);
+        let m = self.clamped_mass_matrix(&q);
         let mut rhs = Vector6::zeros();
         for i in 0..6 {
             let j = &self.joints[i];
@@ -400,14 +400,8 @@ impl ArmPlant {
             rhs[i] = tau + self.tau_ext[i] - bias[i];
             dx[i] = qd[i];
         }
-        // A clamped link has q̈ = 0: its row and column drop out of the solve.
         for i in 0..6 {
             if self.clamp[i] {
-                for k in 0..6 {
-                    m[(i, k)] = 0.0;
-                    m[(k, i)] = 0.0;
-                }
-                m[(i, i)] = 1.0;
                 rhs[i] = 0.0;
                 dx[i] = 0.0;
             }
@@ -452,10 +446,10 @@ impl ArmPlant {
         self.state = unpack(&x1);
     }
 
-    /// Re-evaluates the rigid-body terms at the present state.
-    fn refresh(&mut self) {
-        let s = &self.state;
-        let mut m: Matrix6<f64> = self.dynamics.mass_matrix(&s.q);
+    /// M(q) with every clamped link's row and column replaced by the identity's: a clamped
+    /// link has q̈ = 0, so it drops out of the solve (with its right-hand side zeroed).
+    fn clamped_mass_matrix(&self, q: &[f64; 6]) -> Matrix6<f64> {
+        let mut m: Matrix6<f64> = self.dynamics.mass_matrix(q);
         for i in 0..6 {
             if self.clamp[i] {
                 for k in 0..6 {
@@ -465,6 +459,13 @@ impl ArmPlant {
                 m[(i, i)] = 1.0;
             }
         }
+        m
+    }
+
+    /// Re-evaluates the rigid-body terms at the present state.
+    fn refresh(&mut self) {
+        let s = &self.state;
+        let m = self.clamped_mass_matrix(&s.q);
         let bias = Vector6::from(self.dynamics.rnea(&s.q, &s.qd, &[0.0; 6]));
         let rate = match &self.frozen {
             Some(f) if self.time > f.t0 => (bias - f.bias) / (self.time - f.t0),
