@@ -3,7 +3,8 @@
 # stiffness 1e4 / 2.5e4 / 5e4 / 1e5 N*m/rad (every joint's K scaled by the same factor; 5e4 is the
 # shipped config/ur5.toml, tuned by the same search). Each other stiffness is re-tuned with
 # `urcan tune` (the same procedure) so that every controller is compared at
-# its own best gains. Writes docs/controllers.md. Takes ~10 minutes on 2 cores.
+# its own best gains. Writes docs/controllers.md. The stiffnesses run two at a time
+# (URCAN_REPORT_JOBS); ~10 minutes on 2 cores.
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 cargo build --release --bin urcan
@@ -11,7 +12,11 @@ URCAN=target/release/urcan
 work=$(mktemp -d "${TMPDIR:-/tmp}/urcan-report.XXXXXX")
 trap 'rm -rf "$work"' EXIT
 ctls=(pd pd-motor sp sp-central pd-drive)
-for K in 1e4 2.5e4 5e4 1e5; do
+# One stiffness: re-tune (but at the shipped 5e4) and run every controller, path and
+# feed-forward setting; one JSON line per run on stdout.
+one_k() {
+    local K=$1
+
     cfg="$work/k$K.toml"
     python3 - "$K" config/ur5.toml "$cfg" <<'PY'
 import re, sys
@@ -33,13 +38,20 @@ PY
         for p in circle sine; do
             for mode in off on; do
                 f=$cfg; [ $mode = on ] && f=$ff
-                r=$(URCAN_LOG=warn "$URCAN" sim --config "$f" --controller "$c" --trajectory "$p" --json 2>"$work/err" || true)
-                [ -n "$r" ] || r=$(python3 -c 'import json, sys; print(json.dumps({"controller": sys.argv[1], "trajectory": sys.argv[2], "fault": open(sys.argv[3]).read().strip()[-200:] or "run failed"}))' "$c" "$p" "$work/err")
+                r=$(URCAN_LOG=warn "$URCAN" sim --config "$f" --controller "$c" --trajectory "$p" --json 2>"$work/err$K" || true)
+                [ -n "$r" ] || r=$(python3 -c 'import json, sys; print(json.dumps({"controller": sys.argv[1], "trajectory": sys.argv[2], "fault": open(sys.argv[3]).read().strip()[-200:] or "run failed"}))' "$c" "$p" "$work/err$K")
                 echo "{\"k\":$K,\"ff\":\"$mode\",\"r\":$r}"
             done
         done
     done
-done > "$work/results.jsonl"
+}
+jobs_max=${URCAN_REPORT_JOBS:-2}
+for K in 1e4 2.5e4 5e4 1e5; do
+    while [ "$(jobs -rp | wc -l)" -ge "$jobs_max" ]; do wait -n; done
+    one_k "$K" > "$work/k$K.jsonl" &
+done
+wait
+cat "$work"/k*.jsonl > "$work/results.jsonl"
 python3 - "$work/results.jsonl" > docs/controllers.md <<'PY'
 import json, sys
 rows = [json.loads(l) for l in open(sys.argv[1])]

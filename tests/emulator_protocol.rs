@@ -433,3 +433,48 @@ fn csp_follows_a_position_target() {
         "bit 12 in CSP"
     );
 }
+
+/// CSP targets streamed once per SYNC along a ramp: the drive extrapolates each target at the
+/// rate it moved since the previous one and feeds that rate forward, so the motor follows the
+/// ramp without the velocity lag a bare PD on a held target has (kd·v/kp ≈ 2.2 mrad at
+/// 0.2 rad/s with the default 20 Hz loop).
+#[test]
+fn csp_follows_a_ramp_without_velocity_lag() {
+    let mut e = booted(EmulatorOptions::default());
+    let mut t = 0;
+    assert_eq!(sdo_write(&mut e, 1, 0x6060, 0, &[8], t)[0], 0x60);
+    let start = e
+        .node(1)
+        .unwrap()
+        .od()
+        .get(0x6064, 0)
+        .unwrap()
+        .as_i64()
+        .unwrap();
+    let cpr = 131072.0 * 101.0 / std::f64::consts::TAU;
+    let base = start as f64 + e.plant().state().theta[0] * cpr;
+    let rpdo2 = |counts: f64| {
+        let c = (counts.round() as i32).to_le_bytes();
+        f(0x301, &[c[0], c[1], c[2], c[3], 0, 0])
+    };
+    e.handle(&f(0x000, &[0x01, 0x01]), t);
+    for cw in [0x06u8, 0x07, 0x0F] {
+        e.handle(&f(0x201, &[cw, 0, 0, 0]), t);
+        e.handle(&rpdo2(base), t);
+        run_syncs(&mut e, &mut t, 1);
+    }
+    let v = 0.2; // rad/s, link side
+    let period = 2e-3;
+    let mut worst = 0.0f64;
+    for k in 0..1000 {
+        // The target for the SYNC after next (what the bridge streams), applied from the next.
+        let target = base + v * (k as f64 + 1.0) * period * cpr;
+        e.handle(&rpdo2(target), t);
+        run_syncs(&mut e, &mut t, 1);
+        if k > 500 {
+            let want = base / cpr + v * (k as f64 + 1.0) * period;
+            worst = worst.max((e.plant().state().theta[0] - want).abs());
+        }
+    }
+    assert!(worst < 5e-4, "motor {worst} rad off the ramp");
+}

@@ -112,6 +112,7 @@ pub async fn run(
     let mut sync_count: u64 = 0;
     let mut running_since: Option<Micros> = None;
     let mut stop_requested = false;
+    let mut frames_in_row = 0u32;
     let mut fault_since: Option<Micros> = None;
     let mut last_status = Instant::now();
     let mut last_cycles = 0u64;
@@ -154,10 +155,12 @@ pub async fn run(
             // pre-operational, and the fault is reported.
             let now = now_us(tokio::time::Instant::now());
             let since = *fault_since.get_or_insert(now);
-            if now >= since + FAULT_QUICK_STOP_US {
+            if now >= since + FAULT_QUICK_STOP_US && !stop_requested {
+                // The stop releases the drives' heartbeat consumers before the loop ends.
+                stop_requested = true;
                 let f = master.request_stop(now);
                 send_all(&bus, &f).await?;
-                break;
+                continue;
             }
         }
         if opts.status && last_status.elapsed() >= Duration::from_secs(1) {
@@ -181,6 +184,9 @@ pub async fn run(
         let deadline = master
             .next_deadline()
             .map(|d| epoch + Duration::from_micros(d));
+        if deadline.is_none_or(|d| d > tokio::time::Instant::now()) {
+            frames_in_row = 0;
+        }
         let sleep = sleep_until(
             deadline.unwrap_or_else(|| tokio::time::Instant::now() + Duration::from_millis(50)),
         );
@@ -188,8 +194,26 @@ pub async fn run(
         let term = sigterm.recv();
         #[cfg(not(unix))]
         let term = std::future::pending::<Option<()>>();
+        // Biased: signals first, then frames already received, then timers. After the process
+        // was held up (a stall of the machine), TPDOs that arrived in time are queued in the
+        // socket: they must be seen before the timer that would call them missing. A flood of
+        // frames cannot starve the timers: after 64 frames in a row with a timer due, it runs.
         tokio::select! {
-            ev = bus.recv() => {
+            biased;
+            _ = &mut ctrl_c, if !stop_requested => {
+                tracing::info!("interrupt: stopping the arm");
+                stop_requested = true;
+                let f = master.request_stop(now_us(tokio::time::Instant::now()));
+                send_all(&bus, &f).await?;
+            }
+            _ = term, if !stop_requested => {
+                tracing::info!("SIGTERM: stopping the arm");
+                stop_requested = true;
+                let f = master.request_stop(now_us(tokio::time::Instant::now()));
+                send_all(&bus, &f).await?;
+            }
+            ev = bus.recv(), if frames_in_row < 64 => {
+                frames_in_row += 1;
                 match ev {
                     Ok(BusEvent::Frame { frame, .. }) => {
                         let t = Instant::now();
@@ -208,6 +232,7 @@ pub async fn run(
                 }
             }
             _ = sleep => {
+                frames_in_row = 0;
                 let now = now_us(tokio::time::Instant::now());
                 let out = master.poll(now);
                 if out.iter().any(|f| f.id() == 0x080) {
@@ -220,23 +245,11 @@ pub async fn run(
                 }
                 send_all(&bus, &out).await?;
             }
-            _ = &mut ctrl_c, if !stop_requested => {
-                tracing::info!("interrupt: stopping the arm");
-                stop_requested = true;
-                let f = master.request_stop(now_us(tokio::time::Instant::now()));
-                send_all(&bus, &f).await?;
-            }
-            _ = term, if !stop_requested => {
-                tracing::info!("SIGTERM: stopping the arm");
-                stop_requested = true;
-                let f = master.request_stop(now_us(tokio::time::Instant::now()));
-                send_all(&bus, &f).await?;
-            }
         }
     }
     let st = master.stats().clone();
     // A fault stopped by an unattended run is still the outcome to report.
-    let phase = if fault_since.is_some() {
+    let phase = if fault_since.is_some() || master.fault().is_some() {
         Phase::Fault
     } else {
         master.phase()

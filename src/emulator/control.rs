@@ -75,10 +75,12 @@ pub enum Command {
     Off,
     /// CST: target joint torque τd, N·m link side.
     Torque(f64),
-    /// CSP: target motor angle (θ, link side, rad) and torque offset, N·m.
+    /// CSP: target motor angle (θ, link side, rad), its rate and torque offset, N·m.
     Position {
         /// θ target, rad.
         theta: f64,
+        /// θ̇ target (velocity feed-forward), rad/s.
+        theta_dot: f64,
         /// Feed-forward torque, N·m.
         offset: f64,
     },
@@ -198,9 +200,15 @@ impl DriveLoop {
                 None,
                 td - self.torque.k_tau * (s.tau - td) - self.torque.d_tau * self.tau_dot,
             ),
-            Command::Position { theta, offset } => (
+            Command::Position {
+                theta,
+                theta_dot,
+                offset,
+            } => (
                 None,
-                self.position.kp * (theta - s.theta) - self.position.kd * self.theta_dot + offset,
+                self.position.kp * (theta - s.theta)
+                    + self.position.kd * (theta_dot - self.theta_dot)
+                    + offset,
             ),
             Command::Velocity { theta_dot, offset } => (
                 None,

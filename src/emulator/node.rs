@@ -50,6 +50,13 @@ struct Setpoint {
     theta: f64,
     offset: f64,
     theta_dot: f64,
+    /// CSP: the rate the position target moved at from the previous SYNC's to this one's,
+    /// rad/s (0 for the first target of a run): the drive extrapolates the target with it
+    /// between SYNCs and feeds it forward to its velocity term, as CSP drives interpolating
+    /// their cyclic targets do.
+    theta_rate: f64,
+    /// Drive ticks since the set point was latched.
+    ticks: u32,
 }
 
 /// Standstill threshold that ends a stop ramp, rad/s (link side).
@@ -135,6 +142,8 @@ pub struct Node {
     tpdo: Vec<Tpdo>,
     ctl: DriveLoop,
     setpoint: Setpoint,
+    /// The CSP position target latched at the previous SYNC while following it.
+    csp_prev_target: Option<f64>,
     options_pending: bool,
     stop_since: Option<Micros>,
     pdo_len_error: bool,
@@ -181,6 +190,7 @@ impl Node {
             tpdo: Vec::new(),
             ctl: DriveLoop::new(params, 0.0),
             setpoint: Setpoint::default(),
+            csp_prev_target: None,
             options_pending: false,
             stop_since: None,
             pdo_len_error: false,
@@ -767,11 +777,22 @@ impl Node {
         let sc = crate::units::DriveScaling::of_joint(&self.cfg);
         let pm = |idx| i64_at(od, idx, 0).clamp(i16::MIN as i64, i16::MAX as i64) as i16;
         let counts = |idx| i64_at(od, idx, 0).clamp(i32::MIN as i64, i32::MAX as i64) as i32;
+        let theta = sc.counts_to_theta(counts(objects::TARGET_POSITION));
+        let following_csp = self.drive.mode() == ModeOfOperation::CyclicSyncPosition
+            && self.drive.outputs().follow_target;
+        let period_s = f64::from(self.cycle_period_us()) * 1e-6;
+        let theta_rate = match self.csp_prev_target {
+            Some(prev) if following_csp && period_s > 0.0 => (theta - prev) / period_s,
+            _ => 0.0,
+        };
+        self.csp_prev_target = following_csp.then_some(theta);
         self.setpoint = Setpoint {
             torque: sc.permille_to_link_torque(pm(o402::TARGET_TORQUE)),
-            theta: sc.counts_to_theta(counts(objects::TARGET_POSITION)),
+            theta,
             offset: sc.permille_to_link_torque(pm(objects::TORQUE_OFFSET)),
             theta_dot: sc.counts_to_theta(counts(objects::TARGET_VELOCITY)),
+            theta_rate,
+            ticks: 0,
         };
     }
 
@@ -798,7 +819,8 @@ impl Node {
             match self.drive.mode() {
                 ModeOfOperation::CyclicSyncTorque => Command::Torque(sp.torque),
                 ModeOfOperation::CyclicSyncPosition => Command::Position {
-                    theta: sp.theta,
+                    theta: sp.theta + sp.theta_rate * f64::from(sp.ticks) * self.ctl.tick_s(),
+                    theta_dot: sp.theta_rate,
                     offset: sp.offset,
                 },
                 ModeOfOperation::CyclicSyncVelocity => Command::Velocity {
@@ -820,6 +842,7 @@ impl Node {
                 / (f64::from(self.cfg.encoder_counts) * self.cfg.gear_ratio),
         };
         let amps = self.ctl.tick(cmd, sensors);
+        self.setpoint.ticks = self.setpoint.ticks.saturating_add(1);
         plant.set_current_command(i, amps);
         if o.stopping.is_some() {
             let since = *self.stop_since.get_or_insert(t);
