@@ -40,6 +40,9 @@ IFACE = os.environ.get("URCAN_VCAN", "vcan0")
 # In the TCG guest even the bridge's controller takes milliseconds per cycle (software floating
 # point): 50 ms there.
 IN_GUEST = os.environ.get("URCAN_IN_GUEST") == "1"
+# The emulator's plant solver: the multirate one in the TCG guest, where the reference plant
+# cannot keep real time (floating point is emulated in software).
+PLANT = ["--plant", "fast"] if IN_GUEST else []
 SYNC_US = int(os.environ.get("URCAN_LOCALNODE_SYNC_US", "50000" if IN_GUEST else "10000"))
 RUN_S = 5.0
 
@@ -254,7 +257,7 @@ def check(local_ids, tmp, urcan):
         if emu_ids:
             emu_out = os.path.join(tmp, "emulate.out")
             emu = subprocess.Popen(
-                [urcan, "emulate", "--iface", IFACE, "--config", cfg,
+                [urcan, "emulate", "--iface", IFACE, "--config", cfg, *PLANT,
                  "--nodes", ",".join(map(str, emu_ids))],
                 stdout=open(emu_out, "w"), stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
             )
@@ -283,29 +286,22 @@ def check(local_ids, tmp, urcan):
         for n in range(1, 7):
             if f"node {n}: configured and verified" not in err:
                 problems.append(f"urcan did not configure and verify node {n}")
-        # Running needs every drive to answer each SYNC in time. The emulator's plant cannot
-        # keep real time under TCG emulation (URCAN_IN_GUEST), so with it in the loop only
-        # boot and configuration are required there, and the fault must name an emulated node.
-        need_running = not emu_ids or os.environ.get("URCAN_IN_GUEST") != "1"
-        if need_running:
-            if "controller running" not in err:
-                problems.append("the bridge never reached Running")
-            if rc != 0:
-                problems.append(f"urcan run exited with {rc}")
-            # In the guest a few TPDOs are late (Python and the bridge's floating point under
-            # TCG); on a real kernel none may be missing.
-            missing_ok = 10 if IN_GUEST else 0
-            if report is None or report.get("tpdo_missing", 1 << 30) > missing_ok or report.get("fault"):
-                problems.append(f"report: {report}")
-            for d in drives:
-                if not d.reached_oe:
-                    problems.append(f"LocalNode {d.id} never reached Operation enabled")
-                if d.sw == OE:
-                    problems.append(f"LocalNode {d.id} was left in Operation enabled")
-        else:
-            fault = (report or {}).get("fault") or ""
-            if rc == 0 or not any(f"node {n}" in fault for n in emu_ids):
-                problems.append(f"expected a fault naming an emulated node, got rc {rc}: {fault!r}")
+        # Running needs every drive to answer each SYNC in time: in the guest the emulator runs
+        # its multirate plant (`--plant fast`, PLANT), which keeps real time there.
+        if "controller running" not in err:
+            problems.append("the bridge never reached Running")
+        if rc != 0:
+            problems.append(f"urcan run exited with {rc}")
+        # In the guest a few TPDOs are late (Python and the bridge's floating point under
+        # TCG); on a real kernel none may be missing.
+        missing_ok = 10 if IN_GUEST else 0
+        if report is None or report.get("tpdo_missing", 1 << 30) > missing_ok or report.get("fault"):
+            problems.append(f"report: {report}")
+        for d in drives:
+            if not d.reached_oe:
+                problems.append(f"LocalNode {d.id} never reached Operation enabled")
+            if d.sw == OE:
+                problems.append(f"LocalNode {d.id} was left in Operation enabled")
         print(
             f"bridge_localnode: {label} at {SYNC_US} us SYNC: "
             + "; ".join(

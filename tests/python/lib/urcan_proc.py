@@ -28,12 +28,20 @@ def urcan_bin() -> str:
                      "run `cargo build --release --bin urcan` or set URCAN_BIN")
 
 
+def plant_args(args=()):
+    """`--plant fast` in the TCG guest (where the reference plant cannot keep real time: floating
+    point is emulated in software), nothing elsewhere or when the caller chose a plant."""
+    if "--plant" in args or os.environ.get("URCAN_IN_GUEST") != "1":
+        return []
+    return ["--plant", "fast"]
+
+
 class Emulator:
     """`urcan emulate --iface IFACE ARGS...` until the end of the with-block. Waits until the
     six drives report their boot (the emulator prints "node   6: NMT BootUp -> ...")."""
 
     def __init__(self, *args: str, timeout: float = 30.0):
-        self.args = [urcan_bin(), "emulate", "--iface", IFACE, *args]
+        self.args = [urcan_bin(), "emulate", "--iface", IFACE, *plant_args(args), *args]
         self.timeout = timeout
         self.proc = None
         self.log = tempfile.NamedTemporaryFile(prefix="urcan-emulate-", suffix=".log",
