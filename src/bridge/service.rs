@@ -354,4 +354,57 @@ mod tests {
             "disable voltage to node 1 before pre-operational"
         );
     }
+
+    /// `urcan emulate --realtime`: the plant follows the wall clock (1 ms ticks) instead of
+    /// stepping one period per SYNC. The bridge boots it, holds the pose for 2 s on the
+    /// in-process bus and stops cleanly, every drive answering every SYNC.
+    #[tokio::test(flavor = "current_thread")]
+    async fn realtime_emulator_closes_the_loop_with_the_bridge() {
+        let cfg = Config::preset("ur5").unwrap();
+        let bus = InProcessBus::with_capacity(1 << 20);
+        let emu_end: Bus = bus.endpoint("emulator").into();
+        let master_end: Bus = bus.endpoint("master").into();
+        let opts = EmulatorOptions {
+            lockstep: false,
+            solver: crate::emulator::Solver::FAST,
+            ..EmulatorOptions::default()
+        };
+        let (motion, _) = Motion::new(&cfg, ControllerKind::Pd, Program::Hold);
+        let master = Master::new(&cfg, Box::new(motion));
+        let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+        let mut sink = Vec::new();
+        let emu = crate::commands::emulate::serve(&emu_end, &cfg, opts, &mut sink, async {
+            let _ = stop_rx.await;
+        });
+        let bridge = async {
+            let r = run(
+                &cfg,
+                master,
+                master_end,
+                RunOptions {
+                    duration: Some(Duration::from_secs(2)),
+                    status: false,
+                },
+            )
+            .await;
+            let _ = stop_tx.send(());
+            r
+        };
+        let (r, e) =
+            tokio::time::timeout(Duration::from_secs(30), async { tokio::join!(bridge, emu) })
+                .await
+                .expect("finished");
+        let r = r.expect("run");
+        let emu = e.expect("emulator");
+        assert_eq!(r.phase, Some(Phase::Stopped), "{r:?}");
+        assert!(r.fault.is_none(), "{r:?}");
+        assert!(r.cycles >= 500, "{r:?}");
+        assert!(
+            r.complete_cycles + 2 >= r.cycles,
+            "drives did not answer: {r:?}"
+        );
+        // The plant ran on the wall clock: about as long as the bus did.
+        let plant_s = emu.plant_time_us() as f64 * 1e-6;
+        assert!(plant_s > 1.5, "plant advanced only {plant_s} s");
+    }
 }
