@@ -16,10 +16,12 @@
 //!    ripple > 5 N·m in the 0.5 s after the stop.
 //! 4. The score is the mean RMS link tracking error of the two paths. A candidate is kept only if
 //!    it also passes step 3 with every loop's bandwidth raised 20 % (the stability margin).
-//! 5. The grid: ω from 10 to 80 rad/s in 7 geometric steps, ζ ∈ {0.15, 0.3, 0.5} (link-side
-//!    velocity is a differenced, delayed signal, so the useful damping is low), Kτ ∈ {1, 4}
-//!    (`sp`, in the drive) or {0.05, 0.25} (`sp-central`, over the bus). Same grid, same checks,
-//!    for all; 21 candidates per PD-type controller, 84 per torque-feedback controller.
+//! 5. The grid: ω from 10 to 226 rad/s in 10 geometric steps of √2, ζ ∈ {0.15, 0.3, 0.5}
+//!    (link-side velocity is a differenced, delayed signal, so the useful damping is low),
+//!    Kτ ∈ {1, 4} (`sp`, in the drive) or {0.05, 0.25} (`sp-central`, over the bus). Same grid,
+//!    same checks, for all; 30 candidates per PD-type controller, 120 per torque-feedback one.
+//!    (The grid stopped at 80 rad/s until 2026-12-14, where `sp` and `pd-drive` both won: an
+//!    optimum on the edge of a search is not an optimum.)
 
 use super::sim::{build_path, simulate, PathKind, SimOptions, SimReport};
 use crate::config::Config;
@@ -159,7 +161,7 @@ pub fn tune(
     kind: ControllerKind,
     mut progress: impl FnMut(&Candidate),
 ) -> TuneReport {
-    let omegas: Vec<f64> = (0..7)
+    let omegas: Vec<f64> = (0..10)
         .map(|i| 10.0 * (8.0f64).powf(i as f64 / 6.0))
         .collect();
     let zetas = [0.15, 0.3, 0.5];
