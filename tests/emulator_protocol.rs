@@ -393,13 +393,13 @@ fn nmt_reset_node_reboots_and_reset_communication_restores_pdos() {
     );
 }
 
-#[test]
-fn csp_follows_a_position_target() {
+/// A booted emulator with node 1 switched to CSP over SDO (the others stay in CST at zero
+/// torque, braked: not enabled): (emulator, bus time, node 1's position now in motor counts,
+/// counts per link radian).
+fn csp_node1() -> (urcan::emulator::Emulator, u64, f64, f64) {
     let mut e = booted(EmulatorOptions::default());
-    let mut t = 0;
-    // Node 1 into CSP over SDO; the others stay in CST at zero torque (braked: not enabled).
+    let t = 0;
     assert_eq!(sdo_write(&mut e, 1, 0x6060, 0, &[8], t)[0], 0x60);
-    // Target = current position + 0.05 rad (link) in motor counts.
     let start = e
         .node(1)
         .unwrap()
@@ -409,7 +409,15 @@ fn csp_follows_a_position_target() {
         .as_i64()
         .unwrap();
     let cpr = 131072.0 * 101.0 / std::f64::consts::TAU;
-    let target = start as f64 + 0.05 * cpr + e.plant().state().theta[0] * cpr;
+    let base = start as f64 + e.plant().state().theta[0] * cpr;
+    (e, t, base, cpr)
+}
+
+#[test]
+fn csp_follows_a_position_target() {
+    let (mut e, mut t, base, cpr) = csp_node1();
+    // Target = current position + 0.05 rad (link) in motor counts.
+    let target = base + 0.05 * cpr;
     let tgt = (target as i32).to_le_bytes();
     e.handle(&f(0x000, &[0x01, 0x01]), t);
     for cw in [0x06u8, 0x07, 0x0F] {
@@ -440,19 +448,7 @@ fn csp_follows_a_position_target() {
 /// 0.2 rad/s with the default 20 Hz loop).
 #[test]
 fn csp_follows_a_ramp_without_velocity_lag() {
-    let mut e = booted(EmulatorOptions::default());
-    let mut t = 0;
-    assert_eq!(sdo_write(&mut e, 1, 0x6060, 0, &[8], t)[0], 0x60);
-    let start = e
-        .node(1)
-        .unwrap()
-        .od()
-        .get(0x6064, 0)
-        .unwrap()
-        .as_i64()
-        .unwrap();
-    let cpr = 131072.0 * 101.0 / std::f64::consts::TAU;
-    let base = start as f64 + e.plant().state().theta[0] * cpr;
+    let (mut e, mut t, base, cpr) = csp_node1();
     let rpdo2 = |counts: f64| {
         let c = (counts.round() as i32).to_le_bytes();
         f(0x301, &[c[0], c[1], c[2], c[3], 0, 0])

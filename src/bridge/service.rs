@@ -276,6 +276,44 @@ mod tests {
     use crate::emulator::fault::DriveFault;
     use crate::emulator::{EmulatorOptions, FaultPlan};
 
+    /// The bridge (`pd`, hold, `duration`) against `urcan emulate`'s serve loop with `opts`, on
+    /// an in-process bus; `probe` sees every frame. Returns the run's report and the emulator.
+    async fn bridge_against_emulator(
+        cfg: &Config,
+        bus: &InProcessBus,
+        opts: EmulatorOptions,
+        duration: Duration,
+    ) -> (RunReport, crate::emulator::Emulator) {
+        let emu_end: Bus = bus.endpoint("emulator").into();
+        let master_end: Bus = bus.endpoint("master").into();
+        let (motion, _) = Motion::new(cfg, ControllerKind::Pd, Program::Hold);
+        let master = Master::new(cfg, Box::new(motion));
+        let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+        let mut sink = Vec::new();
+        let emu = crate::commands::emulate::serve(&emu_end, cfg, opts, &mut sink, async {
+            let _ = stop_rx.await;
+        });
+        let bridge = async {
+            let r = run(
+                cfg,
+                master,
+                master_end,
+                RunOptions {
+                    duration: Some(duration),
+                    status: false,
+                },
+            )
+            .await;
+            let _ = stop_tx.send(());
+            r
+        };
+        let (r, e) =
+            tokio::time::timeout(Duration::from_secs(30), async { tokio::join!(bridge, emu) })
+                .await
+                .expect("finished");
+        (r.expect("run"), e.expect("emulator"))
+    }
+
     /// An unattended run (with a duration) that faults must still stop the arm: quick stop to
     /// every drive, then disable and NMT pre-operational, and report the fault. It used to
     /// return at once, leaving the healthy drives enabled with their last torque.
@@ -283,8 +321,6 @@ mod tests {
     async fn unattended_fault_quick_stops_disables_and_reports() {
         let cfg = Config::preset("ur5").unwrap();
         let bus = InProcessBus::with_capacity(1 << 20);
-        let emu_end: Bus = bus.endpoint("emulator").into();
-        let master_end: Bus = bus.endpoint("master").into();
         let probe = bus.endpoint("probe");
         let opts = EmulatorOptions {
             faults: FaultPlan {
@@ -297,33 +333,7 @@ mod tests {
             },
             ..EmulatorOptions::default()
         };
-        let (motion, _) = Motion::new(&cfg, ControllerKind::Pd, Program::Hold);
-        let master = Master::new(&cfg, Box::new(motion));
-        let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-        let mut sink = Vec::new();
-        let emu = crate::commands::emulate::serve(&emu_end, &cfg, opts, &mut sink, async {
-            let _ = stop_rx.await;
-        });
-        let bridge = async {
-            let r = run(
-                &cfg,
-                master,
-                master_end,
-                RunOptions {
-                    duration: Some(Duration::from_secs(20)),
-                    status: false,
-                },
-            )
-            .await;
-            let _ = stop_tx.send(());
-            r
-        };
-        let (r, e) =
-            tokio::time::timeout(Duration::from_secs(30), async { tokio::join!(bridge, emu) })
-                .await
-                .expect("finished");
-        let r = r.expect("run");
-        e.expect("emulator");
+        let (r, _) = bridge_against_emulator(&cfg, &bus, opts, Duration::from_secs(20)).await;
         assert_eq!(r.phase, Some(Phase::Fault), "{r:?}");
         let f = r.fault.unwrap_or_default();
         assert!(f.contains("node 3") && f.contains("0x2310"), "{f}");
@@ -362,40 +372,12 @@ mod tests {
     async fn realtime_emulator_closes_the_loop_with_the_bridge() {
         let cfg = Config::preset("ur5").unwrap();
         let bus = InProcessBus::with_capacity(1 << 20);
-        let emu_end: Bus = bus.endpoint("emulator").into();
-        let master_end: Bus = bus.endpoint("master").into();
         let opts = EmulatorOptions {
             lockstep: false,
             solver: crate::emulator::Solver::FAST,
             ..EmulatorOptions::default()
         };
-        let (motion, _) = Motion::new(&cfg, ControllerKind::Pd, Program::Hold);
-        let master = Master::new(&cfg, Box::new(motion));
-        let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-        let mut sink = Vec::new();
-        let emu = crate::commands::emulate::serve(&emu_end, &cfg, opts, &mut sink, async {
-            let _ = stop_rx.await;
-        });
-        let bridge = async {
-            let r = run(
-                &cfg,
-                master,
-                master_end,
-                RunOptions {
-                    duration: Some(Duration::from_secs(2)),
-                    status: false,
-                },
-            )
-            .await;
-            let _ = stop_tx.send(());
-            r
-        };
-        let (r, e) =
-            tokio::time::timeout(Duration::from_secs(30), async { tokio::join!(bridge, emu) })
-                .await
-                .expect("finished");
-        let r = r.expect("run");
-        let emu = e.expect("emulator");
+        let (r, emu) = bridge_against_emulator(&cfg, &bus, opts, Duration::from_secs(2)).await;
         assert_eq!(r.phase, Some(Phase::Stopped), "{r:?}");
         assert!(r.fault.is_none(), "{r:?}");
         assert!(r.cycles >= 500, "{r:?}");
