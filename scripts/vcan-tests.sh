@@ -35,7 +35,10 @@ trap 'rm -f "$log" "$log.json"' EXIT
 
 # --- build: the test executables of integration-test targets named vcan* ---------------------
 cargo test --release --no-run --test 'vcan*' --message-format=json-render-diagnostics "$@" >"$log.json"
-mapfile -t exes < <(python3 - "$log.json" <<'PY'
+# One pass over Cargo's messages: the vcan* test executables ("test PATH") and the urcan binary
+# it built for them ("bin PATH", CARGO_BIN_EXE_urcan), which the Python checks spawn too, through
+# URCAN_BIN (tests/python/lib/urcan_proc.py).
+mapfile -t built < <(python3 - "$log.json" <<'PY'
 import json, sys
 for line in open(sys.argv[1]):
     try:
@@ -43,27 +46,23 @@ for line in open(sys.argv[1]):
     except ValueError:
         continue
     t = m.get("target") or {}
-    if (m.get("reason") == "compiler-artifact" and t.get("kind") == ["test"]
-            and t.get("name", "").startswith("vcan") and m.get("executable")):
-        print(m["executable"])
+    if m.get("reason") != "compiler-artifact" or not m.get("executable"):
+        continue
+    if t.get("kind") == ["test"] and t.get("name", "").startswith("vcan"):
+        print("test", m["executable"])
+    elif t.get("kind") == ["bin"] and t.get("name") == "urcan":
+        print("bin", m["executable"])
 PY
 )
+exes=()
+URCAN_BIN=
+for b in "${built[@]}"; do
+    case $b in
+        "test "*) exes+=("${b#test }") ;;
+        "bin "*) URCAN_BIN=${b#bin } ;;
+    esac
+done
 [ ${#exes[@]} -ge 1 ] || urcan_die "no tests/vcan_*.rs test executables were built"
-# The urcan binary Cargo built for those tests (CARGO_BIN_EXE_urcan): the Python checks spawn it
-# too, through URCAN_BIN (tests/python/lib/urcan_proc.py).
-URCAN_BIN=$(python3 - "$log.json" <<'PY'
-import json, sys
-for line in open(sys.argv[1]):
-    try:
-        m = json.loads(line)
-    except ValueError:
-        continue
-    t = m.get("target") or {}
-    if (m.get("reason") == "compiler-artifact" and t.get("kind") == ["bin"]
-            and t.get("name") == "urcan" and m.get("executable")):
-        print(m["executable"])
-PY
-)
 [ -n "$URCAN_BIN" ] && [ -x "$URCAN_BIN" ] || urcan_die "cargo did not report the urcan binary it built"
 export URCAN_BIN
 urcan_log "${#exes[@]} vcan test executable(s); running them on the $mode"
