@@ -22,12 +22,14 @@ pub mod config;
 pub mod controllers;
 pub mod estimator;
 pub mod metrics;
+pub mod stream;
 pub mod trajectory;
 
 pub use config::{ControlConfig, ControllerKind, EstimatorConfig, PdGains, SpGains};
 pub use controllers::{Command, ControlFault, Controller};
 pub use estimator::{Estimator, EstimatorError, RawSample};
 pub use metrics::{Instability, InstabilityDetector, Metrics, TrackingResult};
+pub use stream::ReferenceSource;
 pub use trajectory::{
     CircleParams, JointMove, PathPlane, Reference, SineParams, Trajectory, TrajectoryError,
 };
