@@ -94,9 +94,10 @@ impl CycleRig {
     pub fn new(kind: crate::control::ControllerKind) -> Self {
         use crate::bridge::lockstep::{Lockstep, Peer};
         use crate::bridge::master::{Master, Phase};
-        use crate::bridge::motion::{Motion, Program};
+        use crate::bridge::motion::Motion;
+        use crate::control::Program;
         let cfg = Config::preset("ur5").expect("shipped preset loads");
-        let (motion, _) = Motion::new(&cfg, kind, Program::Hold);
+        let motion = Motion::new(&cfg, kind, Program::Hold);
         let mut master = Master::new(&cfg, Box::new(motion));
         let mut emu =
             crate::emulator::Emulator::new(&cfg, crate::emulator::EmulatorOptions::default());
@@ -246,7 +247,7 @@ mod rig_health {
             rig.cycle();
         }
         for e in rig.master.drain_events() {
-            assert!(!e.error, "{e:?}");
+            assert!(!e.is_error(), "{e:?}");
         }
         assert!(rig.master.fault().is_none());
     }

@@ -302,7 +302,7 @@ fn run(cli: Cli) -> Result<(), CommandError> {
         }
         Command::Busload { config, csp, json } => {
             let cfg = Config::from_model_arg(&config)?;
-            let b = urcan::bridge::budget::compute(&cfg, csp.then_some(6));
+            let b = urcan::bridge::budget::compute(&cfg, csp);
             if json {
                 writeln!(out, "{}", serde_json::to_string(&b).expect("serialisable"))?;
             } else {

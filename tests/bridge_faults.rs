@@ -1,6 +1,7 @@
 //! The bridge against injected faults, closed loop on the virtual clock: heartbeat loss, a
 //! dropped TPDO burst (short: ridden out and counted; long: stop), a drive fault EMCY, and a
-//! drive rebooting mid-run (brought back while the others hold).
+//! drive rebooting mid-run (brought back while the others hold). Every run ends as `urcan run`
+//! with a duration does: a stop to Stopped, or the unattended stop after a fault.
 
 use urcan::bridge::master::Phase;
 use urcan::bridge::sim::{simulate, PathKind, SimOptions, SimReport};
@@ -24,7 +25,7 @@ fn ur5() -> Config {
 #[test]
 fn healthy_run_has_no_fault() {
     let r = run(&ur5(), |_| {});
-    assert_eq!(r.phase, Phase::Running, "{:#?}", r.events);
+    assert_eq!(r.phase, Phase::Stopped, "{:#?}", r.events);
     assert!(r.fault.is_none());
     assert_eq!(r.tpdo_missing, 0);
     assert!(r.metrics.max_tracking_error_rad < 1e-3, "{:?}", r.metrics);
@@ -63,7 +64,7 @@ fn short_tpdo_burst_is_ridden_out_and_counted() {
             until: Some(T_FAULT + 4_000),
         })
     });
-    assert_eq!(r.phase, Phase::Running, "{:?} {:#?}", r.fault, r.events);
+    assert_eq!(r.phase, Phase::Stopped, "{:?} {:#?}", r.fault, r.events);
     assert!(
         r.tpdo_missing >= 1 && r.tpdo_missing < 3,
         "missing {}",
@@ -112,7 +113,7 @@ fn rebooted_drive_is_brought_back_while_the_others_hold() {
         });
     });
     assert!(r.fault.is_none(), "{:?} {:#?}", r.fault, r.events);
-    assert_eq!(r.phase, Phase::Running, "{:#?}", r.events);
+    assert_eq!(r.phase, Phase::Stopped, "{:#?}", r.events);
     let i = r
         .events
         .iter()

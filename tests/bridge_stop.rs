@@ -4,18 +4,19 @@
 //! drive a moment later.
 
 use urcan::bridge::lockstep::{Lockstep, Peer};
-use urcan::bridge::master::{Master, Phase};
-use urcan::bridge::motion::{Motion, Program};
+use urcan::bridge::master::{Command, EventKind as MasterEvent, Master, Phase};
+use urcan::bridge::motion::Motion;
 use urcan::canopen::cia402::DriveState;
 use urcan::canopen::nmt::NmtState;
 use urcan::config::Config;
 use urcan::control::ControllerKind;
+use urcan::control::Program;
 use urcan::emulator::{Emulator, EmulatorOptions, EventKind};
 
 #[test]
 fn a_clean_stop_releases_the_drives_heartbeat_consumers() {
     let cfg = Config::preset("ur5").unwrap();
-    let (motion, _) = Motion::new(&cfg, ControllerKind::Pd, Program::Hold);
+    let motion = Motion::new(&cfg, ControllerKind::Pd, Program::Hold);
     let mut master = Master::new(&cfg, Box::new(motion));
     let mut emu = Emulator::new(&cfg, EmulatorOptions::default());
     emu.plant_mut()
@@ -39,7 +40,9 @@ fn a_clean_stop_releases_the_drives_heartbeat_consumers() {
         while ls.step(&mut peers, t) {}
     }
     let stop_at = ls.now();
-    let f = master.request_stop(stop_at);
+    let f = master
+        .command(Command::Stop, stop_at)
+        .expect("stop accepted");
     ls.inject(0, &f);
     while master.phase() != Phase::Stopped {
         t += 2000;
@@ -47,19 +50,16 @@ fn a_clean_stop_releases_the_drives_heartbeat_consumers() {
         let mut peers: [&mut dyn Peer; 2] = [&mut master, &mut emu];
         while ls.step(&mut peers, t) {}
     }
-    let events: Vec<String> = master
-        .drain_events()
-        .iter()
-        .map(|e| e.text.clone())
-        .collect();
+    let events = master.drain_events();
     assert!(
-        events
-            .iter()
-            .any(|e| e.contains("releasing their heartbeat consumers")),
+        events.iter().any(|e| e.kind == MasterEvent::Releasing),
         "{events:#?}"
     );
     assert!(
-        !events.iter().any(|e| e.contains("not released")),
+        !events.iter().any(|e| matches!(
+            e.kind,
+            MasterEvent::ReleaseFailed { .. } | MasterEvent::ReleaseTimeout { .. }
+        )),
         "{events:#?}"
     );
     // The master has left the bus: it sends nothing more. Two seconds later (far beyond the

@@ -52,17 +52,15 @@ pub enum Verdict {
     Refuse(String),
 }
 
-/// Cyclic frames of the default set: SYNC (0 bytes), RPDO1 (4 bytes) and TPDO1 (8 bytes) per
-/// drive; `extra_rpdo_bytes` adds a second RPDO per drive (CSP: 6 bytes).
-pub fn compute(cfg: &Config, extra_rpdo_bytes: Option<usize>) -> Budget {
+/// Cyclic frames of the default set: SYNC (0 bytes), one RPDO and TPDO1 (8 bytes) per drive.
+/// The RPDO is RPDO1 (4 bytes: controlword, target torque) in CST, RPDO2 (8 bytes: controlword,
+/// target position, torque offset) in CSP (`csp`).
+pub fn compute(cfg: &Config, csp: bool) -> Budget {
     let n = cfg.joints.len();
     let mut sizes = vec![0usize];
     for _ in 0..n {
-        sizes.push(4);
+        sizes.push(if csp { 8 } else { 4 });
         sizes.push(8);
-        if let Some(b) = extra_rpdo_bytes {
-            sizes.push(b);
-        }
     }
     let bits_min: u32 = sizes.iter().map(|&s| frame_bits_min(s)).sum();
     let bits_max: u32 = sizes.iter().map(|&s| frame_bits_max(s)).sum();
@@ -127,7 +125,7 @@ mod tests {
     fn default_set_at_1ms_is_refused_and_2ms_fits() {
         // DESIGN.md: 13 frames ≈ 1187–1435 bits; 1 ms is 119–144 %, 2 ms is 59–72 %.
         let mut cfg = Config::preset("ur5").unwrap();
-        let b = compute(&cfg, None);
+        let b = compute(&cfg, false);
         assert_eq!(b.frames_per_cycle, 13);
         assert_eq!(b.bits_min, 47 + 6 * (79 + 111));
         assert_eq!(b.bits_min, 1187);
@@ -135,9 +133,9 @@ mod tests {
         assert!((b.load_min - 0.5935).abs() < 1e-3);
         assert!(matches!(b.verdict(), Verdict::Warn(_)), "{:?}", b.verdict());
         cfg.bus.sync_period_us = 1000;
-        let b = compute(&cfg, None);
+        let b = compute(&cfg, false);
         assert!(matches!(b.verdict(), Verdict::Refuse(_)));
         cfg.bus.sync_period_us = 4000;
-        assert_eq!(compute(&cfg, None).verdict(), Verdict::Ok);
+        assert_eq!(compute(&cfg, false).verdict(), Verdict::Ok);
     }
 }

@@ -1,81 +1,46 @@
-//! The bridge's motion layer: estimator → trajectory reference → controller, behind the
-//! master's [`CycleController`] interface. One instance per run.
+//! The bridge's motion layer: estimator → reference → controller, behind the master's
+//! [`CycleController`] interface. One instance per run.
 //!
-//! At start it holds the pose it finds (bumpless), then plays its program: an optional joint
-//! move to the path's start, then the path, then a hold at the path's end. A [`Probe`] shared
-//! with the caller exposes each cycle's reference, estimate and command (for metrics, plots and
-//! the status line) without the master knowing about it.
+//! At start it holds the pose it finds (bumpless), then plays its initial [`Program`]: an
+//! optional joint move to the path's start, then the path, then a hold at the path's end. While
+//! running, [`MotionCommand`]s replace what plays — a new program planned from the current
+//! *reference* (so the switch is bumpless), or a streaming [`ReferenceSource`] (the jog engine)
+//! asked for the next reference each cycle. What each cycle looked like goes out as a
+//! [`MotionStatus`] in the master's telemetry; nothing is shared by reference with the caller.
 
-use super::master::{CycleController, DriveCommand, Measured};
+use super::master::{CycleController, DriveCommand, Measured, MotionStatus, TcpPose};
 use super::plan::DriveSetup;
 use crate::canopen::cia402::word::ModeOfOperation;
 use crate::config::Config;
 use crate::control::estimator::{Estimator, RawSample};
 use crate::control::trajectory::MoveTiming;
 use crate::control::{
-    Command, Controller, ControllerKind, JointMeasurements, JointParams, Reference, Trajectory,
+    Command, Controller, ControllerKind, JointMeasurements, JointParams, MotionCommand, Program,
+    Reference, ReferenceSource, Trajectory,
 };
-use std::cell::RefCell;
-use std::rc::Rc;
-
-/// What one cycle looked like.
-#[derive(Debug, Clone, Copy, Default)]
-pub struct Sample {
-    /// Controller time, s.
-    pub t: f64,
-    /// Reference used.
-    pub reference: Reference,
-    /// Estimate from the bus measurements.
-    pub estimate: JointMeasurements,
-    /// Torque sent (CST) or torque offset (CSP), N·m.
-    pub torque: [f64; 6],
-}
-
-/// Shared view of the motion layer.
-#[derive(Debug, Default)]
-pub struct Probe {
-    /// Latest cycle.
-    pub last: Option<Sample>,
-    /// Cycles so far.
-    pub cycles: u64,
-    /// Controller time at which the path starts and comes to rest (None before planning).
-    pub path_window: Option<(f64, f64)>,
-    /// Planning or estimation errors (reported once each).
-    pub errors: Vec<String>,
-    /// Cycles in which the controller clamped some joint to its torque limit.
-    pub saturated_cycles: u64,
-}
-
-/// What to do after anchoring.
-#[derive(Debug, Clone)]
-pub enum Program {
-    /// Hold the pose found.
-    Hold,
-    /// Hold for `settle_s`, move to the path's start (if not there), run the path, hold.
-    Path {
-        /// The path (its start pose is where the move goes).
-        path: Trajectory,
-        /// Hold before starting, s.
-        settle_s: f64,
-    },
-}
+use crate::model::{Arm, Joints};
 
 /// The motion layer.
 pub struct Motion {
     ctl: Controller,
     est: Estimator,
     params: JointParams,
+    arm: Arm,
     period: f64,
-    program: Program,
+    /// The program to play once anchored (taken at the first start; a re-enable holds).
+    program: Option<Program>,
     segments: Vec<(f64, Trajectory)>,
+    stream: Option<Box<dyn ReferenceSource>>,
     last_t: Option<f64>,
     last_ref: Reference,
-    probe: Rc<RefCell<Probe>>,
+    status: MotionStatus,
+    errors: Vec<String>,
+    reported: Vec<String>,
 }
 
 impl Motion {
     /// A motion layer for `kind` with the configuration's gains.
-    pub fn new(cfg: &Config, kind: ControllerKind, program: Program) -> (Self, Rc<RefCell<Probe>>) {
+    pub fn new(cfg: &Config, kind: ControllerKind, program: Program) -> Self {
         Self::with_gains(cfg, &cfg.control, kind, program)
     }
 
@@ -85,7 +50,7 @@ impl Motion {
         gains: &crate::control::ControlConfig,
         kind: ControllerKind,
         program: Program,
-    ) -> (Self, Rc<RefCell<Probe>>) {
+    ) -> Self {
         let params = JointParams::from_config(cfg);
         let mut ctl = Controller::new(
             kind,
@@ -94,41 +59,122 @@ impl Motion {
             crate::model::Dynamics::from_config(cfg),
         );
         ctl.reset();
-        let probe = Rc::new(RefCell::new(Probe::default()));
-        (
-            Self {
-                est: Estimator::new(&params, &cfg.control.estimator),
-                ctl,
-                params,
-                period: cfg.bus.sync_period_us as f64 * 1e-6,
-                program,
-                segments: Vec::new(),
-                last_t: None,
-                last_ref: Reference::default(),
-                probe: probe.clone(),
+        Self {
+            est: Estimator::new(&params, &cfg.control.estimator),
+            ctl,
+            params,
+            arm: Arm::from_config(cfg),
+            period: cfg.bus.sync_period_us as f64 * 1e-6,
+            program: Some(program),
+            segments: Vec::new(),
+            stream: None,
+            last_t: None,
+            last_ref: Reference::default(),
+            status: MotionStatus {
+                source: "hold",
+                ..MotionStatus::default()
             },
-            probe,
-        )
+            errors: Vec::new(),
+            reported: Vec::new(),
+        }
     }
 
-    fn reference(&self, t: f64) -> Reference {
-        let (t0, tr) = self
-            .segments
+    fn segment(&self, t: f64) -> &(f64, Trajectory) {
+        self.segments
             .iter()
             .rev()
             .find(|(s, _)| *s <= t)
             .or(self.segments.first())
-            .expect("a hold segment exists from start");
+            .expect("a hold segment exists from start")
+    }
+
+    fn planned(&self, t: f64) -> Reference {
+        let (t0, tr) = self.segment(t);
         tr.reference((t - t0).max(0.0), self.period)
     }
 
-    fn error(&self, e: String) {
-        let mut p = self.probe.borrow_mut();
-        if !p.errors.contains(&e) {
-            tracing::error!("{e}");
-            p.errors.push(e);
+    fn error(&mut self, e: String) {
+        // Each distinct problem is reported once (an estimator failing every cycle would
+        // otherwise flood the log).
+        if !self.reported.contains(&e) {
+            self.reported.push(e.clone());
+            self.errors.push(e);
         }
     }
+
+    /// Replaces everything after `t` by `tr` starting at `t`.
+    fn play_from(&mut self, t: f64, tr: Trajectory) {
+        self.segments.retain(|(s, _)| *s <= t);
+        self.segments.push((t, tr));
+        self.stream = None;
+    }
+
+    /// Plans `program` from the current reference at time `t`.
+    fn plan(&mut self, program: Program, t: f64) -> Result<(), String> {
+        let from = self.last_ref;
+        match program {
+            Program::Hold => {
+                self.play_from(t, Trajectory::Hold(from.q));
+                self.status.path_window = None;
+            }
+            Program::MoveJoints { target, timing } => {
+                check_target(&target, &self.params)?;
+                let m = Trajectory::joint_move(&from, &target, &self.params, timing)
+                    .map_err(|e| e.to_string())?;
+                // A move rests at its target once it is over: no hold segment is needed.
+                self.play_from(t, m);
+                self.status.path_window = None;
+            }
+            Program::Path { path, settle_s } => {
+                let start = path.sample(0.0).q;
+                let mut t1 = t + settle_s;
+                let far = from.q.iter().zip(&start).any(|(a, b)| (a - b).abs() > 1e-3);
+                self.play_from(t, Trajectory::Hold(from.q));
+                if far {
+                    let m = Trajectory::joint_move(
+                        &Reference::hold(from.q),
+                        &start,
+                        &self.params,
+                        MoveTiming::LimitFraction(0.25),
+                    )
+                    .map_err(|e| format!("cannot plan the move to the path's start: {e}"))?;
+                    let d = m.duration();
+                    self.segments.push((t1, m));
+                    t1 += d + 0.3;
+                }
+                let d = path.duration();
+                self.segments.push((t1, path));
+                self.status.path_window = Some((t1, t1 + d));
+            }
+        }
+        Ok(())
+    }
+
+    fn tcp(&self, q: &Joints) -> TcpPose {
+        let p = self.arm.fk(q);
+        TcpPose {
+            position: p.position(),
+            rotvec: p.rotvec(),
+        }
+    }
+}
+
+/// A joint target must be finite and inside the position limits.
+fn check_target(target: &Joints, params: &JointParams) -> Result<(), String> {
+    for (j, (&q, lim)) in target.iter().zip(&params.position_limits).enumerate() {
+        if !q.is_finite() {
+            return Err(format!("target joint {}: {q} is not a finite angle", j + 1));
+        }
+        if q < lim[0] || q > lim[1] {
+            return Err(format!(
+                "target joint {}: {q:.4} rad outside its limits [{:.4}, {:.4}] rad",
+                j + 1,
+                lim[0],
+                lim[1]
+            ));
+        }
+    }
+    Ok(())
 }
 
 impl CycleController for Motion {
@@ -163,35 +209,16 @@ impl CycleController for Motion {
             }
         };
         self.est.reset();
+        self.last_t = None;
+        self.stream = None;
         self.segments = vec![(t, Trajectory::Hold(q0))];
         self.last_ref = Reference::hold(q0);
-        if let Program::Path { path, settle_s } = &self.program {
-            let start = path.sample(0.0).q;
-            let mut t1 = t + settle_s;
-            let far = q0.iter().zip(&start).any(|(a, b)| (a - b).abs() > 1e-3);
-            if far {
-                match Trajectory::joint_move(
-                    &Reference::hold(q0),
-                    &start,
-                    &self.params,
-                    MoveTiming::LimitFraction(0.25),
-                ) {
-                    Ok(m) => {
-                        let d = m.duration();
-                        self.segments.push((t1, m));
-                        t1 += d + 0.3;
-                    }
-                    Err(e) => {
-                        self.error(format!(
-                            "cannot plan the move to the path's start: {e}; holding"
-                        ));
-                        return;
-                    }
-                }
+        self.status.path_window = None;
+        if let Some(p) = self.program.take() {
+            if let Err(e) = self.plan(p, t) {
+                self.error(format!("{e}; holding"));
+                self.segments = vec![(t, Trajectory::Hold(q0))];
             }
-            let d = path.duration();
-            self.segments.push((t1, path.clone()));
-            self.probe.borrow_mut().path_window = Some((t1, t1 + d));
         }
     }
 
@@ -216,7 +243,32 @@ impl CycleController for Motion {
                 }
             }
         };
-        let r = self.reference(t);
+        let (r, source, busy) = match self.stream.as_mut() {
+            Some(s) => {
+                let r = s.next(t, dt, &self.last_ref, &est);
+                let name = s.name();
+                if !r.is_finite() {
+                    self.error(format!("{name}: non-finite reference; holding"));
+                    self.play_from(t, Trajectory::Hold(self.last_ref.q));
+                    (self.planned(t), "hold", false)
+                } else if s.is_idle() {
+                    // At rest with nothing pending: an exact hold from here on.
+                    self.play_from(t, Trajectory::Hold(r.q));
+                    (Reference::hold(r.q), "hold", false)
+                } else {
+                    (r, name, true)
+                }
+            }
+            None => {
+                let (t0, tr) = self.segment(t);
+                let (source, end) = match tr {
+                    Trajectory::Hold(_) => ("hold", *t0),
+                    Trajectory::Move(m) => ("move", t0 + m.duration()),
+                    Trajectory::Path(p) => ("path", t0 + p.duration()),
+                };
+                (self.planned(t), source, t < end)
+            }
+        };
         self.last_ref = r;
         let cmd = self.ctl.step(&est, &r, dt);
         let out = match cmd {
@@ -232,27 +284,64 @@ impl CycleController for Motion {
                 position: Some((theta, torque_offset)),
             },
         };
-        let mut p = self.probe.borrow_mut();
-        p.cycles += 1;
-        if self.ctl.saturated().iter().any(|s| *s) {
-            p.saturated_cycles += 1;
+        let saturated = self.ctl.saturated();
+        let tcp = if est.q.iter().all(|x| x.is_finite()) {
+            self.tcp(&est.q)
+        } else {
+            TcpPose::default()
+        };
+        let tcp_speed = if est.is_finite() {
+            let jac = self.arm.jacobian(&est.q);
+            let v = jac.fixed_view::<3, 6>(0, 0) * nalgebra::Vector6::from(est.qd);
+            v.norm()
+        } else {
+            0.0
+        };
+        let tcp_ref = self.tcp(&r.q);
+        let st = &mut self.status;
+        st.t = t;
+        st.reference = r;
+        st.estimate = est;
+        st.torque = match cmd {
+            Command::Torque { tau } => tau,
+            Command::Position { torque_offset, .. } => torque_offset,
+        };
+        st.source = source;
+        st.busy = busy;
+        st.tcp = tcp;
+        st.tcp_ref = tcp_ref;
+        st.tcp_speed = tcp_speed;
+        st.saturated = saturated;
+        if saturated.iter().any(|s| *s) {
+            st.saturated_cycles += 1;
         }
-        p.last = Some(Sample {
-            t,
-            reference: r,
-            estimate: est,
-            torque: match cmd {
-                Command::Torque { tau } => tau,
-                Command::Position { torque_offset, .. } => torque_offset,
-            },
-        });
+        st.controller_fault = self.ctl.fault().map(|f| format!("{f:?}"));
         out
     }
 
     fn hold(&mut self, t: f64) {
         let q = self.last_ref.q;
-        self.segments.retain(|(s, _)| *s <= t);
-        self.segments.push((t, Trajectory::Hold(q)));
-        self.probe.borrow_mut().path_window = None;
+        self.play_from(t, Trajectory::Hold(q));
+        self.status.path_window = None;
+    }
+
+    fn command(&mut self, cmd: MotionCommand, t: f64) -> Result<(), String> {
+        match cmd {
+            MotionCommand::Program(p) => self.plan(p, t),
+            MotionCommand::Stream(s) => {
+                self.segments.retain(|(st, _)| *st <= t);
+                self.stream = Some(s);
+                self.status.path_window = None;
+                Ok(())
+            }
+        }
+    }
+
+    fn status(&self) -> &MotionStatus {
+        &self.status
+    }
+
+    fn take_errors(&mut self) -> Vec<String> {
+        std::mem::take(&mut self.errors)
     }
 }

@@ -2,7 +2,9 @@
 //! decodes it from the bus.
 //!
 //! - RPDO1 (sync): controlword 0x6040 u16 + target torque 0x6071 i16 (4 bytes).
-//! - RPDO2 (sync, CSP only): target position 0x607A i32 + torque offset 0x60B2 i16 (6 bytes).
+//! - RPDO2 (sync, CSP; RPDO1 is then disabled): controlword 0x6040 u16 + target position 0x607A
+//!   i32 + torque offset 0x60B2 i16 (8 bytes). One frame per drive in either mode, so CSP fits
+//!   the same bus budget as CST (two RPDOs per drive would need 88–107 % of 1 Mbit/s at 2 ms).
 //! - TPDO1 (every SYNC): position actual 0x6064 i32 + current actual 0x6078 i16 + joint torque
 //!   0x2000 i16 (8 bytes).
 //! - TPDO2 (event-driven, inhibit time): statusword 0x6041 u16 + modes display 0x6061 i8 +
@@ -19,8 +21,8 @@ pub const CSP_GAINS: u16 = 0x2040;
 
 /// Mapping entries (index, sub, bits) of each default PDO.
 pub const RPDO1_MAP: [(u16, u8, u8); 2] = [(0x6040, 0, 16), (0x6071, 0, 16)];
-/// CSP targets.
-pub const RPDO2_MAP: [(u16, u8, u8); 2] = [(0x607A, 0, 32), (0x60B2, 0, 16)];
+/// CSP: controlword and targets in one frame.
+pub const RPDO2_MAP: [(u16, u8, u8); 3] = [(0x6040, 0, 16), (0x607A, 0, 32), (0x60B2, 0, 16)];
 /// Cyclic measurements.
 pub const TPDO1_MAP: [(u16, u8, u8); 3] = [(0x6064, 0, 32), (0x6078, 0, 16), (JOINT_TORQUE, 0, 16)];
 /// Status, on change.
@@ -119,11 +121,12 @@ pub fn rpdo1(node: u8, controlword: u16, target_torque: i16) -> CanFrame {
     CanFrame::new_unchecked(0x200 + node as u16, &b)
 }
 
-/// RPDO2: CSP target position (counts) + torque offset (‰).
-pub fn rpdo2(node: u8, target_position: i32, torque_offset: i16) -> CanFrame {
-    let mut b = [0u8; 6];
-    b[..4].copy_from_slice(&target_position.to_le_bytes());
-    b[4..].copy_from_slice(&torque_offset.to_le_bytes());
+/// RPDO2 (CSP): controlword + target position (counts) + torque offset (‰).
+pub fn rpdo2(node: u8, controlword: u16, target_position: i32, torque_offset: i16) -> CanFrame {
+    let mut b = [0u8; 8];
+    b[..2].copy_from_slice(&controlword.to_le_bytes());
+    b[2..6].copy_from_slice(&target_position.to_le_bytes());
+    b[6..].copy_from_slice(&torque_offset.to_le_bytes());
     CanFrame::new_unchecked(0x300 + node as u16, &b)
 }
 

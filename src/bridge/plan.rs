@@ -77,6 +77,17 @@ pub enum SdoStep {
     },
 }
 
+impl SdoStep {
+    /// The object (index, sub-index) the step reads or writes.
+    pub fn object(&self) -> (u16, u8) {
+        match self {
+            SdoStep::Check { index, sub, .. }
+            | SdoStep::Write { index, sub, .. }
+            | SdoStep::Verify { index, sub, .. } => (*index, *sub),
+        }
+    }
+}
+
 /// A check on an uploaded value.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Check {
@@ -168,9 +179,12 @@ pub fn plan(cfg: &Config, j: usize, setup: &DriveSetup) -> Vec<SdoStep> {
         },
         w(0x6060, 0, &[setup.mode as u8]),
     ];
-    v.extend(pdo_steps(0x1400, 0x1600, 0x200 + n, &RPDO1_MAP, 1, None));
     if setup.mode == ModeOfOperation::CSP {
+        // One RPDO per drive: controlword and targets together in RPDO2; RPDO1 off.
+        v.push(w(0x1400, 1, &(0x8000_0200 + n).to_le_bytes()));
         v.extend(pdo_steps(0x1401, 0x1601, 0x300 + n, &RPDO2_MAP, 1, None));
+    } else {
+        v.extend(pdo_steps(0x1400, 0x1600, 0x200 + n, &RPDO1_MAP, 1, None));
     }
     // TPDOs: bit 30 (no RTR) set.
     v.extend(pdo_steps(

@@ -4,7 +4,7 @@
 //! latency).
 
 use super::budget::{self, Verdict};
-use super::master::{Master, Phase};
+use super::master::{Command, Event, Fault, Master, Phase, Refusal};
 use crate::bus::{Bus, BusEvent};
 use crate::canopen::{CanFrame, CobKind, Micros};
 use crate::config::Config;
@@ -63,19 +63,39 @@ pub struct RunReport {
     pub phase: Option<Phase>,
     /// Latched fault, if any.
     pub fault: Option<String>,
+    /// The same fault, typed.
+    pub fault_detail: Option<Fault>,
 }
 
-/// How long an unattended run (with a duration) keeps sending quick stop after a fault before
-/// it disables the drives, puts them pre-operational and returns, µs.
-pub const FAULT_QUICK_STOP_US: Micros = 300_000;
+/// A command for the running master and where its answer goes.
+#[derive(Debug)]
+pub struct Request {
+    /// The command.
+    pub command: Command,
+    /// Accepted, or why not.
+    pub reply: tokio::sync::oneshot::Sender<Result<(), Refusal>>,
+}
+
+/// The sending side of a running master's inbox (cheap to clone, `Send`).
+pub type CommandSender = tokio::sync::mpsc::Sender<Request>;
 
 /// Options of [`run`].
-#[derive(Debug, Clone)]
+#[derive(Debug, Default)]
 pub struct RunOptions {
-    /// Stop by itself after this long in Running (None: until a signal).
+    /// Stop by itself after this long in Running (None: until a signal or a `Stop`).
     pub duration: Option<Duration>,
     /// Print the status line every second.
     pub status: bool,
+    /// Commands from elsewhere (the control socket).
+    pub inbox: Option<tokio::sync::mpsc::Receiver<Request>>,
+    /// Every event the master reports is also sent here (a reader that lags loses the
+    /// oldest; the cycle never waits).
+    pub events: Option<tokio::sync::broadcast::Sender<Event>>,
+}
+
+/// A channel for [`RunOptions::inbox`] and its sender.
+pub fn inbox() -> (CommandSender, tokio::sync::mpsc::Receiver<Request>) {
+    tokio::sync::mpsc::channel(64)
 }
 
 async fn send_all(bus: &Bus, frames: &[CanFrame]) -> Result<(), String> {
@@ -93,14 +113,17 @@ pub async fn run(
     cfg: &Config,
     mut master: Master,
     bus: Bus,
-    opts: RunOptions,
+    mut opts: RunOptions,
 ) -> Result<RunReport, String> {
-    let csp =
-        (master.setup().mode == crate::canopen::cia402::word::ModeOfOperation::CSP).then_some(6);
+    let csp = master.setup().mode == crate::canopen::cia402::word::ModeOfOperation::CSP;
     match budget::compute(cfg, csp).verdict() {
         Verdict::Refuse(m) => return Err(m),
         Verdict::Warn(m) => tracing::warn!("{m}"),
         Verdict::Ok => {}
+    }
+    if opts.duration.is_some() {
+        // Nobody watches a run with a duration: a fault is stopped by the master itself.
+        master.set_unattended(true);
     }
     let epoch = tokio::time::Instant::now();
     let now_us = |t: tokio::time::Instant| t.duration_since(epoch).as_micros() as Micros;
@@ -113,7 +136,8 @@ pub async fn run(
     let mut running_since: Option<Micros> = None;
     let mut stop_requested = false;
     let mut frames_in_row = 0u32;
-    let mut fault_since: Option<Micros> = None;
+    let mut saw_fault = false;
+    let mut inbox = opts.inbox.take();
     let mut last_status = Instant::now();
     let mut last_cycles = 0u64;
     #[cfg(unix)]
@@ -126,15 +150,18 @@ pub async fn run(
     send_all(&bus, &out).await?;
     loop {
         for e in master.drain_events() {
-            let who = e.node.map_or(String::new(), |n| format!("node {n}: "));
-            if e.error {
-                tracing::error!("{who}{}", e.text);
+            if e.is_error() {
+                tracing::error!("{e}");
             } else {
-                tracing::info!("{who}{}", e.text);
+                tracing::info!("{e}");
+            }
+            if let Some(tx) = &opts.events {
+                let _ = tx.send(e);
             }
         }
         let phase = master.phase();
-        if phase == Phase::Stopped || (phase == Phase::Fault && stop_requested) {
+        saw_fault |= master.fault().is_some();
+        if phase == Phase::Stopped {
             break;
         }
         if phase == Phase::Running && running_since.is_none() {
@@ -144,23 +171,10 @@ pub async fn run(
             if !stop_requested && now_us(tokio::time::Instant::now()) >= s + d.as_micros() as Micros
             {
                 stop_requested = true;
-                let f = master.request_stop(now_us(tokio::time::Instant::now()));
+                let f = master
+                    .command(Command::Stop, now_us(tokio::time::Instant::now()))
+                    .unwrap_or_default();
                 send_all(&bus, &f).await?;
-            }
-        }
-        if phase == Phase::Fault && opts.duration.is_some() {
-            // Unattended run: nobody will reset the fault, so finish the stop the fault began.
-            // The cycle keeps running for the quick-stop time (the master sends quick stop to
-            // every drive each cycle while faulted), then the drives are disabled and put
-            // pre-operational, and the fault is reported.
-            let now = now_us(tokio::time::Instant::now());
-            let since = *fault_since.get_or_insert(now);
-            if now >= since + FAULT_QUICK_STOP_US && !stop_requested {
-                // The stop releases the drives' heartbeat consumers before the loop ends.
-                stop_requested = true;
-                let f = master.request_stop(now);
-                send_all(&bus, &f).await?;
-                continue;
             }
         }
         if opts.status && last_status.elapsed() >= Duration::from_secs(1) {
@@ -203,14 +217,35 @@ pub async fn run(
             _ = &mut ctrl_c, if !stop_requested => {
                 tracing::info!("interrupt: stopping the arm");
                 stop_requested = true;
-                let f = master.request_stop(now_us(tokio::time::Instant::now()));
+                let f = master
+                    .command(Command::Stop, now_us(tokio::time::Instant::now()))
+                    .unwrap_or_default();
                 send_all(&bus, &f).await?;
             }
             _ = term, if !stop_requested => {
                 tracing::info!("SIGTERM: stopping the arm");
                 stop_requested = true;
-                let f = master.request_stop(now_us(tokio::time::Instant::now()));
+                let f = master
+                    .command(Command::Stop, now_us(tokio::time::Instant::now()))
+                    .unwrap_or_default();
                 send_all(&bus, &f).await?;
+            }
+            req = async { inbox.as_mut().expect("guarded").recv().await }, if inbox.is_some() => {
+                match req {
+                    Some(Request { command, reply }) => {
+                        if matches!(command, Command::Stop) {
+                            stop_requested = true;
+                        }
+                        let r = master.command(command, now_us(tokio::time::Instant::now()));
+                        let r = match r {
+                            Ok(f) => { send_all(&bus, &f).await?; Ok(()) }
+                            Err(e) => Err(e),
+                        };
+                        let _ = reply.send(r);
+                    }
+                    // Every sender is gone: no more commands, the run goes on.
+                    None => inbox = None,
+                }
             }
             ev = bus.recv(), if frames_in_row < 64 => {
                 frames_in_row += 1;
@@ -249,7 +284,7 @@ pub async fn run(
     }
     let st = master.stats().clone();
     // A fault stopped by an unattended run is still the outcome to report.
-    let phase = if fault_since.is_some() || master.fault().is_some() {
+    let phase = if saw_fault || master.fault().is_some() {
         Phase::Fault
     } else {
         master.phase()
@@ -263,16 +298,18 @@ pub async fn run(
         compute_us: Percentiles::of(&mut compute),
         sync_to_last_rpdo_us: Percentiles::of(&mut latency),
         phase: Some(phase),
-        fault: master.fault().map(str::to_string),
+        fault: master.fault().map(|f| f.to_string()),
+        fault_detail: master.fault().cloned(),
     })
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::bridge::motion::{Motion, Program};
+    use crate::bridge::motion::Motion;
     use crate::bus::InProcessBus;
     use crate::control::ControllerKind;
+    use crate::control::Program;
     use crate::emulator::fault::DriveFault;
     use crate::emulator::{EmulatorOptions, FaultPlan};
 
@@ -286,7 +323,7 @@ mod tests {
     ) -> (RunReport, crate::emulator::Emulator) {
         let emu_end: Bus = bus.endpoint("emulator").into();
         let master_end: Bus = bus.endpoint("master").into();
-        let (motion, _) = Motion::new(cfg, ControllerKind::Pd, Program::Hold);
+        let motion = Motion::new(cfg, ControllerKind::Pd, Program::Hold);
         let master = Master::new(cfg, Box::new(motion));
         let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
         let mut sink = Vec::new();
@@ -300,7 +337,7 @@ mod tests {
                 master_end,
                 RunOptions {
                     duration: Some(duration),
-                    status: false,
+                    ..RunOptions::default()
                 },
             )
             .await;

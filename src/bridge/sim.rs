@@ -6,19 +6,21 @@
 //! reference of the cycle whose SYNC sampled that state. The controllers know nominal parameters
 //! only: the plant has friction they do not model.
 
+use super::budget::{self, Verdict};
 use super::lockstep::{Link, Lockstep, Peer};
+use super::master::{Command, MasterOptions};
 use super::master::{Master, Phase};
-use super::motion::{Motion, Probe, Program};
+use super::motion::Motion;
+use crate::canopen::cia402::word::ModeOfOperation;
 use crate::config::Config;
 use crate::control::trajectory::{CircleParams, SineParams, COMFORTABLE_POSE};
+use crate::control::Program;
 use crate::control::{
     ControllerKind, JointMeasurements, JointParams, Metrics, TrackingResult, Trajectory,
 };
 use crate::emulator::{Emulator, EmulatorOptions};
 use crate::model::Arm;
 use serde::Serialize;
-use std::cell::RefCell;
-use std::rc::Rc;
 use std::time::Instant;
 
 /// Which path to run.
@@ -111,6 +113,8 @@ pub struct SimReport {
     pub cycle_wall_us: f64,
     /// Fault, if the run ended in one.
     pub fault: Option<String>,
+    /// The same fault, typed.
+    pub fault_detail: Option<super::master::Fault>,
     /// Planning/estimation errors.
     pub errors: Vec<String>,
     /// True if the run never reached the path (boot or enable failed).
@@ -156,6 +160,10 @@ pub fn simulate(cfg: &Config, opts: &SimOptions) -> Result<SimReport, String> {
 /// Runs the closed loop over `link`: the virtual clock ([`Lockstep`]) or a real interface on
 /// the wall clock (`super::wall::WallLink`). The metrics come from the emulator's true plant
 /// as its drives sampled it at each SYNC, whatever the clock.
+///
+/// The run is what `urcan run` does, unattended: the bus budget is checked the same way, the
+/// master boots, configures, enables and runs the path; a fault is stopped by the master's own
+/// unattended policy; the end is a [`Command::Stop`] and the stop sequence to Stopped.
 pub fn simulate_on(
     cfg: &Config,
     opts: &SimOptions,
@@ -165,7 +173,7 @@ pub fn simulate_on(
     let start_q = path.sample(0.0).q;
     let path_len = path.duration();
     let gains = opts.gains.clone().unwrap_or_else(|| cfg.control.clone());
-    let (motion, probe) = Motion::with_gains(
+    let motion = Motion::with_gains(
         cfg,
         &gains,
         opts.controller,
@@ -174,7 +182,20 @@ pub fn simulate_on(
             settle_s: 0.1,
         },
     );
-    let mut master = Master::new(cfg, Box::new(motion));
+    let mut master = Master::with_options(
+        cfg,
+        Box::new(motion),
+        MasterOptions {
+            unattended: true,
+            ..MasterOptions::from_config(cfg)
+        },
+    );
+    let csp = master.setup().mode == ModeOfOperation::CSP;
+    match budget::compute(cfg, csp).verdict() {
+        Verdict::Refuse(m) => return Err(m),
+        Verdict::Warn(m) => tracing::warn!("{m}"),
+        Verdict::Ok => {}
+    }
     let mut emu = Emulator::new(
         cfg,
         EmulatorOptions {
@@ -198,7 +219,7 @@ pub fn simulate_on(
     let arm = Arm::from_config(cfg);
     let mut metrics: Option<Metrics> = None;
     let mut series = Vec::new();
-    let mut seen_cycles = 0u64;
+    let mut seen = 0u64;
     let mut cycle_walls = Vec::new();
     let wall = Instant::now();
     let mut last_wall = Instant::now();
@@ -208,7 +229,14 @@ pub fn simulate_on(
         .map_or(((2.0 + path_len + 0.5 + opts.tail_s) * 1e6) as u64, |d| {
             (d * 1e6) as u64
         });
-    let mut done_at: Option<u64> = None;
+    // The stop sequence (hold, quick stop, disable, release) gets this long past the end.
+    let stop_budget_us = MasterOptions::from_config(cfg).stop_hold_us
+        + MasterOptions::from_config(cfg).quick_stop_us
+        + MasterOptions::from_config(cfg).fault_quick_stop_us
+        + MasterOptions::from_config(cfg).release_timeout_us
+        + 1_000_000;
+    let mut stop_at: Option<u64> = None;
+    let mut saw_fault = false;
     loop {
         let mut peers: [&mut dyn Peer; 2] = [&mut master, &mut emu];
         if !started {
@@ -220,16 +248,28 @@ pub fn simulate_on(
             started = true;
             continue;
         }
-        if !ls.step(&mut peers, limit_us)? {
+        let until = stop_at.map_or(limit_us, |s| s + stop_budget_us);
+        if !ls.step(&mut peers, until)? {
+            if stop_at.is_none() {
+                // The time budget is over: stop the arm as an operator would.
+                stop_at = Some(ls.now());
+                let now = ls.now();
+                if let Ok(f) = master.command(Command::Stop, now) {
+                    ls.inject(0, &f)?;
+                }
+                continue;
+            }
             break;
         }
         let now = ls.now();
-        let p = probe.borrow();
-        if p.cycles != seen_cycles {
-            seen_cycles = p.cycles;
+        let tel = master.telemetry().clone();
+        saw_fault |= tel.fault.is_some();
+        if tel.seq != seen {
+            seen = tel.seq;
             cycle_walls.push(last_wall.elapsed().as_secs_f64() * 1e6);
             last_wall = Instant::now();
-            if let (Some(sample), Some((t0, t1))) = (p.last, p.path_window) {
+            let sample = &tel.motion;
+            if let (Some((t0, t1)), false) = (sample.path_window, saw_fault) {
                 let m = metrics.get_or_insert_with(|| Metrics::new(&arm, t1 - t0));
                 // The sample's reference is for SYNC time t; the truth is the plant as the
                 // drives sampled it at that SYNC, before it advanced past it.
@@ -259,33 +299,50 @@ pub fn simulate_on(
                     }
                 }
                 if sample.t > t1 + 0.5 + opts.tail_s
-                    && done_at.is_none()
+                    && stop_at.is_none()
                     && opts.duration_s.is_none()
                 {
-                    done_at = Some(now);
+                    stop_at = Some(now);
+                    if let Ok(f) = master.command(Command::Stop, now) {
+                        ls.inject(0, &f)?;
+                    }
                 }
             }
         }
-        drop(p);
         for e in master.drain_events() {
             events.push(format!(
-                "{:>9.4} s {}{}{}",
+                "{:>9.4} s {}{}",
                 e.at as f64 * 1e-6,
-                if e.error { "ERROR " } else { "" },
-                e.node.map_or(String::new(), |n| format!("node {n}: ")),
-                e.text
+                if e.is_error() { "ERROR " } else { "" },
+                e
             ));
         }
-        if (master.phase() == Phase::Fault && !opts.continue_after_fault) || done_at.is_some() {
+        if master.phase() == Phase::Stopped && (saw_fault || stop_at.is_some()) {
             break;
         }
-        let _ = now;
+        if saw_fault && !opts.continue_after_fault && stop_at.is_none() {
+            // The master's unattended policy stops the arm; the run ends when it has.
+            stop_at = Some(now);
+        }
     }
-    let p: std::cell::Ref<'_, Probe> = probe.borrow();
+    for e in master.drain_events() {
+        events.push(format!(
+            "{:>9.4} s {}{}",
+            e.at as f64 * 1e-6,
+            if e.is_error() { "ERROR " } else { "" },
+            e
+        ));
+    }
+    let tel = master.telemetry().clone();
     let st = master.stats();
     cycle_walls.sort_by(|a, b| a.total_cmp(b));
     let result = metrics.as_ref().map(|m| m.result());
     let incomplete = result.is_none() || metrics.as_ref().is_some_and(|m| m.samples() == 0);
+    let errors = events
+        .iter()
+        .filter(|e| e.contains("motion: "))
+        .cloned()
+        .collect();
     Ok(SimReport {
         controller: opts.controller.name().to_string(),
         trajectory: opts.path,
@@ -306,19 +363,21 @@ pub fn simulate_on(
             .get(cycle_walls.len() / 2)
             .copied()
             .unwrap_or(0.0),
-        fault: master.fault().map(str::to_string),
-        errors: p.errors.clone(),
+        fault: master.fault().map(|f| f.to_string()),
+        fault_detail: master.fault().cloned(),
+        errors,
         incomplete,
-        saturated_cycles: p.saturated_cycles,
+        saturated_cycles: tel.motion.saturated_cycles,
         rms_per_joint_rad: std::array::from_fn(|j| {
             (per_joint.0[j] / per_joint.1.max(1) as f64).sqrt()
         }),
-        phase: master.phase(),
+        phase: if saw_fault {
+            Phase::Fault
+        } else {
+            master.phase()
+        },
         events,
         series,
         log: ls.take_log(),
     })
 }
-
-/// Shared probe type, re-exported for callers that build their own loops.
-pub type SharedProbe = Rc<RefCell<Probe>>;

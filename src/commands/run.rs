@@ -4,12 +4,13 @@
 use super::CommandError;
 use crate::bridge::budget;
 use crate::bridge::master::Master;
-use crate::bridge::motion::{Motion, Program};
+use crate::bridge::motion::Motion;
 use crate::bridge::service::{self, RunOptions, RunReport};
 use crate::bridge::sim::{build_path, simulate, PathKind, SimOptions, SimReport};
 use crate::bus::Bus;
 use crate::config::Config;
 use crate::control::ControllerKind;
+use crate::control::Program;
 use std::io::Write;
 use std::path::Path;
 use std::time::Duration;
@@ -39,7 +40,7 @@ pub fn run(
         .build()?;
     let report = rt.block_on(async {
         let bus = Bus::socketcan(iface).map_err(CommandError::msg)?;
-        let (motion, _probe) = Motion::new(cfg, kind, program(cfg, path)?);
+        let motion = Motion::new(cfg, kind, program(cfg, path)?);
         let master = Master::new(cfg, Box::new(motion));
         service::run(
             cfg,
@@ -48,6 +49,7 @@ pub fn run(
             RunOptions {
                 duration: duration.map(Duration::from_secs_f64),
                 status: true,
+                ..RunOptions::default()
             },
         )
         .await
@@ -116,7 +118,7 @@ pub fn demo(
 ) -> Result<Vec<SimReport>, CommandError> {
     std::fs::create_dir_all(out_dir)
         .map_err(|e| CommandError(format!("creating {}: {e}", out_dir.display())))?;
-    let b = budget::compute(cfg, None);
+    let b = budget::compute(cfg, false);
     let on = match &opts.iface {
         None => "the in-process bus, lock-step virtual clock".to_string(),
         Some(i) => format!("{i} (SocketCAN: bridge and drives on their own sockets), wall clock"),

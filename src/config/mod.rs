@@ -107,6 +107,17 @@ pub struct BusConfig {
     pub tpdo2_inhibit_100us: u16,
     /// Time to wait for every drive's boot-up after NMT reset, ms.
     pub boot_timeout_ms: u32,
+    /// Every drive must reach Operation enabled within this after NMT start, ms.
+    pub enable_timeout_ms: u32,
+    /// A stop (or disable) holds the reference this long before quick-stopping, ms.
+    pub stop_hold_ms: u32,
+    /// Quick stop lasts this long before the drives are disabled, ms.
+    pub quick_stop_ms: u32,
+    /// After a fault, an unattended bridge (a run with a duration, a simulation) quick-stops
+    /// this long before it disables the drives and puts them pre-operational, ms.
+    pub fault_quick_stop_ms: u32,
+    /// A stop waits this long for the drives to confirm their heartbeat-consumer release, ms.
+    pub release_timeout_ms: u32,
 }
 
 impl Default for BusConfig {
@@ -122,6 +133,11 @@ impl Default for BusConfig {
             sdo_timeout_ms: 500,
             tpdo2_inhibit_100us: 10,
             boot_timeout_ms: 3000,
+            enable_timeout_ms: 2000,
+            stop_hold_ms: 300,
+            quick_stop_ms: 100,
+            fault_quick_stop_ms: 300,
+            release_timeout_ms: 500,
         }
     }
 }

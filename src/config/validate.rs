@@ -257,6 +257,17 @@ pub fn validate(cfg: &Config, origin: &str) -> Result<(), ConfigError> {
             "timeouts must be > 0",
         ));
     }
+    for (key, v, lo, hi) in [
+        ("bus.enable_timeout_ms", b.enable_timeout_ms, 1, 60_000),
+        ("bus.stop_hold_ms", b.stop_hold_ms, 0, 10_000),
+        ("bus.quick_stop_ms", b.quick_stop_ms, 0, 10_000),
+        ("bus.fault_quick_stop_ms", b.fault_quick_stop_ms, 0, 10_000),
+        ("bus.release_timeout_ms", b.release_timeout_ms, 1, 60_000),
+    ] {
+        if !(lo..=hi).contains(&v) {
+            return Err(c.err(key, v, &format!("must be {lo}..={hi} ms")));
+        }
+    }
     if let Err((key, value, reason)) = cfg.control.check() {
         return Err(c.err(&key, fmt_f(value), reason));
     }

@@ -22,6 +22,7 @@ pub mod config;
 pub mod controllers;
 pub mod estimator;
 pub mod metrics;
+pub mod program;
 pub mod stream;
 pub mod trajectory;
 
@@ -29,6 +30,7 @@ pub use config::{ControlConfig, ControllerKind, EstimatorConfig, PdGains, SpGain
 pub use controllers::{Command, ControlFault, Controller};
 pub use estimator::{Estimator, EstimatorError, RawSample};
 pub use metrics::{Instability, InstabilityDetector, Metrics, TrackingResult};
+pub use program::{MotionCommand, Program};
 pub use stream::ReferenceSource;
 pub use trajectory::{
     CircleParams, JointMove, PathPlane, Reference, SineParams, Trajectory, TrajectoryError,

@@ -1,7 +1,8 @@
 //! Controlword / statusword encodings and modes of operation (CiA 402-2 §8.4).
 
 /// The eight states of the power-drive state machine.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
 pub enum DriveState {
     /// Low-level power on, self-test running; the drive does not accept commands.
     NotReadyToSwitchOn,

@@ -1,0 +1,248 @@
+//! The boot and SDO-plan runner: each node's configuration (the steps of
+//! [`crate::bridge::plan`]) run one transfer at a time, with checks, read-back and retries, and
+//! the heartbeat-consumer release at the end of a stop (the same runner with a one-step plan).
+//!
+//! Retry rule: a broken exchange (timeout, a stale answer from before a reset) is retried
+//! [`SDO_RETRIES`] times; a device's refusal (an abort) is final — the device understood and
+//! said no, asking again would only hide it.
+
+use super::event::{ConfigFailure, EventKind, Fault, SdoFailure};
+use super::Master;
+use crate::bridge::pdo_map::Tpdo1;
+use crate::bridge::plan::SdoStep;
+use crate::canopen::cia402::sequencer::Sequencer;
+use crate::canopen::sdo::client::{ClientStep, Outcome};
+use crate::canopen::{CanFrame, Micros, NodeId};
+
+/// How often a broken SDO exchange is retried before the configuration fails.
+pub const SDO_RETRIES: u32 = 2;
+
+/// Where one node is in the boot.
+#[derive(Debug, Clone, PartialEq)]
+pub(super) enum NodePhase {
+    WaitBootUp,
+    Sdo { idx: usize, busy: bool },
+    Configured,
+    Started,
+    Enabled,
+}
+
+/// The master's view of one node.
+#[derive(Debug)]
+pub(super) struct NodeCtl {
+    pub id: NodeId,
+    pub phase: NodePhase,
+    pub plan: Vec<SdoStep>,
+    /// The configuration plan, kept while `plan` holds the release step of a stop.
+    pub config_plan: Vec<SdoStep>,
+    pub retries: u32,
+    pub seq: Sequencer,
+    pub statusword: Option<u16>,
+    pub tpdo: Option<Tpdo1>,
+    pub fresh: bool,
+    pub consecutive_missing: u32,
+}
+
+impl NodeCtl {
+    pub fn new(id: NodeId, plan: Vec<SdoStep>, seq: Sequencer) -> Self {
+        Self {
+            id,
+            phase: NodePhase::WaitBootUp,
+            config_plan: plan.clone(),
+            plan,
+            retries: 0,
+            seq,
+            statusword: None,
+            tpdo: None,
+            fresh: false,
+            consecutive_missing: 0,
+        }
+    }
+}
+
+impl Master {
+    /// Starts node `i`'s configuration from its first step.
+    pub(super) fn begin_sdo(&mut self, i: usize, now: Micros, out: &mut Vec<CanFrame>) {
+        let id = self.nodes[i].id.get();
+        if self.sdo.is_busy(id) {
+            // The node reset under a running transfer: it has forgotten it, so no abort is sent.
+            let _ = self
+                .sdo
+                .cancel(id, crate::canopen::abort::AbortCode::GeneralError);
+        }
+        if !self.releasing {
+            self.nodes[i].plan = self.nodes[i].config_plan.clone();
+        }
+        self.nodes[i].retries = 0;
+        self.nodes[i].phase = NodePhase::Sdo {
+            idx: 0,
+            busy: false,
+        };
+        self.advance_sdo(i, now, out);
+    }
+
+    /// A stop's last step: switch each booted drive's heartbeat consumer of this master off
+    /// (0x1016:01 = 0) so that it does not fault when the master leaves.
+    pub(super) fn begin_release(&mut self, nodes: &[usize], now: Micros, out: &mut Vec<CanFrame>) {
+        for &i in nodes {
+            self.nodes[i].plan = vec![SdoStep::Write {
+                index: 0x1016,
+                sub: 1,
+                data: 0u32.to_le_bytes().to_vec(),
+            }];
+            self.begin_sdo(i, now, out);
+        }
+    }
+
+    /// Starts the node's next SDO step, or finishes its plan.
+    fn advance_sdo(&mut self, i: usize, now: Micros, out: &mut Vec<CanFrame>) {
+        let NodePhase::Sdo { idx, busy: false } = self.nodes[i].phase else {
+            return;
+        };
+        let id = self.nodes[i].id.get();
+        if idx >= self.nodes[i].plan.len() {
+            if self.releasing {
+                self.on_released(i, now, None);
+                return;
+            }
+            self.nodes[i].phase = NodePhase::Configured;
+            let transfers = self.nodes[i].plan.len();
+            self.log(now, Some(id), EventKind::Configured { transfers });
+            self.on_configured(i, now, out);
+            return;
+        }
+        let (index, sub) = self.nodes[i].plan[idx].object();
+        let r = match &self.nodes[i].plan[idx] {
+            SdoStep::Check { .. } | SdoStep::Verify { .. } => {
+                self.sdo.start_upload(id, index, sub, now)
+            }
+            SdoStep::Write { data, .. } => self.sdo.start_download(id, index, sub, data, now),
+        };
+        match r {
+            Ok(f) => {
+                out.push(f);
+                self.nodes[i].phase = NodePhase::Sdo { idx, busy: true };
+            }
+            Err(e) => {
+                let failure = SdoFailure::from_error(&e, id, index, sub);
+                if self.releasing {
+                    self.on_released(i, now, Some(failure));
+                } else {
+                    self.enter_fault(
+                        now,
+                        Fault::Configuration {
+                            node: id,
+                            failure: ConfigFailure::Sdo { failure },
+                        },
+                    );
+                }
+            }
+        }
+    }
+
+    /// Completions from the SDO client: check, retry, advance, or fail.
+    pub(super) fn on_sdo_step(&mut self, step: ClientStep, now: Micros, out: &mut Vec<CanFrame>) {
+        out.extend(step.frames);
+        for c in step.completions {
+            let Some(i) = self.node_index(c.node) else {
+                continue;
+            };
+            let NodePhase::Sdo { idx, busy: true } = self.nodes[i].phase else {
+                continue;
+            };
+            let id = c.node;
+            let step = self.nodes[i].plan[idx].clone();
+            let (index, sub) = step.object();
+            let ok: Result<(), ConfigFailure> = match (&step, c.result) {
+                (_, Err(e)) => {
+                    let failure = SdoFailure::from_error(&e, id, index, sub);
+                    if !failure.is_device_answer() && self.nodes[i].retries < SDO_RETRIES {
+                        self.nodes[i].retries += 1;
+                        let attempt = self.nodes[i].retries;
+                        self.log(
+                            now,
+                            Some(id),
+                            EventKind::SdoRetry {
+                                failure,
+                                attempt,
+                                of: SDO_RETRIES,
+                            },
+                        );
+                        self.nodes[i].phase = NodePhase::Sdo { idx, busy: false };
+                        self.advance_sdo(i, now, out);
+                        continue;
+                    }
+                    Err(ConfigFailure::Sdo { failure })
+                }
+                (SdoStep::Check { what, check, .. }, Ok(Outcome::Upload(data))) => {
+                    check.check(&data).map_err(|reason| ConfigFailure::Check {
+                        index,
+                        sub,
+                        what: what.to_string(),
+                        reason,
+                    })
+                }
+                (SdoStep::Verify { data: want, .. }, Ok(Outcome::Upload(got))) => {
+                    if &got == want {
+                        Ok(())
+                    } else {
+                        Err(ConfigFailure::ReadBack {
+                            index,
+                            sub,
+                            wrote: want.clone(),
+                            got,
+                        })
+                    }
+                }
+                (SdoStep::Write { .. }, Ok(Outcome::Download)) => Ok(()),
+                (_, Ok(o)) => Err(ConfigFailure::Sdo {
+                    failure: SdoFailure {
+                        node: id,
+                        index,
+                        sub,
+                        kind: super::event::SdoFailureKind::Protocol {
+                            text: format!("unexpected SDO outcome {o:?}"),
+                        },
+                    },
+                }),
+            };
+            match ok {
+                Ok(()) => {
+                    self.nodes[i].retries = 0;
+                    if let SdoStep::Check { what, .. } = &step {
+                        let what = what.to_string();
+                        self.log(now, Some(id), EventKind::Checked { index, sub, what });
+                    }
+                    self.nodes[i].phase = NodePhase::Sdo {
+                        idx: idx + 1,
+                        busy: false,
+                    };
+                    self.advance_sdo(i, now, out);
+                }
+                Err(ConfigFailure::Sdo { failure }) if self.releasing => {
+                    self.on_released(i, now, Some(failure))
+                }
+                Err(failure) => {
+                    self.nodes[i].phase = NodePhase::Sdo { idx, busy: false };
+                    self.enter_fault(now, Fault::Configuration { node: id, failure });
+                }
+            }
+        }
+    }
+
+    /// A node's release write completed (or failed); stops once all have.
+    fn on_released(&mut self, i: usize, now: Micros, err: Option<SdoFailure>) {
+        let id = self.nodes[i].id.get();
+        self.nodes[i].phase = NodePhase::Configured;
+        if let Some(failure) = err {
+            self.log(now, Some(id), EventKind::ReleaseFailed { failure });
+        }
+        if !self
+            .nodes
+            .iter()
+            .any(|n| matches!(n.phase, NodePhase::Sdo { .. }))
+        {
+            self.complete_stop(now);
+        }
+    }
+}

@@ -1,0 +1,632 @@
+//! What the master reports: typed events, faults and refusals — `Display` for people,
+//! `Serialize` for machines (the control socket, `--json`). Nobody has to parse a sentence to
+//! learn which node failed or which abort code a drive sent.
+
+use crate::canopen::sdo::SdoError;
+use crate::canopen::Micros;
+use serde::Serialize;
+use std::fmt;
+
+/// An SDO transfer that failed, as a fact rather than a sentence.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+pub struct SdoFailure {
+    /// Server node.
+    pub node: u8,
+    /// Object index.
+    pub index: u16,
+    /// Sub-index.
+    pub sub: u8,
+    /// What went wrong.
+    pub kind: SdoFailureKind,
+}
+
+/// Why an SDO transfer failed.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum SdoFailureKind {
+    /// The device refused: CiA 301 abort code and its text.
+    Aborted {
+        /// Abort code.
+        code: u32,
+        /// CiA 301 description.
+        text: String,
+    },
+    /// No answer within the SDO timeout.
+    Timeout,
+    /// The reply broke the protocol.
+    Protocol {
+        /// What was wrong.
+        text: String,
+    },
+    /// Could not start (busy channel, bad node id, oversize data).
+    NotStarted {
+        /// Why.
+        text: String,
+    },
+}
+
+impl SdoFailure {
+    /// From the client's error; `index`/`sub` fill in for errors that carry none.
+    pub fn from_error(e: &SdoError, node: u8, index: u16, sub: u8) -> Self {
+        let (node, index, sub, kind) = match e {
+            SdoError::Aborted {
+                node,
+                index,
+                sub,
+                code,
+            } => (
+                *node,
+                *index,
+                *sub,
+                SdoFailureKind::Aborted {
+                    code: u32::from(*code),
+                    text: code.description().to_string(),
+                },
+            ),
+            SdoError::Timeout { node, index, sub } => {
+                (*node, *index, *sub, SdoFailureKind::Timeout)
+            }
+            SdoError::Protocol {
+                node,
+                index,
+                sub,
+                error,
+            } => (
+                *node,
+                *index,
+                *sub,
+                SdoFailureKind::Protocol {
+                    text: error.to_string(),
+                },
+            ),
+            other => (
+                node,
+                index,
+                sub,
+                SdoFailureKind::NotStarted {
+                    text: other.to_string(),
+                },
+            ),
+        };
+        Self {
+            node,
+            index,
+            sub,
+            kind,
+        }
+    }
+
+    /// True when the device answered (an abort), as opposed to a broken exchange.
+    pub fn is_device_answer(&self) -> bool {
+        matches!(self.kind, SdoFailureKind::Aborted { .. })
+    }
+}
+
+impl fmt::Display for SdoFailure {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let obj = format!("0x{:04X}:{:02X}", self.index, self.sub);
+        match &self.kind {
+            SdoFailureKind::Aborted { code, text } => write!(
+                f,
+                "node {}: SDO access to {obj} aborted by the device: 0x{code:08X} ({text})",
+                self.node
+            ),
+            SdoFailureKind::Timeout => write!(
+                f,
+                "node {}: no SDO response for {obj} within the timeout",
+                self.node
+            ),
+            SdoFailureKind::Protocol { text } => {
+                write!(f, "node {}: SDO protocol error on {obj}: {text}", self.node)
+            }
+            SdoFailureKind::NotStarted { text } => {
+                write!(
+                    f,
+                    "node {}: SDO transfer of {obj} not started: {text}",
+                    self.node
+                )
+            }
+        }
+    }
+}
+
+/// Why a node's configuration failed.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum ConfigFailure {
+    /// The transfer failed (after the retries a broken exchange gets).
+    Sdo {
+        /// The failure.
+        failure: SdoFailure,
+    },
+    /// An identity or profile check read a value it does not accept.
+    Check {
+        /// Object index.
+        index: u16,
+        /// Sub-index.
+        sub: u8,
+        /// What the object is.
+        what: String,
+        /// What was wrong with the value.
+        reason: String,
+    },
+    /// A written object read back different.
+    ReadBack {
+        /// Object index.
+        index: u16,
+        /// Sub-index.
+        sub: u8,
+        /// Bytes written.
+        wrote: Vec<u8>,
+        /// Bytes read back.
+        got: Vec<u8>,
+    },
+}
+
+impl fmt::Display for ConfigFailure {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            ConfigFailure::Sdo { failure } => write!(f, "{failure}"),
+            ConfigFailure::Check {
+                index,
+                sub,
+                what,
+                reason,
+            } => write!(f, "0x{index:04X}:{sub:02X} ({what}): {reason}"),
+            ConfigFailure::ReadBack {
+                index,
+                sub,
+                wrote,
+                got,
+            } => write!(
+                f,
+                "read-back of 0x{index:04X}:{sub:02X} gave {got:02X?}, wrote {wrote:02X?}"
+            ),
+        }
+    }
+}
+
+/// A fault: the master quick-stopped every drive and latched it until `ResetFault`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum Fault {
+    /// Nodes that sent no boot-up within the boot timeout.
+    BootTimeout {
+        /// The silent nodes.
+        missing: Vec<u8>,
+        /// The timeout, ms.
+        timeout_ms: u32,
+    },
+    /// Drives that did not reach Operation enabled in time.
+    EnableTimeout {
+        /// (node, last statusword) of each late drive.
+        nodes: Vec<(u8, Option<u16>)>,
+        /// The timeout, ms.
+        timeout_ms: u32,
+    },
+    /// A node's configuration over SDO failed.
+    Configuration {
+        /// The node.
+        node: u8,
+        /// Why.
+        failure: ConfigFailure,
+    },
+    /// A drive's heartbeat stopped.
+    HeartbeatLost {
+        /// The node.
+        node: u8,
+        /// The consumer timeout, ms.
+        timeout_ms: u32,
+    },
+    /// A drive sent an emergency.
+    Emcy {
+        /// The node.
+        node: u8,
+        /// Emergency error code (CiA 301 / 402).
+        code: u16,
+        /// Error register 0x1001.
+        register: u8,
+        /// The code's meaning.
+        description: String,
+    },
+    /// A drive's TPDO1 stayed away for `missed_tpdo_limit` cycles.
+    TpdoMissing {
+        /// The node.
+        node: u8,
+        /// Consecutive cycles without it.
+        consecutive: u32,
+        /// The configured limit.
+        limit: u32,
+    },
+    /// A drive left Operation enabled while the controller was running.
+    LeftOperationEnabled {
+        /// The node.
+        node: u8,
+        /// Its statusword.
+        statusword: u16,
+        /// Its error code 0x603F.
+        error_code: u16,
+    },
+    /// The controller refused its inputs or outputs (non-finite numbers).
+    Controller {
+        /// What it said.
+        reason: String,
+    },
+}
+
+impl Fault {
+    /// The node the fault is about, if one.
+    pub fn node(&self) -> Option<u8> {
+        match self {
+            Fault::Configuration { node, .. }
+            | Fault::HeartbeatLost { node, .. }
+            | Fault::Emcy { node, .. }
+            | Fault::TpdoMissing { node, .. }
+            | Fault::LeftOperationEnabled { node, .. } => Some(*node),
+            Fault::BootTimeout { .. } | Fault::EnableTimeout { .. } | Fault::Controller { .. } => {
+                None
+            }
+        }
+    }
+}
+
+fn list(nodes: impl Iterator<Item = String>) -> String {
+    nodes.collect::<Vec<_>>().join(", ")
+}
+
+impl fmt::Display for Fault {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Fault::BootTimeout {
+                missing,
+                timeout_ms,
+            } => write!(
+                f,
+                "boot-up timeout after {timeout_ms} ms: no boot-up from node(s) {}",
+                list(missing.iter().map(u8::to_string))
+            ),
+            Fault::EnableTimeout { nodes, timeout_ms } => write!(
+                f,
+                "drives not in Operation enabled within {} ms: node(s) {}",
+                timeout_ms,
+                list(nodes.iter().map(|(n, sw)| format!(
+                    "{n} (statusword {})",
+                    sw.map_or("none".into(), |s| format!("0x{s:04X}"))
+                )))
+            ),
+            Fault::Configuration { node, failure } => {
+                write!(f, "node {node}: configuration failed: {failure}")
+            }
+            Fault::HeartbeatLost { node, timeout_ms } => write!(
+                f,
+                "heartbeat of node {node} lost (no heartbeat for {timeout_ms} ms)"
+            ),
+            Fault::Emcy {
+                node,
+                code,
+                register,
+                description,
+            } => write!(
+                f,
+                "node {node}: EMCY 0x{code:04X} ({description}), error register 0x{register:02X}"
+            ),
+            Fault::TpdoMissing {
+                node,
+                consecutive,
+                limit,
+            } => write!(
+                f,
+                "node {node}: TPDO1 missing for {consecutive} consecutive cycles (limit {limit})"
+            ),
+            Fault::LeftOperationEnabled {
+                node,
+                statusword,
+                error_code,
+            } => write!(
+                f,
+                "node {node} left Operation enabled (statusword 0x{statusword:04X}, error code 0x{error_code:04X})"
+            ),
+            Fault::Controller { reason } => write!(f, "controller: {reason}"),
+        }
+    }
+}
+
+/// What happened, without the time and node (those are in [`Event`]).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum EventKind {
+    /// NMT reset communication broadcast; waiting for boot-ups.
+    NmtReset,
+    /// A node's boot-up.
+    BootUp,
+    /// Every node booted; configuring.
+    AllBooted,
+    /// A boot-up during configuration: the node's configuration restarts.
+    BootUpDuringConfiguration,
+    /// A boot-up in a phase that does not expect one.
+    BootUpIgnored,
+    /// A drive rebooted while running: it is reconfigured while the others hold.
+    DriveRebooted,
+    /// An identity/profile check passed.
+    Checked {
+        /// Object index.
+        index: u16,
+        /// Sub-index.
+        sub: u8,
+        /// What the object is.
+        what: String,
+    },
+    /// A node's SDO plan completed and was read back.
+    Configured {
+        /// SDO transfers in the plan.
+        transfers: usize,
+    },
+    /// A broken SDO exchange is retried.
+    SdoRetry {
+        /// The failure.
+        failure: SdoFailure,
+        /// Attempt number.
+        attempt: u32,
+        /// Attempts allowed.
+        of: u32,
+    },
+    /// NMT start; SYNC running; enabling the drives.
+    Started {
+        /// SYNC period, µs.
+        sync_period_us: u32,
+    },
+    /// NMT start of one recovered node.
+    NodeStarted,
+    /// Every drive in Operation enabled; the controller is in charge.
+    Running,
+    /// A drive's CiA 402 state changed.
+    DriveState {
+        /// Statusword.
+        statusword: u16,
+        /// Decoded state (None: an undefined bit pattern).
+        state: Option<String>,
+        /// Mode of operation display.
+        mode: i8,
+        /// Error code 0x603F.
+        error_code: u16,
+    },
+    /// A node's heartbeat came back.
+    HeartbeatResumed {
+        /// NMT state it reports.
+        state: String,
+    },
+    /// A node's NMT state changed.
+    NmtState {
+        /// Before.
+        from: String,
+        /// After.
+        to: String,
+    },
+    /// A TPDO1 was missing at the cycle deadline (the first of a run of misses).
+    TpdoMissing {
+        /// Cycle number.
+        cycle: u64,
+        /// Time after SYNC at which the cycle was computed without it, µs.
+        after_sync_us: u64,
+    },
+    /// The master latched a fault and quick-stops every drive.
+    Fault {
+        /// The fault.
+        fault: Fault,
+    },
+    /// An operator reset the fault; booting again.
+    FaultReset {
+        /// The fault that was latched.
+        was: Fault,
+    },
+    /// A command was accepted.
+    Command {
+        /// Its name.
+        command: String,
+    },
+    /// A stop began: hold, quick stop, disable.
+    StopRequested,
+    /// Drives disabled (Switch on disabled), SYNC still running.
+    Disabled,
+    /// Drives disabled and pre-operational; their heartbeat consumers are being released.
+    Releasing,
+    /// A node did not confirm the heartbeat-consumer release.
+    ReleaseFailed {
+        /// Why.
+        failure: SdoFailure,
+    },
+    /// Nodes that never answered the release.
+    ReleaseTimeout {
+        /// The nodes.
+        nodes: Vec<u8>,
+    },
+    /// Stopped: drives disabled and pre-operational.
+    Stopped,
+    /// An emergency that does not fault (reset, or after the stop).
+    Emcy {
+        /// Code (0 = error reset).
+        code: u16,
+        /// Error register.
+        register: u8,
+        /// Meaning.
+        description: String,
+    },
+    /// A frame that could not be decoded or did not belong here.
+    ProtocolError {
+        /// The frame, candump style.
+        frame: String,
+        /// What was wrong.
+        reason: String,
+    },
+    /// A frame from a node that is not configured.
+    UnknownNode {
+        /// The frame, candump style.
+        frame: String,
+    },
+    /// The motion layer could not do what it was asked (planning, estimation).
+    Motion {
+        /// What it said.
+        reason: String,
+    },
+}
+
+impl EventKind {
+    /// True for faults and protocol errors (logged as errors).
+    pub fn is_error(&self) -> bool {
+        matches!(
+            self,
+            EventKind::Fault { .. }
+                | EventKind::DriveRebooted
+                | EventKind::SdoRetry { .. }
+                | EventKind::ReleaseFailed { .. }
+                | EventKind::ReleaseTimeout { .. }
+                | EventKind::ProtocolError { .. }
+                | EventKind::UnknownNode { .. }
+                | EventKind::Motion { .. }
+        ) || matches!(self, EventKind::Emcy { code, .. } if *code != 0)
+    }
+}
+
+impl fmt::Display for EventKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            EventKind::NmtReset => write!(
+                f,
+                "NMT reset communication (all nodes); waiting for boot-ups"
+            ),
+            EventKind::BootUp => write!(f, "boot-up received"),
+            EventKind::AllBooted => write!(f, "all nodes booted; configuring over SDO"),
+            EventKind::BootUpDuringConfiguration => write!(
+                f,
+                "boot-up again during configuration: restarting its configuration"
+            ),
+            EventKind::BootUpIgnored => write!(f, "boot-up received (ignored in this phase)"),
+            EventKind::DriveRebooted => write!(
+                f,
+                "drive rebooted mid-run: reconfiguring it while the others hold"
+            ),
+            EventKind::Checked { index, sub, what } => {
+                write!(f, "0x{index:04X}:{sub:02X} {what} ok")
+            }
+            EventKind::Configured { transfers } => {
+                write!(f, "configured and verified ({transfers} SDO transfers)")
+            }
+            EventKind::SdoRetry {
+                failure,
+                attempt,
+                of,
+            } => write!(f, "{failure}; retrying ({attempt} of {of})"),
+            EventKind::Started { sync_period_us } => write!(
+                f,
+                "NMT start (all nodes); SYNC every {sync_period_us} us; enabling drives (CiA 402)"
+            ),
+            EventKind::NodeStarted => write!(f, "NMT start; enabling"),
+            EventKind::Running => write!(f, "all drives in Operation enabled; controller running"),
+            EventKind::DriveState {
+                statusword,
+                state,
+                mode,
+                error_code,
+            } => write!(
+                f,
+                "statusword 0x{statusword:04X} ({}), mode {mode}, error code 0x{error_code:04X}",
+                state.as_deref().unwrap_or("undefined")
+            ),
+            EventKind::HeartbeatResumed { state } => write!(f, "heartbeat resumed ({state})"),
+            EventKind::NmtState { from, to } => write!(f, "NMT state {from} -> {to}"),
+            EventKind::TpdoMissing {
+                cycle,
+                after_sync_us,
+            } => write!(
+                f,
+                "TPDO1 missing at cycle {cycle} ({after_sync_us} µs after SYNC)"
+            ),
+            EventKind::Fault { fault } => write!(f, "FAULT: {fault}; quick stop of all drives"),
+            EventKind::FaultReset { was } => write!(f, "fault reset by operator (was: {was})"),
+            EventKind::Command { command } => write!(f, "command: {command}"),
+            EventKind::StopRequested => {
+                write!(f, "stop requested: holding, then quick stop and disable")
+            }
+            EventKind::Disabled => write!(f, "drives disabled (Switch on disabled); SYNC running"),
+            EventKind::Releasing => write!(
+                f,
+                "drives disabled, NMT pre-operational; releasing their heartbeat consumers"
+            ),
+            EventKind::ReleaseFailed { failure } => {
+                write!(f, "heartbeat consumer not released: {failure}")
+            }
+            EventKind::ReleaseTimeout { nodes } => write!(
+                f,
+                "no confirmation of the heartbeat-consumer release from node(s) {}",
+                list(nodes.iter().map(u8::to_string))
+            ),
+            EventKind::Stopped => write!(f, "drives disabled, NMT pre-operational; stopped"),
+            EventKind::Emcy { code: 0, .. } => write!(f, "EMCY error reset (0x0000)"),
+            EventKind::Emcy {
+                code,
+                register,
+                description,
+            } => write!(
+                f,
+                "EMCY 0x{code:04X} ({description}), error register 0x{register:02X}"
+            ),
+            EventKind::ProtocolError { frame, reason } => write!(f, "frame {frame}: {reason}"),
+            EventKind::UnknownNode { frame } => {
+                write!(f, "frame {frame} from a node not in the configuration")
+            }
+            EventKind::Motion { reason } => write!(f, "motion: {reason}"),
+        }
+    }
+}
+
+/// Something the master did or saw.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Event {
+    /// Bus time, µs.
+    pub at: Micros,
+    /// Node concerned, if any.
+    pub node: Option<u8>,
+    /// What happened.
+    #[serde(flatten)]
+    pub kind: EventKind,
+}
+
+impl Event {
+    /// True for faults and protocol errors.
+    pub fn is_error(&self) -> bool {
+        self.kind.is_error()
+    }
+}
+
+impl fmt::Display for Event {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        if let Some(n) = self.node {
+            write!(f, "node {n}: ")?;
+        }
+        write!(f, "{}", self.kind)
+    }
+}
+
+/// Why a command was not accepted.
+#[derive(Debug, Clone, PartialEq, Serialize, thiserror::Error)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum Refusal {
+    /// The command makes no sense in the current phase.
+    #[error("{command} refused: the master is {phase} (allowed when {allowed})")]
+    Phase {
+        /// The command.
+        command: String,
+        /// The phase it arrived in.
+        phase: String,
+        /// Phases that accept it.
+        allowed: String,
+    },
+    /// The motion layer refused it (an unreachable target, a jog over a limit).
+    #[error("{command} refused: {reason}")]
+    Motion {
+        /// The command.
+        command: String,
+        /// Why.
+        reason: String,
+    },
+}

@@ -1,0 +1,1169 @@
+//! The CANopen master as a pure state machine: boot, configure, enable, cycle, watchdogs, stop —
+//! and the inbox through which a running cycle takes commands.
+//!
+//! It is fed received frames, commands and a monotonic time and returns frames to send; every
+//! driver ([`crate::bridge::service`] on tokio, [`crate::bridge::lockstep`] on the virtual clock)
+//! runs this same code, so a simulated run exchanges the frames a real one does
+//! (docs/architecture.md, "Clocks").
+//!
+//! Parts: [`boot`] runs each node's SDO plan; [`codec`] turns TPDOs into [`Measured`] and
+//! [`DriveCommand`]s into RPDOs; this file is the supervisor: it owns the phases, the commands
+//! and the whole fault policy. [`event`] holds what it reports, [`telemetry`] what it publishes
+//! each cycle.
+//!
+//! Boot: NMT reset communication → every configured node's boot-up (timeout names the missing
+//! ones) → per node, the SDO plan of [`super::plan`] (identity checks, PDOs, heartbeats, limits,
+//! drive-loop parameters, read-back) → NMT start → SYNC and the CiA 402 sequencer over RPDO1
+//! until every drive reports Operation enabled → the controller takes over, bumplessly, holding
+//! the pose it found.
+//!
+//! Cycle: SYNC n → every drive's TPDO1 (state sampled at SYNC n) → controller → RPDO1 to every
+//! drive before SYNC n + 1 (applied by the drives from SYNC n + 1). When a TPDO is missing by 3/4
+//! of the period the cycle is computed with the last data and the miss counted;
+//! `missed_tpdo_limit` consecutive misses, a heartbeat timeout, an EMCY or a drive leaving
+//! Operation enabled quick-stops every drive and latches a [`Fault`] until [`Command::ResetFault`].
+//! An unattended master ([`MasterOptions::unattended`]) stops the arm by itself once the
+//! quick-stop time after a fault is over: nobody is there to reset it.
+
+pub mod boot;
+pub mod codec;
+pub mod event;
+pub mod telemetry;
+
+pub use codec::{DriveCommand, Measured};
+pub use event::{ConfigFailure, Event, EventKind, Fault, Refusal, SdoFailure, SdoFailureKind};
+pub use telemetry::{JointTelemetry, MotionStatus, TcpPose, Telemetry, TelemetrySlot};
+
+use super::pdo_map::{Tpdo1, Tpdo2};
+use super::plan::{plan, DriveSetup};
+use crate::canopen::cia402::sequencer::{Progress, Sequencer};
+use crate::canopen::cia402::word::{controlword as cw, DriveState};
+use crate::canopen::emcy::Emcy;
+use crate::canopen::heartbeat::{
+    ConsumerEntry, HeartbeatConsumer, HeartbeatEvent, HeartbeatProducer,
+};
+use crate::canopen::nmt::{NmtCommand, NmtCommandKind, NmtState};
+use crate::canopen::sdo::client::{ClientConfig, SdoClient};
+use crate::canopen::sync::SyncProducer;
+use crate::canopen::{CanFrame, CobKind, Micros, NodeId};
+use crate::config::Config;
+use crate::control::MotionCommand;
+use crate::units::DriveScaling;
+use boot::{NodeCtl, NodePhase};
+use serde::Serialize;
+
+/// The controller as the master sees it: the bridge's motion layer implements it.
+///
+/// `Send`, so that a master can be built on one thread and driven on another.
+pub trait CycleController: Send {
+    /// Drive configuration this controller needs (mode, drive torque loop, CSP gains).
+    fn setup(&self) -> DriveSetup;
+    /// Called once with the first complete measurement, before enabling: the controller
+    /// anchors its reference here (hold the pose found) so the first command is bumpless.
+    fn start(&mut self, meas: &Measured, t: f64);
+    /// One cycle: measurement at SYNC time `t` (s since start) → command.
+    fn step(&mut self, meas: &Measured, t: f64) -> DriveCommand;
+    /// Freeze the reference where it is (reboot recovery, stop request).
+    fn hold(&mut self, t: f64);
+    /// A motion command at controller time `t`; `Err` says why it is refused.
+    fn command(&mut self, cmd: MotionCommand, t: f64) -> Result<(), String>;
+    /// What the last cycle looked like.
+    fn status(&self) -> &MotionStatus;
+    /// Problems met since the last call (planning, estimation), for the event log.
+    fn take_errors(&mut self) -> Vec<String>;
+}
+
+/// Overall phase of the master.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Phase {
+    /// Not started yet ([`Master::start`] not called): frames are only observed.
+    Idle,
+    /// NMT reset sent; waiting for boot-ups.
+    Booting,
+    /// SDO configuration of the drives.
+    Configuring,
+    /// NMT started, SYNC running, CiA 402 sequencing.
+    Enabling,
+    /// Controller in charge.
+    Running,
+    /// A drive rebooted: it is brought back while the others hold.
+    Recovering,
+    /// Stop or disable requested: holding, then quick stop and disable.
+    Stopping,
+    /// Drives disabled (brakes on), NMT operational, SYNC and telemetry running: `Enable`
+    /// brings them back.
+    Disabled,
+    /// Drives disabled and pre-operational.
+    Stopped,
+    /// A fault stopped the arm; [`Command::ResetFault`] is needed.
+    Fault,
+}
+
+impl Phase {
+    fn name(self) -> String {
+        serde_json::to_value(self)
+            .ok()
+            .and_then(|v| v.as_str().map(str::to_string))
+            .unwrap_or_default()
+    }
+}
+
+/// A command to a running master.
+#[derive(Debug)]
+pub enum Command {
+    /// Enable the drives again after `Disable` (CiA 402 sequence; the controller re-anchors at
+    /// the pose found, bumplessly).
+    Enable,
+    /// Hold, quick stop, disable the drives; SYNC and telemetry keep running.
+    Disable,
+    /// Hold, quick stop, disable, NMT pre-operational, release the heartbeat consumers.
+    Stop,
+    /// Clear a latched fault and boot again.
+    ResetFault,
+    /// Give the motion layer something to do (only while Running).
+    Motion(MotionCommand),
+}
+
+impl Command {
+    fn name(&self) -> String {
+        match self {
+            Command::Enable => "enable".into(),
+            Command::Disable => "disable".into(),
+            Command::Stop => "stop".into(),
+            Command::ResetFault => "reset_fault".into(),
+            Command::Motion(m) => m.name().into(),
+        }
+    }
+}
+
+/// Timings and policy of the supervisor, from the `[bus]` table.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MasterOptions {
+    /// A stop holds the reference this long before quick-stopping, µs.
+    pub stop_hold_us: Micros,
+    /// Quick stop lasts this long before the drives are disabled, µs.
+    pub quick_stop_us: Micros,
+    /// After a fault, an unattended master quick-stops this long before it stops, µs.
+    pub fault_quick_stop_us: Micros,
+    /// Every drive must reach Operation enabled within this, µs.
+    pub enable_timeout_us: Micros,
+    /// A stop waits this long for the heartbeat-consumer releases, µs.
+    pub release_timeout_us: Micros,
+    /// Nobody will reset a fault (a run with a duration, a simulation): after the quick-stop
+    /// time the master stops the arm by itself and ends in Stopped with the fault kept.
+    pub unattended: bool,
+}
+
+impl MasterOptions {
+    /// From a validated configuration; attended.
+    pub fn from_config(cfg: &Config) -> Self {
+        let us = |ms: u32| ms as Micros * 1000;
+        Self {
+            stop_hold_us: us(cfg.bus.stop_hold_ms),
+            quick_stop_us: us(cfg.bus.quick_stop_ms),
+            fault_quick_stop_us: us(cfg.bus.fault_quick_stop_ms),
+            enable_timeout_us: us(cfg.bus.enable_timeout_ms),
+            release_timeout_us: us(cfg.bus.release_timeout_ms),
+            unattended: false,
+        }
+    }
+}
+
+/// Counters a status line reports.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct Stats {
+    /// SYNC frames sent.
+    pub cycles: u64,
+    /// Cycles computed with every TPDO1 present.
+    pub complete_cycles: u64,
+    /// TPDO1 missing at the cycle deadline (sum over nodes).
+    pub tpdo_missing: u64,
+    /// TPDO1 that arrived after their cycle was computed.
+    pub tpdo_late: u64,
+    /// Frames that could not be decoded or came from unknown nodes.
+    pub protocol_errors: u64,
+    /// EMCY frames received.
+    pub emcy: u64,
+}
+
+/// Where a stop in progress ends.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum StopTarget {
+    /// Drives disabled, bus still operational.
+    Disabled,
+    /// Drives disabled and pre-operational, consumers released.
+    Stopped,
+}
+
+/// The master.
+pub struct Master {
+    cfg: Config,
+    opts: MasterOptions,
+    scaling: Vec<DriveScaling>,
+    nodes: Vec<NodeCtl>,
+    sdo: SdoClient,
+    hb: HeartbeatConsumer,
+    hb_out: Option<HeartbeatProducer>,
+    sync: Option<SyncProducer>,
+    phase: Phase,
+    phase_deadline: Option<Micros>,
+    ctl: Box<dyn CycleController>,
+    setup: DriveSetup,
+    started_ctl: bool,
+    t0: Option<Micros>,
+    cycle_sync_at: Micros,
+    cycle_done: bool,
+    events: Vec<Event>,
+    stats: Stats,
+    fault: Option<Fault>,
+    fault_at: Option<Micros>,
+    last_meas: Measured,
+    stop_at: Option<Micros>,
+    stop_target: StopTarget,
+    /// The drives are disabled and pre-operational; their heartbeat consumers of this master
+    /// are being switched off over SDO before the master leaves the bus.
+    releasing: bool,
+    telemetry: Telemetry,
+    slot: TelemetrySlot,
+}
+
+impl Master {
+    /// A master for the configured drives with a controller, attended, timings from `[bus]`.
+    pub fn new(cfg: &Config, ctl: Box<dyn CycleController>) -> Self {
+        Self::with_options(cfg, ctl, MasterOptions::from_config(cfg))
+    }
+
+    /// With explicit options (an unattended run, other timings).
+    pub fn with_options(cfg: &Config, ctl: Box<dyn CycleController>, opts: MasterOptions) -> Self {
+        let setup = ctl.setup();
+        let nodes = cfg
+            .joints
+            .iter()
+            .enumerate()
+            .map(|(j, jc)| {
+                NodeCtl::new(
+                    NodeId::new(jc.node_id).expect("validated config"),
+                    plan(cfg, j, &setup),
+                    Sequencer::new(opts.enable_timeout_us),
+                )
+            })
+            .collect();
+        let mut hb = HeartbeatConsumer::new();
+        for jc in &cfg.joints {
+            hb.add(ConsumerEntry {
+                node: NodeId::new(jc.node_id).expect("validated"),
+                time_ms: Self::heartbeat_timeout_ms(cfg) as u16,
+            });
+        }
+        Self {
+            scaling: cfg.joints.iter().map(DriveScaling::of_joint).collect(),
+            cfg: cfg.clone(),
+            opts,
+            nodes,
+            sdo: SdoClient::with_config(ClientConfig {
+                timeout: cfg.bus.sdo_timeout_ms as Micros * 1000,
+                ..ClientConfig::default()
+            }),
+            hb,
+            hb_out: None,
+            sync: None,
+            phase: Phase::Idle,
+            phase_deadline: None,
+            ctl,
+            setup,
+            started_ctl: false,
+            t0: None,
+            cycle_sync_at: 0,
+            cycle_done: true,
+            events: Vec::new(),
+            stats: Stats::default(),
+            fault: None,
+            fault_at: None,
+            last_meas: Measured::default(),
+            stop_at: None,
+            stop_target: StopTarget::Stopped,
+            releasing: false,
+            telemetry: Telemetry {
+                seq: 0,
+                at_us: 0,
+                phase: Phase::Idle,
+                joints: Default::default(),
+                stats: Stats::default(),
+                fault: None,
+                motion: MotionStatus::default(),
+            },
+            slot: TelemetrySlot::new(),
+        }
+    }
+
+    fn heartbeat_timeout_ms(cfg: &Config) -> u32 {
+        (cfg.bus.drive_heartbeat_ms as f64 * cfg.bus.heartbeat_timeout_factor).round() as u32
+    }
+
+    /// The current phase.
+    pub fn phase(&self) -> Phase {
+        self.phase
+    }
+
+    /// The latched fault, if any (kept after an unattended stop).
+    pub fn fault(&self) -> Option<&Fault> {
+        self.fault.as_ref()
+    }
+
+    /// Counters.
+    pub fn stats(&self) -> &Stats {
+        &self.stats
+    }
+
+    /// The last measurement.
+    pub fn measured(&self) -> &Measured {
+        &self.last_meas
+    }
+
+    /// The options in force.
+    pub fn options(&self) -> &MasterOptions {
+        &self.opts
+    }
+
+    /// Says whether anybody will be there to reset a fault ([`MasterOptions::unattended`]).
+    pub fn set_unattended(&mut self, unattended: bool) {
+        self.opts.unattended = unattended;
+    }
+
+    /// The last cycle's snapshot (also published to [`Master::telemetry_slot`]).
+    pub fn telemetry(&self) -> &Telemetry {
+        &self.telemetry
+    }
+
+    /// A handle readers in other threads or tasks use to see each cycle's [`Telemetry`].
+    pub fn telemetry_slot(&self) -> TelemetrySlot {
+        self.slot.clone()
+    }
+
+    /// Seconds since the controller started (None before).
+    pub fn control_time(&self, now: Micros) -> Option<f64> {
+        self.t0.map(|t0| now.saturating_sub(t0) as f64 * 1e-6)
+    }
+
+    /// Last statusword of each node.
+    pub fn statuswords(&self) -> Vec<Option<u16>> {
+        self.nodes.iter().map(|n| n.statusword).collect()
+    }
+
+    /// Takes the events logged since the last call.
+    pub fn drain_events(&mut self) -> Vec<Event> {
+        std::mem::take(&mut self.events)
+    }
+
+    fn log(&mut self, at: Micros, node: Option<u8>, kind: EventKind) {
+        self.events.push(Event { at, node, kind });
+    }
+
+    /// Starts the boot: NMT reset communication to all nodes.
+    pub fn start(&mut self, now: Micros) -> Vec<CanFrame> {
+        self.phase = Phase::Booting;
+        self.phase_deadline = Some(now + self.cfg.bus.boot_timeout_ms as Micros * 1000);
+        for n in &mut self.nodes {
+            n.phase = NodePhase::WaitBootUp;
+        }
+        self.log(now, None, EventKind::NmtReset);
+        vec![NmtCommand::broadcast(NmtCommandKind::ResetCommunication).encode()]
+    }
+
+    /// Takes a command at `now`. `Ok` holds the frames it causes at once (often none: most
+    /// commands act through the following cycles); `Err` says why it makes no sense now.
+    pub fn command(&mut self, cmd: Command, now: Micros) -> Result<Vec<CanFrame>, Refusal> {
+        let name = cmd.name();
+        let refuse = |phase: Phase, allowed: &str| {
+            Err(Refusal::Phase {
+                command: name.clone(),
+                phase: phase.name(),
+                allowed: allowed.to_string(),
+            })
+        };
+        let out = match cmd {
+            Command::Enable => match self.phase {
+                Phase::Disabled => {
+                    for n in &mut self.nodes {
+                        n.seq.reset();
+                    }
+                    self.started_ctl = false;
+                    self.phase = Phase::Enabling;
+                    self.phase_deadline = Some(now + self.opts.enable_timeout_us);
+                    Vec::new()
+                }
+                Phase::Running | Phase::Enabling => Vec::new(),
+                p => return refuse(p, "disabled (or already running)"),
+            },
+            Command::Disable => match self.phase {
+                Phase::Running | Phase::Recovering | Phase::Enabling => {
+                    self.begin_stop(now, StopTarget::Disabled);
+                    Vec::new()
+                }
+                Phase::Disabled => Vec::new(),
+                Phase::Stopping if self.stop_target == StopTarget::Disabled => Vec::new(),
+                p => return refuse(p, "running, enabling or recovering"),
+            },
+            Command::Stop => match self.phase {
+                Phase::Running | Phase::Recovering | Phase::Enabling => {
+                    self.begin_stop(now, StopTarget::Stopped);
+                    Vec::new()
+                }
+                Phase::Stopping => {
+                    self.stop_target = StopTarget::Stopped;
+                    Vec::new()
+                }
+                Phase::Stopped => Vec::new(),
+                Phase::Idle
+                | Phase::Booting
+                | Phase::Configuring
+                | Phase::Disabled
+                | Phase::Fault => self.finish_stop(now),
+            },
+            Command::ResetFault => {
+                if self.fault.is_none() || !matches!(self.phase, Phase::Fault | Phase::Stopped) {
+                    return refuse(self.phase, "a fault is latched");
+                }
+                self.reset_fault(now)
+            }
+            Command::Motion(m) => {
+                if self.phase != Phase::Running {
+                    return refuse(self.phase, "running");
+                }
+                let t = self.control_time(now).unwrap_or(0.0);
+                self.ctl.command(m, t).map_err(|reason| Refusal::Motion {
+                    command: name.clone(),
+                    reason,
+                })?;
+                Vec::new()
+            }
+        };
+        self.log(now, None, EventKind::Command { command: name });
+        Ok(out)
+    }
+
+    fn begin_stop(&mut self, now: Micros, target: StopTarget) {
+        let t = self.control_time(now).unwrap_or(0.0);
+        self.ctl.hold(t);
+        self.phase = Phase::Stopping;
+        self.phase_deadline = None;
+        self.stop_at = Some(now);
+        self.stop_target = target;
+        self.log(now, None, EventKind::StopRequested);
+    }
+
+    fn reset_fault(&mut self, now: Micros) -> Vec<CanFrame> {
+        if let Some(was) = self.fault.take() {
+            self.log(now, None, EventKind::FaultReset { was });
+        }
+        self.fault_at = None;
+        self.sync = None;
+        self.started_ctl = false;
+        self.t0 = None;
+        self.releasing = false;
+        self.stop_at = None;
+        for n in &mut self.nodes {
+            n.seq.reset();
+            n.consecutive_missing = 0;
+            n.tpdo = None;
+            n.statusword = None;
+        }
+        self.start(now)
+    }
+
+    pub(super) fn enter_fault(&mut self, now: Micros, fault: Fault) {
+        if self.phase == Phase::Fault || self.fault.is_some() {
+            return;
+        }
+        self.log(
+            now,
+            fault.node(),
+            EventKind::Fault {
+                fault: fault.clone(),
+            },
+        );
+        self.fault = Some(fault);
+        self.fault_at = Some(now);
+        self.phase = Phase::Fault;
+        self.phase_deadline = None;
+        self.releasing = false;
+    }
+
+    fn finish_stop(&mut self, now: Micros) -> Vec<CanFrame> {
+        let mut out = Vec::new();
+        let csp = self.csp();
+        for (j, n) in self.nodes.iter().enumerate() {
+            out.push(codec::disable_frame(
+                n.id.get(),
+                j,
+                csp,
+                &self.last_meas,
+                &self.scaling[j],
+            ));
+        }
+        // RPDO1 is synchronous: the drives act on it at the next SYNC, so one more goes out
+        // before the drives are put pre-operational (where PDOs are no longer processed).
+        if self.sync.is_some() {
+            out.push(crate::canopen::sync::Sync { counter: None }.encode());
+        }
+        out.push(NmtCommand::broadcast(NmtCommandKind::EnterPreOperational).encode());
+        self.sync = None;
+        self.cycle_done = true;
+        // A master that simply went silent would leave every drive to time out on its
+        // heartbeat and fault (EMCY 0x8130) after a clean stop: switch the drives' consumer
+        // of this master off first (0x1016:01 = 0), then stop. Drives that never booted have
+        // nothing to release.
+        let booted: Vec<usize> = (0..self.nodes.len())
+            .filter(|&i| self.nodes[i].phase != NodePhase::WaitBootUp)
+            .collect();
+        if booted.is_empty() || self.phase == Phase::Idle {
+            self.complete_stop(now);
+            return out;
+        }
+        self.phase = Phase::Stopping;
+        self.stop_target = StopTarget::Stopped;
+        self.releasing = true;
+        self.phase_deadline = Some(now + self.opts.release_timeout_us);
+        self.begin_release(&booted, now, &mut out);
+        self.log(now, None, EventKind::Releasing);
+        out
+    }
+
+    /// The last step of a stop: every drive released (or given up on).
+    pub(super) fn complete_stop(&mut self, now: Micros) {
+        self.releasing = false;
+        self.phase_deadline = None;
+        self.phase = Phase::Stopped;
+        self.log(now, None, EventKind::Stopped);
+        self.publish(now);
+    }
+
+    /// Earliest time [`Master::poll`] must be called.
+    pub fn next_deadline(&self) -> Option<Micros> {
+        let fault_stop = (self.opts.unattended && self.phase == Phase::Fault)
+            .then(|| self.fault_at.map(|t| t + self.opts.fault_quick_stop_us))
+            .flatten();
+        [
+            self.sdo.next_deadline(),
+            self.hb.next_deadline(),
+            self.hb_out.as_ref().and_then(|h| h.next_deadline()),
+            self.sync.as_ref().map(|s| s.next_deadline()),
+            self.phase_deadline,
+            (!self.cycle_done).then(|| self.cycle_sync_at + self.late_after()),
+            fault_stop,
+        ]
+        .into_iter()
+        .flatten()
+        .min()
+    }
+
+    fn late_after(&self) -> Micros {
+        self.cfg.bus.sync_period_us as Micros * 3 / 4
+    }
+
+    pub(super) fn node_index(&self, id: u8) -> Option<usize> {
+        self.nodes.iter().position(|n| n.id.get() == id)
+    }
+
+    /// Time-driven work: SYNC, heartbeats, timeouts, late cycles, phase deadlines, the
+    /// unattended stop after a fault.
+    pub fn poll(&mut self, now: Micros) -> Vec<CanFrame> {
+        let mut out = Vec::new();
+        let step = self.sdo.poll(now);
+        self.on_sdo_step(step, now, &mut out);
+        for ev in self.hb.poll(now) {
+            if let HeartbeatEvent::Timeout { node, .. } = ev {
+                if !matches!(self.phase, Phase::Stopped | Phase::Idle) && !self.releasing {
+                    self.enter_fault(
+                        now,
+                        Fault::HeartbeatLost {
+                            node: node.get(),
+                            timeout_ms: Self::heartbeat_timeout_ms(&self.cfg),
+                        },
+                    );
+                }
+            }
+        }
+        if let Some(h) = self.hb_out.as_mut() {
+            if let Some(f) = h.poll(now, NmtState::Operational) {
+                out.push(f);
+            }
+        }
+        if let Some(d) = self.phase_deadline {
+            if now >= d {
+                self.phase_deadline = None;
+                self.on_phase_timeout(now);
+            }
+        }
+        if self.opts.unattended
+            && self.phase == Phase::Fault
+            && self
+                .fault_at
+                .is_some_and(|t| now >= t + self.opts.fault_quick_stop_us)
+        {
+            // Nobody will reset the fault: finish the stop it began. The drives have had
+            // quick stop for the quick-stop time; disable, pre-operational, release.
+            out.extend(self.finish_stop(now));
+            return out;
+        }
+        if !self.cycle_done && now >= self.cycle_sync_at + self.late_after() {
+            self.finish_cycle(now, &mut out);
+        }
+        if let Some(sync) = self.sync.as_mut() {
+            if let Some(f) = sync.poll(now) {
+                if !self.cycle_done {
+                    self.finish_cycle(now, &mut out);
+                }
+                out.push(f);
+                self.stats.cycles += 1;
+                self.cycle_sync_at = now;
+                self.cycle_done = false;
+                for n in &mut self.nodes {
+                    n.fresh = false;
+                }
+            }
+        }
+        out
+    }
+
+    fn on_phase_timeout(&mut self, now: Micros) {
+        match self.phase {
+            Phase::Booting => {
+                let missing = self
+                    .nodes
+                    .iter()
+                    .filter(|n| n.phase == NodePhase::WaitBootUp)
+                    .map(|n| n.id.get())
+                    .collect();
+                self.enter_fault(
+                    now,
+                    Fault::BootTimeout {
+                        missing,
+                        timeout_ms: self.cfg.bus.boot_timeout_ms,
+                    },
+                );
+            }
+            Phase::Enabling | Phase::Recovering => {
+                let nodes = self
+                    .nodes
+                    .iter()
+                    .filter(|n| n.phase != NodePhase::Enabled)
+                    .map(|n| (n.id.get(), n.statusword))
+                    .collect();
+                self.enter_fault(
+                    now,
+                    Fault::EnableTimeout {
+                        nodes,
+                        timeout_ms: (self.opts.enable_timeout_us / 1000) as u32,
+                    },
+                );
+            }
+            Phase::Stopping if self.releasing => {
+                let nodes = self
+                    .nodes
+                    .iter()
+                    .filter(|n| matches!(n.phase, NodePhase::Sdo { .. }))
+                    .map(|n| n.id.get())
+                    .collect();
+                for i in 0..self.nodes.len() {
+                    let id = self.nodes[i].id.get();
+                    if matches!(self.nodes[i].phase, NodePhase::Sdo { .. }) {
+                        let _ = self
+                            .sdo
+                            .cancel(id, crate::canopen::abort::AbortCode::Timeout);
+                        self.nodes[i].phase = NodePhase::Configured;
+                    }
+                }
+                self.log(now, None, EventKind::ReleaseTimeout { nodes });
+                self.complete_stop(now);
+            }
+            _ => {}
+        }
+    }
+
+    /// Handles one received frame.
+    pub fn handle(&mut self, frame: &CanFrame, now: Micros) -> Vec<CanFrame> {
+        let mut out = Vec::new();
+        match CobKind::classify(frame.id()) {
+            CobKind::Heartbeat(node) => self.on_heartbeat(frame, node, now, &mut out),
+            CobKind::SdoTx(_) => {
+                let step = self.sdo.handle(frame, now);
+                self.on_sdo_step(step, now, &mut out);
+            }
+            CobKind::Tpdo(1, node) => self.on_tpdo1(frame, node, now, &mut out),
+            CobKind::Tpdo(2, node) => self.on_tpdo2(frame, node, now),
+            CobKind::Emcy(node) => self.on_emcy(frame, node, now),
+            CobKind::Nmt | CobKind::Sync | CobKind::Rpdo(..) | CobKind::SdoRx(_) => {
+                // Another master's traffic or our own echo: not ours to answer.
+            }
+            other => {
+                self.stats.protocol_errors += 1;
+                self.log(
+                    now,
+                    None,
+                    EventKind::ProtocolError {
+                        frame: frame.to_string(),
+                        reason: format!("unexpected frame ({other:?})"),
+                    },
+                );
+            }
+        }
+        out
+    }
+
+    fn known(&mut self, node: NodeId, frame: &CanFrame, now: Micros) -> Option<usize> {
+        let i = self.node_index(node.get());
+        if i.is_none() {
+            self.stats.protocol_errors += 1;
+            self.log(
+                now,
+                Some(node.get()),
+                EventKind::UnknownNode {
+                    frame: frame.to_string(),
+                },
+            );
+        }
+        i
+    }
+
+    fn on_heartbeat(
+        &mut self,
+        frame: &CanFrame,
+        node: NodeId,
+        now: Micros,
+        out: &mut Vec<CanFrame>,
+    ) {
+        let Some(i) = self.known(node, frame, now) else {
+            return;
+        };
+        match self.hb.on_frame(frame, now) {
+            Ok(Some(HeartbeatEvent::BootUp(_))) => self.on_boot_up(i, now, out),
+            Ok(Some(HeartbeatEvent::Resumed { node, state })) => self.log(
+                now,
+                Some(node.get()),
+                EventKind::HeartbeatResumed {
+                    state: format!("{state:?}"),
+                },
+            ),
+            Ok(Some(HeartbeatEvent::StateChanged { node, from, to })) => self.log(
+                now,
+                Some(node.get()),
+                EventKind::NmtState {
+                    from: format!("{from:?}"),
+                    to: format!("{to:?}"),
+                },
+            ),
+            Ok(_) => {}
+            Err(e) => {
+                self.stats.protocol_errors += 1;
+                self.log(
+                    now,
+                    Some(node.get()),
+                    EventKind::ProtocolError {
+                        frame: frame.to_string(),
+                        reason: format!("malformed heartbeat: {e}"),
+                    },
+                );
+            }
+        }
+    }
+
+    fn on_boot_up(&mut self, i: usize, now: Micros, out: &mut Vec<CanFrame>) {
+        let id = self.nodes[i].id.get();
+        match self.phase {
+            Phase::Booting => {
+                self.log(now, Some(id), EventKind::BootUp);
+                self.begin_sdo(i, now, out);
+                if self.nodes.iter().all(|n| n.phase != NodePhase::WaitBootUp) {
+                    self.phase = Phase::Configuring;
+                    self.phase_deadline = None;
+                    self.log(now, None, EventKind::AllBooted);
+                }
+            }
+            Phase::Configuring => {
+                self.log(now, Some(id), EventKind::BootUpDuringConfiguration);
+                self.begin_sdo(i, now, out);
+            }
+            Phase::Running | Phase::Enabling | Phase::Recovering => {
+                let t = self.control_time(now).unwrap_or(0.0);
+                self.ctl.hold(t);
+                self.log(now, Some(id), EventKind::DriveRebooted);
+                self.nodes[i].seq.reset();
+                self.nodes[i].statusword = None;
+                self.nodes[i].consecutive_missing = 0;
+                self.begin_sdo(i, now, out);
+                if self.phase == Phase::Running {
+                    self.phase = Phase::Recovering;
+                }
+            }
+            Phase::Idle | Phase::Fault | Phase::Stopping | Phase::Stopped | Phase::Disabled => {
+                self.log(now, Some(id), EventKind::BootUpIgnored);
+            }
+        }
+    }
+
+    /// A node finished its SDO plan (configuration, or reconfiguration after a reboot).
+    pub(super) fn on_configured(&mut self, i: usize, now: Micros, out: &mut Vec<CanFrame>) {
+        let id = self.nodes[i].id;
+        match self.phase {
+            Phase::Configuring if self.nodes.iter().all(|n| n.phase == NodePhase::Configured) => {
+                out.push(NmtCommand::broadcast(NmtCommandKind::Start).encode());
+                for n in &mut self.nodes {
+                    n.phase = NodePhase::Started;
+                }
+                self.hb_out = Some(HeartbeatProducer::new(
+                    NodeId::new(self.cfg.bus.master_node_id).expect("validated"),
+                    self.cfg.bus.master_heartbeat_ms,
+                    now,
+                ));
+                self.sync = Some(
+                    SyncProducer::new(self.cfg.bus.sync_period_us as Micros, 0, now)
+                        .expect("validated period"),
+                );
+                self.phase = Phase::Enabling;
+                self.phase_deadline = Some(now + self.opts.enable_timeout_us);
+                self.log(
+                    now,
+                    None,
+                    EventKind::Started {
+                        sync_period_us: self.cfg.bus.sync_period_us,
+                    },
+                );
+            }
+            Phase::Recovering => {
+                out.push(NmtCommand::to_node(NmtCommandKind::Start, id).encode());
+                self.nodes[i].phase = NodePhase::Started;
+                self.phase_deadline = Some(now + self.opts.enable_timeout_us);
+                self.log(now, Some(id.get()), EventKind::NodeStarted);
+            }
+            _ => {}
+        }
+    }
+
+    fn on_tpdo1(&mut self, frame: &CanFrame, node: NodeId, now: Micros, out: &mut Vec<CanFrame>) {
+        let Some(i) = self.known(node, frame, now) else {
+            return;
+        };
+        match Tpdo1::decode(node.get(), frame) {
+            Ok(t) => {
+                if self.cycle_done {
+                    self.stats.tpdo_late += 1;
+                }
+                self.nodes[i].tpdo = Some(t);
+                self.nodes[i].fresh = true;
+                self.nodes[i].consecutive_missing = 0;
+                if !self.cycle_done
+                    && self.nodes.iter().all(|n| {
+                        n.fresh || !matches!(n.phase, NodePhase::Started | NodePhase::Enabled)
+                    })
+                {
+                    self.stats.complete_cycles += 1;
+                    self.finish_cycle(now, out);
+                }
+            }
+            Err(e) => {
+                self.stats.protocol_errors += 1;
+                self.log(
+                    now,
+                    Some(node.get()),
+                    EventKind::ProtocolError {
+                        frame: frame.to_string(),
+                        reason: e.to_string(),
+                    },
+                );
+            }
+        }
+    }
+
+    fn on_tpdo2(&mut self, frame: &CanFrame, node: NodeId, now: Micros) {
+        let Some(i) = self.known(node, frame, now) else {
+            return;
+        };
+        match Tpdo2::decode(node.get(), frame) {
+            Ok(t) => {
+                let prev = self.nodes[i].statusword.replace(t.statusword);
+                let st = DriveState::from_statusword(t.statusword);
+                if prev.map(DriveState::from_statusword) != Some(st) {
+                    self.log(
+                        now,
+                        Some(node.get()),
+                        EventKind::DriveState {
+                            statusword: t.statusword,
+                            state: st.map(|s| format!("{s:?}")),
+                            mode: t.mode,
+                            error_code: t.error_code,
+                        },
+                    );
+                }
+                if self.phase == Phase::Running && st != Some(DriveState::OperationEnabled) {
+                    self.enter_fault(
+                        now,
+                        Fault::LeftOperationEnabled {
+                            node: node.get(),
+                            statusword: t.statusword,
+                            error_code: t.error_code,
+                        },
+                    );
+                }
+            }
+            Err(e) => {
+                self.stats.protocol_errors += 1;
+                self.log(
+                    now,
+                    Some(node.get()),
+                    EventKind::ProtocolError {
+                        frame: frame.to_string(),
+                        reason: e.to_string(),
+                    },
+                );
+            }
+        }
+    }
+
+    fn on_emcy(&mut self, frame: &CanFrame, node: NodeId, now: Micros) {
+        if self.known(node, frame, now).is_none() {
+            return;
+        }
+        self.stats.emcy += 1;
+        match Emcy::decode(frame) {
+            Ok((_, e)) if e.is_reset() || matches!(self.phase, Phase::Stopped) => self.log(
+                now,
+                Some(node.get()),
+                EventKind::Emcy {
+                    code: e.code,
+                    register: e.register,
+                    description: e.description().to_string(),
+                },
+            ),
+            Ok((_, e)) => self.enter_fault(
+                now,
+                Fault::Emcy {
+                    node: node.get(),
+                    code: e.code,
+                    register: e.register,
+                    description: e.description().to_string(),
+                },
+            ),
+            Err(err) => {
+                self.stats.protocol_errors += 1;
+                self.log(
+                    now,
+                    Some(node.get()),
+                    EventKind::ProtocolError {
+                        frame: frame.to_string(),
+                        reason: format!("malformed EMCY: {err}"),
+                    },
+                );
+            }
+        }
+    }
+
+    fn finish_cycle(&mut self, now: Micros, out: &mut Vec<CanFrame>) {
+        self.cycle_done = true;
+        let active = |p: &NodePhase| matches!(p, NodePhase::Started | NodePhase::Enabled);
+        let limit = self.cfg.bus.missed_tpdo_limit;
+        let mut lost = None;
+        let mut missed = Vec::new();
+        for n in &mut self.nodes {
+            if active(&n.phase) && !n.fresh {
+                self.stats.tpdo_missing += 1;
+                n.consecutive_missing += 1;
+                if n.consecutive_missing == 1 {
+                    // The first of a run is logged (the limit, if reached, faults below).
+                    missed.push(n.id.get());
+                }
+                if n.consecutive_missing >= limit && lost.is_none() {
+                    lost = Some((n.id.get(), n.consecutive_missing));
+                }
+            }
+        }
+        for id in missed {
+            let kind = EventKind::TpdoMissing {
+                cycle: self.stats.cycles,
+                after_sync_us: now.saturating_sub(self.cycle_sync_at),
+            };
+            self.log(now, Some(id), kind);
+        }
+        if let Some((node, consecutive)) = lost {
+            if matches!(
+                self.phase,
+                Phase::Running | Phase::Enabling | Phase::Stopping | Phase::Disabled
+            ) {
+                self.enter_fault(
+                    now,
+                    Fault::TpdoMissing {
+                        node,
+                        consecutive,
+                        limit,
+                    },
+                );
+            }
+        }
+        let tpdos: Vec<Option<Tpdo1>> = self.nodes.iter().map(|n| n.tpdo).collect();
+        let fresh: Vec<bool> = self.nodes.iter().map(|n| n.fresh).collect();
+        let Some(meas) = codec::measure(&tpdos, &fresh, &self.scaling) else {
+            // Not every drive has reported yet: keep the drives where they are.
+            let csp = self.csp();
+            for (j, n) in self.nodes.iter().enumerate() {
+                if active(&n.phase) {
+                    // In CSP the position target is the drive's own, where it reported one.
+                    let mut m = Measured::default();
+                    if let Some(t) = n.tpdo {
+                        m.theta[j] = self.scaling[j].counts_to_theta(t.position);
+                    }
+                    out.push(codec::disable_frame(
+                        n.id.get(),
+                        j,
+                        csp,
+                        &m,
+                        &self.scaling[j],
+                    ));
+                }
+            }
+            return;
+        };
+        self.last_meas = meas;
+        let sync_at = self.cycle_sync_at;
+        let phase = self.phase;
+        let t0 = *self.t0.get_or_insert(sync_at);
+        let t = sync_at.saturating_sub(t0) as f64 * 1e-6;
+        // Disabled drives get no controller: it re-anchors when they are enabled again.
+        let controlling = phase != Phase::Disabled;
+        if controlling && !self.started_ctl {
+            self.ctl.start(&meas, t);
+            self.started_ctl = true;
+        }
+        let cmd = if controlling {
+            self.ctl.step(&meas, t)
+        } else {
+            DriveCommand::default()
+        };
+        for reason in self.ctl.take_errors() {
+            self.log(now, None, EventKind::Motion { reason });
+        }
+        if let (Some(reason), Phase::Running) = (&self.ctl.status().controller_fault, phase) {
+            let reason = reason.clone();
+            self.enter_fault(now, Fault::Controller { reason });
+        }
+        let phase = self.phase;
+        let stop_elapsed = self.stop_at.map(|s| now.saturating_sub(s));
+        let quick_from = self.opts.stop_hold_us;
+        let done_at = self.opts.stop_hold_us + self.opts.quick_stop_us;
+        // Controlwords.
+        let mut words = [cw::CMD_DISABLE_VOLTAGE; 6];
+        let mut all_enabled = true;
+        for (j, n) in self.nodes.iter_mut().enumerate() {
+            words[j] = match (phase, &n.phase) {
+                (Phase::Fault, _) => cw::CMD_QUICK_STOP,
+                (Phase::Stopping, _) => {
+                    if stop_elapsed.is_some_and(|e| e >= quick_from) {
+                        cw::CMD_QUICK_STOP
+                    } else {
+                        cw::CMD_ENABLE_OPERATION
+                    }
+                }
+                (Phase::Disabled, _) => cw::CMD_DISABLE_VOLTAGE,
+                (_, NodePhase::Started) | (_, NodePhase::Enabled) => match n.statusword {
+                    Some(sw) => {
+                        let (w, p) = n.seq.step(sw, now);
+                        if p == Progress::Reached {
+                            n.phase = NodePhase::Enabled;
+                        } else {
+                            all_enabled = false;
+                        }
+                        w
+                    }
+                    None => {
+                        all_enabled = false;
+                        cw::CMD_SHUTDOWN
+                    }
+                },
+                _ => {
+                    all_enabled = false;
+                    continue;
+                }
+            };
+        }
+        let quiet = matches!(phase, Phase::Fault | Phase::Disabled);
+        let csp = self.csp();
+        for (j, n) in self.nodes.iter().enumerate() {
+            if !active(&n.phase) {
+                continue;
+            }
+            out.push(codec::encode_targets(
+                n.id.get(),
+                words[j],
+                j,
+                csp,
+                &cmd,
+                &meas,
+                self.cfg.joints[j].torque_limit,
+                &self.scaling[j],
+                quiet,
+            ));
+        }
+        match phase {
+            Phase::Enabling | Phase::Recovering if all_enabled => {
+                self.phase = Phase::Running;
+                self.phase_deadline = None;
+                self.log(now, None, EventKind::Running);
+            }
+            Phase::Stopping if !self.releasing && stop_elapsed.is_some_and(|e| e >= done_at) => {
+                match self.stop_target {
+                    StopTarget::Stopped => out.extend(self.finish_stop(now)),
+                    StopTarget::Disabled => {
+                        self.phase = Phase::Disabled;
+                        self.stop_at = None;
+                        self.started_ctl = false;
+                        self.log(now, None, EventKind::Disabled);
+                    }
+                }
+            }
+            _ => {}
+        }
+        self.publish(sync_at);
+    }
+
+    /// Builds this cycle's [`Telemetry`] and publishes it.
+    fn publish(&mut self, at_us: Micros) {
+        let status = self.ctl.status();
+        let tel = &mut self.telemetry;
+        tel.seq += 1;
+        tel.at_us = at_us;
+        tel.phase = self.phase;
+        tel.stats.clone_from(&self.stats);
+        if tel.fault != self.fault {
+            tel.fault.clone_from(&self.fault);
+        }
+        for (j, n) in self.nodes.iter().enumerate() {
+            let m = &self.last_meas;
+            tel.joints[j] = JointTelemetry {
+                q: status.estimate.q[j],
+                qd: status.estimate.qd[j],
+                theta: m.theta[j],
+                tau: m.tau[j],
+                tau_m: m.tau_m[j],
+                isq: m.isq[j],
+                q_ref: status.reference.q[j],
+                qd_ref: status.reference.qd[j],
+                torque_cmd: status.torque[j],
+                saturated: status.saturated[j],
+                statusword: n.statusword,
+                state: n.statusword.and_then(DriveState::from_statusword),
+            };
+        }
+        tel.motion.clone_from(status);
+        self.slot.publish(tel);
+    }
+
+    /// Which drive setup the controller requested.
+    pub fn setup(&self) -> &DriveSetup {
+        &self.setup
+    }
+
+    /// True when the drives run cyclic synchronous position (targets in RPDO2).
+    fn csp(&self) -> bool {
+        self.setup.mode == crate::canopen::cia402::word::ModeOfOperation::CSP
+    }
+}

@@ -1,0 +1,139 @@
+//! The master's state once per cycle, for readers in other threads and tasks (the control
+//! socket, the pendant, a simulation's metrics): a [`Telemetry`] snapshot published into a
+//! [`TelemetrySlot`] that any number of `Send` readers can look at without holding up the
+//! cycle (a reader that is slow only sees fewer snapshots).
+
+use super::event::Fault;
+use super::{Phase, Stats};
+use crate::canopen::cia402::word::DriveState;
+use crate::canopen::Micros;
+use crate::control::Reference;
+use serde::Serialize;
+use std::sync::{Arc, Mutex};
+
+/// A TCP (or flange) pose as UR writes it.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+pub struct TcpPose {
+    /// Position in the base frame, m.
+    pub position: [f64; 3],
+    /// Orientation as a rotation vector (axis·angle), rad.
+    pub rotvec: [f64; 3],
+}
+
+/// One joint in one cycle, SI units, link side.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+pub struct JointTelemetry {
+    /// Estimated link angle q = θ − τ/K, rad.
+    pub q: f64,
+    /// Estimated link velocity, rad/s.
+    pub qd: f64,
+    /// Motor angle in link units, rad.
+    pub theta: f64,
+    /// Joint torque from the sensor, N·m.
+    pub tau: f64,
+    /// Motor torque from the q-axis current, N·m (motor side).
+    pub tau_m: f64,
+    /// q-axis current, A.
+    pub isq: f64,
+    /// Reference link angle, rad.
+    pub q_ref: f64,
+    /// Reference link velocity, rad/s.
+    pub qd_ref: f64,
+    /// Torque sent (CST target or CSP offset), N·m.
+    pub torque_cmd: f64,
+    /// Whether the controller clamped this joint's torque this cycle.
+    pub saturated: bool,
+    /// Last statusword (None before the first TPDO2).
+    pub statusword: Option<u16>,
+    /// The drive's CiA 402 state decoded from it.
+    pub state: Option<DriveState>,
+}
+
+/// What the motion layer reports each cycle.
+#[derive(Debug, Clone, PartialEq, Default, Serialize)]
+pub struct MotionStatus {
+    /// Controller time of the cycle, s.
+    pub t: f64,
+    /// The reference commanded.
+    #[serde(skip)]
+    pub reference: Reference,
+    /// The estimate it was computed from.
+    #[serde(skip)]
+    pub estimate: crate::control::JointMeasurements,
+    /// Torque sent per joint (CST target or CSP offset), N·m.
+    #[serde(skip)]
+    pub torque: [f64; 6],
+    /// What produces the reference: "hold", "move", "path", or a streaming source's name.
+    pub source: &'static str,
+    /// True while a move, path or stream is under way (not holding at rest).
+    pub busy: bool,
+    /// Measured TCP pose (from the estimated link angles).
+    pub tcp: TcpPose,
+    /// Commanded TCP pose (from the reference).
+    pub tcp_ref: TcpPose,
+    /// Measured TCP speed, m/s.
+    pub tcp_speed: f64,
+    /// Which joints the controller clamped this cycle.
+    pub saturated: [bool; 6],
+    /// Cycles in which some joint was clamped, so far.
+    pub saturated_cycles: u64,
+    /// Controller time at which the current path starts and comes to rest.
+    pub path_window: Option<(f64, f64)>,
+    /// The jog engine's report, when it is the source.
+    pub jog: Option<serde_json::Value>,
+    /// A latched controller fault (non-finite input or output).
+    pub controller_fault: Option<String>,
+}
+
+/// The master's state after a cycle.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Telemetry {
+    /// Snapshot number (one per computed cycle).
+    pub seq: u64,
+    /// Bus time of the cycle's SYNC, µs.
+    pub at_us: Micros,
+    /// Phase after the cycle.
+    pub phase: Phase,
+    /// Per joint.
+    pub joints: [JointTelemetry; 6],
+    /// Counters.
+    pub stats: Stats,
+    /// The latched fault, if any.
+    pub fault: Option<Fault>,
+    /// The motion layer.
+    pub motion: MotionStatus,
+}
+
+/// Where the master publishes its latest [`Telemetry`]; cheap to clone, `Send + Sync`.
+#[derive(Debug, Clone, Default)]
+pub struct TelemetrySlot(Arc<Mutex<Option<Telemetry>>>);
+
+impl TelemetrySlot {
+    /// A new, empty slot.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Replaces the snapshot (the cycle's side: a short lock, never a wait on a reader's work).
+    pub fn publish(&self, t: &Telemetry) {
+        let mut g = self.0.lock().unwrap_or_else(|p| p.into_inner());
+        match g.as_mut() {
+            Some(old) => old.clone_from(t),
+            None => *g = Some(t.clone()),
+        }
+    }
+
+    /// The latest snapshot, if any.
+    pub fn latest(&self) -> Option<Telemetry> {
+        self.0.lock().unwrap_or_else(|p| p.into_inner()).clone()
+    }
+
+    /// The latest snapshot's number (0 before the first).
+    pub fn seq(&self) -> u64 {
+        self.0
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .as_ref()
+            .map_or(0, |t| t.seq)
+    }
+}
