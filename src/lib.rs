@@ -18,12 +18,20 @@
 //! - [`canopen`]: sans-IO protocol code.
 //! - [`emulator`]: six CiA 402 drives over one coupled flexible-joint arm plant (pure core).
 //! - [`bus`]: the only I/O to CAN — SocketCAN, the in-process bus (async and lockstep), candump logs.
-//! - [`control`]: trajectories, estimator, PD and singular-perturbation controllers, metrics.
+//! - [`control`]: trajectories, estimator, PD and singular-perturbation controllers, jog
+//!   engine, metrics.
+//! - [`bridge`]: the master (pure state machine), its motion layer, and its drivers.
+//! - [`api`]: the control socket (protocol, server, client) of a running bridge.
+//! - [`commands`]: one function per CLI subcommand.
+//!
+//! The architecture — layers, the data flow of one cycle, the clocks — is in
+//! docs/architecture.md.
 
 // Joint loops index several fixed-size arrays in lock-step (q[i], limits[i], links[i]); an index
 // reads more plainly there than zipped iterators.
 #![allow(clippy::needless_range_loop)]
 
+pub mod api;
 pub mod bench;
 pub mod bridge;
 pub mod bus;

@@ -1,6 +1,8 @@
 //! One function per CLI subcommand. `main.rs` only parses arguments and calls these, so every
 //! command is usable (and testable) as a library call that writes to any `Write`.
 
+#[cfg(unix)]
+pub mod control;
 pub mod decode;
 pub mod emulate;
 pub mod kinematics;
