@@ -21,6 +21,7 @@
 pub mod config;
 pub mod controllers;
 pub mod estimator;
+pub mod jog;
 pub mod metrics;
 pub mod stream;
 pub mod trajectory;
@@ -28,6 +29,7 @@ pub mod trajectory;
 pub use config::{ControlConfig, ControllerKind, EstimatorConfig, PdGains, SpGains};
 pub use controllers::{Command, ControlFault, Controller};
 pub use estimator::{Estimator, EstimatorError, RawSample};
+pub use jog::{JogEngine, JogError, JogFrame, JogInput, JogLimits, JogStatus, JogWarning, Singularity};
 pub use metrics::{Instability, InstabilityDetector, Metrics, TrackingResult};
 pub use stream::ReferenceSource;
 pub use trajectory::{

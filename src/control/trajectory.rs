@@ -669,53 +669,7 @@ impl CartesianPath {
         for k in 0..=n {
             let t = (k as f64 * KNOT_STEP_S).min(phase.total);
             let r = path.solve(t, &prev)?;
-            for i in 0..6 {
-                // The seed only picks the branch of the first knot (the path may start away
-                // from it, to be reached by a joint move); later knots must follow on.
-                let jump = (r.q[i] - prev[i]).abs();
-                let allowed = (3.0 * params.velocity_limit[i] * KNOT_STEP_S).max(0.05);
-                if k > 0 && jump > allowed {
-                    return Err(TrajectoryError::BranchJump {
-                        t,
-                        joint: i + 1,
-                        jump,
-                    });
-                }
-                let [lo, hi] = params.position_limits[i];
-                if r.q[i] < lo || r.q[i] > hi {
-                    return Err(TrajectoryError::PositionLimit {
-                        t,
-                        joint: i + 1,
-                        value: r.q[i],
-                        min: lo,
-                        max: hi,
-                    });
-                }
-                if r.qd[i].abs() > params.velocity_limit[i] {
-                    return Err(TrajectoryError::VelocityLimit {
-                        t,
-                        joint: i + 1,
-                        value: r.qd[i].abs(),
-                        limit: params.velocity_limit[i],
-                    });
-                }
-                if r.qdd[i].abs() > params.acceleration_limit[i] {
-                    return Err(TrajectoryError::AccelerationLimit {
-                        t,
-                        joint: i + 1,
-                        value: r.qdd[i].abs(),
-                        limit: params.acceleration_limit[i],
-                    });
-                }
-            }
-            let cond = arm.condition_number(&r.q);
-            if cond.is_nan() || cond > MAX_CONDITION {
-                return Err(TrajectoryError::Singular {
-                    t,
-                    condition: cond,
-                    limit: MAX_CONDITION,
-                });
-            }
+            check_knot(arm, params, t, k, &prev, &r)?;
             path.knots.push(r.q);
             prev = r.q;
         }
@@ -796,6 +750,278 @@ impl CartesianPath {
     }
 }
 
+/// The checks every knot of a Cartesian path passes: no IK jump from the previous knot (after the
+/// first), position, velocity and acceleration limits, and the condition-number bound.
+fn check_knot(
+    arm: &Arm,
+    params: &JointParams,
+    t: f64,
+    k: usize,
+    prev: &Joints,
+    r: &Reference,
+) -> Result<(), TrajectoryError> {
+    for i in 0..6 {
+        // The seed only picks the branch of the first knot (the path may start away
+        // from it, to be reached by a joint move); later knots must follow on.
+        let jump = (r.q[i] - prev[i]).abs();
+        let allowed = (3.0 * params.velocity_limit[i] * KNOT_STEP_S).max(0.05);
+        if k > 0 && jump > allowed {
+            return Err(TrajectoryError::BranchJump {
+                t,
+                joint: i + 1,
+                jump,
+            });
+        }
+        let [lo, hi] = params.position_limits[i];
+        if r.q[i] < lo || r.q[i] > hi {
+            return Err(TrajectoryError::PositionLimit {
+                t,
+                joint: i + 1,
+                value: r.q[i],
+                min: lo,
+                max: hi,
+            });
+        }
+        if r.qd[i].abs() > params.velocity_limit[i] {
+            return Err(TrajectoryError::VelocityLimit {
+                t,
+                joint: i + 1,
+                value: r.qd[i].abs(),
+                limit: params.velocity_limit[i],
+            });
+        }
+        if r.qdd[i].abs() > params.acceleration_limit[i] {
+            return Err(TrajectoryError::AccelerationLimit {
+                t,
+                joint: i + 1,
+                value: r.qdd[i].abs(),
+                limit: params.acceleration_limit[i],
+            });
+        }
+    }
+    let cond = arm.condition_number(&r.q);
+    if cond.is_nan() || cond > MAX_CONDITION {
+        return Err(TrajectoryError::Singular {
+            t,
+            condition: cond,
+            limit: MAX_CONDITION,
+        });
+    }
+    Ok(())
+}
+
+/// Joint velocity and acceleration for a TCP twist `xd` = [v; ω] and its rate `xdd` at `q`:
+/// q̇ = J⁻¹·xd, q̈ = J⁻¹·(xdd − J̇·q̇) with J̇·q̇ by a central difference along q̇.
+fn differential(
+    arm: &Arm,
+    t: f64,
+    q: Joints,
+    xd: &Vector6<f64>,
+    xdd: &Vector6<f64>,
+) -> Result<Reference, TrajectoryError> {
+    let lu = arm.jacobian(&q).lu();
+    let singular = || TrajectoryError::Singular {
+        t,
+        condition: f64::INFINITY,
+        limit: MAX_CONDITION,
+    };
+    let qd = lu.solve(xd).ok_or_else(singular)?;
+    let h = 1e-6;
+    let qdv: Joints = qd.into();
+    let shift = |s: f64| -> Joints { std::array::from_fn(|i| q[i] + s * qdv[i]) };
+    let jdot_qd = (arm.jacobian(&shift(h)) - arm.jacobian(&shift(-h))) * qd / (2.0 * h);
+    let qdd = lu.solve(&(xdd - jdot_qd)).ok_or_else(singular)?;
+    Ok(Reference {
+        q,
+        qd: qdv,
+        qdd: qdd.into(),
+        q_next: q,
+    })
+}
+
+/// A straight-line TCP move from the arm at rest to a target pose.
+///
+/// The position runs along the segment and the orientation by slerp (a rotation about one fixed
+/// axis, R(s) = R0·exp(s·φ)), both on one quintic time scaling s(τ) = 10x³ − 15x⁴ + 6x⁵, x = τ/T,
+/// so the move starts and ends at rest with zero acceleration and the path is the same at any
+/// speed. T is the shortest for which the peak speeds (1.875·L/T, 1.875·θ/T) stay within the
+/// given maxima and every knot passes the joint limits (lengthened by 10 % steps until it does).
+/// Joint references come from the closed-form IK at every [`KNOT_STEP_S`], seeded by the
+/// previous knot, as for [`CartesianPath`].
+#[derive(Debug, Clone)]
+pub struct LinearMove {
+    arm: Arm,
+    p0: Vector3<f64>,
+    delta: Vector3<f64>,
+    r0: Matrix3<f64>,
+    /// Rotation from start to target in the start's tool frame (axis·angle).
+    phi: Vector3<f64>,
+    duration: f64,
+    knots: Vec<Joints>,
+    end: Reference,
+}
+
+impl LinearMove {
+    /// Plans the move from `from` (at rest; its q picks the IK branch) to `target`, with peak
+    /// TCP speed `max_speed` (m/s) and peak angular speed `max_angular_speed` (rad/s).
+    pub fn plan(
+        arm: &Arm,
+        params: &JointParams,
+        from: &Reference,
+        target: &Pose,
+        max_speed: f64,
+        max_angular_speed: f64,
+    ) -> Result<Self, TrajectoryError> {
+        check_param("max_speed", max_speed, max_speed > 0.0, "must be > 0 m/s")?;
+        check_param(
+            "max_angular_speed",
+            max_angular_speed,
+            max_angular_speed > 0.0,
+            "must be > 0 rad/s",
+        )?;
+        if !from.is_finite() {
+            return Err(TrajectoryError::InvalidParameter {
+                name: "from",
+                value: f64::NAN,
+                reason: "start state must be finite",
+            });
+        }
+        if let Some(v) = from.qd.iter().find(|v| v.abs() > 1e-9) {
+            return Err(TrajectoryError::InvalidParameter {
+                name: "from.qd",
+                value: *v,
+                reason: "a linear move starts from rest",
+            });
+        }
+        for x in target.translation.iter().chain(target.rotation.iter()) {
+            check_param("target", *x, true, "must be finite")?;
+        }
+        if !arm.is_ur_structure() {
+            return Err(TrajectoryError::Unreachable {
+                t: 0.0,
+                reason: IkError::NotUrGeometry,
+            });
+        }
+        let start = arm.fk(&from.q);
+        let delta = target.translation - start.translation;
+        let phi = crate::model::pose::matrix_to_rotvec(&(start.rotation.transpose() * target.rotation));
+        let (len, angle) = (delta.norm(), phi.norm());
+        let mut duration = (1.875 * len / max_speed)
+            .max(1.875 * angle / max_angular_speed)
+            .max(KNOT_STEP_S);
+        let mut mv = LinearMove {
+            arm: arm.clone(),
+            p0: start.translation,
+            delta,
+            r0: start.rotation,
+            phi,
+            duration,
+            knots: Vec::new(),
+            end: Reference::hold(from.q),
+        };
+        // The target itself first: an unreachable target is reported as such, not as the first
+        // knot on the way that fails.
+        ik::solve_all_unchecked(arm, target, &from.q).map_err(|reason| {
+            TrajectoryError::Unreachable {
+                t: duration,
+                reason,
+            }
+        })?;
+        for _ in 0..60 {
+            mv.duration = duration;
+            match mv.build(params, &from.q) {
+                Ok(()) => return Ok(mv),
+                Err(TrajectoryError::VelocityLimit { .. })
+                | Err(TrajectoryError::AccelerationLimit { .. }) => duration *= 1.1,
+                Err(e) => return Err(e),
+            }
+        }
+        mv.duration = duration;
+        mv.build(params, &from.q)?;
+        Ok(mv)
+    }
+
+    fn build(&mut self, params: &JointParams, seed: &Joints) -> Result<(), TrajectoryError> {
+        let n = (self.duration / KNOT_STEP_S).ceil() as usize;
+        self.knots.clear();
+        self.knots.reserve(n + 1);
+        let mut prev = *seed;
+        for k in 0..=n {
+            let t = (k as f64 * KNOT_STEP_S).min(self.duration);
+            let r = self.solve(t, &prev)?;
+            check_knot(&self.arm, params, t, k, &prev, &r)?;
+            self.knots.push(r.q);
+            prev = r.q;
+        }
+        self.end = Reference::hold(prev);
+        Ok(())
+    }
+
+    /// Path parameter s, ṡ, s̈ at time t.
+    fn timing(&self, t: f64) -> (f64, f64, f64) {
+        let big_t = self.duration;
+        let x = (t / big_t).clamp(0.0, 1.0);
+        let (x2, x3) = (x * x, x * x * x);
+        (
+            x3 * (10.0 - 15.0 * x + 6.0 * x2),
+            30.0 * x2 * (1.0 - x) * (1.0 - x) / big_t,
+            60.0 * x * (1.0 - 3.0 * x + 2.0 * x2) / (big_t * big_t),
+        )
+    }
+
+    /// Desired TCP pose at time t.
+    pub fn pose(&self, t: f64) -> Pose {
+        let (s, _, _) = self.timing(t);
+        Pose {
+            rotation: self.r0 * crate::model::pose::rotvec_to_matrix(&(self.phi * s)),
+            translation: self.p0 + self.delta * s,
+        }
+    }
+
+    fn solve(&self, t: f64, seed: &Joints) -> Result<Reference, TrajectoryError> {
+        let (_, sd, sdd) = self.timing(t);
+        let target = self.pose(t);
+        let sols = ik::solve_all_unchecked(&self.arm, &target, seed)
+            .map_err(|reason| TrajectoryError::Unreachable { t, reason })?;
+        // ω = R(s)·φ·ṡ = R0·φ·ṡ: φ is the axis of R0ᵀR(s), which exp(s·φ) leaves unchanged.
+        let w = self.r0 * self.phi;
+        let xd = Vector6::new(
+            self.delta.x * sd,
+            self.delta.y * sd,
+            self.delta.z * sd,
+            w.x * sd,
+            w.y * sd,
+            w.z * sd,
+        );
+        let xdd = Vector6::new(
+            self.delta.x * sdd,
+            self.delta.y * sdd,
+            self.delta.z * sdd,
+            w.x * sdd,
+            w.y * sdd,
+            w.z * sdd,
+        );
+        differential(&self.arm, t, sols.best().q, &xd, &xdd)
+    }
+
+    /// Duration until at rest at the target, s.
+    pub fn duration(&self) -> f64 {
+        self.duration
+    }
+
+    /// Joint reference at time t (the start before 0, the target at rest after the end).
+    pub fn sample(&self, t: f64) -> Reference {
+        if t >= self.duration {
+            return self.end;
+        }
+        let k = ((t / KNOT_STEP_S).floor().max(0.0) as usize).min(self.knots.len() - 1);
+        // Every knot was solved when the move was planned, so this cannot fail; the knot itself
+        // is the fallback all the same.
+        self.solve(t.max(0.0), &self.knots[k])
+            .unwrap_or_else(|_| Reference::hold(self.knots[k]))
+    }
+}
+
 /// A reference generator.
 #[derive(Debug, Clone)]
 pub enum Trajectory {
@@ -805,6 +1031,8 @@ pub enum Trajectory {
     Move(Box<JointMove>),
     /// Circle or sine in Cartesian space.
     Path(Box<CartesianPath>),
+    /// Straight TCP line to a pose.
+    Linear(Box<LinearMove>),
 }
 
 impl Trajectory {
@@ -838,12 +1066,28 @@ impl Trajectory {
         JointMove::plan(from, to, params, timing).map(|m| Trajectory::Move(Box::new(m)))
     }
 
+    /// A straight TCP line from the arm at rest in `from` to `target` (position along the
+    /// segment, orientation by slerp, quintic timing within `max_speed` m/s and
+    /// `max_angular_speed` rad/s); see [`LinearMove`].
+    pub fn linear_move(
+        arm: &Arm,
+        params: &JointParams,
+        from: &Reference,
+        target: &Pose,
+        max_speed: f64,
+        max_angular_speed: f64,
+    ) -> Result<Self, TrajectoryError> {
+        LinearMove::plan(arm, params, from, target, max_speed, max_angular_speed)
+            .map(|l| Trajectory::Linear(Box::new(l)))
+    }
+
     /// Reference `t` seconds after the trajectory's start (q_next = q).
     pub fn sample(&self, t: f64) -> Reference {
         match self {
             Trajectory::Hold(q) => Reference::hold(*q),
             Trajectory::Move(m) => m.sample(t),
             Trajectory::Path(p) => p.sample(t),
+            Trajectory::Linear(l) => l.sample(t),
         }
     }
 
@@ -860,6 +1104,7 @@ impl Trajectory {
             Trajectory::Hold(_) => 0.0,
             Trajectory::Move(m) => m.duration(),
             Trajectory::Path(p) => p.duration(),
+            Trajectory::Linear(l) => l.duration(),
         }
     }
 }
@@ -1164,6 +1409,93 @@ mod tests {
         assert!(matches!(
             Trajectory::sine(&arm, &p, &COMFORTABLE_POSE, &s),
             Err(TrajectoryError::InvalidParameter { name: "ramp_s", .. })
+        ));
+    }
+    #[test]
+    fn linear_move_is_straight_slerped_and_within_limits() {
+        let (arm, p) = setup();
+        let from = Reference::hold(COMFORTABLE_POSE);
+        let start = arm.fk(&COMFORTABLE_POSE);
+        let turn = crate::model::pose::rotvec_to_matrix(&Vector3::new(0.0, 0.3, 0.2));
+        let target = Pose {
+            rotation: start.rotation * turn,
+            translation: start.translation + Vector3::new(0.05, 0.15, -0.1),
+        };
+        let tr = Trajectory::linear_move(&arm, &p, &from, &target, 0.1, 0.5).unwrap();
+        let Trajectory::Linear(lm) = &tr else {
+            panic!()
+        };
+        // Peak speed 1.875·L/T: L = 0.187 m at 0.1 m/s gives T = 3.5 s unless the joints need more.
+        let len = 0.05f64.hypot(0.15).hypot(0.1);
+        assert!(tr.duration() >= 1.875 * len / 0.1 - 1e-12, "{}", tr.duration());
+        check_consistent(&tr, tr.duration());
+        let axis = Vector3::new(0.05, 0.15, -0.1) / len;
+        let mut t = 0.0;
+        while t <= tr.duration() + 0.2 {
+            let r = tr.sample(t);
+            let got = arm.fk(&r.q);
+            // On the segment: the offset from the start is parallel to the line.
+            let d = got.translation - start.translation;
+            assert!((d - axis * d.dot(&axis)).norm() < 1e-9, "t={t}: off the line");
+            let (dp, dr) = got.error_to(&lm.pose(t));
+            assert!(dp < 1e-9 && dr < 1e-9, "t={t}: {dp} m {dr} rad");
+            // Orientation turns about one fixed axis (slerp): R0ᵀR(t) ∝ exp(s·φ).
+            let rel: Vector3<f64> =
+                crate::model::pose::matrix_to_rotvec(&(start.rotation.transpose() * got.rotation));
+            let phi: Vector3<f64> = Vector3::new(0.0, 0.3, 0.2);
+            assert!((rel - phi * (rel.norm() / phi.norm())).norm() < 1e-9, "t={t}");
+            t += 0.0173;
+        }
+        let (dp, dr) = arm.fk(&tr.sample(tr.duration() + 1.0).q).error_to(&target);
+        assert!(dp < 1e-9 && dr < 1e-9);
+        assert_eq!(tr.sample(tr.duration() + 1.0).qd, [0.0; 6]);
+    }
+
+    #[test]
+    fn linear_move_refuses_unreachable_and_moving_starts() {
+        let (arm, p) = setup();
+        let from = Reference::hold(COMFORTABLE_POSE);
+        let start = arm.fk(&COMFORTABLE_POSE);
+        let far = Pose {
+            rotation: start.rotation,
+            translation: Vector3::new(-2.0, 0.0, 0.3),
+        };
+        let e = Trajectory::linear_move(&arm, &p, &from, &far, 0.1, 0.5).unwrap_err();
+        assert!(
+            matches!(
+                e,
+                TrajectoryError::Unreachable {
+                    reason: IkError::OutOfReach { .. },
+                    ..
+                }
+            ),
+            "{e}"
+        );
+        assert!(e.to_string().contains("out of reach"), "{e}");
+        // A target through the base axis passes the shoulder singularity on the way.
+        let through = Pose {
+            rotation: start.rotation,
+            translation: Vector3::new(-start.translation.x, start.translation.y, start.translation.z),
+        };
+        let e = Trajectory::linear_move(&arm, &p, &from, &through, 0.1, 0.5).unwrap_err();
+        assert!(
+            matches!(
+                e,
+                TrajectoryError::Unreachable { .. }
+                    | TrajectoryError::Singular { .. }
+                    | TrajectoryError::BranchJump { .. }
+            ),
+            "{e}"
+        );
+        let mut moving = from;
+        moving.qd[2] = 0.1;
+        assert!(matches!(
+            Trajectory::linear_move(&arm, &p, &moving, &start, 0.1, 0.5),
+            Err(TrajectoryError::InvalidParameter { name: "from.qd", .. })
+        ));
+        assert!(matches!(
+            Trajectory::linear_move(&arm, &p, &from, &start, 0.0, 0.5),
+            Err(TrajectoryError::InvalidParameter { name: "max_speed", .. })
         ));
     }
 }
