@@ -44,8 +44,116 @@ fn seconds(s: &str) -> Result<f64, String> {
     }
 }
 
+/// Three comma-separated numbers (`--linear=0.05,0,0`).
+fn three(s: &str) -> Result<[f64; 3], String> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|x| x.trim().parse::<f64>().map_err(|e| format!("'{x}': {e}")))
+        .collect::<Result<_, _>>()?;
+    if let Some(x) = v.iter().find(|x| !x.is_finite()) {
+        return Err(format!("{x} is not a finite number"));
+    }
+    v.try_into()
+        .map_err(|v: Vec<f64>| format!("expected 3 comma-separated numbers, got {}", v.len()))
+}
+
+/// A duration in seconds with an optional `s` or `ms` suffix (`--for 1s`, `--for 500ms`).
+fn span(s: &str) -> Result<f64, String> {
+    let (num, scale) = if let Some(n) = s.strip_suffix("ms") {
+        (n, 1e-3)
+    } else if let Some(n) = s.strip_suffix('s') {
+        (n, 1.0)
+    } else {
+        (s, 1.0)
+    };
+    match num.trim().parse::<f64>() {
+        Ok(d) if d.is_finite() && d > 0.0 && d * scale <= 3600.0 => Ok(d * scale),
+        Ok(d) => Err(format!("{d}: must be a duration in (0, 3600] s")),
+        Err(e) => Err(format!("'{s}': {e} (e.g. 1s, 500ms, 2.5)")),
+    }
+}
+
+/// Where the control socket is (`--socket`), shared by the client commands.
+#[derive(clap::Args, Clone)]
+struct SocketArg {
+    /// The bridge's control socket (default: $XDG_RUNTIME_DIR/urcan.sock, else the one
+    /// /tmp/urcan-*.sock).
+    #[arg(long)]
+    socket: Option<std::path::PathBuf>,
+}
+
 #[derive(Subcommand)]
 enum Command {
+    /// The running bridge's state: phase, TCP pose, joints, faults (over the control socket).
+    Status {
+        #[command(flatten)]
+        socket: SocketArg,
+        /// Print the whole status as JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Enable the drives of a running bridge.
+    Enable {
+        #[command(flatten)]
+        socket: SocketArg,
+    },
+    /// Disable the drives (brakes on; the bridge keeps running).
+    Disable {
+        #[command(flatten)]
+        socket: SocketArg,
+    },
+    /// Stop the arm and the bridge (quick stop, disable, pre-operational).
+    Stop {
+        #[command(flatten)]
+        socket: SocketArg,
+    },
+    /// Clear a latched fault (the bridge boots the drives again).
+    Reset {
+        #[command(flatten)]
+        socket: SocketArg,
+    },
+    /// Jog the tool (Cartesian) or one joint for a while, then stop; prints the travel.
+    #[command(group(clap::ArgGroup::new("what").required(true).args(["linear", "angular", "joint"])))]
+    Jog {
+        #[command(flatten)]
+        socket: SocketArg,
+        /// Linear velocity vx,vy,vz in m/s.
+        #[arg(long, value_parser = three, allow_hyphen_values = true)]
+        linear: Option<[f64; 3]>,
+        /// Angular velocity wx,wy,wz in rad/s.
+        #[arg(long, value_parser = three, allow_hyphen_values = true)]
+        angular: Option<[f64; 3]>,
+        /// Frame of the twist.
+        #[arg(long, default_value = "base", value_parser = ["base", "tool"])]
+        frame: String,
+        /// Joint number 1..6 (a joint jog; with --speed).
+        #[arg(long, conflicts_with_all = ["linear", "angular"], value_parser = clap::value_parser!(u8).range(1..=6))]
+        joint: Option<u8>,
+        /// Joint speed, rad/s.
+        #[arg(long, allow_hyphen_values = true, requires = "joint")]
+        speed: Option<f64>,
+        /// How long to jog (e.g. 1s, 500ms).
+        #[arg(long = "for", value_parser = span)]
+        for_: f64,
+    },
+    /// Move to joint angles or a TCP pose (straight line) and wait until there.
+    #[command(group(clap::ArgGroup::new("target").required(true).args(["joints", "pose"])))]
+    Move {
+        #[command(flatten)]
+        socket: SocketArg,
+        /// Six joint angles, rad, comma-separated.
+        #[arg(long, value_parser = six, allow_hyphen_values = true)]
+        joints: Option<[f64; 6]>,
+        /// x,y,z,rx,ry,rz (m, rotation vector rad).
+        #[arg(long, value_parser = six, allow_hyphen_values = true)]
+        pose: Option<[f64; 6]>,
+        /// Joint move: exactly this long, s.
+        #[arg(long, value_parser = seconds, conflicts_with = "pose")]
+        duration: Option<f64>,
+        /// Joint move: fraction of the joint limits (0, 1]; pose move: TCP speed, m/s.
+        #[arg(long)]
+        speed: Option<f64>,
+    },
     /// Forward kinematics: pose of the tool flange for six joint angles (rad).
     Fk {
         /// Preset (ur3, ur5, ur10, ur3e, ur5e, ur10e, ur16e) or path to a config file.
@@ -216,6 +324,12 @@ enum Command {
         /// Stop by itself after this many seconds of running.
         #[arg(long, value_parser = seconds, allow_hyphen_values = true)]
         duration: Option<f64>,
+        /// Control socket path (default: $XDG_RUNTIME_DIR/urcan.sock, else /tmp/urcan-IFACE.sock).
+        #[arg(long)]
+        socket: Option<std::path::PathBuf>,
+        /// No control socket.
+        #[arg(long, conflicts_with = "socket")]
+        no_socket: bool,
         /// Print the final report as JSON.
         #[arg(long)]
         json: bool,
@@ -236,6 +350,17 @@ enum Command {
         /// The emulator's plant solver: reference or fast (for slow hosts, such as the guest).
         #[arg(long, default_value = "reference")]
         plant: urcan::emulator::Solver,
+        /// Instead of the comparison: emulator and bridge on the wall clock with a control
+        /// socket, until Ctrl-C or `urcan stop` (for `urcan jog`, `status`, the pendant).
+        #[arg(long)]
+        serve: bool,
+        /// With --serve: the control socket (default: $XDG_RUNTIME_DIR/urcan.sock, else
+        /// /tmp/urcan-demo.sock).
+        #[arg(long, requires = "serve")]
+        socket: Option<std::path::PathBuf>,
+        /// With --serve: the controller.
+        #[arg(long, default_value = "sp", value_parser = controller, requires = "serve")]
+        controller: urcan::control::ControllerKind,
     },
 }
 
@@ -441,17 +566,103 @@ fn run(cli: Cli) -> Result<(), CommandError> {
             controller,
             trajectory,
             duration,
+            socket,
+            no_socket,
             json,
         } => {
             let cfg = Config::from_model_arg(&config)?;
             let kind = controller;
-            commands::run::run(&cfg, &iface, kind, trajectory, duration, json, &mut out).map(|_| ())
+            let socket = (!no_socket)
+                .then(|| socket.unwrap_or_else(|| urcan::api::default_socket_path(&iface)));
+            commands::run::run(
+                &cfg,
+                &iface,
+                kind,
+                trajectory,
+                duration,
+                socket.as_deref(),
+                json,
+                &mut out,
+            )
+            .map(|_| ())
+        }
+        Command::Status { socket, json } => {
+            commands::control::status(socket.socket.as_deref(), json, &mut out)
+        }
+        Command::Enable { socket } => {
+            commands::control::simple(socket.socket.as_deref(), "enable", &mut out)
+        }
+        Command::Disable { socket } => {
+            commands::control::simple(socket.socket.as_deref(), "disable", &mut out)
+        }
+        Command::Stop { socket } => {
+            commands::control::simple(socket.socket.as_deref(), "stop", &mut out)
+        }
+        Command::Reset { socket } => {
+            commands::control::simple(socket.socket.as_deref(), "reset_fault", &mut out)
+        }
+        Command::Jog {
+            socket,
+            linear,
+            angular,
+            frame,
+            joint,
+            speed,
+            for_,
+        } => {
+            let spec = match joint {
+                Some(j) => commands::control::JogSpec::Joint {
+                    joint: j as usize,
+                    speed: speed
+                        .ok_or_else(|| CommandError("--joint needs --speed (rad/s)".into()))?,
+                },
+                None => commands::control::JogSpec::Twist {
+                    linear: linear.unwrap_or([0.0; 3]),
+                    angular: angular.unwrap_or([0.0; 3]),
+                    frame,
+                },
+            };
+            commands::control::jog(socket.socket.as_deref(), &spec, for_, &mut out)
+        }
+        Command::Move {
+            socket,
+            joints,
+            pose,
+            duration,
+            speed,
+        } => {
+            let spec = match (joints, pose) {
+                (Some(target), _) => commands::control::MoveSpec::Joints {
+                    target,
+                    duration,
+                    speed,
+                },
+                (None, Some(pose)) => commands::control::MoveSpec::Pose { pose, speed },
+                (None, None) => unreachable!("clap requires one"),
+            };
+            commands::control::move_to(socket.socket.as_deref(), &spec, &mut out)
+        }
+        Command::Demo {
+            config,
+            out: dir,
+            iface: _,
+            plant: _,
+            serve: true,
+            socket,
+            controller,
+        } => {
+            let cfg = Config::from_model_arg(&config)?;
+            let socket = socket.unwrap_or_else(|| urcan::api::default_socket_path("demo"));
+            commands::run::demo_serve(&cfg, controller, &socket, None, &mut out).map(|_| {
+                let _ = dir;
+            })
         }
         Command::Demo {
             config,
             out: dir,
             iface,
             plant,
+            ..
         } => {
             let cfg = Config::from_model_arg(&config)?;
             let opts = commands::run::DemoOptions {

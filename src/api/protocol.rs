@@ -181,7 +181,11 @@ impl Fields<'_> {
             Some(v) => Err(bad(
                 self.id,
                 Some(key),
-                format!("{}: field '{key}' must be a number, got {}", self.cmd, kind(v)),
+                format!(
+                    "{}: field '{key}' must be a number, got {}",
+                    self.cmd,
+                    kind(v)
+                ),
             )),
         }
     }
@@ -196,7 +200,11 @@ impl Fields<'_> {
         })
     }
 
-    fn array<const N: usize>(&self, key: &str, required: bool) -> Result<Option<[f64; N]>, BadRequest> {
+    fn array<const N: usize>(
+        &self,
+        key: &str,
+        required: bool,
+    ) -> Result<Option<[f64; N]>, BadRequest> {
         let v = match self.obj.get(key) {
             None | Some(Value::Null) if !required => return Ok(None),
             None | Some(Value::Null) => {
@@ -212,14 +220,22 @@ impl Fields<'_> {
             return Err(bad(
                 self.id,
                 Some(key),
-                format!("{}: field '{key}' must be an array of {N} numbers, got {}", self.cmd, kind(v)),
+                format!(
+                    "{}: field '{key}' must be an array of {N} numbers, got {}",
+                    self.cmd,
+                    kind(v)
+                ),
             ));
         };
         if a.len() != N {
             return Err(bad(
                 self.id,
                 Some(key),
-                format!("{}: field '{key}' must have {N} numbers, got {}", self.cmd, a.len()),
+                format!(
+                    "{}: field '{key}' must have {N} numbers, got {}",
+                    self.cmd,
+                    a.len()
+                ),
             ));
         }
         let mut out = [0.0; N];
@@ -232,8 +248,7 @@ impl Fields<'_> {
                         Some(key),
                         format!(
                             "{}: field '{key}'[{i}] is not a finite number ({})",
-                            self.cmd,
-                            x
+                            self.cmd, x
                         ),
                     ))
                 }
@@ -260,7 +275,10 @@ pub fn parse(line: &str) -> Result<Envelope, BadRequest> {
         return Err(bad(
             &None,
             None,
-            format!("request line of {} bytes is longer than {MAX_LINE}", line.len()),
+            format!(
+                "request line of {} bytes is longer than {MAX_LINE}",
+                line.len()
+            ),
         ));
     }
     let v: Value = serde_json::from_str(line).map_err(|e| {
@@ -322,7 +340,11 @@ pub fn parse(line: &str) -> Result<Envelope, BadRequest> {
             format!(
                 "{cmd}: unknown field '{}' (accepted: {})",
                 truncate(k),
-                if fields.is_empty() { "none".to_string() } else { fields.join(", ") }
+                if fields.is_empty() {
+                    "none".to_string()
+                } else {
+                    fields.join(", ")
+                }
             ),
         ));
     }
@@ -367,7 +389,10 @@ pub fn parse(line: &str) -> Result<Envelope, BadRequest> {
                     return Err(bad(
                         &id,
                         Some("frame"),
-                        format!("jog: field 'frame' must be \"base\" or \"tool\", got {}", truncate(&v.to_string())),
+                        format!(
+                            "jog: field 'frame' must be \"base\" or \"tool\", got {}",
+                            truncate(&v.to_string())
+                        ),
                     ))
                 }
             };
@@ -404,7 +429,11 @@ pub fn parse(line: &str) -> Result<Envelope, BadRequest> {
             }
             if let Some(d) = duration {
                 if !(d > 0.0 && d <= 3600.0) {
-                    return Err(bad(&id, Some("duration"), format!("move_joints: field 'duration' = {d} s must be in (0, 3600]")));
+                    return Err(bad(
+                        &id,
+                        Some("duration"),
+                        format!("move_joints: field 'duration' = {d} s must be in (0, 3600]"),
+                    ));
                 }
             }
             if let Some(s) = speed {
@@ -422,7 +451,11 @@ pub fn parse(line: &str) -> Result<Envelope, BadRequest> {
             let speed = f.number("speed")?;
             if let Some(s) = speed {
                 if s <= 0.0 {
-                    return Err(bad(&id, Some("speed"), format!("move_pose: field 'speed' = {s} m/s must be > 0")));
+                    return Err(bad(
+                        &id,
+                        Some("speed"),
+                        format!("move_pose: field 'speed' = {s} m/s must be > 0"),
+                    ));
                 }
             }
             Request::MovePose {
@@ -534,7 +567,10 @@ mod tests {
 
     #[test]
     fn parses_every_command() {
-        assert_eq!(parse(r#"{"cmd":"status"}"#).unwrap().request, Request::Status);
+        assert_eq!(
+            parse(r#"{"cmd":"status"}"#).unwrap().request,
+            Request::Status
+        );
         let e = parse(r#"{"id":7,"cmd":"jog","linear":[0.05,0,0],"frame":"tool"}"#).unwrap();
         assert_eq!(e.id, Some(Value::from(7)));
         assert_eq!(
@@ -546,19 +582,28 @@ mod tests {
             }
         );
         assert_eq!(
-            parse(r#"{"cmd":"jog_joint","joint":3,"speed":-0.1}"#).unwrap().request,
-            Request::JogJoint { joint: 3, speed: -0.1 }
+            parse(r#"{"cmd":"jog_joint","joint":3,"speed":-0.1}"#)
+                .unwrap()
+                .request,
+            Request::JogJoint {
+                joint: 3,
+                speed: -0.1
+            }
         );
         assert!(matches!(
             parse(r#"{"cmd":"move_joints","target":[0,-1.9,1.9,-1.57,-1.57,0],"duration":2}"#).unwrap().request,
             Request::MoveJoints { duration: Some(d), speed: None, .. } if d == 2.0
         ));
         assert!(matches!(
-            parse(r#"{"cmd":"move_pose","position":[0.4,0.1,0.3],"rotvec":[0,3.14,0]}"#).unwrap().request,
+            parse(r#"{"cmd":"move_pose","position":[0.4,0.1,0.3],"rotvec":[0,3.14,0]}"#)
+                .unwrap()
+                .request,
             Request::MovePose { speed: None, .. }
         ));
         assert_eq!(
-            parse(r#"{"cmd":"subscribe","rate_hz":50}"#).unwrap().request,
+            parse(r#"{"cmd":"subscribe","rate_hz":50}"#)
+                .unwrap()
+                .request,
             Request::Subscribe { rate_hz: 50.0 }
         );
         for c in ["enable", "disable", "stop", "reset_fault", "jog_stop"] {
@@ -580,24 +625,55 @@ mod tests {
         let e = err(r#"{"cmd":"jog","linear":[0,"x",0]}"#);
         assert!(e.message.contains("'linear'[1]"), "{e}");
         // JSON has no NaN or infinity; a number too large for f64 is not finite either.
-        assert!(err(r#"{"cmd":"jog","linear":[NaN,0,0]}"#).message.contains("not JSON"));
+        assert!(err(r#"{"cmd":"jog","linear":[NaN,0,0]}"#)
+            .message
+            .contains("not JSON"));
         let e = err(r#"{"cmd":"jog","linear":[1e999,0,0]}"#);
-        assert!(e.message.contains("not JSON") || e.message.contains("finite"), "{e}");
+        assert!(
+            e.message.contains("not JSON") || e.message.contains("finite"),
+            "{e}"
+        );
         let e = err(r#"{"cmd":"jog","linear":[0,0,0],"frame":"world"}"#);
         assert_eq!(e.field.as_deref(), Some("frame"));
         let e = err(r#"{"cmd":"jog","linear":[0,0,0],"speed":3}"#);
         assert!(e.message.contains("unknown field 'speed'"), "{e}");
         assert!(err(r#"{"cmd":"jog"}"#).message.contains("'linear'"));
-        assert_eq!(err(r#"{"cmd":"jog_joint","joint":7,"speed":0.1}"#).field.as_deref(), Some("joint"));
-        assert_eq!(err(r#"{"cmd":"jog_joint","joint":2.5,"speed":0.1}"#).field.as_deref(), Some("joint"));
-        assert_eq!(err(r#"{"cmd":"jog_joint","joint":2}"#).field.as_deref(), Some("speed"));
-        assert_eq!(err(r#"{"cmd":"subscribe","rate_hz":1e6}"#).field.as_deref(), Some("rate_hz"));
         assert_eq!(
-            err(r#"{"cmd":"move_joints","target":[0,0,0,0,0,0],"speed":2}"#).field.as_deref(),
+            err(r#"{"cmd":"jog_joint","joint":7,"speed":0.1}"#)
+                .field
+                .as_deref(),
+            Some("joint")
+        );
+        assert_eq!(
+            err(r#"{"cmd":"jog_joint","joint":2.5,"speed":0.1}"#)
+                .field
+                .as_deref(),
+            Some("joint")
+        );
+        assert_eq!(
+            err(r#"{"cmd":"jog_joint","joint":2}"#).field.as_deref(),
             Some("speed")
         );
-        assert_eq!(err(r#"{"cmd":"move_pose","position":[0,0,0]}"#).field.as_deref(), Some("rotvec"));
-        assert_eq!(err(r#"{"cmd":"status","id":[1]}"#).field.as_deref(), Some("id"));
+        assert_eq!(
+            err(r#"{"cmd":"subscribe","rate_hz":1e6}"#).field.as_deref(),
+            Some("rate_hz")
+        );
+        assert_eq!(
+            err(r#"{"cmd":"move_joints","target":[0,0,0,0,0,0],"speed":2}"#)
+                .field
+                .as_deref(),
+            Some("speed")
+        );
+        assert_eq!(
+            err(r#"{"cmd":"move_pose","position":[0,0,0]}"#)
+                .field
+                .as_deref(),
+            Some("rotvec")
+        );
+        assert_eq!(
+            err(r#"{"cmd":"status","id":[1]}"#).field.as_deref(),
+            Some("id")
+        );
         let long = format!(r#"{{"cmd":"status","pad":"{}"}}"#, "x".repeat(MAX_LINE));
         assert!(err(&long).message.contains("longer than"));
     }

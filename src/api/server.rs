@@ -59,7 +59,10 @@ impl Server {
         }
         if let Some(dir) = path.parent() {
             if !dir.as_os_str().is_empty() && !dir.exists() {
-                return Err(format!("control socket directory {} does not exist", dir.display()));
+                return Err(format!(
+                    "control socket directory {} does not exist",
+                    dir.display()
+                ));
             }
         }
         // Create it unreachable for others from the first instant: umask 0177 around bind.
@@ -121,7 +124,13 @@ async fn read_line<R: tokio::io::AsyncBufRead + Unpin>(
     loop {
         let chunk = r.fill_buf().await?;
         if chunk.is_empty() {
-            return Ok(if total == 0 { None } else if total > MAX_LINE { Some(Err(total)) } else { Some(Ok(())) });
+            return Ok(if total == 0 {
+                None
+            } else if total > MAX_LINE {
+                Some(Err(total))
+            } else {
+                Some(Ok(()))
+            });
         }
         let (take, done) = match chunk.iter().position(|&b| b == b'\n') {
             Some(i) => (i + 1, true),
@@ -136,7 +145,11 @@ async fn read_line<R: tokio::io::AsyncBufRead + Unpin>(
             if buf.last() == Some(&b'\n') {
                 buf.pop();
             }
-            return Ok(Some(if total > MAX_LINE + 1 { Err(total) } else { Ok(()) }));
+            return Ok(Some(if total > MAX_LINE + 1 {
+                Err(total)
+            } else {
+                Ok(())
+            }));
         }
     }
 }
@@ -145,10 +158,15 @@ async fn read_line<R: tokio::io::AsyncBufRead + Unpin>(
 pub fn status_json(t: &Telemetry) -> Value {
     let mut v = serde_json::to_value(t).expect("serialisable");
     if let Value::Object(m) = &mut v {
-        m.insert("tcp".into(), serde_json::to_value(t.motion.tcp).expect("serialisable"));
+        m.insert(
+            "tcp".into(),
+            serde_json::to_value(t.motion.tcp).expect("serialisable"),
+        );
         m.insert(
             "fault_text".into(),
-            t.fault.as_ref().map_or(Value::Null, |f| Value::from(f.to_string())),
+            t.fault
+                .as_ref()
+                .map_or(Value::Null, |f| Value::from(f.to_string())),
         );
     }
     v
@@ -175,10 +193,12 @@ pub fn to_command(req: &Request) -> Option<Command> {
                 super::protocol::Frame::Tool => JogFrame::Tool,
             },
         })),
-        Request::JogJoint { joint, speed } => Command::Motion(MotionCommand::Jog(JogInput::Joint {
-            joint: joint - 1,
-            speed: *speed,
-        })),
+        Request::JogJoint { joint, speed } => {
+            Command::Motion(MotionCommand::Jog(JogInput::Joint {
+                joint: joint - 1,
+                speed: *speed,
+            }))
+        }
         Request::JogStop => Command::Motion(MotionCommand::Jog(JogInput::Stop)),
         Request::MoveJoints {
             target,
@@ -188,7 +208,9 @@ pub fn to_command(req: &Request) -> Option<Command> {
             target: *target,
             timing: match duration {
                 Some(d) => crate::control::trajectory::MoveTiming::Duration(*d),
-                None => crate::control::trajectory::MoveTiming::LimitFraction(speed.unwrap_or(0.25)),
+                None => {
+                    crate::control::trajectory::MoveTiming::LimitFraction(speed.unwrap_or(0.25))
+                }
             },
         })),
         Request::MovePose {
@@ -258,7 +280,12 @@ async fn client(stream: UnixStream, me: u64, bridge: Bridge, owner: Arc<Mutex<Op
                 match &env.request {
                     Request::Status => match bridge.telemetry.latest() {
                         Some(t) => Reply::ok(id, Some(status_json(&t))),
-                        None => Reply::err(id, ErrorCode::Unavailable, "no telemetry yet: the bridge is still booting".into(), None),
+                        None => Reply::err(
+                            id,
+                            ErrorCode::Unavailable,
+                            "no telemetry yet: the bridge is still booting".into(),
+                            None,
+                        ),
                     },
                     Request::Subscribe { rate_hz } => {
                         if let Some(p) = pusher.take() {
@@ -291,7 +318,10 @@ async fn client(stream: UnixStream, me: u64, bridge: Bridge, owner: Arc<Mutex<Op
                             let cmd = to_command(req).expect("a motion request maps to a command");
                             match ask(&bridge.commands, cmd).await {
                                 Ok(()) => {
-                                    jogging = matches!(req, Request::Jog { .. } | Request::JogJoint { .. });
+                                    jogging = matches!(
+                                        req,
+                                        Request::Jog { .. } | Request::JogJoint { .. }
+                                    );
                                     Reply::ok(id, None)
                                 }
                                 Err((code, message)) => Reply::err(id, code, message, None),

@@ -13,6 +13,7 @@ use super::plan::DriveSetup;
 use crate::canopen::cia402::word::ModeOfOperation;
 use crate::config::Config;
 use crate::control::estimator::{Estimator, RawSample};
+use crate::control::jog::{JogEngine, JogInput, JogLimits};
 use crate::control::trajectory::MoveTiming;
 use crate::control::{
     Command, Controller, ControllerKind, JointMeasurements, JointParams, MotionCommand, Program,
@@ -31,6 +32,10 @@ pub struct Motion {
     program: Option<Program>,
     segments: Vec<(f64, Trajectory)>,
     stream: Option<Box<dyn ReferenceSource>>,
+    /// The jog engine while jogging (a streaming source the motion layer owns, so that jog
+    /// inputs can reach it).
+    jog: Option<JogEngine>,
+    jog_limits: JogLimits,
     last_t: Option<f64>,
     last_ref: Reference,
     status: MotionStatus,
@@ -68,6 +73,8 @@ impl Motion {
             program: Some(program),
             segments: Vec::new(),
             stream: None,
+            jog: None,
+            jog_limits: JogLimits::default(),
             last_t: None,
             last_ref: Reference::default(),
             status: MotionStatus {
@@ -107,6 +114,7 @@ impl Motion {
         self.segments.retain(|(s, _)| *s <= t);
         self.segments.push((t, tr));
         self.stream = None;
+        self.jog = None;
     }
 
     /// Plans `program` from the current reference at time `t`.
@@ -122,6 +130,24 @@ impl Motion {
                 let m = Trajectory::joint_move(&from, &target, &self.params, timing)
                     .map_err(|e| e.to_string())?;
                 // A move rests at its target once it is over: no hold segment is needed.
+                self.play_from(t, m);
+                self.status.path_window = None;
+            }
+            Program::MovePose {
+                position,
+                rotvec,
+                speed,
+            } => {
+                let target = crate::model::Pose::from_position_rotvec(position, rotvec);
+                let m = Trajectory::linear_move(
+                    &self.arm,
+                    &self.params,
+                    &from,
+                    &target,
+                    speed.min(self.jog_limits.tcp_speed),
+                    self.jog_limits.angular_speed,
+                )
+                .map_err(|e| e.to_string())?;
                 self.play_from(t, m);
                 self.status.path_window = None;
             }
@@ -243,7 +269,13 @@ impl CycleController for Motion {
                 }
             }
         };
-        let (r, source, busy) = match self.stream.as_mut() {
+        let source_ref: Option<&mut dyn ReferenceSource> =
+            match (self.jog.as_mut(), self.stream.as_mut()) {
+                (Some(j), _) => Some(j),
+                (None, Some(s)) => Some(s.as_mut()),
+                (None, None) => None,
+            };
+        let (r, source, busy) = match source_ref {
             Some(s) => {
                 let r = s.next(t, dt, &self.last_ref, &est);
                 let name = s.name();
@@ -265,10 +297,15 @@ impl CycleController for Motion {
                     Trajectory::Hold(_) => ("hold", *t0),
                     Trajectory::Move(m) => ("move", t0 + m.duration()),
                     Trajectory::Path(p) => ("path", t0 + p.duration()),
+                    Trajectory::Linear(l) => ("move_pose", t0 + l.duration()),
                 };
                 (self.planned(t), source, t < end)
             }
         };
+        let jog_status = self
+            .jog
+            .as_ref()
+            .map(|j| serde_json::to_value(j.status()).unwrap_or_default());
         self.last_ref = r;
         let cmd = self.ctl.step(&est, &r, dt);
         let out = match cmd {
@@ -316,6 +353,7 @@ impl CycleController for Motion {
             st.saturated_cycles += 1;
         }
         st.controller_fault = self.ctl.fault().map(|f| format!("{f:?}"));
+        st.jog = jog_status;
         out
     }
 
@@ -330,8 +368,33 @@ impl CycleController for Motion {
             MotionCommand::Program(p) => self.plan(p, t),
             MotionCommand::Stream(s) => {
                 self.segments.retain(|(st, _)| *st <= t);
+                self.jog = None;
                 self.stream = Some(s);
                 self.status.path_window = None;
+                Ok(())
+            }
+            MotionCommand::Jog(input) => {
+                if let Some(jog) = self.jog.as_mut() {
+                    return jog.input(input, t).map_err(|e| e.to_string());
+                }
+                if matches!(input, JogInput::Stop) {
+                    return Ok(());
+                }
+                // The engine starts at the reference in force, so the switch is bumpless (a
+                // move under way hands over its state, velocity included). It is installed
+                // only once it has accepted the input: a refused jog changes nothing.
+                let mut e = JogEngine::new(
+                    self.arm.clone(),
+                    &self.params,
+                    self.jog_limits.clone(),
+                    &self.last_ref,
+                )
+                .map_err(|e| e.to_string())?;
+                e.input(input, t).map_err(|e| e.to_string())?;
+                self.segments.retain(|(st, _)| *st <= t);
+                self.stream = None;
+                self.status.path_window = None;
+                self.jog = Some(e);
                 Ok(())
             }
         }

@@ -47,20 +47,36 @@ fn fmt_pose(status: &Value) -> String {
 }
 
 /// `urcan status [--json]`.
-pub fn status(socket: Option<&Path>, as_json: bool, out: &mut dyn Write) -> Result<(), CommandError> {
+pub fn status(
+    socket: Option<&Path>,
+    as_json: bool,
+    out: &mut dyn Write,
+) -> Result<(), CommandError> {
     let mut c = connect(socket)?;
     let s = c.status().map_err(CommandError::msg)?;
     if as_json {
         writeln!(out, "{s}")?;
         return Ok(());
     }
-    writeln!(out, "phase {}; source {}{}", s["phase"].as_str().unwrap_or("?"), s["motion"]["source"].as_str().unwrap_or("?"),
-        if s["motion"]["busy"] == true { " (moving)" } else { "" })?;
+    writeln!(
+        out,
+        "phase {}; source {}{}",
+        s["phase"].as_str().unwrap_or("?"),
+        s["motion"]["source"].as_str().unwrap_or("?"),
+        if s["motion"]["busy"] == true {
+            " (moving)"
+        } else {
+            ""
+        }
+    )?;
     writeln!(out, "{}", fmt_pose(&s))?;
     if let Some(f) = s["fault_text"].as_str() {
         writeln!(out, "FAULT: {f}")?;
     }
-    writeln!(out, "joint        q (rad)   qd (rad/s)   tau (N*m)   isq (A)   state")?;
+    writeln!(
+        out,
+        "joint        q (rad)   qd (rad/s)   tau (N*m)   isq (A)   state"
+    )?;
     if let Some(js) = s["joints"].as_array() {
         for (i, j) in js.iter().enumerate() {
             writeln!(
@@ -146,7 +162,10 @@ pub fn jog(
             linear,
             angular,
             frame,
-        } => ("jog", json!({"linear": linear, "angular": angular, "frame": frame})),
+        } => (
+            "jog",
+            json!({"linear": linear, "angular": angular, "frame": frame}),
+        ),
         JogSpec::Joint { joint, speed } => ("jog_joint", json!({"joint": joint, "speed": speed})),
     };
     let period = Duration::from_millis(4);
@@ -170,7 +189,8 @@ pub fn jog(
         }
         std::thread::sleep(period);
     }
-    c.request("jog_stop", json!({})).map_err(CommandError::msg)?;
+    c.request("jog_stop", json!({}))
+        .map_err(CommandError::msg)?;
     let after = wait_rest(&mut c, Duration::from_secs(5))?;
     let (p0, r0) = tcp(&before);
     let (p1, r1) = tcp(&after);
@@ -214,14 +234,21 @@ pub enum MoveSpec {
 }
 
 /// `urcan move …`: sends the move, waits until it is done, prints the final pose.
-pub fn move_to(socket: Option<&Path>, spec: &MoveSpec, out: &mut dyn Write) -> Result<(), CommandError> {
+pub fn move_to(
+    socket: Option<&Path>,
+    spec: &MoveSpec,
+    out: &mut dyn Write,
+) -> Result<(), CommandError> {
     let mut c = connect(socket)?;
     match spec {
         MoveSpec::Joints {
             target,
             duration,
             speed,
-        } => c.request("move_joints", json!({"target": target, "duration": duration, "speed": speed})),
+        } => c.request(
+            "move_joints",
+            json!({"target": target, "duration": duration, "speed": speed}),
+        ),
         MoveSpec::Pose { pose, speed } => c.request(
             "move_pose",
             json!({"position": &pose[..3], "rotvec": &pose[3..], "speed": speed}),

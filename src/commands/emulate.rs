@@ -62,9 +62,37 @@ pub struct EmulateArgs {
     /// Send a TPDO with a wrong length: NODE:TPDO:LEN@SECONDS.
     #[arg(long)]
     pub corrupt_pdo: Vec<fault::CorruptPdo>,
+    /// Where the arm is at power-on (rad, six comma-separated angles), at rest; `home` is
+    /// [0, −1.9, 1.9, −1.57, −1.57, 0], clear of every singularity; `zero` stretches the arm
+    /// out horizontally.
+    #[arg(long, default_value = "home", value_parser = start_pose, allow_hyphen_values = true)]
+    pub pose: [f64; 6],
     /// Write the drive's EDS (generated from its object dictionary) to this file and exit.
     #[arg(long)]
     pub write_eds: Option<std::path::PathBuf>,
+}
+
+/// `home`, `zero` or six comma-separated angles.
+fn start_pose(s: &str) -> Result<[f64; 6], String> {
+    match s {
+        "home" => Ok(crate::control::trajectory::COMFORTABLE_POSE),
+        "zero" => Ok([0.0; 6]),
+        _ => {
+            let v: Vec<f64> = s
+                .split(',')
+                .map(|x| x.trim().parse::<f64>().map_err(|e| format!("'{x}': {e}")))
+                .collect::<Result<_, _>>()?;
+            if v.iter().any(|x| !x.is_finite()) {
+                return Err(format!("{s}: angles must be finite"));
+            }
+            v.try_into().map_err(|v: Vec<f64>| {
+                format!(
+                    "expected home, zero or 6 comma-separated angles, got {} numbers",
+                    v.len()
+                )
+            })
+        }
+    }
 }
 
 impl EmulateArgs {
@@ -89,6 +117,7 @@ impl EmulateArgs {
                 corrupt_pdo: self.corrupt_pdo.clone(),
             },
             solver: self.plant,
+            start_pose: Some(self.pose),
         }
     }
 }

@@ -25,13 +25,64 @@ fn program(cfg: &Config, path: PathKind) -> Result<Program, CommandError> {
     })
 }
 
-/// Runs the bridge on `iface` until a signal (or `duration` in Running), then stops the arm.
+/// The bridge on `bus` with its control socket at `socket` (None: no socket) until a signal,
+/// a `stop` request or `duration` in Running; then the arm is stopped. The socket is bound
+/// before the boot (a second instance is refused at once) and removed at the end.
+pub async fn serve_bridge(
+    cfg: &Config,
+    master: Master,
+    bus: Bus,
+    duration: Option<f64>,
+    socket: Option<&Path>,
+    status: bool,
+) -> Result<RunReport, CommandError> {
+    let mut opts = RunOptions {
+        duration: duration.map(Duration::from_secs_f64),
+        status,
+        ..RunOptions::default()
+    };
+    #[cfg(unix)]
+    let server = match socket {
+        Some(path) => {
+            let server = crate::api::server::Server::bind(path).map_err(CommandError)?;
+            tracing::info!("control socket {}", server.path().display());
+            let (tx, rx) = service::inbox();
+            let (events, _) = tokio::sync::broadcast::channel(1024);
+            opts.inbox = Some(rx);
+            opts.events = Some(events.clone());
+            let bridge = crate::api::server::Bridge {
+                commands: tx,
+                telemetry: master.telemetry_slot(),
+                events,
+            };
+            Some(tokio::spawn(server.serve(bridge)))
+        }
+        None => None,
+    };
+    #[cfg(not(unix))]
+    let _ = socket;
+    let r = service::run(cfg, master, bus, opts)
+        .await
+        .map_err(CommandError);
+    #[cfg(unix)]
+    if let Some(s) = server {
+        // Dropping the server task drops the listener, which removes the socket file.
+        s.abort();
+        let _ = s.await;
+    }
+    r
+}
+
+/// Runs the bridge on `iface` until a signal, a `stop` on the control socket (or `duration` in
+/// Running), then stops the arm.
+#[allow(clippy::too_many_arguments)]
 pub fn run(
     cfg: &Config,
     iface: &str,
     kind: ControllerKind,
     path: PathKind,
     duration: Option<f64>,
+    socket: Option<&Path>,
     json: bool,
     out: &mut dyn Write,
 ) -> Result<RunReport, CommandError> {
@@ -42,18 +93,7 @@ pub fn run(
         let bus = Bus::socketcan(iface).map_err(CommandError::msg)?;
         let motion = Motion::new(cfg, kind, program(cfg, path)?);
         let master = Master::new(cfg, Box::new(motion));
-        service::run(
-            cfg,
-            master,
-            bus,
-            RunOptions {
-                duration: duration.map(Duration::from_secs_f64),
-                status: true,
-                ..RunOptions::default()
-            },
-        )
-        .await
-        .map_err(CommandError)
+        serve_bridge(cfg, master, bus, duration, socket, true).await
     })?;
     if json {
         writeln!(
@@ -74,6 +114,57 @@ pub fn run(
     if let Some(f) = &report.fault {
         return Err(CommandError(format!("stopped by a fault: {f}")));
     }
+    Ok(report)
+}
+
+/// `urcan demo --serve`: six emulated drives (plant on the wall clock) and the bridge in one
+/// process on the in-process bus, with the control socket, until a signal or a `stop`. What a
+/// pendant or `urcan jog` needs when no CAN interface is at hand.
+pub fn demo_serve(
+    cfg: &Config,
+    kind: ControllerKind,
+    socket: &Path,
+    duration: Option<f64>,
+    out: &mut dyn Write,
+) -> Result<RunReport, CommandError> {
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()?;
+    let report = rt.block_on(async {
+        let bus = crate::bus::InProcessBus::with_capacity(1 << 16);
+        let emu_end: Bus = bus.endpoint("emulator").into();
+        let master_end: Bus = bus.endpoint("master").into();
+        let emu_opts = crate::emulator::EmulatorOptions {
+            lockstep: false,
+            solver: crate::emulator::Solver::FAST,
+            start_pose: Some(crate::control::trajectory::COMFORTABLE_POSE),
+            ..crate::emulator::EmulatorOptions::default()
+        };
+        let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+        let mut sink = Vec::new();
+        let cfg2 = cfg.clone();
+        let emu = async move {
+            crate::commands::emulate::serve(&emu_end, &cfg2, emu_opts, &mut sink, async {
+                let _ = stop_rx.await;
+            })
+            .await
+        };
+        let motion = Motion::new(cfg, kind, Program::Hold);
+        let master = Master::new(cfg, Box::new(motion));
+        let bridge = async {
+            let r = serve_bridge(cfg, master, master_end, duration, Some(socket), true).await;
+            let _ = stop_tx.send(());
+            r
+        };
+        let (r, e) = tokio::join!(bridge, emu);
+        e?;
+        r
+    })?;
+    writeln!(
+        out,
+        "{} cycles ({} complete), {} TPDOs missing",
+        report.cycles, report.complete_cycles, report.tpdo_missing
+    )?;
     Ok(report)
 }
 

@@ -225,7 +225,10 @@ impl JogLimits {
         }
         for (f, v) in [
             ("joint_velocity_fraction", self.joint_velocity_fraction),
-            ("joint_acceleration_fraction", self.joint_acceleration_fraction),
+            (
+                "joint_acceleration_fraction",
+                self.joint_acceleration_fraction,
+            ),
         ] {
             if !(v.is_finite() && v > 0.0 && v <= 1.0) {
                 return bad(f, v, "must be in (0, 1]");
@@ -978,7 +981,11 @@ impl JogEngine {
                 let mut q = self.q;
                 q[*joint] += speed * h;
                 let pose = self.arm.fk(&q);
-                Ok((q, pose.translation, UnitQuaternion::from_matrix(&pose.rotation)))
+                Ok((
+                    q,
+                    pose.translation,
+                    UnitQuaternion::from_matrix(&pose.rotation),
+                ))
             }
             Motion::Twist { .. } => {
                 let (p, rot) = advance(motion, &self.p, &self.rot, h);
@@ -1413,14 +1420,17 @@ mod tests {
     fn check_fk_tracks(arm: &Arm, run: &[Sample], tol: f64) {
         for s in run {
             let (dp, dr) = arm.fk(&s.r.q_next).error_to(&s.pose);
-            assert!(dp < tol && dr < tol, "t={}: FK off by {dp} m, {dr} rad", s.t);
+            assert!(
+                dp < tol && dr < tol,
+                "t={}: FK off by {dp} m, {dr} rad",
+                s.t
+            );
         }
     }
 
     fn has(status: &JogStatus, f: impl Fn(&JogWarning) -> bool) -> bool {
         status.warnings.iter().any(f)
     }
-
 
     /// The tool-frame twist that moves joint `j` alone at `rate` rad/s from `q`: a single joint
     /// turning is a constant body twist (everything beyond the joint is rigid), so jogging it
@@ -1465,10 +1475,16 @@ mod tests {
         );
         assert!(e.is_idle());
         // It really moved: each leg covers ~45 mm.
-        let xmax = run.iter().map(|s| s.pose.translation.x).fold(f64::MIN, f64::max);
+        let xmax = run
+            .iter()
+            .map(|s| s.pose.translation.x)
+            .fold(f64::MIN, f64::max);
         assert!(xmax - start.translation.x > 0.04, "{xmax}");
         let (dp, dr) = e.commanded_pose().error_to(&start);
-        assert!(dp < 1e-4 && dr < 1e-4, "back at start within {dp} m, {dr} rad");
+        assert!(
+            dp < 1e-4 && dr < 1e-4,
+            "back at start within {dp} m, {dr} rad"
+        );
         // Translation never touched the orientation.
         for s in &run {
             assert!(s.pose.error_to(&start).1 < 1e-9);
@@ -1565,7 +1581,8 @@ mod tests {
             )
             .unwrap_err();
         assert!(
-            err.to_string().contains("joint 2 speed 3 rad/s exceeds the joint velocity limit"),
+            err.to_string()
+                .contains("joint 2 speed 3 rad/s exceeds the joint velocity limit"),
             "{err}"
         );
         assert_eq!(e.status(), before);
@@ -1631,7 +1648,10 @@ mod tests {
             JogInput::from_json(r#"{"kind":"twist","linear":[0.1,0,0],"frame":"tool"}"#).unwrap(),
             twist([0.1, 0.0, 0.0], [0.0; 3], JogFrame::Tool)
         );
-        assert_eq!(JogInput::from_json(r#"{"kind":"stop"}"#).unwrap(), JogInput::Stop);
+        assert_eq!(
+            JogInput::from_json(r#"{"kind":"stop"}"#).unwrap(),
+            JogInput::Stop
+        );
     }
 
     #[test]
@@ -1645,9 +1665,7 @@ mod tests {
             &mut e,
             0.0,
             700,
-            |k, _| {
-                (k % 10 == 0 && k < 600).then_some(if k < 300 { x } else { y })
-            },
+            |k, _| (k % 10 == 0 && k < 600).then_some(if k < 300 { x } else { y }),
             None,
         );
         let vmax = check_tcp_speed(&e, &start, &run);
@@ -1662,7 +1680,11 @@ mod tests {
             // Along x, or along y, never between: the ramp goes through zero.
             assert!(v.x.abs() < 1e-12 || v.y.abs() < 1e-12, "t={}: {v:?}", s.t);
             assert!(v.z.abs() < 1e-12);
-            assert!((v - v_prev).norm() <= a * DT * (1.0 + 1e-9) + 1e-12, "t={}", s.t);
+            assert!(
+                (v - v_prev).norm() <= a * DT * (1.0 + 1e-9) + 1e-12,
+                "t={}",
+                s.t
+            );
             prev = s.pose.translation;
             v_prev = v;
         }
@@ -1677,18 +1699,31 @@ mod tests {
         let k = SINGULARITIES.iter().position(|&s| s == which).unwrap();
         let (approach, stop) = limits.thresholds()[k];
         let mut e = engine_at(q0, limits);
-        assert!(e.meas[k] > approach, "start outside the zone: {}", e.meas[k]);
+        assert!(
+            e.meas[k] > approach,
+            "start outside the zone: {}",
+            e.meas[k]
+        );
         let start = e.commanded_pose();
         let run = drive(&mut e, 0.0, 4000, every(input, 4000), None);
         for s in &run {
             let m = measures(&arm, &s.r.q_next)[k];
-            assert!(m > stop, "t={}: {which:?} measure {m} reached the stop {stop}", s.t);
+            assert!(
+                m > stop,
+                "t={}: {which:?} measure {m} reached the stop {stop}",
+                s.t
+            );
         }
         let last = run.last().unwrap();
         assert_eq!(last.r.qd, [0.0; 6], "came to rest");
-        assert!(e.meas[k] < stop + 0.1 * (approach - stop), "stopped near the threshold: {}", e.meas[k]);
         assert!(
-            has(&last.status, |w| *w == JogWarning::SingularityStop { which }),
+            e.meas[k] < stop + 0.1 * (approach - stop),
+            "stopped near the threshold: {}",
+            e.meas[k]
+        );
+        assert!(
+            has(&last.status, |w| *w
+                == JogWarning::SingularityStop { which }),
             "{:?}",
             last.status.warnings
         );
@@ -1702,7 +1737,10 @@ mod tests {
         let qd_end = last.r.qd;
         let back = drive(&mut e, 8.0, 600, every(negate(input), 600), None);
         check_joint_limits(&e, &back, qd_end);
-        assert!(back.iter().any(|s| s.status.speed_scale == 1.0), "full speed on the way out");
+        assert!(
+            back.iter().any(|s| s.status.speed_scale == 1.0),
+            "full speed on the way out"
+        );
         assert!(e.meas[k] > stop + 0.5 * (approach - stop));
     }
 
@@ -1755,10 +1793,19 @@ mod tests {
         // A Cartesian jog that turns joint 1 stops there too.
         let (arm, _) = setup();
         let mut e = engine_at(q, limits);
-        let run = drive(&mut e, 0.0, 2500, every(joint_twist(&arm, &q, 0, 0.9), 2500), None);
+        let run = drive(
+            &mut e,
+            0.0,
+            2500,
+            every(joint_twist(&arm, &q, 0, 0.9), 2500),
+            None,
+        );
         check_joint_limits(&e, &run, [0.0; 6]);
         let top = run.iter().map(|s| s.r.q_next[0]).fold(f64::MIN, f64::max);
-        assert!(top <= hi - margin + 1e-9 && top > hi - margin - 1e-3, "{top}");
+        assert!(
+            top <= hi - margin + 1e-9 && top > hi - margin - 1e-3,
+            "{top}"
+        );
     }
 
     #[test]
@@ -1779,8 +1826,15 @@ mod tests {
             every(twist([0.0, 0.2, 0.0], [0.0; 3], JogFrame::Base), 1000),
             None,
         );
-        let ymax = run.iter().map(|s| s.pose.translation.y).fold(f64::MIN, f64::max);
-        assert!(ymax <= p0.y + 0.03 && ymax > p0.y + 0.029, "{}", ymax - p0.y);
+        let ymax = run
+            .iter()
+            .map(|s| s.pose.translation.y)
+            .fold(f64::MIN, f64::max);
+        assert!(
+            ymax <= p0.y + 0.03 && ymax > p0.y + 0.029,
+            "{}",
+            ymax - p0.y
+        );
         assert!(has(&run.last().unwrap().status, |w| *w
             == JogWarning::Workspace { axis: Axis::Y }));
         check_joint_limits(&e, &run, [0.0; 6]);
@@ -1797,7 +1851,9 @@ mod tests {
             &mut e,
             0.0,
             600,
-            |k, _| (k <= 250 && k % 5 == 0).then_some(twist([v, 0.0, 0.0], [0.0; 3], JogFrame::Base)),
+            |k, _| {
+                (k <= 250 && k % 5 == 0).then_some(twist([v, 0.0, 0.0], [0.0; 3], JogFrame::Base))
+            },
             None,
         );
         let t0 = 0.5;
@@ -1805,7 +1861,11 @@ mod tests {
             .iter()
             .find(|s| s.t > t0 && s.status.linear_speed == 0.0)
             .expect("came to rest");
-        assert!(rest.t <= t0 + timeout + v / a + 2.0 * DT, "rest at {}", rest.t);
+        assert!(
+            rest.t <= t0 + timeout + v / a + 2.0 * DT,
+            "rest at {}",
+            rest.t
+        );
         // ...by decelerating, not by a step: still moving a while after the timeout.
         let after = run.iter().find(|s| s.t > t0 + timeout + 0.02).unwrap();
         assert!(after.status.linear_speed > 0.0);
@@ -1827,8 +1887,15 @@ mod tests {
             None,
         );
         let s200 = &run[200];
-        assert!((s200.status.linear_speed - (v - a * DT)).abs() < 1e-9, "{}", s200.status.linear_speed);
-        let rest = run.iter().find(|s| s.t >= 0.4 && s.status.linear_speed == 0.0).unwrap();
+        assert!(
+            (s200.status.linear_speed - (v - a * DT)).abs() < 1e-9,
+            "{}",
+            s200.status.linear_speed
+        );
+        let rest = run
+            .iter()
+            .find(|s| s.t >= 0.4 && s.status.linear_speed == 0.0)
+            .unwrap();
         assert!(rest.t <= 0.4 + v / a + DT + 1e-9, "{}", rest.t);
         check_joint_limits(&e, &run, [0.0; 6]);
         assert!(e.is_idle());
@@ -1858,7 +1925,8 @@ mod tests {
     #[test]
     fn limits_validate_and_deserialise_with_defaults() {
         assert_eq!(JogLimits::default().validate(), Ok(()));
-        let l: JogLimits = toml::from_str("tcp_speed = 0.1\nworkspace = [[-1, 1], [-1, 1], [0, 1]]").unwrap();
+        let l: JogLimits =
+            toml::from_str("tcp_speed = 0.1\nworkspace = [[-1, 1], [-1, 1], [0, 1]]").unwrap();
         assert_eq!(l.tcp_speed, 0.1);
         assert_eq!(l.input_timeout, 0.1);
         assert_eq!(l.validate(), Ok(()));
@@ -1873,12 +1941,20 @@ mod tests {
             tcp_speed: f64::NAN,
             ..Default::default()
         };
-        assert!(bad.validate().unwrap_err().to_string().contains("tcp_speed = NaN"));
+        assert!(bad
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("tcp_speed = NaN"));
         let bad = JogLimits {
             workspace: Some([[0.0, 1.0], [1.0, -1.0], [0.0, 1.0]]),
             ..Default::default()
         };
-        assert!(bad.validate().unwrap_err().to_string().contains("workspace[1]"));
+        assert!(bad
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("workspace[1]"));
     }
 
     #[test]
@@ -1895,7 +1971,10 @@ mod tests {
             which: Singularity::Wrist,
         })
         .unwrap();
-        assert_eq!(w.to_string(), r#"{"kind":"singularity_stop","which":"wrist"}"#);
+        assert_eq!(
+            w.to_string(),
+            r#"{"kind":"singularity_stop","which":"wrist"}"#
+        );
     }
 
     #[test]

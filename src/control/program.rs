@@ -25,6 +25,15 @@ pub enum Program {
         /// Its timing.
         timing: MoveTiming,
     },
+    /// A straight line of the TCP from the current reference to a pose, same IK branch.
+    MovePose {
+        /// Target TCP position in the base frame, m.
+        position: [f64; 3],
+        /// Target orientation, rotation vector, rad.
+        rotvec: [f64; 3],
+        /// Peak TCP speed, m/s.
+        speed: f64,
+    },
 }
 
 /// A command for the motion layer.
@@ -33,6 +42,9 @@ pub enum MotionCommand {
     Program(Program),
     /// Hand the reference to a streaming source until it is idle or replaced.
     Stream(Box<dyn ReferenceSource>),
+    /// Jog: the motion layer's own jog engine takes the input (started at the current
+    /// reference if it is not running).
+    Jog(super::jog::JogInput),
 }
 
 impl MotionCommand {
@@ -42,7 +54,9 @@ impl MotionCommand {
             MotionCommand::Program(Program::Hold) => "hold",
             MotionCommand::Program(Program::Path { .. }) => "path",
             MotionCommand::Program(Program::MoveJoints { .. }) => "move_joints",
+            MotionCommand::Program(Program::MovePose { .. }) => "move_pose",
             MotionCommand::Stream(s) => s.name(),
+            MotionCommand::Jog(_) => "jog",
         }
     }
 }
@@ -52,6 +66,7 @@ impl std::fmt::Debug for MotionCommand {
         match self {
             MotionCommand::Program(p) => f.debug_tuple("Program").field(p).finish(),
             MotionCommand::Stream(s) => f.debug_tuple("Stream").field(&s.name()).finish(),
+            MotionCommand::Jog(j) => f.debug_tuple("Jog").field(j).finish(),
         }
     }
 }

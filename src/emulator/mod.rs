@@ -80,6 +80,9 @@ pub struct EmulatorOptions {
     /// How the plant integrates: [`Solver::Reference`] for measurements, [`Solver::FAST`]
     /// where the host is too slow for the reference in real time (the vcan guest).
     pub solver: Solver,
+    /// Where the arm is at power-on, at rest under gravity (`None`: all joints at 0, the arm
+    /// stretched out horizontally).
+    pub start_pose: Option<[f64; 6]>,
 }
 
 impl Default for EmulatorOptions {
@@ -91,6 +94,7 @@ impl Default for EmulatorOptions {
             noise: None,
             faults: FaultPlan::default(),
             solver: Solver::Reference,
+            start_pose: None,
         }
     }
 }
@@ -270,6 +274,9 @@ impl Emulator {
             plant: {
                 let mut p = ArmPlant::new(cfg);
                 p.set_solver(opts.solver);
+                if let Some(q) = &opts.start_pose {
+                    p.settle_at(q);
+                }
                 p
             },
             nodes,

@@ -439,7 +439,10 @@ impl Master {
                 Vec::new()
             }
         };
-        self.log(now, None, EventKind::Command { command: name });
+        // A jog stream renews its request every few milliseconds: only the rest is logged.
+        if name != "jog" {
+            self.log(now, None, EventKind::Command { command: name });
+        }
         Ok(out)
     }
 
