@@ -291,6 +291,10 @@ enum Command {
         /// fast (multirate; `urcan emulate --plant fast`).
         #[arg(long, default_value = "reference")]
         plant: urcan::emulator::Solver,
+        /// Replay timed control-socket requests (one JSON object per line with "at" in s;
+        /// jogs may have "for") against the simulated arm instead of running a path.
+        #[arg(long)]
+        script: Option<std::path::PathBuf>,
     },
     /// Search a controller's gains on the simulated plant (one procedure for all, 20 % margin).
     Tune {
@@ -506,6 +510,22 @@ fn run(cli: Cli) -> Result<(), CommandError> {
             plot,
             log,
             plant,
+            script: Some(script),
+        } => {
+            let cfg = Config::from_model_arg(&config)?;
+            let _ = (trajectory, duration, plot, log);
+            commands::sim::script(&cfg, controller, plant, &script, json, &mut out)
+        }
+        Command::Sim {
+            config,
+            controller,
+            trajectory,
+            duration,
+            json,
+            plot,
+            log,
+            plant,
+            script: None,
         } => {
             let cfg = Config::from_model_arg(&config)?;
             let kind = controller;

@@ -22,3 +22,59 @@ pub fn default_socket_path(iface: &str) -> std::path::PathBuf {
         _ => std::path::PathBuf::from(format!("/tmp/urcan-{iface}.sock")),
     }
 }
+
+/// The master command a request maps to (`None`: answered by the server itself).
+pub fn to_command(req: &protocol::Request) -> Option<crate::bridge::master::Command> {
+    use crate::bridge::master::Command;
+    use crate::control::jog::{JogFrame, JogInput};
+    use crate::control::{MotionCommand, Program};
+    use protocol::Request;
+    Some(match req {
+        Request::Status | Request::Subscribe { .. } => return None,
+        Request::Enable => Command::Enable,
+        Request::Disable => Command::Disable,
+        Request::Stop => Command::Stop,
+        Request::ResetFault => Command::ResetFault,
+        Request::Jog {
+            linear,
+            angular,
+            frame,
+        } => Command::Motion(MotionCommand::Jog(JogInput::Twist {
+            linear: *linear,
+            angular: *angular,
+            frame: match frame {
+                protocol::Frame::Base => JogFrame::Base,
+                protocol::Frame::Tool => JogFrame::Tool,
+            },
+        })),
+        Request::JogJoint { joint, speed } => {
+            Command::Motion(MotionCommand::Jog(JogInput::Joint {
+                joint: joint - 1,
+                speed: *speed,
+            }))
+        }
+        Request::JogStop => Command::Motion(MotionCommand::Jog(JogInput::Stop)),
+        Request::MoveJoints {
+            target,
+            duration,
+            speed,
+        } => Command::Motion(MotionCommand::Program(Program::MoveJoints {
+            target: *target,
+            timing: match duration {
+                Some(d) => crate::control::trajectory::MoveTiming::Duration(*d),
+                None => {
+                    crate::control::trajectory::MoveTiming::LimitFraction(speed.unwrap_or(0.25))
+                }
+            },
+        })),
+        Request::MovePose {
+            position,
+            rotvec,
+            speed,
+        } => Command::Motion(MotionCommand::Program(Program::MovePose {
+            position: *position,
+            rotvec: *rotvec,
+            speed: speed.unwrap_or(0.1),
+        })),
+    })
+}

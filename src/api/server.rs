@@ -10,9 +10,10 @@
 //! deadman would stop it anyway, 100 ms later).
 
 use super::protocol::{parse, ErrorCode, Reply, Request, MAX_LINE};
+use super::to_command;
 use crate::bridge::master::{Command, Event, Telemetry, TelemetrySlot};
 use crate::bridge::service::{CommandSender, Request as MasterRequest};
-use crate::control::{MotionCommand, Program};
+use crate::control::MotionCommand;
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -170,59 +171,6 @@ pub fn status_json(t: &Telemetry) -> Value {
         );
     }
     v
-}
-
-/// The master command a request maps to (`None`: answered by the server itself).
-pub fn to_command(req: &Request) -> Option<Command> {
-    use crate::control::jog::{JogFrame, JogInput};
-    Some(match req {
-        Request::Status | Request::Subscribe { .. } => return None,
-        Request::Enable => Command::Enable,
-        Request::Disable => Command::Disable,
-        Request::Stop => Command::Stop,
-        Request::ResetFault => Command::ResetFault,
-        Request::Jog {
-            linear,
-            angular,
-            frame,
-        } => Command::Motion(MotionCommand::Jog(JogInput::Twist {
-            linear: *linear,
-            angular: *angular,
-            frame: match frame {
-                super::protocol::Frame::Base => JogFrame::Base,
-                super::protocol::Frame::Tool => JogFrame::Tool,
-            },
-        })),
-        Request::JogJoint { joint, speed } => {
-            Command::Motion(MotionCommand::Jog(JogInput::Joint {
-                joint: joint - 1,
-                speed: *speed,
-            }))
-        }
-        Request::JogStop => Command::Motion(MotionCommand::Jog(JogInput::Stop)),
-        Request::MoveJoints {
-            target,
-            duration,
-            speed,
-        } => Command::Motion(MotionCommand::Program(Program::MoveJoints {
-            target: *target,
-            timing: match duration {
-                Some(d) => crate::control::trajectory::MoveTiming::Duration(*d),
-                None => {
-                    crate::control::trajectory::MoveTiming::LimitFraction(speed.unwrap_or(0.25))
-                }
-            },
-        })),
-        Request::MovePose {
-            position,
-            rotvec,
-            speed,
-        } => Command::Motion(MotionCommand::Program(Program::MovePose {
-            position: *position,
-            rotvec: *rotvec,
-            speed: speed.unwrap_or(0.1),
-        })),
-    })
 }
 
 /// Sends a command to the master and waits for its answer.

@@ -9,6 +9,7 @@ pub mod master;
 pub mod motion;
 pub mod pdo_map;
 pub mod plan;
+pub mod script;
 pub mod service;
 pub mod sim;
 pub mod tune;

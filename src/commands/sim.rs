@@ -80,3 +80,68 @@ pub fn run(
     }
     Ok(r)
 }
+
+/// `urcan sim --script FILE`: replays timed control-socket requests on the virtual clock.
+pub fn script(
+    cfg: &Config,
+    controller: crate::control::ControllerKind,
+    solver: crate::emulator::Solver,
+    path: &std::path::Path,
+    json: bool,
+    out: &mut dyn Write,
+) -> Result<(), CommandError> {
+    use crate::bridge::script::{orientation_change, parse_script, run_script, ScriptOptions};
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| CommandError(format!("reading script {}: {e}", path.display())))?;
+    let steps =
+        parse_script(&text).map_err(|e| CommandError(format!("{}: {e}", path.display())))?;
+    let opts = ScriptOptions {
+        controller,
+        solver,
+        ..ScriptOptions::default()
+    };
+    let r = run_script(cfg, &steps, &opts).map_err(CommandError)?;
+    if json {
+        writeln!(out, "{}", serde_json::to_string(&r).expect("serialisable"))?;
+    } else {
+        for o in &r.outcomes {
+            match &o.error {
+                None => writeln!(out, "{:>8.3} s  line {:>3}  {:<12} ok", o.t, o.line, o.cmd)?,
+                Some(e) => writeln!(
+                    out,
+                    "{:>8.3} s  line {:>3}  {:<12} REFUSED: {e}",
+                    o.t, o.line, o.cmd
+                )?,
+            }
+        }
+        for s in &r.snapshots {
+            let p = s.tcp_true.position;
+            writeln!(
+                out,
+                "{:>8.3} s  {:<16} true TCP [{:.2}, {:.2}, {:.2}] mm",
+                s.t,
+                s.label.as_deref().unwrap_or("status"),
+                p[0] * 1e3,
+                p[1] * 1e3,
+                p[2] * 1e3
+            )?;
+        }
+        let d: Vec<f64> = (0..3)
+            .map(|i| (r.end.position[i] - r.start.position[i]) * 1e3)
+            .collect();
+        writeln!(
+            out,
+            "start to end: [{:.3}, {:.3}, {:.3}] mm, orientation {:.4} mrad; peak TCP speed {:.4} m/s true, {:.4} m/s commanded",
+            d[0],
+            d[1],
+            d[2],
+            orientation_change(&r.start.rotvec, &r.end.rotvec) * 1e3,
+            r.peak_tcp_speed_true,
+            r.peak_tcp_speed_ref
+        )?;
+    }
+    if let Some(f) = &r.fault {
+        return Err(CommandError(format!("the run faulted: {f}")));
+    }
+    Ok(())
+}
