@@ -4,8 +4,9 @@
 #
 #   Debian packages: can-utils, iproute2, xz-utils; plus qemu-system-x86 and busybox-static when the
 #                    host kernel has no vcan (then the vcan tests run in a qemu guest).
-#   Python:          scripts/python-requirements.txt into a venv at .cache/venv (URCAN_VENV). The venv
-#                    lives in the repository, so the guest (which sees the host's root read-only) sees it.
+#   Python:          scripts/python-requirements.txt (python-can, canopen, cantools, eds-utils) into a
+#                    venv at .cache/venv (URCAN_VENV). The venv lives in the repository, so the guest
+#                    (which sees the host's root read-only) sees it.
 #   Guest:           the Debian kernel and initramfs, by scripts/guest/build.sh (cached in .cache/guest).
 #
 # Env: URCAN_VCAN_MODE=host|guest|auto (default auto), URCAN_PYTHON (default python3),
@@ -44,7 +45,7 @@ if [ "$mode" = guest ]; then
     apt_install qemu-system-x86 busybox-static
 fi
 
-# --- Python venv with python-can, canopen, cantools ------------------------------------------
+# --- Python venv with python-can, canopen, cantools, eds-utils (eds-validate) ----------------
 req=$URCAN_ROOT/scripts/python-requirements.txt
 py=${URCAN_PYTHON:-python3}
 command -v "$py" >/dev/null 2>&1 || urcan_die "no $py on PATH (set URCAN_PYTHON)"
@@ -62,10 +63,10 @@ fi
 stamp=$URCAN_VENV/.urcan-requirements
 want=$( (cat "$req"; "$URCAN_VENV/bin/python" -VV) | sha256sum | cut -d' ' -f1)
 if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ] ||
-    ! "$URCAN_VENV/bin/python" -c 'import can, canopen, cantools' 2>/dev/null; then
+    ! "$URCAN_VENV/bin/python" -c 'import can, canopen, cantools, eds_utils' 2>/dev/null; then
     urcan_log "installing Python packages from ${req#"$URCAN_ROOT"/}"
     PIP_DISABLE_PIP_VERSION_CHECK=1 "$URCAN_VENV/bin/python" -m pip install -q -r "$req"
-    "$URCAN_VENV/bin/python" -c 'import can, canopen, cantools'
+    "$URCAN_VENV/bin/python" -c 'import can, canopen, cantools, eds_utils'
     echo "$want" >"$stamp"
 fi
 

@@ -118,3 +118,72 @@ print(json.dumps(out))
         "python-canopen saw {n} entries, the OD has {total}"
     );
 }
+
+/// The project's Python venv (scripts/deps.sh creates it; `URCAN_VENV` moves it, as in
+/// scripts/lib.sh).
+fn venv() -> std::path::PathBuf {
+    std::env::var_os("URCAN_VENV").map_or_else(
+        || Path::new(env!("CARGO_MANIFEST_DIR")).join(".cache/venv"),
+        std::path::PathBuf::from,
+    )
+}
+
+/// A third-party EDS checker accepts the committed file: `eds-validate` of eds-utils (pinned in
+/// scripts/python-requirements.txt) exits 0 and prints no error. It checks the [FileInfo] and
+/// [DeviceInfo] keys CiA 306 asks for, every object's entries, the object lists against the
+/// objects, and PDO mappings against the mapped objects' sizes. Needs no CAN interface; fails,
+/// saying how to install it, when the venv is missing.
+#[test]
+fn eds_utils_validator_accepts_the_committed_eds() {
+    let exe = venv().join("bin/eds-validate");
+    assert!(
+        exe.exists(),
+        "{} not found: run scripts/deps.sh (it installs eds-utils from \
+         scripts/python-requirements.txt into the venv), or set URCAN_VENV to a venv that has it",
+        exe.display()
+    );
+    let o = std::process::Command::new(&exe)
+        .arg(path())
+        .output()
+        .unwrap_or_else(|e| panic!("running {}: {e}", exe.display()));
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success() && stderr.trim().is_empty(),
+        "eds-validate rejects config/drive.eds ({}):\n{stderr}{stdout}",
+        o.status
+    );
+}
+
+/// The validator is a real check: the same file without a key it requires, or with a
+/// comment-only block (which its parser cannot read), fails it. Guards against a validator that
+/// accepts anything (or an install that runs something else under its name).
+#[test]
+fn eds_utils_validator_rejects_a_broken_eds() {
+    let exe = venv().join("bin/eds-validate");
+    assert!(
+        exe.exists(),
+        "{} not found: run scripts/deps.sh",
+        exe.display()
+    );
+    let good = std::fs::read_to_string(path()).unwrap();
+    let dir = std::env::temp_dir().join(format!("urcan-eds-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    for (what, bad) in [
+        ("no OrderCode", good.replace("OrderCode=URCAN-JD-402\n", "")),
+        (
+            "a comment-only block",
+            good.replacen("\n[FileInfo]", "\n\n[FileInfo]", 1),
+        ),
+    ] {
+        assert_ne!(bad, good, "{what}: the edit did not apply");
+        let f = dir.join("drive.eds");
+        std::fs::write(&f, bad).unwrap();
+        let o = std::process::Command::new(&exe).arg(&f).output().unwrap();
+        assert!(
+            !o.status.success(),
+            "eds-validate accepted an EDS with {what}"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
