@@ -32,5 +32,7 @@ pub mod commands;
 pub mod config;
 pub mod control;
 pub mod emulator;
+pub mod logging;
 pub mod model;
+pub mod progress;
 pub mod units;

@@ -173,7 +173,7 @@ enum Command {
         /// Print JSON.
         #[arg(long)]
         json: bool,
-        /// Write an SVG plot of reference vs actual and the tracking error.
+        /// Write a plot (SVG, or PNG for a .png name): joints and tool path, reference vs actual.
         #[arg(long)]
         plot: Option<std::path::PathBuf>,
         /// Write every frame as a candump -L log.
@@ -198,6 +198,9 @@ enum Command {
         /// Print JSON (every candidate).
         #[arg(long)]
         json: bool,
+        /// Stop after this many candidates (a quick look; refuses --write).
+        #[arg(long)]
+        budget: Option<usize>,
     },
     /// The bridge: boot, configure and drive the arm on a CAN interface until Ctrl-C/SIGTERM.
     Run {
@@ -225,7 +228,7 @@ enum Command {
         /// Preset or config file.
         #[arg(long, visible_alias = "model", default_value = "ur5")]
         config: String,
-        /// Where to write demo.log (candump -L) and demo.svg.
+        /// Where to write demo.log (candump -L), demo.svg and demo.png.
         #[arg(long, default_value = "out")]
         out: std::path::PathBuf,
         /// Run on this SocketCAN interface (e.g. vcan0) on the wall clock, the bridge and the
@@ -395,45 +398,12 @@ fn run(cli: Cli) -> Result<(), CommandError> {
             controller,
             write,
             json,
+            budget,
         } => {
             let cfg = Config::from_model_arg(&config)?;
-            let kind = controller;
-            let r = urcan::bridge::tune::tune(&cfg, kind, |c| {
-                tracing::info!(
-                    "omega {:6.2} zeta {:.2} k_tau {:.2} d_tau x{:.1}: {}",
-                    c.omega,
-                    c.zeta,
-                    c.k_tau,
-                    c.d_tau_factor,
-                    c.rejected
-                        .clone()
-                        .unwrap_or_else(|| format!("{:.4e} rad", c.score))
-                )
-            });
-            if json {
-                writeln!(out, "{}", serde_json::to_string(&r).expect("serialisable"))?;
-            }
-            let Some(best) = &r.best else {
-                return Err(CommandError(format!(
-                    "no candidate for {controller} passed the checks with the 20 % margin"
-                )));
-            };
-            writeln!(out, "{controller}: best omega {:.2} rad/s, zeta {:.2}, k_tau {:.2}, d_tau x{:.1}: mean RMS {:.4e} rad", best.omega, best.zeta, best.k_tau, best.d_tau_factor, best.score)?;
-            if let (Some(path), Some(g)) = (write, &r.gains) {
-                // Keep the file's other controllers' gains: start from its own [control].
-                let file_cfg = Config::load(&path)?;
-                let mut merged = file_cfg.control.clone();
-                match kind {
-                    urcan::control::ControllerKind::Pd => merged.pd = g.pd,
-                    urcan::control::ControllerKind::PdMotor => merged.pd_motor = g.pd_motor,
-                    urcan::control::ControllerKind::Sp => merged.sp = g.sp,
-                    urcan::control::ControllerKind::SpCentral => merged.sp_central = g.sp_central,
-                    urcan::control::ControllerKind::PdDrive => merged.pd_drive = g.pd_drive,
-                }
-                urcan::bridge::tune::write_control_table(&path, &merged).map_err(CommandError)?;
-                writeln!(out, "wrote the {controller} gains to {}", path.display())?;
-            }
-            Ok(())
+            let opts = urcan::bridge::tune::TuneOptions { budget };
+            commands::tune::run(&cfg, controller, &opts, write.as_deref(), json, &mut out)
+                .map(|_| ())
         }
         Command::Run {
             iface,
@@ -465,13 +435,7 @@ fn run(cli: Cli) -> Result<(), CommandError> {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    tracing_subscriber::fmt()
-        .with_writer(std::io::stderr)
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_env("URCAN_LOG")
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
-        )
-        .init();
+    urcan::logging::init();
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

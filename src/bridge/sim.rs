@@ -85,6 +85,10 @@ pub struct SeriesPoint {
     pub q_ref: [f64; 6],
     /// True link angles.
     pub q: [f64; 6],
+    /// Tool (TCP) position of the reference angles in the base frame, m (`Arm::fk`).
+    pub p_ref: [f64; 3],
+    /// Tool position of the true link angles, m.
+    pub p: [f64; 3],
 }
 
 /// What a simulation measured.
@@ -160,6 +164,27 @@ pub fn simulate_on(
     cfg: &Config,
     opts: &SimOptions,
     ls: &mut dyn Link,
+) -> Result<SimReport, String> {
+    simulate_on_with(cfg, opts, ls, &mut |_| {})
+}
+
+/// How far a simulation is, in seconds of bus (controller) time.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SimProgress {
+    /// Bus time reached, s.
+    pub done_s: f64,
+    /// Bus time at which the run will end, s: `--duration` if given, otherwise the end of the
+    /// path's residual window once the path is planned (an upper bound before that).
+    pub total_s: f64,
+}
+
+/// [`simulate_on`], calling `progress` once per SYNC cycle (the simulation prints nothing
+/// itself; `urcan sim` renders this as a bar or as log lines).
+pub fn simulate_on_with(
+    cfg: &Config,
+    opts: &SimOptions,
+    ls: &mut dyn Link,
+    progress: &mut dyn FnMut(SimProgress),
 ) -> Result<SimReport, String> {
     let path = build_path(cfg, opts.path)?;
     let start_q = path.sample(0.0).q;
@@ -254,6 +279,8 @@ pub fn simulate_on(
                                 t: tp,
                                 q_ref: sample.reference.q,
                                 q: jm.q,
+                                p_ref: arm.fk(&sample.reference.q).position(),
+                                p: arm.fk(&jm.q).position(),
                             });
                         }
                     }
@@ -265,6 +292,16 @@ pub fn simulate_on(
                     done_at = Some(now);
                 }
             }
+            progress(match (opts.duration_s, p.last, p.path_window) {
+                (None, Some(sample), Some((_, t1))) => SimProgress {
+                    done_s: sample.t,
+                    total_s: t1 + 0.5 + opts.tail_s,
+                },
+                _ => SimProgress {
+                    done_s: now as f64 * 1e-6,
+                    total_s: limit_us as f64 * 1e-6,
+                },
+            });
         }
         drop(p);
         for e in master.drain_events() {

@@ -53,6 +53,8 @@ pub struct TuneReport {
     pub controller: String,
     /// Best candidate (with margin).
     pub best: Option<Candidate>,
+    /// Candidates in the full grid (`tried` has fewer when a budget stopped the search).
+    pub grid_size: usize,
     /// Every candidate tried.
     pub tried: Vec<Candidate>,
     /// Gains of the best candidate.
@@ -155,12 +157,29 @@ pub fn evaluate(cfg: &Config, kind: ControllerKind, gains: &ControlConfig) -> Re
     Ok(sum / 2.0)
 }
 
-/// The search of the module docs.
-pub fn tune(
-    cfg: &Config,
-    kind: ControllerKind,
-    mut progress: impl FnMut(&Candidate),
-) -> TuneReport {
+/// How far the search is, reported after every candidate.
+#[derive(Debug, Clone, Copy)]
+pub struct TuneProgress<'a> {
+    /// Candidates finished, this one included.
+    pub done: usize,
+    /// Candidates the search will try in all (the grid, or the budget if smaller).
+    pub total: usize,
+    /// The candidate just finished.
+    pub candidate: &'a Candidate,
+    /// The best candidate so far that passed with the margin.
+    pub best: Option<&'a Candidate>,
+}
+
+/// Limits of one search.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct TuneOptions {
+    /// Stop after this many candidates (the grid's first ones, in its order: low ω first).
+    /// For a quick look at a controller; the best of a partial search is not the search's.
+    pub budget: Option<usize>,
+}
+
+/// The grid of the module docs, in search order: (Kτ, Dτ factor, ζ, ω).
+pub fn grid(kind: ControllerKind) -> Vec<(f64, f64, f64, f64)> {
     let omegas: Vec<f64> = (0..10)
         .map(|i| 10.0 * (8.0f64).powf(i as f64 / 6.0))
         .collect();
@@ -170,51 +189,78 @@ pub fn tune(
         ControllerKind::SpCentral => (vec![0.05, 0.25], vec![0.3, 1.0]),
         _ => (vec![0.0], vec![0.0]),
     };
-    let mut tried = Vec::new();
-    let mut best: Option<(Candidate, ControlConfig)> = None;
-    let grid: Vec<(f64, f64, f64, f64)> = ktaus
+    ktaus
         .iter()
         .flat_map(|&kt| dfs.iter().map(move |&df| (kt, df)))
         .flat_map(|(kt, df)| zetas.iter().map(move |&z| (kt, df, z)))
         .flat_map(|(kt, df, z)| omegas.iter().map(move |&w| (kt, df, z, w)))
-        .collect();
+        .collect()
+}
+
+/// The search of the module docs. `progress` is called after each candidate; the search itself
+/// prints nothing (the command decides how to show it).
+pub fn tune(
+    cfg: &Config,
+    kind: ControllerKind,
+    progress: impl FnMut(&TuneProgress<'_>),
+) -> TuneReport {
+    tune_with(cfg, kind, &TuneOptions::default(), progress)
+}
+
+/// [`tune`] with limits.
+pub fn tune_with(
+    cfg: &Config,
+    kind: ControllerKind,
+    opts: &TuneOptions,
+    mut progress: impl FnMut(&TuneProgress<'_>),
+) -> TuneReport {
+    let mut grid = grid(kind);
+    let grid_size = grid.len();
+    if let Some(b) = opts.budget {
+        grid.truncate(b);
+    }
+    let total = grid.len();
+    let mut tried = Vec::new();
+    let mut best: Option<(Candidate, ControlConfig)> = None;
     for (kt, df, z, w) in grid {
-        {
-            {
-                let g = candidate_gains(cfg, &cfg.control, kind, w, z, kt, df);
-                let mut c = Candidate {
-                    omega: w,
-                    zeta: z,
-                    k_tau: kt,
-                    d_tau_factor: df,
-                    score: f64::INFINITY,
-                    rejected: None,
-                };
-                match evaluate(cfg, kind, &g) {
-                    Ok(s) => {
-                        if best.as_ref().is_none_or(|(b, _)| s < b.score) {
-                            match evaluate(cfg, kind, &g.bandwidth_scaled(1.2)) {
-                                Ok(_) => {
-                                    c.score = s;
-                                    best = Some((c.clone(), g));
-                                }
-                                Err(e) => c.rejected = Some(format!("no 20 % margin: {e}")),
-                            }
-                        } else {
+        let g = candidate_gains(cfg, &cfg.control, kind, w, z, kt, df);
+        let mut c = Candidate {
+            omega: w,
+            zeta: z,
+            k_tau: kt,
+            d_tau_factor: df,
+            score: f64::INFINITY,
+            rejected: None,
+        };
+        match evaluate(cfg, kind, &g) {
+            Ok(s) => {
+                if best.as_ref().is_none_or(|(b, _)| s < b.score) {
+                    match evaluate(cfg, kind, &g.bandwidth_scaled(1.2)) {
+                        Ok(_) => {
                             c.score = s;
+                            best = Some((c.clone(), g));
                         }
+                        Err(e) => c.rejected = Some(format!("no 20 % margin: {e}")),
                     }
-                    Err(e) => c.rejected = Some(e),
+                } else {
+                    c.score = s;
                 }
-                progress(&c);
-                tried.push(c);
             }
+            Err(e) => c.rejected = Some(e),
         }
+        tried.push(c);
+        progress(&TuneProgress {
+            done: tried.len(),
+            total,
+            candidate: tried.last().expect("just pushed"),
+            best: best.as_ref().map(|b| &b.0),
+        });
     }
     TuneReport {
         controller: kind.name().to_string(),
         best: best.as_ref().map(|b| b.0.clone()),
         gains: best.map(|b| b.1),
+        grid_size,
         tried,
     }
 }
@@ -254,4 +300,25 @@ pub fn write_control_table(path: &std::path::Path, gains: &ControlConfig) -> Res
     // Refuse to write something the loader would reject.
     Config::from_toml_str(&out, &path.display().to_string()).map_err(|e| e.to_string())?;
     std::fs::write(path, out).map_err(|e| format!("writing {}: {e}", path.display()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn grid_sizes_match_the_module_docs() {
+        for k in [
+            ControllerKind::Pd,
+            ControllerKind::PdMotor,
+            ControllerKind::PdDrive,
+        ] {
+            assert_eq!(grid(k).len(), 30, "{k:?}");
+        }
+        for k in [ControllerKind::Sp, ControllerKind::SpCentral] {
+            assert_eq!(grid(k).len(), 120, "{k:?}");
+        }
+        let g = grid(ControllerKind::Pd);
+        assert!((g[0].3 - 10.0).abs() < 1e-9 && (g[9].3 - 226.27).abs() < 0.01);
+    }
 }

@@ -8,6 +8,7 @@ pub mod plot;
 pub mod run;
 pub mod sdo;
 pub mod sim;
+pub mod tune;
 
 /// An error a command reports to the person running it: printed without a backtrace, exit 1.
 #[derive(Debug, thiserror::Error)]

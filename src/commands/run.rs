@@ -200,15 +200,18 @@ pub fn demo(
             + "\n",
     )
     .map_err(|e| CommandError(format!("writing {}: {e}", log_path.display())))?;
-    let plot_path = out_dir.join("demo.svg");
     let refs: Vec<&SimReport> = reports.iter().collect();
-    crate::commands::plot::tracking_svg(&plot_path, &refs).map_err(CommandError)?;
+    let plots = [out_dir.join("demo.svg"), out_dir.join("demo.png")];
+    for p in &plots {
+        crate::commands::plot::tracking_plot(p, &refs).map_err(CommandError)?;
+    }
     writeln!(
         out,
-        "wrote {} ({} frames, candump -L format) and {}",
+        "wrote {} ({} frames, candump -L format), {} and {}",
         log_path.display(),
         frames.len(),
-        plot_path.display()
+        plots[0].display(),
+        plots[1].display()
     )?;
     Ok(reports)
 }

@@ -1,7 +1,10 @@
 //! `urcan sim`: one closed-loop run on the virtual clock, JSON or a readable summary, optional plot.
 
 use super::CommandError;
-use crate::bridge::sim::{simulate, SimOptions, SimReport};
+use crate::bridge::lockstep::Lockstep;
+use crate::bridge::sim::{simulate_on_with, SimOptions, SimReport};
+use crate::progress::{Mode, Progress, Unit};
+use std::time::Duration;
 use crate::config::Config;
 use std::io::Write;
 
@@ -45,6 +48,33 @@ pub fn print_report(r: &SimReport, out: &mut dyn Write) -> std::io::Result<()> {
     Ok(())
 }
 
+/// One run on the virtual clock with its progress on stderr. Most runs take a second or two and
+/// show nothing; a long one (`--duration 300`) gets a bar after 2 s, or a log line every 10 s
+/// when stderr is not a terminal.
+pub fn simulate_with_progress(cfg: &Config, o: &SimOptions) -> Result<SimReport, CommandError> {
+    let label = format!(
+        "sim {} {}",
+        o.controller.name(),
+        format!("{:?}", o.path).to_lowercase()
+    );
+    let mut bar = Progress::new(
+        Mode::detect(),
+        label,
+        0,
+        Duration::from_secs(2),
+        Duration::from_secs(10),
+    )
+    .in_unit(Unit::SimMillis);
+    let mut ls = Lockstep::new(2, o.record_log);
+    let r = simulate_on_with(cfg, o, &mut ls, &mut |p| {
+        bar.set_total((p.total_s.max(0.0) * 1e3) as u64);
+        bar.update((p.done_s.max(0.0) * 1e3) as u64, "");
+    })
+    .map_err(CommandError)?;
+    bar.finish("done");
+    Ok(r)
+}
+
 /// Runs `urcan sim`.
 pub fn run(
     cfg: &Config,
@@ -57,14 +87,14 @@ pub fn run(
     let mut o = opts.clone();
     o.series |= plot.is_some();
     o.record_log |= log.is_some();
-    let r = simulate(cfg, &o).map_err(CommandError)?;
+    let r = simulate_with_progress(cfg, &o)?;
     if json {
         writeln!(out, "{}", serde_json::to_string(&r).expect("serialisable"))?;
     } else {
         print_report(&r, out)?;
     }
     if let Some(p) = plot {
-        crate::commands::plot::tracking_svg(p, &[&r]).map_err(CommandError::msg)?;
+        crate::commands::plot::tracking_plot(p, &[&r]).map_err(CommandError::msg)?;
     }
     if let Some(p) = log {
         std::fs::write(p, r.log.join("\n") + "\n")

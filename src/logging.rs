@@ -1,0 +1,62 @@
+//! Log lines of the `urcan` binary: on stderr, filtered by `URCAN_LOG` (default `info`), each
+//! with a UTC timestamp, in colour only when stderr is a terminal and `NO_COLOR` is unset or
+//! empty (<https://no-color.org>). A log written to a file or a pipe (`urcan run … 2> run.log`,
+//! CI) therefore holds no escape codes. Machine-readable output (`--json`) goes to stdout and
+//! carries no log text or timestamps at all.
+
+use std::io::{IsTerminal, Write};
+
+/// Whether log lines get ANSI colours: only on a terminal, and never when `NO_COLOR` is set to
+/// a non-empty value.
+pub fn use_colour(stderr_is_terminal: bool, no_colour: Option<&std::ffi::OsStr>) -> bool {
+    stderr_is_terminal && no_colour.is_none_or(|v| v.is_empty())
+}
+
+/// stderr, with any progress bar hidden while a line is written (see [`crate::progress`]).
+struct StderrAroundBar;
+
+impl Write for StderrAroundBar {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        crate::progress::suspend_bar(|| std::io::stderr().lock().write_all(buf))?;
+        Ok(buf.len())
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        std::io::stderr().flush()
+    }
+}
+
+/// Installs the global subscriber. Called once, by `main`.
+pub fn init() {
+    let colour = use_colour(
+        std::io::stderr().is_terminal(),
+        std::env::var_os("NO_COLOR").as_deref(),
+    );
+    tracing_subscriber::fmt()
+        .with_writer(|| StderrAroundBar)
+        .with_ansi(colour)
+        .with_timer(tracing_subscriber::fmt::time::SystemTime)
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_env("URCAN_LOG")
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .init();
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::ffi::OsStr;
+
+    #[test]
+    fn colour_only_on_a_terminal_without_no_color() {
+        assert!(use_colour(true, None));
+        assert!(!use_colour(false, None));
+        assert!(!use_colour(true, Some(OsStr::new("1"))));
+        assert!(
+            use_colour(true, Some(OsStr::new(""))),
+            "NO_COLOR= (empty) does not count"
+        );
+        assert!(!use_colour(false, Some(OsStr::new("1"))));
+    }
+}
