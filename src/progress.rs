@@ -369,7 +369,10 @@ mod tests {
             line("tune sp", 12, 120, s(35), "best 3.2e-4 rad"),
             "tune sp: 12/120 (10 %), 0:35 elapsed, ETA 5:15; best 3.2e-4 rad"
         );
-        assert_eq!(line("x", 0, 4, s(1), ""), "x: 0/4 (0 %), 0:01 elapsed, ETA ?");
+        assert_eq!(
+            line("x", 0, 4, s(1), ""),
+            "x: 0/4 (0 %), 0:01 elapsed, ETA ?"
+        );
         assert_eq!(
             line_in(Unit::SimMillis, "sim", 3200, 6400, s(2), ""),
             "sim: 3.2/6.4 s simulated (50 %), 0:02 elapsed, ETA 0:02"

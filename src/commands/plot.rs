@@ -89,11 +89,8 @@ pub fn register_fonts() {
     static ONCE: std::sync::Once = std::sync::Once::new();
     ONCE.call_once(|| {
         // DejaVu Sans is a valid TrueType font: registration cannot fail.
-        let _ = plotters::style::register_font(
-            style::FONT,
-            FontStyle::Normal,
-            dejavu::sans::regular(),
-        );
+        let _ =
+            plotters::style::register_font(style::FONT, FontStyle::Normal, dejavu::sans::regular());
         let _ = plotters::style::register_font(style::FONT, FontStyle::Bold, dejavu::sans::bold());
     });
 }

@@ -3,10 +3,10 @@
 use super::CommandError;
 use crate::bridge::lockstep::Lockstep;
 use crate::bridge::sim::{simulate_on_with, SimOptions, SimReport};
-use crate::progress::{Mode, Progress, Unit};
-use std::time::Duration;
 use crate::config::Config;
+use crate::progress::{Mode, Progress, Unit};
 use std::io::Write;
+use std::time::Duration;
 
 /// Prints a report for people.
 pub fn print_report(r: &SimReport, out: &mut dyn Write) -> std::io::Result<()> {
