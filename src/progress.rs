@@ -155,11 +155,7 @@ pub fn line_in(
     elapsed: Duration,
     message: &str,
 ) -> String {
-    let pct = if total > 0 {
-        100 * done.min(total) / total
-    } else {
-        100
-    };
+    let pct = (100 * done.min(total)).checked_div(total).unwrap_or(100);
     let eta = eta(done, total, elapsed).map_or_else(|| "?".to_string(), clock);
     let mut s = format!(
         "{label}: {} ({pct} %), {} elapsed, ETA {eta}",
