@@ -35,12 +35,43 @@ fn controller(s: &str) -> Result<urcan::control::ControllerKind, String> {
     })
 }
 
-/// A positive, finite number of seconds (`--duration`).
-fn seconds(s: &str) -> Result<f64, String> {
-    match s.parse::<f64>() {
-        Ok(d) if d.is_finite() && d > 0.0 => Ok(d),
-        Ok(d) => Err(format!("{d}: must be a positive number of seconds")),
+/// A positive, finite number of seconds, at most `max` (`--duration`).
+fn seconds_up_to(s: &str, max: f64, what: &str) -> Result<f64, String> {
+    match s.trim().parse::<f64>() {
+        Ok(d) if d.is_finite() && d > 0.0 && d <= max => Ok(d),
+        Ok(d) if d.is_finite() && d > max => Err(format!(
+            "{s}: at most {max} s ({what}); a longer run would not end in any useful time"
+        )),
+        Ok(_) => Err(format!("{s}: must be a positive, finite number of seconds")),
         Err(e) => Err(format!("'{s}': {e}")),
+    }
+}
+
+/// `urcan sim --duration`: simulated seconds, at most an hour.
+fn sim_seconds(s: &str) -> Result<f64, String> {
+    seconds_up_to(s, 3600.0, "one hour of simulated time")
+}
+
+/// `urcan run --duration`: wall-clock seconds, at most 31 days.
+fn run_seconds(s: &str) -> Result<f64, String> {
+    seconds_up_to(s, 31.0 * 86400.0, "31 days")
+}
+
+/// A CANopen node id 1..=127 (`--node`).
+fn node_id(s: &str) -> Result<u8, String> {
+    match s.trim().parse::<i64>() {
+        Ok(n) if (1..=127).contains(&n) => Ok(n as u8),
+        Ok(n) => Err(format!("{n}: CANopen node ids are 1..=127")),
+        Err(e) => Err(format!("'{s}': {e} (expected a node id 1..=127)")),
+    }
+}
+
+/// A positive SDO timeout, at most one minute (`--timeout-ms`).
+fn timeout_ms(s: &str) -> Result<u32, String> {
+    match s.trim().parse::<i64>() {
+        Ok(n) if (1..=60_000).contains(&n) => Ok(n as u32),
+        Ok(n) => Err(format!("{n}: the timeout must be 1..=60000 ms")),
+        Err(e) => Err(format!("'{s}': {e} (expected milliseconds 1..=60000)")),
     }
 }
 
@@ -104,7 +135,7 @@ enum Command {
         #[arg(long, value_parser = six, allow_hyphen_values = true, default_value = "0,0,0,0,0,0")]
         qdd: [f64; 6],
         /// Payload mass at the flange, kg (centre of mass from the config's [payload]).
-        #[arg(long, allow_negative_numbers = true)]
+        #[arg(long, allow_hyphen_values = true)]
         payload: Option<f64>,
         /// Print JSON.
         #[arg(long)]
@@ -141,8 +172,8 @@ enum Command {
         /// CAN interface (e.g. vcan0).
         #[arg(long)]
         iface: String,
-        /// Node id of the server.
-        #[arg(long)]
+        /// Node id of the server, 1..=127.
+        #[arg(long, value_parser = node_id, allow_hyphen_values = true)]
         node: u8,
         /// Object as hex INDEX:SUB, e.g. 0x1018:01.
         object: String,
@@ -153,7 +184,7 @@ enum Command {
         #[arg(long)]
         block: bool,
         /// Timeout per response, ms.
-        #[arg(long, default_value_t = 1000)]
+        #[arg(long, default_value_t = 1000, value_parser = timeout_ms, allow_hyphen_values = true)]
         timeout_ms: u32,
     },
     /// The closed loop (bridge + emulated drives over the in-process bus) on a virtual clock.
@@ -167,8 +198,8 @@ enum Command {
         /// Path to track.
         #[arg(long, value_enum, default_value = "circle")]
         trajectory: urcan::bridge::sim::PathKind,
-        /// Total simulated time, s (default: boot + path + 0.5 s residual window).
-        #[arg(long, value_parser = seconds, allow_hyphen_values = true)]
+        /// Total simulated time, s, at most 3600 (default: boot + path + 0.5 s residual window).
+        #[arg(long, value_parser = sim_seconds, allow_hyphen_values = true)]
         duration: Option<f64>,
         /// Print JSON.
         #[arg(long)]
@@ -213,8 +244,8 @@ enum Command {
         /// What to do once enabled: hold the pose, or move to a path's start and run it.
         #[arg(long, value_enum, default_value = "hold")]
         trajectory: urcan::bridge::sim::PathKind,
-        /// Stop by itself after this many seconds of running.
-        #[arg(long, value_parser = seconds, allow_hyphen_values = true)]
+        /// Stop by itself after this many seconds of running (at most 31 days).
+        #[arg(long, value_parser = run_seconds, allow_hyphen_values = true)]
         duration: Option<f64>,
         /// Print the final report as JSON.
         #[arg(long)]
@@ -398,6 +429,8 @@ fn run(cli: Cli) -> Result<(), CommandError> {
         } => {
             let cfg = Config::from_model_arg(&config)?;
             let kind = controller;
+            // The file the gains go into must load before the (long) search, not after it.
+            let file_cfg = write.as_deref().map(Config::load).transpose()?;
             let r = urcan::bridge::tune::tune(&cfg, kind, |c| {
                 tracing::info!(
                     "omega {:6.2} zeta {:.2} k_tau {:.2} d_tau x{:.1}: {}",
@@ -419,9 +452,8 @@ fn run(cli: Cli) -> Result<(), CommandError> {
                 )));
             };
             writeln!(out, "{controller}: best omega {:.2} rad/s, zeta {:.2}, k_tau {:.2}, d_tau x{:.1}: mean RMS {:.4e} rad", best.omega, best.zeta, best.k_tau, best.d_tau_factor, best.score)?;
-            if let (Some(path), Some(g)) = (write, &r.gains) {
+            if let (Some(path), Some(g), Some(file_cfg)) = (write, &r.gains, file_cfg) {
                 // Keep the file's other controllers' gains: start from its own [control].
-                let file_cfg = Config::load(&path)?;
                 let mut merged = file_cfg.control.clone();
                 match kind {
                     urcan::control::ControllerKind::Pd => merged.pd = g.pd,
@@ -463,8 +495,27 @@ fn run(cli: Cli) -> Result<(), CommandError> {
     }
 }
 
+/// Rewrites negative numbers that clap would take for flags (`-inf`, `-.5`, `-5.`, `-1E3`) into
+/// the plain digit form it recognises as a value (`-1e999` for an infinity, which parses back to
+/// one): `urcan fk 0 -inf 0 0 0 0` is then refused as a non-finite angle, not as an unknown
+/// flag `-i`. Flags never parse as numbers, so none is touched.
+fn plain_negative_numbers(args: impl Iterator<Item = std::ffi::OsString>) -> Vec<std::ffi::OsString> {
+    args.map(|a| {
+        let Some(s) = a.to_str() else { return a };
+        if !s.starts_with('-') || s.starts_with("--") {
+            return a;
+        }
+        match s.parse::<f64>() {
+            Ok(v) if v.is_infinite() => "-1e999".into(),
+            Ok(v) if v.is_finite() => format!("{v}").into(),
+            _ => a,
+        }
+    })
+    .collect()
+}
+
 fn main() -> ExitCode {
-    let cli = Cli::parse();
+    let cli = Cli::parse_from(plain_negative_numbers(std::env::args_os()));
     tracing_subscriber::fmt()
         .with_writer(std::io::stderr)
         .with_env_filter(

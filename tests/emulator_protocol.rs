@@ -177,6 +177,41 @@ fn rpdo_with_wrong_length_is_counted_and_reported_by_emcy_8210() {
 }
 
 #[test]
+fn rpdo_longer_than_its_mapping_applies_its_first_bytes_with_emcy_8220() {
+    let mut e = booted(EmulatorOptions::default());
+    e.handle(&f(0x000, &[0x01, 0x00]), 0);
+    // RPDO1 maps controlword (u16) and target torque (i16): 4 bytes; 6 arrive.
+    let out = e.handle(&f(0x203, &[0x06, 0x00, 0x2C, 0x01, 0xAA, 0xBB]), 10);
+    assert!(
+        out.contains(&f(0x083, &[0x20, 0x82, 0x11, 0, 0, 0, 0, 0])),
+        "{out:?}"
+    );
+    assert_eq!(e.stats().protocol_errors, 1);
+    // Synchronous RPDO: applied at the next SYNC, from its first four bytes.
+    e.handle(&sync(), 20);
+    assert_eq!(sdo_read(&mut e, 3, 0x6040, 0, 30), vec![0x06, 0x00]);
+    assert_eq!(sdo_read(&mut e, 3, 0x6071, 0, 40), vec![0x2C, 0x01]);
+    // The right length again: EMCY reset.
+    let out = e.handle(&f(0x203, &[0x06, 0x00, 0x00, 0x00]), 50);
+    assert!(out.contains(&f(0x083, &[0; 8])), "{out:?}");
+}
+
+#[test]
+fn rpdo_shorter_than_its_mapping_is_not_applied_with_emcy_8210() {
+    let mut e = booted(EmulatorOptions::default());
+    e.handle(&f(0x000, &[0x01, 0x00]), 0);
+    let before_cw = sdo_read(&mut e, 3, 0x6040, 0, 5);
+    let out = e.handle(&f(0x203, &[0x06, 0x00, 0x2C]), 10);
+    assert!(
+        out.contains(&f(0x083, &[0x10, 0x82, 0x11, 0, 0, 0, 0, 0])),
+        "{out:?}"
+    );
+    e.handle(&sync(), 20);
+    assert_eq!(sdo_read(&mut e, 3, 0x6040, 0, 30), before_cw);
+    assert_eq!(sdo_read(&mut e, 3, 0x6071, 0, 40), vec![0x00, 0x00]);
+}
+
+#[test]
 fn master_heartbeat_loss_gives_emcy_8130_and_the_fault_reaction() {
     let mut e = booted(EmulatorOptions::default());
     let mut t = 0;

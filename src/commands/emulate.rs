@@ -25,7 +25,7 @@ pub struct EmulateArgs {
     #[arg(long, visible_alias = "model", default_value = "ur5")]
     pub config: String,
     /// Node ids to emulate, comma-separated (default: every joint of the config).
-    #[arg(long, value_delimiter = ',')]
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true, value_parser = node_arg)]
     pub nodes: Option<Vec<u8>>,
     /// Run the plant on the wall clock instead of one period per SYNC.
     #[arg(long)]
@@ -36,38 +36,109 @@ pub struct EmulateArgs {
     #[arg(long, default_value = "reference")]
     pub plant: crate::emulator::Solver,
     /// Link encoder on every joint, counts per link revolution (0x60E4:1).
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true)]
     pub link_encoder: Option<u32>,
     /// Seeded sensor noise: torque sensor σ in N·m.
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true)]
     pub torque_noise: Option<f64>,
     /// Seed for noise and random fault injection.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// Drop a fraction of a node's frames: NODE:FRACTION.
-    #[arg(long = "drop")]
+    #[arg(long = "drop", allow_hyphen_values = true)]
     pub drop_frames: Vec<fault::DropFrames>,
     /// Delay a fraction of a node's frames: NODE:FRACTION:MICROS.
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true)]
     pub delay: Vec<fault::DelayFrames>,
     /// Make a node fall silent: NODE@SECONDS[..SECONDS].
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true)]
     pub silent: Vec<fault::Silence>,
     /// Reboot a node (boot-up mid-run): NODE@SECONDS.
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true)]
     pub reboot: Vec<fault::AtTime>,
     /// Raise a drive fault: NODE@SECONDS[:CODE] (default 0x2310 over-current; 0x73xx sensor).
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true)]
     pub drive_fault: Vec<fault::DriveFault>,
     /// Send a TPDO with a wrong length: NODE:TPDO:LEN@SECONDS.
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true)]
     pub corrupt_pdo: Vec<fault::CorruptPdo>,
     /// Write the drive's EDS (generated from its object dictionary) to this file and exit.
     #[arg(long)]
     pub write_eds: Option<std::path::PathBuf>,
 }
 
+/// A node id 1..=127 (`--nodes`).
+fn node_arg(s: &str) -> Result<u8, String> {
+    match s.trim().parse::<i64>() {
+        Ok(n) if (1..=127).contains(&n) => Ok(n as u8),
+        Ok(n) => Err(format!("{n}: CANopen node ids are 1..=127")),
+        Err(e) => Err(format!("'{s}': {e} (expected a node id 1..=127)")),
+    }
+}
+
 impl EmulateArgs {
+    /// Checks the arguments against the config before anything is opened: every node named in
+    /// `--nodes` and in a fault flag must be an emulated joint, a silence must end after it
+    /// starts, noise and encoder resolution must make sense.
+    pub fn check(&self, cfg: &Config) -> Result<(), CommandError> {
+        let joints: Vec<u8> = cfg.joints.iter().map(|j| j.node_id).collect();
+        if let Some(ns) = &self.nodes {
+            for n in ns {
+                if !joints.contains(n) {
+                    return Err(CommandError::msg(format!(
+                        "--nodes: node {n} is not a joint of {} (node ids {joints:?})",
+                        cfg.name
+                    )));
+                }
+            }
+        }
+        let emulated = self.nodes.clone().unwrap_or_else(|| joints.clone());
+        let f = &self.options().faults;
+        let named = f
+            .drop
+            .iter()
+            .map(|x| ("--drop", x.node))
+            .chain(f.delay.iter().map(|x| ("--delay", x.node)))
+            .chain(f.silent.iter().map(|x| ("--silent", x.node)))
+            .chain(f.reboot.iter().map(|x| ("--reboot", x.node)))
+            .chain(f.drive_fault.iter().map(|x| ("--drive-fault", x.node)))
+            .chain(f.corrupt_pdo.iter().map(|x| ("--corrupt-pdo", x.node)));
+        for (flag, n) in named {
+            if !emulated.contains(&n) {
+                return Err(CommandError::msg(format!(
+                    "{flag}: node {n} is not emulated (emulated nodes {emulated:?})"
+                )));
+            }
+        }
+        for s in &f.silent {
+            if let Some(u) = s.until {
+                if u <= s.at {
+                    return Err(CommandError::msg(format!(
+                        "--silent {}@{}..{}: the end must be after the start",
+                        s.node,
+                        s.at as f64 * 1e-6,
+                        u as f64 * 1e-6
+                    )));
+                }
+            }
+        }
+        if let Some(t) = self.torque_noise {
+            if !(t.is_finite() && (0.0..=1000.0).contains(&t)) {
+                return Err(CommandError::msg(format!(
+                    "--torque-noise {t}: must be a finite sigma in 0..=1000 N*m"
+                )));
+            }
+        }
+        if let Some(c) = self.link_encoder {
+            if c < 4 {
+                return Err(CommandError::msg(format!(
+                    "--link-encoder {c}: must be >= 4 counts per revolution"
+                )));
+            }
+        }
+        Ok(())
+    }
+
     /// The emulator options these arguments ask for.
     pub fn options(&self) -> EmulatorOptions {
         EmulatorOptions {
@@ -102,17 +173,7 @@ pub fn main(args: &EmulateArgs, out: &mut dyn Write) -> Result<(), CommandError>
         writeln!(out, "wrote {}", p.display())?;
         return Ok(());
     }
-    if let Some(ns) = &args.nodes {
-        for n in ns {
-            if !cfg.joints.iter().any(|j| j.node_id == *n) {
-                return Err(CommandError::msg(format!(
-                    "--nodes: node {n} is not a joint of {} (node ids {:?})",
-                    cfg.name,
-                    cfg.joints.iter().map(|j| j.node_id).collect::<Vec<_>>()
-                )));
-            }
-        }
-    }
+    args.check(&cfg)?;
     run(&args.iface, &cfg, args.options(), out)
 }
 

@@ -5,7 +5,7 @@ use crate::config::Config;
 use crate::model::ik::{self, classify, DlsOptions, IkSolution};
 use crate::model::{Arm, Dynamics, Joints, Pose};
 use serde::{Deserialize, Serialize};
-use std::io::{BufRead, Write};
+use std::io::{BufRead, Read, Write};
 
 /// JSON shape of a pose, as `urcan fk --json` prints it.
 #[derive(Debug, Serialize)]
@@ -34,6 +34,99 @@ struct PoseIn {
     position: Option<[f64; 3]>,
     rotvec: Option<[f64; 3]>,
     matrix: Option<[[f64; 4]; 4]>,
+}
+
+/// A number for an error message: plain when moderate, in exponent form when huge or tiny (a
+/// `1e308` is not written out in 309 digits).
+pub(crate) fn num(x: f64) -> String {
+    let a = x.abs();
+    if x.is_finite() && x != 0.0 && !(1e-4..1e6).contains(&a) {
+        format!("{x:e}")
+    } else {
+        format!("{x}")
+    }
+}
+
+/// The largest rotation-vector angle accepted, rad: beyond it an f64 angle has lost the
+/// precision to name a rotation (at 1e6 rad one ulp is ~1e-10 rad).
+const MAX_ROTVEC_RAD: f64 = 1e6;
+
+/// The longest line `ik --stdin` reads, bytes.
+const MAX_LINE_BYTES: u64 = 64 * 1024;
+
+/// Euclidean norm without overflow for finite inputs (a [1e200, 1e200, 0] is 1.4e200, not inf).
+fn norm3(v: &[f64; 3]) -> f64 {
+    let m = v.iter().fold(0.0f64, |a, x| a.max(x.abs()));
+    if m == 0.0 || !m.is_finite() {
+        return m;
+    }
+    m * v.iter().map(|x| (x / m).powi(2)).sum::<f64>().sqrt()
+}
+
+/// An upper bound on how far from the base origin the tool can be: every DH offset and length
+/// laid end to end, plus the tool offset.
+fn max_reach(cfg: &Config) -> f64 {
+    let k = &cfg.kinematics;
+    let links: f64 = k.d.iter().chain(k.a.iter()).map(|v| v.abs()).sum();
+    let tool = k
+        .tool
+        .map_or(0.0, |t| (t[0] * t[0] + t[1] * t[1] + t[2] * t[2]).sqrt());
+    links + tool
+}
+
+/// Refuses a target position farther than the arm can possibly reach, naming the distance and
+/// the reach, before any solver blames the wrist or overflows on it.
+fn check_reach(cfg: &Config, position: &[f64; 3]) -> Result<(), CommandError> {
+    let dist = norm3(position);
+    let reach = max_reach(cfg);
+    if !(dist <= reach) {
+        return Err(CommandError(format!(
+            "out of reach: the target position [{}, {}, {}] is {} m from the base origin; {} reaches at most {:.6} m (sum of |d|, |a| and the tool offset)",
+            num(position[0]),
+            num(position[1]),
+            num(position[2]),
+            num(dist),
+            cfg.name,
+            reach
+        )));
+    }
+    Ok(())
+}
+
+fn check_rotvec(rv: &[f64; 3]) -> Result<(), CommandError> {
+    let angle = norm3(rv);
+    if !(angle <= MAX_ROTVEC_RAD) {
+        return Err(CommandError(format!(
+            "rotvec [{}, {}, {}]: its angle {} rad is over {} rad, too large to name a rotation in floating point (reduce it modulo 2*pi)",
+            num(rv[0]),
+            num(rv[1]),
+            num(rv[2]),
+            num(angle),
+            num(MAX_ROTVEC_RAD)
+        )));
+    }
+    Ok(())
+}
+
+/// A 4x4 pose matrix must be homogeneous: a rotation (orthonormal, det +1) and a last row
+/// [0, 0, 0, 1].
+fn check_matrix(m: &[[f64; 4]; 4]) -> Result<(), CommandError> {
+    if m[3] != [0.0, 0.0, 0.0, 1.0] {
+        return Err(CommandError(format!(
+            "matrix: last row {:?} must be [0, 0, 0, 1]",
+            m[3]
+        )));
+    }
+    let r = nalgebra::Matrix3::from_fn(|i, j| m[i][j]);
+    let dev = (r.transpose() * r - nalgebra::Matrix3::identity()).abs().max();
+    if !(dev <= 1e-6 && r.determinant() > 0.0) {
+        return Err(CommandError(format!(
+            "matrix: the upper-left 3x3 is not a rotation (|R^T R - I| = {}, det = {})",
+            num(dev),
+            num(r.determinant())
+        )));
+    }
+    Ok(())
 }
 
 fn check_finite(what: &str, v: &[f64]) -> Result<(), CommandError> {
@@ -158,6 +251,8 @@ pub fn ik_one(
 ) -> Result<(), CommandError> {
     check_finite("pose", xyz_rv)?;
     check_finite("seed", seed)?;
+    check_reach(cfg, &[xyz_rv[0], xyz_rv[1], xyz_rv[2]])?;
+    check_rotvec(&[xyz_rv[3], xyz_rv[4], xyz_rv[5]])?;
     let arm = Arm::from_config(cfg);
     let pose = Pose::from_position_rotvec(
         [xyz_rv[0], xyz_rv[1], xyz_rv[2]],
@@ -175,21 +270,40 @@ pub fn ik_stream(
     input: &mut dyn BufRead,
     out: &mut dyn Write,
 ) -> Result<(), CommandError> {
+    check_finite("seed", seed)?;
     let arm = Arm::from_config(cfg);
     let mut failures = 0usize;
-    for (n, line) in input.lines().enumerate() {
-        let line = line?;
-        if line.trim().is_empty() {
-            continue;
+    let mut buf = Vec::new();
+    let mut n = 0usize;
+    loop {
+        buf.clear();
+        let got = (&mut *input)
+            .take(MAX_LINE_BYTES + 1)
+            .read_until(b'\n', &mut buf)?;
+        if got == 0 {
+            break;
         }
-        let result = parse_pose_line(&line).and_then(|p| solve(&arm, &p, seed));
+        n += 1;
+        if buf.len() as u64 > MAX_LINE_BYTES {
+            return Err(CommandError(format!(
+                "line {n}: longer than {MAX_LINE_BYTES} bytes; not a pose"
+            )));
+        }
+        let result = match std::str::from_utf8(&buf) {
+            Ok(line) if line.trim().is_empty() => continue,
+            Ok(line) => parse_pose_line(cfg, line).and_then(|p| solve(&arm, &p, seed)),
+            Err(e) => Err(CommandError(format!(
+                "not valid UTF-8 (at byte {} of the line)",
+                e.valid_up_to() + 1
+            ))),
+        };
         match result {
             Ok((sols, singular, method)) => {
                 write_ik(&cfg.name, &sols, singular, method, true, out)?
             }
             Err(e) => {
                 failures += 1;
-                let msg = format!("line {}: {}", n + 1, e.0);
+                let msg = format!("line {n}: {}", e.0);
                 writeln!(out, "{}", serde_json::json!({ "error": msg }))?;
             }
         }
@@ -202,17 +316,21 @@ pub fn ik_stream(
     Ok(())
 }
 
-fn parse_pose_line(line: &str) -> Result<Pose, CommandError> {
+fn parse_pose_line(cfg: &Config, line: &str) -> Result<Pose, CommandError> {
     let p: PoseIn =
         serde_json::from_str(line).map_err(|e| CommandError(format!("not a pose object: {e}")))?;
     match (p.position, p.rotvec, p.matrix) {
         (Some(pos), Some(rv), _) => {
             check_finite("position", &pos)?;
             check_finite("rotvec", &rv)?;
+            check_reach(cfg, &pos)?;
+            check_rotvec(&rv)?;
             Ok(Pose::from_position_rotvec(pos, rv))
         }
         (_, _, Some(m)) => {
             check_finite("matrix", m.as_flattened())?;
+            check_matrix(&m)?;
+            check_reach(cfg, &[m[0][3], m[1][3], m[2][3]])?;
             Ok(Pose::from_matrix_rows(&m))
         }
         _ => Err(CommandError::msg(
@@ -245,7 +363,8 @@ pub fn dynamics(
     if let Some(m) = payload {
         if !(m.is_finite() && m >= 0.0) {
             return Err(CommandError(format!(
-                "--payload {m}: must be a finite mass >= 0 kg"
+                "--payload {}: must be a finite mass >= 0 kg",
+                num(m)
             )));
         }
         dynm = dynm.with_payload(m, cfg.payload.com);
@@ -254,6 +373,24 @@ pub fn dynamics(
     let g = dynm.gravity_torque(q);
     let m = dynm.mass_matrix(q);
     let rows: [[f64; 6]; 6] = std::array::from_fn(|r| std::array::from_fn(|c| m[(r, c)]));
+    // Finite inputs can still overflow (q̇² of 1e200, a 1e308 kg payload): no NaN or inf torque
+    // is ever printed as a result.
+    let overflow = |what: &str, v: &[f64]| -> Result<(), CommandError> {
+        match v.iter().position(|x| !x.is_finite()) {
+            Some(i) => Err(CommandError(format!(
+                "{what}[{i}] = {} overflows: the inputs are too large for floating point (largest |q| {}, |qd| {}, |qdd| {}, payload {} kg)",
+                v[i],
+                num(q.iter().fold(0.0, |a: f64, x| a.max(x.abs()))),
+                num(qd.iter().fold(0.0, |a: f64, x| a.max(x.abs()))),
+                num(qdd.iter().fold(0.0, |a: f64, x| a.max(x.abs()))),
+                num(payload.unwrap_or(cfg.payload.mass))
+            ))),
+            None => Ok(()),
+        }
+    };
+    overflow("tau", &tau)?;
+    overflow("gravity", &g)?;
+    overflow("mass_matrix", rows.as_flattened())?;
     if json {
         let j = DynJson {
             tau,

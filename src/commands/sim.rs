@@ -1,6 +1,7 @@
 //! `urcan sim`: one closed-loop run on the virtual clock, JSON or a readable summary, optional plot.
 
 use super::CommandError;
+use crate::bridge::budget::Verdict;
 use crate::bridge::sim::{simulate, SimOptions, SimReport};
 use crate::config::Config;
 use std::io::Write;
@@ -45,7 +46,22 @@ pub fn print_report(r: &SimReport, out: &mut dyn Write) -> std::io::Result<()> {
     Ok(())
 }
 
+/// Opens (creates) an output file before a run, so a bad path fails at once and names itself.
+fn check_writable(flag: &str, p: &std::path::Path) -> Result<(), CommandError> {
+    std::fs::OpenOptions::new()
+        .write(true)
+        .create(true)
+        .truncate(true)
+        .open(p)
+        .map(|_| ())
+        .map_err(|e| CommandError(format!("{flag} {}: {e}", p.display())))
+}
+
 /// Runs `urcan sim`.
+///
+/// Refuses a configuration over the bus budget as `urcan busload` and `urcan run` do (the
+/// in-process bus would carry it, a real one could not), checks the output paths first, and
+/// prints no metrics for a run that never reached its path.
 pub fn run(
     cfg: &Config,
     opts: &SimOptions,
@@ -54,25 +70,45 @@ pub fn run(
     log: Option<&std::path::Path>,
     out: &mut dyn Write,
 ) -> Result<SimReport, CommandError> {
+    let csp = (opts.controller == crate::control::ControllerKind::PdDrive).then_some(6);
+    match crate::bridge::budget::compute(cfg, csp).verdict() {
+        Verdict::Refuse(m) => return Err(CommandError(m)),
+        Verdict::Warn(m) => tracing::warn!("{m}"),
+        Verdict::Ok => {}
+    }
+    if let Some(p) = plot {
+        check_writable("--plot", p)?;
+    }
+    if let Some(p) = log {
+        check_writable("--log", p)?;
+    }
     let mut o = opts.clone();
     o.series |= plot.is_some();
     o.record_log |= log.is_some();
     let r = simulate(cfg, &o).map_err(CommandError)?;
     if json {
         writeln!(out, "{}", serde_json::to_string(&r).expect("serialisable"))?;
-    } else {
+    } else if !r.incomplete {
         print_report(&r, out)?;
     }
     if let Some(p) = plot {
-        crate::commands::plot::tracking_svg(p, &[&r]).map_err(CommandError::msg)?;
+        crate::commands::plot::tracking_svg(p, &[&r])
+            .map_err(|e| CommandError(format!("--plot {}: {e}", p.display())))?;
     }
     if let Some(p) = log {
         std::fs::write(p, r.log.join("\n") + "\n")
-            .map_err(|e| CommandError(format!("writing {}: {e}", p.display())))?;
+            .map_err(|e| CommandError(format!("--log {}: {e}", p.display())))?;
     }
     if r.incomplete {
+        let within = match opts.duration_s {
+            Some(d) => format!(
+                " within --duration {d} s ({:.3} s simulated; boot, SDO configuration and enable take a few tenths of a second: omit --duration or give more)",
+                r.sim_time_s
+            ),
+            None => String::new(),
+        };
         return Err(CommandError(format!(
-            "the run never reached its path{}",
+            "the run never reached its path{within}{}",
             r.fault
                 .as_deref()
                 .map_or(String::new(), |f| format!(": {f}"))

@@ -4,6 +4,7 @@
 //! errors, and every error names the key path (`joints[2].stiffness`) and the offending value, so
 //! that a person editing a file by hand is told exactly what to fix.
 
+pub(crate) mod fixed;
 mod validate;
 
 use serde::{Deserialize, Serialize};
@@ -55,7 +56,7 @@ pub enum ConfigError {
         reason: String,
     },
     /// `--model` named neither a preset nor an existing file.
-    #[error("unknown model '{0}': expected one of ur3, ur5, ur10, ur3e, ur5e, ur10e, ur16e or a path to a .toml file")]
+    #[error("unknown model '{0}': no preset and no file of that name (presets: ur3, ur5, ur10, ur3e, ur5e, ur10e, ur16e; or give a path to a .toml file)")]
     UnknownModel(String),
 }
 
@@ -74,6 +75,7 @@ pub struct Config {
     /// Per-joint drive and transmission parameters, joints 1..6.
     pub joints: Vec<Joint>,
     /// Gravity vector in the base frame, m/s².
+    #[serde(deserialize_with = "fixed::array")]
     pub gravity: [f64; 3],
     /// CAN bus and CANopen timing; defaults when the table is absent.
     #[serde(default)]
@@ -131,14 +133,21 @@ impl Default for BusConfig {
 #[serde(deny_unknown_fields)]
 pub struct Kinematics {
     /// Link offsets d_i along z_{i-1}, m.
+    #[serde(deserialize_with = "fixed::array")]
     pub d: [f64; 6],
     /// Link lengths a_i along x_i, m (UR uses negative a2, a3).
+    #[serde(deserialize_with = "fixed::array")]
     pub a: [f64; 6],
     /// Link twists α_i about x_i, rad.
+    #[serde(deserialize_with = "fixed::array")]
     pub alpha: [f64; 6],
     /// Optional tool frame relative to the flange (DH frame 6): [x, y, z, rx, ry, rz] (m, rotation
     /// vector). Absent means FK and IK refer to the flange itself.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        deserialize_with = "fixed::option_array"
+    )]
     pub tool: Option<[f64; 6]>,
 }
 
@@ -149,9 +158,11 @@ pub struct Link {
     /// Mass, kg.
     pub mass: f64,
     /// Centre of mass in the link's DH frame, m.
+    #[serde(deserialize_with = "fixed::array")]
     pub com: [f64; 3],
     /// Inertia tensor about the centre of mass, in the link frame's axes:
     /// [Ixx, Iyy, Izz, Ixy, Ixz, Iyz], kg·m².
+    #[serde(deserialize_with = "fixed::array")]
     pub inertia: [f64; 6],
 }
 
@@ -162,6 +173,7 @@ pub struct Payload {
     /// Mass, kg (0 for none).
     pub mass: f64,
     /// Centre of mass in DH frame 6 (flange), m.
+    #[serde(deserialize_with = "fixed::array")]
     pub com: [f64; 3],
 }
 
@@ -199,6 +211,7 @@ pub struct Joint {
     /// Coulomb motor friction seen at the link, N·m (the emulator's plant).
     pub coulomb_friction: f64,
     /// Link position limits [min, max], rad.
+    #[serde(deserialize_with = "fixed::array")]
     pub position_limits: [f64; 2],
     /// Link velocity limit, rad/s.
     pub velocity_limit: f64,
@@ -228,12 +241,19 @@ impl Config {
             let path = e.path().to_string();
             let inner = e.into_inner();
             let msg = inner.message().trim().to_string();
+            let at = inner
+                .span()
+                .map(|s| {
+                    let (line, col) = line_column(text, s.start);
+                    format!("line {line}, column {col}: ")
+                })
+                .unwrap_or_default();
             ConfigError::Parse {
                 origin: origin.to_string(),
                 message: if path.is_empty() || path == "." {
-                    msg
+                    format!("{at}{msg}")
                 } else {
-                    format!("at key '{path}': {msg}")
+                    format!("{at}at key '{path}': {msg}")
                 },
             }
         })?;
@@ -241,12 +261,9 @@ impl Config {
         Ok(cfg)
     }
 
-    /// Loads and validates a file.
+    /// Loads and validates a file (at most [`MAX_CONFIG_BYTES`], UTF-8).
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
-            path: path.display().to_string(),
-            source,
-        })?;
+        let text = read_capped(path)?;
         Self::from_toml_str(&text, &path.display().to_string())
     }
 
@@ -261,18 +278,71 @@ impl Config {
     }
 
     /// `--model` argument: a preset name, or else a path to a TOML file.
+    ///
+    /// An argument that is no preset and looks like a path (has a `/`, a `.` or a `.toml`
+    /// suffix) is read as a file, so a missing file is reported as such; a bare word that is
+    /// no preset and no file is an unknown model.
     pub fn from_model_arg(arg: &str) -> Result<Self, ConfigError> {
         let lower = arg.to_ascii_lowercase();
         if PRESETS.iter().any(|(n, _)| *n == lower) {
             return Self::preset(&lower);
         }
         let p = Path::new(arg);
-        if p.exists() {
+        if p.exists() || arg.contains(['/', '\\', '.']) {
             Self::load(p)
         } else {
             Err(ConfigError::UnknownModel(arg.to_string()))
         }
     }
+}
+
+/// The largest config file read, bytes (the shipped ones are ~5 kB).
+pub const MAX_CONFIG_BYTES: u64 = 1 << 20;
+
+/// Reads a config file of at most [`MAX_CONFIG_BYTES`]; a longer file (or an endless one, such
+/// as `/dev/zero`) is refused after that many bytes instead of filling the memory.
+fn read_capped(path: &Path) -> Result<String, ConfigError> {
+    use std::io::Read;
+    let io = |source: std::io::Error| ConfigError::Io {
+        path: path.display().to_string(),
+        source,
+    };
+    let file = std::fs::File::open(path).map_err(io)?;
+    if file.metadata().map_err(io)?.is_dir() {
+        return Err(io(std::io::Error::other("is a directory, not a file")));
+    }
+    let mut bytes = Vec::new();
+    file.take(MAX_CONFIG_BYTES + 1)
+        .read_to_end(&mut bytes)
+        .map_err(io)?;
+    if bytes.len() as u64 > MAX_CONFIG_BYTES {
+        return Err(io(std::io::Error::other(format!(
+            "larger than the limit of {MAX_CONFIG_BYTES} bytes for a config file"
+        ))));
+    }
+    String::from_utf8(bytes).map_err(|e| {
+        let (line, col) = line_column_bytes(e.as_bytes(), e.utf8_error().valid_up_to());
+        ConfigError::Parse {
+            origin: path.display().to_string(),
+            message: format!("line {line}, column {col}: not valid UTF-8"),
+        }
+    })
+}
+
+/// 1-based line and column (in characters) of byte offset `at` in `text`.
+fn line_column(text: &str, at: usize) -> (usize, usize) {
+    line_column_bytes(text.as_bytes(), at)
+}
+
+fn line_column_bytes(bytes: &[u8], at: usize) -> (usize, usize) {
+    let before = &bytes[..at.min(bytes.len())];
+    let line_start = before
+        .iter()
+        .rposition(|b| *b == b'\n')
+        .map_or(0, |i| i + 1);
+    let line = before.iter().filter(|b| **b == b'\n').count() + 1;
+    let col = String::from_utf8_lossy(&before[line_start..]).chars().count() + 1;
+    (line, col)
 }
 
 #[cfg(test)]
@@ -369,5 +439,61 @@ mod tests {
     fn unknown_model_is_explained() {
         let e = Config::from_model_arg("ur7").unwrap_err().to_string();
         assert!(e.contains("ur7") && e.contains("ur5"), "{e}");
+    }
+    fn with_bus(line: &str) -> String {
+        format!("{}\n[bus]\n{line}\n", PRESETS.iter().find(|(n, _)| *n == "ur10").unwrap().1)
+    }
+
+    #[test]
+    fn too_long_arrays_are_rejected_with_key_and_count() {
+        let text = ur5_text().replacen("gravity = [", "gravity = [4.0, 5.0, ", 1);
+        let e = Config::from_toml_str(&text, "t").unwrap_err().to_string();
+        assert!(e.contains("gravity") && e.contains("length 5") && e.contains("exactly 3"), "{e}");
+        let text = ur5_text().replacen("d = [", "d = [0.5, ", 1);
+        let e = Config::from_toml_str(&text, "t").unwrap_err().to_string();
+        assert!(e.contains("kinematics.d") && e.contains("length 7"), "{e}");
+        let text = ur5_text().replacen("kp = [", "kp = [1.0, ", 1);
+        let e = Config::from_toml_str(&text, "t").unwrap_err().to_string();
+        assert!(e.contains("kp") && e.contains("length 7"), "{e}");
+    }
+
+    #[test]
+    fn syntax_errors_carry_line_and_column() {
+        let text = format!("{}\n[bus]\nbitrate = = 3\n", ur5_text());
+        let line = text.lines().count();
+        let e = Config::from_toml_str(&text, "t").unwrap_err().to_string();
+        assert!(e.contains(&format!("line {line}, column")), "{e}");
+    }
+
+    #[test]
+    fn bus_timing_has_upper_bounds() {
+        for (line, key) in [
+            ("sync_period_us = 1000000000", "bus.sync_period_us"),
+            ("sync_period_us = 4294967250", "bus.sync_period_us"),
+            ("sdo_timeout_ms = 4000000000", "bus.sdo_timeout_ms"),
+            ("boot_timeout_ms = 4000000000", "bus.boot_timeout_ms"),
+            ("heartbeat_timeout_factor = 1e300", "bus.heartbeat_timeout_factor"),
+        ] {
+            let e = Config::from_toml_str(&with_bus(line), "t").unwrap_err().to_string();
+            assert!(e.contains(key) && e.contains("must"), "{line}: {e}");
+        }
+        assert!(Config::from_toml_str(&with_bus("sync_period_us = 100000"), "t").is_ok());
+    }
+
+    #[test]
+    fn missing_file_is_no_such_file_and_big_files_are_refused() {
+        let e = Config::from_model_arg("no/such/robot.toml").unwrap_err().to_string();
+        assert!(e.contains("no/such/robot.toml") && e.contains("No such file"), "{e}");
+        let dir = std::env::temp_dir().join(format!("urcan-cfg-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let big = dir.join("big.toml");
+        std::fs::write(&big, vec![b'#'; MAX_CONFIG_BYTES as usize + 10]).unwrap();
+        let e = Config::load(&big).unwrap_err().to_string();
+        assert!(e.contains("big.toml") && e.contains("limit"), "{e}");
+        let bad = dir.join("bad.toml");
+        std::fs::write(&bad, b"name = \"x\"\n\xff\n").unwrap();
+        let e = Config::load(&bad).unwrap_err().to_string();
+        assert!(e.contains("line 2, column 1") && e.contains("UTF-8"), "{e}");
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -2,6 +2,11 @@
 
 use super::{Config, ConfigError};
 
+/// The longest SYNC period accepted, µs.
+pub const MAX_SYNC_PERIOD_US: u32 = 100_000;
+/// The longest SDO or boot timeout accepted, ms.
+pub const MAX_TIMEOUT_MS: u32 = 60_000;
+
 struct Checker<'a> {
     origin: &'a str,
 }
@@ -220,6 +225,13 @@ pub fn validate(cfg: &Config, origin: &str) -> Result<(), ConfigError> {
     if b.sync_period_us < 100 {
         return Err(c.err("bus.sync_period_us", b.sync_period_us, "must be >= 100 us"));
     }
+    if b.sync_period_us > MAX_SYNC_PERIOD_US {
+        return Err(c.err(
+            "bus.sync_period_us",
+            b.sync_period_us,
+            &format!("must be <= {MAX_SYNC_PERIOD_US} us (10 Hz, the slowest cycle the arm's control loop is meant for)"),
+        ));
+    }
     if b.sync_period_us % 50 != 0 {
         return Err(c.err(
             "bus.sync_period_us",
@@ -235,8 +247,12 @@ pub fn validate(cfg: &Config, origin: &str) -> Result<(), ConfigError> {
         ));
     }
     let f = c.finite("bus.heartbeat_timeout_factor", b.heartbeat_timeout_factor)?;
-    if f < 1.5 {
-        return Err(c.err("bus.heartbeat_timeout_factor", fmt_f(f), "must be >= 1.5"));
+    if !(1.5..=100.0).contains(&f) {
+        return Err(c.err(
+            "bus.heartbeat_timeout_factor",
+            fmt_f(f),
+            "must lie in [1.5, 100]",
+        ));
     }
     if !(1..=127).contains(&b.master_node_id)
         || cfg.joints.iter().any(|j| j.node_id == b.master_node_id)
@@ -256,6 +272,18 @@ pub fn validate(cfg: &Config, origin: &str) -> Result<(), ConfigError> {
             format!("{}/{}", b.sdo_timeout_ms, b.boot_timeout_ms),
             "timeouts must be > 0",
         ));
+    }
+    for (key, v) in [
+        ("bus.sdo_timeout_ms", b.sdo_timeout_ms),
+        ("bus.boot_timeout_ms", b.boot_timeout_ms),
+    ] {
+        if v > MAX_TIMEOUT_MS {
+            return Err(c.err(
+                key,
+                v,
+                &format!("must be <= {MAX_TIMEOUT_MS} ms (a longer wait looks like a hang)"),
+            ));
+        }
     }
     if let Err((key, value, reason)) = cfg.control.check() {
         return Err(c.err(&key, fmt_f(value), reason));

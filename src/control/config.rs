@@ -95,8 +95,10 @@ impl std::fmt::Display for ControllerKind {
 #[serde(deny_unknown_fields)]
 pub struct PdGains {
     /// Stiffness, N·m/rad.
+    #[serde(deserialize_with = "crate::config::fixed::array")]
     pub kp: [f64; 6],
     /// Damping, N·m·s/rad.
+    #[serde(deserialize_with = "crate::config::fixed::array")]
     pub kd: [f64; 6],
 }
 
@@ -116,12 +118,16 @@ impl PdGains {
 #[serde(deny_unknown_fields)]
 pub struct SpGains {
     /// Outer (slow) loop stiffness on the link angle, N·m/rad.
+    #[serde(deserialize_with = "crate::config::fixed::array")]
     pub kp: [f64; 6],
     /// Outer loop damping, N·m·s/rad.
+    #[serde(deserialize_with = "crate::config::fixed::array")]
     pub kd: [f64; 6],
     /// Torque feedback gain Kτ (dimensionless).
+    #[serde(deserialize_with = "crate::config::fixed::array")]
     pub k_tau: [f64; 6],
     /// Torque-rate damping ε·Dτ, s.
+    #[serde(deserialize_with = "crate::config::fixed::array")]
     pub d_tau: [f64; 6],
     /// Add the rigid feed-forward M(q)q̈d + C(q,q̇d)q̇d to τd. Off by default (DESIGN.md: with
     /// perfect rigid feed-forward every controller comes close, which hides the feedback).

@@ -105,6 +105,9 @@ impl FaultPlan {
     }
 }
 
+/// The longest `--delay` accepted, µs.
+pub const MAX_DELAY_US: Micros = 10_000_000;
+
 fn node(s: &str) -> Result<u8, String> {
     let n: u8 = s
         .trim()
@@ -163,13 +166,19 @@ impl FromStr for DelayFrames {
         let [n, f, d] = parts[..] else {
             return Err(format!("'{s}': expected NODE:FRACTION:MICROS"));
         };
+        let delay_us: Micros = d
+            .trim()
+            .parse()
+            .map_err(|e| format!("delay '{d}' (µs): {e}"))?;
+        if delay_us > MAX_DELAY_US {
+            return Err(format!(
+                "delay {delay_us} µs is over {MAX_DELAY_US} µs (10 s)"
+            ));
+        }
         Ok(Self {
             node: node(n)?,
             fraction: fraction(f)?,
-            delay_us: d
-                .trim()
-                .parse()
-                .map_err(|e| format!("delay '{d}' (µs): {e}"))?,
+            delay_us,
         })
     }
 }

@@ -649,27 +649,40 @@ impl Node {
             if !self.sends(Service::Pdo) {
                 return Ok(());
             }
+            // CiA 301: a PDO shorter than its mapping is not applied (EMCY 0x8210); a longer
+            // one is applied from its first bytes, the surplus ignored (EMCY 0x8220).
             let expected = self.rpdo[k].mapping.byte_len();
-            if frame.len() != expected {
-                let code = if frame.len() < expected {
-                    codes::PDO_LENGTH_ERROR
-                } else {
-                    codes::PDO_LENGTH_EXCEEDED
-                };
+            let got = frame.len();
+            if got < expected {
                 self.pdo_len_error = true;
-                self.emcy(code, er::COMMUNICATION, out, events, now);
+                self.emcy(codes::PDO_LENGTH_ERROR, er::COMMUNICATION, out, events, now);
                 return Err(format!(
-                    "RPDO 0x{id:03X} has {} bytes, its mapping needs {expected}",
-                    frame.len()
+                    "RPDO 0x{id:03X} has {got} bytes, its mapping needs {expected}: not applied"
                 ));
             }
-            if std::mem::take(&mut self.pdo_len_error) {
+            let data = &frame.data()[..expected];
+            let long = got > expected;
+            if long {
+                self.pdo_len_error = true;
+                self.emcy(
+                    codes::PDO_LENGTH_EXCEEDED,
+                    er::COMMUNICATION,
+                    out,
+                    events,
+                    now,
+                );
+            } else if std::mem::take(&mut self.pdo_len_error) {
                 self.emcy_reset(out, events, now);
             }
             if self.rpdo[k].sync {
-                self.rpdo[k].pending = Some(frame.data().to_vec());
+                self.rpdo[k].pending = Some(data.to_vec());
             } else {
-                self.unpack_rpdo(k, frame.data(), now, out, events)?;
+                self.unpack_rpdo(k, data, now, out, events)?;
+            }
+            if long {
+                return Err(format!(
+                    "RPDO 0x{id:03X} has {got} bytes, its mapping only {expected}: the first {expected} applied"
+                ));
             }
         }
         Ok(())
