@@ -8,6 +8,10 @@
 #
 # Exit status: non-zero if cargo-fuzz cannot be installed, a target fails to build, or any
 # target finds a crash (its reproducer is left in fuzz/artifacts/TARGET/).
+#
+# Seed corpora live in fuzz/seeds/TARGET/ (committed; tests/fuzz_seeds.rs runs the bodies of
+# the targets that have them over them on stable); what libFuzzer finds goes to
+# fuzz/corpus/TARGET/, which .gitignore keeps out of the repository.
 set -euo pipefail
 
 SECONDS_PER_TARGET="${1:-10}"
@@ -40,8 +44,15 @@ fi
 
 failed=()
 for target in "${TARGETS[@]}"; do
-    echo "=== fuzzing $target for ${SECONDS_PER_TARGET}s ==="
-    if cargo "${TOOLCHAIN[@]}" fuzz run "$target" -- -max_total_time="$SECONDS_PER_TARGET"; then
+    # New inputs go to corpus/TARGET (git-ignored); the committed seeds in seeds/TARGET, if
+    # any, are read as a second corpus and never written to.
+    corpora=("corpus/$target")
+    mkdir -p "corpus/$target"
+    if [ -d "seeds/$target" ]; then
+        corpora+=("seeds/$target")
+    fi
+    echo "=== fuzzing $target for ${SECONDS_PER_TARGET}s (corpora: ${corpora[*]}) ==="
+    if cargo "${TOOLCHAIN[@]}" fuzz run "$target" "${corpora[@]}" -- -max_total_time="$SECONDS_PER_TARGET"; then
         echo "=== $target: no crash ==="
     else
         echo "=== $target: FAILED (see fuzz/artifacts/$target/) ===" >&2
