@@ -63,6 +63,19 @@ impl DriveScaling {
         sat_i32(theta * self.gear_ratio / TAU * self.counts_per_rev)
     }
 
+    /// Link-side acceleration rad/s² → motor counts/s² (0x6085 quick-stop deceleration),
+    /// rounded, saturated to u32.
+    pub fn alpha_to_counts_per_s2(&self, alpha: f64) -> u32 {
+        (alpha.abs() * self.gear_ratio / TAU * self.counts_per_rev)
+            .round()
+            .min(u32::MAX as f64) as u32
+    }
+
+    /// Motor counts/s² (0x6085) → link-side acceleration, rad/s².
+    pub fn counts_per_s2_to_alpha(&self, c: u32) -> f64 {
+        f64::from(c) / self.counts_per_rev * TAU / self.gear_ratio
+    }
+
     /// Link-side velocity rad/s → motor counts/s (0x606C).
     pub fn omega_to_counts_per_s(&self, omega: f64) -> i32 {
         sat_i32(omega * self.gear_ratio / TAU * self.counts_per_rev)

@@ -211,6 +211,99 @@ fn rpdo_shorter_than_its_mapping_is_not_applied_with_emcy_8210() {
     assert_eq!(sdo_read(&mut e, 3, 0x6071, 0, 40), vec![0x00, 0x00]);
 }
 
+/// Enables every drive with 0x6007 = `option` (written over SDO in pre-operational), lets
+/// the master's heartbeat lapse, and returns the emulator once node 1's EMCY has been sent,
+/// with that EMCY's data.
+fn heartbeat_loss_with_abort_option(option: i16) -> (urcan::emulator::Emulator, u64, Vec<u8>) {
+    let mut e = booted(EmulatorOptions::default());
+    for n in 1..=6u8 {
+        assert_eq!(
+            sdo_write(&mut e, n, 0x6007, 0, &option.to_le_bytes(), 0)[0],
+            0x60
+        );
+        assert_eq!(
+            sdo_read(&mut e, n, 0x6007, 0, 0),
+            option.to_le_bytes().to_vec()
+        );
+    }
+    let mut t = 0;
+    enable_all(&mut e, &mut t, 0);
+    e.handle(&f(0x77F, &[0x05]), t);
+    let start = t;
+    while t < start + 400_000 {
+        let out = run_syncs(&mut e, &mut t, 1);
+        if let Some(fr) = out.iter().find(|f| f.id() == 0x081) {
+            return (e, t, fr.data().to_vec());
+        }
+    }
+    panic!("no EMCY after heartbeat loss");
+}
+
+#[test]
+fn abort_connection_option_0_only_reports_the_heartbeat_loss() {
+    let (mut e, mut t, emcy) = heartbeat_loss_with_abort_option(0);
+    assert_eq!(emcy, vec![0x30, 0x81, 0x11, 0, 0, 0, 0, 0]);
+    run_syncs(&mut e, &mut t, 100);
+    assert_eq!(
+        e.node(1).unwrap().drive_state(),
+        DriveState::OperationEnabled
+    );
+}
+
+#[test]
+fn abort_connection_option_2_disables_voltage() {
+    let (mut e, mut t, emcy) = heartbeat_loss_with_abort_option(2);
+    assert_eq!(emcy, vec![0x30, 0x81, 0x11, 0, 0, 0, 0, 0]);
+    run_syncs(&mut e, &mut t, 1);
+    assert_eq!(
+        e.node(1).unwrap().drive_state(),
+        DriveState::SwitchOnDisabled
+    );
+}
+
+#[test]
+fn abort_connection_option_3_quick_stops_by_0x605a() {
+    let (mut e, mut t, emcy) = heartbeat_loss_with_abort_option(3);
+    assert_eq!(emcy, vec![0x30, 0x81, 0x11, 0, 0, 0, 0, 0]);
+    let after = e.node(1).unwrap().drive_state();
+    assert!(
+        matches!(
+            after,
+            DriveState::QuickStopActive | DriveState::SwitchOnDisabled
+        ),
+        "{after:?}"
+    );
+    // 0x605A = 2: the quick-stop ramp, then Switch on disabled; no fault.
+    run_syncs(&mut e, &mut t, 600);
+    assert_eq!(
+        e.node(1).unwrap().drive_state(),
+        DriveState::SwitchOnDisabled
+    );
+    assert!(e
+        .events()
+        .iter()
+        .any(|ev| ev.kind == EventKind::HeartbeatLost { master: 127 }));
+}
+
+#[test]
+fn fault_reaction_objects_are_served_with_their_limits() {
+    let mut e = booted(EmulatorOptions::default());
+    assert_eq!(sdo_read(&mut e, 2, 0x6007, 0, 0), vec![1, 0]);
+    assert_eq!(sdo_read(&mut e, 2, 0x605A, 0, 0), vec![2, 0]);
+    assert_eq!(sdo_read(&mut e, 2, 0x605E, 0, 0), vec![2, 0]);
+    let decel = sdo_read(&mut e, 2, 0x6085, 0, 0);
+    assert!(u32::from_le_bytes(decel[..4].try_into().unwrap()) > 0);
+    // 0x6007 = 4 is out of range: abort 0x06090031.
+    let r = sdo_write(&mut e, 2, 0x6007, 0, &4i16.to_le_bytes(), 0);
+    assert_eq!(r[0], 0x80);
+    assert_eq!(r[4..8], 0x0609_0031u32.to_le_bytes());
+    assert_eq!(
+        sdo_write(&mut e, 2, 0x6085, 0, &1000u32.to_le_bytes(), 0)[0],
+        0x60
+    );
+    assert_eq!(sdo_read(&mut e, 2, 0x6085, 0, 0), 1000u32.to_le_bytes());
+}
+
 #[test]
 fn master_heartbeat_loss_gives_emcy_8130_and_the_fault_reaction() {
     let mut e = booted(EmulatorOptions::default());

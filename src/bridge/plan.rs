@@ -18,6 +18,16 @@ pub const VENDOR_ID: u32 = 0x0055_5243;
 /// Product code of the emulated drive.
 pub const PRODUCT_CODE: u32 = 0x0000_0402;
 
+/// 0x6007 abort connection option code written at boot: 1, fault signal.
+pub const ABORT_CONNECTION_FAULT: i16 = 1;
+/// 0x605A quick stop option code written at boot: 2, quick-stop ramp then Switch on disabled.
+pub const QUICK_STOP_RAMP_THEN_DISABLE: i16 = 2;
+/// 0x605E fault reaction option code written at boot: 2, quick-stop ramp.
+pub const FAULT_REACTION_QUICK_STOP_RAMP: i16 = 2;
+/// 0x6085 quick-stop deceleration written at boot, link side, rad/s² (converted to motor
+/// counts/s² per joint).
+pub const QUICK_STOP_DECEL_RAD_S2: f64 = 50.0;
+
 /// What the selected controller needs from the drives.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DriveSetup {
@@ -207,6 +217,19 @@ pub fn plan(cfg: &Config, j: usize, setup: &DriveSetup) -> Vec<SdoStep> {
             .to_le_bytes(),
     ));
     v.push(w(0x1006, 0, &b.sync_period_us.to_le_bytes()));
+    // Fault reactions (CiA 402): a lost master heartbeat is a fault (0x6007 = 1), whose
+    // reaction (0x605E) and a quick stop (0x605A, then Switch on disabled) both use the
+    // quick-stop ramp, 0x6085.
+    v.push(w(0x6007, 0, &ABORT_CONNECTION_FAULT.to_le_bytes()));
+    v.push(w(0x605A, 0, &QUICK_STOP_RAMP_THEN_DISABLE.to_le_bytes()));
+    v.push(w(0x605E, 0, &FAULT_REACTION_QUICK_STOP_RAMP.to_le_bytes()));
+    v.push(w(
+        0x6085,
+        0,
+        &scaling
+            .alpha_to_counts_per_s2(QUICK_STOP_DECEL_RAD_S2)
+            .to_le_bytes(),
+    ));
     match setup.torque_loop {
         Some(g) => {
             let (kt, dt) = g[j];
@@ -271,6 +294,20 @@ mod tests {
         assert!(writes.contains(&(0x6060, 0, vec![10])));
         // Heartbeat consumer: master 127, 3 × 100 ms.
         assert!(writes.contains(&(0x1016, 1, (((127u32) << 16) | 300).to_le_bytes().to_vec())));
+        // Fault reactions: 0x6007 fault signal, 0x605A/0x605E quick-stop ramp, 0x6085 set.
+        assert!(writes.contains(&(0x6007, 0, vec![1, 0])));
+        assert!(writes.contains(&(0x605A, 0, vec![2, 0])));
+        assert!(writes.contains(&(0x605E, 0, vec![2, 0])));
+        let j = &cfg.joints[2];
+        let decel = DriveScaling::of_joint(j).alpha_to_counts_per_s2(QUICK_STOP_DECEL_RAD_S2);
+        assert!(decel > 0);
+        assert!(writes.contains(&(0x6085, 0, decel.to_le_bytes().to_vec())));
+        for (i, s) in [(0x6007u16, 0u8), (0x605A, 0), (0x605E, 0), (0x6085, 0)] {
+            assert!(
+                p.iter().any(|st| matches!(st, SdoStep::Verify { index, sub, .. } if *index == i && *sub == s)),
+                "0x{i:04X} is not read back"
+            );
+        }
         // Every written object is verified with its final value.
         let verifies = p
             .iter()

@@ -93,6 +93,12 @@ pub enum Command {
     },
     /// Stop ramp: bring the motor to standstill.
     Stop,
+    /// Quick-stop ramp (0x6085): the velocity reference falls linearly to zero at `decel`
+    /// rad/s² (link side) from the velocity at the start of the stop, and the motor follows it.
+    Ramp {
+        /// Deceleration, rad/s² (link side), > 0.
+        decel: f64,
+    },
 }
 
 /// What the drive measures at a tick.
@@ -123,6 +129,8 @@ pub struct DriveLoop {
     theta_dot: f64,
     delayed: f64,
     last_torque: f64,
+    /// The quick-stop ramp's velocity reference while a [`Command::Ramp`] runs.
+    ramp_v: Option<f64>,
 }
 
 impl DriveLoop {
@@ -139,6 +147,7 @@ impl DriveLoop {
             theta_dot: 0.0,
             delayed: 0.0,
             last_torque: 0.0,
+            ramp_v: None,
         }
     }
 
@@ -170,6 +179,7 @@ impl DriveLoop {
         self.theta_dot = 0.0;
         self.delayed = 0.0;
         self.last_torque = 0.0;
+        self.ramp_v = None;
     }
 
     fn filter(&self, prev: Option<f64>, now: f64, state: f64) -> f64 {
@@ -193,6 +203,7 @@ impl DriveLoop {
             Command::Off => {
                 self.delayed = 0.0;
                 self.last_torque = 0.0;
+                self.ramp_v = None;
                 return 0.0;
             }
             Command::Torque(td) if !self.torque.enabled => (Some(sat(td)), 0.0),
@@ -215,7 +226,20 @@ impl DriveLoop {
                 self.position.kd * (theta_dot - self.theta_dot) + offset,
             ),
             Command::Stop => (None, -self.joint.rotor_inertia * STOP_RATE * self.theta_dot),
+            Command::Ramp { decel } => {
+                let ts = self.tick_s();
+                let v0 = *self.ramp_v.get_or_insert(self.theta_dot);
+                let v = v0.signum() * (v0.abs() - decel.abs() * ts).max(0.0);
+                self.ramp_v = Some(v);
+                (
+                    None,
+                    self.joint.rotor_inertia * STOP_RATE * (v - self.theta_dot),
+                )
+            }
         };
+        if !matches!(cmd, Command::Ramp { .. }) {
+            self.ramp_v = None;
+        }
         let out = match immediate {
             Some(t) => {
                 self.delayed = t;
@@ -239,6 +263,35 @@ mod tests {
     fn lp() -> DriveLoop {
         let cfg = Config::preset("ur5").unwrap();
         DriveLoop::new(JointParams::of_joint(&cfg.joints[0]), 150.0)
+    }
+
+    /// Torque the loop commands after `ticks` ticks of a quick-stop ramp at `decel` while the
+    /// motor keeps turning at 1 rad/s (the ramp's reference falls, the motor does not follow).
+    fn ramp_torque(decel: f64, ticks: usize) -> f64 {
+        let mut l = lp();
+        let ts = l.tick_s();
+        let mut theta = 0.0;
+        let mut out = 0.0;
+        // Warm up the velocity filter at 1 rad/s.
+        for _ in 0..200 {
+            theta += ts;
+            l.tick(Command::Velocity { theta_dot: 1.0, offset: 0.0 }, Sensors { tau: 0.0, theta });
+        }
+        for _ in 0..ticks {
+            theta += ts;
+            out = l.tick(Command::Ramp { decel }, Sensors { tau: 0.0, theta });
+        }
+        out
+    }
+
+    #[test]
+    fn quick_stop_ramp_brakes_harder_the_steeper_and_the_longer_it_runs() {
+        let (a, b) = (ramp_torque(20.0, 20), ramp_torque(20.0, 40));
+        let c = ramp_torque(40.0, 20);
+        assert!(a < 0.0 && b < a && c < a, "{a} {b} {c}");
+        // The reference falls linearly: twice the time or twice the deceleration, about
+        // twice the braking current.
+        assert!((b / a - 2.0).abs() < 0.2 && (c / a - 2.0).abs() < 0.2, "{a} {b} {c}");
     }
 
     #[test]

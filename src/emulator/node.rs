@@ -475,6 +475,26 @@ impl Node {
         self.after_drive_change(from, now, out, events);
     }
 
+    /// The reaction to a lost connection (the master's heartbeat), by the abort connection
+    /// option code 0x6007: EMCY 0x8130 always, then 0 nothing more, 1 fault (the fault
+    /// reaction of 0x605E), 2 the disable voltage command, 3 the quick stop command (the
+    /// quick stop option of 0x605A).
+    fn abort_connection(&mut self, now: Micros, out: &mut Vec<CanFrame>, events: &mut Vec<Event>) {
+        let option = i64_at(&self.od, o402::ABORT_CONNECTION_OPTION, 0);
+        if option == 1 {
+            return self.raise_fault(codes::HEARTBEAT, now, out, events);
+        }
+        self.emcy(codes::HEARTBEAT, er::COMMUNICATION, out, events, now);
+        let cw = match option {
+            2 => crate::canopen::cia402::controlword::CMD_DISABLE_VOLTAGE,
+            3 => crate::canopen::cia402::controlword::CMD_QUICK_STOP,
+            _ => return,
+        };
+        let from = self.drive.state();
+        self.drive.on_controlword(cw);
+        self.after_drive_change(from, now, out, events);
+    }
+
     fn after_drive_change(
         &mut self,
         from: DriveState,
@@ -826,8 +846,17 @@ impl Node {
         let sp = self.setpoint;
         let cmd = if !o.torque_enabled {
             Command::Off
-        } else if o.stopping.is_some() {
-            Command::Stop
+        } else if let Some(ramp) = o.stopping {
+            let decel = crate::units::DriveScaling::of_joint(&self.cfg).counts_per_s2_to_alpha(
+                self.od
+                    .get_u64(o402::QUICK_STOP_DECELERATION, 0)
+                    .unwrap_or(0) as u32,
+            );
+            if ramp == crate::canopen::cia402::StopRamp::QuickStop && decel > 0.0 {
+                Command::Ramp { decel }
+            } else {
+                Command::Stop
+            }
         } else if o.follow_target {
             match self.drive.mode() {
                 ModeOfOperation::CyclicSyncTorque => Command::Torque(sp.torque),
@@ -879,7 +908,7 @@ impl Node {
         for e in self.hb_cons.poll(now) {
             if let HeartbeatEvent::Timeout { node, .. } = e {
                 self.ev(now, EventKind::HeartbeatLost { master: node.get() }, events);
-                self.raise_fault(codes::HEARTBEAT, now, out, events);
+                self.abort_connection(now, out, events);
             }
         }
         let step = self.sdo.poll(now);

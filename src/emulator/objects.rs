@@ -22,6 +22,12 @@ pub const PRODUCT_CODE: u32 = 0x0000_0402;
 pub const REVISION: u32 = 0x0001_0000;
 /// 0x1008.
 pub const DEVICE_NAME: &str = "urcan joint drive";
+/// 0x6007 default: 1, fault signal. A lost master heartbeat raises EMCY 0x8130 and the fault
+/// reaction of 0x605E, whose default (2) is the quick-stop ramp; the drive then waits in Fault
+/// for a fault reset.
+pub const ABORT_CONNECTION_DEFAULT: i16 = 1;
+/// 0x6085 default, link side: the quick-stop ramp brings 3 rad/s to rest in 60 ms.
+pub const QUICK_STOP_DECEL_RAD_S2: f64 = 50.0;
 
 /// 0x2000 joint-torque sensor, INTEGER16 in 0.01 N·m (link side).
 pub const JOINT_TORQUE: u16 = 0x2000;
@@ -316,6 +322,28 @@ pub fn drive_od(j: &Joint, node: NodeId, bus: &BusConfig) -> ObjectDictionary {
     od.insert(
         o402::STATUSWORD,
         mvar("Statusword", Access::Ro, Value::Unsigned16(0)),
+    );
+    od.insert(
+        o402::ABORT_CONNECTION_OPTION,
+        Object::var(
+            Entry::new(
+                "Abort connection option code",
+                Access::Rw,
+                Value::Integer16(ABORT_CONNECTION_DEFAULT),
+            )
+            .limits(Some(Value::Integer16(0)), Some(Value::Integer16(3))),
+        ),
+    );
+    od.insert(
+        o402::QUICK_STOP_DECELERATION,
+        Object::var(Entry::new(
+            "Quick stop deceleration",
+            Access::Rw,
+            Value::Unsigned32(
+                crate::units::DriveScaling::of_joint(j)
+                    .alpha_to_counts_per_s2(QUICK_STOP_DECEL_RAD_S2),
+            ),
+        )),
     );
     od.insert(
         o402::QUICK_STOP_OPTION,

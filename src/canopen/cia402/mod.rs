@@ -20,12 +20,18 @@ pub mod objects {
     pub const CONTROLWORD: u16 = 0x6040;
     /// Statusword, UNSIGNED16.
     pub const STATUSWORD: u16 = 0x6041;
+    /// Abort connection option code, INTEGER16: what the drive does when the master's
+    /// heartbeat (or another monitored connection) is lost. 0 no action, 1 fault signal
+    /// (fault reaction 0x605E), 2 disable voltage command, 3 quick stop command.
+    pub const ABORT_CONNECTION_OPTION: u16 = 0x6007;
     /// Quick stop option code, INTEGER16.
     pub const QUICK_STOP_OPTION: u16 = 0x605A;
     /// Fault reaction option code, INTEGER16.
     pub const FAULT_REACTION_OPTION: u16 = 0x605E;
     /// Modes of operation, INTEGER8.
     pub const MODES_OF_OPERATION: u16 = 0x6060;
+    /// Quick stop deceleration, UNSIGNED32, motor encoder counts/s².
+    pub const QUICK_STOP_DECELERATION: u16 = 0x6085;
     /// Modes of operation display, INTEGER8.
     pub const MODES_OF_OPERATION_DISPLAY: u16 = 0x6061;
     /// Position actual value, INTEGER32.
