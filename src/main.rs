@@ -499,7 +499,9 @@ fn run(cli: Cli) -> Result<(), CommandError> {
 /// the plain digit form it recognises as a value (`-1e999` for an infinity, which parses back to
 /// one): `urcan fk 0 -inf 0 0 0 0` is then refused as a non-finite angle, not as an unknown
 /// flag `-i`. Flags never parse as numbers, so none is touched.
-fn plain_negative_numbers(args: impl Iterator<Item = std::ffi::OsString>) -> Vec<std::ffi::OsString> {
+fn plain_negative_numbers(
+    args: impl Iterator<Item = std::ffi::OsString>,
+) -> Vec<std::ffi::OsString> {
     args.map(|a| {
         let Some(s) = a.to_str() else { return a };
         if !s.starts_with('-') || s.starts_with("--") {

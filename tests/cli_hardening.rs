@@ -87,7 +87,10 @@ fn too_long_gravity_array_is_refused() {
 #[test]
 fn seven_value_dh_d_is_refused() {
     let p = config_file("dh7", ur5_text().replacen("d = [", "d = [0.1, ", 1));
-    fails_with(&fk_with(&p), &["kinematics.d", "invalid length 7", "exactly 6"]);
+    fails_with(
+        &fk_with(&p),
+        &["kinematics.d", "invalid length 7", "exactly 6"],
+    );
 }
 
 #[test]
@@ -103,7 +106,10 @@ fn huge_array_is_refused_without_reading_it_all() {
 
 #[test]
 fn endless_config_file_is_capped() {
-    fails_with(&fk_with("/dev/zero"), &["/dev/zero", "limit of 1048576 bytes"]);
+    fails_with(
+        &fk_with("/dev/zero"),
+        &["/dev/zero", "limit of 1048576 bytes"],
+    );
 }
 
 #[test]
@@ -147,7 +153,10 @@ fn dyn_overflow_is_an_error_not_nan() {
         let o = urcan(&args);
         fails_with(&o, &["overflows"]);
         let out = text(&o.stdout);
-        assert!(!out.contains("NaN") && !out.contains("null"), "{args:?}: {out}");
+        assert!(
+            !out.contains("NaN") && !out.contains("null"),
+            "{args:?}: {out}"
+        );
     }
     // Negative payloads read as values, and are refused as such.
     fails_with(
@@ -166,7 +175,11 @@ fn negative_numbers_are_values_not_flags() {
     let o = urcan(&["ik", "-inf", "0", "0", "0", "0", "0"]);
     fails_with(&o, &["pose[0] = -inf is not a finite number"]);
     let o = urcan(&["ik", "-.3", "-.1", "0.4", "-1", "0", "0", "--json"]);
-    assert!(!text(&o.stderr).contains("unexpected argument"), "{}", text(&o.stderr));
+    assert!(
+        !text(&o.stderr).contains("unexpected argument"),
+        "{}",
+        text(&o.stderr)
+    );
 }
 
 #[test]
@@ -252,7 +265,11 @@ fn ik_stdin_invalid_utf8_names_the_line() {
 fn sim_plot_to_a_bad_path_fails_first_and_names_it() {
     let o = urcan(&["sim", "--plot", "/nonexistent-dir/x.svg"]);
     fails_with(&o, &["--plot /nonexistent-dir/x.svg"]);
-    assert!(text(&o.stdout).is_empty(), "ran anyway: {}", text(&o.stdout));
+    assert!(
+        text(&o.stdout).is_empty(),
+        "ran anyway: {}",
+        text(&o.stdout)
+    );
     let o = urcan(&["sim", "--log", "/nonexistent-dir/x.log"]);
     fails_with(&o, &["--log /nonexistent-dir/x.log"]);
 }

@@ -80,7 +80,10 @@ fn server_aborts_an_unknown_command_specifier_with_05040001() {
     let (mut s, mut od) = (SdoServer::new(5).unwrap(), od());
     let got = ask(&mut s, &mut od, "605#E040600000000000", 0);
     assert_eq!(got.len(), 1);
-    assert!(got[0].starts_with("585#80") && got[0].ends_with("01000405"), "{got:?}");
+    assert!(
+        got[0].starts_with("585#80") && got[0].ends_with("01000405"),
+        "{got:?}"
+    );
     // A segment with no transfer running: the same code.
     let got = ask(&mut s, &mut od, "605#6000000000000000", 1);
     assert!(got[0].ends_with("01000405"), "{got:?}");
@@ -285,7 +288,12 @@ fn client_reports_device_aborts_with_their_codes_and_answers_none() {
         let step = c.handle(&frame(&abort(0x585, 0x6072, 0, code)), 1);
         assert!(step.frames.is_empty(), "an abort is never answered");
         match completion_err(&step) {
-            SdoError::Aborted { node: 5, index: 0x6072, sub: 0, code: got } => {
+            SdoError::Aborted {
+                node: 5,
+                index: 0x6072,
+                sub: 0,
+                code: got,
+            } => {
                 assert_eq!(got.as_u32(), code)
             }
             e => panic!("{code:08X}: {e}"),

@@ -415,4 +415,59 @@ mod tests {
             "RX buffer overflow, unknown bits 0x80"
         );
     }
+
+    /// Raw error frames as the kernel's CAN drivers emit them (`can_change_state`,
+    /// `can_bus_off`, `can_restart`, arbitration and ACK errors): each decodes to its kind.
+    #[test]
+    fn kernel_error_frames_decode_to_typed_kinds() {
+        use err_class::*;
+        let f = CAN_ERR_FLAG;
+        let st = |b| BusErrorKind::Controller(ControllerStatus(b));
+        let cases: Vec<(u32, [u8; 8], Vec<BusErrorKind>)> = vec![
+            // Error warning: TX counter 96, RX 10.
+            (
+                f | CRTL | CNT,
+                [0, ControllerStatus::TX_WARNING, 0, 0, 0, 0, 96, 10],
+                vec![st(0x08), BusErrorKind::ErrorCounters { tx: 96, rx: 10 }],
+            ),
+            // Error passive on receive.
+            (
+                f | CRTL | CNT,
+                [0, ControllerStatus::RX_PASSIVE, 0, 0, 0, 0, 0, 128],
+                vec![st(0x10), BusErrorKind::ErrorCounters { tx: 0, rx: 128 }],
+            ),
+            (f | BUSOFF, [0; 8], vec![BusErrorKind::BusOff]),
+            (f | RESTARTED, [0; 8], vec![BusErrorKind::Restarted]),
+            (
+                f | CRTL,
+                [0, ControllerStatus::RX_OVERFLOW, 0, 0, 0, 0, 0, 0],
+                vec![st(0x01)],
+            ),
+            (
+                f | CRTL,
+                [0, ControllerStatus::TX_OVERFLOW, 0, 0, 0, 0, 0, 0],
+                vec![st(0x02)],
+            ),
+            (
+                f | LOSTARB,
+                [12, 0, 0, 0, 0, 0, 0, 0],
+                vec![BusErrorKind::LostArbitration { bit: Some(12) }],
+            ),
+            // No ACK, reported by most drivers together with a bus error.
+            (
+                f | ACK | BUSERROR,
+                [0; 8],
+                vec![BusErrorKind::NoAck, BusErrorKind::BusError],
+            ),
+        ];
+        for (id, data, want) in cases {
+            assert_eq!(
+                decode_error_frame(id, &data),
+                want,
+                "0x{id:08X} {data:02X?}"
+            );
+        }
+        assert!(st(0x08).to_string().contains("TX error warning"));
+        assert!(st(0x10).to_string().contains("RX error passive"));
+    }
 }

@@ -79,7 +79,7 @@ fn max_reach(cfg: &Config) -> f64 {
 fn check_reach(cfg: &Config, position: &[f64; 3]) -> Result<(), CommandError> {
     let dist = norm3(position);
     let reach = max_reach(cfg);
-    if !(dist <= reach) {
+    if dist.is_nan() || dist > reach {
         return Err(CommandError(format!(
             "out of reach: the target position [{}, {}, {}] is {} m from the base origin; {} reaches at most {:.6} m (sum of |d|, |a| and the tool offset)",
             num(position[0]),
@@ -95,7 +95,7 @@ fn check_reach(cfg: &Config, position: &[f64; 3]) -> Result<(), CommandError> {
 
 fn check_rotvec(rv: &[f64; 3]) -> Result<(), CommandError> {
     let angle = norm3(rv);
-    if !(angle <= MAX_ROTVEC_RAD) {
+    if angle.is_nan() || angle > MAX_ROTVEC_RAD {
         return Err(CommandError(format!(
             "rotvec [{}, {}, {}]: its angle {} rad is over {} rad, too large to name a rotation in floating point (reduce it modulo 2*pi)",
             num(rv[0]),
@@ -118,7 +118,9 @@ fn check_matrix(m: &[[f64; 4]; 4]) -> Result<(), CommandError> {
         )));
     }
     let r = nalgebra::Matrix3::from_fn(|i, j| m[i][j]);
-    let dev = (r.transpose() * r - nalgebra::Matrix3::identity()).abs().max();
+    let dev = (r.transpose() * r - nalgebra::Matrix3::identity())
+        .abs()
+        .max();
     if !(dev <= 1e-6 && r.determinant() > 0.0) {
         return Err(CommandError(format!(
             "matrix: the upper-left 3x3 is not a rotation (|R^T R - I| = {}, det = {})",

@@ -65,9 +65,15 @@ mod tests {
     fn exact_length_is_required_both_ways() {
         assert_eq!(parse("v = [1, 2.5, -3]").unwrap(), [1.0, 2.5, -3.0]);
         let e = parse("v = [1, 2, 3, 4, 5]").unwrap_err();
-        assert!(e.contains("invalid length 5") && e.contains("exactly 3"), "{e}");
+        assert!(
+            e.contains("invalid length 5") && e.contains("exactly 3"),
+            "{e}"
+        );
         let e = parse("v = [1, 2]").unwrap_err();
-        assert!(e.contains("invalid length 2") && e.contains("exactly 3"), "{e}");
+        assert!(
+            e.contains("invalid length 2") && e.contains("exactly 3"),
+            "{e}"
+        );
         assert!(parse("v = [1, 2, \"x\"]").is_err());
         assert!(parse("v = 3").is_err());
     }

@@ -341,7 +341,10 @@ fn line_column_bytes(bytes: &[u8], at: usize) -> (usize, usize) {
         .rposition(|b| *b == b'\n')
         .map_or(0, |i| i + 1);
     let line = before.iter().filter(|b| **b == b'\n').count() + 1;
-    let col = String::from_utf8_lossy(&before[line_start..]).chars().count() + 1;
+    let col = String::from_utf8_lossy(&before[line_start..])
+        .chars()
+        .count()
+        + 1;
     (line, col)
 }
 
@@ -441,14 +444,20 @@ mod tests {
         assert!(e.contains("ur7") && e.contains("ur5"), "{e}");
     }
     fn with_bus(line: &str) -> String {
-        format!("{}\n[bus]\n{line}\n", PRESETS.iter().find(|(n, _)| *n == "ur10").unwrap().1)
+        format!(
+            "{}\n[bus]\n{line}\n",
+            PRESETS.iter().find(|(n, _)| *n == "ur10").unwrap().1
+        )
     }
 
     #[test]
     fn too_long_arrays_are_rejected_with_key_and_count() {
         let text = ur5_text().replacen("gravity = [", "gravity = [4.0, 5.0, ", 1);
         let e = Config::from_toml_str(&text, "t").unwrap_err().to_string();
-        assert!(e.contains("gravity") && e.contains("length 5") && e.contains("exactly 3"), "{e}");
+        assert!(
+            e.contains("gravity") && e.contains("length 5") && e.contains("exactly 3"),
+            "{e}"
+        );
         let text = ur5_text().replacen("d = [", "d = [0.5, ", 1);
         let e = Config::from_toml_str(&text, "t").unwrap_err().to_string();
         assert!(e.contains("kinematics.d") && e.contains("length 7"), "{e}");
@@ -472,9 +481,14 @@ mod tests {
             ("sync_period_us = 4294967250", "bus.sync_period_us"),
             ("sdo_timeout_ms = 4000000000", "bus.sdo_timeout_ms"),
             ("boot_timeout_ms = 4000000000", "bus.boot_timeout_ms"),
-            ("heartbeat_timeout_factor = 1e300", "bus.heartbeat_timeout_factor"),
+            (
+                "heartbeat_timeout_factor = 1e300",
+                "bus.heartbeat_timeout_factor",
+            ),
         ] {
-            let e = Config::from_toml_str(&with_bus(line), "t").unwrap_err().to_string();
+            let e = Config::from_toml_str(&with_bus(line), "t")
+                .unwrap_err()
+                .to_string();
             assert!(e.contains(key) && e.contains("must"), "{line}: {e}");
         }
         assert!(Config::from_toml_str(&with_bus("sync_period_us = 100000"), "t").is_ok());
@@ -482,8 +496,13 @@ mod tests {
 
     #[test]
     fn missing_file_is_no_such_file_and_big_files_are_refused() {
-        let e = Config::from_model_arg("no/such/robot.toml").unwrap_err().to_string();
-        assert!(e.contains("no/such/robot.toml") && e.contains("No such file"), "{e}");
+        let e = Config::from_model_arg("no/such/robot.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("no/such/robot.toml") && e.contains("No such file"),
+            "{e}"
+        );
         let dir = std::env::temp_dir().join(format!("urcan-cfg-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let big = dir.join("big.toml");

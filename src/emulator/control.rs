@@ -275,7 +275,13 @@ mod tests {
         // Warm up the velocity filter at 1 rad/s.
         for _ in 0..200 {
             theta += ts;
-            l.tick(Command::Velocity { theta_dot: 1.0, offset: 0.0 }, Sensors { tau: 0.0, theta });
+            l.tick(
+                Command::Velocity {
+                    theta_dot: 1.0,
+                    offset: 0.0,
+                },
+                Sensors { tau: 0.0, theta },
+            );
         }
         for _ in 0..ticks {
             theta += ts;
@@ -291,7 +297,10 @@ mod tests {
         assert!(a < 0.0 && b < a && c < a, "{a} {b} {c}");
         // The reference falls linearly: twice the time or twice the deceleration, about
         // twice the braking current.
-        assert!((b / a - 2.0).abs() < 0.2 && (c / a - 2.0).abs() < 0.2, "{a} {b} {c}");
+        assert!(
+            (b / a - 2.0).abs() < 0.2 && (c / a - 2.0).abs() < 0.2,
+            "{a} {b} {c}"
+        );
     }
 
     #[test]
