@@ -241,6 +241,28 @@ fn huge_rotation_vector_is_named_finite() {
 }
 
 #[test]
+fn huge_joint_angles_are_refused_in_short_numbers() {
+    for args in [
+        vec!["fk", "1e308", "0", "0", "0", "0", "0"],
+        vec!["dyn", "--q=1e308,0,0,0,0,0"],
+        vec![
+            "ik",
+            "0.3",
+            "0.1",
+            "0.2",
+            "3.1",
+            "0",
+            "0",
+            "--seed",
+            "1e308,0,0,0,0,0",
+        ],
+    ] {
+        let err = fails_with(&urcan(&args), &["1e308 rad", "too large to name an angle"]);
+        assert!(err.len() < 300, "{err}");
+    }
+}
+
+#[test]
 fn ik_stdin_invalid_utf8_names_the_line() {
     let mut fk = vec!["fk", "--json"];
     fk.extend(Q0);

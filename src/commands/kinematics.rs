@@ -131,6 +131,20 @@ fn check_matrix(m: &[[f64; 4]; 4]) -> Result<(), CommandError> {
     Ok(())
 }
 
+/// Joint angles beyond [`MAX_ROTVEC_RAD`] name no angle either: sin(1e308) is a number, but
+/// not the sine of anything anyone meant, and "nearest the seed modulo 2*pi" breaks down.
+fn check_angles(what: &str, v: &[f64]) -> Result<(), CommandError> {
+    check_finite(what, v)?;
+    if let Some((i, x)) = v.iter().enumerate().find(|(_, x)| x.abs() > MAX_ROTVEC_RAD) {
+        return Err(CommandError(format!(
+            "{what}[{i}] = {} rad is over {} rad in magnitude, too large to name an angle in floating point (reduce it modulo 2*pi)",
+            num(*x),
+            num(MAX_ROTVEC_RAD)
+        )));
+    }
+    Ok(())
+}
+
 fn check_finite(what: &str, v: &[f64]) -> Result<(), CommandError> {
     if let Some((i, x)) = v.iter().enumerate().find(|(_, x)| !x.is_finite()) {
         return Err(CommandError(format!(
@@ -142,7 +156,7 @@ fn check_finite(what: &str, v: &[f64]) -> Result<(), CommandError> {
 
 /// `urcan fk`: pose of the tool flange (or configured tool) for joint angles in rad.
 pub fn fk(cfg: &Config, q: &Joints, json: bool, out: &mut dyn Write) -> Result<(), CommandError> {
-    check_finite("q", q)?;
+    check_angles("q", q)?;
     let arm = Arm::from_config(cfg);
     let p = arm.fk(q);
     if json {
@@ -252,7 +266,7 @@ pub fn ik_one(
     out: &mut dyn Write,
 ) -> Result<(), CommandError> {
     check_finite("pose", xyz_rv)?;
-    check_finite("seed", seed)?;
+    check_angles("seed", seed)?;
     check_reach(cfg, &[xyz_rv[0], xyz_rv[1], xyz_rv[2]])?;
     check_rotvec(&[xyz_rv[3], xyz_rv[4], xyz_rv[5]])?;
     let arm = Arm::from_config(cfg);
@@ -272,7 +286,7 @@ pub fn ik_stream(
     input: &mut dyn BufRead,
     out: &mut dyn Write,
 ) -> Result<(), CommandError> {
-    check_finite("seed", seed)?;
+    check_angles("seed", seed)?;
     let arm = Arm::from_config(cfg);
     let mut failures = 0usize;
     let mut buf = Vec::new();
@@ -358,7 +372,7 @@ pub fn dynamics(
     json: bool,
     out: &mut dyn Write,
 ) -> Result<(), CommandError> {
-    check_finite("q", q)?;
+    check_angles("q", q)?;
     check_finite("qd", qd)?;
     check_finite("qdd", qdd)?;
     let mut dynm = Dynamics::from_config(cfg);
