@@ -233,13 +233,22 @@ fn client_aborts_on_its_own_timeout_and_never_resends_a_write() {
     let e = completion_err(&step);
     assert!(matches!(e, SdoError::Timeout { node: 5, .. }), "{e}");
     assert!(!e.is_device_answer());
-    // The write may have been applied: the client does not repeat it by itself.
+    // The write may have been applied: the client says so, and does not repeat it by itself.
+    assert!(step.completions[0].download && step.completions[0].write_in_doubt());
     assert!(!c.is_busy(5));
     for t in [600_000, 1_000_000, 10_000_000] {
         let step = c.poll(t);
         assert!(step.frames.is_empty() && step.completions.is_empty());
     }
     assert_eq!(c.next_deadline(), None);
+    // A timed-out read is no write in doubt; neither is a write the device refused.
+    c.start_upload(5, 0x6040, 0, 20_000_000).unwrap();
+    let step = c.poll(20_500_000);
+    assert!(!step.completions[0].download && !step.completions[0].write_in_doubt());
+    c.start_download(5, 0x6040, 0, &[0x0F, 0x00], 30_000_000)
+        .unwrap();
+    let step = c.handle(&frame(&abort(0x585, 0x6040, 0, 0x0609_0030)), 30_000_001);
+    assert!(step.completions[0].download && !step.completions[0].write_in_doubt());
 }
 
 #[test]

@@ -66,6 +66,17 @@ pub struct Completion {
     pub mux: Mux,
     /// Result.
     pub result: Result<Outcome, SdoError>,
+    /// The transfer was a download (a write).
+    pub download: bool,
+}
+
+impl Completion {
+    /// A write that failed other than by the device's refusal (a timeout, a broken exchange):
+    /// the server may have applied it. Such a write must not be repeated blindly; read the
+    /// object back, or repeat it only where writing it twice is known to be harmless.
+    pub fn write_in_doubt(&self) -> bool {
+        self.download && matches!(&self.result, Err(e) if !e.is_device_answer())
+    }
 }
 
 /// Output of one client call.
@@ -118,6 +129,19 @@ enum Phase {
         sent: u8,
     },
     BlockDownloadEnd,
+}
+
+impl Phase {
+    fn is_download(&self) -> bool {
+        matches!(
+            self,
+            Phase::DownloadInit { .. }
+                | Phase::Download { .. }
+                | Phase::BlockDownloadInit { .. }
+                | Phase::BlockDownload { .. }
+                | Phase::BlockDownloadEnd
+        )
+    }
 }
 
 #[derive(Debug)]
@@ -337,6 +361,7 @@ impl SdoClient {
                     index: t.mux.index,
                     sub: t.mux.sub,
                 }),
+                download: t.phase.is_download(),
             });
         }
     }
@@ -360,6 +385,7 @@ impl SdoClient {
             return out;
         };
         let mux = t.mux;
+        let download = t.phase.is_download();
         let next = self.step(node, &mut t, frame.data(), &mut out.frames);
         match next {
             Next::Continue => {
@@ -372,12 +398,14 @@ impl SdoClient {
                     node,
                     mux,
                     result: Ok(outcome),
+                    download,
                 });
             }
             Next::Fail(error) => out.completions.push(Completion {
                 node,
                 mux,
                 result: Err(error),
+                download,
             }),
         }
         out.deadline = self.next_deadline();
@@ -844,7 +872,8 @@ mod tests {
             [Completion {
                 node: 5,
                 mux: Mux::new(0x1000, 0),
-                result: Ok(Outcome::Upload(vec![0x92, 0x01, 0x02, 0x00]))
+                result: Ok(Outcome::Upload(vec![0x92, 0x01, 0x02, 0x00])),
+                download: false,
             }]
         );
         assert!(!c.is_busy(5));
