@@ -35,11 +35,14 @@ fn controller(s: &str) -> Result<urcan::control::ControllerKind, String> {
     })
 }
 
-/// A positive, finite number of seconds (`--duration`).
-fn seconds(s: &str) -> Result<f64, String> {
-    match s.parse::<f64>() {
-        Ok(d) if d.is_finite() && d > 0.0 => Ok(d),
-        Ok(d) => Err(format!("{d}: must be a positive number of seconds")),
+/// A positive, finite number of seconds, at most `max` (`--duration`).
+fn seconds_up_to(s: &str, max: f64, what: &str) -> Result<f64, String> {
+    match s.trim().parse::<f64>() {
+        Ok(d) if d.is_finite() && d > 0.0 && d <= max => Ok(d),
+        Ok(d) if d.is_finite() && d > max => Err(format!(
+            "{s}: at most {max} s ({what}); a longer run would not end in any useful time"
+        )),
+        Ok(_) => Err(format!("{s}: must be a positive, finite number of seconds")),
         Err(e) => Err(format!("'{s}': {e}")),
     }
 }
@@ -80,6 +83,34 @@ struct SocketArg {
     /// /tmp/urcan-*.sock).
     #[arg(long)]
     socket: Option<std::path::PathBuf>,
+}
+
+/// `urcan sim --duration`: simulated seconds, at most an hour.
+fn sim_seconds(s: &str) -> Result<f64, String> {
+    seconds_up_to(s, 3600.0, "one hour of simulated time")
+}
+
+/// `urcan run --duration`: wall-clock seconds, at most 31 days.
+fn run_seconds(s: &str) -> Result<f64, String> {
+    seconds_up_to(s, 31.0 * 86400.0, "31 days")
+}
+
+/// A CANopen node id 1..=127 (`--node`).
+fn node_id(s: &str) -> Result<u8, String> {
+    match s.trim().parse::<i64>() {
+        Ok(n) if (1..=127).contains(&n) => Ok(n as u8),
+        Ok(n) => Err(format!("{n}: CANopen node ids are 1..=127")),
+        Err(e) => Err(format!("'{s}': {e} (expected a node id 1..=127)")),
+    }
+}
+
+/// A positive SDO timeout, at most one minute (`--timeout-ms`).
+fn timeout_ms(s: &str) -> Result<u32, String> {
+    match s.trim().parse::<i64>() {
+        Ok(n) if (1..=60_000).contains(&n) => Ok(n as u32),
+        Ok(n) => Err(format!("{n}: the timeout must be 1..=60000 ms")),
+        Err(e) => Err(format!("'{s}': {e} (expected milliseconds 1..=60000)")),
+    }
 }
 
 #[derive(Subcommand)]
@@ -148,7 +179,7 @@ enum Command {
         #[arg(long, value_parser = six, allow_hyphen_values = true)]
         pose: Option<[f64; 6]>,
         /// Joint move: exactly this long, s.
-        #[arg(long, value_parser = seconds, conflicts_with = "pose")]
+        #[arg(long, value_parser = sim_seconds, conflicts_with = "pose")]
         duration: Option<f64>,
         /// Joint move: fraction of the joint limits (0, 1]; pose move: TCP speed, m/s.
         #[arg(long)]
@@ -212,7 +243,7 @@ enum Command {
         #[arg(long, value_parser = six, allow_hyphen_values = true, default_value = "0,0,0,0,0,0")]
         qdd: [f64; 6],
         /// Payload mass at the flange, kg (centre of mass from the config's [payload]).
-        #[arg(long, allow_negative_numbers = true)]
+        #[arg(long, allow_hyphen_values = true)]
         payload: Option<f64>,
         /// Print JSON.
         #[arg(long)]
@@ -249,8 +280,8 @@ enum Command {
         /// CAN interface (e.g. vcan0).
         #[arg(long)]
         iface: String,
-        /// Node id of the server.
-        #[arg(long)]
+        /// Node id of the server, 1..=127.
+        #[arg(long, value_parser = node_id, allow_hyphen_values = true)]
         node: u8,
         /// Object as hex INDEX:SUB, e.g. 0x1018:01.
         object: String,
@@ -261,7 +292,7 @@ enum Command {
         #[arg(long)]
         block: bool,
         /// Timeout per response, ms.
-        #[arg(long, default_value_t = 1000)]
+        #[arg(long, default_value_t = 1000, value_parser = timeout_ms, allow_hyphen_values = true)]
         timeout_ms: u32,
     },
     /// The closed loop (bridge + emulated drives over the in-process bus) on a virtual clock.
@@ -275,8 +306,8 @@ enum Command {
         /// Path to track.
         #[arg(long, value_enum, default_value = "circle")]
         trajectory: urcan::bridge::sim::PathKind,
-        /// Total simulated time, s (default: boot + path + 0.5 s residual window).
-        #[arg(long, value_parser = seconds, allow_hyphen_values = true)]
+        /// Total simulated time, s, at most 3600 (default: boot + path + 0.5 s residual window).
+        #[arg(long, value_parser = sim_seconds, allow_hyphen_values = true)]
         duration: Option<f64>,
         /// Print JSON.
         #[arg(long)]
@@ -328,8 +359,8 @@ enum Command {
         /// What to do once enabled: hold the pose, or move to a path's start and run it.
         #[arg(long, value_enum, default_value = "hold")]
         trajectory: urcan::bridge::sim::PathKind,
-        /// Stop by itself after this many seconds of running.
-        #[arg(long, value_parser = seconds, allow_hyphen_values = true)]
+        /// Stop by itself after this many seconds of running (at most 31 days).
+        #[arg(long, value_parser = run_seconds, allow_hyphen_values = true)]
         duration: Option<f64>,
         /// Control socket path (default: $XDG_RUNTIME_DIR/urcan.sock, else /tmp/urcan-IFACE.sock).
         #[arg(long)]
@@ -546,6 +577,10 @@ fn run(cli: Cli) -> Result<(), CommandError> {
             budget,
         } => {
             let cfg = Config::from_model_arg(&config)?;
+            // The file the gains go into must load before the (long) search, not after it.
+            if let Some(p) = write.as_deref() {
+                Config::load(p)?;
+            }
             let opts = urcan::bridge::tune::TuneOptions { budget };
             commands::tune::run(&cfg, controller, &opts, write.as_deref(), json, &mut out)
                 .map(|_| ())
@@ -664,8 +699,29 @@ fn run(cli: Cli) -> Result<(), CommandError> {
     }
 }
 
+/// Rewrites negative numbers that clap would take for flags (`-inf`, `-.5`, `-5.`, `-1E3`) into
+/// the plain digit form it recognises as a value (`-1e999` for an infinity, which parses back to
+/// one): `urcan fk 0 -inf 0 0 0 0` is then refused as a non-finite angle, not as an unknown
+/// flag `-i`. Flags never parse as numbers, so none is touched.
+fn plain_negative_numbers(
+    args: impl Iterator<Item = std::ffi::OsString>,
+) -> Vec<std::ffi::OsString> {
+    args.map(|a| {
+        let Some(s) = a.to_str() else { return a };
+        if !s.starts_with('-') || s.starts_with("--") {
+            return a;
+        }
+        match s.parse::<f64>() {
+            Ok(v) if v.is_infinite() => "-1e999".into(),
+            Ok(v) if v.is_finite() => format!("{v}").into(),
+            _ => a,
+        }
+    })
+    .collect()
+}
+
 fn main() -> ExitCode {
-    let cli = Cli::parse();
+    let cli = Cli::parse_from(plain_negative_numbers(std::env::args_os()));
     urcan::logging::init();
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,

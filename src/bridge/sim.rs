@@ -335,8 +335,8 @@ pub fn simulate_on_with(
                     }
                 }
             }
-            progress(match (opts.duration_s, p.last, p.path_window) {
-                (None, Some(sample), Some((_, t1))) => SimProgress {
+            progress(match (opts.duration_s, sample.path_window) {
+                (None, Some((_, t1))) => SimProgress {
                     done_s: sample.t,
                     total_s: t1 + 0.5 + opts.tail_s,
                 },

@@ -75,7 +75,22 @@ pub fn simulate_with_progress(cfg: &Config, o: &SimOptions) -> Result<SimReport,
     Ok(r)
 }
 
+/// Opens (creates) an output file before a run, so a bad path fails at once and names itself.
+fn check_writable(flag: &str, p: &std::path::Path) -> Result<(), CommandError> {
+    std::fs::OpenOptions::new()
+        .write(true)
+        .create(true)
+        .truncate(true)
+        .open(p)
+        .map(|_| ())
+        .map_err(|e| CommandError(format!("{flag} {}: {e}", p.display())))
+}
+
 /// Runs `urcan sim`.
+///
+/// Refuses a configuration over the bus budget as `urcan busload` and `urcan run` do (the
+/// in-process bus would carry it, a real one could not), checks the output paths first, and
+/// prints no metrics for a run that never reached its path.
 pub fn run(
     cfg: &Config,
     opts: &SimOptions,
@@ -84,25 +99,40 @@ pub fn run(
     log: Option<&std::path::Path>,
     out: &mut dyn Write,
 ) -> Result<SimReport, CommandError> {
+    // The bus budget is checked by the simulation itself, as `urcan run` checks it.
+    if let Some(p) = plot {
+        check_writable("--plot", p)?;
+    }
+    if let Some(p) = log {
+        check_writable("--log", p)?;
+    }
     let mut o = opts.clone();
     o.series |= plot.is_some();
     o.record_log |= log.is_some();
     let r = simulate_with_progress(cfg, &o)?;
     if json {
         writeln!(out, "{}", serde_json::to_string(&r).expect("serialisable"))?;
-    } else {
+    } else if !r.incomplete {
         print_report(&r, out)?;
     }
     if let Some(p) = plot {
-        crate::commands::plot::tracking_plot(p, &[&r]).map_err(CommandError::msg)?;
+        crate::commands::plot::tracking_plot(p, &[&r])
+            .map_err(|e| CommandError(format!("--plot {}: {e}", p.display())))?;
     }
     if let Some(p) = log {
         std::fs::write(p, r.log.join("\n") + "\n")
-            .map_err(|e| CommandError(format!("writing {}: {e}", p.display())))?;
+            .map_err(|e| CommandError(format!("--log {}: {e}", p.display())))?;
     }
     if r.incomplete {
+        let within = match opts.duration_s {
+            Some(d) => format!(
+                " within --duration {d} s ({:.3} s simulated; boot, SDO configuration and enable take a few tenths of a second: omit --duration or give more)",
+                r.sim_time_s
+            ),
+            None => String::new(),
+        };
         return Err(CommandError(format!(
-            "the run never reached its path{}",
+            "the run never reached its path{within}{}",
             r.fault
                 .as_deref()
                 .map_or(String::new(), |f| format!(": {f}"))
