@@ -184,6 +184,52 @@ fn friction(j: &JointParams, thetad: f64) -> f64 {
     j.viscous * thetad + j.coulomb * s
 }
 
+/// Solves M x = b for a symmetric positive definite 6×6 M (its lower triangle is read) by an
+/// unrolled LDLᵀ factorisation: no square roots, six divisions. `None` if M is not positive
+/// definite (what nalgebra's Cholesky reports), so callers fall back as before.
+#[inline]
+pub fn solve_spd(m: &Matrix6<f64>, b: &[f64; 6]) -> Option<[f64; 6]> {
+    let mut l = [[0.0f64; 6]; 6];
+    let mut dd = [0.0f64; 6];
+    let mut dinv = [0.0f64; 6];
+    for j in 0..6 {
+        // w_k = L_jk d_k for k < j.
+        let mut w = [0.0f64; 6];
+        let mut d = m[(j, j)];
+        for k in 0..j {
+            w[k] = l[j][k] * dd[k];
+            d -= l[j][k] * w[k];
+        }
+        if !(d > 0.0) {
+            return None;
+        }
+        dd[j] = d;
+        dinv[j] = 1.0 / d;
+        for i in j + 1..6 {
+            let mut v = m[(i, j)];
+            for k in 0..j {
+                v -= l[i][k] * w[k];
+            }
+            l[i][j] = v * dinv[j];
+        }
+    }
+    let mut y = *b;
+    for i in 1..6 {
+        for k in 0..i {
+            y[i] -= l[i][k] * y[k];
+        }
+    }
+    for i in 0..6 {
+        y[i] *= dinv[i];
+    }
+    for i in (0..5).rev() {
+        for k in i + 1..6 {
+            y[i] -= l[k][i] * y[k];
+        }
+    }
+    Some(y)
+}
+
 fn pack(s: &PlantState) -> X {
     let mut x = [0.0; 30];
     x[0..6].copy_from_slice(&s.q);
@@ -406,13 +452,8 @@ impl ArmPlant {
                 dx[i] = 0.0;
             }
         }
-        let qdd = m
-            .cholesky()
-            .map(|c| c.solve(&rhs))
-            .unwrap_or_else(Vector6::zeros);
-        for i in 0..6 {
-            dx[6 + i] = qdd[i];
-        }
+        let qdd = solve_spd(&m, &rhs.into()).unwrap_or([0.0; 6]);
+        dx[6..12].copy_from_slice(&qdd);
         dx
     }
 
@@ -580,6 +621,21 @@ mod tests {
             j.spring_damping = 0.0;
             p.set_joint(i, j);
         }
+    }
+
+    #[test]
+    fn ldlt_solve_matches_cholesky() {
+        let d = Dynamics::from_config(&Config::preset("ur5").unwrap());
+        let m = d.mass_matrix(&[0.3, -1.0, 1.2, -0.5, 0.7, 0.1]);
+        let b = [1.0, -2.0, 0.5, 0.25, -0.125, 3.0];
+        let x = solve_spd(&m, &b).unwrap();
+        let y = m.cholesky().unwrap().solve(&Vector6::from(b));
+        for i in 0..6 {
+            assert!((x[i] - y[i]).abs() < 1e-12 * (1.0 + y[i].abs()), "{i}");
+        }
+        let mut bad = m;
+        bad[(3, 3)] = -1.0;
+        assert!(solve_spd(&bad, &b).is_none());
     }
 
     #[test]

@@ -37,6 +37,9 @@ pub struct Dynamics {
     bare6: LinkInertia,
     /// Gravity in the base frame, m/s².
     pub gravity: Vector3<f64>,
+    /// UR structure (α = [π/2, 0, 0, π/2, −π/2, 0], a1 = a4 = a5 = a6 = 0, d2 = d3 = 0): RNEA
+    /// and the mass matrix take the specialised paths of [`ur`].
+    ur: bool,
 }
 
 #[inline(always)]
@@ -106,6 +109,7 @@ impl Dynamics {
             links,
             bare6: links[5],
             gravity,
+            ur: arm.is_ur_structure(),
         }
     }
 
@@ -137,7 +141,29 @@ impl Dynamics {
     }
 
     /// RNEA with an explicit gravity vector (zero for the velocity terms alone).
+    #[inline]
     pub fn rnea_with_gravity(
+        &self,
+        q: &Joints,
+        qd: &Joints,
+        qdd: &Joints,
+        gravity: &Vector3<f64>,
+    ) -> Joints {
+        if self.ur {
+            ur::rnea(self, q, qd, qdd, gravity)
+        } else {
+            self.rnea_chain(q, qd, qdd, gravity)
+        }
+    }
+
+    /// Whether the specialised UR paths are in use.
+    pub fn is_ur_structure(&self) -> bool {
+        self.ur
+    }
+
+    /// RNEA for any DH geometry: full rotations and lever arms at every link. The UR path is
+    /// checked against it by tests.
+    pub fn rnea_chain(
         &self,
         q: &Joints,
         qd: &Joints,
@@ -200,7 +226,18 @@ impl Dynamics {
     }
 
     /// Joint-space mass matrix M(q), symmetric positive definite.
+    #[inline]
     pub fn mass_matrix(&self, q: &Joints) -> Matrix6<f64> {
+        if self.ur {
+            ur::mass_matrix(self, q)
+        } else {
+            self.mass_matrix_chain(q)
+        }
+    }
+
+    /// Mass matrix for any DH geometry (composite rigid bodies in the base frame, full 3×3
+    /// products). The UR path is checked against it by tests.
+    pub fn mass_matrix_chain(&self, q: &Joints) -> Matrix6<f64> {
         // Base-frame pose of each DH frame, and each link's mass, first moment and inertia about
         // the base origin.
         let mut rot = Matrix3::identity();
@@ -289,6 +326,311 @@ impl Dynamics {
     }
 }
 
+/// RNEA and the mass matrix specialised to the UR structure. Every DH rotation is Rz(q)·Rx(α)
+/// with α ∈ {π/2, 0, −π/2}, so Rx is a signed permutation (free) and Rz four products; every
+/// link offset (a_i, d_i sin α_i, d_i cos α_i) has one non-zero component, so the lever-arm cross
+/// products are two products each; the sines and cosines of all joints come from one
+/// vectorisable pass. The general paths ([`Dynamics::rnea_chain`],
+/// [`Dynamics::mass_matrix_chain`]) compute the same quantities for any DH geometry and check
+/// these in the tests.
+mod ur {
+    use super::{Dynamics, Joints, LinkInertia};
+    use crate::model::trig::sin_cos_n;
+    use nalgebra::{Matrix3, Matrix6, Vector3};
+
+    type V = [f64; 3];
+
+    #[inline(always)]
+    fn add(a: V, b: V) -> V {
+        [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
+    }
+    #[inline(always)]
+    fn scale(a: V, k: f64) -> V {
+        [a[0] * k, a[1] * k, a[2] * k]
+    }
+    #[inline(always)]
+    fn dot(a: V, b: V) -> f64 {
+        a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+    }
+    #[inline(always)]
+    fn cross(a: V, b: V) -> V {
+        [
+            a[1] * b[2] - a[2] * b[1],
+            a[2] * b[0] - a[0] * b[2],
+            a[0] * b[1] - a[1] * b[0],
+        ]
+    }
+    #[inline(always)]
+    fn mat(m: &Matrix3<f64>, v: V) -> V {
+        [
+            m[(0, 0)] * v[0] + m[(0, 1)] * v[1] + m[(0, 2)] * v[2],
+            m[(1, 0)] * v[0] + m[(1, 1)] * v[1] + m[(1, 2)] * v[2],
+            m[(2, 0)] * v[0] + m[(2, 1)] * v[1] + m[(2, 2)] * v[2],
+        ]
+    }
+    #[inline(always)]
+    fn col(m: &Matrix3<f64>, j: usize) -> V {
+        [m[(0, j)], m[(1, j)], m[(2, j)]]
+    }
+    /// Rz(q)·v.
+    #[inline(always)]
+    fn rz(s: f64, c: f64, v: V) -> V {
+        [c * v[0] - s * v[1], s * v[0] + c * v[1], v[2]]
+    }
+    /// Rz(q)ᵀ·v.
+    #[inline(always)]
+    fn rzt(s: f64, c: f64, v: V) -> V {
+        [c * v[0] + s * v[1], c * v[1] - s * v[0], v[2]]
+    }
+    /// Rx(α)·v for α = π/2 (A = 1), 0 (A = 0), −π/2 (A = −1).
+    #[inline(always)]
+    fn rx<const A: i8>(v: V) -> V {
+        match A {
+            1 => [v[0], -v[2], v[1]],
+            -1 => [v[0], v[2], -v[1]],
+            _ => v,
+        }
+    }
+    /// Rx(α)ᵀ·v.
+    #[inline(always)]
+    fn rxt<const A: i8>(v: V) -> V {
+        match A {
+            1 => [v[0], v[2], -v[1]],
+            -1 => [v[0], -v[2], v[1]],
+            _ => v,
+        }
+    }
+    /// w × (r·e_X).
+    #[inline(always)]
+    fn cross_axis<const X: usize>(w: V, r: f64) -> V {
+        match X {
+            0 => [0.0, w[2] * r, -w[1] * r],
+            1 => [-w[2] * r, 0.0, w[0] * r],
+            _ => [w[1] * r, -w[0] * r, 0.0],
+        }
+    }
+
+    /// Forward pass of link i: its angular velocity and acceleration and its origin's linear
+    /// acceleration in frame i, from frame i−1's. The offset of frame i from frame i−1, in
+    /// frame i, is r·e_X.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn forward<const A: i8, const X: usize>(
+        (s, c): (f64, f64),
+        r: f64,
+        qd: f64,
+        qdd: f64,
+        wp: V,
+        wdp: V,
+        ap: V,
+    ) -> (V, V, V) {
+        let w = rxt::<A>(rzt(s, c, [wp[0], wp[1], wp[2] + qd]));
+        let wd = rxt::<A>(rzt(
+            s,
+            c,
+            [wdp[0] + qd * wp[1], wdp[1] - qd * wp[0], wdp[2] + qdd],
+        ));
+        let a = add(
+            rxt::<A>(rzt(s, c, ap)),
+            add(cross_axis::<X>(wd, r), cross(w, cross_axis::<X>(w, r))),
+        );
+        (w, wd, a)
+    }
+
+    /// Backward pass of link i: the force and moment link i−1 exerts on it (frame i) from the
+    /// child's, already rotated into frame i, and the joint torque (the moment about z_{i−1}).
+    #[inline(always)]
+    fn backward<const A: i8, const X: usize>(
+        l: &LinkInertia,
+        r: f64,
+        (w, wd, a): (V, V, V),
+        rf: V,
+        rn: V,
+    ) -> (V, V, f64) {
+        let com = [l.com.x, l.com.y, l.com.z];
+        let ac = add(a, add(cross(wd, com), cross(w, cross(w, com))));
+        let mac = scale(ac, l.mass);
+        let f = add(rf, mac);
+        let iw = mat(&l.inertia, w);
+        let n = add(
+            add(rn, scale(cross_axis::<X>(f, r), -1.0)),
+            add(add(cross(com, mac), mat(&l.inertia, wd)), cross(w, iw)),
+        );
+        let tau = match A {
+            1 => n[1],
+            -1 => -n[1],
+            _ => n[2],
+        };
+        (f, n, tau)
+    }
+
+    /// RNEA of a UR-structured arm; the same recursion as [`Dynamics::rnea_chain`].
+    pub(super) fn rnea(
+        dy: &Dynamics,
+        q: &Joints,
+        qd: &Joints,
+        qdd: &Joints,
+        gravity: &Vector3<f64>,
+    ) -> Joints {
+        let (s, c) = sin_cos_n(q);
+        let sc = |i: usize| (s[i], c[i]);
+        let (d1, a2, a3, d4, d5, d6) = (dy.d[0], dy.a[1], dy.a[2], dy.d[3], dy.d[4], dy.d[5]);
+        let l = &dy.links;
+        // Link 1: the base is at rest, so ω1 = q̇1·y1 and ω̇1 = q̈1·y1, parallel to its offset
+        // d1·y1: only gravity (as a base acceleration −g) accelerates its origin.
+        let w1 = [0.0, qd[0], 0.0];
+        let wd1 = [0.0, qdd[0], 0.0];
+        let a1 = rxt::<1>(rzt(s[0], c[0], [-gravity.x, -gravity.y, -gravity.z]));
+        let k1 = (w1, wd1, a1);
+        let k2 = forward::<0, 0>(sc(1), a2, qd[1], qdd[1], k1.0, k1.1, k1.2);
+        let k3 = forward::<0, 0>(sc(2), a3, qd[2], qdd[2], k2.0, k2.1, k2.2);
+        let k4 = forward::<1, 1>(sc(3), d4, qd[3], qdd[3], k3.0, k3.1, k3.2);
+        let k5 = forward::<-1, 1>(sc(4), -d5, qd[4], qdd[4], k4.0, k4.1, k4.2);
+        let k6 = forward::<0, 2>(sc(5), d6, qd[5], qdd[5], k5.0, k5.1, k5.2);
+        let z = [0.0; 3];
+        let (f6, n6, t6) = backward::<0, 2>(&l[5], d6, k6, z, z);
+        let (f5, n5, t5) = backward::<-1, 1>(
+            &l[4],
+            -d5,
+            k5,
+            rz(s[5], c[5], f6),
+            rz(s[5], c[5], n6),
+        );
+        let (s4, c4) = (s[4], c[4]);
+        let (f4, n4, t4) = backward::<1, 1>(
+            &l[3],
+            d4,
+            k4,
+            rz(s4, c4, rx::<-1>(f5)),
+            rz(s4, c4, rx::<-1>(n5)),
+        );
+        let (s3, c3) = (s[3], c[3]);
+        let (f3, n3, t3) = backward::<0, 0>(
+            &l[2],
+            a3,
+            k3,
+            rz(s3, c3, rx::<1>(f4)),
+            rz(s3, c3, rx::<1>(n4)),
+        );
+        let (f2, n2, t2) = backward::<0, 0>(&l[1], a2, k2, rz(s[2], c[2], f3), rz(s[2], c[2], n3));
+        let (_, _, t1) = backward::<1, 1>(&l[0], d1, k1, rz(s[1], c[1], f2), rz(s[1], c[1], n2));
+        [t1, t2, t3, t4, t5, t6]
+    }
+
+    /// Mass matrix of a UR-structured arm by composite rigid bodies, in the coordinates of DH
+    /// frame 1. M does not depend on q1, and in frame 1 nothing needs it: joint 1's axis is y1
+    /// through the origin, joints 2–4 are z1 through points of the x1–y1 plane (their links
+    /// rotate about z1 only, so their inertias need Rz products alone), and only the wrist's
+    /// two links need a chain of rotations. Per joint j, M_ij = s_i·(I^C_j s_j), with I^C_j s_j
+    /// formed from the composite mass, first moment, and the inertia of the composite applied
+    /// to joint j's axis (summed link by link, so no 3×3 composite is ever built).
+    pub(super) fn mass_matrix(dy: &Dynamics, q: &Joints) -> Matrix6<f64> {
+        let (s, c) = sin_cos_n(&[q[1], q[1] + q[2], q[1] + q[2] + q[3], q[4], q[5]]);
+        let (s2, c2, sb, cb, sw, cw, s5, c5, s6, c6) =
+            (s[0], c[0], s[1], c[1], s[2], c[2], s[3], c[3], s[4], c[4]);
+        let (a2, a3, d4, d5, d6) = (dy.a[1], dy.a[2], dy.d[3], dy.d[4], dy.d[5]);
+        let l = &dy.links;
+        let r2 = |v: V| rz(s2, c2, v);
+        let r3 = |v: V| rz(sb, cb, v);
+        let r4 = |v: V| rz(sw, cw, rx::<1>(v));
+        let r5 = |v: V| r4(rz(s5, c5, rx::<-1>(v)));
+        let r56 = |v: V| rz(s6, c6, v);
+        // Origins of frames 1..=6 (frame 1's is 0) and the wrist axes z4, z5.
+        let o2 = [a2 * c2, a2 * s2, 0.0];
+        let o3 = [o2[0] + a3 * cb, o2[1] + a3 * sb, 0.0];
+        let o4 = [o3[0], o3[1], d4];
+        let z4 = [sw, -cw, 0.0];
+        let o5 = [o4[0] + d5 * sw, o4[1] - d5 * cw, d4];
+        let z5 = [-s5 * cw, -s5 * sw, c5];
+        let o6 = add(o5, scale(z5, d6));
+        let com = |k: usize| -> V { [l[k].com.x, l[k].com.y, l[k].com.z] };
+        // Centres of mass in frame 1 and first moments.
+        let cm = [
+            com(0),
+            add(o2, r2(com(1))),
+            add(o3, r3(com(2))),
+            add(o4, r4(com(3))),
+            add(o5, r5(com(4))),
+            add(o6, r5(r56(com(5)))),
+        ];
+        let h: [V; 6] = std::array::from_fn(|k| scale(cm[k], l[k].mass));
+        // Link k's inertia about the origin applied to a direction w: R I Rᵀ w + (h·c) w − h (c·w).
+        let par = |k: usize, w: V| -> V { add(scale(w, dot(h[k], cm[k])), scale(h[k], -dot(cm[k], w))) };
+        let inr = |k: usize| &l[k].inertia;
+        // The same for w = z1: (−hx cz, −hy cz, hx cx + hy cy).
+        let par_z = |k: usize| -> V {
+            let (hk, ck) = (h[k], cm[k]);
+            [-hk[0] * ck[2], -hk[1] * ck[2], hk[0] * ck[0] + hk[1] * ck[1]]
+        };
+        // Direction z1 (joints 2–4) seen in each link's frame: z1 in frames 2, 3; y4 in frame 4;
+        // (s5, 0, c5) in frame 5; its Rz(q6)ᵀ in frame 6.
+        let u6 = [c6 * s5, -s6 * s5, c5];
+        let jz: [V; 5] = [
+            add(r2(col(inr(1), 2)), par_z(1)),
+            add(r3(col(inr(2), 2)), par_z(2)),
+            add(r4(col(inr(3), 1)), par_z(3)),
+            add(r5(mat(inr(4), [s5, 0.0, c5])), par_z(4)),
+            add(r5(r56(mat(inr(5), u6))), par_z(5)),
+        ];
+        // Direction z4 (joint 5): −y5 in frame 5, (−s6, −c6, 0) in frame 6; z5 (joint 6): z6.
+        let jz4 = add(
+            r5(add(scale(col(inr(4), 1), -1.0), r56(mat(inr(5), [-s6, -c6, 0.0])))),
+            add(par(4, z4), par(5, z4)),
+        );
+        let jz5 = add(r5(r56(col(inr(5), 2))), par(5, z5));
+        // M11: y1 (joint 1) in each link's frame, quadratic forms of the rotational inertias
+        // plus the parallel-axis terms m (cx² + cz²).
+        let quad = |k: usize, u: V| dot(u, mat(inr(k), u));
+        let y5 = [c5 * sw, cw, -s5 * sw];
+        let m11 = inr(0)[(1, 1)]
+            + quad(1, [s2, c2, 0.0])
+            + quad(2, [sb, cb, 0.0])
+            + quad(3, [sw, 0.0, -cw])
+            + quad(4, y5)
+            + quad(5, rzt(s6, c6, y5))
+            + (0..6)
+                .map(|k| h[k][0] * cm[k][0] + h[k][2] * cm[k][2])
+                .sum::<f64>();
+        // Composites (links j..6), for j = 2..=6 (index 1..=5).
+        let mut mc = [0.0; 6];
+        let mut hc = [[0.0; 3]; 6];
+        let mut jzc = [[0.0; 3]; 6];
+        mc[5] = l[5].mass;
+        hc[5] = h[5];
+        jzc[5] = jz[4];
+        for k in (1..5).rev() {
+            mc[k] = mc[k + 1] + l[k].mass;
+            hc[k] = add(hc[k + 1], h[k]);
+            jzc[k] = add(jzc[k + 1], jz[k - 1]);
+        }
+        let ez = [0.0, 0.0, 1.0];
+        let ax: [V; 6] = [[0.0, 1.0, 0.0], ez, ez, ez, z4, z5];
+        let lin: [V; 6] = [
+            [0.0; 3],
+            [0.0; 3],
+            [o2[1], -o2[0], 0.0],
+            [o3[1], -o3[0], 0.0],
+            cross(o4, z4),
+            cross(o5, z5),
+        ];
+        let jw = [[0.0; 3], jzc[1], jzc[2], jzc[3], jz4, jz5];
+        let mut out = Matrix6::zeros();
+        out[(0, 0)] = m11;
+        for j in 1..6 {
+            let (w, v) = (ax[j], lin[j]);
+            let p = add(scale(v, mc[j]), cross(w, hc[j]));
+            let lj = add(jw[j], cross(hc[j], v));
+            for i in 0..=j {
+                let mij = dot(ax[i], lj) + dot(lin[i], p);
+                out[(i, j)] = mij;
+                out[(j, i)] = mij;
+            }
+        }
+        out
+    }
+}
+
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -318,6 +660,73 @@ mod tests {
                 for i in 0..6 {
                     assert!((m[(i, j)] - col[i]).abs() < 1e-12, "M[{i},{j}]");
                 }
+            }
+        }
+    }
+
+    /// A UR-structured arm with full (non-diagonal) inertia tensors, off-axis centres of mass
+    /// and a tilted gravity, so that every term of the specialised paths is exercised.
+    fn random_ur(rng: &mut impl Rng, preset: &str) -> Dynamics {
+        let cfg = Config::preset(preset).unwrap();
+        let arm = Arm::from_config(&cfg);
+        let links = std::array::from_fn(|_| {
+            let a = Matrix3::from_fn(|_, _| rng.gen_range(-0.2..0.2));
+            LinkInertia {
+                mass: rng.gen_range(0.5..8.0),
+                com: Vector3::from_fn(|_, _| rng.gen_range(-0.15..0.15)),
+                inertia: a * a.transpose() + Matrix3::identity() * 1e-3,
+            }
+        });
+        let g = Vector3::new(
+            rng.gen_range(-2.0..2.0),
+            rng.gen_range(-2.0..2.0),
+            -9.81,
+        );
+        Dynamics::new(&arm, links, g).with_payload(1.5, [0.01, -0.02, 0.05])
+    }
+
+    #[test]
+    fn ur_paths_equal_general_chain() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+        for (name, _) in crate::config::PRESETS {
+            for _ in 0..20 {
+                let dynm = random_ur(&mut rng, name);
+                assert!(dynm.is_ur_structure());
+                for _ in 0..20 {
+                    let q: Joints = std::array::from_fn(|_| rng.gen_range(-7.0..7.0));
+                    let qd: Joints = std::array::from_fn(|_| rng.gen_range(-3.0..3.0));
+                    let qdd: Joints = std::array::from_fn(|_| rng.gen_range(-10.0..10.0));
+                    let a = dynm.rnea(&q, &qd, &qdd);
+                    let b = dynm.rnea_chain(&q, &qd, &qdd, &dynm.gravity);
+                    for i in 0..6 {
+                        assert!((a[i] - b[i]).abs() < 1e-11 * (1.0 + b[i].abs()), "{name} tau[{i}]");
+                    }
+                    let (ma, mb) = (dynm.mass_matrix(&q), dynm.mass_matrix_chain(&q));
+                    assert!((ma - mb).amax() < 1e-12 * (1.0 + mb.amax()), "{name}: {ma} vs {mb}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn general_paths_serve_other_geometry() {
+        let cfg = Config::preset("ur5").unwrap();
+        let mut k = cfg.kinematics.clone();
+        k.alpha[2] += 0.01;
+        k.d[1] = 0.02;
+        let arm = Arm::from_dh(k.d, k.a, k.alpha);
+        let base = Dynamics::from_config(&cfg);
+        let dynm = Dynamics::new(&arm, *base.links(), base.gravity);
+        assert!(!dynm.is_ur_structure());
+        let q = [0.3, -1.1, 1.4, -0.7, 0.9, 0.2];
+        let m = dynm.mass_matrix(&q);
+        assert_eq!(m, dynm.mass_matrix_chain(&q));
+        for j in 0..6 {
+            let mut e = [0.0; 6];
+            e[j] = 1.0;
+            let col = dynm.rnea_with_gravity(&q, &[0.0; 6], &e, &Vector3::zeros());
+            for i in 0..6 {
+                assert!((m[(i, j)] - col[i]).abs() < 1e-12, "M[{i},{j}]");
             }
         }
     }

@@ -22,8 +22,8 @@
 
 use super::kinematics::{Arm, Joints};
 use super::pose::Pose;
-use super::trig::{acos, asin, atan2, sin_cos};
-use nalgebra::{Matrix6, Vector3, Vector6};
+use super::trig::{atan2_n, round_fast, sin_cos};
+use nalgebra::{Matrix6, Vector6};
 use serde::Serialize;
 use std::f64::consts::{PI, TAU};
 
@@ -157,30 +157,31 @@ pub enum IkError {
 /// Tolerance below which |sin q5| is treated as the wrist singularity.
 pub const WRIST_SINGULAR_EPS: f64 = 1e-10;
 
-#[inline]
+#[inline(always)]
 fn wrap_near(x: f64, seed: f64) -> f64 {
     let d = x - seed;
-    seed + (d - TAU * (d / TAU).round())
+    seed + (d - TAU * round_fast(d * (1.0 / TAU)))
 }
 
 /// Brings each angle to the representative nearest the seed, then into the limits by ±2π steps;
 /// `None` if no representative fits.
 #[inline]
 fn fit(q: &mut Joints, seed: &Joints, limits: &[[f64; 2]; 6]) -> bool {
+    let mut v: Joints = std::array::from_fn(|i| wrap_near(q[i], seed[i]));
+    let mut ok = true;
     for i in 0..6 {
-        let mut v = wrap_near(q[i], seed[i]);
         let [lo, hi] = limits[i];
-        if v < lo {
-            v += TAU * ((lo - v) / TAU).ceil();
-        } else if v > hi {
-            v -= TAU * ((v - hi) / TAU).ceil();
+        if !(v[i] >= lo && v[i] <= hi) {
+            if v[i] < lo {
+                v[i] += TAU * ((lo - v[i]) / TAU).ceil();
+            } else if v[i] > hi {
+                v[i] -= TAU * ((v[i] - hi) / TAU).ceil();
+            }
+            ok &= v[i] >= lo && v[i] <= hi;
         }
-        if v < lo || v > hi {
-            return false;
-        }
-        q[i] = v;
     }
-    true
+    *q = v;
+    ok
 }
 
 #[inline]
@@ -201,7 +202,26 @@ pub fn solve_all(arm: &Arm, target: &Pose, seed: &Joints) -> Result<IkSolutions,
     solve_all_unchecked(arm, target, seed)
 }
 
+type V = [f64; 3];
+
+#[inline(always)]
+fn comb(a: f64, x: &V, b: f64, y: &V, c: f64, z: &V) -> V {
+    [
+        a * x[0] + b * y[0] + c * z[0],
+        a * x[1] + b * y[1] + c * z[1],
+        a * x[2] + b * y[2] + c * z[2],
+    ]
+}
+
 /// [`solve_all`] without the geometry check (the caller knows the arm is UR-structured).
+///
+/// Organised for throughput: the sines and cosines of both shoulder angles come from the
+/// wrist centre's direction (no trigonometric call), those of q6 from the z1 components of x6
+/// and y6, and every per-branch angle — q5 and q6 of both shoulders, then q2+q3+q4, q3, the
+/// shoulder–wrist direction and the elbow offset of all four shoulder × wrist branches — is
+/// taken in two batches of branch-free arctangents; the elbow branches share theirs (±q3,
+/// base ∓ offset). Branches that turn out unreachable are computed with clamped values and
+/// dropped afterwards, so the arithmetic does not branch on the pose.
 pub fn solve_all_unchecked(
     arm: &Arm,
     target: &Pose,
@@ -220,12 +240,13 @@ pub fn solve_all_unchecked(
         return Err(IkError::NonFinite);
     }
     let (d1, a2, a3, d4, d5, d6) = (arm.d[0], arm.a[1], arm.a[2], arm.d[3], arm.d[4], arm.d[5]);
-    let x6 = r.column(0);
-    let y6 = r.column(1);
-    let z6 = r.column(2);
-    let p5 = p - d6 * z6;
+    let x6: V = [r[(0, 0)], r[(1, 0)], r[(2, 0)]];
+    let y6: V = [r[(0, 1)], r[(1, 1)], r[(2, 1)]];
+    let z6: V = [r[(0, 2)], r[(1, 2)], r[(2, 2)]];
+    let p = [p.x, p.y, p.z];
+    let p5 = [p[0] - d6 * z6[0], p[1] - d6 * z6[1], p[2] - d6 * z6[2]];
 
-    let rxy2 = p5.x * p5.x + p5.y * p5.y;
+    let rxy2 = p5[0] * p5[0] + p5[1] * p5[1];
     if rxy2 < d4 * d4 {
         return Err(IkError::ShoulderUnreachable {
             radius: rxy2.sqrt(),
@@ -233,10 +254,101 @@ pub fn solve_all_unchecked(
         });
     }
     let rxy = rxy2.sqrt();
-    let phi = atan2(p5.y, p5.x);
-    let asn = asin((d4 / rxy).clamp(-1.0, 1.0));
-    let q1s = [phi + asn, phi + PI - asn];
     let n_q1 = if (rxy2 - d4 * d4) <= 0.0 { 1 } else { 2 };
+    // q1 = φ + asin(d4/R) or φ + π − asin(d4/R); their sines and cosines by angle sums.
+    let sa = (d4 / rxy).clamp(-1.0, 1.0);
+    let ca = ((1.0 - sa) * (1.0 + sa)).sqrt();
+    let (sphi, cphi) = (p5[1] / rxy, p5[0] / rxy);
+    let [phi, asn] = atan2_n(&[p5[1], sa], &[p5[0], ca]);
+    let q1 = [phi + asn, phi + PI - asn];
+    let s1 = [sphi * ca + cphi * sa, cphi * sa - sphi * ca];
+    let c1 = [cphi * ca - sphi * sa, -(cphi * ca + sphi * sa)];
+
+    // Per shoulder branch k: cos q5, and |sin q5| from z1·x6 = cos q6·sin q5 and
+    // z1·y6 = −sin q6·sin q5 (accurate near the wrist singularity, where sqrt(1 − cos²) loses
+    // half the digits).
+    let mut c5 = [0.0; 2];
+    let mut ok5 = [false; 2];
+    let mut zx = [0.0; 2];
+    let mut zy = [0.0; 2];
+    let mut s5abs = [0.0; 2];
+    for k in 0..2 {
+        let c = (s1[k] * p[0] - c1[k] * p[1] - d4) / d6;
+        ok5[k] = c.abs() <= 1.0 + 1e-12;
+        c5[k] = c.clamp(-1.0, 1.0);
+        zx[k] = s1[k] * x6[0] - c1[k] * x6[1];
+        zy[k] = s1[k] * y6[0] - c1[k] * y6[1];
+        s5abs[k] = (zx[k] * zx[k] + zy[k] * zy[k]).sqrt();
+    }
+    let [q5a0, q5a1, q6a0, q6a1] = atan2_n(
+        &[s5abs[0], s5abs[1], -zy[0], -zy[1]],
+        &[c5[0], c5[1], zx[0], zx[1]],
+    );
+    let (q5a, q6a) = ([q5a0, q5a1], [q6a0, q6a1]);
+    let singular = [s5abs[0] <= WRIST_SINGULAR_EPS, s5abs[1] <= WRIST_SINGULAR_EPS];
+    let seed6 = if singular[0] || singular[1] {
+        sin_cos(seed[5])
+    } else {
+        (0.0, 1.0)
+    };
+
+    // Per shoulder × wrist branch m = 2k + w (w = 1: sin q5 < 0).
+    let mut q5 = [0.0; 4];
+    let mut s5 = [0.0; 4];
+    let mut q6 = [0.0; 4];
+    let mut px = [0.0; 4];
+    let mut c3 = [0.0; 4];
+    let mut s3abs = [0.0; 4];
+    let mut ok3 = [false; 4];
+    let mut ys = [0.0; 16];
+    let mut xs = [0.0; 16];
+    for m in 0..4 {
+        let (k, flip) = (m / 2, m % 2 == 1);
+        let sg = if flip { -1.0 } else { 1.0 };
+        q5[m] = sg * q5a[k];
+        s5[m] = sg * s5abs[k];
+        let (s6, c6) = if singular[k] {
+            q6[m] = seed[5];
+            seed6
+        } else {
+            // Flipping the wrist turns q6 by π.
+            q6[m] = q6a[k] + if flip { PI } else { 0.0 };
+            let inv = sg / s5abs[k];
+            (-zy[k] * inv, zx[k] * inv)
+        };
+        let (s1, c1, c5) = (s1[k], c1[k], c5[k]);
+        // x4 = c5c6·x6 − c5s6·y6 − s5·z6 ; z4 = −s6·x6 − c6·y6.
+        let x4 = comb(c5 * c6, &x6, -c5 * s6, &y6, -s5[m], &z6);
+        let z4 = [
+            -s6 * x6[0] - c6 * y6[0],
+            -s6 * x6[1] - c6 * y6[1],
+            -s6 * x6[2] - c6 * y6[2],
+        ];
+        // Origin of frame 3 relative to frame 1, in frame 1 (x1 horizontal, y1 = up).
+        let p3 = [
+            p5[0] - d5 * z4[0] - d4 * s1,
+            p5[1] - d5 * z4[1] + d4 * c1,
+            p5[2] - d5 * z4[2],
+        ];
+        px[m] = c1 * p3[0] + s1 * p3[1];
+        let py = p3[2] - d1;
+        let dd = px[m] * px[m] + py * py;
+        let c = (dd - a2 * a2 - a3 * a3) / (2.0 * a2 * a3);
+        ok3[m] = c.abs() <= 1.0 + 1e-12;
+        let c = c.clamp(-1.0, 1.0);
+        c3[m] = c;
+        s3abs[m] = (1.0 - c * c).sqrt();
+        // q2+q3+q4, acos(c3), the shoulder–wrist direction, the elbow offset.
+        ys[m] = x4[2];
+        xs[m] = c1 * x4[0] + s1 * x4[1];
+        ys[4 + m] = ((1.0 - c) * (1.0 + c)).sqrt();
+        xs[4 + m] = c;
+        ys[8 + m] = py;
+        xs[8 + m] = px[m];
+        ys[12 + m] = a3 * s3abs[m];
+        xs[12 + m] = a2 + a3 * c;
+    }
+    let ang = atan2_n(&ys, &xs);
 
     let mut out = IkSolutions {
         sols: [IkSolution {
@@ -252,58 +364,33 @@ pub fn solve_all_unchecked(
     let mut reach_err: Option<IkError> = None;
     let mut wrist_err: Option<IkError> = None;
     let (amin, amax) = ((a2.abs() - a3.abs()).abs(), a2.abs() + a3.abs());
-
-    for (i1, &q1) in q1s.iter().enumerate().take(n_q1) {
-        let (s1, c1) = sin_cos(q1);
+    for k in 0..n_q1 {
         // Shoulder label: x1·p5 with x1 = [c1, s1, 0].
-        let shoulder = if c1 * p5.x + s1 * p5.y >= 0.0 {
+        let shoulder = if c1[k] * p5[0] + s1[k] * p5[1] >= 0.0 {
             Shoulder::Right
         } else {
             Shoulder::Left
         };
-        let _ = i1;
-        let c5 = (s1 * p.x - c1 * p.y - d4) / d6;
-        if c5.abs() > 1.0 + 1e-12 {
-            wrist_err = Some(IkError::WristUnreachable { cos_q5: c5.abs() });
+        if !ok5[k] {
+            let c = (s1[k] * p[0] - c1[k] * p[1] - d4) / d6;
+            wrist_err = Some(IkError::WristUnreachable { cos_q5: c.abs() });
             continue;
         }
-        let c5 = c5.clamp(-1.0, 1.0);
-        // z1·x6 = cos q6·sin q5 and z1·y6 = −sin q6·sin q5: |sin q5| from these is accurate
-        // near the wrist singularity, where sqrt(1 − cos²) loses half the digits.
-        let zx = s1 * x6.x - c1 * x6.y;
-        let zy = s1 * y6.x - c1 * y6.y;
-        let s5abs = zx.hypot(zy);
-        let q5a = atan2(s5abs, c5);
-        let n_q5 = if s5abs <= WRIST_SINGULAR_EPS { 1 } else { 2 };
-        for k5 in 0..n_q5 {
-            let (q5, s5) = if k5 == 0 {
-                (q5a, s5abs)
-            } else {
-                (-q5a, -s5abs)
-            };
-            let wrist = if s5 >= 0.0 {
+        let n_q5 = if singular[k] { 1 } else { 2 };
+        for m in 2 * k..2 * k + n_q5 {
+            let wrist = if s5[m] >= 0.0 {
                 Wrist::NoFlip
             } else {
                 Wrist::Flip
             };
-            let q6 = if s5abs <= WRIST_SINGULAR_EPS {
+            if singular[k] {
                 out.wrist_singular = true;
-                seed[5]
-            } else {
-                atan2(-zy / s5, zx / s5)
-            };
-            let (s6, c6) = sin_cos(q6);
-            // x4 = c5c6·x6 − c5s6·y6 − s5·z6 ; z4 = −s6·x6 − c6·y6.
-            let x4 = (c5 * c6) * x6 - (c5 * s6) * y6 - s5 * z6;
-            let z4 = -s6 * x6 - c6 * y6;
-            let q234 = atan2(x4.z, c1 * x4.x + s1 * x4.y);
-            // Origin of frame 3 relative to frame 1, in frame 1 (x1 horizontal, y1 = up).
-            let p3: Vector3<f64> = p5 - d5 * z4 - d4 * Vector3::new(s1, -c1, 0.0);
-            let px = c1 * p3.x + s1 * p3.y;
-            let py = p3.z - d1;
-            let dd = px * px + py * py;
-            let c3 = (dd - a2 * a2 - a3 * a3) / (2.0 * a2 * a3);
-            if c3.abs() > 1.0 + 1e-12 {
+            }
+            if !ok3[m] {
+                let dd = (px[m] * px[m]) + {
+                    let py = ys[8 + m];
+                    py * py
+                };
                 reach_err = Some(IkError::OutOfReach {
                     distance: dd.sqrt(),
                     min: amin,
@@ -311,27 +398,23 @@ pub fn solve_all_unchecked(
                 });
                 continue;
             }
-            let c3 = c3.clamp(-1.0, 1.0);
-            let s3abs = (1.0 - c3 * c3).sqrt();
-            let q3a = acos(c3);
-            let n_q3 = if s3abs == 0.0 { 1 } else { 2 };
-            let base = atan2(py, px);
-            for k3 in 0..n_q3 {
-                let (q3, s3) = if k3 == 0 {
-                    (q3a, s3abs)
+            let (q234, q3a, base, off) = (ang[m], ang[4 + m], ang[8 + m], ang[12 + m]);
+            let n_q3 = if s3abs[m] == 0.0 { 1 } else { 2 };
+            for e in 0..n_q3 {
+                let (q3, s3, q2) = if e == 0 {
+                    (q3a, s3abs[m], base - off)
                 } else {
-                    (-q3a, -s3abs)
+                    (-q3a, -s3abs[m], base + off)
                 };
-                let q2 = base - atan2(a3 * s3, a2 + a3 * c3);
                 let q4 = q234 - q2 - q3;
                 // Elbow above the shoulder–wrist line iff −a2·a3·sin q3·px > 0.
-                let elbow = if -a2 * a3 * s3 * px >= 0.0 {
+                let elbow = if -a2 * a3 * s3 * px[m] >= 0.0 {
                     Elbow::Up
                 } else {
                     Elbow::Down
                 };
                 found += 1;
-                let mut q = [q1, q2, q3, q4, q5, q6];
+                let mut q = [q1[k], q2, q3, q4, q5[m], q6[m]];
                 if fit(&mut q, seed, &arm.limits) {
                     out.sols[out.len] = IkSolution {
                         q,
@@ -359,18 +442,22 @@ pub fn solve_all_unchecked(
             }
         });
     }
-    // Insertion sort by distance to the seed (n ≤ 8).
-    let mut keys = [0.0f64; 8];
-    for i in 0..out.len {
+    // Stable sort by distance to the seed (n ≤ 8): each solution's rank is the number of
+    // solutions before it, counted without branches, then one scatter.
+    let n = out.len;
+    let mut keys = [f64::INFINITY; 8];
+    for i in 0..n {
         keys[i] = dist2(&out.sols[i].q, seed);
     }
-    for i in 1..out.len {
-        let mut j = i;
-        while j > 0 && keys[j - 1] > keys[j] {
-            keys.swap(j - 1, j);
-            out.sols.swap(j - 1, j);
-            j -= 1;
+    let mut rank = [0usize; 8];
+    for i in 0..n {
+        for j in 0..n {
+            rank[i] += usize::from(keys[j] < keys[i] || (keys[j] == keys[i] && j < i));
         }
+    }
+    let unsorted = out.sols;
+    for i in 0..n {
+        out.sols[rank[i]] = unsorted[i];
     }
     Ok(out)
 }

@@ -5,7 +5,7 @@
 //! applied; a configured tool offset is appended after frame 6.
 
 use super::pose::Pose;
-use super::trig::sin_cos;
+use super::trig::{sin_cos, sin_cos_n};
 use crate::config::Config;
 use nalgebra::{Matrix3, Matrix6, Vector3};
 
@@ -116,23 +116,20 @@ impl Arm {
     }
 
     /// Closed-form FK of UR-structured arms: joints 2–4 are parallel, so the arm is a planar
-    /// 3R chain (angle sums q23, q234 from products of the six sines and cosines) between a base
-    /// rotation and a two-axis wrist. About a third of the general chain's arithmetic.
+    /// 3R chain (angle sums q23, q234) between a base rotation and a two-axis wrist: six
+    /// sine/cosine pairs in one branch-free pass and about a third of the general chain's
+    /// arithmetic.
     #[inline]
     fn fk_flange_ur(&self, q: &Joints) -> Pose {
-        let (s1, c1) = sin_cos(q[0]);
-        let (s2, c2) = sin_cos(q[1]);
-        let (s3, c3) = sin_cos(q[2]);
-        let (s4, c4) = sin_cos(q[3]);
-        let (s5, c5) = sin_cos(q[4]);
-        let (s6, c6) = sin_cos(q[5]);
+        // The angle sums of the parallel joints are taken before the sines, not formed from
+        // products afterwards: fewer operations and one rounding less.
+        let (s, c) = sin_cos_n(&[q[0], q[1], q[1] + q[2], q[1] + q[2] + q[3], q[4], q[5]]);
+        let (s1, c1, s2, c2, s23, c23, s234, c234, s5, c5, s6, c6) = (
+            s[0], c[0], s[1], c[1], s[2], c[2], s[3], c[3], s[4], c[4], s[5], c[5],
+        );
         let (d1, a2, a3, d4, d5, d6) = (
             self.d[0], self.a[1], self.a[2], self.d[3], self.d[4], self.d[5],
         );
-        let c23 = c2 * c3 - s2 * s3;
-        let s23 = s2 * c3 + c2 * s3;
-        let c234 = c23 * c4 - s23 * s4;
-        let s234 = s23 * c4 + c23 * s4;
         // Frame 6 in frame 1 (x1 horizontal, y1 up, z1 the common axis of joints 2–4).
         let r1 = [
             c234 * c5 * c6 - s234 * s6,
@@ -195,9 +192,9 @@ impl Arm {
     /// Poses of DH frames 0..=6 in the base frame (index 0 is the identity).
     pub fn frames(&self, q: &Joints) -> [Pose; 7] {
         let mut out = [Pose::identity(); 7];
+        let (sn, cs) = sin_cos_n(q);
         for i in 0..6 {
-            let (s, c) = sin_cos(q[i]);
-            let (ri, pi) = self.link(i, s, c);
+            let (ri, pi) = self.link(i, sn[i], cs[i]);
             let prev = out[i];
             out[i + 1] = Pose {
                 rotation: prev.rotation * ri,
