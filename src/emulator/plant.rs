@@ -171,6 +171,9 @@ pub struct ArmPlant {
     /// (h, T, e^(−h/2T), e^(−h/T)) of the last multirate step: exp is costly where the
     /// emulator runs under instruction-set emulation.
     decay: (f64, f64, f64, f64),
+    /// Reference solver: factorise M(q) at every RK4 stage instead of once per step at the
+    /// midpoint (tests compare the two).
+    exact_stages: bool,
 }
 
 type X = [f64; 30];
@@ -184,50 +187,71 @@ fn friction(j: &JointParams, thetad: f64) -> f64 {
     j.viscous * thetad + j.coulomb * s
 }
 
-/// Solves M x = b for a symmetric positive definite 6×6 M (its lower triangle is read) by an
-/// unrolled LDLᵀ factorisation: no square roots, six divisions. `None` if M is not positive
-/// definite (what nalgebra's Cholesky reports), so callers fall back as before.
+/// LDLᵀ factorisation of a symmetric positive definite 6×6 matrix (its lower triangle is
+/// read), unrolled: no square roots, six divisions.
+#[derive(Debug, Clone, Copy)]
+pub struct Ldlt {
+    l: [[f64; 6]; 6],
+    dinv: [f64; 6],
+}
+
+impl Ldlt {
+    /// `None` if M is not positive definite (what nalgebra's Cholesky reports).
+    #[inline]
+    pub fn new(m: &Matrix6<f64>) -> Option<Self> {
+        let mut l = [[0.0f64; 6]; 6];
+        let mut dd = [0.0f64; 6];
+        let mut dinv = [0.0f64; 6];
+        for j in 0..6 {
+            // w_k = L_jk d_k for k < j.
+            let mut w = [0.0f64; 6];
+            let mut d = m[(j, j)];
+            for k in 0..j {
+                w[k] = l[j][k] * dd[k];
+                d -= l[j][k] * w[k];
+            }
+            if !(d > 0.0) {
+                return None;
+            }
+            dd[j] = d;
+            dinv[j] = 1.0 / d;
+            for i in j + 1..6 {
+                let mut v = m[(i, j)];
+                for k in 0..j {
+                    v -= l[i][k] * w[k];
+                }
+                l[i][j] = v * dinv[j];
+            }
+        }
+        Some(Self { l, dinv })
+    }
+
+    /// x with M x = b.
+    #[inline]
+    pub fn solve(&self, b: &[f64; 6]) -> [f64; 6] {
+        let l = &self.l;
+        let mut y = *b;
+        for i in 1..6 {
+            for k in 0..i {
+                y[i] -= l[i][k] * y[k];
+            }
+        }
+        for i in 0..6 {
+            y[i] *= self.dinv[i];
+        }
+        for i in (0..5).rev() {
+            for k in i + 1..6 {
+                y[i] -= l[k][i] * y[k];
+            }
+        }
+        y
+    }
+}
+
+/// Solves M x = b for a symmetric positive definite 6×6 M; `None` if it is not.
 #[inline]
 pub fn solve_spd(m: &Matrix6<f64>, b: &[f64; 6]) -> Option<[f64; 6]> {
-    let mut l = [[0.0f64; 6]; 6];
-    let mut dd = [0.0f64; 6];
-    let mut dinv = [0.0f64; 6];
-    for j in 0..6 {
-        // w_k = L_jk d_k for k < j.
-        let mut w = [0.0f64; 6];
-        let mut d = m[(j, j)];
-        for k in 0..j {
-            w[k] = l[j][k] * dd[k];
-            d -= l[j][k] * w[k];
-        }
-        if !(d > 0.0) {
-            return None;
-        }
-        dd[j] = d;
-        dinv[j] = 1.0 / d;
-        for i in j + 1..6 {
-            let mut v = m[(i, j)];
-            for k in 0..j {
-                v -= l[i][k] * w[k];
-            }
-            l[i][j] = v * dinv[j];
-        }
-    }
-    let mut y = *b;
-    for i in 1..6 {
-        for k in 0..i {
-            y[i] -= l[i][k] * y[k];
-        }
-    }
-    for i in 0..6 {
-        y[i] *= dinv[i];
-    }
-    for i in (0..5).rev() {
-        for k in i + 1..6 {
-            y[i] -= l[k][i] * y[k];
-        }
-    }
-    Some(y)
+    Ldlt::new(m).map(|f| f.solve(b))
 }
 
 fn pack(s: &PlantState) -> X {
@@ -269,6 +293,7 @@ impl ArmPlant {
             solver: Solver::Reference,
             frozen: None,
             decay: (0.0, 0.0, 1.0, 1.0),
+            exact_stages: false,
         };
         p.settle_at(&[0.0; 6]);
         p
@@ -417,13 +442,14 @@ impl ArmPlant {
         e
     }
 
-    fn derivative(&self, x: &X) -> X {
+    /// The state derivative, with the mass matrix factorised at this state's q (`inertia`
+    /// `None`) or the given factorisation.
+    fn derivative(&self, x: &X, inertia: Option<Option<&Ldlt>>) -> X {
         let mut dx = [0.0; 30];
         let q: [f64; 6] = std::array::from_fn(|i| x[i]);
         let qd: [f64; 6] = std::array::from_fn(|i| x[6 + i]);
         let bias = self.dynamics.rnea(&q, &qd, &[0.0; 6]);
-        let m = self.clamped_mass_matrix(&q);
-        let mut rhs = Vector6::zeros();
+        let mut rhs = [0.0; 6];
         for i in 0..6 {
             let j = &self.joints[i];
             let (th, thd, isq) = (x[12 + i], x[18 + i], x[24 + i]);
@@ -452,7 +478,10 @@ impl ArmPlant {
                 dx[i] = 0.0;
             }
         }
-        let qdd = solve_spd(&m, &rhs.into()).unwrap_or([0.0; 6]);
+        let qdd = match inertia {
+            Some(f) => f.map_or([0.0; 6], |f| f.solve(&rhs)),
+            None => solve_spd(&self.clamped_mass_matrix(&q), &rhs).unwrap_or([0.0; 6]),
+        };
         dx[6..12].copy_from_slice(&qdd);
         dx
     }
@@ -478,10 +507,19 @@ impl ArmPlant {
         }
         let x0 = pack(&self.state);
         let add = |a: &X, k: &X, f: f64| -> X { std::array::from_fn(|i| a[i] + f * k[i]) };
-        let k1 = self.derivative(&x0);
-        let k2 = self.derivative(&add(&x0, &k1, 0.5 * h));
-        let k3 = self.derivative(&add(&x0, &k2, 0.5 * h));
-        let k4 = self.derivative(&add(&x0, &k3, h));
+        // The mass matrix once per step, at the midpoint q0 + h/2·q̇0 (stage 2's q exactly,
+        // stage 3's to O(h²)); see the module docs for why that keeps the step accurate.
+        let mid: [f64; 6] = std::array::from_fn(|i| x0[i] + 0.5 * h * x0[6 + i]);
+        let fac = if self.exact_stages {
+            None
+        } else {
+            Some(Ldlt::new(&self.clamped_mass_matrix(&mid)))
+        };
+        let inertia = fac.as_ref().map(Option::as_ref);
+        let k1 = self.derivative(&x0, inertia);
+        let k2 = self.derivative(&add(&x0, &k1, 0.5 * h), inertia);
+        let k3 = self.derivative(&add(&x0, &k2, 0.5 * h), inertia);
+        let k4 = self.derivative(&add(&x0, &k3, h), inertia);
         let x1: X =
             std::array::from_fn(|i| x0[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]));
         self.state = unpack(&x1);
@@ -730,6 +768,46 @@ mod tests {
         assert!(span > 0.1, "the shake must move the arm: {span}");
         assert!(dq < 2e-5, "link angles differ by {dq} rad");
         assert!(dtau < 0.01, "spring torques differ by {dtau} N·m");
+    }
+
+    #[test]
+    fn midpoint_inertia_follows_every_stage_factorisation() {
+        // The reference solver with M factorised once per step against M at every stage: the
+        // same open-loop shake, 1 s.
+        let run = |exact: bool| {
+            let mut p = ur5();
+            p.exact_stages = exact;
+            p.settle_at(&crate::control::trajectory::COMFORTABLE_POSE);
+            for i in 0..6 {
+                p.set_brake(i, false);
+            }
+            let mut s = *p.state();
+            s.qd = [0.5, -0.3, 0.4, 1.0, -0.8, 1.5];
+            s.thetad = s.qd;
+            p.set_state(s);
+            for k in 0..20_000 {
+                let t = k as f64 * 50e-6;
+                for i in 0..6 {
+                    let amp = [5.0, 5.0, 2.0, 0.5, 0.5, 0.2][i];
+                    p.set_current_command(i, amp * (6.0 * t + i as f64).sin());
+                }
+                p.step(50e-6);
+            }
+            *p.state()
+        };
+        let (a, b) = (run(false), run(true));
+        let (mut span, mut dq, mut dqd) = (0.0f64, 0.0f64, 0.0f64);
+        for i in 0..6 {
+            span = span.max((a.q[i] - crate::control::trajectory::COMFORTABLE_POSE[i]).abs());
+            dq = dq.max((a.q[i] - b.q[i]).abs());
+            dqd = dqd.max((a.qd[i] - b.qd[i]).abs());
+        }
+        eprintln!("midpoint inertia: moved {span} rad, differs by {dq:e} rad, {dqd:e} rad/s");
+        // Measured: 1e-8 rad after a 1 s, multi-radian open-loop swing, where differences only
+        // accumulate; the reference at 50 µs is ~5e-7 rad from itself at 25 µs.
+        assert!(span > 0.1, "the arm must move: {span}");
+        assert!(dq < 1e-7, "link angles differ by {dq} rad");
+        assert!(dqd < 1e-5, "link velocities differ by {dqd} rad/s");
     }
 
     #[test]

@@ -603,27 +603,47 @@ mod ur {
             hc[k] = add(hc[k + 1], h[k]);
             jzc[k] = add(jzc[k + 1], jz[k - 1]);
         }
-        let ez = [0.0, 0.0, 1.0];
-        let ax: [V; 6] = [[0.0, 1.0, 0.0], ez, ez, ez, z4, z5];
-        let lin: [V; 6] = [
-            [0.0; 3],
-            [0.0; 3],
-            [o2[1], -o2[0], 0.0],
-            [o3[1], -o3[0], 0.0],
-            cross(o4, z4),
-            cross(o5, z5),
-        ];
-        let jw = [[0.0; 3], jzc[1], jzc[2], jzc[3], jz4, jz5];
+        // Joint twists (axis w_j, v_j = point × w_j): joint 1 (y1 through the origin) and 2 (z1
+        // through the origin) have v = 0; joints 2–4 share w = z1, so their rows need only the
+        // z component of l_j and the x–y components of p_j.
+        let v3 = [o2[1], -o2[0]];
+        let v4 = [o3[1], -o3[0]];
+        let v5 = cross(o4, z4);
+        let v6 = cross(o5, z5);
         let mut out = Matrix6::zeros();
         out[(0, 0)] = m11;
-        for j in 1..6 {
-            let (w, v) = (ax[j], lin[j]);
+        let mut put = |i: usize, j: usize, x: f64| {
+            out[(i, j)] = x;
+            out[(j, i)] = x;
+        };
+        // Joints 2–4: w = z1, p = m v + z1 × h, l = J z1 + h × v (v in the x–y plane).
+        for (j, v) in [(1, [0.0, 0.0]), (2, v3), (3, v4)] {
+            let (m, hh) = (mc[j], hc[j]);
+            let p = [m * v[0] - hh[1], m * v[1] + hh[0]];
+            let lj = add(
+                jzc[j],
+                [-hh[2] * v[1], hh[2] * v[0], hh[0] * v[1] - hh[1] * v[0]],
+            );
+            put(0, j, lj[1]);
+            put(1, j, lj[2]);
+            if j >= 2 {
+                put(2, j, lj[2] + v3[0] * p[0] + v3[1] * p[1]);
+            }
+            if j == 3 {
+                put(3, 3, lj[2] + v4[0] * p[0] + v4[1] * p[1]);
+            }
+        }
+        // Joints 5 and 6.
+        for (j, w, v, jw) in [(4, z4, v5, jz4), (5, z5, v6, jz5)] {
             let p = add(scale(v, mc[j]), cross(w, hc[j]));
-            let lj = add(jw[j], cross(hc[j], v));
-            for i in 0..=j {
-                let mij = dot(ax[i], lj) + dot(lin[i], p);
-                out[(i, j)] = mij;
-                out[(j, i)] = mij;
+            let lj = add(jw, cross(hc[j], v));
+            put(0, j, lj[1]);
+            put(1, j, lj[2]);
+            put(2, j, lj[2] + v3[0] * p[0] + v3[1] * p[1]);
+            put(3, j, lj[2] + v4[0] * p[0] + v4[1] * p[1]);
+            put(4, j, dot(z4, lj) + dot(v5, p));
+            if j == 5 {
+                put(5, 5, dot(z5, lj) + dot(v6, p));
             }
         }
         out
