@@ -233,6 +233,9 @@ pub struct Emulator {
     reboots_done: Vec<bool>,
     faults_done: Vec<bool>,
     sync_truth: Option<SyncTruth>,
+    /// One node's outgoing frames before fault injection, reused (no allocation per call once
+    /// it has grown).
+    scratch: Vec<CanFrame>,
 }
 
 /// The true plant state at the last SYNC the drives sampled (before that period's physics):
@@ -287,6 +290,7 @@ impl Emulator {
             reboots_done: vec![false; f.reboot.len()],
             faults_done: vec![false; f.drive_fault.len()],
             sync_truth: None,
+            scratch: Vec::new(),
             opts,
         }
     }
@@ -295,7 +299,7 @@ impl Emulator {
     pub fn power_on(&mut self, now: Micros) -> Vec<CanFrame> {
         let mut out = Vec::new();
         for k in 0..self.nodes.len() {
-            let mut o = Vec::new();
+            let mut o = std::mem::take(&mut self.scratch);
             self.nodes[k].power_on(now, &mut o, &mut self.events);
             self.emit(k, o, now, &mut out);
         }
@@ -306,26 +310,33 @@ impl Emulator {
     /// Everything a received frame causes (including the TPDOs after a SYNC and whatever
     /// timers were due at `now`).
     pub fn handle(&mut self, frame: &CanFrame, now: Micros) -> Vec<CanFrame> {
-        let mut out = self.run_pending();
+        let mut out = Vec::new();
+        self.handle_into(frame, now, &mut out);
+        out
+    }
+
+    /// [`Emulator::handle`] appending to a buffer the caller owns: once the buffers have grown
+    /// to a cycle's frames, a SYNC allocates nothing in the emulator itself.
+    pub fn handle_into(&mut self, frame: &CanFrame, now: Micros, out: &mut Vec<CanFrame>) {
+        self.run_pending_into(out);
         self.stats.rx += 1;
-        self.timers(now, &mut out);
+        self.timers(now, out);
         let id = frame.id();
         if id == cob::SYNC {
-            self.on_sync(frame, now, &mut out);
+            self.on_sync(frame, now, out);
         } else {
             for k in 0..self.nodes.len() {
                 if self.nodes[k].silent || !Self::concerns(&self.nodes[k], id) {
                     continue;
                 }
-                let mut o = Vec::new();
+                let mut o = std::mem::take(&mut self.scratch);
                 if let Err(e) = self.nodes[k].handle(frame, now, &mut o, &mut self.events) {
                     self.protocol_error(k, now, e);
                 }
-                self.emit(k, o, now, &mut out);
+                self.emit(k, o, now, out);
             }
         }
-        self.event_tpdos(now, &mut out);
-        out
+        self.event_tpdos(now, out);
     }
 
     fn concerns(n: &Node, id: u16) -> bool {
@@ -348,10 +359,16 @@ impl Emulator {
     /// Timers due at `now`: heartbeats, consumer timeouts, SDO timeouts, event timers,
     /// scheduled faults, delayed frames.
     pub fn poll(&mut self, now: Micros) -> Vec<CanFrame> {
-        let mut out = self.run_pending();
-        self.timers(now, &mut out);
-        self.event_tpdos(now, &mut out);
+        let mut out = Vec::new();
+        self.poll_into(now, &mut out);
         out
+    }
+
+    /// [`Emulator::poll`] appending to a buffer the caller owns.
+    pub fn poll_into(&mut self, now: Micros, out: &mut Vec<CanFrame>) {
+        self.run_pending_into(out);
+        self.timers(now, out);
+        self.event_tpdos(now, out);
     }
 
     /// When [`Emulator::poll`] must be called next.
@@ -475,7 +492,7 @@ impl Emulator {
                     continue;
                 }
                 self.protocol_error(k, now, format!("SYNC: {e}"));
-                let mut o = Vec::new();
+                let mut o = std::mem::take(&mut self.scratch);
                 self.nodes[k].raise_emcy_only(codes::SYNC_LENGTH, now, &mut o, &mut self.events);
                 self.emit(k, o, now, out);
             }
@@ -493,7 +510,7 @@ impl Emulator {
             }
             let m = self.measure(k);
             self.nodes[k].sample(&m, &self.plant);
-            let mut o = Vec::new();
+            let mut o = std::mem::take(&mut self.scratch);
             self.nodes[k].on_sync(now, &mut o, &mut self.events);
             self.emit(k, o, now, out);
         }
@@ -508,11 +525,16 @@ impl Emulator {
     /// sending a SYNC's TPDOs; `handle` and `poll` call it first, so nothing sees a stale plant.
     pub fn run_pending(&mut self) -> Vec<CanFrame> {
         let mut out = Vec::new();
+        self.run_pending_into(&mut out);
+        out
+    }
+
+    /// [`Emulator::run_pending`] appending to a buffer the caller owns.
+    pub fn run_pending_into(&mut self, out: &mut Vec<CanFrame>) {
         let p = std::mem::take(&mut self.pending_step_us);
         if p > 0 {
-            self.step_plant(p, &mut out);
+            self.step_plant(p, out);
         }
-        out
     }
 
     /// Advances the plant by `dt_us` (rounded down to whole sub-steps; the rest is carried
@@ -549,7 +571,7 @@ impl Emulator {
             for k in 0..self.nodes.len() {
                 if t % self.nodes[k].tick_us() == 0 {
                     let m = self.measure(k);
-                    let mut o = Vec::new();
+                    let mut o = std::mem::take(&mut self.scratch);
                     self.nodes[k].tick(t, &m, &mut self.plant, &mut o, &mut self.events);
                     // Frames a tick causes (EMCY reset…) leave at the tick's time on the
                     // plant clock; the caller's clock is not advanced inside a step.
@@ -572,7 +594,7 @@ impl Emulator {
             out.push(f);
         }
         for k in 0..self.nodes.len() {
-            let mut o = Vec::new();
+            let mut o = std::mem::take(&mut self.scratch);
             self.nodes[k].poll(now, &mut o, &mut self.events);
             self.emit(k, o, now, out);
         }
@@ -580,7 +602,7 @@ impl Emulator {
 
     fn event_tpdos(&mut self, now: Micros, out: &mut Vec<CanFrame>) {
         for k in 0..self.nodes.len() {
-            let mut o = Vec::new();
+            let mut o = std::mem::take(&mut self.scratch);
             self.nodes[k].event_tpdos(now, &mut o);
             self.emit(k, o, now, out);
         }
@@ -599,8 +621,9 @@ impl Emulator {
     }
 
     fn inject(&mut self, now: Micros, out: &mut Vec<CanFrame>) {
-        let plan = self.opts.faults.clone();
-        for s in &plan.silent {
+        // By index into the plan (no copy of it per call: this runs on every frame).
+        for idx in 0..self.opts.faults.silent.len() {
+            let s = self.opts.faults.silent[idx];
             let Some(k) = self.find(s.node) else { continue };
             let on = now >= s.at && s.until.is_none_or(|u| now < u);
             if on != self.nodes[k].silent {
@@ -609,7 +632,8 @@ impl Emulator {
                 self.injected(now, s.node, what.into());
             }
         }
-        for c in &plan.corrupt_pdo {
+        for idx in 0..self.opts.faults.corrupt_pdo.len() {
+            let c = self.opts.faults.corrupt_pdo[idx];
             let Some(k) = self.find(c.node) else { continue };
             if now >= c.at && self.nodes[k].corrupt_tpdo.is_none() {
                 self.nodes[k].corrupt_tpdo = Some((c.tpdo, c.len));
@@ -620,34 +644,36 @@ impl Emulator {
                 );
             }
         }
-        for (r, done) in plan.reboot.iter().zip(0..) {
+        for done in 0..self.opts.faults.reboot.len() {
+            let r = self.opts.faults.reboot[done];
             if self.reboots_done[done] || now < r.at {
                 continue;
             }
             self.reboots_done[done] = true;
             let Some(k) = self.find(r.node) else { continue };
             self.injected(now, r.node, "reboot".into());
-            let mut o = Vec::new();
+            let mut o = std::mem::take(&mut self.scratch);
             self.nodes[k].power_on(now, &mut o, &mut self.events);
             self.emit(k, o, now, out);
         }
-        for (f, done) in plan.drive_fault.iter().zip(0..) {
+        for done in 0..self.opts.faults.drive_fault.len() {
+            let f = self.opts.faults.drive_fault[done];
             if self.faults_done[done] || now < f.at {
                 continue;
             }
             self.faults_done[done] = true;
             let Some(k) = self.find(f.node) else { continue };
             self.injected(now, f.node, format!("drive fault 0x{:04X}", f.code));
-            let mut o = Vec::new();
+            let mut o = std::mem::take(&mut self.scratch);
             self.nodes[k].raise_fault(f.code, now, &mut o, &mut self.events);
             self.emit(k, o, now, out);
         }
     }
 
     /// Sends a node's frames through the fault plan: silence, drops, delays.
-    fn emit(&mut self, k: usize, frames: Vec<CanFrame>, now: Micros, out: &mut Vec<CanFrame>) {
+    fn emit(&mut self, k: usize, mut frames: Vec<CanFrame>, now: Micros, out: &mut Vec<CanFrame>) {
         let id = self.nodes[k].id().get();
-        for f in frames {
+        for f in frames.drain(..) {
             if self.nodes[k].silent {
                 self.stats.dropped += 1;
                 continue;
@@ -683,5 +709,6 @@ impl Emulator {
             self.stats.tx += 1;
             out.push(f);
         }
+        self.scratch = frames;
     }
 }

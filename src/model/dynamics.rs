@@ -489,13 +489,8 @@ mod ur {
         let k6 = forward::<0, 2>(sc(5), d6, qd[5], qdd[5], k5.0, k5.1, k5.2);
         let z = [0.0; 3];
         let (f6, n6, t6) = backward::<0, 2>(&l[5], d6, k6, z, z);
-        let (f5, n5, t5) = backward::<-1, 1>(
-            &l[4],
-            -d5,
-            k5,
-            rz(s[5], c[5], f6),
-            rz(s[5], c[5], n6),
-        );
+        let (f5, n5, t5) =
+            backward::<-1, 1>(&l[4], -d5, k5, rz(s[5], c[5], f6), rz(s[5], c[5], n6));
         let (s4, c4) = (s[4], c[4]);
         let (f4, n4, t4) = backward::<1, 1>(
             &l[3],
@@ -555,12 +550,17 @@ mod ur {
         ];
         let h: [V; 6] = std::array::from_fn(|k| scale(cm[k], l[k].mass));
         // Link k's inertia about the origin applied to a direction w: R I Rᵀ w + (h·c) w − h (c·w).
-        let par = |k: usize, w: V| -> V { add(scale(w, dot(h[k], cm[k])), scale(h[k], -dot(cm[k], w))) };
+        let par =
+            |k: usize, w: V| -> V { add(scale(w, dot(h[k], cm[k])), scale(h[k], -dot(cm[k], w))) };
         let inr = |k: usize| &l[k].inertia;
         // The same for w = z1: (−hx cz, −hy cz, hx cx + hy cy).
         let par_z = |k: usize| -> V {
             let (hk, ck) = (h[k], cm[k]);
-            [-hk[0] * ck[2], -hk[1] * ck[2], hk[0] * ck[0] + hk[1] * ck[1]]
+            [
+                -hk[0] * ck[2],
+                -hk[1] * ck[2],
+                hk[0] * ck[0] + hk[1] * ck[1],
+            ]
         };
         // Direction z1 (joints 2–4) seen in each link's frame: z1 in frames 2, 3; y4 in frame 4;
         // (s5, 0, c5) in frame 5; its Rz(q6)ᵀ in frame 6.
@@ -574,7 +574,10 @@ mod ur {
         ];
         // Direction z4 (joint 5): −y5 in frame 5, (−s6, −c6, 0) in frame 6; z5 (joint 6): z6.
         let jz4 = add(
-            r5(add(scale(col(inr(4), 1), -1.0), r56(mat(inr(5), [-s6, -c6, 0.0])))),
+            r5(add(
+                scale(col(inr(4), 1), -1.0),
+                r56(mat(inr(5), [-s6, -c6, 0.0])),
+            )),
             add(par(4, z4), par(5, z4)),
         );
         let jz5 = add(r5(r56(col(inr(5), 2))), par(5, z5));
@@ -650,7 +653,6 @@ mod ur {
     }
 }
 
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -697,11 +699,7 @@ mod tests {
                 inertia: a * a.transpose() + Matrix3::identity() * 1e-3,
             }
         });
-        let g = Vector3::new(
-            rng.gen_range(-2.0..2.0),
-            rng.gen_range(-2.0..2.0),
-            -9.81,
-        );
+        let g = Vector3::new(rng.gen_range(-2.0..2.0), rng.gen_range(-2.0..2.0), -9.81);
         Dynamics::new(&arm, links, g).with_payload(1.5, [0.01, -0.02, 0.05])
     }
 
@@ -719,10 +717,16 @@ mod tests {
                     let a = dynm.rnea(&q, &qd, &qdd);
                     let b = dynm.rnea_chain(&q, &qd, &qdd, &dynm.gravity);
                     for i in 0..6 {
-                        assert!((a[i] - b[i]).abs() < 1e-11 * (1.0 + b[i].abs()), "{name} tau[{i}]");
+                        assert!(
+                            (a[i] - b[i]).abs() < 1e-11 * (1.0 + b[i].abs()),
+                            "{name} tau[{i}]"
+                        );
                     }
                     let (ma, mb) = (dynm.mass_matrix(&q), dynm.mass_matrix_chain(&q));
-                    assert!((ma - mb).amax() < 1e-12 * (1.0 + mb.amax()), "{name}: {ma} vs {mb}");
+                    assert!(
+                        (ma - mb).amax() < 1e-12 * (1.0 + mb.amax()),
+                        "{name}: {ma} vs {mb}"
+                    );
                 }
             }
         }

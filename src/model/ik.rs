@@ -285,7 +285,10 @@ pub fn solve_all_unchecked(
         &[c5[0], c5[1], zx[0], zx[1]],
     );
     let (q5a, q6a) = ([q5a0, q5a1], [q6a0, q6a1]);
-    let singular = [s5abs[0] <= WRIST_SINGULAR_EPS, s5abs[1] <= WRIST_SINGULAR_EPS];
+    let singular = [
+        s5abs[0] <= WRIST_SINGULAR_EPS,
+        s5abs[1] <= WRIST_SINGULAR_EPS,
+    ];
     let seed6 = if singular[0] || singular[1] {
         sin_cos(seed[5])
     } else {
