@@ -29,7 +29,8 @@ struct Rpdo {
     cob: u16,
     sync: bool,
     mapping: PdoMapping,
-    pending: Option<Vec<u8>>,
+    /// A synchronous RPDO received since the last SYNC: payload and length (no allocation).
+    pending: Option<([u8; 8], u8)>,
 }
 
 /// A TPDO's runtime configuration.
@@ -667,7 +668,10 @@ impl Node {
                 self.emcy_reset(out, events, now);
             }
             if self.rpdo[k].sync {
-                self.rpdo[k].pending = Some(frame.data().to_vec());
+                let mut b = [0u8; 8];
+                let d = frame.data();
+                b[..d.len()].copy_from_slice(d);
+                self.rpdo[k].pending = Some((b, d.len() as u8));
             } else {
                 self.unpack_rpdo(k, frame.data(), now, out, events)?;
             }
@@ -752,8 +756,8 @@ impl Node {
                 }
             }
             for k in 0..self.rpdo.len() {
-                if let Some(d) = self.rpdo[k].pending.take() {
-                    let _ = self.unpack_rpdo(k, &d, now, out, events);
+                if let Some((d, n)) = self.rpdo[k].pending.take() {
+                    let _ = self.unpack_rpdo(k, &d[..usize::from(n)], now, out, events);
                 }
             }
         }
@@ -762,13 +766,15 @@ impl Node {
 
     fn tpdo_frame(&self, k: usize, data: &[u8]) -> CanFrame {
         let t = &self.tpdo[k];
-        let mut d = data.to_vec();
-        if let Some((n, len)) = self.corrupt_tpdo {
-            if n == t.n {
-                d.resize(usize::from(len.min(8)), 0xAA);
+        let mut d = [0xAAu8; 8];
+        let mut n = data.len().min(8);
+        d[..n].copy_from_slice(&data[..n]);
+        if let Some((tp, len)) = self.corrupt_tpdo {
+            if tp == t.n {
+                n = usize::from(len.min(8));
             }
         }
-        CanFrame::new_unchecked(t.cob, &d)
+        CanFrame::new_unchecked(t.cob, &d[..n])
     }
 
     fn latch_setpoint(&mut self) {
