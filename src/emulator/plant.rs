@@ -210,7 +210,7 @@ impl Ldlt {
                 w[k] = l[j][k] * dd[k];
                 d -= l[j][k] * w[k];
             }
-            if !(d > 0.0) {
+            if d.is_nan() || d <= 0.0 {
                 return None;
             }
             dd[j] = d;

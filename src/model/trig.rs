@@ -83,7 +83,7 @@ fn sin_cos_kernel(x: f64) -> (f64, f64) {
 /// Returns `(sin x, cos x)`.
 #[inline]
 pub fn sin_cos(x: f64) -> (f64, f64) {
-    if !(x.abs() < FAST_LIMIT) {
+    if x.is_nan() || x.abs() >= FAST_LIMIT {
         return x.sin_cos();
     }
     sin_cos_kernel(x)
