@@ -495,6 +495,12 @@ fn control_socket_against_a_running_bridge() {
             after[1] - before[1],
             after[2] - before[2],
         ];
+        eprintln!(
+            "5: travel [{:.2}, {:.2}, {:.2}] mm in {streamed:.3} s, max TCP speed {max_speed:.4} m/s ({samples} samples)",
+            d[0] * 1e3,
+            d[1] * 1e3,
+            d[2] * 1e3
+        );
         // Commanded travel: v for the streaming time (the ramp up and down roughly cancel).
         // The streaming time is measured, not assumed, so a slow machine does not fail this.
         let expect = v * streamed;
@@ -578,6 +584,11 @@ fn control_socket_against_a_running_bridge() {
             "6: a deadman warning or source hold shows the stop: {rest}"
         );
         let moved = tcp(&rest)[1] - before[1];
+        eprintln!(
+            "6: +Y travel {:.2} mm, standstill {:.2} s after the drop, stop sign seen: {saw_stop_sign}",
+            moved * 1e3,
+            t1.elapsed().as_secs_f64()
+        );
         assert!(
             moved > 5e-3 && moved < 0.1,
             "6: moved {:.1} mm in +Y, then stopped",
