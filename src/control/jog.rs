@@ -38,7 +38,7 @@
 use super::stream::ReferenceSource;
 use super::trajectory::{Axis, Reference};
 use super::{JointMeasurements, JointParams};
-use crate::model::ik::{self, Elbow, IkError, Shoulder, Wrist};
+use crate::model::ik::{self, IkError, Shoulder, Wrist};
 use crate::model::pose::rotation_angle;
 use crate::model::{Arm, Joints};
 use nalgebra::{UnitQuaternion, Vector3};
@@ -89,6 +89,16 @@ impl JogInput {
     /// Parses one JSON command; the error names the field that is wrong (e.g. an unknown
     /// `frame`).
     pub fn from_json(text: &str) -> Result<Self, JogError> {
+        // serde cannot track the path inside an internally tagged enum: name `frame` here.
+        if let Ok(v) = serde_json::from_str::<serde_json::Value>(text) {
+            if let Some(f) = v.get("frame") {
+                if !matches!(f.as_str(), Some("base" | "tool")) {
+                    return Err(JogError::Parse(format!(
+                        "frame: unknown frame {f}, expected \"base\" or \"tool\""
+                    )));
+                }
+            }
+        }
         let de = &mut serde_json::Deserializer::from_str(text);
         serde_path_to_error::deserialize(de).map_err(|e| {
             let path = e.path().to_string();
@@ -544,8 +554,9 @@ pub struct JogEngine {
     stopped: bool,
     /// Controller time of the last accepted input, s.
     t_input: f64,
-    /// IK branch the current Cartesian motion started on.
-    branch: (Shoulder, Elbow, Wrist),
+    /// IK branch the current Cartesian motion started on, as the signs of the singularity
+    /// measures (see [`branch_of`]).
+    branch: [bool; 3],
     flags: Flags,
     lin_speed: f64,
     ang_speed: f64,
@@ -618,6 +629,28 @@ fn measures(arm: &Arm, q: &Joints) -> [f64; 4] {
     ]
 }
 
+/// The IK branch as the signs of x1·p5 (shoulder), sin q3 (elbow) and sin q5 (wrist): a branch
+/// can only change where one of them passes through zero, i.e. through its singularity. The
+/// shoulder and wrist signs are exactly `ik::classify`'s labels; its elbow label also flips when
+/// the elbow passes over the shoulder's vertical (it includes the sign of the elbow's x1
+/// coordinate), which is no singularity and which a Cartesian jog may cross, so the elbow is
+/// taken as the sign of sin q3 instead.
+fn branch_of(arm: &Arm, q: &Joints) -> [bool; 3] {
+    let x1p5 = arm.a[1] * q[1].cos()
+        + arm.a[2] * (q[1] + q[2]).cos()
+        + arm.d[4] * (q[1] + q[2] + q[3]).sin();
+    [x1p5 >= 0.0, q[2].sin() >= 0.0, q[4].sin() >= 0.0]
+}
+
+/// The same for one IK solution from its labels and angles.
+fn branch_of_solution(s: &ik::IkSolution) -> [bool; 3] {
+    [
+        s.shoulder == Shoulder::Right,
+        s.q[2].sin() >= 0.0,
+        s.wrist == Wrist::NoFlip,
+    ]
+}
+
 /// Largest speed scale from which the motion can be braked to rest within `dist` (in seconds of
 /// motion at unit scale) at deceleration `a` (scale per second), one period of reaction
 /// included: `s²/(2a) + s·dt ≤ dist`.
@@ -682,7 +715,7 @@ impl JogEngine {
         let m = limits.joint_limit_margin;
         let pose = arm.fk(&q);
         let meas = measures(&arm, &q);
-        let branch = ik::classify(&arm, &q);
+        let branch = branch_of(&arm, &q);
         Ok(Self {
             thresholds: limits.thresholds(),
             vel_limit: std::array::from_fn(|i| {
@@ -781,7 +814,7 @@ impl JogEngine {
         self.pending = None;
         self.s = 0.0;
         // A Cartesian motion keeps the branch it starts on (joint jogs may have changed it).
-        self.branch = ik::classify(&self.arm, &self.q);
+        self.branch = branch_of(&self.arm, &self.q);
     }
 
     /// `None` for a stop (or a zero request), the motion otherwise.
@@ -952,7 +985,7 @@ impl JogEngine {
         self.p = pose.translation;
         self.rot = UnitQuaternion::from_matrix(&pose.rotation);
         self.meas = measures(&self.arm, &self.q);
-        self.branch = ik::classify(&self.arm, &self.q);
+        self.branch = branch_of(&self.arm, &self.q);
     }
 
     /// Where `s` should go, before the limits: 1 while a motion is live, else 0.
@@ -998,7 +1031,7 @@ impl JogEngine {
         let sol = sols
             .as_slice()
             .iter()
-            .find(|s| (s.shoulder, s.elbow, s.wrist) == self.branch)
+            .find(|s| branch_of_solution(s) == self.branch)
             .ok_or(Failure::BranchFlip)?;
         for i in 0..6 {
             let size = (sol.q[i] - self.q[i]).abs();
@@ -1108,22 +1141,77 @@ impl JogEngine {
                 soft = soft.min(bound);
             }
         }
+        // Lag: reactive, not predictive — the arm normally follows, so only a lag beyond the
+        // bound makes the command wait (motion that reduces the lag is still allowed).
         if measured.q.iter().all(|x| x.is_finite()) {
-            let m = self.limits.lag_bound - max_abs_diff(&self.q, &measured.q);
-            let m1 = self.limits.lag_bound - max_abs_diff(&q1, &measured.q);
-            if m1 < m {
-                let bound = brake(m / ((m - m1) / dt), a_brake, dt);
-                if bound < soft.min(1.0) {
-                    self.flags.lagging = true;
-                }
-                soft = soft.min(bound);
+            let lag = max_abs_diff(&self.q, &measured.q);
+            if lag > self.limits.lag_bound && max_abs_diff(&q1, &measured.q) >= lag {
+                self.flags.lagging = true;
+                soft = 0.0;
             }
         } else {
             self.flags.lagging = true;
             soft = 0.0;
         }
 
-        // Hard bounds on the new scale.
+        // Hard bounds on the new scale, then commit.
+        let mut s_new = self.scale_within(soft, &g, a_cart, dt);
+        if s_new == 0.0 {
+            return self.commit(self.q, self.p, self.rot, 0.0, dt, None);
+        }
+        if s_new == 1.0 {
+            return self.commit(q1, p1, rot1, 1.0, dt, meas1);
+        }
+        match motion {
+            Motion::Joint { joint, speed } => {
+                let mut q = self.q;
+                q[joint] += speed * s_new * dt;
+                let pose = self.arm.fk(&q);
+                let rot = UnitQuaternion::from_matrix(&pose.rotation);
+                self.commit(q, pose.translation, rot, s_new, dt, None)
+            }
+            Motion::Twist { .. } => {
+                // The joint step is not exactly linear in the step length: re-derive g from the
+                // step actually taken (a secant at this length) and re-bound, until it settles.
+                let mut sol = None;
+                for _ in 0..4 {
+                    let (p, rot) = advance(&motion, &self.p, &self.rot, s_new * dt);
+                    let q = match self.solve(&p, &rot) {
+                        Ok(q) => q,
+                        Err(e) => return self.emergency(e, dt),
+                    };
+                    sol = Some((q, p, rot));
+                    let g2: Joints = std::array::from_fn(|i| (q[i] - self.q[i]) / (s_new * dt));
+                    let s2 = self.scale_within(soft, &g2, a_cart, dt);
+                    if (s2 - s_new).abs() <= 1e-12 * s_new || s2 == 0.0 {
+                        if s2 == 0.0 {
+                            sol = None;
+                        }
+                        break;
+                    }
+                    s_new = s2;
+                    sol = None;
+                }
+                match sol {
+                    Some((q, p, rot)) => self.commit(q, p, rot, s_new, dt, None),
+                    None if s_new == 0.0 || self.s == 0.0 => {
+                        self.commit(self.q, self.p, self.rot, 0.0, dt, None)
+                    }
+                    None => {
+                        let (p, rot) = advance(&motion, &self.p, &self.rot, s_new * dt);
+                        match self.solve(&p, &rot) {
+                            Ok(q) => self.commit(q, p, rot, s_new, dt, None),
+                            Err(e) => self.emergency(e, dt),
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// The new speed scale: `soft` clamped into what the Cartesian rate bound, each joint's
+    /// velocity limit and each joint's acceleration limit on `s·g − q̇_prev` allow.
+    fn scale_within(&self, soft: f64, g: &Joints, a_cart: f64, dt: f64) -> f64 {
         let (mut lo, mut hi) = (0.0f64, f64::INFINITY);
         if a_cart.is_finite() {
             lo = lo.max(self.s - a_cart * dt);
@@ -1157,30 +1245,7 @@ impl JogEngine {
         if s_new < self.s && s_new * gmax * dt < 1e-13 && lo <= 0.0 {
             s_new = 0.0;
         }
-
-        // Commit.
-        if s_new == 0.0 {
-            return self.commit(self.q, self.p, self.rot, 0.0, dt, None);
-        }
-        if s_new == 1.0 {
-            return self.commit(q1, p1, rot1, 1.0, dt, meas1);
-        }
-        match motion {
-            Motion::Joint { joint, speed } => {
-                let mut q = self.q;
-                q[joint] += speed * s_new * dt;
-                let pose = self.arm.fk(&q);
-                let rot = UnitQuaternion::from_matrix(&pose.rotation);
-                self.commit(q, pose.translation, rot, s_new, dt, None)
-            }
-            Motion::Twist { .. } => {
-                let (p, rot) = advance(&motion, &self.p, &self.rot, s_new * dt);
-                match self.solve(&p, &rot) {
-                    Ok(q) => self.commit(q, p, rot, s_new, dt, None),
-                    Err(e) => self.emergency(e, dt),
-                }
-            }
-        }
+        s_new
     }
 
     /// Makes (q, p, rot) the commanded state one period ahead and returns the reference for now.
@@ -1430,7 +1495,9 @@ mod tests {
         let r = arm.fk(q).rotation.transpose();
         let v = r * Vector3::new(jac[(0, j)], jac[(1, j)], jac[(2, j)]) * rate;
         let w = r * Vector3::new(jac[(3, j)], jac[(4, j)], jac[(5, j)]) * rate;
-        twist(v.into(), w.into(), JogFrame::Tool)
+        // Within the request limits (0.25 m/s, 1 rad/s) with some room.
+        let k = (0.2 / v.norm()).min(0.9 / w.norm()).min(1.0);
+        twist((v * k).into(), (w * k).into(), JogFrame::Tool)
     }
 
     fn negate(i: JogInput) -> JogInput {
@@ -1449,17 +1516,25 @@ mod tests {
         let (arm, _) = setup();
         let mut e = engine_at(COMFORTABLE_POSE, JogLimits::default());
         let start = e.commanded_pose();
-        let leg = 500; // 1 s
+        // Each leg: the request for 1 s, then `Stop` and 0.1 s to ramp out. (Reversing without
+        // the stop is allowed too, but then every leg after the first starts only once its
+        // predecessor has ramped out — one ramp-down later — so the first leg is longer by
+        // v²/a = 2.5 mm: the motion is right, the test would not be.)
+        let (leg, gap) = (500, 50);
+        let period = leg + gap;
         let run = drive(
             &mut e,
             0.0,
-            20 * leg + 500,
+            20 * period,
             |k, _| {
-                if k >= 20 * leg {
-                    return (k == 20 * leg).then_some(JogInput::Stop);
+                let sign = if (k / period) % 2 == 0 { 1.0 } else { -1.0 };
+                match k % period {
+                    n if n < leg && n % 10 == 0 => {
+                        Some(twist([0.05 * sign, 0.0, 0.0], [0.0; 3], JogFrame::Base))
+                    }
+                    n if n == leg => Some(JogInput::Stop),
+                    _ => None,
                 }
-                let sign = if (k / leg) % 2 == 0 { 1.0 } else { -1.0 };
-                (k % 10 == 0).then_some(twist([0.05 * sign, 0.0, 0.0], [0.0; 3], JogFrame::Base))
             },
             None,
         );
@@ -1651,7 +1726,11 @@ mod tests {
             None,
         );
         let vmax = check_tcp_speed(&e, &start, &run);
-        assert!(vmax > 0.2499, "reached the requested speed: {vmax}");
+        assert!(
+            vmax > 0.2499,
+            "reached the requested speed: {vmax} {:?}",
+            run[290].status
+        );
         check_joint_limits(&e, &run, [0.0; 6]);
         check_fk_tracks(&arm, &run, 1e-9);
         let a = e.limits.linear_acceleration;
@@ -1686,7 +1765,12 @@ mod tests {
         }
         let last = run.last().unwrap();
         assert_eq!(last.r.qd, [0.0; 6], "came to rest");
-        assert!(e.meas[k] < stop + 0.1 * (approach - stop), "stopped near the threshold: {}", e.meas[k]);
+        assert!(
+            e.meas[k] < stop + 0.1 * (approach - stop),
+            "stopped near the threshold: {} {:?}",
+            e.meas[k],
+            last.status
+        );
         assert!(
             has(&last.status, |w| *w == JogWarning::SingularityStop { which }),
             "{:?}",
@@ -1702,7 +1786,11 @@ mod tests {
         let qd_end = last.r.qd;
         let back = drive(&mut e, 8.0, 600, every(negate(input), 600), None);
         check_joint_limits(&e, &back, qd_end);
-        assert!(back.iter().any(|s| s.status.speed_scale == 1.0), "full speed on the way out");
+        assert!(
+            back.iter().any(|s| s.status.speed_scale == 1.0),
+            "full speed on the way out: {:?}",
+            back.iter().map(|s| s.status.speed_scale).fold(0.0, f64::max)
+        );
         assert!(e.meas[k] > stop + 0.5 * (approach - stop));
     }
 
@@ -1841,12 +1929,14 @@ mod tests {
         let mut e = engine_at(COMFORTABLE_POSE, limits);
         let x = twist([0.1, 0.0, 0.0], [0.0; 3], JogFrame::Base);
         let run = drive(&mut e, 0.0, 1500, every(x, 1500), Some(COMFORTABLE_POSE));
+        // Past the bound by at most the braking distance: 0.1 m/s at 1 m/s² is 5 mm of TCP,
+        // well under 0.02 rad of any joint here.
         for s in &run {
-            assert!(max_abs_diff(&s.r.q_next, &COMFORTABLE_POSE) <= bound + 1e-12);
+            assert!(max_abs_diff(&s.r.q_next, &COMFORTABLE_POSE) <= bound + 0.02);
         }
         let last = run.last().unwrap();
         assert_eq!(last.r.qd, [0.0; 6], "the command waits");
-        assert!(max_abs_diff(&last.r.q_next, &COMFORTABLE_POSE) > 0.9 * bound);
+        assert!(max_abs_diff(&last.r.q_next, &COMFORTABLE_POSE) > bound);
         assert!(has(&last.status, |w| *w == JogWarning::Lagging));
         check_joint_limits(&e, &run, [0.0; 6]);
         // The arm catches up (perfect tracking from here): the jog goes on.
