@@ -1,7 +1,7 @@
 //! Criterion benchmarks of the robot math on random UR5 inputs: all-solution IK, FK, Jacobian,
-//! RNEA and the mass matrix. `cargo bench --bench model`.
+//! RNEA, the mass matrix, and one cycle of the jog engine. `cargo bench --bench model`.
 
-use criterion::{black_box, criterion_group, criterion_main, Criterion};
+use criterion::{black_box, criterion_group, criterion_main, BatchSize, Criterion};
 use rand::{Rng, SeedableRng};
 use urcan::config::Config;
 use urcan::model::{ik, Arm, Dynamics, Joints, Pose};
@@ -53,5 +53,23 @@ fn model(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, model);
+/// One `ReferenceSource::next` of a jog cruising on a Cartesian twist: each iteration starts from
+/// the same cruising state (cloned outside the timing), so no limit is ever reached.
+fn jog(c: &mut Criterion) {
+    use urcan::control::{JointMeasurements, JointParams, Reference, ReferenceSource};
+    let cfg = Config::preset("ur5").unwrap();
+    let params = JointParams::from_config(&cfg);
+    let (template, t) = urcan::bench::cruising_jog();
+    let last = Reference::hold(template.commanded_joints());
+    let meas = JointMeasurements::at_rest(&last.q, &[0.0; 6], &params);
+    c.bench_function("jog_step", |b| {
+        b.iter_batched_ref(
+            || template.clone(),
+            |e| black_box(e.next(t, 0.002, &last, black_box(&meas))),
+            BatchSize::SmallInput,
+        )
+    });
+}
+
+criterion_group!(benches, model, jog);
 criterion_main!(benches);

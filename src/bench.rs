@@ -177,6 +177,48 @@ pub struct CycleReport {
     pub emulator_sync_ns: f64,
     /// The same with the multirate plant solver (`--plant fast`).
     pub emulator_sync_fast_ns: f64,
+    /// One cycle of the jog engine cruising on a Cartesian twist (`ReferenceSource::next`: IK,
+    /// singularity measures with the Jacobian's condition number, every limit).
+    pub jog_step_ns: f64,
+}
+
+/// A jog engine at the comfortable pose cruising at full speed on a base-frame twist (0.1 m/s
+/// along x and y, 0.3 rad/s about z), for the `jog_step` benchmarks; `t_input` is the controller
+/// time of its last input (pass it as `t` and the dead-man never fires).
+pub fn cruising_jog() -> (crate::control::JogEngine, f64) {
+    use crate::control::{
+        JogEngine, JogFrame, JogInput, JogLimits, JointMeasurements, JointParams, Reference,
+        ReferenceSource,
+    };
+    let cfg = Config::preset("ur5").expect("shipped preset loads");
+    let params = JointParams::from_config(&cfg);
+    let q0 = crate::control::trajectory::COMFORTABLE_POSE;
+    let mut e = JogEngine::new(
+        Arm::from_config(&cfg),
+        &params,
+        JogLimits::default(),
+        &Reference::hold(q0),
+    )
+    .expect("comfortable pose is a valid start");
+    let input = JogInput::Twist {
+        linear: [0.1, 0.1, 0.0],
+        angular: [0.0, 0.0, 0.3],
+        frame: JogFrame::Base,
+    };
+    let dt = 0.002;
+    let mut last = Reference::hold(q0);
+    let mut t = 0.0;
+    // 0.3 s: past the ramp, at full speed.
+    for k in 0..150 {
+        if k % 10 == 0 {
+            e.input(input, t).expect("within the limits");
+        }
+        let m = JointMeasurements::at_rest(&last.q, &[0.0; 6], &params);
+        last = e.next(t, dt, &last, &m);
+        t += dt;
+    }
+    e.input(input, t).expect("within the limits");
+    (e, t)
 }
 
 /// Runs the cycle benchmarks.
@@ -214,17 +256,37 @@ pub fn run_cycle() -> CycleReport {
         t += 2000;
         black_box(rig.emu.handle(&sync, t));
     });
+    let (template, t_jog) = cruising_jog();
+    let mut jog = template.clone();
+    let jog_step_ns = median_ns(31, 2_000, |k| {
+        use crate::control::ReferenceSource;
+        // Back to the cruising state every 500 cycles (1 s of jog), so that no limit is reached.
+        if k % 500 == 0 {
+            jog = template.clone();
+        }
+        let last = Reference::hold(jog.commanded_joints());
+        let meas = JointMeasurements::at_rest(&last.q, &[0.0; 6], &params);
+        black_box(jog.next(t_jog, 0.002, &last, black_box(&meas)));
+    });
     CycleReport {
         controller_step_ns,
         cycle_compute_ns,
         emulator_sync_ns,
         emulator_sync_fast_ns,
+        jog_step_ns,
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn cruising_jog_is_at_full_speed() {
+        let (e, _) = cruising_jog();
+        assert_eq!(e.status().speed_scale, 1.0);
+        assert!(e.status().warnings.is_empty(), "{:?}", e.status().warnings);
+    }
 
     #[test]
     fn rig_cycle_computes_six_rpdos() {
