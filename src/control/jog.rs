@@ -19,10 +19,14 @@
 //! 2. **Soft bounds** (where `s` should go): 1 while an input is live, 0 after `Stop`, after the
 //!    dead-man timeout or while a new direction waits for the old one to ramp out; in a
 //!    singularity's approach zone `s` is scaled by the remaining fraction of the zone, and every
-//!    "wall" — singularity stop thresholds, joint limits minus the margin, the workspace box, the
-//!    lag bound — caps `s` by the speed from which it can still be braked to rest before the wall
-//!    at the available deceleration (`s²/2a + s·dt ≤ distance`). A bound applies only while the
-//!    motion *approaches* its wall (the measure decreases), so leaving is always at full speed.
+//!    "wall" — singularity stop thresholds, joint limits minus the margin, the workspace box —
+//!    caps `s` by the speed from which it can still be braked to rest before the wall at the
+//!    available deceleration (`s²/2a + s·dt ≤ distance`, planned at 80 % of it). A bound applies
+//!    only while the motion *approaches* its wall (the measure decreases), so leaving is always
+//!    at full speed. The lag bound is reactive instead: the arm normally follows the command, so
+//!    only a lag beyond the bound makes `s` go to 0 (past the bound by the braking distance),
+//!    unless the motion itself reduces the lag. Singularities limit Cartesian jogs only: a joint
+//!    jog has none to fear (it is limited by the joint limits, the workspace box and the lag).
 //! 3. **Hard bounds** (how fast `s` may change): the Cartesian linear and angular acceleration,
 //!    each joint's velocity limit and each joint's acceleration limit on the *actual* joint
 //!    velocity change `s_new·g − q̇_prev` — this is what keeps joint velocity free of steps even
@@ -235,7 +239,10 @@ impl JogLimits {
         }
         for (f, v) in [
             ("joint_velocity_fraction", self.joint_velocity_fraction),
-            ("joint_acceleration_fraction", self.joint_acceleration_fraction),
+            (
+                "joint_acceleration_fraction",
+                self.joint_acceleration_fraction,
+            ),
         ] {
             if !(v.is_finite() && v > 0.0 && v <= 1.0) {
                 return bad(f, v, "must be in (0, 1]");
@@ -479,7 +486,12 @@ impl Motion {
 enum Failure {
     Ik(IkError),
     BranchFlip,
-    Jump { joint: usize, size: f64 },
+    Jump {
+        joint: usize,
+        size: f64,
+    },
+    /// No speed scale keeps every joint within its velocity and acceleration limits.
+    Infeasible,
 }
 
 impl std::fmt::Display for Failure {
@@ -489,6 +501,10 @@ impl std::fmt::Display for Failure {
             Failure::BranchFlip => write!(
                 f,
                 "the only IK solutions ahead are on another shoulder/elbow/wrist branch"
+            ),
+            Failure::Infeasible => write!(
+                f,
+                "the joint velocities along this motion turn faster than the acceleration limits allow"
             ),
             Failure::Jump { joint, size } => write!(
                 f,
@@ -1011,7 +1027,11 @@ impl JogEngine {
                 let mut q = self.q;
                 q[*joint] += speed * h;
                 let pose = self.arm.fk(&q);
-                Ok((q, pose.translation, UnitQuaternion::from_matrix(&pose.rotation)))
+                Ok((
+                    q,
+                    pose.translation,
+                    UnitQuaternion::from_matrix(&pose.rotation),
+                ))
             }
             Motion::Twist { .. } => {
                 let (p, rot) = advance(motion, &self.p, &self.rot, h);
@@ -1155,7 +1175,9 @@ impl JogEngine {
         }
 
         // Hard bounds on the new scale, then commit.
-        let mut s_new = self.scale_within(soft, &g, a_cart, dt);
+        let Some(mut s_new) = self.scale_within(soft, &g, a_cart, dt) else {
+            return self.emergency(Failure::Infeasible, dt);
+        };
         if s_new == 0.0 {
             return self.commit(self.q, self.p, self.rot, 0.0, dt, None);
         }
@@ -1174,7 +1196,7 @@ impl JogEngine {
                 // The joint step is not exactly linear in the step length: re-derive g from the
                 // step actually taken (a secant at this length) and re-bound, until it settles.
                 let mut sol = None;
-                for _ in 0..4 {
+                for _ in 0..12 {
                     let (p, rot) = advance(&motion, &self.p, &self.rot, s_new * dt);
                     let q = match self.solve(&p, &rot) {
                         Ok(q) => q,
@@ -1182,11 +1204,15 @@ impl JogEngine {
                     };
                     sol = Some((q, p, rot));
                     let g2: Joints = std::array::from_fn(|i| (q[i] - self.q[i]) / (s_new * dt));
-                    let s2 = self.scale_within(soft, &g2, a_cart, dt);
-                    if (s2 - s_new).abs() <= 1e-12 * s_new || s2 == 0.0 {
-                        if s2 == 0.0 {
-                            sol = None;
-                        }
+                    let Some(s2) = self.scale_within(soft, &g2, a_cart, dt) else {
+                        return self.emergency(Failure::Infeasible, dt);
+                    };
+                    if s2 == 0.0 {
+                        s_new = 0.0;
+                        sol = None;
+                        break;
+                    }
+                    if (s2 - s_new).abs() <= 1e-12 * s_new {
                         break;
                     }
                     s_new = s2;
@@ -1211,7 +1237,7 @@ impl JogEngine {
 
     /// The new speed scale: `soft` clamped into what the Cartesian rate bound, each joint's
     /// velocity limit and each joint's acceleration limit on `s·g − q̇_prev` allow.
-    fn scale_within(&self, soft: f64, g: &Joints, a_cart: f64, dt: f64) -> f64 {
+    fn scale_within(&self, soft: f64, g: &Joints, a_cart: f64, dt: f64) -> Option<f64> {
         let (mut lo, mut hi) = (0.0f64, f64::INFINITY);
         if a_cart.is_finite() {
             lo = lo.max(self.s - a_cart * dt);
@@ -1230,13 +1256,12 @@ impl JogEngine {
             lo = lo.max(a);
             hi = hi.min(b);
         }
-        let mut s_new = if lo <= hi {
-            soft.clamp(lo, hi)
-        } else {
-            // No scale keeps every joint's acceleration in bounds (the joint velocity direction
-            // turns too fast): take the slower end.
-            hi.max(0.0)
-        };
+        if !(lo <= hi) {
+            // No scale keeps every joint's velocity and acceleration in bounds (the joint
+            // velocity direction turns too fast): the caller brakes in joint space.
+            return None;
+        }
+        let mut s_new = soft.clamp(lo, hi);
         if !s_new.is_finite() {
             s_new = 0.0;
         }
@@ -1245,7 +1270,7 @@ impl JogEngine {
         if s_new < self.s && s_new * gmax * dt < 1e-13 && lo <= 0.0 {
             s_new = 0.0;
         }
-        s_new
+        Some(s_new)
     }
 
     /// Makes (q, p, rot) the commanded state one period ahead and returns the reference for now.
@@ -1478,14 +1503,17 @@ mod tests {
     fn check_fk_tracks(arm: &Arm, run: &[Sample], tol: f64) {
         for s in run {
             let (dp, dr) = arm.fk(&s.r.q_next).error_to(&s.pose);
-            assert!(dp < tol && dr < tol, "t={}: FK off by {dp} m, {dr} rad", s.t);
+            assert!(
+                dp < tol && dr < tol,
+                "t={}: FK off by {dp} m, {dr} rad",
+                s.t
+            );
         }
     }
 
     fn has(status: &JogStatus, f: impl Fn(&JogWarning) -> bool) -> bool {
         status.warnings.iter().any(f)
     }
-
 
     /// The tool-frame twist that moves joint `j` alone at `rate` rad/s from `q`: a single joint
     /// turning is a constant body twist (everything beyond the joint is rigid), so jogging it
@@ -1540,10 +1568,16 @@ mod tests {
         );
         assert!(e.is_idle());
         // It really moved: each leg covers ~45 mm.
-        let xmax = run.iter().map(|s| s.pose.translation.x).fold(f64::MIN, f64::max);
+        let xmax = run
+            .iter()
+            .map(|s| s.pose.translation.x)
+            .fold(f64::MIN, f64::max);
         assert!(xmax - start.translation.x > 0.04, "{xmax}");
         let (dp, dr) = e.commanded_pose().error_to(&start);
-        assert!(dp < 1e-4 && dr < 1e-4, "back at start within {dp} m, {dr} rad");
+        assert!(
+            dp < 1e-4 && dr < 1e-4,
+            "back at start within {dp} m, {dr} rad"
+        );
         // Translation never touched the orientation.
         for s in &run {
             assert!(s.pose.error_to(&start).1 < 1e-9);
@@ -1640,7 +1674,8 @@ mod tests {
             )
             .unwrap_err();
         assert!(
-            err.to_string().contains("joint 2 speed 3 rad/s exceeds the joint velocity limit"),
+            err.to_string()
+                .contains("joint 2 speed 3 rad/s exceeds the joint velocity limit"),
             "{err}"
         );
         assert_eq!(e.status(), before);
@@ -1706,7 +1741,10 @@ mod tests {
             JogInput::from_json(r#"{"kind":"twist","linear":[0.1,0,0],"frame":"tool"}"#).unwrap(),
             twist([0.1, 0.0, 0.0], [0.0; 3], JogFrame::Tool)
         );
-        assert_eq!(JogInput::from_json(r#"{"kind":"stop"}"#).unwrap(), JogInput::Stop);
+        assert_eq!(
+            JogInput::from_json(r#"{"kind":"stop"}"#).unwrap(),
+            JogInput::Stop
+        );
     }
 
     #[test]
@@ -1720,9 +1758,7 @@ mod tests {
             &mut e,
             0.0,
             700,
-            |k, _| {
-                (k % 10 == 0 && k < 600).then_some(if k < 300 { x } else { y })
-            },
+            |k, _| (k % 10 == 0 && k < 600).then_some(if k < 300 { x } else { y }),
             None,
         );
         let vmax = check_tcp_speed(&e, &start, &run);
@@ -1741,7 +1777,11 @@ mod tests {
             // Along x, or along y, never between: the ramp goes through zero.
             assert!(v.x.abs() < 1e-12 || v.y.abs() < 1e-12, "t={}: {v:?}", s.t);
             assert!(v.z.abs() < 1e-12);
-            assert!((v - v_prev).norm() <= a * DT * (1.0 + 1e-9) + 1e-12, "t={}", s.t);
+            assert!(
+                (v - v_prev).norm() <= a * DT * (1.0 + 1e-9) + 1e-12,
+                "t={}",
+                s.t
+            );
             prev = s.pose.translation;
             v_prev = v;
         }
@@ -1756,12 +1796,20 @@ mod tests {
         let k = SINGULARITIES.iter().position(|&s| s == which).unwrap();
         let (approach, stop) = limits.thresholds()[k];
         let mut e = engine_at(q0, limits);
-        assert!(e.meas[k] > approach, "start outside the zone: {}", e.meas[k]);
+        assert!(
+            e.meas[k] > approach,
+            "start outside the zone: {}",
+            e.meas[k]
+        );
         let start = e.commanded_pose();
         let run = drive(&mut e, 0.0, 4000, every(input, 4000), None);
         for s in &run {
             let m = measures(&arm, &s.r.q_next)[k];
-            assert!(m > stop, "t={}: {which:?} measure {m} reached the stop {stop}", s.t);
+            assert!(
+                m > stop,
+                "t={}: {which:?} measure {m} reached the stop {stop}",
+                s.t
+            );
         }
         let last = run.last().unwrap();
         assert_eq!(last.r.qd, [0.0; 6], "came to rest");
@@ -1772,14 +1820,26 @@ mod tests {
             last.status
         );
         assert!(
-            has(&last.status, |w| *w == JogWarning::SingularityStop { which }),
+            has(&last.status, |w| *w
+                == JogWarning::SingularityStop { which }),
             "{:?}",
             last.status.warnings
         );
         assert!(has(&last.status, |w| matches!(w,
             JogWarning::SingularityApproach { which: w, .. } if *w == which)));
-        let ratio = check_joint_limits(&e, &run, [0.0; 6]);
-        assert!(ratio <= 1.0 + 1e-6);
+        // It slowed down in the approach zone before stopping: below full speed while the
+        // measure was inside the zone, and the stop is not a step (bounded joint acceleration).
+        let in_zone: Vec<&Sample> = run
+            .iter()
+            .filter(|s| measures(&arm, &s.r.q)[k] < approach - 0.1 * (approach - stop))
+            .collect();
+        assert!(!in_zone.is_empty());
+        assert!(in_zone.iter().all(|s| s.status.speed_scale < 1.0));
+        assert!(
+            run.iter().any(|s| s.status.speed_scale == 1.0),
+            "full speed outside the zone"
+        );
+        check_joint_limits(&e, &run, [0.0; 6]);
         check_tcp_speed(&e, &start, &run);
         check_fk_tracks(&arm, &run, 1e-8);
         // Back out: the measure grows and the motion runs at the full requested speed.
@@ -1789,7 +1849,9 @@ mod tests {
         assert!(
             back.iter().any(|s| s.status.speed_scale == 1.0),
             "full speed on the way out: {:?}",
-            back.iter().map(|s| s.status.speed_scale).fold(0.0, f64::max)
+            back.iter()
+                .map(|s| s.status.speed_scale)
+                .fold(0.0, f64::max)
         );
         assert!(e.meas[k] > stop + 0.5 * (approach - stop));
     }
@@ -1819,6 +1881,49 @@ mod tests {
     }
 
     #[test]
+    fn ik_failure_holds_with_a_warning_and_lets_go() {
+        // The arm stretched (q3 = 1 mrad), asked to reach further out along the forearm: the
+        // IK has no solution one period ahead, so the engine holds (it is at rest: nothing to
+        // brake) and says why; the opposite request moves.
+        let (arm, _) = setup();
+        let mut q = COMFORTABLE_POSE;
+        q[2] = 1e-3;
+        let f = arm.frames(&q);
+        let out: Vector3<f64> = (f[3].translation - f[1].translation).normalize() * 0.1;
+        let mut e = engine_at(q, JogLimits::default());
+        let run = drive(
+            &mut e,
+            0.0,
+            100,
+            every(twist(out.into(), [0.0; 3], JogFrame::Base), 100),
+            None,
+        );
+        let last = run.last().unwrap();
+        assert!(
+            has(&last.status, |w| matches!(
+                w,
+                JogWarning::Unreachable { .. }
+            )),
+            "{:?}",
+            last.status.warnings
+        );
+        assert!(run.iter().all(|s| s.r.q_next == q && s.r.qd == [0.0; 6]));
+        // The way out of a stretched arm is a joint jog (a Cartesian jog inward from 1 mrad of
+        // the stretch needs joint rates ~1/sin q3 times the TCP speed; see the report).
+        let unbend = JogInput::Joint {
+            joint: 2,
+            speed: 0.3,
+        };
+        let back = drive(&mut e, 1.0, 300, every(unbend, 300), None);
+        assert!(max_abs_diff(&back.last().unwrap().r.q_next, &q) > 0.05);
+        assert!(!has(&back.last().unwrap().status, |w| matches!(
+            w,
+            JogWarning::Unreachable { .. }
+        )));
+        check_joint_limits(&e, &back, [0.0; 6]);
+    }
+
+    #[test]
     fn joint_limit_stops_at_the_margin() {
         let limits = JogLimits::default();
         let margin = limits.joint_limit_margin;
@@ -1843,10 +1948,19 @@ mod tests {
         // A Cartesian jog that turns joint 1 stops there too.
         let (arm, _) = setup();
         let mut e = engine_at(q, limits);
-        let run = drive(&mut e, 0.0, 2500, every(joint_twist(&arm, &q, 0, 0.9), 2500), None);
+        let run = drive(
+            &mut e,
+            0.0,
+            2500,
+            every(joint_twist(&arm, &q, 0, 0.9), 2500),
+            None,
+        );
         check_joint_limits(&e, &run, [0.0; 6]);
         let top = run.iter().map(|s| s.r.q_next[0]).fold(f64::MIN, f64::max);
-        assert!(top <= hi - margin + 1e-9 && top > hi - margin - 1e-3, "{top}");
+        assert!(
+            top <= hi - margin + 1e-9 && top > hi - margin - 1e-3,
+            "{top}"
+        );
     }
 
     #[test]
@@ -1867,8 +1981,15 @@ mod tests {
             every(twist([0.0, 0.2, 0.0], [0.0; 3], JogFrame::Base), 1000),
             None,
         );
-        let ymax = run.iter().map(|s| s.pose.translation.y).fold(f64::MIN, f64::max);
-        assert!(ymax <= p0.y + 0.03 && ymax > p0.y + 0.029, "{}", ymax - p0.y);
+        let ymax = run
+            .iter()
+            .map(|s| s.pose.translation.y)
+            .fold(f64::MIN, f64::max);
+        assert!(
+            ymax <= p0.y + 0.03 && ymax > p0.y + 0.029,
+            "{}",
+            ymax - p0.y
+        );
         assert!(has(&run.last().unwrap().status, |w| *w
             == JogWarning::Workspace { axis: Axis::Y }));
         check_joint_limits(&e, &run, [0.0; 6]);
@@ -1885,7 +2006,9 @@ mod tests {
             &mut e,
             0.0,
             600,
-            |k, _| (k <= 250 && k % 5 == 0).then_some(twist([v, 0.0, 0.0], [0.0; 3], JogFrame::Base)),
+            |k, _| {
+                (k <= 250 && k % 5 == 0).then_some(twist([v, 0.0, 0.0], [0.0; 3], JogFrame::Base))
+            },
             None,
         );
         let t0 = 0.5;
@@ -1893,7 +2016,11 @@ mod tests {
             .iter()
             .find(|s| s.t > t0 && s.status.linear_speed == 0.0)
             .expect("came to rest");
-        assert!(rest.t <= t0 + timeout + v / a + 2.0 * DT, "rest at {}", rest.t);
+        assert!(
+            rest.t <= t0 + timeout + v / a + 2.0 * DT,
+            "rest at {}",
+            rest.t
+        );
         // ...by decelerating, not by a step: still moving a while after the timeout.
         let after = run.iter().find(|s| s.t > t0 + timeout + 0.02).unwrap();
         assert!(after.status.linear_speed > 0.0);
@@ -1915,8 +2042,15 @@ mod tests {
             None,
         );
         let s200 = &run[200];
-        assert!((s200.status.linear_speed - (v - a * DT)).abs() < 1e-9, "{}", s200.status.linear_speed);
-        let rest = run.iter().find(|s| s.t >= 0.4 && s.status.linear_speed == 0.0).unwrap();
+        assert!(
+            (s200.status.linear_speed - (v - a * DT)).abs() < 1e-9,
+            "{}",
+            s200.status.linear_speed
+        );
+        let rest = run
+            .iter()
+            .find(|s| s.t >= 0.4 && s.status.linear_speed == 0.0)
+            .unwrap();
         assert!(rest.t <= 0.4 + v / a + DT + 1e-9, "{}", rest.t);
         check_joint_limits(&e, &run, [0.0; 6]);
         assert!(e.is_idle());
@@ -1948,7 +2082,8 @@ mod tests {
     #[test]
     fn limits_validate_and_deserialise_with_defaults() {
         assert_eq!(JogLimits::default().validate(), Ok(()));
-        let l: JogLimits = toml::from_str("tcp_speed = 0.1\nworkspace = [[-1, 1], [-1, 1], [0, 1]]").unwrap();
+        let l: JogLimits =
+            toml::from_str("tcp_speed = 0.1\nworkspace = [[-1, 1], [-1, 1], [0, 1]]").unwrap();
         assert_eq!(l.tcp_speed, 0.1);
         assert_eq!(l.input_timeout, 0.1);
         assert_eq!(l.validate(), Ok(()));
@@ -1963,12 +2098,20 @@ mod tests {
             tcp_speed: f64::NAN,
             ..Default::default()
         };
-        assert!(bad.validate().unwrap_err().to_string().contains("tcp_speed = NaN"));
+        assert!(bad
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("tcp_speed = NaN"));
         let bad = JogLimits {
             workspace: Some([[0.0, 1.0], [1.0, -1.0], [0.0, 1.0]]),
             ..Default::default()
         };
-        assert!(bad.validate().unwrap_err().to_string().contains("workspace[1]"));
+        assert!(bad
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("workspace[1]"));
     }
 
     #[test]
@@ -1985,7 +2128,10 @@ mod tests {
             which: Singularity::Wrist,
         })
         .unwrap();
-        assert_eq!(w.to_string(), r#"{"kind":"singularity_stop","which":"wrist"}"#);
+        assert_eq!(
+            w.to_string(),
+            r#"{"kind":"singularity_stop","which":"wrist"}"#
+        );
     }
 
     #[test]
@@ -2000,7 +2146,7 @@ mod tests {
     }
 
     proptest! {
-        #![proptest_config(ProptestConfig::with_cases(24))]
+        #![proptest_config(ProptestConfig::with_cases(64))]
         #[test]
         fn random_jogs_stay_finite_within_limits_and_on_the_commanded_pose(
             q in prop::array::uniform6(-2.5f64..2.5),

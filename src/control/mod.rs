@@ -29,7 +29,9 @@ pub mod trajectory;
 pub use config::{ControlConfig, ControllerKind, EstimatorConfig, PdGains, SpGains};
 pub use controllers::{Command, ControlFault, Controller};
 pub use estimator::{Estimator, EstimatorError, RawSample};
-pub use jog::{JogEngine, JogError, JogFrame, JogInput, JogLimits, JogStatus, JogWarning, Singularity};
+pub use jog::{
+    JogEngine, JogError, JogFrame, JogInput, JogLimits, JogStatus, JogWarning, Singularity,
+};
 pub use metrics::{Instability, InstabilityDetector, Metrics, TrackingResult};
 pub use stream::ReferenceSource;
 pub use trajectory::{

@@ -904,7 +904,8 @@ impl LinearMove {
         }
         let start = arm.fk(&from.q);
         let delta = target.translation - start.translation;
-        let phi = crate::model::pose::matrix_to_rotvec(&(start.rotation.transpose() * target.rotation));
+        let phi =
+            crate::model::pose::matrix_to_rotvec(&(start.rotation.transpose() * target.rotation));
         let (len, angle) = (delta.norm(), phi.norm());
         let mut duration = (1.875 * len / max_speed)
             .max(1.875 * angle / max_angular_speed)
@@ -1427,7 +1428,11 @@ mod tests {
         };
         // Peak speed 1.875·L/T: L = 0.187 m at 0.1 m/s gives T = 3.5 s unless the joints need more.
         let len = 0.05f64.hypot(0.15).hypot(0.1);
-        assert!(tr.duration() >= 1.875 * len / 0.1 - 1e-12, "{}", tr.duration());
+        assert!(
+            tr.duration() >= 1.875 * len / 0.1 - 1e-12,
+            "{}",
+            tr.duration()
+        );
         check_consistent(&tr, tr.duration());
         let axis = Vector3::new(0.05, 0.15, -0.1) / len;
         let mut t = 0.0;
@@ -1436,14 +1441,20 @@ mod tests {
             let got = arm.fk(&r.q);
             // On the segment: the offset from the start is parallel to the line.
             let d = got.translation - start.translation;
-            assert!((d - axis * d.dot(&axis)).norm() < 1e-9, "t={t}: off the line");
+            assert!(
+                (d - axis * d.dot(&axis)).norm() < 1e-9,
+                "t={t}: off the line"
+            );
             let (dp, dr) = got.error_to(&lm.pose(t));
             assert!(dp < 1e-9 && dr < 1e-9, "t={t}: {dp} m {dr} rad");
             // Orientation turns about one fixed axis (slerp): R0ᵀR(t) ∝ exp(s·φ).
             let rel: Vector3<f64> =
                 crate::model::pose::matrix_to_rotvec(&(start.rotation.transpose() * got.rotation));
             let phi: Vector3<f64> = Vector3::new(0.0, 0.3, 0.2);
-            assert!((rel - phi * (rel.norm() / phi.norm())).norm() < 1e-9, "t={t}");
+            assert!(
+                (rel - phi * (rel.norm() / phi.norm())).norm() < 1e-9,
+                "t={t}"
+            );
             t += 0.0173;
         }
         let (dp, dr) = arm.fk(&tr.sample(tr.duration() + 1.0).q).error_to(&target);
@@ -1475,7 +1486,11 @@ mod tests {
         // A target through the base axis passes the shoulder singularity on the way.
         let through = Pose {
             rotation: start.rotation,
-            translation: Vector3::new(-start.translation.x, start.translation.y, start.translation.z),
+            translation: Vector3::new(
+                -start.translation.x,
+                start.translation.y,
+                start.translation.z,
+            ),
         };
         let e = Trajectory::linear_move(&arm, &p, &from, &through, 0.1, 0.5).unwrap_err();
         assert!(
@@ -1491,11 +1506,17 @@ mod tests {
         moving.qd[2] = 0.1;
         assert!(matches!(
             Trajectory::linear_move(&arm, &p, &moving, &start, 0.1, 0.5),
-            Err(TrajectoryError::InvalidParameter { name: "from.qd", .. })
+            Err(TrajectoryError::InvalidParameter {
+                name: "from.qd",
+                ..
+            })
         ));
         assert!(matches!(
             Trajectory::linear_move(&arm, &p, &from, &start, 0.0, 0.5),
-            Err(TrajectoryError::InvalidParameter { name: "max_speed", .. })
+            Err(TrajectoryError::InvalidParameter {
+                name: "max_speed",
+                ..
+            })
         ));
     }
 }
