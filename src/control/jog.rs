@@ -1256,7 +1256,7 @@ impl JogEngine {
             lo = lo.max(a);
             hi = hi.min(b);
         }
-        if !(lo <= hi) {
+        if lo.is_nan() || hi.is_nan() || lo > hi {
             // No scale keeps every joint's velocity and acceleration in bounds (the joint
             // velocity direction turns too fast): the caller brakes in joint space.
             return None;
