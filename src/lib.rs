@@ -18,11 +18,12 @@
 //! - [`canopen`]: sans-IO protocol code.
 //! - [`emulator`]: six CiA 402 drives over one coupled flexible-joint arm plant (pure core).
 //! - [`bus`]: the only I/O to CAN — SocketCAN, the in-process bus (async and lockstep), candump logs.
-//! - [`control`]: trajectories, estimator, PD and singular-perturbation controllers, jog
-//!   engine, metrics.
+//! - [`control`]: trajectories, estimator, PD and singular-perturbation controllers, jog, metrics.
 //! - [`bridge`]: the master (pure state machine), its motion layer, and its drivers.
 //! - [`api`]: the control socket (protocol, server, client) of a running bridge.
 //! - [`commands`]: one function per CLI subcommand.
+//! - [`units`]: drive units (counts, ‰ of rated current and torque, sensor LSB) ↔ SI.
+//! - [`bench`]: the in-process timings behind `urcan bench`.
 //!
 //! The architecture — layers, the data flow of one cycle, the clocks — is in
 //! docs/architecture.md.

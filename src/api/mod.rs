@@ -1,7 +1,6 @@
 //! The control socket: how people and programs talk to a *running* bridge.
 //!
-//! - [`protocol`]: the line-delimited JSON requests and replies, parsed and checked without
-//!   I/O (the same parser serves the socket and `urcan sim --script`).
+//! - [`protocol`]: the line-delimited JSON requests and replies, parsed and checked without I/O.
 //! - [`server`]: the Unix-socket listener inside `urcan run` / `urcan demo --serve` (tokio).
 //! - [`client`]: the blocking client behind `urcan status`, `jog`, `move`, `enable`, ….
 //!

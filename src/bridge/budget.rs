@@ -123,7 +123,8 @@ mod tests {
 
     #[test]
     fn default_set_at_1ms_is_refused_and_2ms_fits() {
-        // DESIGN.md: 13 frames ≈ 1187–1435 bits; 1 ms is 119–144 %, 2 ms is 59–72 %.
+        // docs/architecture.md, "Bus budget": 13 frames ≈ 1187–1435 bits; 1 ms is 119–144 %,
+        // 2 ms is 59–72 %.
         let mut cfg = Config::preset("ur5").unwrap();
         let b = compute(&cfg, false);
         assert_eq!(b.frames_per_cycle, 13);

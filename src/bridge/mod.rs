@@ -1,7 +1,15 @@
 //! The master service: boot, configure, cyclic loop, watchdogs.
 //!
-//! [`master`] is the pure state machine; [`plan`] and [`pdo_map`] say what goes on the wire;
-//! [`budget`] checks that the cycle fits the bus.
+//! - [`master`]: the CANopen master as a pure state machine (phases, commands, faults, telemetry).
+//! - [`motion`]: the motion layer behind the master (estimator → reference → controller).
+//! - [`plan`]: the SDO configuration each drive gets at boot.
+//! - [`pdo_map`]: the default cyclic PDO set, encoded and decoded.
+//! - [`budget`]: whether one cycle fits the bus's bit time.
+//! - [`lockstep`]: sans-IO peers on a virtual clock over the in-process `SyncBus`.
+//! - [`wall`]: the same peers on a SocketCAN interface and the wall clock (`demo --iface`).
+//! - [`service`]: the tokio shell of `urcan run`: a real clock, a `Bus`, signals, the inbox.
+//! - [`sim`]: one closed loop (master + emulator) over either link, with metrics.
+//! - [`tune`]: the gain search on the simulated closed loop.
 
 pub mod budget;
 pub mod lockstep;

@@ -1,5 +1,5 @@
-//! The default cyclic PDO set (DESIGN.md "CANopen map") as the bridge writes it to each drive and
-//! decodes it from the bus.
+//! The default cyclic PDO set (docs/architecture.md, "CANopen map") as the bridge writes it to
+//! each drive and decodes it from the bus.
 //!
 //! - RPDO1 (sync): controlword 0x6040 u16 + target torque 0x6071 i16 (4 bytes).
 //! - RPDO2 (sync, CSP; RPDO1 is then disabled): controlword 0x6040 u16 + target position 0x607A

@@ -1,5 +1,12 @@
 //! The only I/O to CAN: Linux SocketCAN, an in-process bus, and candump log files.
 //!
+//! - `socket` (Linux only): `SocketCanBus`, SocketCAN through the `socketcan` crate's tokio socket.
+//! - `inprocess`: [`InProcessBus`], the in-process hub with a tokio clock and async receive.
+//! - [`sync`]: [`SyncBus`], the clock-free core of the in-process bus (lock-step simulation).
+//! - `event`: [`BusEvent`] and [`BusErrorKind`], what a bus hands to its reader besides frames.
+//! - `filter`: [`IdFilter`], acceptance filters with the kernel's semantics.
+//! - [`candump`]: candump log files (`-L` writer, reader for candump's formats).
+//!
 //! # Why an enum and not a trait
 //! Callers (the bridge, the emulator shell, tests) hold a [`Bus`] and call `send`/`recv`
 //! without caring which kind it is. There are exactly two kinds, both known here, so a closed

@@ -3,11 +3,14 @@
 //! Everything here is pure: state machines are fed frames and a monotonic time in microseconds
 //! and return frames to send plus the next deadline. No sockets, no tokio, no wall clock.
 //!
+//! - [`frame`]: [`CanFrame`], the one frame type of the core (11-bit id, 0–8 bytes).
 //! - [`cob`]: COB-IDs of the pre-defined connection set, [`NodeId`].
-//! - [`nmt`], [`sync`], [`heartbeat`], [`emcy`]: the CiA 301 services, each encode/decode plus
-//!   its producer/consumer state machine.
-//! - [`od`]: the object dictionary and the communication objects with CiA 301's write rules;
-//!   [`abort`]: SDO abort codes it answers with.
+//! - [`nmt`]: NMT commands and the slave state machine.
+//! - [`sync`]: SYNC encode/decode and producer.
+//! - [`heartbeat`]: heartbeat producer and consumer.
+//! - [`emcy`]: emergency frames and error codes.
+//! - [`od`]: the object dictionary and the communication objects with CiA 301's write rules.
+//! - [`abort`]: the SDO abort codes.
 //! - [`pdo`]: mappings, packing, TPDO scheduling.
 //! - [`sdo`]: SDO client and server (expedited, segmented, block), codec.
 //! - [`cia402`]: drive state machine (drive side) and enable sequencer (master side).

@@ -1,5 +1,14 @@
 //! One function per CLI subcommand. `main.rs` only parses arguments and calls these, so every
 //! command is usable (and testable) as a library call that writes to any `Write`.
+//!
+//! - [`run`]: `urcan run` (the bridge on a CAN interface, control socket) and `urcan demo`.
+//! - [`emulate`]: `urcan emulate`, the six emulated drives on a CAN bus.
+//! - [`sim`]: `urcan sim`, one closed-loop run on the virtual clock.
+//! - [`sdo`]: `urcan sdo`, read or write one object over SDO.
+//! - [`decode`]: `urcan decode`, candump output → CANopen meaning.
+//! - [`kinematics`]: `urcan fk`, `ik`, `dyn`.
+//! - [`plot`]: SVG plots of simulation runs.
+//! - `control` (Unix): the control-socket clients (`urcan status`, `enable`, `jog`, `move`, …).
 
 #[cfg(unix)]
 pub mod control;

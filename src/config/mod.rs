@@ -3,6 +3,8 @@
 //! Loading is strict: unknown keys, missing keys, non-finite numbers and non-physical values are
 //! errors, and every error names the key path (`joints[2].stiffness`) and the offending value, so
 //! that a person editing a file by hand is told exactly what to fix.
+//!
+//! - `validate`: the checks behind [`validate()`] (physical ranges, consistency between tables).
 
 mod validate;
 
@@ -184,7 +186,7 @@ pub struct Payload {
 /// One joint: drive electronics, motor, harmonic drive, elasticity and limits.
 ///
 /// Motor-side quantities (rated torque, current) are at the rotor; link-side quantities (stiffness,
-/// B, friction, torque limit) are after the gear, as DESIGN.md's table gives them.
+/// B, friction, torque limit) are after the gear (docs/architecture.md, "Physical parameters").
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct Joint {

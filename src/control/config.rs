@@ -2,8 +2,8 @@
 //!
 //! Gains are data, not code, because the shipped values are picked by a closed-loop tuning search
 //! (each controller at its own best, required to stay stable with every loop's bandwidth raised
-//! 20 %, see DESIGN.md "Control"). The tuner writes these structs; [`ControlConfig::bandwidth_scaled`]
-//! produces the +20 % variant for the margin check.
+//! 20 %, see docs/architecture.md, "Control"). The tuner writes these structs;
+//! [`ControlConfig::bandwidth_scaled`] produces the +20 % variant for the margin check.
 //!
 //! ## Units (all link side)
 //! - `kp`: N·m/rad, `kd`: N·m·s/rad, on the link angle q (`pd`, `sp`, `sp_central`) or on the
@@ -28,9 +28,9 @@
 //!   (1+Kτ)f² − 1 scaling, not re-checked since): with less rotor inertia in the slow model the
 //!   same outer gains mean a faster outer loop.
 //! - `sp_central` (bus rate): Kτ = 0.05, Dτ = 0.001 s. On the decoupled delayed plant of the
-//!   controller tests Kτ = 0.25 was unstable at any Dτ and 0.1 lost the +20 % margin (DESIGN.md
-//!   reports the usable Kτ over the bus falling to ~0.25 at K = 5e4 N·m/rad at tuned gains):
-//!   torque feedback behind a period of delay buys little.
+//!   controller tests Kτ = 0.25 was unstable at any Dτ and 0.1 lost the +20 % margin
+//!   (earlier six-joint checks found the usable Kτ over the bus falling to ~0.25 at
+//!   K = 5e4 N·m/rad at tuned gains): torque feedback behind a period of delay buys little.
 //! - `pd_drive` (drive position loop at 4 kHz, collocated on θ): ~20 Hz on B, ζ ≈ 0.7.
 
 use serde::{Deserialize, Serialize};
@@ -53,7 +53,7 @@ pub enum ControllerKind {
 }
 
 impl ControllerKind {
-    /// All kinds, in DESIGN.md's order.
+    /// All kinds, in the order of docs/architecture.md, "Control".
     pub const ALL: [ControllerKind; 5] = [
         ControllerKind::Pd,
         ControllerKind::PdMotor,
@@ -123,7 +123,7 @@ pub struct SpGains {
     pub k_tau: [f64; 6],
     /// Torque-rate damping ε·Dτ, s.
     pub d_tau: [f64; 6],
-    /// Add the rigid feed-forward M(q)q̈d + C(q,q̇d)q̇d to τd. Off by default (DESIGN.md: with
+    /// Add the rigid feed-forward M(q)q̈d + C(q,q̇d)q̇d to τd. Off by default (with
     /// perfect rigid feed-forward every controller comes close, which hides the feedback).
     #[serde(default)]
     pub feed_forward: bool,
@@ -193,7 +193,7 @@ pub struct ControlConfig {
     /// `pd-drive`: the drives' own position-loop gains (CSP), on the motor angle.
     pub pd_drive: PdGains,
     /// Rigid feed-forward M(q)q̈d + C(q,q̇d)q̇d for every controller (in place of g(q) alone).
-    /// Off by default: DESIGN.md found that with it every controller comes close, which hides
+    /// Off by default: with it every controller comes close (checked on one joint), which hides
     /// what the feedback does. `sp.feed_forward` switches it for `sp`/`sp-central` alone.
     #[serde(default)]
     pub feed_forward: bool,

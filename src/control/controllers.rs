@@ -1,4 +1,4 @@
-//! The five controllers of DESIGN.md "Control", behind one [`Controller`].
+//! The five controllers (docs/architecture.md, "Control"), behind one [`Controller`].
 //!
 //! All torques are link side (N·m after the gear; the motor torque of eq. 17 is N·τm here).
 //!

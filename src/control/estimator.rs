@@ -2,8 +2,9 @@
 //!
 //! Per joint the drive reports the motor angle θ (here already in link units, rotor angle / N),
 //! the q-axis current isq and, with a joint-torque sensor, the spring torque τ. From them:
-//! - link angle q = θ − τ/K (the spring deflection removed; DESIGN.md "CANopen map"). Without a
-//!   torque sensor but with a link-side encoder, q is measured and τ = K(θ − q) instead;
+//! - link angle q = θ − τ/K (the spring deflection removed; docs/architecture.md, "CANopen
+//!   map"). Without a torque sensor but with a link-side encoder, q is measured and
+//!   τ = K(θ − q) instead;
 //! - motor torque at the link τm = N·kt·isq ([`MotorLaw`](crate::model::motor::MotorLaw));
 //! - q̇, θ̇, τ̇ by [`DiffFilter`]: a backward difference through a first-order low-pass.
 //!
@@ -12,8 +13,8 @@
 //! and the stability analysis need), it has no overshoot on a step and it converges to the exact
 //! slope of a ramp. An alpha-beta tracker has zero lag on ramps but peaks (it is second order)
 //! and couples its two gains to one noise model; an observer over the plant model is the better
-//! lever and belongs to later work (DESIGN.md: "observers and prediction over the known delay
-//! are the open levers").
+//! lever and belongs to later work (observers and prediction over the known delay are the
+//! open levers).
 //!
 //! Phase lag relative to an ideal differentiator at 500 Hz sampling, computed with
 //! [`DiffFilter::phase_lag_deg`] (the half-sample delay of the difference included):

@@ -3,11 +3,21 @@
 //! Pure code: no I/O, no clocks. Time comes in as seconds (`t`, `dt`); the bridge owns the
 //! cycle and the emulator (or a real arm) owns the plant.
 //!
+//! - [`trajectory`]: planned references (hold, joint moves, straight lines, circle and sine).
+//! - [`program`]: [`Program`] and [`MotionCommand`], what a running cycle is asked to do.
+//! - [`stream`]: [`ReferenceSource`], live references asked for once per cycle.
+//! - [`jog`]: the Cartesian and joint jog engine, a [`ReferenceSource`].
+//! - [`estimator`]: joint state (q, q̇, τ, τ̇) from the TPDO measurements.
+//! - [`controllers`]: the five controllers behind one [`Controller`].
+//! - [`config`]: the `[control]` table, every controller's gains as data.
+//! - [`metrics`]: tracking metrics and the tuner's instability detector.
+//!
 //! ## Data flow per bus cycle
 //! ```text
 //! TPDOs (θ, isq, τ) ─► Estimator ─► JointMeasurements ─┐
 //!                                                      ├─► Controller::step ─► Command ─► RPDOs
 //! Trajectory::reference(t, T) ─────► Reference ────────┘                     (CST torque / CSP position)
+//!  or ReferenceSource (jog engine)
 //! each cycle: Metrics::record(t, reference, measurements)
 //! ```
 //!

@@ -9,10 +9,12 @@
 //! TPDOs sent at SYNC n carry the state sampled at SYNC n (before the step), and a target
 //! received between SYNC n and n+1 is applied from SYNC n+1.
 //!
-//! - [`plant`]: the physics. [`control`]: the loops inside a drive.
-//! - [`node`]: one drive's CANopen stack. [`objects`]: its object dictionary;
-//!   [`eds`]: the EDS generated from it (`config/drive.eds`).
-//! - [`fault`]: fault injection.
+//! - [`plant`]: the physics, one coupled flexible-joint arm ([`Solver`]: reference or multirate).
+//! - [`control`]: the loops inside a drive (joint-torque loop, CSP, CSV, stop ramp).
+//! - [`node`]: one drive's CANopen stack.
+//! - [`objects`]: its object dictionary.
+//! - [`eds`]: the EDS generated from it (`config/drive.eds`).
+//! - [`fault`]: deterministic fault injection ([`FaultPlan`]).
 
 pub mod control;
 pub mod eds;

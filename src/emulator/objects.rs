@@ -1,5 +1,6 @@
 //! The emulated drive's object dictionary: communication area with the default (valid) PDO
-//! set of DESIGN.md, the CiA 402 objects, and the manufacturer objects 0x2000–0x2040.
+//! set (docs/architecture.md, "CANopen map"), the CiA 402 objects, and the manufacturer objects
+//! 0x2000–0x2040.
 //!
 //! `config/drive.eds` is generated from [`drive_od`] (see [`super::eds`]), so the dictionary a
 //! master loads from the EDS and the one the emulator serves cannot drift apart.

@@ -14,7 +14,7 @@ pub use drive::{Drive, DriveFlags, DriveOutputs, FaultReaction, QuickStopOption,
 pub use sequencer::{Progress, Sequencer};
 pub use word::{controlword, Command, DriveState, ModeOfOperation};
 
-/// Object indices of the CiA 402 objects urcan uses (see DESIGN.md "CANopen map").
+/// Object indices of the CiA 402 objects urcan uses (see docs/architecture.md, "CANopen map").
 pub mod objects {
     /// Controlword, UNSIGNED16.
     pub const CONTROLWORD: u16 = 0x6040;
