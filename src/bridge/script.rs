@@ -59,7 +59,7 @@ pub fn parse_script(text: &str) -> Result<Vec<Step>, String> {
             match o.remove(k) {
                 None => Ok(None),
                 Some(x) => match x.as_f64() {
-                    Some(f) if f.is_finite() && f >= 0.0 && f <= 86_400.0 => Ok(Some(f)),
+                    Some(f) if (0.0..=86_400.0).contains(&f) => Ok(Some(f)),
                     _ => Err(format!("script line {line}: field '{k}' must be a number of seconds in 0..=86400, got {x}")),
                 },
             }
