@@ -966,3 +966,134 @@ fn demo_runs_on_the_wire() {
 fn hex(b: &[u8]) -> String {
     b.iter().map(|x| format!("{x:02X}")).collect()
 }
+
+/// `urcan status --json` over the bridge's control socket.
+fn status_json(sock: &Path) -> serde_json::Value {
+    let o = Command::new(URCAN)
+        .args(["status", "--json", "--socket", sock.to_str().unwrap()])
+        .output()
+        .expect("urcan status");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    serde_json::from_slice(&o.stdout).expect("status JSON")
+}
+
+fn vec3(v: &serde_json::Value) -> [f64; 3] {
+    let a: Vec<f64> = v
+        .as_array()
+        .expect("array")
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
+    [a[0], a[1], a[2]]
+}
+
+/// The angle between two rotation vectors' orientations, rad.
+fn rot_between(a: [f64; 3], b: [f64; 3]) -> f64 {
+    let m = |v: [f64; 3]| urcan::model::pose::rotvec_to_matrix(&nalgebra::Vector3::from(v));
+    urcan::model::pose::rotation_angle(&(m(a).transpose() * m(b)))
+}
+
+/// Issue "Cartesian jogging": `urcan emulate` and `urcan run` as separate processes on vcan,
+/// jogged with `urcan jog` over the control socket, measured with `urcan status --json` before
+/// and after (the bridge's estimate of the TCP).
+#[test]
+#[ignore = "needs vcan: run by scripts/vcan-tests.sh"]
+fn jog_over_the_control_socket_on_the_wire() {
+    if skip_unless_realtime("jog_over_the_control_socket_on_the_wire") {
+        return;
+    }
+    let dir = workdir("jog");
+    let cfg = config(&dir, "");
+    let mut emu = emulator(&dir, &cfg, &[]);
+    let sock = dir.join("urcan.sock");
+    let mut run = bridge(
+        &dir,
+        &cfg,
+        &["--controller", "sp", "--socket", sock.to_str().unwrap()],
+    );
+    let t0 = Instant::now();
+    loop {
+        if sock.exists() {
+            let o = Command::new(URCAN)
+                .args(["status", "--json", "--socket", sock.to_str().unwrap()])
+                .output()
+                .unwrap();
+            if o.status.success()
+                && serde_json::from_slice::<serde_json::Value>(&o.stdout)
+                    .is_ok_and(|v| v["phase"] == "running")
+            {
+                break;
+            }
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(60),
+            "bridge not running: {}",
+            tail(&run.stderr(), 30)
+        );
+        sleep(Duration::from_millis(100));
+    }
+    // The guest's stalls stretch a 1 s stream by a few tens of ms (0.05 m/s × 40 ms = 2 mm).
+    let tol = if in_guest() { 5e-3 } else { 2e-3 };
+    let jog = |args: &[&str]| {
+        let before = status_json(&sock);
+        let mut a = vec!["jog", "--socket", sock.to_str().unwrap()];
+        a.extend_from_slice(args);
+        let o = Command::new(URCAN).args(&a).output().expect("urcan jog");
+        assert!(
+            o.status.success(),
+            "urcan jog {args:?}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        eprintln!("jog {args:?}: {}", String::from_utf8_lossy(&o.stdout).trim());
+        let after = status_json(&sock);
+        (before, after)
+    };
+    // Base X.
+    let (b, a) = jog(&["--linear", "0.05,0,0", "--frame", "base", "--for", "1s"]);
+    let (p0, p1) = (vec3(&b["tcp"]["position"]), vec3(&a["tcp"]["position"]));
+    let d = [p1[0] - p0[0], p1[1] - p0[1], p1[2] - p0[2]];
+    assert!((d[0] - 0.05).abs() < tol, "base X travel {d:?}");
+    assert!(d[1].hypot(d[2]) < 1e-3, "off axis {d:?}");
+    let r = rot_between(vec3(&b["tcp"]["rotvec"]), vec3(&a["tcp"]["rotvec"]));
+    assert!(r < 1e-3, "orientation change {r} rad");
+    // Tool Z.
+    let (b, a) = jog(&["--linear", "0,0,0.05", "--frame", "tool", "--for", "1s"]);
+    let rb = urcan::model::pose::rotvec_to_matrix(&nalgebra::Vector3::from(vec3(
+        &b["tcp"]["rotvec"],
+    )));
+    let d = nalgebra::Vector3::from(vec3(&a["tcp"]["position"]))
+        - nalgebra::Vector3::from(vec3(&b["tcp"]["position"]));
+    let along = rb.column(2).dot(&d);
+    assert!((along - 0.05).abs() < tol, "tool Z travel {along}");
+    assert!((d - rb.column(2) * along).norm() < 1e-3, "off axis {d:?}");
+    // Rotation about tool Z keeps the TCP.
+    let (b, a) = jog(&["--angular", "0,0,0.5", "--frame", "tool", "--for", "1s"]);
+    let d = nalgebra::Vector3::from(vec3(&a["tcp"]["position"]))
+        - nalgebra::Vector3::from(vec3(&b["tcp"]["position"]));
+    assert!(d.norm() < 1e-3, "TCP moved {d:?} during a rotation");
+    // A request over the limit is refused by name.
+    let o = Command::new(URCAN)
+        .args([
+            "jog",
+            "--socket",
+            sock.to_str().unwrap(),
+            "--linear",
+            "10,0,0",
+            "--for",
+            "1s",
+        ])
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("0.25"));
+    // `urcan stop` ends the bridge cleanly.
+    let o = Command::new(URCAN)
+        .args(["stop", "--socket", sock.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let st = run.wait(Duration::from_secs(30));
+    assert!(st.success(), "run exit {st}: {}", tail(&run.stderr(), 30));
+    assert!(!sock.exists(), "socket file left behind");
+    stop_emulator(&mut emu);
+}
