@@ -1044,7 +1044,10 @@ fn jog_over_the_control_socket_on_the_wire() {
             "urcan jog {args:?}: {}",
             String::from_utf8_lossy(&o.stderr)
         );
-        eprintln!("jog {args:?}: {}", String::from_utf8_lossy(&o.stdout).trim());
+        eprintln!(
+            "jog {args:?}: {}",
+            String::from_utf8_lossy(&o.stdout).trim()
+        );
         let after = status_json(&sock);
         (before, after)
     };
@@ -1058,9 +1061,8 @@ fn jog_over_the_control_socket_on_the_wire() {
     assert!(r < 1e-3, "orientation change {r} rad");
     // Tool Z.
     let (b, a) = jog(&["--linear", "0,0,0.05", "--frame", "tool", "--for", "1s"]);
-    let rb = urcan::model::pose::rotvec_to_matrix(&nalgebra::Vector3::from(vec3(
-        &b["tcp"]["rotvec"],
-    )));
+    let rb =
+        urcan::model::pose::rotvec_to_matrix(&nalgebra::Vector3::from(vec3(&b["tcp"]["rotvec"])));
     let d = nalgebra::Vector3::from(vec3(&a["tcp"]["position"]))
         - nalgebra::Vector3::from(vec3(&b["tcp"]["position"]));
     let along = rb.column(2).dot(&d);
