@@ -701,18 +701,17 @@ impl Master {
                 // Another master's traffic or our own echo: not ours to answer.
             }
             other => {
-                self.stats.protocol_errors += 1;
-                self.log(
-                    now,
-                    None,
-                    EventKind::ProtocolError {
-                        frame: frame.to_string(),
-                        reason: format!("unexpected frame ({other:?})"),
-                    },
-                );
+                self.protocol_error(now, None, frame, format!("unexpected frame ({other:?})"));
             }
         }
         out
+    }
+
+    /// Counts and logs a frame that could not be used.
+    fn protocol_error(&mut self, now: Micros, node: Option<u8>, frame: &CanFrame, reason: String) {
+        self.stats.protocol_errors += 1;
+        let frame = frame.to_string();
+        self.log(now, node, EventKind::ProtocolError { frame, reason });
     }
 
     fn known(&mut self, node: NodeId, frame: &CanFrame, now: Micros) -> Option<usize> {
@@ -759,14 +758,11 @@ impl Master {
             ),
             Ok(_) => {}
             Err(e) => {
-                self.stats.protocol_errors += 1;
-                self.log(
+                self.protocol_error(
                     now,
                     Some(node.get()),
-                    EventKind::ProtocolError {
-                        frame: frame.to_string(),
-                        reason: format!("malformed heartbeat: {e}"),
-                    },
+                    frame,
+                    format!("malformed heartbeat: {e}"),
                 );
             }
         }
@@ -866,15 +862,7 @@ impl Master {
                 }
             }
             Err(e) => {
-                self.stats.protocol_errors += 1;
-                self.log(
-                    now,
-                    Some(node.get()),
-                    EventKind::ProtocolError {
-                        frame: frame.to_string(),
-                        reason: e.to_string(),
-                    },
-                );
+                self.protocol_error(now, Some(node.get()), frame, e.to_string());
             }
         }
     }
@@ -911,15 +899,7 @@ impl Master {
                 }
             }
             Err(e) => {
-                self.stats.protocol_errors += 1;
-                self.log(
-                    now,
-                    Some(node.get()),
-                    EventKind::ProtocolError {
-                        frame: frame.to_string(),
-                        reason: e.to_string(),
-                    },
-                );
+                self.protocol_error(now, Some(node.get()), frame, e.to_string());
             }
         }
     }
@@ -949,14 +929,11 @@ impl Master {
                 },
             ),
             Err(err) => {
-                self.stats.protocol_errors += 1;
-                self.log(
+                self.protocol_error(
                     now,
                     Some(node.get()),
-                    EventKind::ProtocolError {
-                        frame: frame.to_string(),
-                        reason: format!("malformed EMCY: {err}"),
-                    },
+                    frame,
+                    format!("malformed EMCY: {err}"),
                 );
             }
         }
