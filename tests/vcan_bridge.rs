@@ -1012,7 +1012,14 @@ fn jog_over_the_control_socket_on_the_wire() {
     let mut run = bridge(
         &dir,
         &cfg,
-        &["--controller", "sp", "--socket", sock.to_str().unwrap()],
+        // pd-drive: the loop that tracks best at the guest's 250 Hz (sp is 1.1–1.3 mrad RMS
+        // there, which would show as orientation noise in the estimate).
+        &[
+            "--controller",
+            "pd-drive",
+            "--socket",
+            sock.to_str().unwrap(),
+        ],
     );
     let t0 = Instant::now();
     loop {
@@ -1051,7 +1058,13 @@ fn jog_over_the_control_socket_on_the_wire() {
             "jog {args:?}: {}",
             String::from_utf8_lossy(&o.stdout).trim()
         );
+        // Let the elastic joints settle before the measurement.
+        sleep(Duration::from_millis(500));
         let after = status_json(&sock);
+        eprintln!(
+            "  status after: {} {}",
+            after["tcp"]["position"], after["tcp"]["rotvec"]
+        );
         (before, after)
     };
     // Base X.
