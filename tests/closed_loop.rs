@@ -126,3 +126,54 @@ fn fast_plant_gives_the_reference_closed_loop() {
         }
     }
 }
+
+/// The README's headline figures (shipped config/ur5.toml, reference plant, `urcan sim
+/// --controller C --trajectory P --json`), guarded with a stated tolerance so that a regression
+/// in any controller fails CI, not only a reversal of `sp` against `pd`: every RMS and residual
+/// within 20 % of its README value, and `sp` ≤ 0.5 × the best bus-rate PD on both paths.
+#[test]
+fn headline_figures_hold_within_twenty_percent() {
+    // (controller, path, RMS mrad, residual mrad) as the README's results table states them.
+    let table = [
+        (ControllerKind::Pd, PathKind::Circle, 0.730, 0.0431),
+        (ControllerKind::Pd, PathKind::Sine, 0.637, 0.0512),
+        (ControllerKind::PdMotor, PathKind::Circle, 0.723, 0.0486),
+        (ControllerKind::PdMotor, PathKind::Sine, 0.635, 0.0578),
+        (ControllerKind::Sp, PathKind::Circle, 0.322, 0.0123),
+        (ControllerKind::Sp, PathKind::Sine, 0.285, 0.0105),
+        (ControllerKind::SpCentral, PathKind::Circle, 0.357, 0.0089),
+        (ControllerKind::SpCentral, PathKind::Sine, 0.316, 0.0099),
+        (ControllerKind::PdDrive, PathKind::Circle, 0.053, 0.0004),
+        (ControllerKind::PdDrive, PathKind::Sine, 0.043, 0.0004),
+    ];
+    let mut got = Vec::new();
+    for (kind, path, rms, residual) in table {
+        let m = run(kind, path).metrics;
+        let (r, e) = (m.rms_tracking_error_rad * 1e3, m.residual_error_rad * 1e3);
+        eprintln!(
+            "{} {path:?}: RMS {r:.4} (README {rms}), residual {e:.5} (README {residual}) mrad",
+            kind.name()
+        );
+        assert!(
+            (r / rms - 1.0).abs() <= 0.2,
+            "{} {path:?}: RMS {r} mrad, README {rms}",
+            kind.name()
+        );
+        // The pd-drive residual (0.4 µrad) sits at the encoder's resolution: 20 % of it or 0.2 µrad.
+        assert!(
+            (e - residual).abs() <= (0.2 * residual).max(2e-4),
+            "{} {path:?}: residual {e} mrad, README {residual}",
+            kind.name()
+        );
+        got.push((kind, path, r));
+    }
+    for path in [PathKind::Circle, PathKind::Sine] {
+        let of = |k: ControllerKind| got.iter().find(|g| g.0 == k && g.1 == path).unwrap().2;
+        let best_pd = of(ControllerKind::Pd).min(of(ControllerKind::PdMotor));
+        let ratio = of(ControllerKind::Sp) / best_pd;
+        assert!(
+            ratio <= 0.5,
+            "{path:?}: sp / best PD = {ratio:.3}, README 0.45"
+        );
+    }
+}
