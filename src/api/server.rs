@@ -34,6 +34,8 @@ pub struct Bridge {
     pub telemetry: TelemetrySlot,
     /// Its events.
     pub events: broadcast::Sender<Event>,
+    /// The arm's kinematics, for the TCP pose in status replies.
+    pub arm: crate::model::Arm,
 }
 
 /// A bound control socket; the file is removed when it is dropped.
@@ -156,7 +158,8 @@ async fn read_line<R: tokio::io::AsyncBufRead + Unpin>(
 }
 
 /// The status a client sees: the telemetry, with the TCP pose at the top.
-pub fn status_json(t: &Telemetry) -> Value {
+pub fn status_json(t: &Telemetry, arm: &crate::model::Arm) -> Value {
+    let t = &t.clone().with_tcp(arm);
     let mut v = serde_json::to_value(t).expect("serialisable");
     if let Value::Object(m) = &mut v {
         m.insert(
@@ -227,7 +230,7 @@ async fn client(stream: UnixStream, me: u64, bridge: Bridge, owner: Arc<Mutex<Op
                 let id = env.id.clone();
                 match &env.request {
                     Request::Status => match bridge.telemetry.latest() {
-                        Some(t) => Reply::ok(id, Some(status_json(&t))),
+                        Some(t) => Reply::ok(id, Some(status_json(&t, &bridge.arm))),
                         None => Reply::err(
                             id,
                             ErrorCode::Unavailable,
@@ -245,6 +248,7 @@ async fn client(stream: UnixStream, me: u64, bridge: Bridge, owner: Arc<Mutex<Op
                                 bridge.telemetry.clone(),
                                 bridge.events.subscribe(),
                                 tx.clone(),
+                                bridge.arm.clone(),
                             )));
                         }
                         Reply::ok(id, None)
@@ -313,6 +317,7 @@ async fn push(
     slot: TelemetrySlot,
     mut events: broadcast::Receiver<Event>,
     tx: mpsc::Sender<String>,
+    arm: crate::model::Arm,
 ) {
     let mut tick = tokio::time::interval(std::time::Duration::from_secs_f64(1.0 / rate_hz));
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
@@ -323,7 +328,7 @@ async fn push(
                 if let Some(t) = slot.latest() {
                     if t.seq != seen {
                         seen = t.seq;
-                        let line = format!("{}\n", serde_json::json!({ "telemetry": status_json(&t) }));
+                        let line = format!("{}\n", serde_json::json!({ "telemetry": status_json(&t, &arm) }));
                         if let Err(mpsc::error::TrySendError::Closed(_)) = tx.try_send(line) {
                             return;
                         }

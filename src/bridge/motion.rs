@@ -8,7 +8,7 @@
 //! asked for the next reference each cycle. What each cycle looked like goes out as a
 //! [`MotionStatus`] in the master's telemetry; nothing is shared by reference with the caller.
 
-use super::master::{CycleController, DriveCommand, Measured, MotionStatus, TcpPose};
+use super::master::{CycleController, DriveCommand, Measured, MotionStatus};
 use super::plan::DriveSetup;
 use crate::canopen::cia402::word::ModeOfOperation;
 use crate::config::Config;
@@ -175,14 +175,6 @@ impl Motion {
         }
         Ok(())
     }
-
-    fn tcp(&self, q: &Joints) -> TcpPose {
-        let p = self.arm.fk(q);
-        TcpPose {
-            position: p.position(),
-            rotvec: p.rotvec(),
-        }
-    }
 }
 
 /// A joint target must be finite and inside the position limits.
@@ -322,19 +314,6 @@ impl CycleController for Motion {
             },
         };
         let saturated = self.ctl.saturated();
-        let tcp = if est.q.iter().all(|x| x.is_finite()) {
-            self.tcp(&est.q)
-        } else {
-            TcpPose::default()
-        };
-        let tcp_speed = if est.is_finite() {
-            let jac = self.arm.jacobian(&est.q);
-            let v = jac.fixed_view::<3, 6>(0, 0) * nalgebra::Vector6::from(est.qd);
-            v.norm()
-        } else {
-            0.0
-        };
-        let tcp_ref = self.tcp(&r.q);
         let st = &mut self.status;
         st.t = t;
         st.reference = r;
@@ -345,9 +324,6 @@ impl CycleController for Motion {
         };
         st.source = source;
         st.busy = busy;
-        st.tcp = tcp;
-        st.tcp_ref = tcp_ref;
-        st.tcp_speed = tcp_speed;
         st.saturated = saturated;
         if saturated.iter().any(|s| *s) {
             st.saturated_cycles += 1;

@@ -296,7 +296,7 @@ pub fn run_script(
             next += 1;
             if let Request::Status = s.request {
                 let tr = emu.sync_truth().ok_or("no plant sample")?;
-                let tel = master.telemetry();
+                let tel = master.telemetry().clone().with_tcp(&arm);
                 snapshots.push(Snapshot {
                     t,
                     label: s.label.clone(),

@@ -54,6 +54,7 @@ pub async fn serve_bridge(
                 commands: tx,
                 telemetry: master.telemetry_slot(),
                 events,
+                arm: crate::model::Arm::from_config(cfg),
             };
             Some(tokio::spawn(server.serve(bridge)))
         }

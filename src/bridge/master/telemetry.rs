@@ -67,7 +67,7 @@ pub struct MotionStatus {
     pub source: &'static str,
     /// True while a move, path or stream is under way (not holding at rest).
     pub busy: bool,
-    /// Measured TCP pose (from the estimated link angles).
+    /// Measured TCP pose (from the estimated link angles); filled in by [`Telemetry::with_tcp`].
     pub tcp: TcpPose,
     /// Commanded TCP pose (from the reference).
     pub tcp_ref: TcpPose,
@@ -102,6 +102,36 @@ pub struct Telemetry {
     pub fault: Option<Fault>,
     /// The motion layer.
     pub motion: MotionStatus,
+}
+
+impl Telemetry {
+    /// Fills in the TCP fields of [`MotionStatus`] (measured and commanded pose, measured TCP
+    /// speed) from the joint states. Done by the reader, not in the cycle: forward kinematics
+    /// and a Jacobian per cycle cost little natively but ~0.1 ms where floating point is
+    /// emulated (the vcan guest), and most cycles nobody looks.
+    pub fn with_tcp(mut self, arm: &crate::model::Arm) -> Self {
+        let m = &mut self.motion;
+        let pose = |q: &[f64; 6]| {
+            let p = arm.fk(q);
+            TcpPose {
+                position: p.position(),
+                rotvec: p.rotvec(),
+            }
+        };
+        if m.estimate.q.iter().all(|x| x.is_finite()) {
+            m.tcp = pose(&m.estimate.q);
+        }
+        if m.reference.q.iter().all(|x| x.is_finite()) {
+            m.tcp_ref = pose(&m.reference.q);
+        }
+        m.tcp_speed = if m.estimate.is_finite() {
+            let jac = arm.jacobian(&m.estimate.q);
+            (jac.fixed_view::<3, 6>(0, 0) * nalgebra::Vector6::from(m.estimate.qd)).norm()
+        } else {
+            0.0
+        };
+        self
+    }
 }
 
 /// Where the master publishes its latest [`Telemetry`]; cheap to clone, `Send + Sync`.
