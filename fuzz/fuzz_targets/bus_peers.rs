@@ -5,16 +5,16 @@
 
 use libfuzzer_sys::fuzz_target;
 use urcan::bridge::master::Master;
-use urcan::bridge::motion::{Motion, Program};
+use urcan::bridge::motion::Motion;
 use urcan::canopen::CanFrame;
 use urcan::config::Config;
-use urcan::control::ControllerKind;
+use urcan::control::{ControllerKind, Program};
 use urcan::emulator::{Emulator, EmulatorOptions};
 use urcan::units::DriveScaling;
 
 fuzz_target!(|data: &[u8]| {
     let cfg = Config::preset("ur5").unwrap();
-    let (motion, _) = Motion::new(&cfg, ControllerKind::Sp, Program::Hold);
+    let motion = Motion::new(&cfg, ControllerKind::Sp, Program::Hold);
     let mut master = Master::new(&cfg, Box::new(motion));
     let mut emu = Emulator::new(&cfg, EmulatorOptions::default());
     let mut now = 0u64;
