@@ -255,10 +255,11 @@ pub fn simulate_on_with(
             (d * 1e6) as u64
         });
     // The stop sequence (hold, quick stop, disable, release) gets this long past the end.
-    let stop_budget_us = MasterOptions::from_config(cfg).stop_hold_us
-        + MasterOptions::from_config(cfg).quick_stop_us
-        + MasterOptions::from_config(cfg).fault_quick_stop_us
-        + MasterOptions::from_config(cfg).release_timeout_us
+    let mo = master.options();
+    let stop_budget_us = mo.stop_hold_us
+        + mo.quick_stop_us
+        + mo.fault_quick_stop_us
+        + mo.release_timeout_us
         + 1_000_000;
     let mut stop_at: Option<u64> = None;
     let mut saw_fault = false;
