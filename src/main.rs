@@ -368,6 +368,11 @@ enum Command {
         /// No control socket.
         #[arg(long, conflicts_with = "socket")]
         no_socket: bool,
+        /// `wall`: the cycle runs at the SYNC period on the wall clock (an arm). `bus`: each
+        /// SYNC waits until the previous cycle's TPDOs are in, so a slow machine delays
+        /// cycles instead of losing them (tests between processes; never for a real arm).
+        #[arg(long, default_value = "wall")]
+        pace: urcan::bridge::clock::Pacing,
         /// Print the final report as JSON.
         #[arg(long)]
         json: bool,
@@ -385,6 +390,10 @@ enum Command {
         /// in-process bus on the virtual clock.
         #[arg(long)]
         iface: Option<String>,
+        /// With --iface: `wall` (real time, as an arm runs) or `bus` (each step waits for the
+        /// frames on the wire: the frames and the table of the in-process run, at any speed).
+        #[arg(long, default_value = "wall", requires = "iface")]
+        pace: urcan::bridge::clock::Pacing,
         /// The emulator's plant solver: reference or fast (for slow hosts, such as the guest).
         #[arg(long, default_value = "reference")]
         plant: urcan::emulator::Solver,
@@ -593,6 +602,7 @@ fn run(cli: Cli) -> Result<(), CommandError> {
             duration,
             socket,
             no_socket,
+            pace,
             json,
         } => {
             let cfg = Config::from_model_arg(&config)?;
@@ -606,6 +616,7 @@ fn run(cli: Cli) -> Result<(), CommandError> {
                 trajectory,
                 duration,
                 socket.as_deref(),
+                pace,
                 json,
                 &mut out,
             )
@@ -672,6 +683,7 @@ fn run(cli: Cli) -> Result<(), CommandError> {
             out: dir,
             iface: _,
             plant: _,
+            pace: _,
             serve: true,
             socket,
             controller,
@@ -687,12 +699,14 @@ fn run(cli: Cli) -> Result<(), CommandError> {
             out: dir,
             iface,
             plant,
+            pace,
             ..
         } => {
             let cfg = Config::from_model_arg(&config)?;
             let opts = commands::run::DemoOptions {
                 iface,
                 solver: plant,
+                pacing: pace,
             };
             commands::run::demo(&cfg, &dir, &opts, &mut out).map(|_| ())
         }

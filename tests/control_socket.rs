@@ -88,6 +88,7 @@ fn start_bridge(socket: &Path) -> BridgeThread {
                     None,
                     Some(&socket),
                     false,
+                    urcan::bridge::clock::Pacing::Wall,
                 )
                 .await;
                 let _ = stop_tx.send(());

@@ -10,6 +10,8 @@
 //! Every spawned process is killed by a drop guard if a test fails.
 #![cfg(target_os = "linux")]
 
+mod common;
+
 use std::fs::File;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
@@ -564,8 +566,11 @@ fn last_statusword(log: &[Logged], n: u16) -> Option<u16> {
         .map(|f| u16::from_le_bytes([f.data[0], f.data[1]]))
 }
 
-/// Must-show 1 + 2: separate processes boot, run 10 s of the circle with no missed cycle, stop
-/// cleanly; the emulator survives with its drives disabled; candump saw the whole sequence.
+/// Must-show 1 + 2: separate processes boot, run 10 s of the circle, stop cleanly; the
+/// emulator survives with its drives disabled; candump saw the whole sequence. Bus-paced
+/// (`urcan run --pace bus`): each SYNC waits for the previous cycle's TPDOs over the socket, so
+/// no cycle is missed on any machine, and the frames on the wire are exactly those of the same
+/// run on the in-process bus (checked frame by frame against [`in_process_circle`]).
 #[test]
 #[ignore = "needs vcan: run by scripts/vcan-tests.sh"]
 fn bridge_runs_a_circle_against_the_emulator_and_stops_cleanly() {
@@ -584,43 +589,37 @@ fn bridge_runs_a_circle_against_the_emulator_and_stops_cleanly() {
             "circle",
             "--duration",
             "10",
+            "--pace",
+            "bus",
         ],
     );
-    let st = run.wait(Duration::from_secs(120));
+    let st = run.wait(Duration::from_secs(600));
     let wall = t0.elapsed();
-    let rt = realtime();
     let r = report(&run);
     eprintln!(
-        "circle at {} us SYNC ({:.0} Hz), realtime {rt}, in {wall:.1?}: exit {st}, {r}",
+        "circle at {} us SYNC ({:.0} Hz), bus-paced, in {wall:.1?}: exit {st}, {r}",
         sync_us(),
         1e6 / sync_us() as f64,
     );
     let cycles = num(&r, &["cycles"]);
-    if rt {
-        assert!(
-            st.success(),
-            "urcan run exited with {st}\n{}\n{}",
-            run.logs(),
-            emu.logs()
-        );
-        assert!(
-            cycles >= 10.0e6 / sync_us() as f64 * 0.95,
-            "only {cycles} cycles in 10 s of running\n{}",
-            run.logs()
-        );
-        check_missed_cycles(&r, &run.logs());
-        assert!(r["fault"].is_null(), "fault: {r}");
-        assert_eq!(r["phase"], "stopped", "{r}");
-    } else {
-        // The emulator cannot answer in time here: the bridge must notice and stop by itself.
-        let f = r["fault"].as_str().unwrap_or_default();
-        assert!(
-            !st.success() && f.contains("TPDO1 missing"),
-            "exit {st}, {r}\n{}",
-            run.logs()
-        );
-        assert_eq!(r["phase"], "fault", "{r}");
-    }
+    assert!(
+        st.success(),
+        "urcan run exited with {st}\n{}\n{}",
+        run.logs(),
+        emu.logs()
+    );
+    assert!(
+        cycles >= 10.0e6 / sync_us() as f64,
+        "only {cycles} cycles in 10 s of running\n{}",
+        run.logs()
+    );
+    // Bus-paced: none missed, on any machine; how often the machine was slower than the
+    // period is printed (held cycles), not asserted.
+    assert_eq!(num(&r, &["tpdo_missing"]), 0.0, "{r}\n{}", run.logs());
+    assert_eq!(num(&r, &["holds_expired"]), 0.0, "{r}");
+    assert!(num(&r, &["complete_cycles"]) >= cycles - 1.0, "{r}");
+    assert!(r["fault"].is_null(), "fault: {r}");
+    assert_eq!(r["phase"], "stopped", "{r}");
     let err = run.stderr();
     for n in NODES {
         assert!(
@@ -632,8 +631,7 @@ fn bridge_runs_a_circle_against_the_emulator_and_stops_cleanly() {
     // The emulator survives the bridge, its drives disabled.
     sleep(Duration::from_millis(200));
     assert!(emu.running(), "the emulator died\n{}", emu.logs());
-    // (In the guest the emulator is seconds behind on queued SYNCs: no SDO check there.)
-    for n in if rt { vec![1u8, 6] } else { vec![] } {
+    for n in [1u8, 6] {
         let b = sdo_read(&dir, n, "0x6041:00");
         let sw = u16::from_le_bytes([b[0], b[1]]);
         assert!(
@@ -651,10 +649,7 @@ fn bridge_runs_a_circle_against_the_emulator_and_stops_cleanly() {
     dump.wait(Duration::from_secs(10));
 
     let log = parse_candump(&dump.stdout());
-    let syncs = check_sequence(&log, rt);
-    if !rt {
-        return;
-    }
+    let syncs = check_sequence(&log, true);
     // The stop sends one SYNC more than the cycles it counts: the one that makes the drives
     // act on the final disable RPDOs before they go pre-operational.
     assert_eq!(
@@ -669,6 +664,63 @@ fn bridge_runs_a_circle_against_the_emulator_and_stops_cleanly() {
             "node {n}: last TPDO2 statusword 0x{sw:04X} is still Operation enabled"
         );
     }
+    // The same run on the in-process bus: the same frames, byte for byte, from each side
+    // (the drives' heartbeats, timed by the emulator's wall clock, left out; the SDO reads
+    // above come after the run and are not part of it).
+    let wire: Vec<urcan::canopen::CanFrame> = log
+        .iter()
+        .map(|f| urcan::canopen::CanFrame::new(f.id, &f.data).expect("a CAN frame"))
+        .collect();
+    let (wm, wd) = common::split(&wire);
+    let (im, id) = common::split(&in_process_circle(&cfg));
+    let reads = 2 * 2; // two `urcan sdo` reads after the run: a request and a reply each
+    assert_eq!(
+        wm.len(),
+        im.len() + reads / 2,
+        "master frames: wire vs in-process"
+    );
+    assert_eq!(
+        wd.len(),
+        id.len() + reads / 2,
+        "drive frames: wire vs in-process"
+    );
+    assert_eq!(common::first_diff(&wm, &im), None, "master frames differ");
+    assert_eq!(common::first_diff(&wd, &id), None, "drive frames differ");
+    eprintln!(
+        "circle: {} master and {} drive frames on the wire, identical to the in-process run",
+        im.len(),
+        id.len()
+    );
+}
+
+/// What [`bridge_runs_a_circle_against_the_emulator_and_stops_cleanly`] runs, on the
+/// in-process bus with the same drivers: `urcan run`'s master (bus-paced) against
+/// `urcan emulate`'s serve loop with its default options. Every frame, in order.
+fn in_process_circle(cfg: &Path) -> Vec<urcan::canopen::CanFrame> {
+    let cfg = urcan::config::Config::load(cfg).expect("config");
+    let master = urcan::commands::run::bridge_master(
+        &cfg,
+        urcan::control::ControllerKind::Sp,
+        urcan::bridge::sim::PathKind::Circle,
+    )
+    .expect("master");
+    let emu = urcan::emulator::EmulatorOptions {
+        solver: plant().parse().expect("plant"),
+        start_pose: Some(urcan::control::trajectory::COMFORTABLE_POSE),
+        ..urcan::emulator::EmulatorOptions::default()
+    };
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .expect("runtime");
+    let (r, frames) = rt.block_on(common::tokio_in_process(
+        &cfg,
+        master,
+        emu,
+        Duration::from_secs(10),
+    ));
+    assert!(r.fault.is_none(), "in-process run: {r:?}");
+    frames
 }
 
 /// Must-show 4: SYNC → last RPDO latency over ≥ 10 000 cycles, as `urcan run --json` measures
@@ -880,16 +932,13 @@ fn tpdo_burst_below_the_limit_is_ridden_through() {
     stop_emulator(&mut emu);
 }
 
-/// `urcan demo --iface`: the README's demo on the wire, the bridge and the drives in one
-/// process on their own sockets. Every frame it logs is on the bus as candump sees it, each
-/// run ends without a fault and (on a host) without a missing TPDO, and the table, the log and
-/// the plot are written.
+/// `urcan demo --iface --pace bus`: the README's demo on the wire, the bridge and the drives in
+/// one process on their own sockets, each step waiting for the frames on the wire. Every frame
+/// it logs is on the bus as candump sees it, no run misses a TPDO (on any machine), the table
+/// is the in-process demo's, and the log and the plot are written.
 #[test]
 #[ignore = "needs vcan: run by scripts/vcan-tests.sh"]
 fn demo_runs_on_the_wire() {
-    if skip_unless_realtime("demo_runs_on_the_wire") {
-        return;
-    }
     let dir = workdir("demo");
     let cfg = config(&dir, "");
     let mut dump = candump(&dir);
@@ -908,11 +957,13 @@ fn demo_runs_on_the_wire() {
             cfg.to_str().unwrap(),
             "--plant",
             &solver,
+            "--pace",
+            "bus",
             "--out",
             outdir.to_str().unwrap(),
         ],
     );
-    let st = demo.wait(Duration::from_secs(180));
+    let st = demo.wait(Duration::from_secs(600));
     sleep(Duration::from_millis(300));
     dump.signal(libc::SIGINT);
     dump.wait(Duration::from_secs(10));
@@ -938,9 +989,42 @@ fn demo_runs_on_the_wire() {
             .and_then(|n| n.parse().ok())
             .unwrap_or_else(|| panic!("no missing count in {l:?}"));
         assert!(cycles > 500.0, "{l}");
-        assert!(missing <= 6.0 * allowed_missed_cycles(cycles), "{l}");
+        // Bus-paced: nothing missed on any machine.
+        assert_eq!(missing, 0.0, "{l}");
     }
     assert!(text.contains("| circle | sp "), "{text}");
+    // The same demo on the in-process bus gives the same table (all but the wall-time column).
+    let in_process = Command::new(URCAN)
+        .args([
+            "demo",
+            "--plant",
+            &solver,
+            "--config",
+            cfg.to_str().unwrap(),
+        ])
+        .arg("--out")
+        .arg(dir.join("out-in-process"))
+        .output()
+        .expect("urcan demo in-process");
+    assert!(in_process.status.success(), "{in_process:?}");
+    let rows = |t: &str| -> Vec<String> {
+        t.lines()
+            .filter(|l| l.starts_with("| circle") || l.starts_with("| sine"))
+            .map(|l| {
+                let cells: Vec<&str> = l.split('|').collect();
+                cells[..cells.len() - 2].join("|")
+            })
+            .collect()
+    };
+    let (wire_rows, ip_rows) = (
+        rows(&text),
+        rows(&String::from_utf8_lossy(&in_process.stdout)),
+    );
+    assert_eq!(wire_rows.len(), 4, "{text}");
+    assert_eq!(
+        wire_rows, ip_rows,
+        "the demo on {ifname} (bus-paced) vs in-process"
+    );
     let log = std::fs::read_to_string(outdir.join("demo.log")).expect("demo.log");
     let logged: Vec<&str> = log.lines().collect();
     let seen = parse_candump(&dump.stdout());

@@ -4,6 +4,7 @@
 //! latency).
 
 use super::budget::{self, Verdict};
+use super::clock::{DriverClock, Pacing, DEFAULT_STALL_LIMIT};
 use super::master::{Command, Event, Fault, Master, Phase, Refusal};
 use crate::bus::{Bus, BusEvent};
 use crate::canopen::{CanFrame, CobKind, Micros};
@@ -65,6 +66,15 @@ pub struct RunReport {
     pub fault: Option<String>,
     /// The same fault, typed.
     pub fault_detail: Option<Fault>,
+    /// The driver's pacing.
+    pub pacing: Pacing,
+    /// Bus pacing: cycles whose clock was held for late TPDOs (the machine was slower than
+    /// the period), the wall time held in all, and holds that ran out (counted missing).
+    pub held_cycles: u64,
+    /// Wall time held, ms.
+    pub held_ms: f64,
+    /// Holds that ran out.
+    pub holds_expired: u64,
 }
 
 /// A command for the running master and where its answer goes.
@@ -91,6 +101,8 @@ pub struct RunOptions {
     /// Every event the master reports is also sent here (a reader that lags loses the
     /// oldest; the cycle never waits).
     pub events: Option<tokio::sync::broadcast::Sender<Event>>,
+    /// Wall clock (an arm) or bus-paced (tests between processes, slow machines).
+    pub pacing: Pacing,
 }
 
 /// A channel for [`RunOptions::inbox`] and its sender.
@@ -125,15 +137,16 @@ pub async fn run(
         // Nobody watches a run with a duration: a fault is stopped by the master itself.
         master.set_unattended(true);
     }
-    let epoch = tokio::time::Instant::now();
-    let now_us = |t: tokio::time::Instant| t.duration_since(epoch).as_micros() as Micros;
+    let mut clock = DriverClock::new(opts.pacing, DEFAULT_STALL_LIMIT);
+    let epoch = clock.epoch();
+    let wall_us = || epoch.elapsed().as_micros() as Micros;
     let period = cfg.bus.sync_period_us as f64;
     let mut jitter = Vec::new();
     let mut compute = Vec::new();
     let mut latency = Vec::new();
     let mut last_sync_at: Micros = 0;
     let mut sync_count: u64 = 0;
-    let mut running_since: Option<Micros> = None;
+    let mut running_since: Option<u64> = None;
     let mut stop_requested = false;
     let mut frames_in_row = 0u32;
     let mut saw_fault = false;
@@ -165,14 +178,20 @@ pub async fn run(
             break;
         }
         if phase == Phase::Running && running_since.is_none() {
-            running_since = Some(now_us(tokio::time::Instant::now()));
+            running_since = Some(master.stats().cycles);
         }
         if let (Some(d), Some(s)) = (opts.duration, running_since) {
-            if !stop_requested && now_us(tokio::time::Instant::now()) >= s + d.as_micros() as Micros
+            // The duration is counted in SYNC cycles, and the stop waits for the current
+            // cycle's TPDOs (at most 3/4 of a period): it comes between the same two cycles on
+            // every clock, as on the virtual one.
+            let cycles = (d.as_micros() as u64).div_ceil(period as u64);
+            if !stop_requested
+                && master.tpdos_due_by().is_none()
+                && master.stats().cycles >= s + cycles
             {
                 stop_requested = true;
                 let f = master
-                    .command(Command::Stop, now_us(tokio::time::Instant::now()))
+                    .command(Command::Stop, clock.now())
                     .unwrap_or_default();
                 send_all(&bus, &f).await?;
             }
@@ -195,15 +214,12 @@ pub async fn run(
             last_cycles = st.cycles;
             last_status = Instant::now();
         }
-        let deadline = master
-            .next_deadline()
-            .map(|d| epoch + Duration::from_micros(d));
-        if deadline.is_none_or(|d| d > tokio::time::Instant::now()) {
+        let deadline = master.next_deadline();
+        let wake = clock.wake_at(deadline, master.tpdos_due_by());
+        if wake > tokio::time::Instant::now() {
             frames_in_row = 0;
         }
-        let sleep = sleep_until(
-            deadline.unwrap_or_else(|| tokio::time::Instant::now() + Duration::from_millis(50)),
-        );
+        let sleep = sleep_until(wake);
         #[cfg(unix)]
         let term = sigterm.recv();
         #[cfg(not(unix))]
@@ -218,7 +234,7 @@ pub async fn run(
                 tracing::info!("interrupt: stopping the arm");
                 stop_requested = true;
                 let f = master
-                    .command(Command::Stop, now_us(tokio::time::Instant::now()))
+                    .command(Command::Stop, clock.now())
                     .unwrap_or_default();
                 send_all(&bus, &f).await?;
             }
@@ -226,7 +242,7 @@ pub async fn run(
                 tracing::info!("SIGTERM: stopping the arm");
                 stop_requested = true;
                 let f = master
-                    .command(Command::Stop, now_us(tokio::time::Instant::now()))
+                    .command(Command::Stop, clock.now())
                     .unwrap_or_default();
                 send_all(&bus, &f).await?;
             }
@@ -236,7 +252,7 @@ pub async fn run(
                         if matches!(command, Command::Stop) {
                             stop_requested = true;
                         }
-                        let r = master.command(command, now_us(tokio::time::Instant::now()));
+                        let r = master.command(command, clock.stamp(master.next_deadline()));
                         let r = match r {
                             Ok(f) => { send_all(&bus, &f).await?; Ok(()) }
                             Err(e) => Err(e),
@@ -252,14 +268,13 @@ pub async fn run(
                 match ev {
                     Ok(BusEvent::Frame { frame, .. }) => {
                         let t = Instant::now();
-                        let now = now_us(tokio::time::Instant::now());
-                        let out = master.handle(&frame, now);
+                        let out = master.handle(&frame, clock.stamp(master.next_deadline()));
                         let spent = t.elapsed().as_secs_f64() * 1e6;
                         let rpdos = out.iter().filter(|f| matches!(CobKind::classify(f.id()), CobKind::Rpdo(..))).count();
                         send_all(&bus, &out).await?;
                         if rpdos > 0 && matches!(CobKind::classify(frame.id()), CobKind::Tpdo(1, _)) {
                             compute.push(spent);
-                            latency.push((now_us(tokio::time::Instant::now()) - last_sync_at) as f64);
+                            latency.push((wall_us() - last_sync_at) as f64);
                         }
                     }
                     Ok(BusEvent::Error(e)) => tracing::warn!("bus {}: {e}", bus.name()),
@@ -268,9 +283,10 @@ pub async fn run(
             }
             _ = sleep => {
                 frames_in_row = 0;
-                let now = now_us(tokio::time::Instant::now());
-                let out = master.poll(now);
+                let out = master.poll(clock.fire(deadline));
                 if out.iter().any(|f| f.id() == 0x080) {
+                    // Wall figures whatever the pacing: they describe the machine.
+                    let now = wall_us();
                     // Period jitter: how far each SYNC-to-SYNC interval is from the period.
                     if sync_count > 0 {
                         jitter.push(((now - last_sync_at) as f64 - period).abs());
@@ -300,6 +316,10 @@ pub async fn run(
         phase: Some(phase),
         fault: master.fault().map(|f| f.to_string()),
         fault_detail: master.fault().cloned(),
+        pacing: clock.pacing(),
+        held_cycles: clock.holds,
+        held_ms: clock.held_total.as_secs_f64() * 1e3,
+        holds_expired: clock.expired,
     })
 }
 

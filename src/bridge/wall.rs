@@ -7,12 +7,19 @@
 //! One peer at a time runs (a single thread): a frame is handed to the peer whose socket
 //! received it, a deadline polls the peers that are due, and each peer's replies are written
 //! before its deferred work (the emulator's physics) runs, as `urcan emulate` does.
+//!
+//! Two pacings ([`Pacing`]): on the wall clock the peers' time is real time, and a machine too
+//! slow for the period loses cycles. Bus-paced, their time is virtual and advances to the next
+//! deadline only once every frame sent has been received by the other peer's socket (each
+//! socket counts what it received), and no faster than the wall clock: the frames are exactly
+//! those of the in-process virtual clock ([`super::lockstep::Lockstep`]), at any speed.
 
 use std::time::Duration;
 
 use tokio::runtime::Runtime;
 use tokio::time::Instant;
 
+use super::clock::Pacing;
 use super::lockstep::{Link, Peer};
 use crate::bus::candump::format_line;
 use crate::bus::{BusEvent, SocketCanBus};
@@ -28,12 +35,33 @@ pub struct WallLink {
     log: Option<Vec<String>>,
     /// Bus errors and foreign frames seen, for the report.
     notes: Vec<String>,
+    pacing: Pacing,
+    /// Bus pacing: the peers' time, and the wall instant it was anchored at.
+    virt: Micros,
+    anchor: (Instant, Micros),
+    /// Frames each peer's socket sent and received.
+    sent: Vec<u64>,
+    received: Vec<u64>,
 }
+
+/// Bus pacing: how long frames sent may take to reach the other socket before the link says
+/// they were lost (vcan delivers in microseconds; a stalled machine in milliseconds).
+const DELIVERY_LIMIT: Duration = Duration::from_secs(5);
 
 impl WallLink {
     /// Opens one socket per peer on `iface` (two peers). `record` keeps a candump `-L` log of
     /// every frame the peers send.
     pub fn open(iface: &str, peers: usize, record: bool) -> Result<Self, String> {
+        Self::open_paced(iface, peers, record, Pacing::Wall)
+    }
+
+    /// [`WallLink::open`] with a pacing.
+    pub fn open_paced(
+        iface: &str,
+        peers: usize,
+        record: bool,
+        pacing: Pacing,
+    ) -> Result<Self, String> {
         assert_eq!(peers, 2, "the wall-clock link joins two peers");
         let rt = tokio::runtime::Builder::new_current_thread()
             .enable_all()
@@ -52,7 +80,64 @@ impl WallLink {
             frames: 0,
             log: record.then(Vec::new),
             notes: Vec::new(),
+            pacing,
+            virt: 0,
+            anchor: (Instant::now(), 0),
+            sent: vec![0; peers],
+            received: vec![0; peers],
         })
+    }
+
+    /// Bus pacing: whether every frame a peer sent has reached every other peer's socket.
+    fn delivered(&self) -> bool {
+        let total: u64 = self.sent.iter().sum();
+        (0..self.sent.len()).all(|i| self.received[i] >= total - self.sent[i])
+    }
+
+    /// Bus pacing: delivers until every frame sent has been received and handled.
+    fn settle_counted(&mut self, peers: &mut [&mut dyn Peer]) -> Result<(), String> {
+        let limit = Instant::now() + DELIVERY_LIMIT;
+        while !self.delivered() {
+            let until = self.micros(limit);
+            match self.wait(until)? {
+                Some((i, ev)) => self.handle_event(peers, i, ev)?,
+                None => {
+                    return Err(format!(
+                        "{}: frames lost: the sockets sent {:?} and received {:?} after {:?}",
+                        self.iface, self.sent, self.received, DELIVERY_LIMIT
+                    ))
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Bus pacing: one step of the virtual clock, paced by the wall.
+    fn step_paced(&mut self, peers: &mut [&mut dyn Peer], until: Micros) -> Result<bool, String> {
+        self.settle_counted(peers)?;
+        let next = peers
+            .iter()
+            .filter_map(|p| p.next_deadline())
+            .min()
+            .unwrap_or(until)
+            .max(self.virt);
+        if next > until {
+            self.virt = until;
+            return Ok(false);
+        }
+        let (wall, at) = self.anchor;
+        let due = wall + Duration::from_micros(next - at);
+        self.rt
+            .block_on(async { tokio::time::sleep_until(due).await });
+        self.virt = next;
+        for i in 0..peers.len() {
+            if peers[i].next_deadline().is_some_and(|d| d <= next) {
+                let out = peers[i].poll(next);
+                self.send(i, &out)?;
+            }
+        }
+        self.settle_counted(peers)?;
+        Ok(true)
     }
 
     /// What the link saw that was not a frame of the two peers (bus errors).
@@ -70,7 +155,8 @@ impl WallLink {
                 .block_on(self.buses[i].send(f))
                 .map_err(|e| format!("sending {f} on {}: {e}", self.iface))?;
             self.frames += 1;
-            let now = self.micros(Instant::now());
+            self.sent[i] += 1;
+            let now = Link::now(self);
             if let Some(log) = self.log.as_mut() {
                 log.push(format_line(now, &self.iface, f));
             }
@@ -113,7 +199,10 @@ impl WallLink {
         ev: BusEvent,
     ) -> Result<(), String> {
         match ev {
-            BusEvent::Frame { frame, .. } => self.deliver(peers, i, &frame),
+            BusEvent::Frame { frame, .. } => {
+                self.received[i] += 1;
+                self.deliver(peers, i, &frame)
+            }
             BusEvent::Error(kind) => {
                 if i == 0 {
                     self.notes.push(format!("{}: {kind}", self.iface));
@@ -126,7 +215,10 @@ impl WallLink {
 
 impl Link for WallLink {
     fn now(&self) -> Micros {
-        self.micros(Instant::now())
+        match self.pacing {
+            Pacing::Wall => self.micros(Instant::now()),
+            Pacing::Bus => self.virt,
+        }
     }
 
     fn frames(&self) -> u64 {
@@ -138,6 +230,9 @@ impl Link for WallLink {
     }
 
     fn settle(&mut self, peers: &mut [&mut dyn Peer]) -> Result<(), String> {
+        if self.pacing == Pacing::Bus {
+            return self.settle_counted(peers);
+        }
         // Whatever is already queued at the sockets; a frame in flight arrives within
         // microseconds on vcan, so a zero wait would race it: allow 200 µs of quiet.
         loop {
@@ -150,6 +245,9 @@ impl Link for WallLink {
     }
 
     fn step(&mut self, peers: &mut [&mut dyn Peer], until: Micros) -> Result<bool, String> {
+        if self.pacing == Pacing::Bus {
+            return self.step_paced(peers, until);
+        }
         let now = Link::now(self);
         if now >= until {
             return Ok(false);
@@ -179,6 +277,9 @@ impl Link for WallLink {
     }
 
     fn describe(&self) -> String {
-        format!("{} (SocketCAN), wall clock", self.iface)
+        match self.pacing {
+            Pacing::Wall => format!("{} (SocketCAN), wall clock", self.iface),
+            Pacing::Bus => format!("{} (SocketCAN), bus-paced virtual clock", self.iface),
+        }
     }
 }

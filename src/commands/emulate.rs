@@ -13,6 +13,7 @@ use std::time::{Duration, Instant};
 use crate::bus::{Bus, BusEvent};
 use crate::commands::CommandError;
 use crate::config::Config;
+use crate::emulator::clock::SyncPacedClock;
 use crate::emulator::{fault, Emulator, EmulatorOptions, FaultPlan, Noise};
 
 /// Arguments of `urcan emulate`.
@@ -217,7 +218,14 @@ pub async fn serve(
     let realtime = !opts.lockstep;
     let mut emu = Emulator::new(cfg, opts);
     let start = Instant::now();
-    let now = || start.elapsed().as_micros() as u64;
+    let wall = || start.elapsed().as_micros() as u64;
+    // Lock-step: the drives' timers on the plant's SYNC-paced time (emulator/clock.rs).
+    let mut clock = SyncPacedClock::new(emu.cycle_period_us());
+    let mut now = move |sync: bool| match (realtime, sync) {
+        (true, _) => wall(),
+        (false, true) => clock.on_sync(wall()),
+        (false, false) => clock.now(wall()),
+    };
     let send = |frames: Vec<crate::canopen::CanFrame>| async move {
         for f in frames {
             bus.send(&f)
@@ -234,9 +242,9 @@ pub async fn serve(
         if realtime { "real time" } else { "lockstep" },
         emu.cycle_period_us()
     )?;
-    send(emu.power_on(now())).await?;
+    send(emu.power_on(now(false))).await?;
     tokio::pin!(stop);
-    let mut last_advance = now();
+    let mut last_advance = wall();
     let mut tick = tokio::time::interval(Duration::from_millis(1));
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     loop {
@@ -245,14 +253,15 @@ pub async fn serve(
         }
         let deadline = emu.next_deadline();
         let sleep_for = deadline
-            .map(|d| Duration::from_micros(d.saturating_sub(now())))
+            .map(|d| Duration::from_micros(d.saturating_sub(now(false))))
             .unwrap_or(Duration::from_secs(3600));
         tokio::select! {
             _ = &mut stop => break,
             ev = bus.recv() => {
                 match ev.map_err(|e| CommandError::msg(format!("receiving on {}: {e}", bus.name())))? {
                     BusEvent::Frame { frame, .. } => {
-                        let frames = emu.handle(&frame, now());
+                        let t = now(frame.id() == 0x080);
+                        let frames = emu.handle(&frame, t);
                         send(frames).await?;
                         // A SYNC's physics, now that its TPDOs are on the bus.
                         let frames = emu.run_pending();
@@ -262,11 +271,11 @@ pub async fn serve(
                 }
             }
             _ = tokio::time::sleep(sleep_for) => {
-                let frames = emu.poll(now());
+                let frames = emu.poll(now(false));
                 send(frames).await?;
             }
             _ = tick.tick(), if realtime => {
-                let t = now();
+                let t = wall();
                 let frames = emu.advance(t - last_advance);
                 last_advance = t;
                 send(frames).await?;

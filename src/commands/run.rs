@@ -3,6 +3,7 @@
 
 use super::CommandError;
 use crate::bridge::budget;
+use crate::bridge::clock::Pacing;
 use crate::bridge::master::Master;
 use crate::bridge::motion::Motion;
 use crate::bridge::service::{self, RunOptions, RunReport};
@@ -25,6 +26,16 @@ fn program(cfg: &Config, path: PathKind) -> Result<Program, CommandError> {
     })
 }
 
+/// The master `urcan run` drives: `kind` running `path` (after settling 0.5 s at its start).
+pub fn bridge_master(
+    cfg: &Config,
+    kind: ControllerKind,
+    path: PathKind,
+) -> Result<Master, CommandError> {
+    let motion = Motion::new(cfg, kind, program(cfg, path)?);
+    Ok(Master::new(cfg, Box::new(motion)))
+}
+
 /// The bridge on `bus` with its control socket at `socket` (None: no socket) until a signal,
 /// a `stop` request or `duration` in Running; then the arm is stopped. The socket is bound
 /// before the boot (a second instance is refused at once) and removed at the end.
@@ -35,10 +46,12 @@ pub async fn serve_bridge(
     duration: Option<f64>,
     socket: Option<&Path>,
     status: bool,
+    pacing: Pacing,
 ) -> Result<RunReport, CommandError> {
     let mut opts = RunOptions {
         duration: duration.map(Duration::from_secs_f64),
         status,
+        pacing,
         ..RunOptions::default()
     };
     #[cfg(unix)]
@@ -84,6 +97,7 @@ pub fn run(
     path: PathKind,
     duration: Option<f64>,
     socket: Option<&Path>,
+    pacing: Pacing,
     json: bool,
     out: &mut dyn Write,
 ) -> Result<RunReport, CommandError> {
@@ -92,9 +106,8 @@ pub fn run(
         .build()?;
     let report = rt.block_on(async {
         let bus = Bus::socketcan(iface).map_err(CommandError::msg)?;
-        let motion = Motion::new(cfg, kind, program(cfg, path)?);
-        let master = Master::new(cfg, Box::new(motion));
-        serve_bridge(cfg, master, bus, duration, socket, true).await
+        let master = bridge_master(cfg, kind, path)?;
+        serve_bridge(cfg, master, bus, duration, socket, true, pacing).await
     })?;
     if json {
         writeln!(
@@ -153,7 +166,16 @@ pub fn demo_serve(
         let motion = Motion::new(cfg, kind, Program::Hold);
         let master = Master::new(cfg, Box::new(motion));
         let bridge = async {
-            let r = serve_bridge(cfg, master, master_end, duration, Some(socket), true).await;
+            let r = serve_bridge(
+                cfg,
+                master,
+                master_end,
+                duration,
+                Some(socket),
+                true,
+                Pacing::Wall,
+            )
+            .await;
             let _ = stop_tx.send(());
             r
         };
@@ -177,6 +199,9 @@ pub struct DemoOptions {
     pub iface: Option<String>,
     /// The emulator's plant solver.
     pub solver: crate::emulator::Solver,
+    /// With `iface`: the wall clock, or bus-paced (the frames and the figures of the
+    /// in-process run, at any speed of the machine).
+    pub pacing: Pacing,
 }
 
 /// One closed-loop run on the link `opts` asks for.
@@ -185,8 +210,9 @@ fn demo_run(cfg: &Config, o: &SimOptions, opts: &DemoOptions) -> Result<SimRepor
         None => simulate(cfg, o).map_err(CommandError),
         #[cfg(target_os = "linux")]
         Some(iface) => {
-            let mut link = crate::bridge::wall::WallLink::open(iface, 2, o.record_log)
-                .map_err(CommandError)?;
+            let mut link =
+                crate::bridge::wall::WallLink::open_paced(iface, 2, o.record_log, opts.pacing)
+                    .map_err(CommandError)?;
             let r = crate::bridge::sim::simulate_on(cfg, o, &mut link).map_err(CommandError)?;
             for n in link.notes() {
                 tracing::warn!("{n}");
@@ -213,7 +239,13 @@ pub fn demo(
     let b = budget::compute(cfg, false);
     let on = match &opts.iface {
         None => "the in-process bus, lock-step virtual clock".to_string(),
-        Some(i) => format!("{i} (SocketCAN: bridge and drives on their own sockets), wall clock"),
+        Some(i) => format!(
+            "{i} (SocketCAN: bridge and drives on their own sockets), {}",
+            match opts.pacing {
+                Pacing::Wall => "wall clock",
+                Pacing::Bus => "bus-paced virtual clock",
+            }
+        ),
     };
     writeln!(
         out,

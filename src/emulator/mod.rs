@@ -15,7 +15,9 @@
 //! - [`objects`]: its object dictionary.
 //! - [`eds`]: the EDS generated from it (`config/drive.eds`).
 //! - [`fault`]: deterministic fault injection ([`FaultPlan`]).
+//! - [`clock`]: the SYNC-paced clock of the drives' timers in `urcan emulate` lock-step.
 
+pub mod clock;
 pub mod control;
 pub mod eds;
 pub mod fault;

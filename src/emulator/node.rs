@@ -512,7 +512,10 @@ impl Node {
             to,
             DriveState::QuickStopActive | DriveState::FaultReactionActive
         ) {
-            self.stop_since = Some(now);
+            // Timed by the drive loop from its next tick, on the plant's clock: `now` is the
+            // frame's arrival on the process's clock, which in `urcan emulate` is the wall,
+            // not the plant's SYNC-paced time.
+            self.stop_since = None;
         }
         if to == DriveState::OperationEnabled {
             self.ctl.reset();

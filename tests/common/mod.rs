@@ -1,5 +1,13 @@
-//! Helpers for the emulator integration tests: frames written out byte by byte.
+//! Helpers for the integration tests: frames written out byte by byte, an emulator booted,
+//! and the tokio driver run against the emulator over the in-process bus.
 #![allow(dead_code)]
+
+use std::time::Duration;
+use urcan::bridge::clock::Pacing;
+use urcan::bridge::master::Master;
+use urcan::bridge::service::{self, RunOptions, RunReport};
+use urcan::bus::{Bus, BusEvent, InProcessBus};
+use urcan::canopen::CobKind;
 
 use urcan::canopen::CanFrame;
 use urcan::config::Config;
@@ -100,4 +108,85 @@ pub fn enable_all(e: &mut Emulator, t: &mut u64, permille: i16) {
         }
         run_syncs(e, t, 1);
     }
+}
+
+/// `urcan run`'s driver (bus-paced, for `duration` of running, then the stop) against
+/// `urcan emulate`'s serve loop over the in-process bus: the report and every frame, in order.
+pub async fn tokio_in_process(
+    cfg: &Config,
+    master: Master,
+    emu: EmulatorOptions,
+    duration: Duration,
+) -> (RunReport, Vec<CanFrame>) {
+    let bus = InProcessBus::with_capacity(1 << 21);
+    let probe = bus.endpoint("probe");
+    let master_end: Bus = bus.endpoint("master").into();
+    let emu_end: Bus = bus.endpoint("emulator").into();
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let bridge = async {
+        let r = service::run(
+            cfg,
+            master,
+            master_end,
+            RunOptions {
+                duration: Some(duration),
+                pacing: Pacing::Bus,
+                ..RunOptions::default()
+            },
+        )
+        .await;
+        let _ = stop_tx.send(());
+        r
+    };
+    let mut sink = Vec::new();
+    let emulator = urcan::commands::emulate::serve(&emu_end, cfg, emu, &mut sink, async {
+        let _ = stop_rx.await;
+    });
+    let (r, e) = tokio::time::timeout(Duration::from_secs(600), async {
+        tokio::join!(bridge, emulator)
+    })
+    .await
+    .expect("the in-process run finished");
+    e.expect("emulator");
+    let mut frames = Vec::new();
+    while let Some(ev) = probe.try_recv() {
+        if let BusEvent::Frame { frame, .. } = ev {
+            frames.push(frame);
+        }
+    }
+    (r.expect("run"), frames)
+}
+
+/// Who sent a frame: the master (NMT, SYNC, RPDOs, SDO requests) or a drive.
+pub fn from_master(f: &CanFrame) -> bool {
+    matches!(
+        CobKind::classify(f.id()),
+        CobKind::Nmt | CobKind::Sync | CobKind::Rpdo(..) | CobKind::SdoRx(_)
+    )
+}
+
+/// A drive's heartbeat (not its boot-up): timed by the emulator's own clock, which is the wall
+/// clock in `urcan emulate`.
+pub fn drive_heartbeat(f: &CanFrame) -> bool {
+    matches!(CobKind::classify(f.id()), CobKind::Heartbeat(_)) && f.data() != [0]
+}
+
+/// The master's frames and the drives' (heartbeats left out), as `ID#DATA` strings.
+pub fn split(frames: &[CanFrame]) -> (Vec<String>, Vec<String>) {
+    let show = |f: &CanFrame| f.to_string();
+    let master = frames.iter().filter(|f| from_master(f)).map(show).collect();
+    let drives = frames
+        .iter()
+        .filter(|f| !from_master(f) && !drive_heartbeat(f))
+        .map(show)
+        .collect();
+    (master, drives)
+}
+
+/// The first index at which two sequences differ, with both entries.
+pub fn first_diff(a: &[String], b: &[String]) -> Option<(usize, String, String)> {
+    a.iter()
+        .zip(b)
+        .position(|(x, y)| x != y)
+        .map(|i| (i, a[i].clone(), b[i].clone()))
 }

@@ -346,6 +346,19 @@ impl Master {
         self.t0.map(|t0| now.saturating_sub(t0) as f64 * 1e-6)
     }
 
+    /// While the current cycle still waits for some active drive's TPDO1: the time at which
+    /// the master will call them missing (3/4 of the period after the SYNC). A bus-paced
+    /// driver ([`crate::bridge::service::Pacing::Bus`]) holds its clock before this instant
+    /// until the frames are in, so a slow machine delays the cycle instead of losing it.
+    pub fn tpdos_due_by(&self) -> Option<Micros> {
+        let waiting = !self.cycle_done
+            && self
+                .nodes
+                .iter()
+                .any(|n| !n.fresh && matches!(n.phase, NodePhase::Started | NodePhase::Enabled));
+        waiting.then(|| self.cycle_sync_at + self.late_after())
+    }
+
     /// Last statusword of each node.
     pub fn statuswords(&self) -> Vec<Option<u16>> {
         self.nodes.iter().map(|n| n.statusword).collect()
@@ -431,7 +444,7 @@ impl Master {
                 if self.phase != Phase::Running {
                     return refuse(self.phase, "running");
                 }
-                let t = self.control_time(now).unwrap_or(0.0);
+                let t = self.control_time(self.on_grid(now)).unwrap_or(0.0);
                 self.ctl.command(m, t).map_err(|reason| Refusal::Motion {
                     command: name.clone(),
                     reason,
@@ -446,12 +459,25 @@ impl Master {
         Ok(out)
     }
 
+    /// The instant a command takes effect from: the current cycle's SYNC while the cycle
+    /// runs (the controller lives on the SYNC grid, and a command's exact arrival between two
+    /// SYNCs must not change what the drives are sent: docs/architecture.md, "Clocks"), else
+    /// `now`.
+    fn on_grid(&self, now: Micros) -> Micros {
+        if self.sync.is_some() {
+            self.cycle_sync_at.min(now)
+        } else {
+            now
+        }
+    }
+
     fn begin_stop(&mut self, now: Micros, target: StopTarget) {
-        let t = self.control_time(now).unwrap_or(0.0);
+        let at = self.on_grid(now);
+        let t = self.control_time(at).unwrap_or(0.0);
         self.ctl.hold(t);
         self.phase = Phase::Stopping;
         self.phase_deadline = None;
-        self.stop_at = Some(now);
+        self.stop_at = Some(at);
         self.stop_target = target;
         self.log(now, None, EventKind::StopRequested);
     }
@@ -1027,7 +1053,7 @@ impl Master {
             self.enter_fault(now, Fault::Controller { reason });
         }
         let phase = self.phase;
-        let stop_elapsed = self.stop_at.map(|s| now.saturating_sub(s));
+        let stop_elapsed = self.stop_at.map(|s| sync_at.saturating_sub(s));
         let quick_from = self.opts.stop_hold_us;
         let done_at = self.opts.stop_hold_us + self.opts.quick_stop_us;
         // Controlwords.
