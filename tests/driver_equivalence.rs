@@ -75,12 +75,12 @@ fn on_the_virtual_clock(cfg: &Config) -> Vec<CanFrame> {
     let mut emu = Emulator::new(cfg, emu_opts);
     let sent = std::cell::RefCell::new(Vec::new());
     let mut ls = Lockstep::new(2, false);
+    // The drives power on before the master is on the bus: it never sees these boot-ups.
+    let boot = emu.power_on(0);
+    sent.borrow_mut().extend_from_slice(&boot);
     let start = master.start(0);
     sent.borrow_mut().extend_from_slice(&start);
     ls.inject(0, &start);
-    let boot = emu.power_on(0);
-    sent.borrow_mut().extend_from_slice(&boot);
-    ls.inject(1, &boot);
     let mut running_since = None;
     let mut stopped = false;
     let limit = 30_000_000;

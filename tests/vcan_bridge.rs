@@ -669,23 +669,29 @@ fn bridge_runs_a_circle_against_the_emulator_and_stops_cleanly() {
     // above come after the run and are not part of it).
     let wire: Vec<urcan::canopen::CanFrame> = log
         .iter()
+        .filter(|f| f.id != 0x7F1) // candump's start-up markers
         .map(|f| urcan::canopen::CanFrame::new(f.id, &f.data).expect("a CAN frame"))
         .collect();
     let (wm, wd) = common::split(&wire);
     let (im, id) = common::split(&in_process_circle(&cfg));
-    let reads = 2 * 2; // two `urcan sdo` reads after the run: a request and a reply each
-    assert_eq!(
-        wm.len(),
-        im.len() + reads / 2,
-        "master frames: wire vs in-process"
-    );
-    assert_eq!(
-        wd.len(),
-        id.len() + reads / 2,
-        "drive frames: wire vs in-process"
-    );
-    assert_eq!(common::first_diff(&wm, &im), None, "master frames differ");
-    assert_eq!(common::first_diff(&wd, &id), None, "drive frames differ");
+    let context = |v: &[String], i: usize| v[i.saturating_sub(8)..(i + 8).min(v.len())].join(" ");
+    if let Some((i, a, b)) = common::first_diff(&wm, &im) {
+        panic!(
+            "master frames differ at {i}: wire {a}, in-process {b}\nwire: {}\nin-process: {}",
+            context(&wm, i),
+            context(&im, i)
+        );
+    }
+    if let Some((i, a, b)) = common::first_diff(&wd, &id) {
+        panic!(
+            "drive frames differ at {i}: wire {a}, in-process {b}\nwire: {}\nin-process: {}",
+            context(&wd, i),
+            context(&id, i)
+        );
+    }
+    // Two `urcan sdo` reads after the run: a request and a reply each.
+    assert_eq!(wm.len(), im.len() + 2, "master frames: wire vs in-process");
+    assert_eq!(wd.len(), id.len() + 2, "drive frames: wire vs in-process");
     eprintln!(
         "circle: {} master and {} drive frames on the wire, identical to the in-process run",
         im.len(),

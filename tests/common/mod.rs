@@ -111,7 +111,8 @@ pub fn enable_all(e: &mut Emulator, t: &mut u64, permille: i16) {
 }
 
 /// `urcan run`'s driver (bus-paced, for `duration` of running, then the stop) against
-/// `urcan emulate`'s serve loop over the in-process bus: the report and every frame, in order.
+/// `urcan emulate`'s serve loop over the in-process bus, the emulator started first: the report
+/// and every frame, in order.
 pub async fn tokio_in_process(
     cfg: &Config,
     master: Master,
@@ -120,10 +121,12 @@ pub async fn tokio_in_process(
 ) -> (RunReport, Vec<CanFrame>) {
     let bus = InProcessBus::with_capacity(1 << 21);
     let probe = bus.endpoint("probe");
-    let master_end: Bus = bus.endpoint("master").into();
     let emu_end: Bus = bus.endpoint("emulator").into();
     let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    // The emulator powers on first (it is polled first below); the master joins the bus after
+    // its boot-ups, as `urcan run` started after `urcan emulate` does.
     let bridge = async {
+        let master_end: Bus = bus.endpoint("master").into();
         let r = service::run(
             cfg,
             master,
@@ -142,8 +145,8 @@ pub async fn tokio_in_process(
     let emulator = urcan::commands::emulate::serve(&emu_end, cfg, emu, &mut sink, async {
         let _ = stop_rx.await;
     });
-    let (r, e) = tokio::time::timeout(Duration::from_secs(600), async {
-        tokio::join!(bridge, emulator)
+    let (e, r) = tokio::time::timeout(Duration::from_secs(600), async {
+        tokio::join!(emulator, bridge)
     })
     .await
     .expect("the in-process run finished");
