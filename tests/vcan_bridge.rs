@@ -577,7 +577,7 @@ fn bridge_runs_a_circle_against_the_emulator_and_stops_cleanly() {
     let dir = workdir("circle");
     let cfg = config(&dir, "");
     let mut dump = candump(&dir);
-    let mut emu = emulator(&dir, &cfg, &[]);
+    let mut emu = emulator(&dir, &cfg, &["--clock", "sync"]);
     let t0 = Instant::now();
     let mut run = bridge(
         &dir,

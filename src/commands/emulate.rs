@@ -31,6 +31,11 @@ pub struct EmulateArgs {
     /// Run the plant on the wall clock instead of one period per SYNC.
     #[arg(long)]
     pub realtime: bool,
+    /// The drives' timers (heartbeats, SDO timeouts): `wall`, or `sync` — one SYNC period per
+    /// SYNC, for a bus-paced master (`urcan run --pace bus`) on a machine slower than the
+    /// period. Lock-step only.
+    #[arg(long, default_value = "wall", value_parser = ["wall", "sync"], conflicts_with = "realtime")]
+    pub clock: String,
     /// Plant integrator: `reference` (full model every RK4 stage, 50 µs) or `fast`
     /// (multirate, 125 µs, ~1/15 of the cost: for hosts too slow for the reference in real
     /// time, such as the instruction-set-emulated vcan guest).
@@ -173,6 +178,7 @@ impl EmulateArgs {
         EmulatorOptions {
             nodes: self.nodes.clone(),
             lockstep: !self.realtime,
+            sync_clock: self.clock == "sync",
             link_encoder_counts: self.link_encoder,
             noise: self.torque_noise.map(|s| Noise {
                 seed: self.seed,
@@ -216,15 +222,16 @@ pub async fn serve(
     stop: impl Future<Output = ()>,
 ) -> Result<Emulator, CommandError> {
     let realtime = !opts.lockstep;
+    let paced = opts.lockstep && opts.sync_clock;
     let mut emu = Emulator::new(cfg, opts);
     let start = Instant::now();
     let wall = || start.elapsed().as_micros() as u64;
-    // Lock-step: the drives' timers on the plant's SYNC-paced time (emulator/clock.rs).
+    // `--clock sync`: the drives' timers on the plant's SYNC-paced time (emulator/clock.rs).
     let mut clock = SyncPacedClock::new(emu.cycle_period_us());
-    let mut now = move |sync: bool| match (realtime, sync) {
-        (true, _) => wall(),
-        (false, true) => clock.on_sync(wall()),
-        (false, false) => clock.now(wall()),
+    let mut now = move |sync: bool| match (paced, sync) {
+        (false, _) => wall(),
+        (true, true) => clock.on_sync(wall()),
+        (true, false) => clock.now(wall()),
     };
     let send = |frames: Vec<crate::canopen::CanFrame>| async move {
         for f in frames {

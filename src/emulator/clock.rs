@@ -1,4 +1,4 @@
-//! The emulated drives' clock in `urcan emulate` lock-step (the default): paced by the SYNCs.
+//! The emulated drives' clock in `urcan emulate --clock sync` (lock-step): paced by the SYNCs.
 //!
 //! In lock-step the plant advances one SYNC period per SYNC, whatever the wall clock does. The
 //! drives' other timers (heartbeat production, the consumer timeout of the master's heartbeat,

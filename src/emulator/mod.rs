@@ -15,7 +15,7 @@
 //! - [`objects`]: its object dictionary.
 //! - [`eds`]: the EDS generated from it (`config/drive.eds`).
 //! - [`fault`]: deterministic fault injection ([`FaultPlan`]).
-//! - [`clock`]: the SYNC-paced clock of the drives' timers in `urcan emulate` lock-step.
+//! - [`clock`]: the SYNC-paced clock of the drives' timers (`urcan emulate --clock sync`).
 
 pub mod clock;
 pub mod control;
@@ -87,6 +87,12 @@ pub struct EmulatorOptions {
     /// Where the arm is at power-on, at rest under gravity (`None`: all joints at 0, the arm
     /// stretched out horizontally).
     pub start_pose: Option<[f64; 6]>,
+    /// `urcan emulate --clock sync`: in lock-step, the drives' timers on the SYNC-paced clock
+    /// of [`clock`] instead of the process's wall clock — for a bus-paced master
+    /// (`urcan run --pace bus`), whose heartbeats are on its virtual time. Off (the wall) for a
+    /// master on the wall clock: there late SYNCs are the machine stalling, and a clock that
+    /// slowed with them would space the drives' heartbeats out.
+    pub sync_clock: bool,
 }
 
 impl Default for EmulatorOptions {
@@ -94,6 +100,7 @@ impl Default for EmulatorOptions {
         Self {
             nodes: None,
             lockstep: true,
+            sync_clock: false,
             link_encoder_counts: None,
             noise: None,
             faults: FaultPlan::default(),

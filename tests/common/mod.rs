@@ -119,6 +119,11 @@ pub async fn tokio_in_process(
     emu: EmulatorOptions,
     duration: Duration,
 ) -> (RunReport, Vec<CanFrame>) {
+    // The drives' timers on the SYNCs, as `urcan emulate --clock sync` for a bus-paced master.
+    let emu = EmulatorOptions {
+        sync_clock: true,
+        ..emu
+    };
     let bus = InProcessBus::with_capacity(1 << 21);
     let probe = bus.endpoint("probe");
     let emu_end: Bus = bus.endpoint("emulator").into();

@@ -41,7 +41,20 @@ pub(super) struct NodeCtl {
     pub tpdo: Option<Tpdo1>,
     pub fresh: bool,
     pub consecutive_missing: u32,
+    /// The plan restarts at this time: a transfer was cancelled under it, and its answer may
+    /// still be on the way (see [`STALE_ANSWER_US`]).
+    pub sdo_resume_at: Option<Micros>,
 }
+
+/// How long a node's plan waits after its running transfer was cancelled by a boot-up before
+/// it starts again. The node may have answered the cancelled request after it booted (the
+/// master read a boot-up late, when the node had already booted once more): started at once,
+/// the new first request (the same object) would take that stale answer for its own, and from
+/// then on every answer would belong to the previous request — each step failing once and
+/// retried (seen with the emulator powered on while the master's NMT reset was in flight).
+/// An answer comes within a round trip; while the plan waits, it finds no transfer and is
+/// dropped.
+pub const STALE_ANSWER_US: Micros = 20_000;
 
 impl NodeCtl {
     pub fn new(id: NodeId, plan: Vec<SdoStep>, seq: Sequencer) -> Self {
@@ -56,6 +69,7 @@ impl NodeCtl {
             tpdo: None,
             fresh: false,
             consecutive_missing: 0,
+            sdo_resume_at: None,
         }
     }
 }
@@ -64,7 +78,8 @@ impl Master {
     /// Starts node `i`'s configuration from its first step.
     pub(super) fn begin_sdo(&mut self, i: usize, now: Micros, out: &mut Vec<CanFrame>) {
         let id = self.nodes[i].id.get();
-        if self.sdo.is_busy(id) {
+        let cancelled = self.sdo.is_busy(id);
+        if cancelled {
             // The node reset under a running transfer: it has forgotten it, so no abort is sent.
             let _ = self
                 .sdo
@@ -78,7 +93,22 @@ impl Master {
             idx: 0,
             busy: false,
         };
-        self.advance_sdo(i, now, out);
+        if cancelled {
+            self.nodes[i].sdo_resume_at = Some(now + STALE_ANSWER_US);
+        } else {
+            self.nodes[i].sdo_resume_at = None;
+            self.advance_sdo(i, now, out);
+        }
+    }
+
+    /// Restarts the plans whose wait after a cancelled transfer is over.
+    pub(super) fn resume_sdo(&mut self, now: Micros, out: &mut Vec<CanFrame>) {
+        for i in 0..self.nodes.len() {
+            if self.nodes[i].sdo_resume_at.is_some_and(|t| now >= t) {
+                self.nodes[i].sdo_resume_at = None;
+                self.advance_sdo(i, now, out);
+            }
+        }
     }
 
     /// A stop's last step: switch each booted drive's heartbeat consumer of this master off

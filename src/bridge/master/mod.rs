@@ -581,6 +581,7 @@ impl Master {
             self.phase_deadline,
             (!self.cycle_done).then(|| self.cycle_sync_at + self.late_after()),
             fault_stop,
+            self.nodes.iter().filter_map(|n| n.sdo_resume_at).min(),
         ]
         .into_iter()
         .flatten()
@@ -601,6 +602,7 @@ impl Master {
         let mut out = Vec::new();
         let step = self.sdo.poll(now);
         self.on_sdo_step(step, now, &mut out);
+        self.resume_sdo(now, &mut out);
         for ev in self.hb.poll(now) {
             if let HeartbeatEvent::Timeout { node, .. } = ev {
                 if !matches!(self.phase, Phase::Stopped | Phase::Idle) && !self.releasing {
