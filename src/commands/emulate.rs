@@ -36,10 +36,10 @@ pub struct EmulateArgs {
     /// period. Lock-step only.
     #[arg(long, default_value = "wall", value_parser = ["wall", "sync"], conflicts_with = "realtime")]
     pub clock: String,
-    /// Plant integrator: `reference` (full model every RK4 stage, 50 µs) or `fast`
-    /// (multirate, 125 µs, ~1/15 of the cost: for hosts too slow for the reference in real
-    /// time, such as the instruction-set-emulated vcan guest).
-    #[arg(long, default_value = "reference")]
+    /// Plant integrator: `fast` (multirate, 125 µs: within 0.04 % of the reference in closed-
+    /// loop RMS at ~1/15 of its cost, so that it keeps real time on a slow host or the vcan
+    /// guest) or `reference` (full model every RK4 stage, 50 µs: what `urcan sim` measures with).
+    #[arg(long, default_value = "fast")]
     pub plant: crate::emulator::Solver,
     /// Link encoder on every joint, counts per link revolution (0x60E4:1).
     #[arg(long, allow_hyphen_values = true)]
@@ -249,6 +249,7 @@ pub async fn serve(
         if realtime { "real time" } else { "lockstep" },
         emu.cycle_period_us()
     )?;
+    let mut pace = RealTimeWatch::new(Duration::from_micros(emu.cycle_period_us()));
     send(emu.power_on(now(false))).await?;
     tokio::pin!(stop);
     let mut last_advance = wall();
@@ -267,12 +268,19 @@ pub async fn serve(
             ev = bus.recv() => {
                 match ev.map_err(|e| CommandError::msg(format!("receiving on {}: {e}", bus.name())))? {
                     BusEvent::Frame { frame, .. } => {
-                        let t = now(frame.id() == 0x080);
+                        let sync = frame.id() == 0x080;
+                        let began = Instant::now();
+                        let t = now(sync);
                         let frames = emu.handle(&frame, t);
                         send(frames).await?;
                         // A SYNC's physics, now that its TPDOs are on the bus.
                         let frames = emu.run_pending();
                         send(frames).await?;
+                        if sync {
+                            if let Some(w) = pace.sync(began.elapsed()) {
+                                writeln!(out, "{w}")?;
+                            }
+                        }
                     }
                     BusEvent::Error(kind) => writeln!(out, "bus: {kind}")?,
                 }
@@ -292,10 +300,82 @@ pub async fn serve(
     let s = emu.stats();
     writeln!(
         out,
-        "stopped: {} frames in, {} out, {} SYNCs, {} protocol errors, {} dropped, {} delayed",
-        s.rx, s.tx, s.syncs, s.protocol_errors, s.dropped, s.delayed
+        "stopped: {} frames in, {} out, {} SYNCs, {} protocol errors, {} dropped, {} delayed; {}",
+        s.rx,
+        s.tx,
+        s.syncs,
+        s.protocol_errors,
+        s.dropped,
+        s.delayed,
+        pace.summary()
     )?;
     Ok(emu)
+}
+
+/// Whether the drives keep real time: each SYNC's work (its TPDOs and the plant's period) must
+/// take less than the period, or SYNCs queue up in the socket and the master sees the drives
+/// late. Says so, with the figures, at most once every [`RealTimeWatch::EVERY`].
+#[derive(Debug)]
+struct RealTimeWatch {
+    period: Duration,
+    syncs: u64,
+    over: u64,
+    total: Duration,
+    worst: Duration,
+    last_warning: Option<Instant>,
+    over_since_warning: u64,
+}
+
+impl RealTimeWatch {
+    const EVERY: Duration = Duration::from_secs(5);
+
+    fn new(period: Duration) -> Self {
+        Self {
+            period,
+            syncs: 0,
+            over: 0,
+            total: Duration::ZERO,
+            worst: Duration::ZERO,
+            last_warning: None,
+            over_since_warning: 0,
+        }
+    }
+
+    /// One SYNC's work took `spent`; a warning when the drives are falling behind.
+    fn sync(&mut self, spent: Duration) -> Option<String> {
+        self.syncs += 1;
+        self.total += spent;
+        self.worst = self.worst.max(spent);
+        if spent <= self.period {
+            return None;
+        }
+        self.over += 1;
+        self.over_since_warning += 1;
+        if self.last_warning.is_some_and(|t| t.elapsed() < Self::EVERY) {
+            return None;
+        }
+        self.last_warning = Some(Instant::now());
+        let n = std::mem::take(&mut self.over_since_warning);
+        Some(format!(
+            "warning: behind real time: a SYNC's work took {:.2} ms of a {:.2} ms period              ({n} SYNC(s) over the period since the last warning, {:.1} % of all); the master              will see the drives late (try --plant fast, a longer SYNC period, or a bus-paced              master with --clock sync)",
+            spent.as_secs_f64() * 1e3,
+            self.period.as_secs_f64() * 1e3,
+            100.0 * self.over as f64 / self.syncs as f64
+        ))
+    }
+
+    fn summary(&self) -> String {
+        if self.syncs == 0 {
+            return "no SYNC".to_string();
+        }
+        format!(
+            "SYNC work mean {:.0} us, worst {:.0} us of a {:.0} us period ({} over it)",
+            self.total.as_secs_f64() * 1e6 / self.syncs as f64,
+            self.worst.as_secs_f64() * 1e6,
+            self.period.as_secs_f64() * 1e6,
+            self.over
+        )
+    }
 }
 
 /// `urcan emulate --iface IFACE`: opens SocketCAN and serves until Ctrl-C.
@@ -337,6 +417,18 @@ mod tests {
     use super::*;
     use crate::bus::InProcessBus;
     use crate::canopen::CanFrame;
+
+    #[test]
+    fn real_time_watch_warns_with_figures_and_not_too_often() {
+        let mut w = RealTimeWatch::new(Duration::from_millis(2));
+        assert_eq!(w.sync(Duration::from_micros(800)), None);
+        let first = w.sync(Duration::from_micros(3100)).expect("a warning");
+        assert!(first.contains("3.10 ms of a 2.00 ms period"), "{first}");
+        assert!(first.contains("50.0 % of all"), "{first}");
+        // Within the next 5 s: counted, not repeated.
+        assert_eq!(w.sync(Duration::from_micros(2500)), None);
+        assert!(w.summary().contains("worst 3100 us") && w.summary().contains("(2 over it)"));
+    }
 
     #[tokio::test]
     async fn serves_boot_and_sdo_over_the_in_process_bus() {
