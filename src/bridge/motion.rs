@@ -74,7 +74,7 @@ impl Motion {
             segments: Vec::new(),
             stream: None,
             jog: None,
-            jog_limits: JogLimits::default(),
+            jog_limits: cfg.jog.clone(),
             last_t: None,
             last_ref: Reference::default(),
             status: MotionStatus {

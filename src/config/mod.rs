@@ -85,6 +85,9 @@ pub struct Config {
     /// Controller choice, gains and estimator filters (`[control]`); defaults when absent.
     #[serde(default)]
     pub control: crate::control::ControlConfig,
+    /// Jogging limits and singularity thresholds (`[jog]`); the defaults when absent.
+    #[serde(default)]
+    pub jog: crate::control::JogLimits,
 }
 
 /// CAN bus and CANopen communication parameters.
@@ -399,6 +402,23 @@ mod tests {
             .join("\n");
         let e = Config::from_toml_str(&text, "t").unwrap_err().to_string();
         assert!(e.contains("gravity"), "{e}");
+    }
+
+    #[test]
+    fn a_jog_table_sets_the_jog_limits_and_bad_values_are_named() {
+        let text = format!("{}\n[jog]\ntcp_speed = 0.1\n", ur5_text());
+        let c = Config::from_toml_str(&text, "t").unwrap();
+        assert_eq!(c.jog.tcp_speed, 0.1);
+        assert_eq!(
+            c.jog.angular_speed,
+            crate::control::JogLimits::default().angular_speed
+        );
+        let text = format!("{}\n[jog]\ntcp_speed = -1.0\n", ur5_text());
+        let e = Config::from_toml_str(&text, "t").unwrap_err().to_string();
+        assert!(e.contains("jog.tcp_speed") && e.contains("-1"), "{e}");
+        let text = format!("{}\n[jog]\nspeed = 1.0\n", ur5_text());
+        let e = Config::from_toml_str(&text, "t").unwrap_err().to_string();
+        assert!(e.contains("speed"), "{e}");
     }
 
     #[test]
