@@ -22,6 +22,7 @@
 //! - [`bridge`]: the master (pure state machine), its motion layer, and its drivers.
 //! - [`api`]: the control socket (protocol, server, client) of a running bridge.
 //! - [`commands`]: one function per CLI subcommand.
+//! - `pendant` (Unix): `urcan pendant`, the terminal teach pendant and bus monitor.
 //! - [`units`]: drive units (counts, ‰ of rated current and torque, sensor LSB) ↔ SI.
 //! - [`bench`]: the in-process timings behind `urcan bench`.
 //!
@@ -43,5 +44,7 @@ pub mod control;
 pub mod emulator;
 pub mod logging;
 pub mod model;
+#[cfg(unix)]
+pub mod pendant;
 pub mod progress;
 pub mod units;

@@ -143,6 +143,17 @@ enum Command {
         #[command(flatten)]
         socket: SocketArg,
     },
+    /// A terminal teach pendant and live bus monitor for a running bridge: see the arm, jog it
+    /// with held keys (e to enable first), stop it, see the bus (? for every key).
+    #[cfg(unix)]
+    Pendant {
+        #[command(flatten)]
+        socket: SocketArg,
+        /// Read the bus from this CAN interface (e.g. vcan0) instead of having the bridge
+        /// relay its frames.
+        #[arg(long)]
+        iface: Option<String>,
+    },
     /// Jog the tool (Cartesian) or one joint for a while, then stop; prints the travel.
     #[command(group(clap::ArgGroup::new("what").required(true).args(["linear", "angular", "joint"])))]
     Jog {
@@ -408,6 +419,10 @@ enum Command {
         /// With --serve: the controller.
         #[arg(long, default_value = "sp", value_parser = controller, requires = "serve")]
         controller: urcan::control::ControllerKind,
+        /// With --serve: raise a drive fault, NODE@SECONDS[:CODE] after the start (default
+        /// 0x2310 over-current), as `urcan emulate --drive-fault` (to see a pendant show it).
+        #[arg(long, requires = "serve", allow_hyphen_values = true)]
+        drive_fault: Vec<urcan::emulator::fault::DriveFault>,
     },
 }
 
@@ -687,13 +702,31 @@ fn run(cli: Cli) -> Result<(), CommandError> {
             serve: true,
             socket,
             controller,
+            drive_fault,
         } => {
             let cfg = Config::from_model_arg(&config)?;
             let socket = socket.unwrap_or_else(|| urcan::api::default_socket_path("demo"));
-            commands::run::demo_serve(&cfg, controller, &socket, None, &mut out).map(|_| {
+            let nodes: Vec<u8> = cfg.joints.iter().map(|j| j.node_id).collect();
+            if let Some(f) = drive_fault.iter().find(|f| !nodes.contains(&f.node)) {
+                return Err(CommandError(format!(
+                    "--drive-fault: node {} is not a drive of {} (node ids {nodes:?})",
+                    f.node, cfg.name
+                )));
+            }
+            let faults = urcan::emulator::FaultPlan {
+                drive_fault: drive_fault.clone(),
+                ..urcan::emulator::FaultPlan::default()
+            };
+            commands::run::demo_serve(&cfg, controller, &socket, None, faults, &mut out).map(|_| {
                 let _ = dir;
             })
         }
+        #[cfg(unix)]
+        Command::Pendant { socket, iface } => urcan::pendant::run(&urcan::pendant::Options {
+            socket: socket.socket,
+            iface,
+        })
+        .map_err(CommandError),
         Command::Demo {
             config,
             out: dir,

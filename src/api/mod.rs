@@ -3,6 +3,8 @@
 //! - [`protocol`]: the line-delimited JSON requests and replies, parsed and checked without I/O.
 //! - [`server`]: the Unix-socket listener inside `urcan run` / `urcan demo --serve` (tokio).
 //! - [`client`]: the blocking client behind `urcan status`, `jog`, `move`, `enable`, ….
+//! - [`tap`]: the bus frames a bridge relays to `subscribe_frames` clients (the pendant's bus
+//!   view): a broadcast channel the cycle never waits on.
 //!
 //! Threat model: local users only. The socket is a filesystem object with mode 0600 in the
 //! user's runtime directory; nothing listens on a network address.
@@ -12,6 +14,7 @@ pub mod client;
 pub mod protocol;
 #[cfg(unix)]
 pub mod server;
+pub mod tap;
 
 /// The default socket path for an interface: `$XDG_RUNTIME_DIR/urcan.sock` (one bridge per
 /// user session), else `/tmp/urcan-<iface>.sock`.
@@ -29,7 +32,10 @@ pub fn to_command(req: &protocol::Request) -> Option<crate::bridge::master::Comm
     use crate::control::{MotionCommand, Program};
     use protocol::Request;
     Some(match req {
-        Request::Status | Request::Subscribe { .. } => return None,
+        Request::Status
+        | Request::Subscribe { .. }
+        | Request::Config
+        | Request::SubscribeFrames { .. } => return None,
         Request::Enable => Command::Enable,
         Request::Disable => Command::Disable,
         Request::Stop => Command::Stop,

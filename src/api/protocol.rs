@@ -9,6 +9,9 @@
 //! ← {"id": 3, "ok": true}
 //! ← {"telemetry": {…}}            (pushed at the rate asked)
 //! ← {"event": {…}}                (every master event, to subscribers)
+//! → {"id": 4, "cmd": "subscribe_frames", "batch_ms": 50}
+//! ← {"id": 4, "ok": true}
+//! ← {"frames": [[t_us, cob_id, "hex"], …], "lost": 0}   (every frame on the bus, in batches)
 //! ```
 //!
 //! Every request is checked here before anything moves: unknown commands and fields, missing
@@ -24,6 +27,10 @@ pub const MAX_LINE: usize = 64 * 1024;
 
 /// The fastest telemetry a subscriber may ask for, Hz.
 pub const MAX_RATE_HZ: f64 = 1000.0;
+
+/// Shortest and longest batch of relayed frames, ms (`subscribe_frames`). Below 10 ms a batch
+/// would be a line per frame or two at the default rate; above a second the view lags.
+pub const FRAME_BATCH_MS: std::ops::RangeInclusive<u64> = 10..=1000;
 
 /// A jog frame.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -44,6 +51,13 @@ pub enum Request {
     Subscribe {
         /// Rate, Hz.
         rate_hz: f64,
+    },
+    /// The configuration the bridge runs with (joint limits, bus, bus budget, jog limits).
+    Config,
+    /// Push every frame on the bus in batches of `batch_ms` (0 stops).
+    SubscribeFrames {
+        /// Batch period, ms: 0, or within [`FRAME_BATCH_MS`].
+        batch_ms: u64,
     },
     /// Enable the drives.
     Enable,
@@ -94,7 +108,13 @@ pub enum Request {
 impl Request {
     /// True for requests that move (or may move) the arm: one client at a time.
     pub fn commands_motion(&self) -> bool {
-        !matches!(self, Request::Status | Request::Subscribe { .. })
+        !matches!(
+            self,
+            Request::Status
+                | Request::Subscribe { .. }
+                | Request::Config
+                | Request::SubscribeFrames { .. }
+        )
     }
 
     /// The command's name as it is written on the wire.
@@ -102,6 +122,8 @@ impl Request {
         match self {
             Request::Status => "status",
             Request::Subscribe { .. } => "subscribe",
+            Request::Config => "config",
+            Request::SubscribeFrames { .. } => "subscribe_frames",
             Request::Enable => "enable",
             Request::Disable => "disable",
             Request::Stop => "stop",
@@ -147,8 +169,9 @@ pub struct Envelope {
 /// Fields each command accepts (besides `id` and `cmd`).
 fn allowed(cmd: &str) -> Option<&'static [&'static str]> {
     Some(match cmd {
-        "status" | "enable" | "disable" | "stop" | "reset_fault" | "jog_stop" => &[],
+        "status" | "config" | "enable" | "disable" | "stop" | "reset_fault" | "jog_stop" => &[],
         "subscribe" => &["rate_hz"],
+        "subscribe_frames" => &["batch_ms"],
         "jog" => &["linear", "angular", "frame"],
         "jog_joint" => &["joint", "speed"],
         "move_joints" => &["target", "duration", "speed"],
@@ -157,8 +180,7 @@ fn allowed(cmd: &str) -> Option<&'static [&'static str]> {
     })
 }
 
-const COMMANDS: &str =
-    "status, subscribe, enable, disable, stop, reset_fault, jog, jog_joint, jog_stop, move_joints, move_pose";
+const COMMANDS: &str = "status, subscribe, config, subscribe_frames, enable, disable, stop, reset_fault, jog, jog_joint, jog_stop, move_joints, move_pose";
 
 struct Fields<'a> {
     obj: &'a Map<String, Value>,
@@ -355,6 +377,7 @@ pub fn parse(line: &str) -> Result<Envelope, BadRequest> {
     };
     let request = match cmd {
         "status" => Request::Status,
+        "config" => Request::Config,
         "enable" => Request::Enable,
         "disable" => Request::Disable,
         "stop" => Request::Stop,
@@ -370,6 +393,23 @@ pub fn parse(line: &str) -> Result<Envelope, BadRequest> {
                 ));
             }
             Request::Subscribe { rate_hz }
+        }
+        "subscribe_frames" => {
+            let ms = f.number("batch_ms")?.unwrap_or(50.0);
+            if !(ms == 0.0 || (ms.fract() == 0.0 && FRAME_BATCH_MS.contains(&(ms as u64)))) {
+                return Err(bad(
+                    &id,
+                    Some("batch_ms"),
+                    format!(
+                        "subscribe_frames: field 'batch_ms' = {ms} must be 0 (stop) or a whole number of ms in {}..={}",
+                        FRAME_BATCH_MS.start(),
+                        FRAME_BATCH_MS.end()
+                    ),
+                ));
+            }
+            Request::SubscribeFrames {
+                batch_ms: ms as u64,
+            }
         }
         "jog" => {
             let linear = f.array::<3>("linear", false)?.unwrap_or([0.0; 3]);
@@ -609,6 +649,23 @@ mod tests {
         for c in ["enable", "disable", "stop", "reset_fault", "jog_stop"] {
             parse(&format!(r#"{{"cmd":"{c}"}}"#)).unwrap();
         }
+        assert_eq!(
+            parse(r#"{"cmd":"config"}"#).unwrap().request,
+            Request::Config
+        );
+        assert_eq!(
+            parse(r#"{"cmd":"subscribe_frames"}"#).unwrap().request,
+            Request::SubscribeFrames { batch_ms: 50 }
+        );
+        assert_eq!(
+            parse(r#"{"cmd":"subscribe_frames","batch_ms":0}"#)
+                .unwrap()
+                .request,
+            Request::SubscribeFrames { batch_ms: 0 }
+        );
+        // Reading the configuration or the bus never takes the motion ownership.
+        assert!(!Request::Config.commands_motion());
+        assert!(!Request::SubscribeFrames { batch_ms: 50 }.commands_motion());
     }
 
     #[test]
@@ -658,6 +715,13 @@ mod tests {
             err(r#"{"cmd":"subscribe","rate_hz":1e6}"#).field.as_deref(),
             Some("rate_hz")
         );
+        for ms in ["5", "2000", "12.5", "-50"] {
+            let e = err(&format!(r#"{{"cmd":"subscribe_frames","batch_ms":{ms}}}"#));
+            assert_eq!(e.field.as_deref(), Some("batch_ms"), "{ms}: {e}");
+        }
+        assert!(err(r#"{"cmd":"config","verbose":true}"#)
+            .message
+            .contains("unknown field 'verbose'"));
         assert_eq!(
             err(r#"{"cmd":"move_joints","target":[0,0,0,0,0,0],"speed":2}"#)
                 .field

@@ -7,7 +7,8 @@
 //! sends and never reads cannot hold up anything: pushed telemetry and events go through a
 //! bounded queue and are dropped (counted) when it is full, and replies wait only in that
 //! client's own task. A client that disconnects while jogging stops its jog (the engine's
-//! deadman would stop it anyway, 100 ms later).
+//! deadman would stop it anyway, 100 ms later). Relayed bus frames (`subscribe_frames`) are
+//! batched on a thread of their own per client ([`super::tap::relay`]) into the same queue.
 
 use super::protocol::{parse, ErrorCode, Reply, Request, MAX_LINE};
 use super::to_command;
@@ -16,7 +17,7 @@ use crate::bridge::service::{CommandSender, Request as MasterRequest};
 use crate::control::MotionCommand;
 use serde_json::Value;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use tokio::io::{AsyncBufReadExt, AsyncReadExt, AsyncWriteExt, BufReader};
 use tokio::net::{UnixListener, UnixStream};
@@ -36,6 +37,23 @@ pub struct Bridge {
     pub events: broadcast::Sender<Event>,
     /// The arm's kinematics, for the TCP pose in status replies.
     pub arm: crate::model::Arm,
+    /// The reply to `config` ([`bridge_info`]), computed once.
+    pub info: Value,
+    /// Every frame on the bus, for `subscribe_frames` (None: this bridge relays none).
+    pub frames: Option<super::tap::FrameTap>,
+}
+
+/// What `config` answers: the configuration the bridge runs with (joint limits, bus timing:
+/// a client scales, bounds and decodes with the same numbers), whether the drives run CSP, the
+/// bus budget `urcan busload` computes for that mode, and the jog limits of the motion layer
+/// (`JogLimits::default()`, which `bridge::motion` installs; there is no `[jog]` table yet).
+pub fn bridge_info(cfg: &crate::config::Config, csp: bool) -> Value {
+    serde_json::json!({
+        "config": cfg,
+        "csp": csp,
+        "budget": crate::bridge::budget::compute(cfg, csp),
+        "jog_limits": crate::control::JogLimits::default(),
+    })
 }
 
 /// A bound control socket; the file is removed when it is dropped.
@@ -203,6 +221,8 @@ async fn client(stream: UnixStream, me: u64, bridge: Bridge, owner: Arc<Mutex<Op
     let mut rd = BufReader::new(rd);
     let mut buf = Vec::new();
     let mut pusher: Option<tokio::task::JoinHandle<()>> = None;
+    // The frame relay's stop flag (its thread ends at the next batch once set).
+    let mut relay: Option<Arc<AtomicBool>> = None;
     let mut jogging = false;
     loop {
         let line = match read_line(&mut rd, &mut buf).await {
@@ -253,6 +273,42 @@ async fn client(stream: UnixStream, me: u64, bridge: Bridge, owner: Arc<Mutex<Op
                         }
                         Reply::ok(id, None)
                     }
+                    Request::Config => Reply::ok(id, Some(bridge.info.clone())),
+                    Request::SubscribeFrames { batch_ms } => match &bridge.frames {
+                        None => Reply::err(
+                            id,
+                            ErrorCode::Unavailable,
+                            "subscribe_frames: this bridge relays no frames (open the CAN interface itself, e.g. `urcan pendant --iface …`)".into(),
+                            None,
+                        ),
+                        Some(tap) => {
+                            if let Some(stop) = relay.take() {
+                                stop.store(true, Ordering::Relaxed);
+                            }
+                            if *batch_ms > 0 {
+                                let stop = Arc::new(AtomicBool::new(false));
+                                let (rx, tx, s) = (tap.subscribe(), tx.clone(), stop.clone());
+                                let batch = std::time::Duration::from_millis(*batch_ms);
+                                let spawned = std::thread::Builder::new()
+                                    .name(format!("urcan-frames-{me}"))
+                                    .spawn(move || super::tap::relay(rx, tx, batch, s));
+                                match spawned {
+                                    Ok(_) => {
+                                        relay = Some(stop);
+                                        Reply::ok(id, None)
+                                    }
+                                    Err(e) => Reply::err(
+                                        id,
+                                        ErrorCode::Unavailable,
+                                        format!("subscribe_frames: no relay thread: {e}"),
+                                        None,
+                                    ),
+                                }
+                            } else {
+                                Reply::ok(id, None)
+                            }
+                        }
+                    },
                     req => {
                         let mine = {
                             let mut o = owner.lock().unwrap_or_else(|p| p.into_inner());
@@ -289,6 +345,9 @@ async fn client(stream: UnixStream, me: u64, bridge: Bridge, owner: Arc<Mutex<Op
     }
     if let Some(p) = pusher {
         p.abort();
+    }
+    if let Some(stop) = relay {
+        stop.store(true, Ordering::Relaxed);
     }
     let was_owner = {
         let mut o = owner.lock().unwrap_or_else(|p| p.into_inner());

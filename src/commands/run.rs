@@ -48,6 +48,21 @@ pub async fn serve_bridge(
     status: bool,
     pacing: Pacing,
 ) -> Result<RunReport, CommandError> {
+    serve_bridge_tapped(cfg, master, bus, duration, socket, status, pacing, None).await
+}
+
+/// [`serve_bridge`], with the frames of `tap` relayed to `subscribe_frames` clients.
+#[allow(clippy::too_many_arguments)]
+pub async fn serve_bridge_tapped(
+    cfg: &Config,
+    master: Master,
+    bus: Bus,
+    duration: Option<f64>,
+    socket: Option<&Path>,
+    status: bool,
+    pacing: Pacing,
+    tap: Option<crate::api::tap::FrameTap>,
+) -> Result<RunReport, CommandError> {
     let mut opts = RunOptions {
         duration: duration.map(Duration::from_secs_f64),
         status,
@@ -63,18 +78,21 @@ pub async fn serve_bridge(
             let (events, _) = tokio::sync::broadcast::channel(1024);
             opts.inbox = Some(rx);
             opts.events = Some(events.clone());
+            let csp = master.setup().mode == crate::canopen::cia402::word::ModeOfOperation::CSP;
             let bridge = crate::api::server::Bridge {
                 commands: tx,
                 telemetry: master.telemetry_slot(),
                 events,
                 arm: crate::model::Arm::from_config(cfg),
+                info: crate::api::server::bridge_info(cfg, csp),
+                frames: tap,
             };
             Some(tokio::spawn(server.serve(bridge)))
         }
         None => None,
     };
     #[cfg(not(unix))]
-    let _ = socket;
+    let _ = (socket, tap);
     let r = service::run(cfg, master, bus, opts)
         .await
         .map_err(CommandError);
@@ -107,6 +125,8 @@ pub fn run(
     let report = rt.block_on(async {
         let bus = Bus::socketcan(iface).map_err(CommandError::msg)?;
         let master = bridge_master(cfg, kind, path)?;
+        // No frame tap: on a real interface every client can read the bus itself (`urcan
+        // pendant --iface`), which costs the bridge's cycle nothing.
         serve_bridge(cfg, master, bus, duration, socket, true, pacing).await
     })?;
     if json {
@@ -133,12 +153,15 @@ pub fn run(
 
 /// `urcan demo --serve`: six emulated drives (plant on the wall clock) and the bridge in one
 /// process on the in-process bus, with the control socket, until a signal or a `stop`. What a
-/// pendant or `urcan jog` needs when no CAN interface is at hand.
+/// pendant or `urcan jog` needs when no CAN interface is at hand. The socket relays the bus
+/// (`subscribe_frames`); `faults` are injected into the drives (`--drive-fault`, on the
+/// emulator's clock: seconds since it started).
 pub fn demo_serve(
     cfg: &Config,
     kind: ControllerKind,
     socket: &Path,
     duration: Option<f64>,
+    faults: crate::emulator::FaultPlan,
     out: &mut dyn Write,
 ) -> Result<RunReport, CommandError> {
     let rt = tokio::runtime::Builder::new_current_thread()
@@ -148,10 +171,17 @@ pub fn demo_serve(
         let bus = crate::bus::InProcessBus::with_capacity(1 << 16);
         let emu_end: Bus = bus.endpoint("emulator").into();
         let master_end: Bus = bus.endpoint("master").into();
+        // A third endpoint sees every frame of both; its own bounded queue is all it can fill.
+        let tap = crate::api::tap::channel();
+        let fwd = tokio::spawn(crate::api::tap::forward(
+            bus.endpoint("tap").into(),
+            tap.clone(),
+        ));
         let emu_opts = crate::emulator::EmulatorOptions {
             lockstep: false,
             solver: crate::emulator::Solver::FAST,
             start_pose: Some(crate::control::trajectory::COMFORTABLE_POSE),
+            faults,
             ..crate::emulator::EmulatorOptions::default()
         };
         let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
@@ -166,7 +196,7 @@ pub fn demo_serve(
         let motion = Motion::new(cfg, kind, Program::Hold);
         let master = Master::new(cfg, Box::new(motion));
         let bridge = async {
-            let r = serve_bridge(
+            let r = serve_bridge_tapped(
                 cfg,
                 master,
                 master_end,
@@ -174,12 +204,14 @@ pub fn demo_serve(
                 Some(socket),
                 true,
                 Pacing::Wall,
+                Some(tap),
             )
             .await;
             let _ = stop_tx.send(());
             r
         };
         let (r, e) = tokio::join!(bridge, emu);
+        fwd.abort();
         e?;
         r
     })?;
