@@ -2,8 +2,9 @@
 # Install everything urcan's tests need. Idempotent: installs only what is missing, and runs
 # `apt-get update` only when a Debian package has to be installed.
 #
-#   Debian packages: can-utils, iproute2, xz-utils; plus qemu-system-x86 and busybox-static when the
-#                    host kernel has no vcan (then the vcan tests run in a qemu guest).
+#   Debian packages: can-utils, iproute2, xz-utils, tmux (tests/pendant_terminal.rs runs the pendant
+#                    in a tmux pane); plus qemu-system-x86 and busybox-static when the host kernel
+#                    has no vcan (then the vcan tests run in a qemu guest).
 #   Python:          scripts/python-requirements.txt (python-can, canopen, cantools, eds-utils) into a
 #                    venv at .cache/venv (URCAN_VENV). The venv lives in the repository, so the guest
 #                    (which sees the host's root read-only) sees it.
@@ -37,7 +38,7 @@ apt_install() {
 }
 
 # --- Debian packages -------------------------------------------------------------------------
-apt_install can-utils iproute2 xz-utils
+apt_install can-utils iproute2 xz-utils tmux
 
 mode=$(urcan_vcan_mode)
 if [ "$mode" = guest ]; then

@@ -50,8 +50,8 @@ impl Drop for TempDir {
 
 type BridgeThread = std::thread::JoinHandle<Result<urcan::bridge::service::RunReport, String>>;
 
-/// Emulator (lock-step) + bridge with its control socket at `socket`, in a background thread,
-/// until a `stop` request.
+/// Emulator (lock-step) + bridge with its control socket at `socket` and a frame tap on the
+/// bus (as `urcan demo --serve`), in a background thread, until a `stop` request.
 fn start_bridge(socket: &Path) -> BridgeThread {
     let socket = socket.to_path_buf();
     std::thread::spawn(move || {
@@ -64,6 +64,11 @@ fn start_bridge(socket: &Path) -> BridgeThread {
             let bus = InProcessBus::with_capacity(1 << 16);
             let emu_end: Bus = bus.endpoint("emulator").into();
             let master_end: Bus = bus.endpoint("master").into();
+            let tap = urcan::api::tap::channel();
+            let fwd = tokio::spawn(urcan::api::tap::forward(
+                bus.endpoint("tap").into(),
+                tap.clone(),
+            ));
             let emu_opts = urcan::emulator::EmulatorOptions {
                 lockstep: true,
                 start_pose: Some(urcan::control::trajectory::COMFORTABLE_POSE),
@@ -81,7 +86,7 @@ fn start_bridge(socket: &Path) -> BridgeThread {
             let motion = Motion::new(&cfg, ControllerKind::Pd, Program::Hold);
             let master = Master::new(&cfg, Box::new(motion));
             let bridge = async {
-                let r = urcan::commands::run::serve_bridge(
+                let r = urcan::commands::run::serve_bridge_tapped(
                     &cfg,
                     master,
                     master_end,
@@ -89,12 +94,14 @@ fn start_bridge(socket: &Path) -> BridgeThread {
                     Some(&socket),
                     false,
                     urcan::bridge::clock::Pacing::Wall,
+                    Some(tap),
                 )
                 .await;
                 let _ = stop_tx.send(());
                 r
             };
             let (r, e) = tokio::join!(bridge, emu);
+            fwd.abort();
             e.map_err(|e| format!("emulator: {e}"))?;
             r.map_err(|e| format!("bridge: {e}"))
         })
@@ -451,6 +458,86 @@ fn control_socket_against_a_running_bridge() {
             assert!(seq > last, "4: seq advances ({i}): {last} -> {seq}");
             last = seq;
         }
+        drop(hog);
+    }
+
+    // --- 10. config; every frame of the bus relayed; a frame subscriber that never reads holds
+    // up nothing.
+    {
+        let mut r = Raw::new(&sock);
+        let v = r.ask(r#"{"id":1,"cmd":"config"}"#);
+        assert_eq!(v["ok"], true, "10: config: {v}");
+        let res = &v["result"];
+        assert_eq!(res["config"]["name"], "UR5", "10: the bridge's config");
+        assert_eq!(res["csp"], false, "10: pd runs CST");
+        assert_eq!(
+            res["budget"]["frames_per_cycle"], 13,
+            "10: busload's budget"
+        );
+        assert_eq!(res["jog_limits"]["tcp_speed"], 0.25, "10: jog limits");
+        let lim = vec_of(&res["config"]["joints"][0]["position_limits"]);
+        assert!(
+            lim.len() == 2 && lim[0] < lim[1],
+            "10: joint limits {lim:?}"
+        );
+
+        let mut hog = Raw::new(&sock);
+        hog.send(b"{\"cmd\":\"subscribe_frames\",\"batch_ms\":10}\n");
+        let mut f = Raw::new(&sock);
+        let v = f.ask(r#"{"id":2,"cmd":"subscribe_frames","batch_ms":50}"#);
+        assert_eq!(v["ok"], true, "10: subscribe_frames: {v}");
+        let mut counts = std::collections::BTreeMap::<u64, u64>::new();
+        let (mut lost, mut first, mut last) = (0u64, None, 0u64);
+        let mut other = connect(&sock);
+        let seq0 = status(&mut other)["seq"].as_u64().unwrap();
+        let t0 = Instant::now();
+        // A second of bus time, whatever the machine's speed.
+        while first.is_none_or(|f0: u64| last < f0 + 1_000_000) {
+            assert!(t0.elapsed() < Duration::from_secs(60), "10: frames stopped");
+            let mut l = String::new();
+            f.r.read_line(&mut l).expect("10: a frames line");
+            let v: Value = serde_json::from_str(&l).unwrap();
+            lost += v["lost"].as_u64().unwrap_or(0);
+            for fr in v["frames"].as_array().expect("10: frames lines only") {
+                let t = fr[0].as_u64().unwrap();
+                first.get_or_insert(t);
+                last = last.max(t);
+                *counts.entry(fr[1].as_u64().unwrap()).or_default() += 1;
+            }
+        }
+        let seq1 = status(&mut other)["seq"].as_u64().unwrap();
+        assert!(
+            seq1 > seq0,
+            "10: the cycle goes on with a frame hog: {seq0} -> {seq1}"
+        );
+        assert_eq!(lost, 0, "10: a client that reads loses nothing");
+        let syncs = counts.get(&0x080).copied().unwrap_or(0);
+        assert!(syncs > 50, "10: SYNCs relayed: {counts:?}");
+        for n in 1..=6u64 {
+            for id in [0x180 + n, 0x200 + n] {
+                let c = counts.get(&id).copied().unwrap_or(0);
+                assert!(
+                    c.abs_diff(syncs) <= 2,
+                    "10: 0x{id:03X} once per SYNC: {c} vs {syncs} SYNCs"
+                );
+            }
+        }
+        // batch_ms 0 stops the relay (one batch may still be on its way).
+        let v = f.ask(r#"{"id":3,"cmd":"subscribe_frames","batch_ms":0}"#);
+        assert_eq!(v["ok"], true, "10: stop: {v}");
+        std::thread::sleep(Duration::from_millis(300));
+        f.r.get_ref()
+            .set_read_timeout(Some(Duration::from_millis(200)))
+            .unwrap();
+        let mut quiet = false;
+        for _ in 0..20 {
+            let mut l = String::new();
+            if f.r.read_line(&mut l).is_err() {
+                quiet = true;
+                break;
+            }
+        }
+        assert!(quiet, "10: no more frames after batch_ms 0");
         drop(hog);
     }
 

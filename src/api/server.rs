@@ -407,3 +407,57 @@ async fn push(
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `config` answers what the bridge runs with; a bridge without a frame tap refuses
+    /// `subscribe_frames` as unavailable and says where frames can be had instead.
+    #[tokio::test(flavor = "current_thread")]
+    async fn config_and_a_bridge_without_a_tap() {
+        let dir = std::env::temp_dir().join(format!(
+            "urcan-server-test-{}-{}",
+            std::process::id(),
+            std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .unwrap()
+                .as_nanos()
+        ));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("s.sock");
+        let server = Server::bind(&path).unwrap();
+        let cfg = crate::config::Config::preset("ur5").unwrap();
+        let (commands, _inbox) = crate::bridge::service::inbox();
+        let bridge = Bridge {
+            commands,
+            telemetry: TelemetrySlot::new(),
+            events: broadcast::channel(4).0,
+            arm: crate::model::Arm::from_config(&cfg),
+            info: bridge_info(&cfg, false),
+            frames: None,
+        };
+        let task = tokio::spawn(server.serve(bridge));
+        let (r, mut w) = UnixStream::connect(&path).await.unwrap().into_split();
+        let mut lines = BufReader::new(r).lines();
+        w.write_all(b"{\"id\":1,\"cmd\":\"config\"}\n{\"id\":2,\"cmd\":\"subscribe_frames\"}\n")
+            .await
+            .unwrap();
+        let mut replies = Vec::new();
+        for _ in 0..2 {
+            let l = lines.next_line().await.unwrap().unwrap();
+            replies.push(serde_json::from_str::<Value>(&l).unwrap());
+        }
+        let (a, b) = (&replies[0], &replies[1]);
+        assert_eq!(a["result"]["config"]["name"], "UR5", "{a}");
+        assert_eq!(a["result"]["budget"]["frames_per_cycle"], 13, "{a}");
+        assert_eq!(b["error"]["code"], "unavailable", "{b}");
+        assert!(
+            b["error"]["message"].as_str().unwrap().contains("--iface"),
+            "{b}"
+        );
+        task.abort();
+        let _ = task.await;
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}

@@ -177,7 +177,7 @@ pub const KEYMAP: &[(&str, &str)] = &[
 ];
 
 /// The one-line reminder at the bottom, most important first (it is cut at the right edge).
-pub const HELP_LINE: &str = "␣ STOP  e enable  ←→↑↓ PgUp/PgDn XYZ  u/j i/k o/l rot  f frame  m joint  +/- speed  r reset  Tab view  ? help  q quit";
+pub const HELP_LINE: &str = "␣ STOP  e enable  ? help  q quit  ←→↑↓ PgUp/PgDn XYZ  u/j i/k o/l rot  f frame  m joint  +/- speed  r reset  Tab view";
 
 #[cfg(test)]
 mod tests {
@@ -246,5 +246,15 @@ mod tests {
             assert!(text.contains(needle), "{needle}");
         }
         assert!(HELP_LINE.starts_with("␣ STOP"));
+    }
+
+    /// The README's key map is this table, row for row.
+    #[test]
+    fn the_readme_shows_this_keymap() {
+        let readme = include_str!("../../README.md");
+        for (k, what) in KEYMAP {
+            let row = format!("| `{k}` | {what} |");
+            assert!(readme.contains(&row), "README.md lacks the row {row}");
+        }
     }
 }

@@ -200,7 +200,7 @@ mod tests {
             "joints": [{"q": 0.5, "qd": 0.1, "tau": 2.0, "tau_m": 0.02, "isq": 0.3,
                         "q_ref": 0.5001, "state": "operation_enabled", "statusword": 4663,
                         "theta": 0.5, "qd_ref": 0.0, "torque_cmd": 2.0, "saturated": false}],
-            "tcp": {"position": [0.1, 0.2, 0.3], "rotvec": [0.0, 0.0, 1.5707963267948966]},
+            "tcp": {"position": [0.1, 0.2, 0.3], "rotvec": [0.0, 0.0, std::f64::consts::FRAC_PI_2]},
             "motion": {"source": "jog", "busy": true, "tcp_speed": 0.025,
                        "jog": {"warnings": [{"kind": "singularity_approach", "which": "wrist", "measure": 0.2}],
                                "idle": false, "speed_scale": 0.5}},

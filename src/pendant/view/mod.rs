@@ -38,7 +38,7 @@ pub(crate) const JOINT_COLORS: [Color; 6] = [
 ];
 
 /// Colour of a master phase.
-pub(crate) fn phase_style(phase: &str) -> Style {
+fn phase_style(phase: &str) -> Style {
     let c = match phase {
         "running" => Color::Green,
         "fault" => Color::Red,
