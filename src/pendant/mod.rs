@@ -11,7 +11,8 @@
 //! - [`snapshot`]: the status and configuration JSON, typed.
 //! - [`state`]: the model and its safety rules (inputs in, requests out).
 //! - [`keys`]: the key map; [`hold`]: hold-to-jog (key releases, or a 150 ms window).
-//! - [`history`]: the plots' ten seconds; [`bus`]: frames, filters, rates, exact load.
+//! - [`history`]: the plots' ten seconds; [`bus`]: the frame log and its filters; [`rates`]:
+//!   rates per COB-ID and the exact load.
 //! - [`view`]: ratatui rendering into a buffer.
 //! - [`link`]: the socket and CAN reader threads; `run`: the terminal shell.
 
@@ -20,6 +21,7 @@ pub mod history;
 pub mod hold;
 pub mod keys;
 pub mod link;
+pub mod rates;
 mod run;
 pub mod snapshot;
 pub mod state;

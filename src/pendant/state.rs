@@ -11,10 +11,11 @@
 //!   for any reason, and focus loss (a release could be missed).
 //! - A refused jog ends the hold, so a refusal is shown once, not renewed 40 times a second.
 
-use super::bus::{predicted_rates, BusMonitor};
+use super::bus::BusMonitor;
 use super::history::History;
 use super::hold::{Hold, HoldMode, Tick};
 use super::keys::{Action, Axis, JogKey};
+use super::rates::predicted_rates;
 use super::snapshot::{BridgeInfo, Snapshot};
 use crate::api::protocol::{Frame, Request};
 use crate::bridge::budget::Budget;

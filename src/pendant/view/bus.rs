@@ -3,7 +3,7 @@
 //! newest frames that pass the filters, decoded by [`crate::commands::decode::describe`] —
 //! the same text `urcan decode` prints.
 
-use crate::pendant::bus::cob_label;
+use crate::pendant::rates::cob_label;
 use crate::pendant::state::{BusSource, Model};
 use ratatui::buffer::Buffer;
 use ratatui::layout::Rect;
