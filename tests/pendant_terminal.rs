@@ -177,6 +177,35 @@ impl Tmux {
         t
     }
 
+    /// The pendant as the pane's own process (no shell around it): closing the pane hangs up
+    /// its terminal.
+    fn start_bare(tag: &str, socket: &Path) -> Self {
+        let t = Self {
+            name: format!("urcan-pendant-{tag}-{}", std::process::id()),
+        };
+        let cmd = format!("{BIN} pendant --socket '{}'", socket.display());
+        t.run(&[
+            "new-session",
+            "-d",
+            "-s",
+            "p",
+            "-x",
+            "100",
+            "-y",
+            "30",
+            &cmd,
+        ]);
+        t
+    }
+
+    /// The pid of the pane's process.
+    fn pane_pid(&self) -> u32 {
+        let out = self.run(&["display-message", "-p", "-t", "p", "#{pane_pid}"]);
+        out.trim()
+            .parse()
+            .unwrap_or_else(|_| panic!("pane pid: {out}"))
+    }
+
     /// Runs the pendant again in the same pane (the first one has exited).
     fn restart(&self, socket: &Path) {
         let cmd = format!(
@@ -491,7 +520,9 @@ fn pendant_jogs_stops_resizes_and_quits() {
     );
 
     // The bus view's rates: what the bridge's own cycle count says the bus carried (5 %) and
-    // what `urcan busload` predicts (generous on a shared machine: 15 %).
+    // what `urcan busload` predicts (generous: on a loaded machine the wall-clock demo skips
+    // SYNCs it is a period late for — down to 452/s against 500 here — while a unit or factor
+    // error in the counter would be far off).
     let out = Command::new(BIN)
         .args(["busload", "--json"])
         .output()
@@ -517,7 +548,7 @@ fn pendant_jogs_stops_resizes_and_quits() {
         last = format!("bridge {actual:.1}/s, busload {predicted:.1}/s, pendant {rates:03X?}");
         let good = rates.iter().all(|(_, r)| {
             r.is_some_and(|r| {
-                (r - actual).abs() <= 0.05 * actual && (r - predicted).abs() <= 0.15 * predicted
+                (r - actual).abs() <= 0.05 * actual && (r - predicted).abs() <= 0.25 * predicted
             })
         });
         if good || t0.elapsed() > LONG {
@@ -560,6 +591,32 @@ fn pendant_shows_a_drive_fault_resets_it_and_quits_on_socket_loss() {
     // Ctrl-C quits cleanly.
     tmux.keys(&["C-c"]);
     tmux.wait_text("Ctrl-C", &["PENDANT-EXIT=0"]);
+    // A terminal that goes away (window closed, tmux killed) ends the pendant too: nothing
+    // left spinning on a dead tty.
+    {
+        let bare = Tmux::start_bare("hangup", &demo.socket);
+        bare.wait_text("bare pendant", &["phase RUNNING"]);
+        let pid = bare.pane_pid();
+        drop(bare);
+        let alive = || {
+            std::fs::read_to_string(format!("/proc/{pid}/stat"))
+                .ok()
+                .and_then(|s| {
+                    s.rsplit(')')
+                        .next()
+                        .map(|r| r.trim_start().starts_with('Z'))
+                })
+                .is_some_and(|zombie| !zombie)
+        };
+        let t0 = Instant::now();
+        while alive() {
+            assert!(
+                t0.elapsed() < Duration::from_secs(20),
+                "pendant {pid} outlived its terminal"
+            );
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
     // Losing the bridge: the pendant says so (the deadman) and quits with the terminal back.
     tmux.restart(&demo.socket);
     tmux.wait_text("second pendant", &["phase RUNNING"]);

@@ -32,8 +32,8 @@ impl HoldMode {
     /// For the view.
     pub fn label(self) -> &'static str {
         match self {
-            HoldMode::Release => "hold (key release)",
-            HoldMode::Window => "hold (150 ms window)",
+            HoldMode::Release => "held to release",
+            HoldMode::Window => "150 ms window",
         }
     }
 }
@@ -203,7 +203,7 @@ mod tests {
         h.release(MY);
         assert_eq!(h.tick(ms(t0, 5002)), Tick::Stop);
         assert_eq!(h.tick(ms(t0, 5003)), Tick::Idle);
-        assert_eq!(h.mode().label(), "hold (key release)");
+        assert_eq!(h.mode().label(), "held to release");
     }
 
     #[test]

@@ -119,6 +119,37 @@ impl Drop for TerminalGuard {
     }
 }
 
+/// The terminal on stdin has hung up (its window closed, the tmux server killed). crossterm 0.28
+/// would then spin in its read loop (a hung-up tty reads 0 bytes forever, at full CPU), so the
+/// loop checks before each wait for a key, and [`spawn_hangup_watchdog`] ends the process if a
+/// hang-up catches the loop inside crossterm anyway.
+fn hung_up() -> bool {
+    let mut p = libc::pollfd {
+        fd: 0,
+        events: libc::POLLIN,
+        revents: 0,
+    };
+    // SAFETY: one valid pollfd, a zero timeout.
+    #[allow(unsafe_code)]
+    let n = unsafe { libc::poll(&mut p, 1, 0) };
+    n > 0 && p.revents & (libc::POLLHUP | libc::POLLERR | libc::POLLNVAL) != 0
+}
+
+/// Exits the process a second after the terminal hung up, should the UI loop not have quit by
+/// itself by then (nobody can see or press anything; the bridge stops a jog of a client that
+/// disconnects).
+fn spawn_hangup_watchdog() {
+    let _ = std::thread::Builder::new()
+        .name("urcan-pendant-tty".into())
+        .spawn(|| loop {
+            std::thread::sleep(Duration::from_millis(250));
+            if hung_up() {
+                std::thread::sleep(Duration::from_secs(1));
+                std::process::exit(1);
+            }
+        });
+}
+
 /// What the operator reads after the pendant lost its bridge.
 fn lost(path: &Path, why: &str, jogging: bool) -> String {
     format!(
@@ -151,6 +182,7 @@ pub fn run(opts: &Options) -> Result<(), String> {
             .map_err(|e| format!("signal handler: {e}"))?;
     }
     let mut guard = TerminalGuard::enter()?;
+    spawn_hangup_watchdog();
     let (tx, rx) = std::sync::mpsc::channel();
     let info = conn.info.clone();
     let status = conn.status.clone();
@@ -231,7 +263,19 @@ fn event_loop(
             return Ok(());
         }
         let mut wait = POLL;
-        while event::poll(wait).map_err(|e| format!("terminal: {e}"))? {
+        loop {
+            if hung_up() {
+                let _ = send(
+                    link,
+                    model.on_action(keys::Action::Quit, Instant::now()),
+                    path,
+                    false,
+                );
+                return Err("the terminal hung up".into());
+            }
+            if !event::poll(wait).map_err(|e| format!("terminal: {e}"))? {
+                break;
+            }
             wait = Duration::ZERO;
             let now = Instant::now();
             let jogging = model.hold.active().is_some();

@@ -144,7 +144,7 @@ fn jog_line(m: &Model) -> Line<'static> {
     let st = &m.settings;
     let what = if st.joint_mode {
         format!(
-            "joint J{} · speed {} % = {:.3} rad/s",
+            "joint J{} · {} % = {:.3} rad/s",
             st.joint + 1,
             st.speed_pct,
             m.joint_speed(st.joint)
@@ -152,7 +152,7 @@ fn jog_line(m: &Model) -> Line<'static> {
     } else {
         let (l, a) = m.cartesian_speed();
         format!(
-            "{} frame · speed {} % = {:.0} mm/s, {:.2} rad/s",
+            "{} · {} % = {:.0} mm/s, {:.2} rad/s",
             match st.frame {
                 crate::api::protocol::Frame::Base => "base",
                 crate::api::protocol::Frame::Tool => "tool",

@@ -91,7 +91,7 @@ fn arm_view_at_80x24_is_laid_out() {
         "x  -349.40",
         "rotvec",
         "RPY",
-        "jog  base frame",
+        "jog  base · 10 % = 25 mm/s",
         "warnings none",
         "fault none",
         "events",
