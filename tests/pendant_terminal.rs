@@ -206,10 +206,11 @@ impl Tmux {
             .unwrap_or_else(|_| panic!("pane pid: {out}"))
     }
 
-    /// Runs the pendant again in the same pane (the first one has exited).
-    fn restart(&self, socket: &Path) {
+    /// Runs the pendant again in the same pane (the first one has exited), with `extra`
+    /// arguments.
+    fn restart(&self, socket: &Path, extra: &str) {
         let cmd = format!(
-            "{BIN} pendant --socket '{}'; echo PENDANT-EXIT=$?; sleep 600",
+            "{BIN} pendant --socket '{}' {extra}; echo PENDANT-EXIT=$?; sleep 600",
             socket.display()
         );
         self.run(&["respawn-pane", "-k", "-t", "p", &cmd]);
@@ -618,7 +619,20 @@ fn pendant_shows_a_drive_fault_resets_it_and_quits_on_socket_loss() {
         }
     }
     // Losing the bridge: the pendant says so (the deadman) and quits with the terminal back.
-    tmux.restart(&demo.socket);
+    // --iface on an interface that cannot be opened: the arm works, the bus view says why.
+    tmux.restart(&demo.socket, "--iface urcan-no-such-can");
+    tmux.wait_text("iface pendant", &["phase RUNNING"]);
+    tmux.keys(&["Tab", "Tab"]);
+    tmux.wait_text(
+        "iface error",
+        &[
+            "no frames:",
+            "cannot open CAN interface 'urcan-no-such-can'",
+        ],
+    );
+    tmux.keys(&["q"]);
+    tmux.wait_text("iface pendant quit", &["PENDANT-EXIT=0"]);
+    tmux.restart(&demo.socket, "");
     tmux.wait_text("second pendant", &["phase RUNNING"]);
     demo.terminate();
     let s = tmux.wait_text("socket lost", &["PENDANT-EXIT=1"]);
@@ -632,4 +646,23 @@ fn pendant_shows_a_drive_fault_resets_it_and_quits_on_socket_loss() {
         !text.contains("urcan pendant  phase"),
         "the alternate screen is gone"
     );
+}
+
+/// No bridge: a plain error before the terminal is touched (no tty needed).
+#[test]
+fn pendant_without_a_bridge_says_so() {
+    let dir = TempDir::new("none");
+    let out = Command::new(BIN)
+        .args(["pendant", "--socket"])
+        .arg(dir.0.join("nobody.sock"))
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("no urcan bridge at") && err.contains("nobody.sock"),
+        "{err}"
+    );
+    assert!(out.stdout.is_empty(), "nothing drawn");
 }
