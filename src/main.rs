@@ -341,7 +341,8 @@ enum Command {
         /// Print JSON (every candidate).
         #[arg(long)]
         json: bool,
-        /// Stop after this many candidates (a quick look; refuses --write).
+        /// Evaluation budget (default 100, the same for every controller; another value is a
+        /// quick look and refuses --write).
         #[arg(long)]
         budget: Option<usize>,
     },
@@ -581,7 +582,10 @@ fn run(cli: Cli) -> Result<(), CommandError> {
             if let Some(p) = write.as_deref() {
                 Config::load(p)?;
             }
-            let opts = urcan::bridge::tune::TuneOptions { budget };
+            let opts = urcan::bridge::tune::TuneOptions {
+                budget,
+                ..Default::default()
+            };
             commands::tune::run(&cfg, controller, &opts, write.as_deref(), json, &mut out)
                 .map(|_| ())
         }

@@ -27,10 +27,21 @@ use std::time::Instant;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum PathKind {
-    /// The paper's circle.
+    /// urcan's circle (the training path of `urcan tune`): 0.10 m radius in the vertical yz
+    /// plane, 2 s per revolution (0.31 m/s), two revolutions. The seed paper gives no radius,
+    /// period or duration; these are urcan's choice.
     Circle,
-    /// The paper's sine.
+    /// urcan's sine (training): 0.15 m excursion along z over a 0.3 m sweep along y, 3 s period.
     Sine,
+    /// Held out from tuning: 0.15 m radius in the horizontal xy plane, 2.5 s per revolution
+    /// (0.38 m/s), two revolutions.
+    #[value(name = "circle-b")]
+    #[serde(rename = "circle-b")]
+    CircleB,
+    /// Held out from tuning: 0.10 m excursion along y over a 0.25 m sweep along z, 2 s period.
+    #[value(name = "sine-b")]
+    #[serde(rename = "sine-b")]
+    SineB,
     /// Stand still at the start pose.
     Hold,
 }
@@ -125,6 +136,12 @@ pub struct SimReport {
     pub incomplete: bool,
     /// Cycles in which the controller clamped a joint to its torque limit.
     pub saturated_cycles: u64,
+    /// Drive ticks, summed over the drives, in which a drive clamped the torque of its own
+    /// loop (torque loop, CSP/CSV loop) or its current
+    /// ([`crate::emulator::control::DriveLoop::saturated_ticks`]).
+    pub drive_saturated_ticks: u64,
+    /// Drive ticks spent following a target, of the drive that spent most.
+    pub drive_ticks: u64,
     /// RMS link tracking error per joint over the same samples, rad.
     pub rms_per_joint_rad: [f64; 6],
     /// Phase the master ended in.
@@ -150,6 +167,30 @@ pub fn build_path(cfg: &Config, kind: PathKind) -> Result<Trajectory, String> {
         PathKind::Sine => {
             Trajectory::sine(&arm, &params, &COMFORTABLE_POSE, &SineParams::default())
         }
+        PathKind::CircleB => Trajectory::circle(
+            &arm,
+            &params,
+            &COMFORTABLE_POSE,
+            &CircleParams {
+                radius: 0.15,
+                plane: crate::control::trajectory::PathPlane::Xy,
+                period_s: 2.5,
+                ..CircleParams::default()
+            },
+        ),
+        PathKind::SineB => Trajectory::sine(
+            &arm,
+            &params,
+            &COMFORTABLE_POSE,
+            &SineParams {
+                amplitude: 0.10,
+                sweep: 0.25,
+                sweep_axis: crate::control::trajectory::Axis::Z,
+                excursion_axis: crate::control::trajectory::Axis::Y,
+                period_s: 2.0,
+                ..SineParams::default()
+            },
+        ),
         PathKind::Hold => Ok(Trajectory::Hold(COMFORTABLE_POSE)),
     }
     .map_err(|e| format!("{kind:?} path: {e}"))
@@ -406,6 +447,17 @@ pub fn simulate_on_with(
         errors,
         incomplete,
         saturated_cycles: tel.motion.saturated_cycles,
+        drive_saturated_ticks: emu
+            .nodes()
+            .iter()
+            .map(|n| n.control().saturated_ticks())
+            .sum(),
+        drive_ticks: emu
+            .nodes()
+            .iter()
+            .map(|n| n.control().active_ticks())
+            .max()
+            .unwrap_or(0),
         rms_per_joint_rad: std::array::from_fn(|j| {
             (per_joint.0[j] / per_joint.1.max(1) as f64).sqrt()
         }),

@@ -1,49 +1,126 @@
 //! `urcan tune`: one documented gain search, the same for every controller.
 //!
-//! ## Procedure
-//! 1. Each controller's outer loop is parametrised by a bandwidth ω and a damping ratio ζ on the
-//!    inertia the loop sees at the start pose: kp_j = I_j·ω², kd_j = 2ζ·I_j·ω with
-//!    I_j = M_jj(q0) + B_j (rigid link plus reflected rotor), and for `sp` I_j = M_jj + B_j/(1+Kτ)
-//!    (torque feedback divides the rotor inertia the slow model sees by 1 + Kτ).
-//! 2. Controllers with torque feedback also search Kτ and Dτ, the latter as a fraction
-//!    {0.3, 1} of the value that damps the fast (torque) mode with the link held to
-//!    ζτ = 0.7: ωτ² = K(1+Kτ)/B, Dτ = 2·0.7·ωτ·B/K (over the bus, with a period of delay and a
-//!    filtered τ̇, the full value can destabilise; inside the drive it rarely does).
-//! 3. Every candidate runs the closed-loop simulation (the real master and emulated drives over
-//!    the in-process bus) on the circle and on the sine. A candidate is rejected when a run
-//!    faults, diverges (max error > 0.5 rad or non-finite), saturates a joint's torque in more
-//!    than 1 % of the cycles (a limit cycle), or leaves a residual error > 10 mrad or a torque
-//!    ripple > 5 N·m in the 0.5 s after the stop.
-//! 4. The score is the mean RMS link tracking error of the two paths. A candidate is kept only if
-//!    it also passes step 3 with every loop's bandwidth raised 20 % (the stability margin).
-//! 5. The grid: ω from 10 to 226 rad/s in 10 geometric steps of √2, ζ ∈ {0.15, 0.3, 0.5}
-//!    (link-side velocity is a differenced, delayed signal, so the useful damping is low),
-//!    Kτ ∈ {1, 4} (`sp`, in the drive) or {0.05, 0.25} (`sp-central`, over the bus). Same grid,
-//!    same checks, for all; 30 candidates per PD-type controller, 120 per torque-feedback one.
-//!    (The grid stopped at 80 rad/s until 2026-12-14, where `sp` and `pd-drive` both won: an
-//!    optimum on the edge of a search is not an optimum.)
+//! ## Parametrisation
+//! Each controller's outer loop is parametrised per joint by a bandwidth ω_j and one damping
+//! ratio ζ on the inertia the loop sees at the start pose: kp_j = I_j·ω_j², kd_j = 2ζ·I_j·ω_j
+//! with I_j = M_jj(q0) + B_j (rigid link plus reflected rotor), and I_j = M_jj + B_j/(1+Kτ) for
+//! the torque-feedback controllers (torque feedback divides the rotor inertia the slow model
+//! sees by 1 + Kτ). Those also have Kτ and a factor on Dτ: Dτ = f·2·0.7·ωτ·B/K with
+//! ωτ² = K(1+Kτ)/B, the value that damps the fast (torque) mode with the link held to ζτ = 0.7.
+//! The search works on the logarithms of these 7 (PD types) or 9 (torque feedback) numbers.
+//!
+//! ## Checks (the same for every controller)
+//! Every evaluation runs the closed-loop simulation (the real master and emulated drives over
+//! the in-process bus) on each training path ([`TRAINING`]). A candidate is rejected when a
+//! run faults, diverges (max error > 0.5 rad or non-finite), clamps a torque in more than 1 %
+//! of the time — in the bridge (cycles with a joint at its torque limit) or in a drive (drive
+//! ticks, summed over the six drives, in which a drive's own loop was clamped to the torque
+//! limit or its current to the peak current: `sp`'s torque loop, `pd-drive`'s position loop) —
+//! or leaves a residual error > 10 mrad or a torque ripple > 5 N·m in the 0.5 s after the stop.
+//! The score is the mean RMS link tracking error over the training paths. A candidate counts
+//! only if it also passes with every loop's bandwidth raised 20 % (the margin run, an
+//! evaluation of its own, made only for a candidate that would be the new best).
+//!
+//! ## Search (the same budget for every controller: [`DEFAULT_BUDGET`] evaluations)
+//! 1. A coarse grid, all joints at one ω: ω ∈ 10·1.7^i (i = 0..7, 10–410 rad/s) ×
+//!    ζ ∈ {0.2, 0.45}, Kτ and the Dτ factor at their start values (16 points).
+//! 2. Coordinate descent in log-gain space from the grid's best: each coordinate in turn is
+//!    moved by its step in its last good direction, then the other; a move is kept when it
+//!    lowers the score by more than 0.2 % and passes the margin. A kept move grows that
+//!    coordinate's step ×1.5, two failed ones halve it. No grid bounds: a coordinate can go as
+//!    far as its moves keep passing (hard limits, named if reached: ω 1–3000 rad/s,
+//!    ζ 0.02–3, Kτ 0.001–100, Dτ factor 0.01–10).
+//! 3. The bracket: `2 × dims` evaluations are kept back so that every coordinate of the winner
+//!    has an evaluated neighbour on both sides (×/÷ 1.1 if the descent left none within ×1.3).
+//!    What that neighbour is — a worse score (the optimum is interior) or a rejection (the
+//!    physical limit that stops it: saturation, margin, ripple) — is reported per coordinate.
+//!
+//! The winner is then run on the held-out paths ([`HELD_OUT`]: another radius, plane, speed),
+//! which the search never saw; those are the figures to compare controllers by.
 
 use super::sim::{build_path, simulate, PathKind, SimOptions, SimReport};
 use crate::config::Config;
 use crate::control::{ControlConfig, ControllerKind, PdGains, SpGains};
 use crate::model::Dynamics;
 use serde::Serialize;
+use std::collections::HashMap;
 
-/// Outcome of one candidate.
-#[derive(Debug, Clone, Serialize)]
-pub struct Candidate {
-    /// Bandwidth, rad/s.
-    pub omega: f64,
+/// The paths the search scores on.
+pub const TRAINING: [PathKind; 2] = [PathKind::Circle, PathKind::Sine];
+/// The paths the winner is reported on (never seen by the search).
+pub const HELD_OUT: [PathKind; 2] = [PathKind::CircleB, PathKind::SineB];
+/// Evaluations per search (one evaluation: one gain set on every training path).
+pub const DEFAULT_BUDGET: usize = 100;
+/// Bandwidth factor of the margin run.
+pub const MARGIN: f64 = 1.2;
+/// A move is kept when it lowers the score by more than this fraction.
+const MIN_GAIN: f64 = 2e-3;
+
+/// One point of the search (the numbers the gains are made from).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Point {
+    /// Per-joint bandwidth, rad/s.
+    pub omega: [f64; 6],
     /// Damping ratio.
     pub zeta: f64,
     /// Torque feedback gain (0 when not applicable).
     pub k_tau: f64,
     /// Dτ as a fraction of the fast-mode damping value (0 when not applicable).
     pub d_tau_factor: f64,
-    /// Mean RMS tracking error over both paths, rad (∞ if rejected).
+}
+
+/// Which stage of the search an evaluation belongs to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Stage {
+    /// The coarse grid.
+    Grid,
+    /// Coordinate descent.
+    Descent,
+    /// The winner's neighbours.
+    Bracket,
+    /// The +20 % bandwidth run of a would-be best.
+    Margin,
+}
+
+/// Outcome of one evaluation.
+#[derive(Debug, Clone, Serialize)]
+pub struct Candidate {
+    /// Geometric mean of the per-joint bandwidths, rad/s.
+    pub omega: f64,
+    /// Damping ratio.
+    pub zeta: f64,
+    /// Torque feedback gain (0 when not applicable).
+    pub k_tau: f64,
+    /// Dτ factor (0 when not applicable).
+    pub d_tau_factor: f64,
+    /// The full point.
+    pub point: Point,
+    /// Stage.
+    pub stage: Stage,
+    /// Mean RMS tracking error over the training paths, rad (∞ if rejected).
     pub score: f64,
     /// Why it was rejected, if it was.
     pub rejected: Option<String>,
+}
+
+/// Where the winner sits along one coordinate.
+#[derive(Debug, Clone, Serialize)]
+pub struct Bound {
+    /// Coordinate (`omega1` … `omega6`, `zeta`, `k_tau`, `d_tau_factor`).
+    pub name: String,
+    /// The winner's value.
+    pub value: f64,
+    /// Lowest and highest value evaluated along this coordinate (any point).
+    pub range: [f64; 2],
+    /// The nearest evaluated neighbour below, differing in this coordinate only: its value
+    /// and what it was ("worse 4.1e-4 rad" or the rejection), or "not evaluated".
+    pub below: String,
+    /// The same above.
+    pub above: String,
+    /// True when a neighbour on either side was rejected (a limit, named in below/above)
+    /// rather than scoring worse.
+    pub limited: bool,
 }
 
 /// What the search found.
@@ -51,19 +128,100 @@ pub struct Candidate {
 pub struct TuneReport {
     /// Controller tuned.
     pub controller: String,
+    /// Evaluation budget.
+    pub budget: usize,
+    /// Evaluations used (closed-loop runs / training paths; cached repeats are free).
+    pub evaluations: usize,
     /// Best candidate (with margin).
     pub best: Option<Candidate>,
-    /// Candidates in the full grid (`tried` has fewer when a budget stopped the search).
-    pub grid_size: usize,
-    /// Every candidate tried.
+    /// Per coordinate, where the winner sits.
+    pub bounds: Vec<Bound>,
+    /// Winner's RMS per training path, rad.
+    pub training_rms_rad: Vec<f64>,
+    /// Winner's RMS per held-out path, rad (or why it failed there).
+    pub held_out_rms_rad: Option<Result<Vec<f64>, String>>,
+    /// Every evaluation.
     pub tried: Vec<Candidate>,
     /// Gains of the best candidate.
     #[serde(skip)]
     pub gains: Option<ControlConfig>,
 }
 
+/// True for the controllers with a torque-feedback loop (Kτ, Dτ searched).
+pub fn has_torque_feedback(kind: ControllerKind) -> bool {
+    matches!(kind, ControllerKind::Sp | ControllerKind::SpCentral)
+}
+
+/// Number of search coordinates.
+pub fn dims(kind: ControllerKind) -> usize {
+    if has_torque_feedback(kind) {
+        9
+    } else {
+        7
+    }
+}
+
+const NAMES: [&str; 9] = [
+    "omega1",
+    "omega2",
+    "omega3",
+    "omega4",
+    "omega5",
+    "omega6",
+    "zeta",
+    "k_tau",
+    "d_tau_factor",
+];
+/// Hard limits per coordinate (not the search's bounds: a safety net, named when reached).
+const LIMITS: [[f64; 2]; 9] = [
+    [1.0, 3000.0],
+    [1.0, 3000.0],
+    [1.0, 3000.0],
+    [1.0, 3000.0],
+    [1.0, 3000.0],
+    [1.0, 3000.0],
+    [0.02, 3.0],
+    [1e-3, 100.0],
+    [0.01, 10.0],
+];
+
+/// Start values of Kτ and the Dτ factor.
+fn torque_start(kind: ControllerKind) -> (f64, f64) {
+    match kind {
+        ControllerKind::SpCentral => (0.1, 0.3),
+        k if has_torque_feedback(k) => (1.0, 0.5),
+        _ => (0.0, 0.0),
+    }
+}
+
+impl Point {
+    fn to_x(self, kind: ControllerKind) -> Vec<f64> {
+        let mut x: Vec<f64> = self.omega.iter().map(|w| w.ln()).collect();
+        x.push(self.zeta.ln());
+        if has_torque_feedback(kind) {
+            x.push(self.k_tau.ln());
+            x.push(self.d_tau_factor.ln());
+        }
+        x
+    }
+
+    fn from_x(x: &[f64]) -> Self {
+        Self {
+            omega: std::array::from_fn(|j| x[j].exp()),
+            zeta: x[6].exp(),
+            k_tau: x.get(7).map_or(0.0, |v| v.exp()),
+            d_tau_factor: x.get(8).map_or(0.0, |v| v.exp()),
+        }
+    }
+
+    /// Geometric mean of the bandwidths.
+    pub fn mean_omega(&self) -> f64 {
+        (self.omega.iter().map(|w| w.ln()).sum::<f64>() / 6.0).exp()
+    }
+}
+
 fn inertias(cfg: &Config) -> ([f64; 6], [f64; 6]) {
-    let q0 = build_path(cfg, PathKind::Circle)
+    let q0 = build_path(cfg, TRAINING[0])
         .map(|p| p.sample(0.0).q)
         .unwrap_or(crate::control::trajectory::COMFORTABLE_POSE);
     let m = Dynamics::from_config(cfg).mass_matrix(&q0);
@@ -73,47 +231,46 @@ fn inertias(cfg: &Config) -> ([f64; 6], [f64; 6]) {
     )
 }
 
-/// The gains of one grid point, written into a copy of `base`.
+/// The gains of one point, written into a copy of `base`.
 pub fn candidate_gains(
     cfg: &Config,
     base: &ControlConfig,
     kind: ControllerKind,
-    omega: f64,
-    zeta: f64,
-    k_tau: f64,
-    d_tau_factor: f64,
+    p: &Point,
 ) -> ControlConfig {
     let (m, b) = inertias(cfg);
     let mut g = base.clone();
     let pd = |scale_b: f64| PdGains {
-        kp: std::array::from_fn(|j| (m[j] + b[j] * scale_b) * omega * omega),
-        kd: std::array::from_fn(|j| 2.0 * zeta * (m[j] + b[j] * scale_b) * omega),
+        kp: std::array::from_fn(|j| (m[j] + b[j] * scale_b) * p.omega[j] * p.omega[j]),
+        kd: std::array::from_fn(|j| 2.0 * p.zeta * (m[j] + b[j] * scale_b) * p.omega[j]),
     };
     let sp = |kt: f64, scale_b: f64| {
-        let p = pd(scale_b);
+        let pp = pd(scale_b);
         SpGains {
-            kp: p.kp,
-            kd: p.kd,
+            kp: pp.kp,
+            kd: pp.kd,
             k_tau: [kt; 6],
             d_tau: std::array::from_fn(|j| {
                 let k = cfg.joints[j].stiffness;
                 let wt = (k * (1.0 + kt) / b[j]).sqrt();
-                d_tau_factor * 2.0 * 0.7 * wt * b[j] / k
+                p.d_tau_factor * 2.0 * 0.7 * wt * b[j] / k
             }),
             feed_forward: false,
         }
     };
+    let s = 1.0 / (1.0 + p.k_tau);
     match kind {
         ControllerKind::Pd => g.pd = pd(1.0),
         ControllerKind::PdMotor => g.pd_motor = pd(1.0),
         ControllerKind::PdDrive => g.pd_drive = pd(1.0),
-        ControllerKind::Sp => g.sp = sp(k_tau, 1.0 / (1.0 + k_tau)),
-        ControllerKind::SpCentral => g.sp_central = sp(k_tau, 1.0 / (1.0 + k_tau)),
+        ControllerKind::Sp => g.sp = sp(p.k_tau, s),
+        ControllerKind::SpCentral => g.sp_central = sp(p.k_tau, s),
     }
     g
 }
 
-fn check(r: &SimReport) -> Result<f64, String> {
+/// The checks of the module docs on one run; Ok(RMS) or the rejection.
+pub fn check(r: &SimReport) -> Result<f64, String> {
     let m = &r.metrics;
     if let Some(f) = &r.fault {
         return Err(format!("fault: {f}"));
@@ -129,8 +286,14 @@ fn check(r: &SimReport) -> Result<f64, String> {
     }
     if r.saturated_cycles as f64 > 0.01 * r.cycles as f64 {
         return Err(format!(
-            "torque saturated in {} of {} cycles",
+            "bridge torque saturated in {} of {} cycles",
             r.saturated_cycles, r.cycles
+        ));
+    }
+    if r.drive_saturated_ticks as f64 > 0.01 * r.drive_ticks as f64 {
+        return Err(format!(
+            "drive torque saturated in {} of {} ticks",
+            r.drive_saturated_ticks, r.drive_ticks
         ));
     }
     if m.residual_error_rad.is_nan() || m.residual_error_rad >= 1e-2 {
@@ -145,60 +308,200 @@ fn check(r: &SimReport) -> Result<f64, String> {
     Ok(m.rms_tracking_error_rad)
 }
 
-/// Runs both paths with `gains`; Ok(mean RMS) or the first rejection.
-pub fn evaluate(cfg: &Config, kind: ControllerKind, gains: &ControlConfig) -> Result<f64, String> {
-    let mut sum = 0.0;
-    for path in [PathKind::Circle, PathKind::Sine] {
-        let mut o = SimOptions::new(kind, path);
-        o.gains = Some(gains.clone());
-        let r = simulate(cfg, &o)?;
-        sum += check(&r).map_err(|e| format!("{path:?}: {e}"))?;
-    }
-    Ok(sum / 2.0)
+/// Limits and settings of one search.
+#[derive(Debug, Clone, Default)]
+pub struct TuneOptions {
+    /// Evaluation budget (`None`: [`DEFAULT_BUDGET`]).
+    pub budget: Option<usize>,
+    /// Options every run starts from (noise, payload…); controller, path and gains are set per
+    /// run. `None`: [`SimOptions::new`]'s defaults.
+    pub sim: Option<SimOptions>,
 }
 
-/// How far the search is, reported after every candidate.
+impl TuneOptions {
+    /// The budget in use.
+    pub fn budget(&self) -> usize {
+        self.budget.unwrap_or(DEFAULT_BUDGET)
+    }
+
+    fn sim_options(&self, kind: ControllerKind, path: PathKind) -> SimOptions {
+        let mut o = self
+            .sim
+            .clone()
+            .unwrap_or_else(|| SimOptions::new(kind, path));
+        o.controller = kind;
+        o.path = path;
+        o
+    }
+}
+
+/// Runs `paths` with `gains`; Ok(RMS per path) or the first rejection.
+pub fn evaluate_on(
+    cfg: &Config,
+    kind: ControllerKind,
+    gains: &ControlConfig,
+    paths: &[PathKind],
+    opts: &TuneOptions,
+) -> Result<Vec<f64>, String> {
+    let mut out = Vec::new();
+    for &path in paths {
+        let mut o = opts.sim_options(kind, path);
+        o.gains = Some(gains.clone());
+        let r = simulate(cfg, &o)?;
+        out.push(check(&r).map_err(|e| format!("{path:?}: {e}"))?);
+    }
+    Ok(out)
+}
+
+/// Runs the training paths with `gains`; Ok(mean RMS) or the first rejection.
+pub fn evaluate(cfg: &Config, kind: ControllerKind, gains: &ControlConfig) -> Result<f64, String> {
+    evaluate_on(cfg, kind, gains, &TRAINING, &TuneOptions::default())
+        .map(|v| v.iter().sum::<f64>() / v.len() as f64)
+}
+
+/// How far the search is, reported after every evaluation.
 #[derive(Debug, Clone, Copy)]
 pub struct TuneProgress<'a> {
-    /// Candidates finished, this one included.
+    /// Evaluations finished, this one included.
     pub done: usize,
-    /// Candidates the search will try in all (the grid, or the budget if smaller).
+    /// The budget.
     pub total: usize,
-    /// The candidate just finished.
+    /// The evaluation just finished.
     pub candidate: &'a Candidate,
     /// The best candidate so far that passed with the margin.
     pub best: Option<&'a Candidate>,
 }
 
-/// Limits of one search.
-#[derive(Debug, Clone, Copy, Default)]
-pub struct TuneOptions {
-    /// Stop after this many candidates (the grid's first ones, in its order: low ω first).
-    /// For a quick look at a controller; the best of a partial search is not the search's.
-    pub budget: Option<usize>,
+/// The grid of the module docs, in search order (low ω first): points.
+pub fn grid(kind: ControllerKind) -> Vec<Point> {
+    let (kt, df) = torque_start(kind);
+    let mut v = Vec::new();
+    for zeta in [0.2, 0.45] {
+        for i in 0..8 {
+            let w = 10.0 * 1.7f64.powi(i);
+            v.push(Point {
+                omega: [w; 6],
+                zeta,
+                k_tau: kt,
+                d_tau_factor: df,
+            });
+        }
+    }
+    v
 }
 
-/// The grid of the module docs, in search order: (Kτ, Dτ factor, ζ, ω).
-pub fn grid(kind: ControllerKind) -> Vec<(f64, f64, f64, f64)> {
-    let omegas: Vec<f64> = (0..10)
-        .map(|i| 10.0 * (8.0f64).powf(i as f64 / 6.0))
-        .collect();
-    let zetas = [0.15, 0.3, 0.5];
-    let (ktaus, dfs): (Vec<f64>, Vec<f64>) = match kind {
-        ControllerKind::Sp => (vec![1.0, 4.0], vec![0.3, 1.0]),
-        ControllerKind::SpCentral => (vec![0.05, 0.25], vec![0.3, 1.0]),
-        _ => (vec![0.0], vec![0.0]),
-    };
-    ktaus
-        .iter()
-        .flat_map(|&kt| dfs.iter().map(move |&df| (kt, df)))
-        .flat_map(|(kt, df)| zetas.iter().map(move |&z| (kt, df, z)))
-        .flat_map(|(kt, df, z)| omegas.iter().map(move |&w| (kt, df, z, w)))
-        .collect()
+#[derive(Debug, Clone)]
+enum Verdict {
+    Best(f64),
+    Worse(f64),
+    Rejected(String),
 }
 
-/// The search of the module docs. `progress` is called after each candidate; the search itself
-/// prints nothing (the command decides how to show it).
+enum Probe {
+    Better,
+    NotBetter,
+    Budget,
+}
+
+struct Search<'a, F: FnMut(&TuneProgress<'_>)> {
+    cfg: &'a Config,
+    kind: ControllerKind,
+    opts: &'a TuneOptions,
+    budget: usize,
+    cache: HashMap<Vec<i64>, Verdict>,
+    tried: Vec<Candidate>,
+    best: Option<(Vec<f64>, Candidate, ControlConfig)>,
+    progress: F,
+}
+
+fn key(x: &[f64]) -> Vec<i64> {
+    x.iter().map(|v| (v * 1e4).round() as i64).collect()
+}
+
+impl<F: FnMut(&TuneProgress<'_>)> Search<'_, F> {
+    fn run(&mut self, g: &ControlConfig, p: Point, stage: Stage) -> (Result<f64, String>, usize) {
+        let r = evaluate_on(self.cfg, self.kind, g, &TRAINING, self.opts)
+            .map(|v| v.iter().sum::<f64>() / v.len() as f64);
+        let c = Candidate {
+            omega: p.mean_omega(),
+            zeta: p.zeta,
+            k_tau: p.k_tau,
+            d_tau_factor: p.d_tau_factor,
+            point: p,
+            stage,
+            score: *r.as_ref().unwrap_or(&f64::INFINITY),
+            rejected: r.as_ref().err().cloned(),
+        };
+        self.tried.push(c);
+        let i = self.tried.len() - 1;
+        (self.progress)(&TuneProgress {
+            done: self.tried.len(),
+            total: self.budget,
+            candidate: &self.tried[i],
+            best: self.best.as_ref().map(|b| &b.1),
+        });
+        (r, i)
+    }
+
+    fn best_score(&self) -> f64 {
+        self.best.as_ref().map_or(f64::INFINITY, |b| b.1.score)
+    }
+
+    fn probe(&mut self, x: &[f64], stage: Stage) -> Probe {
+        let k = key(x);
+        if let Some(v) = self.cache.get(&k) {
+            return match v {
+                Verdict::Best(s) if *s < self.best_score() * (1.0 - MIN_GAIN) => Probe::Better,
+                _ => Probe::NotBetter,
+            };
+        }
+        if self.tried.len() >= self.budget {
+            return Probe::Budget;
+        }
+        let p = Point::from_x(x);
+        let g = candidate_gains(self.cfg, &self.cfg.control, self.kind, &p);
+        let (r, i) = self.run(&g, p, stage);
+        let verdict = match r {
+            Err(e) => Verdict::Rejected(e),
+            Ok(s) if s < self.best_score() * (1.0 - MIN_GAIN) => {
+                if self.tried.len() >= self.budget {
+                    self.tried[i].rejected = Some("budget spent before its margin run".into());
+                    return Probe::Budget;
+                }
+                let (m, _) = self.run(&g.bandwidth_scaled(MARGIN), p, Stage::Margin);
+                match m {
+                    Ok(_) => {
+                        self.best = Some((x.to_vec(), self.tried[i].clone(), g));
+                        Verdict::Best(s)
+                    }
+                    Err(e) => {
+                        self.tried[i].score = f64::INFINITY;
+                        let why = format!("no 20 % margin: {e}");
+                        self.tried[i].rejected = Some(why.clone());
+                        Verdict::Rejected(why)
+                    }
+                }
+            }
+            Ok(s) => Verdict::Worse(s),
+        };
+        let better = matches!(verdict, Verdict::Best(_));
+        self.cache.insert(k, verdict);
+        if better {
+            Probe::Better
+        } else {
+            Probe::NotBetter
+        }
+    }
+}
+
+fn clamp_x(x: &mut [f64]) {
+    for (i, v) in x.iter_mut().enumerate() {
+        *v = v.clamp(LIMITS[i][0].ln(), LIMITS[i][1].ln());
+    }
+}
+
+/// The search of the module docs. `progress` is called after each evaluation; the search
+/// itself prints nothing (the command decides how to show it).
 pub fn tune(
     cfg: &Config,
     kind: ControllerKind,
@@ -207,62 +510,186 @@ pub fn tune(
     tune_with(cfg, kind, &TuneOptions::default(), progress)
 }
 
-/// [`tune`] with limits.
+/// [`tune`] with options.
 pub fn tune_with(
     cfg: &Config,
     kind: ControllerKind,
     opts: &TuneOptions,
-    mut progress: impl FnMut(&TuneProgress<'_>),
+    progress: impl FnMut(&TuneProgress<'_>),
 ) -> TuneReport {
-    let mut grid = grid(kind);
-    let grid_size = grid.len();
-    if let Some(b) = opts.budget {
-        grid.truncate(b);
+    let n = dims(kind);
+    let budget = opts.budget();
+    let mut s = Search {
+        cfg,
+        kind,
+        opts,
+        budget,
+        cache: HashMap::new(),
+        tried: Vec::new(),
+        best: None,
+        progress,
+    };
+    // 1. Grid.
+    let mut out_of_budget = false;
+    for p in grid(kind) {
+        if let Probe::Budget = s.probe(&p.to_x(kind), Stage::Grid) {
+            out_of_budget = true;
+            break;
+        }
     }
-    let total = grid.len();
-    let mut tried = Vec::new();
-    let mut best: Option<(Candidate, ControlConfig)> = None;
-    for (kt, df, z, w) in grid {
-        let g = candidate_gains(cfg, &cfg.control, kind, w, z, kt, df);
-        let mut c = Candidate {
-            omega: w,
-            zeta: z,
-            k_tau: kt,
-            d_tau_factor: df,
-            score: f64::INFINITY,
-            rejected: None,
-        };
-        match evaluate(cfg, kind, &g) {
-            Ok(s) => {
-                if best.as_ref().is_none_or(|(b, _)| s < b.score) {
-                    match evaluate(cfg, kind, &g.bandwidth_scaled(1.2)) {
-                        Ok(_) => {
-                            c.score = s;
-                            best = Some((c.clone(), g));
-                        }
-                        Err(e) => c.rejected = Some(format!("no 20 % margin: {e}")),
+    // 2. Coordinate descent, keeping 2n evaluations for the bracket.
+    let reserve = 2 * n;
+    let min_step = 1.02f64.ln();
+    let mut step: Vec<f64> = (0..n)
+        .map(|i| match i {
+            0..=5 => 1.3f64.ln(),
+            6 => 1.5f64.ln(),
+            7 => 2.0f64.ln(),
+            _ => 1.7f64.ln(),
+        })
+        .collect();
+    let mut dir = vec![1.0; n];
+    'descent: while !out_of_budget && s.best.is_some() {
+        let mut active = false;
+        for i in 0..n {
+            if step[i] < min_step {
+                continue;
+            }
+            active = true;
+            if s.tried.len() + reserve >= budget {
+                break 'descent;
+            }
+            let x0 = s.best.as_ref().expect("checked").0.clone();
+            let mut moved = false;
+            for d in [dir[i], -dir[i]] {
+                let mut x = x0.clone();
+                x[i] += d * step[i];
+                clamp_x(&mut x);
+                if key(&x) == key(&x0) {
+                    continue;
+                }
+                match s.probe(&x, Stage::Descent) {
+                    Probe::Better => {
+                        dir[i] = d;
+                        step[i] = (step[i] * 1.5).min(1.0);
+                        moved = true;
+                        break;
                     }
-                } else {
-                    c.score = s;
+                    Probe::Budget => break 'descent,
+                    Probe::NotBetter => {}
                 }
             }
-            Err(e) => c.rejected = Some(e),
+            if !moved {
+                step[i] *= 0.5;
+            }
         }
-        tried.push(c);
-        progress(&TuneProgress {
-            done: tried.len(),
-            total,
-            candidate: tried.last().expect("just pushed"),
-            best: best.as_ref().map(|b| &b.0),
-        });
+        if !active {
+            break;
+        }
     }
+    // 3. Bracket: every coordinate of the winner gets a neighbour on both sides, and the
+    // report says what each is.
+    let mut bounds = Vec::new();
+    if let Some(x0) = s.best.as_ref().map(|b| b.0.clone()) {
+        for i in 0..n {
+            for d in [-1.0, 1.0] {
+                if neighbour(&s, &x0, i, d, 1.3f64.ln()).is_none() {
+                    let mut x = x0.clone();
+                    x[i] += d * 1.1f64.ln();
+                    clamp_x(&mut x);
+                    if key(&x) != key(&x0) {
+                        // A better neighbour moves the winner; the bracket is then reported
+                        // around the new one as far as it goes.
+                        let _ = s.probe(&x, Stage::Bracket);
+                    }
+                }
+            }
+        }
+        let x0 = s.best.as_ref().expect("some").0.clone();
+        for i in 0..n {
+            let side = |d: f64| -> (String, bool) {
+                let at_limit = if d < 0.0 {
+                    x0[i] <= LIMITS[i][0].ln() + 1e-9
+                } else {
+                    x0[i] >= LIMITS[i][1].ln() - 1e-9
+                };
+                if at_limit {
+                    return (format!("at the hard limit {:.4}", x0[i].exp()), true);
+                }
+                match neighbour(&s, &x0, i, d, f64::INFINITY) {
+                    None => ("not evaluated".into(), false),
+                    Some((v, Verdict::Rejected(e))) => (format!("{v:.4}: rejected: {e}"), true),
+                    Some((v, Verdict::Worse(sc) | Verdict::Best(sc))) => {
+                        (format!("{v:.4}: worse, {sc:.4e} rad"), false)
+                    }
+                }
+            };
+            let (below, lb) = side(-1.0);
+            let (above, la) = side(1.0);
+            let along: Vec<f64> = s
+                .tried
+                .iter()
+                .map(|c| c.point.to_x(kind)[i].exp())
+                .collect();
+            bounds.push(Bound {
+                name: NAMES[i].to_string(),
+                value: x0[i].exp(),
+                range: [
+                    along.iter().copied().fold(f64::INFINITY, f64::min),
+                    along.iter().copied().fold(0.0, f64::max),
+                ],
+                below,
+                above,
+                limited: lb || la,
+            });
+        }
+    }
+    let evaluations = s.tried.len();
+    let best = s.best.take();
+    let (training, held_out) = match &best {
+        Some((_, _, g)) => (
+            evaluate_on(cfg, kind, g, &TRAINING, opts).unwrap_or_default(),
+            Some(evaluate_on(cfg, kind, g, &HELD_OUT, opts)),
+        ),
+        None => (Vec::new(), None),
+    };
     TuneReport {
         controller: kind.name().to_string(),
-        best: best.as_ref().map(|b| b.0.clone()),
-        gains: best.map(|b| b.1),
-        grid_size,
-        tried,
+        budget,
+        evaluations,
+        best: best.as_ref().map(|b| b.1.clone()),
+        bounds,
+        training_rms_rad: training,
+        held_out_rms_rad: held_out,
+        tried: s.tried,
+        gains: best.map(|b| b.2),
     }
+}
+
+/// The nearest evaluated point from `x0` along coordinate `i` in direction `d` (the others
+/// equal), within `within` in log units: its value and verdict.
+fn neighbour<F: FnMut(&TuneProgress<'_>)>(
+    s: &Search<'_, F>,
+    x0: &[f64],
+    i: usize,
+    d: f64,
+    within: f64,
+) -> Option<(f64, Verdict)> {
+    let k0 = key(x0);
+    let mut best: Option<(i64, Verdict)> = None;
+    for (k, v) in &s.cache {
+        if k.len() != k0.len() || (0..k.len()).any(|j| j != i && k[j] != k0[j]) {
+            continue;
+        }
+        let delta = (k[i] - k0[i]) as f64 * d;
+        if delta <= 0.0 || delta * 1e-4 > within + 1e-9 {
+            continue;
+        }
+        if best.as_ref().is_none_or(|b| (b.0 - k0[i]).abs() > (k[i] - k0[i]).abs()) {
+            best = Some((k[i], v.clone()));
+        }
+    }
+    best.map(|(k, v)| ((k as f64 * 1e-4).exp(), v))
 }
 
 /// Writes `gains` as the `[control]` table of a config file, replacing any existing one and
@@ -307,18 +734,31 @@ mod tests {
     use super::*;
 
     #[test]
-    fn grid_sizes_match_the_module_docs() {
-        for k in [
-            ControllerKind::Pd,
-            ControllerKind::PdMotor,
-            ControllerKind::PdDrive,
-        ] {
-            assert_eq!(grid(k).len(), 30, "{k:?}");
+    fn grid_is_the_same_size_for_every_controller() {
+        for k in ControllerKind::ALL {
+            let g = grid(k);
+            assert_eq!(g.len(), 16, "{k:?}");
+            assert!((g[0].omega[0] - 10.0).abs() < 1e-9);
+            assert!((g[7].omega[0] - 410.34).abs() < 0.01);
         }
-        for k in [ControllerKind::Sp, ControllerKind::SpCentral] {
-            assert_eq!(grid(k).len(), 120, "{k:?}");
+    }
+
+    #[test]
+    fn points_round_trip_through_log_coordinates() {
+        for k in ControllerKind::ALL {
+            let p = Point {
+                omega: [10.0, 20.0, 30.0, 40.0, 50.0, 60.0],
+                zeta: 0.3,
+                k_tau: if has_torque_feedback(k) { 2.0 } else { 0.0 },
+                d_tau_factor: if has_torque_feedback(k) { 0.4 } else { 0.0 },
+            };
+            let x = p.to_x(k);
+            assert_eq!(x.len(), dims(k));
+            let q = Point::from_x(&x);
+            for j in 0..6 {
+                assert!((q.omega[j] - p.omega[j]).abs() < 1e-9);
+            }
+            assert!((q.k_tau - p.k_tau).abs() < 1e-9 && (q.zeta - p.zeta).abs() < 1e-12);
         }
-        let g = grid(ControllerKind::Pd);
-        assert!((g[0].3 - 10.0).abs() < 1e-9 && (g[9].3 - 226.27).abs() < 0.01);
     }
 }

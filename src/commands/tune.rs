@@ -23,8 +23,15 @@ pub fn progress_message(p: &TuneProgress<'_>) -> String {
 
 fn describe(c: &Candidate) -> String {
     format!(
-        "omega {:6.2} zeta {:.2} k_tau {:.2} d_tau x{:.1}: {}",
+        "{:?} omega {:6.2} [{}] zeta {:.2} k_tau {:.3} d_tau x{:.2}: {}",
+        c.stage,
         c.omega,
+        c.point
+            .omega
+            .iter()
+            .map(|w| format!("{w:.1}"))
+            .collect::<Vec<_>>()
+            .join(" "),
         c.zeta,
         c.k_tau,
         c.d_tau_factor,
@@ -44,14 +51,12 @@ pub fn run(
     json: bool,
     out: &mut dyn Write,
 ) -> Result<TuneReport, CommandError> {
-    let total = opts
-        .budget
-        .map_or(tune::grid(kind).len(), |b| b.min(tune::grid(kind).len()));
-    if write.is_some() && total < tune::grid(kind).len() {
+    let total = opts.budget();
+    if write.is_some() && total != tune::DEFAULT_BUDGET {
         return Err(CommandError(format!(
-            "--budget {total} stops the search after {total} of {} candidates: its best is not \
-             the search's, so it is not written (drop --write or --budget)",
-            tune::grid(kind).len()
+            "--budget {total} is not the search's budget ({}): its best is not the search's, \
+             so it is not written (drop --write or --budget)",
+            tune::DEFAULT_BUDGET
         )));
     }
     let mut bar = Progress::new(
@@ -67,7 +72,8 @@ pub fn run(
         bar.update(p.done as u64, progress_message(p));
     });
     bar.finish(format!(
-        "done: {}",
+        "done: {} evaluations, {}",
+        r.evaluations,
         r.best.as_ref().map_or_else(
             || "no candidate passed".to_string(),
             |b| format!("best {:.3e} rad", b.score)
@@ -78,24 +84,53 @@ pub fn run(
     }
     let Some(best) = &r.best else {
         return Err(CommandError(format!(
-            "no candidate for {kind} passed the checks with the 20 % margin"
+            "no candidate for {kind} passed the checks with the 20 % margin ({} evaluations)",
+            r.evaluations
         )));
     };
     if !json {
+        let mm = |v: &[f64]| {
+            v.iter()
+                .map(|x| format!("{:.4}", x * 1e3))
+                .collect::<Vec<_>>()
+                .join(" / ")
+        };
         writeln!(
             out,
-            "{kind}: best omega {:.2} rad/s, zeta {:.2}, k_tau {:.2}, d_tau x{:.1}: mean RMS {:.4e} rad{}",
-            best.omega,
+            "{kind}: {} of {} evaluations; best omega [{}] rad/s, zeta {:.3}, k_tau {:.3}, d_tau x{:.3}",
+            r.evaluations,
+            r.budget,
+            best.point
+                .omega
+                .iter()
+                .map(|w| format!("{w:.1}"))
+                .collect::<Vec<_>>()
+                .join(", "),
             best.zeta,
             best.k_tau,
             best.d_tau_factor,
-            best.score,
-            if r.tried.len() < r.grid_size {
-                format!(" ({} of {} candidates: --budget)", r.tried.len(), r.grid_size)
-            } else {
-                String::new()
+        )?;
+        writeln!(
+            out,
+            "  training RMS (circle / sine) {} mrad; held-out RMS (circle-b / sine-b) {}",
+            mm(&r.training_rms_rad),
+            match &r.held_out_rms_rad {
+                Some(Ok(v)) => format!("{} mrad", mm(v)),
+                Some(Err(e)) => format!("failed: {e}"),
+                None => "not run".into(),
             }
         )?;
+        writeln!(out, "  where the optimum sits (nearest evaluated neighbours):")?;
+        for b in &r.bounds {
+            writeln!(
+                out,
+                "    {:<13} {:>9.4}  searched {:.4}..{:.4}  below {}  above {}",
+                b.name, b.value, b.range[0], b.range[1], b.below, b.above
+            )?;
+        }
+        if r.evaluations < r.budget && r.tried.len() == r.evaluations {
+            writeln!(out, "  (the descent converged before the budget)")?;
+        }
     }
     if let (Some(path), Some(g)) = (write, &r.gains) {
         // Keep the file's other controllers' gains: start from its own [control].

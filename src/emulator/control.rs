@@ -131,6 +131,11 @@ pub struct DriveLoop {
     last_torque: f64,
     /// The quick-stop ramp's velocity reference while a [`Command::Ramp`] runs.
     ramp_v: Option<f64>,
+    /// Ticks following a target (torque, position or velocity command), since power-on.
+    active_ticks: u64,
+    /// Of those, ticks in which the loop's torque was clamped to the torque limit or its
+    /// current to the peak current.
+    saturated_ticks: u64,
 }
 
 impl DriveLoop {
@@ -148,7 +153,23 @@ impl DriveLoop {
             delayed: 0.0,
             last_torque: 0.0,
             ramp_v: None,
+            active_ticks: 0,
+            saturated_ticks: 0,
         }
+    }
+
+    /// Ticks spent following a target (CST, CSP or CSV command; not off, not a stop ramp).
+    pub fn active_ticks(&self) -> u64 {
+        self.active_ticks
+    }
+
+    /// Of [`DriveLoop::active_ticks`], those in which this drive clamped the torque its loop
+    /// asked for to the torque limit (0x6072) or the current to the peak current: the
+    /// saturation the bridge cannot see (the torque loop of `sp`, the position loop of
+    /// `pd-drive`). The tuner rejects a candidate that saturates here as it does one the
+    /// bridge clamps.
+    pub fn saturated_ticks(&self) -> u64 {
+        self.saturated_ticks
     }
 
     /// Tick period, s.
@@ -199,6 +220,10 @@ impl DriveLoop {
         self.prev_theta = Some(s.theta);
         let lim = self.torque_limit;
         let sat = |t: f64| t.clamp(-lim, lim);
+        let following = matches!(
+            cmd,
+            Command::Torque(_) | Command::Position { .. } | Command::Velocity { .. }
+        );
         let (immediate, computed) = match cmd {
             Command::Off => {
                 self.delayed = 0.0;
@@ -240,18 +265,30 @@ impl DriveLoop {
         if !matches!(cmd, Command::Ramp { .. }) {
             self.ramp_v = None;
         }
-        let out = match immediate {
-            Some(t) => {
+        let (out, clamped) = match (immediate, cmd) {
+            (Some(t), Command::Torque(td)) => {
                 self.delayed = t;
-                t
+                (t, td.abs() > lim)
             }
-            None => std::mem::replace(&mut self.delayed, sat(computed)),
+            (Some(t), _) => {
+                self.delayed = t;
+                (t, false)
+            }
+            (None, _) => (
+                std::mem::replace(&mut self.delayed, sat(computed)),
+                computed.abs() > lim,
+            ),
         };
         self.last_torque = out;
-        self.joint
-            .motor
-            .current_for_link_torque(out)
-            .clamp(-self.joint.max_current, self.joint.max_current)
+        let amps = self.joint.motor.current_for_link_torque(out);
+        let imax = self.joint.max_current;
+        if following {
+            self.active_ticks += 1;
+            if clamped || amps.abs() > imax {
+                self.saturated_ticks += 1;
+            }
+        }
+        amps.clamp(-imax, imax)
     }
 }
 
@@ -331,6 +368,45 @@ mod tests {
         // τd − Kτ(0 − τd) = 20 N·m link.
         assert!((l.last_torque() - 20.0).abs() < 1e-12);
         assert!(i > 0.0);
+    }
+
+    #[test]
+    fn saturation_inside_the_drive_is_counted() {
+        // The torque loop (sp) and the position loop (pd-drive) clamp what they compute; the
+        // bridge never sees that, so the drive counts it.
+        let mut l = lp();
+        l.torque.enabled = true;
+        l.torque.k_tau = 4.0;
+        let s = Sensors {
+            tau: 0.0,
+            theta: 0.0,
+        };
+        // τd = 20 N·m within the 150 N·m limit, but τd − Kτ(τ − τd) = 100: no clamp.
+        for _ in 0..10 {
+            l.tick(Command::Torque(20.0), s);
+        }
+        assert_eq!((l.active_ticks(), l.saturated_ticks()), (10, 0));
+        // τd = 40: the loop asks for 200 N·m and is clamped at 150, every tick.
+        for _ in 0..10 {
+            l.tick(Command::Torque(40.0), s);
+        }
+        assert_eq!((l.active_ticks(), l.saturated_ticks()), (20, 10));
+        // The CSP loop: 1 rad of error at the default kp is far above the limit.
+        l.tick(
+            Command::Position {
+                theta: 1.0,
+                theta_dot: 0.0,
+                offset: 0.0,
+            },
+            s,
+        );
+        assert_eq!(l.saturated_ticks(), 11);
+        // Open-loop CST above the limit is clamped too; stop ramps and Off are not counted.
+        l.torque.enabled = false;
+        l.tick(Command::Torque(1e3), s);
+        l.tick(Command::Stop, s);
+        l.tick(Command::Off, s);
+        assert_eq!((l.active_ticks(), l.saturated_ticks()), (22, 12));
     }
 
     #[test]
