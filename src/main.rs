@@ -31,7 +31,7 @@ fn six(s: &str) -> Result<[f64; 6], String> {
 /// A controller name (`--controller`).
 fn controller(s: &str) -> Result<urcan::control::ControllerKind, String> {
     urcan::control::ControllerKind::from_name(s).ok_or_else(|| {
-        format!("unknown controller '{s}': expected pd, pd-motor, sp, sp-central or pd-drive")
+        format!("unknown controller '{s}': expected pd, pd-motor, sp, sp-central, pd-drive or sp-drive")
     })
 }
 
@@ -300,7 +300,7 @@ enum Command {
         /// Preset or config file.
         #[arg(long, visible_alias = "model", default_value = "ur5")]
         config: String,
-        /// pd, pd-motor, sp, sp-central or pd-drive.
+        /// pd, pd-motor, sp, sp-central, pd-drive or sp-drive.
         #[arg(long, default_value = "sp", value_parser = controller)]
         controller: urcan::control::ControllerKind,
         /// Path to track.
@@ -332,7 +332,7 @@ enum Command {
         /// Preset or config file.
         #[arg(long, visible_alias = "model", default_value = "ur5")]
         config: String,
-        /// pd, pd-motor, sp, sp-central or pd-drive.
+        /// pd, pd-motor, sp, sp-central, pd-drive or sp-drive.
         #[arg(long, value_parser = controller)]
         controller: urcan::control::ControllerKind,
         /// Write the best gains into this config file's [control] table.
@@ -354,7 +354,7 @@ enum Command {
         /// Preset or config file.
         #[arg(long, visible_alias = "model", default_value = "ur5")]
         config: String,
-        /// pd, pd-motor, sp, sp-central or pd-drive.
+        /// pd, pd-motor, sp, sp-central, pd-drive or sp-drive.
         #[arg(long, default_value = "sp", value_parser = controller)]
         controller: urcan::control::ControllerKind,
         /// What to do once enabled: hold the pose, or move to a path's start and run it.

@@ -205,7 +205,11 @@ impl CycleController for Motion {
             s.mode = ModeOfOperation::CSP;
             s.csp_gains = Some(std::array::from_fn(|j| (p.kp[j], p.kd[j])));
         }
-        if self.ctl.kind() == ControllerKind::PdDrive {
+        if let Some(c) = self.ctl.drive_composite_loop() {
+            s.mode = ModeOfOperation::CSP;
+            s.composite = Some(std::array::from_fn(|j| (c.kp[j], c.kd[j], c.stiffness[j])));
+        }
+        if self.ctl.kind().is_position_mode() {
             s.mode = ModeOfOperation::CSP;
         }
         s

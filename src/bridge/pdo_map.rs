@@ -18,6 +18,8 @@ pub const JOINT_TORQUE: u16 = 0x2000;
 pub const TORQUE_LOOP: u16 = 0x2010;
 /// Drive CSP position-loop gains (RECORD): 1 Kp (N·m/rad), 2 Kd (N·m·s/rad).
 pub const CSP_GAINS: u16 = 0x2040;
+/// Manufacturer object: the composite (eq. 17) loop of `sp-drive` (enable, Kp, Kd, nominal K).
+pub const COMPOSITE_LOOP: u16 = 0x2050;
 
 /// Mapping entries (index, sub, bits) of each default PDO.
 pub const RPDO1_MAP: [(u16, u8, u8); 2] = [(0x6040, 0, 16), (0x6071, 0, 16)];

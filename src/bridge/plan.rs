@@ -6,7 +6,9 @@
 //! transmission type, validate the PDO. Drives that enforce the order (ours does, real ones do)
 //! abort any other sequence.
 
-use super::pdo_map::{CSP_GAINS, RPDO1_MAP, RPDO2_MAP, TORQUE_LOOP, TPDO1_MAP, TPDO2_MAP};
+use super::pdo_map::{
+    COMPOSITE_LOOP, CSP_GAINS, RPDO1_MAP, RPDO2_MAP, TORQUE_LOOP, TPDO1_MAP, TPDO2_MAP,
+};
 use crate::canopen::cia402::word::ModeOfOperation;
 use crate::config::Config;
 use crate::units::DriveScaling;
@@ -39,6 +41,9 @@ pub struct DriveSetup {
     pub loop_rate_hz: u32,
     /// CSP position-loop gains (Kp, Kd) per joint.
     pub csp_gains: Option<[(f64, f64); 6]>,
+    /// Composite (eq. 17) loop in the drive, CSP (`sp-drive`): (Kp, Kd on the link angle,
+    /// nominal K) per joint, written to 0x2050 (Kτ, Dτ go to 0x2010 via `torque_loop`).
+    pub composite: Option<[(f64, f64, f64); 6]>,
 }
 
 impl DriveSetup {
@@ -49,6 +54,7 @@ impl DriveSetup {
             torque_loop: None,
             loop_rate_hz: 4000,
             csp_gains: None,
+            composite: None,
         }
     }
 }
@@ -258,6 +264,16 @@ pub fn plan(cfg: &Config, j: usize, setup: &DriveSetup) -> Vec<SdoStep> {
         let (kp, kd) = g[j];
         v.push(w(CSP_GAINS, 1, &(kp as f32).to_le_bytes()));
         v.push(w(CSP_GAINS, 2, &(kd as f32).to_le_bytes()));
+    }
+    match setup.composite {
+        Some(g) => {
+            let (kp, kd, k) = g[j];
+            v.push(w(COMPOSITE_LOOP, 2, &(kp as f32).to_le_bytes()));
+            v.push(w(COMPOSITE_LOOP, 3, &(kd as f32).to_le_bytes()));
+            v.push(w(COMPOSITE_LOOP, 4, &(k as f32).to_le_bytes()));
+            v.push(w(COMPOSITE_LOOP, 1, &[1]));
+        }
+        None => v.push(w(COMPOSITE_LOOP, 1, &[0])),
     }
     // Read back the final value of every object written.
     let mut finals: Vec<(u16, u8, Vec<u8>)> = Vec::new();

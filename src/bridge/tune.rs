@@ -26,8 +26,9 @@
 //!    ζ ∈ {0.2, 0.45}, Kτ and the Dτ factor at their start values (16 points).
 //! 2. Coordinate descent in log-gain space from the grid's best: each coordinate in turn is
 //!    moved by its step in its last good direction, then the other; a move is kept when it
-//!    lowers the score by more than 0.2 % and passes the margin. A kept move grows that
-//!    coordinate's step ×1.5, two failed ones halve it. No grid bounds: a coordinate can go as
+//!    lowers the score by more than 0.2 % and passes the margin, and then repeated with the
+//!    step grown ×1.5 until it stops paying (a line search); two failed directions halve the
+//!    step. Sweeps repeat until every step is below 2 % or the budget is spent. No grid bounds: a coordinate can go as
 //!    far as its moves keep passing (hard limits, named if reached: ω 1–3000 rad/s,
 //!    ζ 0.02–3, Kτ 0.001–100, Dτ factor 0.01–10).
 //! 3. The bracket: `2 × dims` evaluations are kept back so that every coordinate of the winner
@@ -149,7 +150,10 @@ pub struct TuneReport {
 
 /// True for the controllers with a torque-feedback loop (Kτ, Dτ searched).
 pub fn has_torque_feedback(kind: ControllerKind) -> bool {
-    matches!(kind, ControllerKind::Sp | ControllerKind::SpCentral)
+    matches!(
+        kind,
+        ControllerKind::Sp | ControllerKind::SpCentral | ControllerKind::SpDrive
+    )
 }
 
 /// Number of search coordinates.
@@ -265,6 +269,7 @@ pub fn candidate_gains(
         ControllerKind::PdDrive => g.pd_drive = pd(1.0),
         ControllerKind::Sp => g.sp = sp(p.k_tau, s),
         ControllerKind::SpCentral => g.sp_central = sp(p.k_tau, s),
+        ControllerKind::SpDrive => g.sp_drive = sp(p.k_tau, s),
     }
     g
 }
@@ -559,24 +564,32 @@ pub fn tune_with(
             if s.tried.len() + reserve >= budget {
                 break 'descent;
             }
-            let x0 = s.best.as_ref().expect("checked").0.clone();
+            // Line search along coordinate i: keep going while it pays, growing the step.
             let mut moved = false;
             for d in [dir[i], -dir[i]] {
-                let mut x = x0.clone();
-                x[i] += d * step[i];
-                clamp_x(&mut x);
-                if key(&x) == key(&x0) {
-                    continue;
-                }
-                match s.probe(&x, Stage::Descent) {
-                    Probe::Better => {
-                        dir[i] = d;
-                        step[i] = (step[i] * 1.5).min(1.0);
-                        moved = true;
+                loop {
+                    if s.tried.len() + reserve >= budget {
+                        break 'descent;
+                    }
+                    let x0 = s.best.as_ref().expect("checked").0.clone();
+                    let mut x = x0.clone();
+                    x[i] += d * step[i];
+                    clamp_x(&mut x);
+                    if key(&x) == key(&x0) {
                         break;
                     }
-                    Probe::Budget => break 'descent,
-                    Probe::NotBetter => {}
+                    match s.probe(&x, Stage::Descent) {
+                        Probe::Better => {
+                            dir[i] = d;
+                            step[i] = (step[i] * 1.5).min(1.0);
+                            moved = true;
+                        }
+                        Probe::Budget => break 'descent,
+                        Probe::NotBetter => break,
+                    }
+                }
+                if moved {
+                    break;
                 }
             }
             if !moved {

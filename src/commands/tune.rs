@@ -142,6 +142,7 @@ pub fn run(
             ControllerKind::Sp => merged.sp = g.sp,
             ControllerKind::SpCentral => merged.sp_central = g.sp_central,
             ControllerKind::PdDrive => merged.pd_drive = g.pd_drive,
+            ControllerKind::SpDrive => merged.sp_drive = g.sp_drive,
         }
         tune::write_control_table(path, &merged).map_err(CommandError)?;
         if !json {

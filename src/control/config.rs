@@ -50,16 +50,20 @@ pub enum ControllerKind {
     SpCentral,
     /// CSP: the drive's own position loop, targets streamed one period ahead.
     PdDrive,
+    /// CSP: all of eq. 17 in each drive (link angle from encoder and torque sensor, PD on it
+    /// toward the streamed target, torque feedback), targets streamed as for `pd-drive`.
+    SpDrive,
 }
 
 impl ControllerKind {
     /// All kinds, in the order of docs/architecture.md, "Control".
-    pub const ALL: [ControllerKind; 5] = [
+    pub const ALL: [ControllerKind; 6] = [
         ControllerKind::Pd,
         ControllerKind::PdMotor,
         ControllerKind::Sp,
         ControllerKind::SpCentral,
         ControllerKind::PdDrive,
+        ControllerKind::SpDrive,
     ];
 
     /// The name used in config files and on the command line.
@@ -70,6 +74,7 @@ impl ControllerKind {
             ControllerKind::Sp => "sp",
             ControllerKind::SpCentral => "sp-central",
             ControllerKind::PdDrive => "pd-drive",
+            ControllerKind::SpDrive => "sp-drive",
         }
     }
 
@@ -80,7 +85,7 @@ impl ControllerKind {
 
     /// True for controllers that command position (CSP) rather than torque (CST).
     pub fn is_position_mode(self) -> bool {
-        matches!(self, ControllerKind::PdDrive)
+        matches!(self, ControllerKind::PdDrive | ControllerKind::SpDrive)
     }
 }
 
@@ -198,6 +203,9 @@ pub struct ControlConfig {
     pub sp_central: SpGains,
     /// `pd-drive`: the drives' own position-loop gains (CSP), on the motor angle.
     pub pd_drive: PdGains,
+    /// `sp-drive`: all of eq. 17 in each drive (CSP): kp, kd on the link angle the drive
+    /// estimates, Kτ, Dτ of its torque loop.
+    pub sp_drive: SpGains,
     /// Rigid feed-forward M(q)q̈d + C(q,q̇d)q̇d for every controller (in place of g(q) alone).
     /// Off by default: with it every controller comes close (checked on one joint), which hides
     /// what the feedback does. `sp.feed_forward` switches it for `sp`/`sp-central` alone.
@@ -248,6 +256,13 @@ impl Default for ControlConfig {
                 kp: per_joint(20000.0, 5000.0),
                 kd: per_joint(250.0, 55.0),
             },
+            sp_drive: SpGains {
+                kp: pd.kp,
+                kd: pd.kd,
+                k_tau: [1.0; 6],
+                d_tau: per_joint(0.010, 0.009),
+                feed_forward: false,
+            },
             feed_forward: false,
         }
     }
@@ -263,6 +278,7 @@ impl ControlConfig {
             sp: self.sp.bandwidth_scaled(factor),
             sp_central: self.sp_central.bandwidth_scaled(factor),
             pd_drive: self.pd_drive.bandwidth_scaled(factor),
+            sp_drive: self.sp_drive.bandwidth_scaled(factor),
             ..self.clone()
         }
     }
@@ -310,7 +326,11 @@ impl ControlConfig {
             arr(&format!("control.{name}.kp"), &g.kp)?;
             arr(&format!("control.{name}.kd"), &g.kd)?;
         }
-        for (name, g) in [("sp", &self.sp), ("sp_central", &self.sp_central)] {
+        for (name, g) in [
+            ("sp", &self.sp),
+            ("sp_central", &self.sp_central),
+            ("sp_drive", &self.sp_drive),
+        ] {
             arr(&format!("control.{name}.kp"), &g.kp)?;
             arr(&format!("control.{name}.kd"), &g.kd)?;
             arr(&format!("control.{name}.k_tau"), &g.k_tau)?;

@@ -1,4 +1,4 @@
-//! The five controllers (docs/architecture.md, "Control"), behind one [`Controller`].
+//! The six controllers (docs/architecture.md, "Control"), behind one [`Controller`].
 //!
 //! All torques are link side (N·m after the gear; the motor torque of eq. 17 is N·τm here).
 //!
@@ -9,6 +9,9 @@
 //! | `sp` | CST | τd = Kp·e + Kd·ė + g(q) [+ M(q)q̈_d + C(q,q̇_d)q̇_d]; the drive closes τm = τd − Kτ(τ − τd) − Dτ·τ̇ |
 //! | `sp-central` | CST | τm = τd − Kτ(τ − τd) − ε·Dτ·τ̇, τd as in `sp`, all at the bus rate |
 //! | `pd-drive` | CSP | θ_target = q_d(t+T) + g(q_d(t+T))/K, torque offset g(q_d(t+T)); the drive's PD |
+//! | `sp-drive` | CSP | streamed as `pd-drive` (θ_target = q_d + τ_ff/K, offset τ_ff); the drive runs all of eq. 17 |
+//!
+//! Every `sp` variant computes eq. 17 with [`crate::control::eq17`], the one implementation.
 //!
 //! ## Why the slow/fast split (`sp`)
 //! With K = Kε/ε² the elastic arm separates into a slow rigid model in q and a fast, lightly
@@ -40,6 +43,7 @@
 //! difference between the last command sent and the new law's output, adds it so that the first
 //! command equals the last, and lets it decay with `bumpless_time_constant_s`.
 
+use crate::control::eq17;
 use crate::control::{ControlConfig, ControllerKind, JointMeasurements, JointParams, Reference};
 use crate::model::{Dynamics, Joints};
 use serde::Serialize;
@@ -101,6 +105,18 @@ pub struct DriveTorqueLoop {
     pub k_tau: Joints,
     /// Dτ per joint, s.
     pub d_tau: Joints,
+}
+
+/// Gains of the drives' composite loop (`sp-drive`, object 0x2050), written at boot; the fast
+/// part's Kτ, Dτ go to the torque loop (0x2010) as for `sp`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct DriveCompositeLoop {
+    /// Slow-part stiffness on the link angle, N·m/rad.
+    pub kp: Joints,
+    /// Slow-part damping, N·m·s/rad.
+    pub kd: Joints,
+    /// Nominal joint stiffness the drive estimates q = θ − τ/K with, N·m/rad.
+    pub stiffness: Joints,
 }
 
 /// Gains of the drives' position loop (`pd-drive`), to be written to the drives at boot.
@@ -225,9 +241,25 @@ impl Controller {
 
     /// The drives' torque-loop gains when the running controller needs them (`sp`).
     pub fn drive_torque_loop(&self) -> Option<DriveTorqueLoop> {
-        (self.kind == ControllerKind::Sp).then_some(DriveTorqueLoop {
-            k_tau: self.cfg.sp.k_tau,
-            d_tau: self.cfg.sp.d_tau,
+        match self.kind {
+            ControllerKind::Sp => Some(DriveTorqueLoop {
+                k_tau: self.cfg.sp.k_tau,
+                d_tau: self.cfg.sp.d_tau,
+            }),
+            ControllerKind::SpDrive => Some(DriveTorqueLoop {
+                k_tau: self.cfg.sp_drive.k_tau,
+                d_tau: self.cfg.sp_drive.d_tau,
+            }),
+            _ => None,
+        }
+    }
+
+    /// The drives' composite-loop gains when the running controller needs them (`sp-drive`).
+    pub fn drive_composite_loop(&self) -> Option<DriveCompositeLoop> {
+        (self.kind == ControllerKind::SpDrive).then_some(DriveCompositeLoop {
+            kp: self.cfg.sp_drive.kp,
+            kd: self.cfg.sp_drive.kd,
+            stiffness: self.params.stiffness,
         })
     }
 
@@ -251,7 +283,7 @@ impl Controller {
                 self.dynamics.gravity_torque(&m.q)
             };
             std::array::from_fn(|i| {
-                kp[i] * (r.q[i] - m.q[i]) + kd[i] * (r.qd[i] - m.qd[i]) + base[i]
+                eq17::slow(kp[i], kd[i], r.q[i] - m.q[i], r.qd[i] - m.qd[i], base[i])
             })
         };
         match self.kind {
@@ -285,7 +317,7 @@ impl Controller {
                 Command::Torque {
                     tau: std::array::from_fn(|i| {
                         let td = clamp(td[i], lim[i]);
-                        td - g.k_tau[i] * (m.tau[i] - td) - g.d_tau[i] * m.tau_d[i]
+                        eq17::fast(td, m.tau[i], m.tau_d[i], g.k_tau[i], g.d_tau[i])
                     }),
                 }
             }
@@ -298,6 +330,19 @@ impl Controller {
                 };
                 Command::Position {
                     theta: std::array::from_fn(|i| r.q_next[i] + gn[i] / k[i]),
+                    torque_offset: offset,
+                }
+            }
+            ControllerKind::SpDrive => {
+                // As `pd-drive`, with the deflection of the whole offset, so that the drive's
+                // link target θ − offset/K is q_d(t+T) itself.
+                let offset = if self.cfg.feed_forward || self.cfg.sp_drive.feed_forward {
+                    self.dynamics.rnea(&r.q_next, &r.qd, &r.qdd)
+                } else {
+                    self.dynamics.gravity_torque(&r.q_next)
+                };
+                Command::Position {
+                    theta: std::array::from_fn(|i| r.q_next[i] + offset[i] / k[i]),
                     torque_offset: offset,
                 }
             }
@@ -947,23 +992,46 @@ mod tests {
                         Command::Torque { tau } => match c.drive_torque_loop() {
                             Some(l) => std::array::from_fn(|i| {
                                 let tau_i = cfg.joints[i].stiffness * (th[i] - q[i]);
-                                tau[i]
-                                    - l.k_tau[i] * (tau_i - tau[i])
-                                    - l.d_tau[i] * drive_taud_v[i]
+                                eq17::fast(tau[i], tau_i, drive_taud_v[i], l.k_tau[i], l.d_tau[i])
                             }),
                             None => tau,
                         },
                         Command::Position {
                             theta,
                             torque_offset,
-                        } => {
-                            let g = c.drive_position_loop().unwrap();
-                            std::array::from_fn(|i| {
-                                g.kp[i] * (theta[i] - th[i])
-                                    + g.kd[i] * (target_rate[i] - thd[i])
-                                    + torque_offset[i]
-                            })
-                        }
+                        } => match (c.drive_composite_loop(), c.drive_torque_loop()) {
+                            (Some(g), Some(l)) => std::array::from_fn(|i| {
+                                // sp-drive: eq. 17 on q = θ − τ/K, as the emulated drive does.
+                                let k = g.stiffness[i];
+                                let tau_i = cfg.joints[i].stiffness * (th[i] - q[i]);
+                                let law = eq17::Eq17 {
+                                    kp: g.kp[i],
+                                    kd: g.kd[i],
+                                    k_tau: l.k_tau[i],
+                                    d_tau: l.d_tau[i],
+                                };
+                                let qe = eq17::link_angle(th[i], tau_i, k);
+                                let qde = thd[i] - drive_taud_v[i] / k;
+                                let qt = eq17::link_angle(theta[i], torque_offset[i], k);
+                                law.torque(
+                                    qt - qe,
+                                    target_rate[i] - qde,
+                                    torque_offset[i],
+                                    tau_i,
+                                    drive_taud_v[i],
+                                    p.torque_limit[i],
+                                )
+                                .1
+                            }),
+                            _ => {
+                                let g = c.drive_position_loop().unwrap();
+                                std::array::from_fn(|i| {
+                                    g.kp[i] * (theta[i] - th[i])
+                                        + g.kd[i] * (target_rate[i] - thd[i])
+                                        + torque_offset[i]
+                                })
+                            }
+                        },
                     };
                     for i in 0..6 {
                         tau_m[i] = tau_m[i].clamp(-p.torque_limit[i], p.torque_limit[i]);

@@ -8,7 +8,8 @@
 //! - [`stream`]: [`ReferenceSource`], live references asked for once per cycle.
 //! - [`jog`]: the Cartesian and joint jog engine, a [`ReferenceSource`].
 //! - [`estimator`]: joint state (q, q̇, τ, τ̇) from the TPDO measurements.
-//! - [`controllers`]: the five controllers behind one [`Controller`].
+//! - [`controllers`]: the controllers behind one [`Controller`].
+//! - [`eq17`]: the composite law of eq. 17, the one implementation every `sp` variant uses.
 //! - [`config`]: the `[control]` table, every controller's gains as data.
 //! - [`metrics`]: tracking metrics and the tuner's instability detector.
 //!
@@ -30,6 +31,7 @@
 
 pub mod config;
 pub mod controllers;
+pub mod eq17;
 pub mod estimator;
 pub mod jog;
 pub mod metrics;

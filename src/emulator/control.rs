@@ -2,7 +2,9 @@
 //! singular-perturbation controller), the CSP position loop, the CSV velocity loop and the
 //! stop ramp. Pure: one [`DriveLoop::tick`] per drive tick, sensors in, current command out.
 //!
-//! Joint-torque loop (CST with 0x2010:1 = 1), link side, τd the target joint torque:
+//! Joint-torque loop (CST with 0x2010:1 = 1), link side, τd the target joint torque (the fast
+//! part of eq. 17, [`crate::control::eq17::fast`]; in CSP with 0x2050:1 = 1 the drive runs all
+//! of eq. 17, see [`CompositeLoopParams`]):
 //!
 //! ```text
 //! τm_link = τd − Kτ (τ − τd) − Dτ τ̇
@@ -14,6 +16,7 @@
 //! current command at tick k+1. Open-loop CST (loop disabled) is a pure set-point: the target
 //! torque becomes the motor torque command at once, as CiA 402 has it.
 
+use crate::control::eq17;
 use crate::emulator::plant::JointParams;
 
 /// Parameters of the joint-torque loop (object 0x2010).
@@ -66,6 +69,27 @@ impl PositionLoopParams {
             kd: 2.0 * 0.7 * b * w,
         }
     }
+}
+
+/// The composite loop (object 0x2050): eq. 17 entirely in the drive (`sp-drive`), in CSP.
+///
+/// From the encoder θ and the joint-torque sensor τ the drive estimates the link angle
+/// q = θ − τ/K (K the nominal stiffness of sub 4) and its rate q̇ = θ̇ − τ̇/K (the drive's
+/// filtered differences); the CSP target θ_t and the torque offset τ_ff (0x60B2) give the link
+/// target q_t = θ_t − τ_ff/K (the bridge streams θ_t = q_d + τ_ff/K, as for `pd-drive`) and
+/// its rate from the interpolation. Then, by [`crate::control::eq17`]:
+/// τd = Kp(q_t − q) + Kd(q̇_t − q̇) + τ_ff (clamped to the torque limit) and
+/// τm = τd − Kτ(τ − τd) − Dτ·τ̇ with Kτ, Dτ of 0x2010.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct CompositeLoopParams {
+    /// Sub 1: on (CSP runs eq. 17) or off (CSP runs the position loop of 0x2040).
+    pub enabled: bool,
+    /// Sub 2: slow-part stiffness on the link angle, N·m/rad.
+    pub kp: f64,
+    /// Sub 3: slow-part damping, N·m·s/rad.
+    pub kd: f64,
+    /// Sub 4: nominal joint stiffness K, N·m/rad.
+    pub stiffness: f64,
 }
 
 /// The command a drive follows this tick (already converted to SI, link side).
@@ -121,6 +145,8 @@ pub struct DriveLoop {
     pub torque: TorqueLoopParams,
     /// Position-loop gains.
     pub position: PositionLoopParams,
+    /// Composite-loop (eq. 17) parameters.
+    pub composite: CompositeLoopParams,
     /// Link-side torque limit (0x6072 converted), N·m.
     pub torque_limit: f64,
     prev_tau: Option<f64>,
@@ -145,6 +171,10 @@ impl DriveLoop {
             joint,
             torque: TorqueLoopParams::default(),
             position: PositionLoopParams::default_for(joint.rotor_inertia),
+            composite: CompositeLoopParams {
+                stiffness: joint.stiffness,
+                ..CompositeLoopParams::default()
+            },
             torque_limit,
             prev_tau: None,
             tau_dot: 0.0,
@@ -234,8 +264,34 @@ impl DriveLoop {
             Command::Torque(td) if !self.torque.enabled => (Some(sat(td)), 0.0),
             Command::Torque(td) => (
                 None,
-                td - self.torque.k_tau * (s.tau - td) - self.torque.d_tau * self.tau_dot,
+                eq17::fast(td, s.tau, self.tau_dot, self.torque.k_tau, self.torque.d_tau),
             ),
+            Command::Position {
+                theta,
+                theta_dot,
+                offset,
+            } if self.composite.enabled && self.composite.stiffness > 0.0 => {
+                let c = self.composite;
+                let k = c.stiffness;
+                let law = eq17::Eq17 {
+                    kp: c.kp,
+                    kd: c.kd,
+                    k_tau: self.torque.k_tau,
+                    d_tau: self.torque.d_tau,
+                };
+                let q = eq17::link_angle(s.theta, s.tau, k);
+                let qd = self.theta_dot - self.tau_dot / k;
+                let q_t = eq17::link_angle(theta, offset, k);
+                let (_, tm) = law.torque(
+                    q_t - q,
+                    theta_dot - qd,
+                    offset,
+                    s.tau,
+                    self.tau_dot,
+                    lim,
+                );
+                (None, tm)
+            }
             Command::Position {
                 theta,
                 theta_dot,

@@ -346,6 +346,12 @@ impl Node {
             kp: f64_at(od, objects::POSITION_LOOP, 1),
             kd: f64_at(od, objects::POSITION_LOOP, 2),
         };
+        self.ctl.composite = control::CompositeLoopParams {
+            enabled: od.get_u64(objects::COMPOSITE_LOOP, 1).unwrap_or(0) != 0,
+            kp: f64_at(od, objects::COMPOSITE_LOOP, 2),
+            kd: f64_at(od, objects::COMPOSITE_LOOP, 3),
+            stiffness: f64_at(od, objects::COMPOSITE_LOOP, 4),
+        };
         self.ctl.torque_limit = f64::from(u16_at(od, o402::MAX_TORQUE, 0)) / 1000.0
             * self.cfg.rated_torque
             * self.cfg.gear_ratio;
@@ -574,7 +580,10 @@ impl Node {
                     self.drive.set_mode(mode);
                 }
             }
-            objects::TORQUE_LOOP | objects::POSITION_LOOP | o402::MAX_TORQUE => {
+            objects::TORQUE_LOOP
+            | objects::POSITION_LOOP
+            | objects::COMPOSITE_LOOP
+            | o402::MAX_TORQUE => {
                 self.load_loop_params()
             }
             _ => {}

@@ -1,6 +1,6 @@
 //! The emulated drive's object dictionary: communication area with the default (valid) PDO
 //! set (docs/architecture.md, "CANopen map"), the CiA 402 objects, and the manufacturer objects
-//! 0x2000–0x2040.
+//! 0x2000–0x2050.
 //!
 //! `config/drive.eds` is generated from [`drive_od`] (see [`super::eds`]), so the dictionary a
 //! master loads from the EDS and the one the emulator serves cannot drift apart.
@@ -38,6 +38,9 @@ pub const TORQUE_LOOP: u16 = 0x2010;
 pub const CONSTANTS: u16 = 0x2020;
 /// 0x2040 CSP position loop record.
 pub const POSITION_LOOP: u16 = 0x2040;
+/// 0x2050 composite (eq. 17) loop record: in CSP with sub 1 = 1 the drive runs all of eq. 17
+/// (`sp-drive`), its slow part with these gains and its fast part with Kτ, Dτ of 0x2010.
+pub const COMPOSITE_LOOP: u16 = 0x2050;
 /// Error code (CiA 402).
 pub const ERROR_CODE: u16 = 0x603F;
 /// Target position (CSP), INTEGER32 motor counts.
@@ -306,7 +309,34 @@ pub fn drive_od(j: &Joint, node: NodeId, bus: &BusConfig) -> ObjectDictionary {
             None,
             [
                 (1, r32("Kp", Access::Rw, pl.kp).limits(nonneg.clone(), None)),
-                (2, r32("Kd", Access::Rw, pl.kd).limits(nonneg, None)),
+                (2, r32("Kd", Access::Rw, pl.kd).limits(nonneg.clone(), None)),
+            ],
+        ),
+    );
+    od.insert(
+        COMPOSITE_LOOP,
+        Object::compound(
+            "Composite eq17 loop",
+            ObjectKind::Record,
+            None,
+            [
+                (
+                    1,
+                    Entry::new("Enable", Access::Rw, Value::Unsigned8(0))
+                        .limits(None, Some(Value::Unsigned8(1))),
+                ),
+                (
+                    2,
+                    r32("Kp link", Access::Rw, 0.0).limits(nonneg.clone(), None),
+                ),
+                (
+                    3,
+                    r32("Kd link", Access::Rw, 0.0).limits(nonneg.clone(), None),
+                ),
+                (
+                    4,
+                    r32("Nominal stiffness", Access::Rw, j.stiffness).limits(nonneg, None),
+                ),
             ],
         ),
     );
