@@ -326,6 +326,8 @@ enum Command {
         /// jogs may have "for") against the simulated arm instead of running a path.
         #[arg(long)]
         script: Option<std::path::PathBuf>,
+        #[command(flatten)]
+        plant_args: commands::sim::PlantArgs,
     },
     /// Search a controller's gains on the simulated plant (one procedure for all, 20 % margin).
     Tune {
@@ -345,6 +347,8 @@ enum Command {
         /// quick look and refuses --write).
         #[arg(long)]
         budget: Option<usize>,
+        #[command(flatten)]
+        plant_args: commands::sim::PlantArgs,
     },
     /// The bridge: boot, configure and drive the arm on a CAN interface until Ctrl-C/SIGTERM.
     Run {
@@ -546,6 +550,7 @@ fn run(cli: Cli) -> Result<(), CommandError> {
             log,
             plant,
             script: Some(script),
+            plant_args: _,
         } => {
             let cfg = Config::from_model_arg(&config)?;
             let _ = (trajectory, duration, plot, log);
@@ -561,12 +566,18 @@ fn run(cli: Cli) -> Result<(), CommandError> {
             log,
             plant,
             script: None,
+            plant_args,
         } => {
             let cfg = Config::from_model_arg(&config)?;
             let kind = controller;
             let mut o = urcan::bridge::sim::SimOptions::new(kind, trajectory);
             o.duration_s = duration;
             o.solver = plant;
+            o.plant = plant_args.settings()?;
+            if let Some(i) = &o.plant.impulse {
+                // Record the response for 1.5 s after the pulse.
+                o.tail_s = o.tail_s.max(i.at_s + i.duration_s + 1.5);
+            }
             commands::sim::run(&cfg, &o, json, plot.as_deref(), log.as_deref(), &mut out)
                 .map(|_| ())
         }
@@ -576,15 +587,28 @@ fn run(cli: Cli) -> Result<(), CommandError> {
             write,
             json,
             budget,
+            plant_args,
         } => {
             let cfg = Config::from_model_arg(&config)?;
+            let plant = plant_args.settings()?;
+            if plant.impulse.is_some() {
+                return Err(CommandError(
+                    "--impulse is for `urcan sim`: the tuner scores tracking".into(),
+                )
+                .into());
+            }
             // The file the gains go into must load before the (long) search, not after it.
             if let Some(p) = write.as_deref() {
                 Config::load(p)?;
             }
+            let mut sim = urcan::bridge::sim::SimOptions::new(
+                controller,
+                urcan::bridge::sim::PathKind::Circle,
+            );
+            sim.plant = plant;
             let opts = urcan::bridge::tune::TuneOptions {
                 budget,
-                ..Default::default()
+                sim: Some(sim),
             };
             commands::tune::run(&cfg, controller, &opts, write.as_deref(), json, &mut out)
                 .map(|_| ())

@@ -12,6 +12,7 @@
 //! - [`tune`]: the gain search on the simulated closed loop.
 
 pub mod budget;
+pub mod disturb;
 pub mod lockstep;
 pub mod master;
 pub mod motion;

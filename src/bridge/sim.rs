@@ -69,6 +69,8 @@ pub struct SimOptions {
     pub continue_after_fault: bool,
     /// The emulator's plant integrator.
     pub solver: crate::emulator::Solver,
+    /// Noise, friction model, payload and impulse of the emulated plant (`super::disturb`).
+    pub plant: super::disturb::PlantSettings,
 }
 
 impl SimOptions {
@@ -85,6 +87,7 @@ impl SimOptions {
             faults: Default::default(),
             continue_after_fault: false,
             solver: crate::emulator::Solver::Reference,
+            plant: Default::default(),
         }
     }
 }
@@ -142,6 +145,8 @@ pub struct SimReport {
     pub drive_saturated_ticks: u64,
     /// Drive ticks spent following a target, of the drive that spent most.
     pub drive_ticks: u64,
+    /// The response to `plant.impulse`, if any.
+    pub impulse: Option<super::disturb::ImpulseReport>,
     /// RMS link tracking error per joint over the same samples, rad.
     pub rms_per_joint_rad: [f64; 6],
     /// Phase the master ended in.
@@ -267,9 +272,11 @@ pub fn simulate_on_with(
         EmulatorOptions {
             faults: opts.faults.clone(),
             solver: opts.solver,
+            noise: opts.plant.noise,
             ..EmulatorOptions::default()
         },
     );
+    let mut disturb = super::disturb::Disturbances::new(cfg, &opts.plant, &mut emu);
     let mut events = Vec::new();
     let mut per_joint = ([0.0f64; 6], 0usize);
     emu.plant_mut().settle_at(&start_q);
@@ -350,6 +357,7 @@ pub fn simulate_on_with(
                 }) {
                     let jm = &jm;
                     let tp = sample.t - t0;
+                    disturb.cycle(tp, &jm.q, &sample.reference.q, &mut emu);
                     if tp > period_us as f64 * 1e-6 && tp <= t1 - t0 + 0.5 {
                         m.record(tp, &sample.reference, jm);
                         for j in 0..6 {
@@ -452,6 +460,7 @@ pub fn simulate_on_with(
             .iter()
             .map(|n| n.control().saturated_ticks())
             .sum(),
+        impulse: disturb.report(),
         drive_ticks: emu
             .nodes()
             .iter()

@@ -205,3 +205,75 @@ pub fn script(
     }
     Ok(())
 }
+
+/// The emulated plant's settings on the command line (`sim`, `tune`): what the controller is
+/// not told about (`bridge::disturb`).
+#[derive(clap::Args, Debug, Clone, Default)]
+pub struct PlantArgs {
+    /// Sensor noise of the emulated drives: on (datasheet-like levels, the default) or off
+    /// (quantisation only, for a clean comparison).
+    #[arg(long, default_value = "on", value_parser = ["on", "off"])]
+    pub noise: String,
+    /// Friction of the emulated motors: stick-slip (Stribeck with a stick phase, the default)
+    /// or smooth (the earlier tanh model, a damper near standstill).
+    #[arg(long, value_enum, default_value = "stick-slip")]
+    pub friction: crate::emulator::plant::FrictionModel,
+    /// A payload at the flange the controller does not know, kg (centre of mass 5 cm out
+    /// along the flange's z axis).
+    #[arg(long)]
+    pub payload: Option<f64>,
+    /// A torque pulse at the flange, "TX,TY,TZ" in N·m about the base axes (`sim` only).
+    #[arg(long, allow_hyphen_values = true)]
+    pub impulse: Option<String>,
+    /// When the pulse starts, s after the path started.
+    #[arg(long, default_value_t = 0.3)]
+    pub impulse_at: f64,
+    /// How long the pulse lasts, s (whole bus cycles).
+    #[arg(long, default_value_t = 0.01)]
+    pub impulse_for: f64,
+}
+
+impl PlantArgs {
+    /// The settings these arguments describe.
+    pub fn settings(&self) -> Result<crate::bridge::disturb::PlantSettings, CommandError> {
+        let mut s = crate::bridge::disturb::PlantSettings {
+            friction: self.friction,
+            ..Default::default()
+        };
+        if self.noise == "off" {
+            s.noise = None;
+        }
+        if let Some(m) = self.payload {
+            if !(m.is_finite() && (0.0..=100.0).contains(&m)) {
+                return Err(CommandError(format!(
+                    "--payload {m}: a mass in kg, 0 to 100"
+                )));
+            }
+            s.payload = Some((m, [0.0, 0.0, 0.05]));
+        }
+        if let Some(t) = &self.impulse {
+            let v: Vec<f64> = t
+                .split(',')
+                .map(|x| x.trim().parse::<f64>())
+                .collect::<Result<_, _>>()
+                .map_err(|e| CommandError(format!("--impulse {t:?}: {e}")))?;
+            let ok = v.len() == 3 && v.iter().all(|x| x.is_finite());
+            let timing = self.impulse_at.is_finite()
+                && self.impulse_at >= 0.0
+                && self.impulse_for.is_finite()
+                && self.impulse_for > 0.0;
+            if !ok || !timing {
+                return Err(CommandError(format!(
+                    "--impulse {t:?}: three finite torques TX,TY,TZ (N*m), with --impulse-at >= 0 \
+                     and --impulse-for > 0 s"
+                )));
+            }
+            s.impulse = Some(crate::bridge::disturb::Impulse {
+                torque_nm: [v[0], v[1], v[2]],
+                at_s: self.impulse_at,
+                duration_s: self.impulse_for,
+            });
+        }
+        Ok(s)
+    }
+}

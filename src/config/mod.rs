@@ -228,6 +228,13 @@ pub struct Joint {
     pub viscous_friction: f64,
     /// Coulomb motor friction seen at the link, N·m (the emulator's plant).
     pub coulomb_friction: f64,
+    /// Static (breakaway) friction seen at the link, N·m; absent: 1.3 × `coulomb_friction`
+    /// (the emulator's stick-slip plant).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub static_friction: Option<f64>,
+    /// Stribeck velocity, rad/s link side; absent: 0.01 (the emulator's stick-slip plant).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stribeck_velocity: Option<f64>,
     /// Link position limits [min, max], rad.
     #[serde(deserialize_with = "fixed::array")]
     pub position_limits: [f64; 2],

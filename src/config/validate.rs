@@ -194,6 +194,12 @@ pub fn validate(cfg: &Config, origin: &str) -> Result<(), ConfigError> {
         }
         c.non_negative(&format!("{p}.viscous_friction"), j.viscous_friction)?;
         c.non_negative(&format!("{p}.coulomb_friction"), j.coulomb_friction)?;
+        if let Some(fs) = j.static_friction {
+            c.non_negative(&format!("{p}.static_friction"), fs)?;
+        }
+        if let Some(vs) = j.stribeck_velocity {
+            c.positive(&format!("{p}.stribeck_velocity"), vs)?;
+        }
         let [lo, hi] = j.position_limits;
         c.finite(&format!("{p}.position_limits[0]"), lo)?;
         c.finite(&format!("{p}.position_limits[1]"), hi)?;

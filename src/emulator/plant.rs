@@ -6,7 +6,10 @@
 //! ```text
 //! links:  M(q) q̈ + C(q,q̇) q̇ + g(q) = τ + τext          (coupled, from model::Dynamics)
 //! spring: τ = K (θ − q) + D (θ̇ − q̇)
-//! motor:  B θ̈ + τ = N·τm − (bv θ̇ + fc tanh(θ̇ / v_eps)),  B = N²·Jm
+//! motor:  B θ̈ + τ = N·τm − F(θ̇),  B = N²·Jm
+//! friction (stick-slip, the default):
+//!         slipping: F = sgn(θ̇)·(fc + (fs − fc)·e^(−(θ̇/vs)²)) + bv θ̇
+//!         stuck:    θ̇ = 0 while |N·τm − τ| ≤ fs (static friction holds the rotor)
 //! current: T_i · i̇sq = sat(i_cmd, ±i_max) − isq,      τm = 1.5·np·Ψf·isq (MotorLaw)
 //! ```
 //!
@@ -14,6 +17,18 @@
 //! first-order lag with [`CURRENT_LOOP_TIME_CONSTANT`] = 0.3 ms (a 530 Hz corner: slow enough
 //! to be felt by a 4 kHz torque loop, as it is on real drives, fast against the 15–60 Hz
 //! joint modes).
+//!
+//! ## Friction
+//! [`FrictionModel::StickSlip`] (default) is Stribeck friction with a true stick phase, handled
+//! per step outside the RK4 stages, so nothing smooths it: at the start of each step a stuck
+//! rotor stays stuck (θ̇ = 0, held like a brake) unless the torque driving it,
+//! |N·τm − K(θ − q) + D·q̇|, exceeds the static friction fs, and then slips in that direction; a
+//! slipping rotor's friction keeps the sign of its velocity for the whole step; a rotor whose
+//! velocity crosses zero within a step is stopped there and is stuck at the next. fs and the
+//! Stribeck velocity vs come from the joint's `static_friction` (default 1.3·fc) and
+//! `stribeck_velocity` (default 0.01 rad/s, link side). [`FrictionModel::Smooth`] is the earlier
+//! model, fc·tanh(θ̇/0.01 rad/s): near standstill it is a ~fc/0.01 ≈ 100 N·m·s/rad damper,
+//! kept only to reproduce figures measured on it.
 //!
 //! A braked joint holds its motor angle: θ is frozen and θ̇ = 0 while the link swings on the
 //! spring. A clamped link (tests only: a link bolted to the bench) has q̇ = q̈ = 0; the other
@@ -51,6 +66,22 @@ pub const CURRENT_LOOP_TIME_CONSTANT: f64 = 0.3e-3;
 /// against any motion that matters, large enough that the smoothed friction is not stiff for
 /// a 50 µs RK4 step (fc / (v_eps·B) ≈ 300 1/s ≪ 1/h).
 pub const COULOMB_V_EPS: f64 = 0.01;
+
+/// Default static (breakaway) friction as a multiple of the Coulomb friction.
+pub const STATIC_FRICTION_RATIO: f64 = 1.3;
+/// Default Stribeck velocity, rad/s link side.
+pub const STRIBECK_VELOCITY: f64 = 0.01;
+
+/// The friction model of the motor side (module docs, "Friction").
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum FrictionModel {
+    /// Stribeck friction with a stick phase (static friction holds a stopped rotor).
+    #[default]
+    StickSlip,
+    /// The earlier tanh-smoothed Coulomb friction (acts as a damper near standstill).
+    Smooth,
+}
 
 /// How [`ArmPlant::step`] integrates (see the module docs).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -120,6 +151,10 @@ pub struct JointParams {
     pub viscous: f64,
     /// Coulomb friction, N·m.
     pub coulomb: f64,
+    /// Static (breakaway) friction, N·m.
+    pub static_friction: f64,
+    /// Stribeck velocity, rad/s.
+    pub stribeck_velocity: f64,
     /// Peak current, A.
     pub max_current: f64,
 }
@@ -134,6 +169,10 @@ impl JointParams {
             rotor_inertia: j.reflected_inertia(),
             viscous: j.viscous_friction,
             coulomb: j.coulomb_friction,
+            static_friction: j
+                .static_friction
+                .unwrap_or(STATIC_FRICTION_RATIO * j.coulomb_friction),
+            stribeck_velocity: j.stribeck_velocity.unwrap_or(STRIBECK_VELOCITY),
             max_current: j.max_current,
         }
     }
@@ -174,17 +213,37 @@ pub struct ArmPlant {
     /// Reference solver: factorise M(q) at every RK4 stage instead of once per step at the
     /// midpoint (tests compare the two).
     exact_stages: bool,
+    friction: FrictionModel,
+    /// Stick-slip: rotors held by static friction this step.
+    stuck: [bool; 6],
+    /// Stick-slip: the sign the friction of a slipping rotor has this step.
+    slip_dir: [f64; 6],
 }
 
 type X = [f64; 30];
 
-/// Motor-side friction at θ̇, N·m (link side): viscous plus tanh-smoothed Coulomb. tanh is
-/// 1 to within 4e-9 beyond |x| = 10 and is skipped there (it is the costliest call of a step
-/// under instruction-set emulation).
-fn friction(j: &JointParams, thetad: f64) -> f64 {
-    let x = thetad / COULOMB_V_EPS;
-    let s = if x.abs() > 10.0 { x.signum() } else { x.tanh() };
-    j.viscous * thetad + j.coulomb * s
+/// Motor-side friction at θ̇, N·m (link side), of a joint that is not stuck. Smooth: viscous
+/// plus tanh-smoothed Coulomb (tanh is 1 to within 4e-9 beyond |x| = 10 and is skipped there:
+/// it is the costliest call of a step under instruction-set emulation). Stick-slip: viscous
+/// plus the Stribeck curve with the sign `dir` fixed for the step.
+#[inline]
+fn friction(j: &JointParams, model: FrictionModel, dir: f64, thetad: f64) -> f64 {
+    match model {
+        FrictionModel::Smooth => {
+            let x = thetad / COULOMB_V_EPS;
+            let s = if x.abs() > 10.0 { x.signum() } else { x.tanh() };
+            j.viscous * thetad + j.coulomb * s
+        }
+        FrictionModel::StickSlip => {
+            let v = thetad / j.stribeck_velocity.max(1e-9);
+            let stribeck = if v.abs() > 6.0 {
+                0.0
+            } else {
+                (j.static_friction - j.coulomb) * (-v * v).exp()
+            };
+            j.viscous * thetad + dir * (j.coulomb + stribeck)
+        }
+    }
 }
 
 /// LDLᵀ factorisation of a symmetric positive definite 6×6 matrix (its lower triangle is
@@ -294,6 +353,9 @@ impl ArmPlant {
             frozen: None,
             decay: (0.0, 0.0, 1.0, 1.0),
             exact_stages: false,
+            friction: FrictionModel::default(),
+            stuck: [false; 6],
+            slip_dir: [0.0; 6],
         };
         p.settle_at(&[0.0; 6]);
         p
@@ -456,10 +518,10 @@ impl ArmPlant {
             let tau = j.stiffness * (th - q[i]) + j.spring_damping * (thd - qd[i]);
             // Motor side.
             dx[12 + i] = thd;
-            dx[18 + i] = if self.brake[i] {
+            dx[18 + i] = if self.brake[i] || self.stuck[i] {
                 0.0
             } else {
-                let fric = friction(j, thd);
+                let fric = friction(j, self.friction, self.slip_dir[i], thd);
                 (j.motor.link_torque_from_current(isq) - tau - fric) / j.rotor_inertia
             };
             // Current loop.
@@ -489,13 +551,75 @@ impl ArmPlant {
     /// Advances by one RK4 step of `h` seconds with the current commands, brakes, clamps and
     /// external torques held.
     pub fn step(&mut self, h: f64) {
+        self.stick_or_slip();
         match self.solver {
             Solver::Reference => self.step_reference(h),
             Solver::Multirate { refresh_us } => {
                 self.step_multirate(h, f64::from(refresh_us) * 1e-6)
             }
         }
+        self.stop_crossings();
         self.time += h;
+    }
+
+    /// The friction model in use.
+    pub fn friction_model(&self) -> FrictionModel {
+        self.friction
+    }
+
+    /// Chooses the friction model (module docs, "Friction").
+    pub fn set_friction_model(&mut self, m: FrictionModel) {
+        self.friction = m;
+        self.stuck = [false; 6];
+    }
+
+    /// Which rotors static friction holds (stick-slip model).
+    pub fn stuck(&self) -> [bool; 6] {
+        self.stuck
+    }
+
+    fn sticks(&self, i: usize) -> bool {
+        self.friction == FrictionModel::StickSlip
+            && self.joints[i].static_friction > 0.0
+            && !self.brake[i]
+    }
+
+    /// Start of a step: which rotors stay stuck, which break away, and the friction sign of
+    /// each slipping rotor for this step.
+    fn stick_or_slip(&mut self) {
+        for i in 0..6 {
+            if !self.sticks(i) {
+                self.stuck[i] = false;
+                continue;
+            }
+            let j = &self.joints[i];
+            let s = &self.state;
+            if !self.stuck[i] && s.thetad[i] != 0.0 {
+                self.slip_dir[i] = s.thetad[i].signum();
+                continue;
+            }
+            // At rest: the torque that would accelerate the rotor with θ̇ = 0.
+            let spring = j.stiffness * (s.theta[i] - s.q[i]) - j.spring_damping * s.qd[i];
+            let drive = j.motor.link_torque_from_current(s.isq[i]) - spring;
+            if drive.abs() > j.static_friction {
+                self.stuck[i] = false;
+                self.slip_dir[i] = drive.signum();
+            } else {
+                self.stuck[i] = true;
+                self.state.thetad[i] = 0.0;
+            }
+        }
+    }
+
+    /// End of a step: a slipping rotor whose velocity changed sign stops (and sticks).
+    fn stop_crossings(&mut self) {
+        for i in 0..6 {
+            if self.sticks(i) && !self.stuck[i] && self.state.thetad[i] * self.slip_dir[i] <= 0.0
+            {
+                self.state.thetad[i] = 0.0;
+                self.stuck[i] = true;
+            }
+        }
     }
 
     fn step_reference(&mut self, h: f64) {
@@ -608,10 +732,12 @@ impl ArmPlant {
                 let (q, qd, th, thd) = (y[i], y[6 + i], y[12 + i], y[18 + i]);
                 let tau = j.stiffness * (th - q) + j.spring_damping * (thd - qd);
                 dy[12 + i] = thd;
-                dy[18 + i] = if self.brake[i] {
+                dy[18 + i] = if self.brake[i] || self.stuck[i] {
                     0.0
                 } else {
-                    (j.motor.link_torque_from_current(isq[i]) - tau - friction(j, thd))
+                    (j.motor.link_torque_from_current(isq[i])
+                        - tau
+                        - friction(j, self.friction, self.slip_dir[i], thd))
                         / j.rotor_inertia
                 };
                 if self.clamp[i] {
