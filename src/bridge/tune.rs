@@ -7,7 +7,9 @@
 //! the torque-feedback controllers (torque feedback divides the rotor inertia the slow model
 //! sees by 1 + Kτ). Those also have Kτ and a factor on Dτ: Dτ = f·2·0.7·ωτ·B/K with
 //! ωτ² = K(1+Kτ)/B, the value that damps the fast (torque) mode with the link held to ζτ = 0.7.
-//! The search works on the logarithms of these 7 (PD types) or 9 (torque feedback) numbers.
+//! Every controller also has integral action, ki_j = r·kp_j·ω_j (the same rule for all; the
+//! search can take r down to 1e-4, i.e. off). The search works on the logarithms of these 8
+//! (PD types) or 10 (torque feedback) numbers.
 //!
 //! ## Checks (the same for every controller)
 //! Every evaluation runs the closed-loop simulation (the real master and emulated drives over
@@ -23,14 +25,15 @@
 //!
 //! ## Search (the same budget for every controller: [`DEFAULT_BUDGET`] evaluations)
 //! 1. A coarse grid, all joints at one ω: ω ∈ 10·1.7^i (i = 0..7, 10–410 rad/s) ×
-//!    ζ ∈ {0.2, 0.45}, Kτ and the Dτ factor at their start values (16 points).
+//!    ζ ∈ {0.2, 0.45}, the integral ratio at 0.1, Kτ and the Dτ factor at their start values
+//!    (16 points).
 //! 2. Coordinate descent in log-gain space from the grid's best: each coordinate in turn is
 //!    moved by its step in its last good direction, then the other; a move is kept when it
 //!    lowers the score by more than 0.2 % and passes the margin, and then repeated with the
 //!    step grown ×1.5 until it stops paying (a line search); two failed directions halve the
 //!    step. Sweeps repeat until every step is below 2 % or the budget is spent. No grid bounds: a coordinate can go as
 //!    far as its moves keep passing (hard limits, named if reached: ω 1–3000 rad/s,
-//!    ζ 0.02–3, Kτ 0.001–100, Dτ factor 0.01–10).
+//!    ζ 0.02–3, integral ratio 1e-4–2, Kτ 0.001–100, Dτ factor 0.01–10).
 //! 3. The bracket: `2 × dims` evaluations are kept back so that every coordinate of the winner
 //!    has an evaluated neighbour on both sides (×/÷ 1.1 if the descent left none within ×1.3).
 //!    What that neighbour is — a worse score (the optimum is interior) or a rejection (the
@@ -64,6 +67,8 @@ pub struct Point {
     pub omega: [f64; 6],
     /// Damping ratio.
     pub zeta: f64,
+    /// Integral action: ki_j = ratio·kp_j·ω_j (an integral time of 1/(ratio·ω_j)).
+    pub ki_ratio: f64,
     /// Torque feedback gain (0 when not applicable).
     pub k_tau: f64,
     /// Dτ as a fraction of the fast-mode damping value (0 when not applicable).
@@ -108,7 +113,7 @@ pub struct Candidate {
 /// Where the winner sits along one coordinate.
 #[derive(Debug, Clone, Serialize)]
 pub struct Bound {
-    /// Coordinate (`omega1` … `omega6`, `zeta`, `k_tau`, `d_tau_factor`).
+    /// Coordinate (`omega1` … `omega6`, `zeta`, `ki_ratio`, `k_tau`, `d_tau_factor`).
     pub name: String,
     /// The winner's value.
     pub value: f64,
@@ -159,13 +164,13 @@ pub fn has_torque_feedback(kind: ControllerKind) -> bool {
 /// Number of search coordinates.
 pub fn dims(kind: ControllerKind) -> usize {
     if has_torque_feedback(kind) {
-        9
+        10
     } else {
-        7
+        8
     }
 }
 
-const NAMES: [&str; 9] = [
+const NAMES: [&str; 10] = [
     "omega1",
     "omega2",
     "omega3",
@@ -173,11 +178,12 @@ const NAMES: [&str; 9] = [
     "omega5",
     "omega6",
     "zeta",
+    "ki_ratio",
     "k_tau",
     "d_tau_factor",
 ];
 /// Hard limits per coordinate (not the search's bounds: a safety net, named when reached).
-const LIMITS: [[f64; 2]; 9] = [
+const LIMITS: [[f64; 2]; 10] = [
     [1.0, 3000.0],
     [1.0, 3000.0],
     [1.0, 3000.0],
@@ -185,9 +191,13 @@ const LIMITS: [[f64; 2]; 9] = [
     [1.0, 3000.0],
     [1.0, 3000.0],
     [0.02, 3.0],
+    [1e-4, 2.0],
     [1e-3, 100.0],
     [0.01, 10.0],
 ];
+
+/// Start value of the integral ratio (integral time 1/(0.1·ω)).
+const KI_START: f64 = 0.1;
 
 /// Start values of Kτ and the Dτ factor.
 fn torque_start(kind: ControllerKind) -> (f64, f64) {
@@ -202,6 +212,7 @@ impl Point {
     fn to_x(self, kind: ControllerKind) -> Vec<f64> {
         let mut x: Vec<f64> = self.omega.iter().map(|w| w.ln()).collect();
         x.push(self.zeta.ln());
+        x.push(self.ki_ratio.ln());
         if has_torque_feedback(kind) {
             x.push(self.k_tau.ln());
             x.push(self.d_tau_factor.ln());
@@ -213,8 +224,9 @@ impl Point {
         Self {
             omega: std::array::from_fn(|j| x[j].exp()),
             zeta: x[6].exp(),
-            k_tau: x.get(7).map_or(0.0, |v| v.exp()),
-            d_tau_factor: x.get(8).map_or(0.0, |v| v.exp()),
+            ki_ratio: x[7].exp(),
+            k_tau: x.get(8).map_or(0.0, |v| v.exp()),
+            d_tau_factor: x.get(9).map_or(0.0, |v| v.exp()),
         }
     }
 
@@ -247,12 +259,16 @@ pub fn candidate_gains(
     let pd = |scale_b: f64| PdGains {
         kp: std::array::from_fn(|j| (m[j] + b[j] * scale_b) * p.omega[j] * p.omega[j]),
         kd: std::array::from_fn(|j| 2.0 * p.zeta * (m[j] + b[j] * scale_b) * p.omega[j]),
+        ki: std::array::from_fn(|j| {
+            p.ki_ratio * (m[j] + b[j] * scale_b) * p.omega[j] * p.omega[j] * p.omega[j]
+        }),
     };
     let sp = |kt: f64, scale_b: f64| {
         let pp = pd(scale_b);
         SpGains {
             kp: pp.kp,
             kd: pp.kd,
+            ki: pp.ki,
             k_tau: [kt; 6],
             d_tau: std::array::from_fn(|j| {
                 let k = cfg.joints[j].stiffness;
@@ -387,6 +403,7 @@ pub fn grid(kind: ControllerKind) -> Vec<Point> {
             v.push(Point {
                 omega: [w; 6],
                 zeta,
+                ki_ratio: KI_START,
                 k_tau: kt,
                 d_tau_factor: df,
             });
@@ -549,7 +566,8 @@ pub fn tune_with(
         .map(|i| match i {
             0..=5 => 1.3f64.ln(),
             6 => 1.5f64.ln(),
-            7 => 2.0f64.ln(),
+            7 => 3.0f64.ln(),
+            8 => 2.0f64.ln(),
             _ => 1.7f64.ln(),
         })
         .collect();
@@ -762,6 +780,7 @@ mod tests {
             let p = Point {
                 omega: [10.0, 20.0, 30.0, 40.0, 50.0, 60.0],
                 zeta: 0.3,
+                ki_ratio: 0.05,
                 k_tau: if has_torque_feedback(k) { 2.0 } else { 0.0 },
                 d_tau_factor: if has_torque_feedback(k) { 0.4 } else { 0.0 },
             };

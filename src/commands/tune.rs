@@ -23,7 +23,7 @@ pub fn progress_message(p: &TuneProgress<'_>) -> String {
 
 fn describe(c: &Candidate) -> String {
     format!(
-        "{:?} omega {:6.2} [{}] zeta {:.2} k_tau {:.3} d_tau x{:.2}: {}",
+        "{:?} omega {:6.2} [{}] zeta {:.2} ki x{:.4} k_tau {:.3} d_tau x{:.2}: {}",
         c.stage,
         c.omega,
         c.point
@@ -33,6 +33,7 @@ fn describe(c: &Candidate) -> String {
             .collect::<Vec<_>>()
             .join(" "),
         c.zeta,
+        c.point.ki_ratio,
         c.k_tau,
         c.d_tau_factor,
         c.rejected
@@ -97,7 +98,7 @@ pub fn run(
         };
         writeln!(
             out,
-            "{kind}: {} of {} evaluations; best omega [{}] rad/s, zeta {:.3}, k_tau {:.3}, d_tau x{:.3}",
+            "{kind}: {} of {} evaluations; best omega [{}] rad/s, zeta {:.3}, ki ratio {:.4}, k_tau {:.3}, d_tau x{:.3}",
             r.evaluations,
             r.budget,
             best.point
@@ -107,6 +108,7 @@ pub fn run(
                 .collect::<Vec<_>>()
                 .join(", "),
             best.zeta,
+            best.point.ki_ratio,
             best.k_tau,
             best.d_tau_factor,
         )?;

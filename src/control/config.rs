@@ -105,6 +105,10 @@ pub struct PdGains {
     /// Damping, N·m·s/rad.
     #[serde(deserialize_with = "crate::config::fixed::array")]
     pub kd: [f64; 6],
+    /// Integral gain, N·m/(rad·s), on the error the proportional term acts on, in the bridge
+    /// at the bus rate (see [`ControlConfig`], "Integral action"); 0: none.
+    #[serde(default, deserialize_with = "crate::config::fixed::array")]
+    pub ki: [f64; 6],
 }
 
 impl PdGains {
@@ -114,6 +118,7 @@ impl PdGains {
         Self {
             kp: self.kp.map(|k| k * f * f),
             kd: self.kd.map(|k| k * f),
+            ki: self.ki.map(|k| k * f * f * f),
         }
     }
 }
@@ -134,6 +139,9 @@ pub struct SpGains {
     /// Torque-rate damping ε·Dτ, s.
     #[serde(deserialize_with = "crate::config::fixed::array")]
     pub d_tau: [f64; 6],
+    /// Integral gain on the link error, N·m/(rad·s), added to τd (see [`ControlConfig`]).
+    #[serde(default, deserialize_with = "crate::config::fixed::array")]
+    pub ki: [f64; 6],
     /// Add the rigid feed-forward M(q)q̈d + C(q,q̇d)q̇d to τd. Off by default (with
     /// perfect rigid feed-forward every controller comes close, which hides the feedback).
     #[serde(default)]
@@ -155,6 +163,7 @@ impl SpGains {
             kd: self.kd.map(|k| k * f),
             k_tau: self.k_tau.map(|k| k * f * f),
             d_tau: self.d_tau.map(|d| d * f),
+            ki: self.ki.map(|k| k * f * f * f),
             feed_forward: self.feed_forward,
         }
     }
@@ -206,11 +215,25 @@ pub struct ControlConfig {
     /// `sp-drive`: all of eq. 17 in each drive (CSP): kp, kd on the link angle the drive
     /// estimates, Kτ, Dτ of its torque loop.
     pub sp_drive: SpGains,
+    /// Friction feed-forward for every controller: fc·tanh(q̇_d / 5 mrad/s) per joint, fc the
+    /// configured (identified) Coulomb friction, on the reference velocity (not the measured
+    /// one, so it adds no damping); added where the integral term goes. The plant's static
+    /// friction and Stribeck part stay unknown to the controller.
+    #[serde(default)]
+    pub friction_feed_forward: bool,
+    /// Integral action limit: |ki·∫e| is held within this fraction of the joint's torque
+    /// limit (anti-windup; the integral also stops while the command is clamped).
+    #[serde(default = "default_integral_limit")]
+    pub integral_limit_fraction: f64,
     /// Rigid feed-forward M(q)q̈d + C(q,q̇d)q̇d for every controller (in place of g(q) alone).
     /// Off by default: with it every controller comes close (checked on one joint), which hides
     /// what the feedback does. `sp.feed_forward` switches it for `sp`/`sp-central` alone.
     #[serde(default)]
     pub feed_forward: bool,
+}
+
+fn default_integral_limit() -> f64 {
+    0.1
 }
 
 const BIG: f64 = 1.0; // joints 1–3 scale
@@ -231,6 +254,7 @@ impl Default for ControlConfig {
         let pd = PdGains {
             kp: per_joint(3000.0 * BIG, 1200.0 * SMALL),
             kd: per_joint(40.0 * BIG, 80.0 * SMALL),
+            ki: [0.0; 6],
         };
         Self {
             controller: ControllerKind::default(),
@@ -243,6 +267,7 @@ impl Default for ControlConfig {
                 kd: pd.kd,
                 k_tau: [1.0; 6],
                 d_tau: per_joint(0.010, 0.009),
+                ki: [0.0; 6],
                 feed_forward: false,
             },
             sp_central: SpGains {
@@ -250,20 +275,25 @@ impl Default for ControlConfig {
                 kd: pd.kd,
                 k_tau: [0.05; 6],
                 d_tau: [0.001; 6],
+                ki: [0.0; 6],
                 feed_forward: false,
             },
             pd_drive: PdGains {
                 kp: per_joint(20000.0, 5000.0),
                 kd: per_joint(250.0, 55.0),
+                ki: [0.0; 6],
             },
             sp_drive: SpGains {
                 kp: pd.kp,
                 kd: pd.kd,
                 k_tau: [1.0; 6],
                 d_tau: per_joint(0.010, 0.009),
+                ki: [0.0; 6],
                 feed_forward: false,
             },
             feed_forward: false,
+            friction_feed_forward: false,
+            integral_limit_fraction: default_integral_limit(),
         }
     }
 }
@@ -306,6 +336,13 @@ impl ControlConfig {
             }
             Ok(())
         }
+        if !(self.integral_limit_fraction.is_finite() && self.integral_limit_fraction >= 0.0) {
+            return Err((
+                "control.integral_limit_fraction".into(),
+                self.integral_limit_fraction,
+                "must be a finite number >= 0",
+            ));
+        }
         pos(
             "control.bumpless_time_constant_s",
             self.bumpless_time_constant_s,
@@ -325,6 +362,7 @@ impl ControlConfig {
         ] {
             arr(&format!("control.{name}.kp"), &g.kp)?;
             arr(&format!("control.{name}.kd"), &g.kd)?;
+            arr(&format!("control.{name}.ki"), &g.ki)?;
         }
         for (name, g) in [
             ("sp", &self.sp),
@@ -335,6 +373,7 @@ impl ControlConfig {
             arr(&format!("control.{name}.kd"), &g.kd)?;
             arr(&format!("control.{name}.k_tau"), &g.k_tau)?;
             arr(&format!("control.{name}.d_tau"), &g.d_tau)?;
+            arr(&format!("control.{name}.ki"), &g.ki)?;
         }
         Ok(())
     }
@@ -374,6 +413,7 @@ mod tests {
         let g = PdGains {
             kp: [100.0; 6],
             kd: [10.0; 6],
+            ki: [0.0; 6],
         };
         let s = g.bandwidth_scaled(1.7);
         let zeta = |kp: f64, kd: f64| kd / (2.0 * (kp * 2.0_f64).sqrt());

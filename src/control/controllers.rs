@@ -148,7 +148,12 @@ pub struct Controller {
     bump: Bump,
     last: Option<Command>,
     saturated: [bool; 6],
+    /// ∫e dt per joint (integral action), rad·s.
+    integral: Joints,
 }
+
+/// Velocity scale of the friction feed-forward's tanh, rad/s.
+pub const FRICTION_FF_VELOCITY: f64 = 0.005;
 
 fn clamp(x: f64, lim: f64) -> f64 {
     x.clamp(-lim, lim)
@@ -171,6 +176,7 @@ impl Controller {
             bump: Bump::None,
             last: None,
             saturated: [false; 6],
+            integral: [0.0; 6],
         }
     }
 
@@ -227,12 +233,72 @@ impl Controller {
         self.last = None;
         self.bump = Bump::None;
         self.fault = None;
+        self.integral = [0.0; 6];
+    }
+
+    /// The integral gains of the running controller.
+    fn ki(&self) -> &Joints {
+        match self.kind {
+            ControllerKind::Pd => &self.cfg.pd.ki,
+            ControllerKind::PdMotor => &self.cfg.pd_motor.ki,
+            ControllerKind::Sp => &self.cfg.sp.ki,
+            ControllerKind::SpCentral => &self.cfg.sp_central.ki,
+            ControllerKind::PdDrive => &self.cfg.pd_drive.ki,
+            ControllerKind::SpDrive => &self.cfg.sp_drive.ki,
+        }
+    }
+
+    /// The error the running controller's proportional term acts on: the motor angle for
+    /// `pd-motor` and `pd-drive` (toward q_d + g(q_d)/K), the link angle for the others.
+    fn p_error(&self, m: &JointMeasurements, r: &Reference) -> Joints {
+        match self.kind {
+            ControllerKind::PdMotor | ControllerKind::PdDrive => {
+                let gd = self.dynamics.gravity_torque(&r.q);
+                std::array::from_fn(|i| r.q[i] + gd[i] / self.params.stiffness[i] - m.theta[i])
+            }
+            _ => std::array::from_fn(|i| r.q[i] - m.q[i]),
+        }
+    }
+
+    /// Integral action and friction feed-forward, the same for every controller: what is added
+    /// to the torque (CST) or the torque offset (CSP), N·m.
+    fn extra_torque(&self, r: &Reference) -> Joints {
+        let ki = self.ki();
+        std::array::from_fn(|i| {
+            let lim = self.cfg.integral_limit_fraction * self.params.torque_limit[i];
+            let int = clamp(ki[i] * self.integral[i], lim);
+            let fric = if self.cfg.friction_feed_forward {
+                self.params.coulomb_friction[i] * (r.qd[i] / FRICTION_FF_VELOCITY).tanh()
+            } else {
+                0.0
+            };
+            int + fric
+        })
+    }
+
+    /// Advances ∫e dt by one period (held while the last command was clamped, and within the
+    /// anti-windup limit).
+    fn integrate(&mut self, m: &JointMeasurements, r: &Reference, dt: f64) {
+        let e = self.p_error(m, r);
+        let ki = *self.ki();
+        for i in 0..6 {
+            if ki[i] <= 0.0 {
+                self.integral[i] = 0.0;
+                continue;
+            }
+            if self.saturated[i] {
+                continue;
+            }
+            let lim = self.cfg.integral_limit_fraction * self.params.torque_limit[i] / ki[i];
+            self.integral[i] = (self.integral[i] + e[i] * dt).clamp(-lim, lim);
+        }
     }
 
     /// Switches to another controller; the first command after the switch equals the last one.
     pub fn switch_to(&mut self, kind: ControllerKind) {
         if kind != self.kind {
             self.kind = kind;
+            self.integral = [0.0; 6];
             if self.last.is_some() {
                 self.bump = Bump::Pending;
             }
@@ -275,6 +341,7 @@ impl Controller {
     fn law(&self, m: &JointMeasurements, r: &Reference) -> Command {
         let k = &self.params.stiffness;
         let lim = &self.params.torque_limit;
+        let extra = self.extra_torque(r);
         let pd = |kp: &Joints, kd: &Joints, ff: bool| -> Joints {
             let base = if ff {
                 // M(q)q̈d + C(q,q̇d)q̇d + g(q) in one RNEA pass.
@@ -283,7 +350,13 @@ impl Controller {
                 self.dynamics.gravity_torque(&m.q)
             };
             std::array::from_fn(|i| {
-                eq17::slow(kp[i], kd[i], r.q[i] - m.q[i], r.qd[i] - m.qd[i], base[i])
+                eq17::slow(
+                    kp[i],
+                    kd[i],
+                    r.q[i] - m.q[i],
+                    r.qd[i] - m.qd[i],
+                    base[i] + extra[i],
+                )
             })
         };
         match self.kind {
@@ -301,7 +374,10 @@ impl Controller {
                 Command::Torque {
                     tau: std::array::from_fn(|i| {
                         let theta_d = r.q[i] + gd[i] / k[i];
-                        kp[i] * (theta_d - m.theta[i]) + kd[i] * (r.qd[i] - m.theta_d[i]) + g[i]
+                        kp[i] * (theta_d - m.theta[i])
+                            + kd[i] * (r.qd[i] - m.theta_d[i])
+                            + g[i]
+                            + extra[i]
                     }),
                 }
             }
@@ -330,17 +406,18 @@ impl Controller {
                 };
                 Command::Position {
                     theta: std::array::from_fn(|i| r.q_next[i] + gn[i] / k[i]),
-                    torque_offset: offset,
+                    torque_offset: std::array::from_fn(|i| offset[i] + extra[i]),
                 }
             }
             ControllerKind::SpDrive => {
                 // As `pd-drive`, with the deflection of the whole offset, so that the drive's
                 // link target θ − offset/K is q_d(t+T) itself.
-                let offset = if self.cfg.feed_forward || self.cfg.sp_drive.feed_forward {
+                let base = if self.cfg.feed_forward || self.cfg.sp_drive.feed_forward {
                     self.dynamics.rnea(&r.q_next, &r.qd, &r.qdd)
                 } else {
                     self.dynamics.gravity_torque(&r.q_next)
                 };
+                let offset: Joints = std::array::from_fn(|i| base[i] + extra[i]);
                 Command::Position {
                     theta: std::array::from_fn(|i| r.q_next[i] + offset[i] / k[i]),
                     torque_offset: offset,
@@ -443,6 +520,7 @@ impl Controller {
             self.last = Some(c);
             return c;
         }
+        self.integrate(meas, reference, dt);
         let raw = self.law(meas, reference);
         if !raw.is_finite() {
             self.fault = Some(ControlFault::NonFiniteOutput);
@@ -1094,11 +1172,13 @@ mod tests {
                     crate::control::PdGains {
                         kp: [3000.0, 3000.0, 3000.0, kp, kp, kp],
                         kd: [40.0, 40.0, 40.0, kd, kd, kd],
+                        ki: [0.0; 6],
                     }
                 } else {
                     crate::control::PdGains {
                         kp: [kp, kp, kp, 300.0, 300.0, 300.0],
                         kd: [kd, kd, kd, 20.0, 20.0, 20.0],
+                        ki: [0.0; 6],
                     }
                 };
                 cc.pd = g;

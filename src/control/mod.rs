@@ -73,6 +73,9 @@ pub struct JointParams {
     pub acceleration_limit: Joints,
     /// Current ↔ torque conversion per joint.
     pub motor: [crate::model::motor::MotorLaw; 6],
+    /// The identified Coulomb friction, N·m: what friction feed-forward uses (the plant's
+    /// static friction and Stribeck part are not known to the controllers).
+    pub coulomb_friction: Joints,
 }
 
 impl JointParams {
@@ -89,6 +92,7 @@ impl JointParams {
             velocity_limit: j(&|j| j.velocity_limit),
             acceleration_limit: j(&|j| j.acceleration_limit),
             motor: std::array::from_fn(|i| crate::model::motor::MotorLaw::of_joint(&cfg.joints[i])),
+            coulomb_friction: j(&|j| j.coulomb_friction),
         }
     }
 }
