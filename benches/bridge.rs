@@ -20,6 +20,7 @@ fn bench(c: &mut Criterion) {
         ControllerKind::Sp,
         ControllerKind::SpCentral,
         ControllerKind::PdDrive,
+        ControllerKind::SpDrive,
     ] {
         let mut ctl = Controller::new(kind, &cfg.control, &params, Dynamics::from_config(&cfg));
         c.bench_function(&format!("controller_step_{}", kind.name()), |b| {

@@ -343,7 +343,7 @@ enum Command {
         /// Print JSON (every candidate).
         #[arg(long)]
         json: bool,
-        /// Evaluation budget (default 100, the same for every controller; another value is a
+        /// Evaluation budget (default 150, the same for every controller; another value is a
         /// quick look and refuses --write).
         #[arg(long)]
         budget: Option<usize>,

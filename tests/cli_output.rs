@@ -3,7 +3,7 @@
 //! but the result on stdout, progress for long work, and plots (PNG and SVG) that decode and are
 //! labelled.
 //!
-//! `urcan tune --budget 1` is the short command that logs: one candidate (two closed-loop runs),
+//! `urcan tune --budget 1` is the short command that logs: one evaluation (two closed-loop runs),
 //! its progress at info level and the candidate at debug level.
 
 use std::path::PathBuf;
@@ -83,7 +83,8 @@ fn tune_json_keeps_stdout_machine_readable_and_stderr_timestamped() {
     assert_eq!(out.lines().count(), 1, "stdout:\n{out}");
     let v: serde_json::Value = serde_json::from_str(&out).expect("stdout is JSON");
     assert_eq!(v["controller"], "pd");
-    assert_eq!(v["grid_size"], 30);
+    assert_eq!(v["budget"], 1);
+    assert_eq!(v["evaluations"], 1);
     assert_eq!(v["tried"].as_array().map(Vec::len), Some(1));
     assert!(!err.contains('\x1b'), "escape codes on a piped stderr");
     let logs: Vec<&str> = err.lines().filter(|l| !l.starts_with("urcan: ")).collect();

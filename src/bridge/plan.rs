@@ -355,6 +355,46 @@ mod tests {
     }
 
     #[test]
+    fn sp_drive_writes_and_reads_back_the_composite_loop() {
+        let cfg = Config::preset("ur5").unwrap();
+        let mut setup = DriveSetup::cst();
+        setup.mode = ModeOfOperation::CSP;
+        setup.torque_loop = Some([(2.0, 0.004); 6]);
+        setup.composite = Some([(5000.0, 40.0, 5e4); 6]);
+        let p = plan(&cfg, 1, &setup);
+        let f = |x: f64| (x as f32).to_le_bytes().to_vec();
+        for (sub, data) in [(1u8, vec![1u8]), (2, f(5000.0)), (3, f(40.0)), (4, f(5e4))] {
+            let w = SdoStep::Write {
+                index: COMPOSITE_LOOP,
+                sub,
+                data: data.clone(),
+            };
+            let v = SdoStep::Verify {
+                index: COMPOSITE_LOOP,
+                sub,
+                data,
+            };
+            let (iw, iv) = (
+                p.iter().position(|s| *s == w).expect("written"),
+                p.iter().position(|s| *s == v).expect("read back"),
+            );
+            assert!(iw < iv);
+        }
+        // Kτ, Dτ of the fast part go to the torque loop, as for `sp`.
+        assert!(p.contains(&SdoStep::Verify {
+            index: TORQUE_LOOP,
+            sub: 2,
+            data: f(2.0)
+        }));
+        // Without it the loop is switched off explicitly (a drive keeps its last setting).
+        assert!(plan(&cfg, 1, &DriveSetup::cst()).contains(&SdoStep::Write {
+            index: COMPOSITE_LOOP,
+            sub: 1,
+            data: vec![0]
+        }));
+    }
+
+    #[test]
     fn checks_explain_mismatch() {
         assert!(Check::Profile402
             .check(&0x0002_0192u32.to_le_bytes())

@@ -26,7 +26,8 @@
 //! ## Search (the same budget for every controller: [`DEFAULT_BUDGET`] evaluations)
 //! 1. A coarse grid, all joints at one ω: ω ∈ 10·1.7^i (i = 0..7, 10–410 rad/s) ×
 //!    ζ ∈ {0.2, 0.45}, the integral ratio at 0.1, Kτ and the Dτ factor at their start values
-//!    (16 points).
+//!    (16 points). If none passes, the grid is run again with those three ÷ 4 (up to three
+//!    times: a torque loop over the bus can chatter on the noisy τ̇ at any bandwidth).
 //! 2. Coordinate descent in log-gain space from the grid's best: each coordinate in turn is
 //!    moved by its step in its last good direction, then the other; a move is kept when it
 //!    lowers the score by more than 0.2 % and passes the margin, and then repeated with the
@@ -34,8 +35,12 @@
 //!    step. Sweeps repeat until every step is below 2 % or the budget is spent. No grid bounds: a coordinate can go as
 //!    far as its moves keep passing (hard limits, named if reached: ω 1–3000 rad/s,
 //!    ζ 0.02–3, integral ratio 1e-4–2, Kτ 0.001–100, Dτ factor 0.01–10).
-//! 3. The bracket: `2 × dims` evaluations are kept back so that every coordinate of the winner
-//!    has an evaluated neighbour on both sides (×/÷ 1.1 if the descent left none within ×1.3).
+//! 3. The bracket: `3 × dims` evaluations are kept back so that every coordinate of the
+//!    winner has an evaluated neighbour on both sides (×/÷ 1.1 if the descent left none within
+//!    ×1.3). While more than `2 × dims` remain, a better neighbour (with its margin run)
+//!    becomes the winner and is bracketed in turn; the final bracket only scores (no margin
+//!    run, the winner stays), and a neighbour better there is reported as such: the descent
+//!    had not converged along that coordinate within the budget.
 //!    What that neighbour is — a worse score (the optimum is interior) or a rejection (the
 //!    physical limit that stops it: saturation, margin, ripple) — is reported per coordinate.
 //!
@@ -54,7 +59,7 @@ pub const TRAINING: [PathKind; 2] = [PathKind::Circle, PathKind::Sine];
 /// The paths the winner is reported on (never seen by the search).
 pub const HELD_OUT: [PathKind; 2] = [PathKind::CircleB, PathKind::SineB];
 /// Evaluations per search (one evaluation: one gain set on every training path).
-pub const DEFAULT_BUDGET: usize = 100;
+pub const DEFAULT_BUDGET: usize = 150;
 /// Bandwidth factor of the margin run.
 pub const MARGIN: f64 = 1.2;
 /// A move is kept when it lowers the score by more than this fraction.
@@ -417,6 +422,8 @@ enum Verdict {
     Best(f64),
     Worse(f64),
     Rejected(String),
+    /// Scored better than the winner in the final bracket, where no margin run is made.
+    Unconfirmed(f64),
 }
 
 enum Probe {
@@ -516,6 +523,25 @@ impl<F: FnMut(&TuneProgress<'_>)> Search<'_, F> {
     }
 }
 
+impl<F: FnMut(&TuneProgress<'_>)> Search<'_, F> {
+    /// The final bracket's probe: one evaluation, no margin run, the winner never moves.
+    fn probe_score_only(&mut self, x: &[f64]) {
+        let k = key(x);
+        if self.cache.contains_key(&k) || self.tried.len() >= self.budget {
+            return;
+        }
+        let p = Point::from_x(x);
+        let g = candidate_gains(self.cfg, &self.cfg.control, self.kind, &p);
+        let (r, _) = self.run(&g, p, Stage::Bracket);
+        let v = match r {
+            Err(e) => Verdict::Rejected(e),
+            Ok(s) if s < self.best_score() * (1.0 - MIN_GAIN) => Verdict::Unconfirmed(s),
+            Ok(s) => Verdict::Worse(s),
+        };
+        self.cache.insert(k, v);
+    }
+}
+
 fn clamp_x(x: &mut [f64]) {
     for (i, v) in x.iter_mut().enumerate() {
         *v = v.clamp(LIMITS[i][0].ln(), LIMITS[i][1].ln());
@@ -551,16 +577,26 @@ pub fn tune_with(
         best: None,
         progress,
     };
-    // 1. Grid.
+    // 1. Grid; if no point passes, again with the extra loops' start values ÷ 4 (at most
+    // three times).
     let mut out_of_budget = false;
-    for p in grid(kind) {
-        if let Probe::Budget = s.probe(&p.to_x(kind), Stage::Grid) {
-            out_of_budget = true;
+    'grids: for round in 0..4 {
+        let shrink = 0.25f64.powi(round);
+        for mut p in grid(kind) {
+            p.ki_ratio *= shrink;
+            p.k_tau *= shrink;
+            p.d_tau_factor *= shrink;
+            if let Probe::Budget = s.probe(&p.to_x(kind), Stage::Grid) {
+                out_of_budget = true;
+                break 'grids;
+            }
+        }
+        if s.best.is_some() {
             break;
         }
     }
     // 2. Coordinate descent, keeping 2n evaluations for the bracket.
-    let reserve = 2 * n;
+    let reserve = 3 * n;
     let min_step = 1.02f64.ln();
     let mut step: Vec<f64> = (0..n)
         .map(|i| match i {
@@ -621,19 +657,33 @@ pub fn tune_with(
     // 3. Bracket: every coordinate of the winner gets a neighbour on both sides, and the
     // report says what each is.
     let mut bounds = Vec::new();
-    if let Some(x0) = s.best.as_ref().map(|b| b.0.clone()) {
-        for i in 0..n {
-            for d in [-1.0, 1.0] {
-                if neighbour(&s, &x0, i, d, 1.3f64.ln()).is_none() {
-                    let mut x = x0.clone();
-                    x[i] += d * 1.1f64.ln();
-                    clamp_x(&mut x);
-                    if key(&x) != key(&x0) {
-                        // A better neighbour moves the winner; the bracket is then reported
-                        // around the new one as far as it goes.
-                        let _ = s.probe(&x, Stage::Bracket);
-                    }
+    if s.best.is_some() {
+        // While more than the final bracket's 2n evaluations remain, a better neighbour becomes
+        // the winner and is bracketed in turn; the final bracket never moves it.
+        loop {
+            let x0 = s.best.as_ref().expect("some").0.clone();
+            let mut moved = false;
+            let missing: Vec<(usize, f64)> = (0..n)
+                .flat_map(|i| [(i, -1.0), (i, 1.0)])
+                .filter(|&(i, d)| neighbour(&s, &x0, i, d, 1.3f64.ln()).is_none())
+                .collect();
+            let final_pass = budget.saturating_sub(s.tried.len()) <= 2 * n;
+            for (i, d) in missing {
+                let mut x = x0.clone();
+                x[i] += d * 1.1f64.ln();
+                clamp_x(&mut x);
+                if key(&x) == key(&x0) {
+                    continue;
                 }
+                if final_pass {
+                    s.probe_score_only(&x);
+                } else if let Probe::Better = s.probe(&x, Stage::Bracket) {
+                    moved = true;
+                    break;
+                }
+            }
+            if !moved || s.tried.len() >= budget {
+                break;
             }
         }
         let x0 = s.best.as_ref().expect("some").0.clone();
@@ -653,6 +703,13 @@ pub fn tune_with(
                     Some((v, Verdict::Worse(sc) | Verdict::Best(sc))) => {
                         (format!("{v:.4}: worse, {sc:.4e} rad"), false)
                     }
+                    Some((v, Verdict::Unconfirmed(sc))) => (
+                        format!(
+                            "{v:.4}: better, {sc:.4e} rad, margin not run (the budget's \
+                             final bracket): the descent had not converged here"
+                        ),
+                        false,
+                    ),
                 }
             };
             let (below, lb) = side(-1.0);

@@ -953,7 +953,7 @@ mod tests {
     }
 
     fn arb_kind() -> impl Strategy<Value = ControllerKind> {
-        (0usize..5).prop_map(|i| ControllerKind::ALL[i])
+        (0usize..ControllerKind::ALL.len()).prop_map(|i| ControllerKind::ALL[i])
     }
 
     proptest! {

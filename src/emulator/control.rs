@@ -466,6 +466,49 @@ mod tests {
     }
 
     #[test]
+    fn composite_loop_is_eq17_on_the_estimated_link_angle() {
+        let mut l = lp();
+        l.torque.k_tau = 2.0;
+        l.torque.d_tau = 0.0;
+        l.composite = CompositeLoopParams {
+            enabled: true,
+            kp: 1000.0,
+            kd: 0.0,
+            stiffness: 1e4,
+        };
+        // τ = 10 N·m on the spring: q = θ − τ/K = 0.001 − 0.001 = 0. Target θ_t = 0.003 with
+        // offset 20: q_t = 0.003 − 0.002 = 0.001, τd = 1000·0.001 + 20 = 21,
+        // τm = 21 − 2·(10 − 21) = 43 (one tick of delay).
+        let s = Sensors {
+            tau: 10.0,
+            theta: 0.001,
+        };
+        let cmd = Command::Position {
+            theta: 0.003,
+            theta_dot: 0.0,
+            offset: 20.0,
+        };
+        l.tick(cmd, s);
+        l.tick(cmd, s);
+        assert!((l.last_torque() - 43.0).abs() < 1e-9, "{}", l.last_torque());
+        let want = crate::control::eq17::Eq17 {
+            kp: 1000.0,
+            kd: 0.0,
+            k_tau: 2.0,
+            d_tau: 0.0,
+        }
+        .torque(0.001, 0.0, 20.0, 10.0, 0.0, 150.0)
+        .1;
+        assert_eq!(l.last_torque(), want);
+        // Off: the same command runs the CSP position loop instead.
+        l.composite.enabled = false;
+        l.tick(cmd, s);
+        l.tick(cmd, s);
+        let pl = l.position;
+        assert!((l.last_torque() - (pl.kp * 0.002 + 20.0).min(150.0)).abs() < 1e-9);
+    }
+
+    #[test]
     fn differentiator_tracks_a_ramp() {
         let mut l = lp();
         l.torque.enabled = true;
