@@ -38,6 +38,39 @@ def held_out(cfg, c, suffix=""):
     return None if a is None or b is None else (a + b) / 2
 
 
+def checks(x):
+    """The tuner's checks (src/bridge/tune.rs `check`) on one run: [] or the failures."""
+    if not ok(x):
+        return ["fault"]
+    out = []
+    if x["saturated_cycles"] > 0.01 * x["cycles"]:
+        out.append(f"bridge saturated {x['saturated_cycles']}/{x['cycles']} cycles")
+    if x.get("drive_saturated_ticks", 0) > 0.01 * max(x.get("drive_ticks", 0), 1):
+        out.append(f"drive saturated {x['drive_saturated_ticks']}/{x['drive_ticks']} ticks")
+    if x["residual_error_rad"] >= 1e-2:
+        out.append(f"residual {x['residual_error_rad'] * 1e3:.1f} mrad")
+    if x["residual_torque_ripple_nm"] >= 5.0:
+        out.append(f"ripple {x['residual_torque_ripple_nm']:.1f} N·m")
+    return out
+
+
+def verdict(cfg, c, cases):
+    bad = []
+    for case in cases:
+        for w in checks(get(cfg, c, case)):
+            bad.append(f"{case}: {w}")
+    return "pass" if not bad else "; ".join(bad)
+
+
+def best_pd(cfg):
+    """The better held-out RMS of pd and pd-motor, among those that pass the checks there."""
+    cand = [(held_out(cfg, c), c) for c in PDS if verdict(cfg, c, ["circle-b", "sine-b"]) == "pass"]
+    cand = [x for x in cand if x[0] is not None]
+    if not cand:
+        cand = [(held_out(cfg, c), c) for c in PDS if held_out(cfg, c) is not None]
+    return min(cand, default=(None, None))
+
+
 def f(v, d=3):
     return "—" if v is None else f"{v:.{d}f}"
 
@@ -71,12 +104,21 @@ print(
     "sample outside 0.1 mrad (— : still outside at the end of the 1.5 s window; then the final\n"
     "error is given).\n"
 )
-print("## Summary: held-out RMS (mean of circle-b and sine-b), mrad, and ratio to the best bus-rate PD\n")
+print(
+    "The last column applies the tuner's checks (no fault, torque clamped in at most 1 % of the\n"
+    "time in the bridge and in the drives, residual error < 10 mrad and torque ripple < 5 N·m\n"
+    "after the stop) to the runs the tuner never saw: a controller can score well on a held-out\n"
+    "path and still fail there.\n"
+)
+print(
+    "## Summary: held-out RMS (mean of circle-b and sine-b), mrad, and ratio to the best bus-rate PD\n\n"
+    "The best bus-rate PD is the better of `pd` and `pd-motor` among those that pass the checks on\n"
+    "the held-out paths (both, if neither does).\n"
+)
 print("| configuration | " + " | ".join(CTLS) + " | sp-drive / pd-drive |")
 print("|---|" + "---|" * (len(CTLS) + 1))
 for cfg in cfgs:
-    best = [held_out(cfg, c) for c in PDS]
-    best = min([b for b in best if b is not None], default=None)
+    best, _ = best_pd(cfg)
     cells = []
     for c in CTLS:
         v = held_out(cfg, c)
@@ -94,11 +136,10 @@ for cfg in cfgs:
     print(
         "| controller | training circle / sine | held-out circle-b / sine-b | ratio vs best PD (held-out) "
         "| +2 kg circle-b / sine-b | impulse peak (mrad) | settling to 0.1 mrad (s) | residual after stop, circle-b (mrad) "
-        "| ripple (N·m) | peak current (A) | drive saturated ticks |"
+        "| ripple (N·m) | peak current (A) | tuner's checks on held-out / +2 kg |"
     )
     print("|---|---|---|---|---|---|---|---|---|---|---|")
-    best = [held_out(cfg, c) for c in PDS]
-    best = min([b for b in best if b is not None], default=None)
+    best, _ = best_pd(cfg)
     for c in CTLS:
         h = held_out(cfg, c)
         if h is None:
@@ -121,6 +162,7 @@ for cfg in cfgs:
         print(
             f"| {f(rms(cfg, c, 'circle-b+2kg'))} / {f(rms(cfg, c, 'sine-b+2kg'))} | {peak} | {settle} "
             f"| {f(cb['residual_error_rad'] * 1e3, 4)} | {f(cb['residual_torque_ripple_nm'], 3)} "
-            f"| {f(cb['peak_current_a'], 2)} | {cb.get('drive_saturated_ticks', 0)} |"
+            f"| {f(cb['peak_current_a'], 2)} | {verdict(cfg, c, ['circle-b', 'sine-b'])} / "
+            f"{verdict(cfg, c, ['circle-b+2kg', 'sine-b+2kg'])} |"
         )
     print()

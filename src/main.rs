@@ -31,7 +31,9 @@ fn six(s: &str) -> Result<[f64; 6], String> {
 /// A controller name (`--controller`).
 fn controller(s: &str) -> Result<urcan::control::ControllerKind, String> {
     urcan::control::ControllerKind::from_name(s).ok_or_else(|| {
-        format!("unknown controller '{s}': expected pd, pd-motor, sp, sp-central, pd-drive or sp-drive")
+        format!(
+            "unknown controller '{s}': expected pd, pd-motor, sp, sp-central, pd-drive or sp-drive"
+        )
     })
 }
 
@@ -594,8 +596,7 @@ fn run(cli: Cli) -> Result<(), CommandError> {
             if plant.impulse.is_some() {
                 return Err(CommandError(
                     "--impulse is for `urcan sim`: the tuner scores tracking".into(),
-                )
-                .into());
+                ));
             }
             // The file the gains go into must load before the (long) search, not after it.
             if let Some(p) = write.as_deref() {

@@ -78,7 +78,10 @@ fn headline_figures_hold_within_fifteen_percent() {
             kind.name()
         );
         if (r / rms - 1.0).abs() > 0.15 {
-            failures.push(format!("{} {path:?}: RMS {r:.4} mrad, README {rms}", kind.name()));
+            failures.push(format!(
+                "{} {path:?}: RMS {r:.4} mrad, README {rms}",
+                kind.name()
+            ));
         }
         if (e - residual).abs() > (0.25 * residual).max(1e-3) {
             failures.push(format!(
@@ -117,7 +120,11 @@ fn impulse_figures_hold() {
         o.tail_s = 0.3 + 0.01 + 1.5;
         let r = run_opts(&o).impulse.expect("impulse report");
         let p = r.peak_deviation_rad * 1e3;
-        eprintln!("{}: peak {p:.3} mrad (README {peak}), settling {:?} s (README {settle:?})", kind.name(), r.settling_time_s);
+        eprintln!(
+            "{}: peak {p:.3} mrad (README {peak}), settling {:?} s (README {settle:?})",
+            kind.name(),
+            r.settling_time_s
+        );
         if (p / peak - 1.0).abs() > 0.15 {
             failures.push(format!("{}: peak {p:.3} mrad, README {peak}", kind.name()));
         }

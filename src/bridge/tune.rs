@@ -773,7 +773,10 @@ fn neighbour<F: FnMut(&TuneProgress<'_>)>(
         if delta <= 0.0 || delta * 1e-4 > within + 1e-9 {
             continue;
         }
-        if best.as_ref().is_none_or(|b| (b.0 - k0[i]).abs() > (k[i] - k0[i]).abs()) {
+        if best
+            .as_ref()
+            .is_none_or(|b| (b.0 - k0[i]).abs() > (k[i] - k0[i]).abs())
+        {
             best = Some((k[i], v.clone()));
         }
     }

@@ -122,7 +122,10 @@ pub fn run(
                 None => "not run".into(),
             }
         )?;
-        writeln!(out, "  where the optimum sits (nearest evaluated neighbours):")?;
+        writeln!(
+            out,
+            "  where the optimum sits (nearest evaluated neighbours):"
+        )?;
         for b in &r.bounds {
             writeln!(
                 out,

@@ -264,7 +264,13 @@ impl DriveLoop {
             Command::Torque(td) if !self.torque.enabled => (Some(sat(td)), 0.0),
             Command::Torque(td) => (
                 None,
-                eq17::fast(td, s.tau, self.tau_dot, self.torque.k_tau, self.torque.d_tau),
+                eq17::fast(
+                    td,
+                    s.tau,
+                    self.tau_dot,
+                    self.torque.k_tau,
+                    self.torque.d_tau,
+                ),
             ),
             Command::Position {
                 theta,
@@ -282,14 +288,7 @@ impl DriveLoop {
                 let q = eq17::link_angle(s.theta, s.tau, k);
                 let qd = self.theta_dot - self.tau_dot / k;
                 let q_t = eq17::link_angle(theta, offset, k);
-                let (_, tm) = law.torque(
-                    q_t - q,
-                    theta_dot - qd,
-                    offset,
-                    s.tau,
-                    self.tau_dot,
-                    lim,
-                );
+                let (_, tm) = law.torque(q_t - q, theta_dot - qd, offset, s.tau, self.tau_dot, lim);
                 (None, tm)
             }
             Command::Position {

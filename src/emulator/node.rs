@@ -583,9 +583,7 @@ impl Node {
             objects::TORQUE_LOOP
             | objects::POSITION_LOOP
             | objects::COMPOSITE_LOOP
-            | o402::MAX_TORQUE => {
-                self.load_loop_params()
-            }
+            | o402::MAX_TORQUE => self.load_loop_params(),
             _ => {}
         }
         let _ = sub;

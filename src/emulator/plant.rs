@@ -614,8 +614,7 @@ impl ArmPlant {
     /// End of a step: a slipping rotor whose velocity changed sign stops (and sticks).
     fn stop_crossings(&mut self) {
         for i in 0..6 {
-            if self.sticks(i) && !self.stuck[i] && self.state.thetad[i] * self.slip_dir[i] <= 0.0
-            {
+            if self.sticks(i) && !self.stuck[i] && self.state.thetad[i] * self.slip_dir[i] <= 0.0 {
                 self.state.thetad[i] = 0.0;
                 self.stuck[i] = true;
             }
