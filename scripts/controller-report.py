@@ -71,6 +71,15 @@ def best_pd(cfg):
     return min(cand, default=(None, None))
 
 
+def fast_stop(cfg, c):
+    x = get(cfg, c, "circle-stop")
+    if x is None:
+        return "not run"
+    if not ok(x):
+        return "fault"
+    return f"{x['residual_error_rad'] * 1e3:.4f} / {x['residual_torque_ripple_nm']:.3f}"
+
+
 def f(v, d=3):
     return "—" if v is None else f"{v:.{d}f}"
 
@@ -102,7 +111,8 @@ print(
     "`impulse` is a 20 N·m torque about the base y axis at the flange for 10 ms during a hold\n"
     "(`--trajectory hold --impulse 0,20,0`): peak joint deviation and the time until the last\n"
     "sample outside 0.1 mrad (— : still outside at the end of the 1.5 s window; then the final\n"
-    "error is given).\n"
+    "error is given). Fast stop: `circle-stop` (`circle-b`, one revolution, 0.2 s ramps instead of\n"
+    "1 s): the residual error and torque ripple in the 0.5 s after it stops.\n"
 )
 print(
     "The last column applies the tuner's checks (no fault, torque clamped in at most 1 % of the\n"
@@ -136,9 +146,9 @@ for cfg in cfgs:
     print(
         "| controller | training circle / sine | held-out circle-b / sine-b | ratio vs best PD (held-out) "
         "| +2 kg circle-b / sine-b | impulse peak (mrad) | settling to 0.1 mrad (s) | residual after stop, circle-b (mrad) "
-        "| ripple (N·m) | peak current (A) | tuner's checks on held-out / +2 kg |"
+        "| ripple (N·m) | fast stop: residual (mrad) / ripple (N·m) | peak current (A) | tuner's checks on held-out / +2 kg |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     best, _ = best_pd(cfg)
     for c in CTLS:
         h = held_out(cfg, c)
@@ -162,7 +172,7 @@ for cfg in cfgs:
         print(
             f"| {f(rms(cfg, c, 'circle-b+2kg'))} / {f(rms(cfg, c, 'sine-b+2kg'))} | {peak} | {settle} "
             f"| {f(cb['residual_error_rad'] * 1e3, 4)} | {f(cb['residual_torque_ripple_nm'], 3)} "
-            f"| {f(cb['peak_current_a'], 2)} | {verdict(cfg, c, ['circle-b', 'sine-b'])} / "
+            f"| {fast_stop(cfg, c)} | {f(cb['peak_current_a'], 2)} | {verdict(cfg, c, ['circle-b', 'sine-b'])} / "
             f"{verdict(cfg, c, ['circle-b+2kg', 'sine-b+2kg'])} |"
         )
     print()

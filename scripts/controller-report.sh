@@ -4,7 +4,8 @@
 # the same budget, tuned on the training paths circle and sine), reported on the held-out
 # paths circle-b and sine-b, with a 2 kg payload the controller does not know (on the held-out
 # paths), and for a 20 N*m, 10 ms torque pulse about the base y axis at the flange during a
-# hold. Plant: stick-slip friction, datasheet-like sensor noise (the defaults of `urcan sim`).
+# hold, and the vibration left after a fast stop (circle-stop: 0.2 s ramps). Plant: stick-slip
+# friction, datasheet-like sensor noise (the defaults of `urcan sim`).
 #
 # Stiffness K = 1e4 / 2.5e4 / 5e4 / 1e5 N*m/rad for joints 1-3 (every joint's K scaled by the
 # same factor; 5e4 is the shipped config/ur5.toml, tuned by `urcan tune --write`), at 500 Hz,
@@ -59,6 +60,7 @@ one() {
             echo "{\"cfg\":\"$name\",\"c\":\"$c\",\"case\":\"$p+2kg\",\"r\":$(sim "$cfg" "$c" --trajectory "$p" --payload 2)}"
         done
         echo "{\"cfg\":\"$name\",\"c\":\"$c\",\"case\":\"impulse\",\"r\":$(sim "$cfg" "$c" --trajectory hold --impulse 0,20,0)}"
+        echo "{\"cfg\":\"$name\",\"c\":\"$c\",\"case\":\"circle-stop\",\"r\":$(sim "$cfg" "$c" --trajectory circle-stop)}"
         note "$name: measured $c"
     done
 }

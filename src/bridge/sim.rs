@@ -42,6 +42,11 @@ pub enum PathKind {
     #[value(name = "sine-b")]
     #[serde(rename = "sine-b")]
     SineB,
+    /// The held-out circle (`circle-b`) with a fast stop: one revolution, 0.2 s ramps
+    /// instead of 1 s; its residual error and ripple are the vibration left after a fast stop.
+    #[value(name = "circle-stop")]
+    #[serde(rename = "circle-stop")]
+    CircleStop,
     /// Stand still at the start pose.
     Hold,
 }
@@ -180,6 +185,19 @@ pub fn build_path(cfg: &Config, kind: PathKind) -> Result<Trajectory, String> {
                 radius: 0.15,
                 plane: crate::control::trajectory::PathPlane::Xy,
                 period_s: 2.5,
+                ..CircleParams::default()
+            },
+        ),
+        PathKind::CircleStop => Trajectory::circle(
+            &arm,
+            &params,
+            &COMFORTABLE_POSE,
+            &CircleParams {
+                radius: 0.15,
+                plane: crate::control::trajectory::PathPlane::Xy,
+                period_s: 2.5,
+                revolutions: 1,
+                ramp_s: 0.2,
                 ..CircleParams::default()
             },
         ),
