@@ -14,6 +14,7 @@ fn lossless(p: &mut ArmPlant) {
         let mut j = *p.joint(i);
         j.viscous = 0.0;
         j.coulomb = 0.0;
+        j.static_friction = 0.0;
         j.spring_damping = 0.0;
         p.set_joint(i, j);
     }
@@ -174,6 +175,7 @@ fn clamped_joint2(loop_gains: Option<(f32, f32)>) -> (urcan::emulator::Emulator,
         let mut j = *p.joint(1);
         j.viscous = 0.0;
         j.coulomb = 0.0;
+        j.static_friction = 0.0;
         j.spring_damping = 0.0;
         p.set_joint(1, j);
         let mut s = *p.state();

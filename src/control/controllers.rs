@@ -657,7 +657,7 @@ mod tests {
                     theta,
                     torque_offset,
                 } => {
-                    assert_eq!(kind, ControllerKind::PdDrive);
+                    assert!(kind.is_position_mode(), "{kind}");
                     for i in 0..6 {
                         assert!((torque_offset[i] - g[i]).abs() < 1e-12);
                         // The target includes the static deflection: the motor where it is.
@@ -822,6 +822,10 @@ mod tests {
         let mut cc = sp.config().clone();
         cc.sp_central.kp = cc.sp.kp;
         cc.sp_central.kd = cc.sp.kd;
+        // No integral action: it would accumulate between the steps compared here.
+        cc.sp.ki = [0.0; 6];
+        cc.sp_central.ki = [0.0; 6];
+        sp.set_config(&cc);
         spc.set_config(&cc);
         let mut m = JointMeasurements::at_rest(&Q0, &[0.0; 6], &p);
         m.q[1] -= 2e-3;
@@ -848,6 +852,9 @@ mod tests {
         let (cfg, p, d) = setup();
         let mut cc = cfg.control.clone();
         cc.sp.feed_forward = true;
+        // Rigid feed-forward alone: no friction feed-forward, no integral.
+        cc.friction_feed_forward = false;
+        cc.sp.ki = [0.0; 6];
         let mut c = Controller::new(ControllerKind::Sp, &cc, &p, d.clone());
         let r = Reference {
             q: Q0,

@@ -781,6 +781,7 @@ mod tests {
             let mut j = *p.joint(i);
             j.viscous = 0.0;
             j.coulomb = 0.0;
+            j.static_friction = 0.0;
             j.spring_damping = 0.0;
             p.set_joint(i, j);
         }
