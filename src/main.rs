@@ -31,7 +31,9 @@ fn six(s: &str) -> Result<[f64; 6], String> {
 /// A controller name (`--controller`).
 fn controller(s: &str) -> Result<urcan::control::ControllerKind, String> {
     urcan::control::ControllerKind::from_name(s).ok_or_else(|| {
-        format!("unknown controller '{s}': expected pd, pd-motor, sp, sp-central or pd-drive")
+        format!(
+            "unknown controller '{s}': expected pd, pd-motor, sp, sp-central, pd-drive or sp-drive"
+        )
     })
 }
 
@@ -311,7 +313,7 @@ enum Command {
         /// Preset or config file.
         #[arg(long, visible_alias = "model", default_value = "ur5")]
         config: String,
-        /// pd, pd-motor, sp, sp-central or pd-drive.
+        /// pd, pd-motor, sp, sp-central, pd-drive or sp-drive.
         #[arg(long, default_value = "sp", value_parser = controller)]
         controller: urcan::control::ControllerKind,
         /// Path to track.
@@ -337,13 +339,15 @@ enum Command {
         /// jogs may have "for") against the simulated arm instead of running a path.
         #[arg(long)]
         script: Option<std::path::PathBuf>,
+        #[command(flatten)]
+        plant_args: commands::sim::PlantArgs,
     },
     /// Search a controller's gains on the simulated plant (one procedure for all, 20 % margin).
     Tune {
         /// Preset or config file.
         #[arg(long, visible_alias = "model", default_value = "ur5")]
         config: String,
-        /// pd, pd-motor, sp, sp-central or pd-drive.
+        /// pd, pd-motor, sp, sp-central, pd-drive or sp-drive.
         #[arg(long, value_parser = controller)]
         controller: urcan::control::ControllerKind,
         /// Write the best gains into this config file's [control] table.
@@ -352,9 +356,12 @@ enum Command {
         /// Print JSON (every candidate).
         #[arg(long)]
         json: bool,
-        /// Stop after this many candidates (a quick look; refuses --write).
+        /// Evaluation budget (default 150, the same for every controller; another value is a
+        /// quick look and refuses --write).
         #[arg(long)]
         budget: Option<usize>,
+        #[command(flatten)]
+        plant_args: commands::sim::PlantArgs,
     },
     /// The bridge: boot, configure and drive the arm on a CAN interface until Ctrl-C/SIGTERM.
     Run {
@@ -364,7 +371,7 @@ enum Command {
         /// Preset or config file.
         #[arg(long, visible_alias = "model", default_value = "ur5")]
         config: String,
-        /// pd, pd-motor, sp, sp-central or pd-drive.
+        /// pd, pd-motor, sp, sp-central, pd-drive or sp-drive.
         #[arg(long, default_value = "sp", value_parser = controller)]
         controller: urcan::control::ControllerKind,
         /// What to do once enabled: hold the pose, or move to a path's start and run it.
@@ -569,6 +576,7 @@ fn run(cli: Cli) -> Result<(), CommandError> {
             log,
             plant,
             script: Some(script),
+            plant_args: _,
         } => {
             let cfg = Config::from_model_arg(&config)?;
             let _ = (trajectory, duration, plot, log);
@@ -584,12 +592,18 @@ fn run(cli: Cli) -> Result<(), CommandError> {
             log,
             plant,
             script: None,
+            plant_args,
         } => {
             let cfg = Config::from_model_arg(&config)?;
             let kind = controller;
             let mut o = urcan::bridge::sim::SimOptions::new(kind, trajectory);
             o.duration_s = duration;
             o.solver = plant;
+            o.plant = plant_args.settings()?;
+            if let Some(i) = &o.plant.impulse {
+                // Record the response for 1.5 s after the pulse.
+                o.tail_s = o.tail_s.max(i.at_s + i.duration_s + 1.5);
+            }
             commands::sim::run(&cfg, &o, json, plot.as_deref(), log.as_deref(), &mut out)
                 .map(|_| ())
         }
@@ -599,13 +613,28 @@ fn run(cli: Cli) -> Result<(), CommandError> {
             write,
             json,
             budget,
+            plant_args,
         } => {
             let cfg = Config::from_model_arg(&config)?;
+            let plant = plant_args.settings()?;
+            if plant.impulse.is_some() {
+                return Err(CommandError(
+                    "--impulse is for `urcan sim`: the tuner scores tracking".into(),
+                ));
+            }
             // The file the gains go into must load before the (long) search, not after it.
             if let Some(p) = write.as_deref() {
                 Config::load(p)?;
             }
-            let opts = urcan::bridge::tune::TuneOptions { budget };
+            let mut sim = urcan::bridge::sim::SimOptions::new(
+                controller,
+                urcan::bridge::sim::PathKind::Circle,
+            );
+            sim.plant = plant;
+            let opts = urcan::bridge::tune::TuneOptions {
+                budget,
+                sim: Some(sim),
+            };
             commands::tune::run(&cfg, controller, &opts, write.as_deref(), json, &mut out)
                 .map(|_| ())
         }

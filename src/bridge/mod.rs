@@ -13,6 +13,7 @@
 
 pub mod budget;
 pub mod clock;
+pub mod disturb;
 pub mod lockstep;
 pub mod master;
 pub mod motion;

@@ -6,7 +6,9 @@
 //! transmission type, validate the PDO. Drives that enforce the order (ours does, real ones do)
 //! abort any other sequence.
 
-use super::pdo_map::{CSP_GAINS, RPDO1_MAP, RPDO2_MAP, TORQUE_LOOP, TPDO1_MAP, TPDO2_MAP};
+use super::pdo_map::{
+    COMPOSITE_LOOP, CSP_GAINS, RPDO1_MAP, RPDO2_MAP, TORQUE_LOOP, TPDO1_MAP, TPDO2_MAP,
+};
 use crate::canopen::cia402::word::ModeOfOperation;
 use crate::config::Config;
 use crate::units::DriveScaling;
@@ -39,6 +41,9 @@ pub struct DriveSetup {
     pub loop_rate_hz: u32,
     /// CSP position-loop gains (Kp, Kd) per joint.
     pub csp_gains: Option<[(f64, f64); 6]>,
+    /// Composite (eq. 17) loop in the drive, CSP (`sp-drive`): (Kp, Kd on the link angle,
+    /// nominal K) per joint, written to 0x2050 (Kτ, Dτ go to 0x2010 via `torque_loop`).
+    pub composite: Option<[(f64, f64, f64); 6]>,
 }
 
 impl DriveSetup {
@@ -49,6 +54,7 @@ impl DriveSetup {
             torque_loop: None,
             loop_rate_hz: 4000,
             csp_gains: None,
+            composite: None,
         }
     }
 }
@@ -259,6 +265,16 @@ pub fn plan(cfg: &Config, j: usize, setup: &DriveSetup) -> Vec<SdoStep> {
         v.push(w(CSP_GAINS, 1, &(kp as f32).to_le_bytes()));
         v.push(w(CSP_GAINS, 2, &(kd as f32).to_le_bytes()));
     }
+    match setup.composite {
+        Some(g) => {
+            let (kp, kd, k) = g[j];
+            v.push(w(COMPOSITE_LOOP, 2, &(kp as f32).to_le_bytes()));
+            v.push(w(COMPOSITE_LOOP, 3, &(kd as f32).to_le_bytes()));
+            v.push(w(COMPOSITE_LOOP, 4, &(k as f32).to_le_bytes()));
+            v.push(w(COMPOSITE_LOOP, 1, &[1]));
+        }
+        None => v.push(w(COMPOSITE_LOOP, 1, &[0])),
+    }
     // Read back the final value of every object written.
     let mut finals: Vec<(u16, u8, Vec<u8>)> = Vec::new();
     for s in &v {
@@ -335,6 +351,46 @@ mod tests {
             index: 0x1600,
             sub: 0,
             data: vec![2]
+        }));
+    }
+
+    #[test]
+    fn sp_drive_writes_and_reads_back_the_composite_loop() {
+        let cfg = Config::preset("ur5").unwrap();
+        let mut setup = DriveSetup::cst();
+        setup.mode = ModeOfOperation::CSP;
+        setup.torque_loop = Some([(2.0, 0.004); 6]);
+        setup.composite = Some([(5000.0, 40.0, 5e4); 6]);
+        let p = plan(&cfg, 1, &setup);
+        let f = |x: f64| (x as f32).to_le_bytes().to_vec();
+        for (sub, data) in [(1u8, vec![1u8]), (2, f(5000.0)), (3, f(40.0)), (4, f(5e4))] {
+            let w = SdoStep::Write {
+                index: COMPOSITE_LOOP,
+                sub,
+                data: data.clone(),
+            };
+            let v = SdoStep::Verify {
+                index: COMPOSITE_LOOP,
+                sub,
+                data,
+            };
+            let (iw, iv) = (
+                p.iter().position(|s| *s == w).expect("written"),
+                p.iter().position(|s| *s == v).expect("read back"),
+            );
+            assert!(iw < iv);
+        }
+        // Kτ, Dτ of the fast part go to the torque loop, as for `sp`.
+        assert!(p.contains(&SdoStep::Verify {
+            index: TORQUE_LOOP,
+            sub: 2,
+            data: f(2.0)
+        }));
+        // Without it the loop is switched off explicitly (a drive keeps its last setting).
+        assert!(plan(&cfg, 1, &DriveSetup::cst()).contains(&SdoStep::Write {
+            index: COMPOSITE_LOOP,
+            sub: 1,
+            data: vec![0]
         }));
     }
 

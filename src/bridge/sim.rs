@@ -27,10 +27,26 @@ use std::time::Instant;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum PathKind {
-    /// The paper's circle.
+    /// urcan's circle (the training path of `urcan tune`): 0.10 m radius in the vertical yz
+    /// plane, 2 s per revolution (0.31 m/s), two revolutions. The seed paper gives no radius,
+    /// period or duration; these are urcan's choice.
     Circle,
-    /// The paper's sine.
+    /// urcan's sine (training): 0.15 m excursion along z over a 0.3 m sweep along y, 3 s period.
     Sine,
+    /// Held out from tuning: 0.15 m radius in the horizontal xy plane, 2.5 s per revolution
+    /// (0.38 m/s), two revolutions.
+    #[value(name = "circle-b")]
+    #[serde(rename = "circle-b")]
+    CircleB,
+    /// Held out from tuning: 0.10 m excursion along y over a 0.25 m sweep along z, 2 s period.
+    #[value(name = "sine-b")]
+    #[serde(rename = "sine-b")]
+    SineB,
+    /// The held-out circle (`circle-b`) with a fast stop: one revolution, 0.2 s ramps
+    /// instead of 1 s; its residual error and ripple are the vibration left after a fast stop.
+    #[value(name = "circle-stop")]
+    #[serde(rename = "circle-stop")]
+    CircleStop,
     /// Stand still at the start pose.
     Hold,
 }
@@ -58,6 +74,8 @@ pub struct SimOptions {
     pub continue_after_fault: bool,
     /// The emulator's plant integrator.
     pub solver: crate::emulator::Solver,
+    /// Noise, friction model, payload and impulse of the emulated plant (`super::disturb`).
+    pub plant: super::disturb::PlantSettings,
 }
 
 impl SimOptions {
@@ -74,6 +92,7 @@ impl SimOptions {
             faults: Default::default(),
             continue_after_fault: false,
             solver: crate::emulator::Solver::Reference,
+            plant: Default::default(),
         }
     }
 }
@@ -125,6 +144,14 @@ pub struct SimReport {
     pub incomplete: bool,
     /// Cycles in which the controller clamped a joint to its torque limit.
     pub saturated_cycles: u64,
+    /// Drive ticks, summed over the drives, in which a drive clamped the torque of its own
+    /// loop (torque loop, CSP/CSV loop) or its current
+    /// ([`crate::emulator::control::DriveLoop::saturated_ticks`]).
+    pub drive_saturated_ticks: u64,
+    /// Drive ticks spent following a target, of the drive that spent most.
+    pub drive_ticks: u64,
+    /// The response to `plant.impulse`, if any.
+    pub impulse: Option<super::disturb::ImpulseReport>,
     /// RMS link tracking error per joint over the same samples, rad.
     pub rms_per_joint_rad: [f64; 6],
     /// Phase the master ended in.
@@ -150,6 +177,43 @@ pub fn build_path(cfg: &Config, kind: PathKind) -> Result<Trajectory, String> {
         PathKind::Sine => {
             Trajectory::sine(&arm, &params, &COMFORTABLE_POSE, &SineParams::default())
         }
+        PathKind::CircleB => Trajectory::circle(
+            &arm,
+            &params,
+            &COMFORTABLE_POSE,
+            &CircleParams {
+                radius: 0.15,
+                plane: crate::control::trajectory::PathPlane::Xy,
+                period_s: 2.5,
+                ..CircleParams::default()
+            },
+        ),
+        PathKind::CircleStop => Trajectory::circle(
+            &arm,
+            &params,
+            &COMFORTABLE_POSE,
+            &CircleParams {
+                radius: 0.15,
+                plane: crate::control::trajectory::PathPlane::Xy,
+                period_s: 2.5,
+                revolutions: 1,
+                ramp_s: 0.2,
+                ..CircleParams::default()
+            },
+        ),
+        PathKind::SineB => Trajectory::sine(
+            &arm,
+            &params,
+            &COMFORTABLE_POSE,
+            &SineParams {
+                amplitude: 0.10,
+                sweep: 0.25,
+                sweep_axis: crate::control::trajectory::Axis::Z,
+                excursion_axis: crate::control::trajectory::Axis::Y,
+                period_s: 2.0,
+                ..SineParams::default()
+            },
+        ),
         PathKind::Hold => Ok(Trajectory::Hold(COMFORTABLE_POSE)),
     }
     .map_err(|e| format!("{kind:?} path: {e}"))
@@ -226,9 +290,11 @@ pub fn simulate_on_with(
         EmulatorOptions {
             faults: opts.faults.clone(),
             solver: opts.solver,
+            noise: opts.plant.noise,
             ..EmulatorOptions::default()
         },
     );
+    let mut disturb = super::disturb::Disturbances::new(cfg, &opts.plant, &mut emu);
     let mut events = Vec::new();
     let mut per_joint = ([0.0f64; 6], 0usize);
     emu.plant_mut().settle_at(&start_q);
@@ -309,6 +375,7 @@ pub fn simulate_on_with(
                 }) {
                     let jm = &jm;
                     let tp = sample.t - t0;
+                    disturb.cycle(tp, &jm.q, &sample.reference.q, &mut emu);
                     if tp > period_us as f64 * 1e-6 && tp <= t1 - t0 + 0.5 {
                         m.record(tp, &sample.reference, jm);
                         for j in 0..6 {
@@ -406,6 +473,18 @@ pub fn simulate_on_with(
         errors,
         incomplete,
         saturated_cycles: tel.motion.saturated_cycles,
+        drive_saturated_ticks: emu
+            .nodes()
+            .iter()
+            .map(|n| n.control().saturated_ticks())
+            .sum(),
+        impulse: disturb.report(),
+        drive_ticks: emu
+            .nodes()
+            .iter()
+            .map(|n| n.control().active_ticks())
+            .max()
+            .unwrap_or(0),
         rms_per_joint_rad: std::array::from_fn(|j| {
             (per_joint.0[j] / per_joint.1.max(1) as f64).sqrt()
         }),

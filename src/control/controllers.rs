@@ -1,4 +1,4 @@
-//! The five controllers (docs/architecture.md, "Control"), behind one [`Controller`].
+//! The six controllers (docs/architecture.md, "Control"), behind one [`Controller`].
 //!
 //! All torques are link side (N·m after the gear; the motor torque of eq. 17 is N·τm here).
 //!
@@ -9,6 +9,9 @@
 //! | `sp` | CST | τd = Kp·e + Kd·ė + g(q) [+ M(q)q̈_d + C(q,q̇_d)q̇_d]; the drive closes τm = τd − Kτ(τ − τd) − Dτ·τ̇ |
 //! | `sp-central` | CST | τm = τd − Kτ(τ − τd) − ε·Dτ·τ̇, τd as in `sp`, all at the bus rate |
 //! | `pd-drive` | CSP | θ_target = q_d(t+T) + g(q_d(t+T))/K, torque offset g(q_d(t+T)); the drive's PD |
+//! | `sp-drive` | CSP | streamed as `pd-drive` (θ_target = q_d + τ_ff/K, offset τ_ff); the drive runs all of eq. 17 |
+//!
+//! Every `sp` variant computes eq. 17 with [`crate::control::eq17`], the one implementation.
 //!
 //! ## Why the slow/fast split (`sp`)
 //! With K = Kε/ε² the elastic arm separates into a slow rigid model in q and a fast, lightly
@@ -40,6 +43,7 @@
 //! difference between the last command sent and the new law's output, adds it so that the first
 //! command equals the last, and lets it decay with `bumpless_time_constant_s`.
 
+use crate::control::eq17;
 use crate::control::{ControlConfig, ControllerKind, JointMeasurements, JointParams, Reference};
 use crate::model::{Dynamics, Joints};
 use serde::Serialize;
@@ -103,6 +107,18 @@ pub struct DriveTorqueLoop {
     pub d_tau: Joints,
 }
 
+/// Gains of the drives' composite loop (`sp-drive`, object 0x2050), written at boot; the fast
+/// part's Kτ, Dτ go to the torque loop (0x2010) as for `sp`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct DriveCompositeLoop {
+    /// Slow-part stiffness on the link angle, N·m/rad.
+    pub kp: Joints,
+    /// Slow-part damping, N·m·s/rad.
+    pub kd: Joints,
+    /// Nominal joint stiffness the drive estimates q = θ − τ/K with, N·m/rad.
+    pub stiffness: Joints,
+}
+
 /// Gains of the drives' position loop (`pd-drive`), to be written to the drives at boot.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct DrivePositionLoop {
@@ -132,7 +148,12 @@ pub struct Controller {
     bump: Bump,
     last: Option<Command>,
     saturated: [bool; 6],
+    /// ∫e dt per joint (integral action), rad·s.
+    integral: Joints,
 }
+
+/// Velocity scale of the friction feed-forward's tanh, rad/s.
+pub const FRICTION_FF_VELOCITY: f64 = 0.005;
 
 fn clamp(x: f64, lim: f64) -> f64 {
     x.clamp(-lim, lim)
@@ -155,6 +176,7 @@ impl Controller {
             bump: Bump::None,
             last: None,
             saturated: [false; 6],
+            integral: [0.0; 6],
         }
     }
 
@@ -211,12 +233,72 @@ impl Controller {
         self.last = None;
         self.bump = Bump::None;
         self.fault = None;
+        self.integral = [0.0; 6];
+    }
+
+    /// The integral gains of the running controller.
+    fn ki(&self) -> &Joints {
+        match self.kind {
+            ControllerKind::Pd => &self.cfg.pd.ki,
+            ControllerKind::PdMotor => &self.cfg.pd_motor.ki,
+            ControllerKind::Sp => &self.cfg.sp.ki,
+            ControllerKind::SpCentral => &self.cfg.sp_central.ki,
+            ControllerKind::PdDrive => &self.cfg.pd_drive.ki,
+            ControllerKind::SpDrive => &self.cfg.sp_drive.ki,
+        }
+    }
+
+    /// The error the running controller's proportional term acts on: the motor angle for
+    /// `pd-motor` and `pd-drive` (toward q_d + g(q_d)/K), the link angle for the others.
+    fn p_error(&self, m: &JointMeasurements, r: &Reference) -> Joints {
+        match self.kind {
+            ControllerKind::PdMotor | ControllerKind::PdDrive => {
+                let gd = self.dynamics.gravity_torque(&r.q);
+                std::array::from_fn(|i| r.q[i] + gd[i] / self.params.stiffness[i] - m.theta[i])
+            }
+            _ => std::array::from_fn(|i| r.q[i] - m.q[i]),
+        }
+    }
+
+    /// Integral action and friction feed-forward, the same for every controller: what is added
+    /// to the torque (CST) or the torque offset (CSP), N·m.
+    fn extra_torque(&self, r: &Reference) -> Joints {
+        let ki = self.ki();
+        std::array::from_fn(|i| {
+            let lim = self.cfg.integral_limit_fraction * self.params.torque_limit[i];
+            let int = clamp(ki[i] * self.integral[i], lim);
+            let fric = if self.cfg.friction_feed_forward {
+                self.params.coulomb_friction[i] * (r.qd[i] / FRICTION_FF_VELOCITY).tanh()
+            } else {
+                0.0
+            };
+            int + fric
+        })
+    }
+
+    /// Advances ∫e dt by one period (held while the last command was clamped, and within the
+    /// anti-windup limit).
+    fn integrate(&mut self, m: &JointMeasurements, r: &Reference, dt: f64) {
+        let e = self.p_error(m, r);
+        let ki = *self.ki();
+        for i in 0..6 {
+            if ki[i] <= 0.0 {
+                self.integral[i] = 0.0;
+                continue;
+            }
+            if self.saturated[i] {
+                continue;
+            }
+            let lim = self.cfg.integral_limit_fraction * self.params.torque_limit[i] / ki[i];
+            self.integral[i] = (self.integral[i] + e[i] * dt).clamp(-lim, lim);
+        }
     }
 
     /// Switches to another controller; the first command after the switch equals the last one.
     pub fn switch_to(&mut self, kind: ControllerKind) {
         if kind != self.kind {
             self.kind = kind;
+            self.integral = [0.0; 6];
             if self.last.is_some() {
                 self.bump = Bump::Pending;
             }
@@ -225,9 +307,25 @@ impl Controller {
 
     /// The drives' torque-loop gains when the running controller needs them (`sp`).
     pub fn drive_torque_loop(&self) -> Option<DriveTorqueLoop> {
-        (self.kind == ControllerKind::Sp).then_some(DriveTorqueLoop {
-            k_tau: self.cfg.sp.k_tau,
-            d_tau: self.cfg.sp.d_tau,
+        match self.kind {
+            ControllerKind::Sp => Some(DriveTorqueLoop {
+                k_tau: self.cfg.sp.k_tau,
+                d_tau: self.cfg.sp.d_tau,
+            }),
+            ControllerKind::SpDrive => Some(DriveTorqueLoop {
+                k_tau: self.cfg.sp_drive.k_tau,
+                d_tau: self.cfg.sp_drive.d_tau,
+            }),
+            _ => None,
+        }
+    }
+
+    /// The drives' composite-loop gains when the running controller needs them (`sp-drive`).
+    pub fn drive_composite_loop(&self) -> Option<DriveCompositeLoop> {
+        (self.kind == ControllerKind::SpDrive).then_some(DriveCompositeLoop {
+            kp: self.cfg.sp_drive.kp,
+            kd: self.cfg.sp_drive.kd,
+            stiffness: self.params.stiffness,
         })
     }
 
@@ -243,6 +341,7 @@ impl Controller {
     fn law(&self, m: &JointMeasurements, r: &Reference) -> Command {
         let k = &self.params.stiffness;
         let lim = &self.params.torque_limit;
+        let extra = self.extra_torque(r);
         let pd = |kp: &Joints, kd: &Joints, ff: bool| -> Joints {
             let base = if ff {
                 // M(q)q̈d + C(q,q̇d)q̇d + g(q) in one RNEA pass.
@@ -251,7 +350,13 @@ impl Controller {
                 self.dynamics.gravity_torque(&m.q)
             };
             std::array::from_fn(|i| {
-                kp[i] * (r.q[i] - m.q[i]) + kd[i] * (r.qd[i] - m.qd[i]) + base[i]
+                eq17::slow(
+                    kp[i],
+                    kd[i],
+                    r.q[i] - m.q[i],
+                    r.qd[i] - m.qd[i],
+                    base[i] + extra[i],
+                )
             })
         };
         match self.kind {
@@ -269,7 +374,10 @@ impl Controller {
                 Command::Torque {
                     tau: std::array::from_fn(|i| {
                         let theta_d = r.q[i] + gd[i] / k[i];
-                        kp[i] * (theta_d - m.theta[i]) + kd[i] * (r.qd[i] - m.theta_d[i]) + g[i]
+                        kp[i] * (theta_d - m.theta[i])
+                            + kd[i] * (r.qd[i] - m.theta_d[i])
+                            + g[i]
+                            + extra[i]
                     }),
                 }
             }
@@ -285,7 +393,7 @@ impl Controller {
                 Command::Torque {
                     tau: std::array::from_fn(|i| {
                         let td = clamp(td[i], lim[i]);
-                        td - g.k_tau[i] * (m.tau[i] - td) - g.d_tau[i] * m.tau_d[i]
+                        eq17::fast(td, m.tau[i], m.tau_d[i], g.k_tau[i], g.d_tau[i])
                     }),
                 }
             }
@@ -298,6 +406,20 @@ impl Controller {
                 };
                 Command::Position {
                     theta: std::array::from_fn(|i| r.q_next[i] + gn[i] / k[i]),
+                    torque_offset: std::array::from_fn(|i| offset[i] + extra[i]),
+                }
+            }
+            ControllerKind::SpDrive => {
+                // As `pd-drive`, with the deflection of the whole offset, so that the drive's
+                // link target θ − offset/K is q_d(t+T) itself.
+                let base = if self.cfg.feed_forward || self.cfg.sp_drive.feed_forward {
+                    self.dynamics.rnea(&r.q_next, &r.qd, &r.qdd)
+                } else {
+                    self.dynamics.gravity_torque(&r.q_next)
+                };
+                let offset: Joints = std::array::from_fn(|i| base[i] + extra[i]);
+                Command::Position {
+                    theta: std::array::from_fn(|i| r.q_next[i] + offset[i] / k[i]),
                     torque_offset: offset,
                 }
             }
@@ -398,6 +520,7 @@ impl Controller {
             self.last = Some(c);
             return c;
         }
+        self.integrate(meas, reference, dt);
         let raw = self.law(meas, reference);
         if !raw.is_finite() {
             self.fault = Some(ControlFault::NonFiniteOutput);
@@ -534,7 +657,7 @@ mod tests {
                     theta,
                     torque_offset,
                 } => {
-                    assert_eq!(kind, ControllerKind::PdDrive);
+                    assert!(kind.is_position_mode(), "{kind}");
                     for i in 0..6 {
                         assert!((torque_offset[i] - g[i]).abs() < 1e-12);
                         // The target includes the static deflection: the motor where it is.
@@ -699,6 +822,10 @@ mod tests {
         let mut cc = sp.config().clone();
         cc.sp_central.kp = cc.sp.kp;
         cc.sp_central.kd = cc.sp.kd;
+        // No integral action: it would accumulate between the steps compared here.
+        cc.sp.ki = [0.0; 6];
+        cc.sp_central.ki = [0.0; 6];
+        sp.set_config(&cc);
         spc.set_config(&cc);
         let mut m = JointMeasurements::at_rest(&Q0, &[0.0; 6], &p);
         m.q[1] -= 2e-3;
@@ -725,6 +852,9 @@ mod tests {
         let (cfg, p, d) = setup();
         let mut cc = cfg.control.clone();
         cc.sp.feed_forward = true;
+        // Rigid feed-forward alone: no friction feed-forward, no integral.
+        cc.friction_feed_forward = false;
+        cc.sp.ki = [0.0; 6];
         let mut c = Controller::new(ControllerKind::Sp, &cc, &p, d.clone());
         let r = Reference {
             q: Q0,
@@ -830,7 +960,7 @@ mod tests {
     }
 
     fn arb_kind() -> impl Strategy<Value = ControllerKind> {
-        (0usize..5).prop_map(|i| ControllerKind::ALL[i])
+        (0usize..ControllerKind::ALL.len()).prop_map(|i| ControllerKind::ALL[i])
     }
 
     proptest! {
@@ -947,23 +1077,46 @@ mod tests {
                         Command::Torque { tau } => match c.drive_torque_loop() {
                             Some(l) => std::array::from_fn(|i| {
                                 let tau_i = cfg.joints[i].stiffness * (th[i] - q[i]);
-                                tau[i]
-                                    - l.k_tau[i] * (tau_i - tau[i])
-                                    - l.d_tau[i] * drive_taud_v[i]
+                                eq17::fast(tau[i], tau_i, drive_taud_v[i], l.k_tau[i], l.d_tau[i])
                             }),
                             None => tau,
                         },
                         Command::Position {
                             theta,
                             torque_offset,
-                        } => {
-                            let g = c.drive_position_loop().unwrap();
-                            std::array::from_fn(|i| {
-                                g.kp[i] * (theta[i] - th[i])
-                                    + g.kd[i] * (target_rate[i] - thd[i])
-                                    + torque_offset[i]
-                            })
-                        }
+                        } => match (c.drive_composite_loop(), c.drive_torque_loop()) {
+                            (Some(g), Some(l)) => std::array::from_fn(|i| {
+                                // sp-drive: eq. 17 on q = θ − τ/K, as the emulated drive does.
+                                let k = g.stiffness[i];
+                                let tau_i = cfg.joints[i].stiffness * (th[i] - q[i]);
+                                let law = eq17::Eq17 {
+                                    kp: g.kp[i],
+                                    kd: g.kd[i],
+                                    k_tau: l.k_tau[i],
+                                    d_tau: l.d_tau[i],
+                                };
+                                let qe = eq17::link_angle(th[i], tau_i, k);
+                                let qde = thd[i] - drive_taud_v[i] / k;
+                                let qt = eq17::link_angle(theta[i], torque_offset[i], k);
+                                law.torque(
+                                    qt - qe,
+                                    target_rate[i] - qde,
+                                    torque_offset[i],
+                                    tau_i,
+                                    drive_taud_v[i],
+                                    p.torque_limit[i],
+                                )
+                                .1
+                            }),
+                            _ => {
+                                let g = c.drive_position_loop().unwrap();
+                                std::array::from_fn(|i| {
+                                    g.kp[i] * (theta[i] - th[i])
+                                        + g.kd[i] * (target_rate[i] - thd[i])
+                                        + torque_offset[i]
+                                })
+                            }
+                        },
                     };
                     for i in 0..6 {
                         tau_m[i] = tau_m[i].clamp(-p.torque_limit[i], p.torque_limit[i]);
@@ -1026,11 +1179,13 @@ mod tests {
                     crate::control::PdGains {
                         kp: [3000.0, 3000.0, 3000.0, kp, kp, kp],
                         kd: [40.0, 40.0, 40.0, kd, kd, kd],
+                        ki: [0.0; 6],
                     }
                 } else {
                     crate::control::PdGains {
                         kp: [kp, kp, kp, 300.0, 300.0, 300.0],
                         kd: [kd, kd, kd, 20.0, 20.0, 20.0],
+                        ki: [0.0; 6],
                     }
                 };
                 cc.pd = g;

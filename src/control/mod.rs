@@ -8,7 +8,8 @@
 //! - [`stream`]: [`ReferenceSource`], live references asked for once per cycle.
 //! - [`jog`]: the Cartesian and joint jog engine, a [`ReferenceSource`].
 //! - [`estimator`]: joint state (q, q̇, τ, τ̇) from the TPDO measurements.
-//! - [`controllers`]: the five controllers behind one [`Controller`].
+//! - [`controllers`]: the controllers behind one [`Controller`].
+//! - [`eq17`]: the composite law of eq. 17, the one implementation every `sp` variant uses.
 //! - [`config`]: the `[control]` table, every controller's gains as data.
 //! - [`metrics`]: tracking metrics and the tuner's instability detector.
 //!
@@ -30,6 +31,7 @@
 
 pub mod config;
 pub mod controllers;
+pub mod eq17;
 pub mod estimator;
 pub mod jog;
 pub mod metrics;
@@ -71,6 +73,9 @@ pub struct JointParams {
     pub acceleration_limit: Joints,
     /// Current ↔ torque conversion per joint.
     pub motor: [crate::model::motor::MotorLaw; 6],
+    /// The identified Coulomb friction, N·m: what friction feed-forward uses (the plant's
+    /// static friction and Stribeck part are not known to the controllers).
+    pub coulomb_friction: Joints,
 }
 
 impl JointParams {
@@ -87,6 +92,7 @@ impl JointParams {
             velocity_limit: j(&|j| j.velocity_limit),
             acceleration_limit: j(&|j| j.acceleration_limit),
             motor: std::array::from_fn(|i| crate::model::motor::MotorLaw::of_joint(&cfg.joints[i])),
+            coulomb_friction: j(&|j| j.coulomb_friction),
         }
     }
 }

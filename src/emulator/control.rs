@@ -2,7 +2,9 @@
 //! singular-perturbation controller), the CSP position loop, the CSV velocity loop and the
 //! stop ramp. Pure: one [`DriveLoop::tick`] per drive tick, sensors in, current command out.
 //!
-//! Joint-torque loop (CST with 0x2010:1 = 1), link side, τd the target joint torque:
+//! Joint-torque loop (CST with 0x2010:1 = 1), link side, τd the target joint torque (the fast
+//! part of eq. 17, [`crate::control::eq17::fast`]; in CSP with 0x2050:1 = 1 the drive runs all
+//! of eq. 17, see [`CompositeLoopParams`]):
 //!
 //! ```text
 //! τm_link = τd − Kτ (τ − τd) − Dτ τ̇
@@ -14,6 +16,7 @@
 //! current command at tick k+1. Open-loop CST (loop disabled) is a pure set-point: the target
 //! torque becomes the motor torque command at once, as CiA 402 has it.
 
+use crate::control::eq17;
 use crate::emulator::plant::JointParams;
 
 /// Parameters of the joint-torque loop (object 0x2010).
@@ -66,6 +69,27 @@ impl PositionLoopParams {
             kd: 2.0 * 0.7 * b * w,
         }
     }
+}
+
+/// The composite loop (object 0x2050): eq. 17 entirely in the drive (`sp-drive`), in CSP.
+///
+/// From the encoder θ and the joint-torque sensor τ the drive estimates the link angle
+/// q = θ − τ/K (K the nominal stiffness of sub 4) and its rate q̇ = θ̇ − τ̇/K (the drive's
+/// filtered differences); the CSP target θ_t and the torque offset τ_ff (0x60B2) give the link
+/// target q_t = θ_t − τ_ff/K (the bridge streams θ_t = q_d + τ_ff/K, as for `pd-drive`) and
+/// its rate from the interpolation. Then, by [`crate::control::eq17`]:
+/// τd = Kp(q_t − q) + Kd(q̇_t − q̇) + τ_ff (clamped to the torque limit) and
+/// τm = τd − Kτ(τ − τd) − Dτ·τ̇ with Kτ, Dτ of 0x2010.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct CompositeLoopParams {
+    /// Sub 1: on (CSP runs eq. 17) or off (CSP runs the position loop of 0x2040).
+    pub enabled: bool,
+    /// Sub 2: slow-part stiffness on the link angle, N·m/rad.
+    pub kp: f64,
+    /// Sub 3: slow-part damping, N·m·s/rad.
+    pub kd: f64,
+    /// Sub 4: nominal joint stiffness K, N·m/rad.
+    pub stiffness: f64,
 }
 
 /// The command a drive follows this tick (already converted to SI, link side).
@@ -121,6 +145,8 @@ pub struct DriveLoop {
     pub torque: TorqueLoopParams,
     /// Position-loop gains.
     pub position: PositionLoopParams,
+    /// Composite-loop (eq. 17) parameters.
+    pub composite: CompositeLoopParams,
     /// Link-side torque limit (0x6072 converted), N·m.
     pub torque_limit: f64,
     prev_tau: Option<f64>,
@@ -131,6 +157,11 @@ pub struct DriveLoop {
     last_torque: f64,
     /// The quick-stop ramp's velocity reference while a [`Command::Ramp`] runs.
     ramp_v: Option<f64>,
+    /// Ticks following a target (torque, position or velocity command), since power-on.
+    active_ticks: u64,
+    /// Of those, ticks in which the loop's torque was clamped to the torque limit or its
+    /// current to the peak current.
+    saturated_ticks: u64,
 }
 
 impl DriveLoop {
@@ -140,6 +171,10 @@ impl DriveLoop {
             joint,
             torque: TorqueLoopParams::default(),
             position: PositionLoopParams::default_for(joint.rotor_inertia),
+            composite: CompositeLoopParams {
+                stiffness: joint.stiffness,
+                ..CompositeLoopParams::default()
+            },
             torque_limit,
             prev_tau: None,
             tau_dot: 0.0,
@@ -148,7 +183,23 @@ impl DriveLoop {
             delayed: 0.0,
             last_torque: 0.0,
             ramp_v: None,
+            active_ticks: 0,
+            saturated_ticks: 0,
         }
+    }
+
+    /// Ticks spent following a target (CST, CSP or CSV command; not off, not a stop ramp).
+    pub fn active_ticks(&self) -> u64 {
+        self.active_ticks
+    }
+
+    /// Of [`DriveLoop::active_ticks`], those in which this drive clamped the torque its loop
+    /// asked for to the torque limit (0x6072) or the current to the peak current: the
+    /// saturation the bridge cannot see (the torque loop of `sp`, the position loop of
+    /// `pd-drive`). The tuner rejects a candidate that saturates here as it does one the
+    /// bridge clamps.
+    pub fn saturated_ticks(&self) -> u64 {
+        self.saturated_ticks
     }
 
     /// Tick period, s.
@@ -199,6 +250,10 @@ impl DriveLoop {
         self.prev_theta = Some(s.theta);
         let lim = self.torque_limit;
         let sat = |t: f64| t.clamp(-lim, lim);
+        let following = matches!(
+            cmd,
+            Command::Torque(_) | Command::Position { .. } | Command::Velocity { .. }
+        );
         let (immediate, computed) = match cmd {
             Command::Off => {
                 self.delayed = 0.0;
@@ -209,8 +264,33 @@ impl DriveLoop {
             Command::Torque(td) if !self.torque.enabled => (Some(sat(td)), 0.0),
             Command::Torque(td) => (
                 None,
-                td - self.torque.k_tau * (s.tau - td) - self.torque.d_tau * self.tau_dot,
+                eq17::fast(
+                    td,
+                    s.tau,
+                    self.tau_dot,
+                    self.torque.k_tau,
+                    self.torque.d_tau,
+                ),
             ),
+            Command::Position {
+                theta,
+                theta_dot,
+                offset,
+            } if self.composite.enabled && self.composite.stiffness > 0.0 => {
+                let c = self.composite;
+                let k = c.stiffness;
+                let law = eq17::Eq17 {
+                    kp: c.kp,
+                    kd: c.kd,
+                    k_tau: self.torque.k_tau,
+                    d_tau: self.torque.d_tau,
+                };
+                let q = eq17::link_angle(s.theta, s.tau, k);
+                let qd = self.theta_dot - self.tau_dot / k;
+                let q_t = eq17::link_angle(theta, offset, k);
+                let (_, tm) = law.torque(q_t - q, theta_dot - qd, offset, s.tau, self.tau_dot, lim);
+                (None, tm)
+            }
             Command::Position {
                 theta,
                 theta_dot,
@@ -240,18 +320,30 @@ impl DriveLoop {
         if !matches!(cmd, Command::Ramp { .. }) {
             self.ramp_v = None;
         }
-        let out = match immediate {
-            Some(t) => {
+        let (out, clamped) = match (immediate, cmd) {
+            (Some(t), Command::Torque(td)) => {
                 self.delayed = t;
-                t
+                (t, td.abs() > lim)
             }
-            None => std::mem::replace(&mut self.delayed, sat(computed)),
+            (Some(t), _) => {
+                self.delayed = t;
+                (t, false)
+            }
+            (None, _) => (
+                std::mem::replace(&mut self.delayed, sat(computed)),
+                computed.abs() > lim,
+            ),
         };
         self.last_torque = out;
-        self.joint
-            .motor
-            .current_for_link_torque(out)
-            .clamp(-self.joint.max_current, self.joint.max_current)
+        let amps = self.joint.motor.current_for_link_torque(out);
+        let imax = self.joint.max_current;
+        if following {
+            self.active_ticks += 1;
+            if clamped || amps.abs() > imax {
+                self.saturated_ticks += 1;
+            }
+        }
+        amps.clamp(-imax, imax)
     }
 }
 
@@ -331,6 +423,88 @@ mod tests {
         // τd − Kτ(0 − τd) = 20 N·m link.
         assert!((l.last_torque() - 20.0).abs() < 1e-12);
         assert!(i > 0.0);
+    }
+
+    #[test]
+    fn saturation_inside_the_drive_is_counted() {
+        // The torque loop (sp) and the position loop (pd-drive) clamp what they compute; the
+        // bridge never sees that, so the drive counts it.
+        let mut l = lp();
+        l.torque.enabled = true;
+        l.torque.k_tau = 4.0;
+        let s = Sensors {
+            tau: 0.0,
+            theta: 0.0,
+        };
+        // τd = 20 N·m within the 150 N·m limit, but τd − Kτ(τ − τd) = 100: no clamp.
+        for _ in 0..10 {
+            l.tick(Command::Torque(20.0), s);
+        }
+        assert_eq!((l.active_ticks(), l.saturated_ticks()), (10, 0));
+        // τd = 40: the loop asks for 200 N·m and is clamped at 150, every tick.
+        for _ in 0..10 {
+            l.tick(Command::Torque(40.0), s);
+        }
+        assert_eq!((l.active_ticks(), l.saturated_ticks()), (20, 10));
+        // The CSP loop: 1 rad of error at the default kp is far above the limit.
+        l.tick(
+            Command::Position {
+                theta: 1.0,
+                theta_dot: 0.0,
+                offset: 0.0,
+            },
+            s,
+        );
+        assert_eq!(l.saturated_ticks(), 11);
+        // Open-loop CST above the limit is clamped too; stop ramps and Off are not counted.
+        l.torque.enabled = false;
+        l.tick(Command::Torque(1e3), s);
+        l.tick(Command::Stop, s);
+        l.tick(Command::Off, s);
+        assert_eq!((l.active_ticks(), l.saturated_ticks()), (22, 12));
+    }
+
+    #[test]
+    fn composite_loop_is_eq17_on_the_estimated_link_angle() {
+        let mut l = lp();
+        l.torque.k_tau = 2.0;
+        l.torque.d_tau = 0.0;
+        l.composite = CompositeLoopParams {
+            enabled: true,
+            kp: 1000.0,
+            kd: 0.0,
+            stiffness: 1e4,
+        };
+        // τ = 10 N·m on the spring: q = θ − τ/K = 0.001 − 0.001 = 0. Target θ_t = 0.003 with
+        // offset 20: q_t = 0.003 − 0.002 = 0.001, τd = 1000·0.001 + 20 = 21,
+        // τm = 21 − 2·(10 − 21) = 43 (one tick of delay).
+        let s = Sensors {
+            tau: 10.0,
+            theta: 0.001,
+        };
+        let cmd = Command::Position {
+            theta: 0.003,
+            theta_dot: 0.0,
+            offset: 20.0,
+        };
+        l.tick(cmd, s);
+        l.tick(cmd, s);
+        assert!((l.last_torque() - 43.0).abs() < 1e-9, "{}", l.last_torque());
+        let want = crate::control::eq17::Eq17 {
+            kp: 1000.0,
+            kd: 0.0,
+            k_tau: 2.0,
+            d_tau: 0.0,
+        }
+        .torque(0.001, 0.0, 20.0, 10.0, 0.0, 150.0)
+        .1;
+        assert_eq!(l.last_torque(), want);
+        // Off: the same command runs the CSP position loop instead.
+        l.composite.enabled = false;
+        l.tick(cmd, s);
+        l.tick(cmd, s);
+        let pl = l.position;
+        assert!((l.last_torque() - (pl.kp * 0.002 + 20.0).min(150.0)).abs() < 1e-9);
     }
 
     #[test]
