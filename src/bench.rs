@@ -87,6 +87,8 @@ pub struct CycleRig {
     pub now: u64,
     period: u64,
     tpdos: Vec<crate::canopen::CanFrame>,
+    /// The master's output, reused every cycle.
+    out: Vec<crate::canopen::CanFrame>,
 }
 
 impl CycleRig {
@@ -135,14 +137,17 @@ impl CycleRig {
             now,
             period,
             tpdos,
+            out: Vec::new(),
         }
     }
 
     /// One cycle of the master alone: SYNC out, six TPDO1 in, six RPDO1 out. Returns the RPDOs.
     pub fn cycle(&mut self) -> usize {
         // Poll until the SYNC of the next cycle goes out (heartbeats may be due first).
+        let mut out = std::mem::take(&mut self.out);
         loop {
-            let out = self.master.poll(self.now);
+            out.clear();
+            self.master.poll_into(self.now, &mut out);
             if out.iter().any(|f| f.id() == 0x080) {
                 break;
             }
@@ -152,15 +157,15 @@ impl CycleRig {
                 .unwrap_or(self.now + self.period)
                 .max(self.now);
         }
-        let mut rpdos = 0;
+        out.clear();
         for f in &self.tpdos {
-            rpdos += self
-                .master
-                .handle(f, self.now + 300)
-                .iter()
-                .filter(|f| (0x201..=0x27F).contains(&f.id()))
-                .count();
+            self.master.handle_into(f, self.now + 300, &mut out);
         }
+        let rpdos = out
+            .iter()
+            .filter(|f| (0x201..=0x27F).contains(&f.id()))
+            .count();
+        self.out = out;
         self.now += self.period;
         rpdos
     }

@@ -1,43 +1,62 @@
-//! Heap allocations of the emulator's steady state, counted by a global allocator of this test
-//! binary: six drives in Operation enabled (CST), each cycle six RPDO1s and a SYNC through the
-//! caller-owned-buffer API (`handle_into`, `run_pending_into`), after a warm-up.
+//! Heap allocations of the steady state, counted by a global allocator of this test binary,
+//! after a warm-up, through the caller-owned-buffer APIs (`handle_into`, `poll_into`,
+//! `run_pending_into`).
 //!
-//! Receiving the RPDOs allocates nothing. The emulator layer's own SYNC path (frame buffers,
-//! per-node scratch, fault plan, plant, drive loops, TPDO frames) allocates nothing either;
-//! measured after warm-up: 30 allocations per SYNC (5 per drive), all from the shared CANopen
-//! layer (src/canopen/pdo.rs, not the emulator's to change): `PdoMapping::pack` returns a Vec,
-//! the TPDO scheduler keeps a copy of each sent payload (`to_vec`), `PdoMapping::unpack`
-//! collects its values in a Vec, and the emulator clones an RPDO's mapping to unpack it.
-//! `steady_state_allocations_are_bounded` pins that to a constant per cycle (nothing
-//! accumulates); `zero_allocations_per_sync` is the goal and is ignored until those sites are
-//! allocation-free.
+//! - The emulator: six drives in Operation enabled (CST), each cycle six RPDO1s and a SYNC
+//!   (sampling, TPDO packing and scheduling, RPDO unpacking, drive loops, the period's
+//!   physics): zero allocations per cycle.
+//! - The master, for every controller: the closed loop with the emulator on a virtual clock,
+//!   the circle path playing; only the master's calls are counted (SYNC out, six TPDO1 in:
+//!   codec, estimator, reference, controller, RPDOs, telemetry published to its slot): zero
+//!   allocations per cycle. The same with the jog engine as the reference (the jog commands
+//!   that renew the deadman are not counted: they are requests, not the cycle).
+//!
+//! Counts are exact and deterministic (virtual clock, no threads allocate while counting): no
+//! timing is asserted.
 
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::cell::Cell;
+use std::sync::atomic::{AtomicU64, Ordering};
 
-use urcan::canopen::CanFrame;
+use urcan::bridge::master::{Command, Master, Phase};
+use urcan::bridge::motion::Motion;
+use urcan::bridge::sim::{build_path, PathKind};
+use urcan::canopen::{CanFrame, Micros};
 use urcan::config::Config;
+use urcan::control::jog::{JogFrame, JogInput};
+use urcan::control::{ControllerKind, MotionCommand, Program};
 use urcan::emulator::{Emulator, EmulatorOptions};
 
 struct Counting;
 
 static COUNT: AtomicU64 = AtomicU64::new(0);
-static ON: AtomicBool = AtomicBool::new(false);
+
+thread_local! {
+    /// Counting is on for this thread only: the tests run in parallel threads of one binary.
+    /// (A const-initialised `Cell` needs no allocation to reach.)
+    static ON: Cell<bool> = const { Cell::new(false) };
+}
+
+fn counting(on: bool) {
+    ON.with(|c| c.set(on));
+}
+
+fn count_this(on: bool) {
+    if on {
+        COUNT.fetch_add(1, Ordering::Relaxed);
+    }
+}
 
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        if ON.load(Ordering::Relaxed) {
-            COUNT.fetch_add(1, Ordering::Relaxed);
-        }
+        count_this(ON.with(Cell::get));
         unsafe { System.alloc(l) }
     }
     unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
         unsafe { System.dealloc(p, l) }
     }
     unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        if ON.load(Ordering::Relaxed) {
-            COUNT.fetch_add(1, Ordering::Relaxed);
-        }
+        count_this(ON.with(Cell::get));
         unsafe { System.realloc(p, l, n) }
     }
 }
@@ -73,7 +92,7 @@ fn count(warm: usize, n: usize) -> (u64, u64) {
     for k in 0..warm + n {
         let measure = k >= warm;
         out.clear();
-        ON.store(measure, Ordering::Relaxed);
+        counting(measure);
         let c0 = COUNT.load(Ordering::Relaxed);
         for f in &rpdos {
             e.handle_into(f, t + 500, &mut out);
@@ -82,7 +101,7 @@ fn count(warm: usize, n: usize) -> (u64, u64) {
         e.handle_into(&sync, t, &mut out);
         e.run_pending_into(&mut out);
         let c2 = COUNT.load(Ordering::Relaxed);
-        ON.store(false, Ordering::Relaxed);
+        counting(false);
         if measure {
             at_rpdo += c1 - c0;
             at_sync += c2 - c1;
@@ -100,30 +119,201 @@ fn count(warm: usize, n: usize) -> (u64, u64) {
 }
 
 #[test]
-fn steady_state_allocations_are_bounded() {
-    let (s100, r100) = count(200, 100);
-    let (s200, r200) = count(200, 200);
-    eprintln!(
-        "allocations per cycle after warm-up: SYNC {} , six RPDOs {}",
-        s200 as f64 / 200.0,
-        r200 as f64 / 200.0
-    );
-    // A constant per cycle (twice the cycles, twice the count): nothing accumulates.
-    assert_eq!(2 * s100, s200);
-    assert_eq!(2 * r100, r200);
-    // Only the CANopen layer's sites (module docs): per drive and SYNC at most the packed
-    // TPDO payloads and the scheduler's copies of them; per RPDO at most the unpack buffer.
-    assert!(s200 <= 200 * 6 * 2 * 3, "{s200} allocations in 200 SYNCs");
-    assert_eq!(r200, 0, "{r200} allocations for 1200 RPDOs");
-}
-
-#[test]
-#[ignore = "the CANopen layer's PDO pack/unpack and TPDO scheduler still allocate (module docs)"]
 fn zero_allocations_per_sync() {
     let (s, r) = count(200, 100);
     assert_eq!(
         (s, r),
         (0, 0),
         "allocations in 100 cycles: SYNC {s}, RPDOs {r}"
+    );
+}
+
+/// The master and the emulated drives on a virtual clock, wired by hand (no bus in between,
+/// so nothing but the two peers runs), the master's calls counted.
+struct Loop {
+    master: Master,
+    emu: Emulator,
+    now: Micros,
+    to_emu: Vec<CanFrame>,
+    to_master: Vec<CanFrame>,
+    next: Vec<CanFrame>,
+    /// Allocations counted in the master's calls while `counting`.
+    counted: u64,
+    counting: bool,
+}
+
+impl Loop {
+    fn new(cfg: &Config, kind: ControllerKind) -> Self {
+        let path = build_path(cfg, PathKind::Circle).unwrap();
+        let start = path.sample(0.0).q;
+        let motion = Motion::new(
+            cfg,
+            kind,
+            Program::Path {
+                path,
+                settle_s: 0.1,
+            },
+        );
+        let master = Master::new(cfg, Box::new(motion));
+        let emu = Emulator::new(
+            cfg,
+            EmulatorOptions {
+                start_pose: Some(start),
+                ..EmulatorOptions::default()
+            },
+        );
+        let mut l = Self {
+            master,
+            emu,
+            now: 0,
+            to_emu: Vec::new(),
+            to_master: Vec::new(),
+            next: Vec::new(),
+            counted: 0,
+            counting: false,
+        };
+        // The drives power on before the master is on the bus; its NMT reset reboots them.
+        l.emu.power_on(0);
+        l.to_emu = l.master.start(0);
+        l.settle();
+        l
+    }
+
+    /// Runs `f` on the master, counting its allocations if `counting`.
+    fn on_master<R>(&mut self, f: impl FnOnce(&mut Master, &mut Vec<CanFrame>) -> R) -> R {
+        let mut out = std::mem::take(&mut self.to_emu);
+        counting(self.counting);
+        let c0 = COUNT.load(Ordering::Relaxed);
+        let r = f(&mut self.master, &mut out);
+        self.counted += COUNT.load(Ordering::Relaxed) - c0;
+        counting(false);
+        self.to_emu = out;
+        r
+    }
+
+    /// Delivers frames both ways until neither peer has anything to say.
+    fn settle(&mut self) {
+        let now = self.now;
+        while !self.to_emu.is_empty() || !self.to_master.is_empty() {
+            let mut next = std::mem::take(&mut self.next);
+            next.clear();
+            for f in &self.to_emu {
+                self.emu.handle_into(f, now, &mut next);
+                self.emu.run_pending_into(&mut next);
+            }
+            self.to_emu.clear();
+            let incoming = std::mem::replace(&mut self.to_master, next);
+            for f in &incoming {
+                self.on_master(|m, out| m.handle_into(f, now, out));
+            }
+            self.next = incoming;
+        }
+    }
+
+    /// To the next deadline of either peer: polls the peers due, delivers.
+    fn step(&mut self) {
+        let next = [self.master.next_deadline(), self.emu.next_deadline()]
+            .into_iter()
+            .flatten()
+            .min()
+            .expect("a running loop has deadlines")
+            .max(self.now);
+        self.now = next;
+        if self.master.next_deadline().is_some_and(|d| d <= next) {
+            self.on_master(|m, out| m.poll_into(next, out));
+        }
+        if self.emu.next_deadline().is_some_and(|d| d <= next) {
+            let mut out = std::mem::take(&mut self.to_master);
+            self.emu.poll_into(next, &mut out);
+            self.to_master = out;
+        }
+        self.settle();
+    }
+
+    /// Runs until `cycles` more SYNCs have been sent and their cycle computed.
+    fn cycles(&mut self, cycles: u64) {
+        let end = self.master.stats().cycles + cycles;
+        while self.master.stats().cycles < end || self.master.tpdos_due_by().is_some() {
+            self.step();
+        }
+    }
+
+    fn run_until_running(&mut self) {
+        while self.master.phase() != Phase::Running {
+            assert!(self.now < 10_000_000, "not running: {:?}", self.master.fault());
+            self.step();
+        }
+    }
+}
+
+fn jog() -> Command {
+    Command::Motion(MotionCommand::Jog(JogInput::Twist {
+        linear: [0.0, 0.02, -0.01],
+        angular: [0.0, 0.0, 0.05],
+        frame: JogFrame::Base,
+    }))
+}
+
+/// Allocations of the master per cycle for `kind`: (path, jog) over `n` cycles each after a
+/// warm-up of `warm` cycles.
+fn master_allocations(kind: ControllerKind, warm: u64, n: u64) -> (u64, u64) {
+    let cfg = Config::preset("ur5").unwrap();
+    let mut l = Loop::new(&cfg, kind);
+    l.run_until_running();
+    l.cycles(warm);
+    l.counting = true;
+    l.cycles(n);
+    l.counting = false;
+    let path = l.counted;
+    let st = l.master.telemetry().motion.clone();
+    assert_eq!(st.source, "path", "{kind:?}: the path plays while counting: {st:?}");
+    assert!(l.master.fault().is_none(), "{kind:?}: {:?}", l.master.fault());
+    let cycles = l.master.stats().complete_cycles;
+    assert!(cycles >= warm + n, "{kind:?}: {cycles} complete cycles");
+
+    // The jog engine as the reference, started from rest (a hold first): commands renew the
+    // deadman every 50 cycles (not counted: a request is not the cycle); the warm-up lets
+    // every warning it raises appear once.
+    let now = l.now;
+    let hold = Command::Motion(MotionCommand::Program(Program::Hold));
+    l.on_master(|m, out| out.extend(m.command(hold, now).expect("hold accepted")));
+    l.cycles(100);
+    let jog_cycles = |l: &mut Loop, k: u64, count: bool| {
+        for _ in 0..k / 50 {
+            let now = l.now;
+            l.on_master(|m, out| out.extend(m.command(jog(), now).expect("jog accepted")));
+            l.settle();
+            l.counting = count;
+            l.cycles(50);
+            l.counting = false;
+        }
+    };
+    jog_cycles(&mut l, warm, false);
+    l.counted = 0;
+    jog_cycles(&mut l, n, true);
+    let jog = l.counted;
+    let st = &l.master.telemetry().motion;
+    assert_eq!(st.source, "jog", "{kind:?}: jogging while counting: {st:?}");
+    assert!(st.busy && st.jog.is_some(), "{kind:?}: {st:?}");
+    assert!(l.master.fault().is_none(), "{kind:?}: {:?}", l.master.fault());
+    (path, jog)
+}
+
+#[test]
+fn master_cycle_allocates_nothing_for_every_controller() {
+    let mut counts = Vec::new();
+    for kind in ControllerKind::ALL {
+        let (path, jog) = master_allocations(kind, 200, 300);
+        eprintln!(
+            "{}: allocations per cycle after warm-up: path {}, jog {}",
+            kind.name(),
+            path as f64 / 300.0,
+            jog as f64 / 300.0
+        );
+        counts.push((kind.name(), path, jog));
+    }
+    assert!(
+        counts.iter().all(|&(_, p, j)| p == 0 && j == 0),
+        "allocations in 300 cycles (controller, path, jog): {counts:?}"
     );
 }

@@ -104,12 +104,14 @@ fn a_clean_stop_releases_the_drives_heartbeat_consumers() {
 struct Gone;
 
 impl Peer for Gone {
-    fn handle(&mut self, _: &urcan::canopen::CanFrame, _: u64) -> Vec<urcan::canopen::CanFrame> {
-        Vec::new()
+    fn handle_into(
+        &mut self,
+        _: &urcan::canopen::CanFrame,
+        _: u64,
+        _: &mut Vec<urcan::canopen::CanFrame>,
+    ) {
     }
-    fn poll(&mut self, _: u64) -> Vec<urcan::canopen::CanFrame> {
-        Vec::new()
-    }
+    fn poll_into(&mut self, _: u64, _: &mut Vec<urcan::canopen::CanFrame>) {}
     fn next_deadline(&self) -> Option<u64> {
         None
     }

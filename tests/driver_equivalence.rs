@@ -50,20 +50,20 @@ struct Rec<'a, P: Peer> {
 }
 
 impl<P: Peer> Peer for Rec<'_, P> {
-    fn handle(&mut self, frame: &CanFrame, now: Micros) -> Vec<CanFrame> {
-        let out = self.inner.handle(frame, now);
-        self.sent.borrow_mut().extend_from_slice(&out);
-        out
+    fn handle_into(&mut self, frame: &CanFrame, now: Micros, out: &mut Vec<CanFrame>) {
+        let from = out.len();
+        self.inner.handle_into(frame, now, out);
+        self.sent.borrow_mut().extend_from_slice(&out[from..]);
     }
-    fn deferred(&mut self) -> Vec<CanFrame> {
-        let out = self.inner.deferred();
-        self.sent.borrow_mut().extend_from_slice(&out);
-        out
+    fn deferred_into(&mut self, out: &mut Vec<CanFrame>) {
+        let from = out.len();
+        self.inner.deferred_into(out);
+        self.sent.borrow_mut().extend_from_slice(&out[from..]);
     }
-    fn poll(&mut self, now: Micros) -> Vec<CanFrame> {
-        let out = self.inner.poll(now);
-        self.sent.borrow_mut().extend_from_slice(&out);
-        out
+    fn poll_into(&mut self, now: Micros, out: &mut Vec<CanFrame>) {
+        let from = out.len();
+        self.inner.poll_into(now, out);
+        self.sent.borrow_mut().extend_from_slice(&out[from..]);
     }
     fn next_deadline(&self) -> Option<Micros> {
         self.inner.next_deadline()

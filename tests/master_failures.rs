@@ -32,21 +32,18 @@ struct Filtered<F: FnMut(&CanFrame) -> Verdict> {
 }
 
 impl<F: FnMut(&CanFrame) -> Verdict> Peer for Filtered<F> {
-    fn handle(&mut self, frame: &CanFrame, now: Micros) -> Vec<CanFrame> {
+    fn handle_into(&mut self, frame: &CanFrame, now: Micros, out: &mut Vec<CanFrame>) {
         match (self.filter)(frame) {
-            Verdict::Pass => self.emu.handle(frame, now),
-            Verdict::Drop => {
-                self.dropped += 1;
-                Vec::new()
-            }
-            Verdict::Answer(f) => f,
+            Verdict::Pass => self.emu.handle_into(frame, now, out),
+            Verdict::Drop => self.dropped += 1,
+            Verdict::Answer(f) => out.extend(f),
         }
     }
-    fn deferred(&mut self) -> Vec<CanFrame> {
-        self.emu.run_pending()
+    fn deferred_into(&mut self, out: &mut Vec<CanFrame>) {
+        self.emu.run_pending_into(out)
     }
-    fn poll(&mut self, now: Micros) -> Vec<CanFrame> {
-        self.emu.poll(now)
+    fn poll_into(&mut self, now: Micros, out: &mut Vec<CanFrame>) {
+        self.emu.poll_into(now, out)
     }
     fn next_deadline(&self) -> Option<Micros> {
         self.emu.next_deadline()

@@ -10,27 +10,28 @@ use crate::bus::candump::format_line;
 use crate::bus::sync::{SyncBus, SyncEndpoint};
 use crate::canopen::{CanFrame, Micros};
 
-/// A sans-IO participant on the bus.
+/// A sans-IO participant on the bus. Every method appends the frames to send to `out`, a
+/// buffer the driver owns and reuses, so a driver's steady state allocates nothing for them.
 pub trait Peer {
     /// Frames caused by a received frame.
-    fn handle(&mut self, frame: &CanFrame, now: Micros) -> Vec<CanFrame>;
+    fn handle_into(&mut self, frame: &CanFrame, now: Micros, out: &mut Vec<CanFrame>);
     /// Work a received frame started that may run once its replies are on the bus (the
     /// emulator's physics after a SYNC's TPDOs), and the frames it causes.
-    fn deferred(&mut self) -> Vec<CanFrame> {
-        Vec::new()
+    fn deferred_into(&mut self, out: &mut Vec<CanFrame>) {
+        let _ = out;
     }
     /// Time-driven frames.
-    fn poll(&mut self, now: Micros) -> Vec<CanFrame>;
-    /// When `poll` must next be called.
+    fn poll_into(&mut self, now: Micros, out: &mut Vec<CanFrame>);
+    /// When `poll_into` must next be called.
     fn next_deadline(&self) -> Option<Micros>;
 }
 
 impl Peer for super::master::Master {
-    fn handle(&mut self, frame: &CanFrame, now: Micros) -> Vec<CanFrame> {
-        super::master::Master::handle(self, frame, now)
+    fn handle_into(&mut self, frame: &CanFrame, now: Micros, out: &mut Vec<CanFrame>) {
+        super::master::Master::handle_into(self, frame, now, out)
     }
-    fn poll(&mut self, now: Micros) -> Vec<CanFrame> {
-        super::master::Master::poll(self, now)
+    fn poll_into(&mut self, now: Micros, out: &mut Vec<CanFrame>) {
+        super::master::Master::poll_into(self, now, out)
     }
     fn next_deadline(&self) -> Option<Micros> {
         super::master::Master::next_deadline(self)
@@ -92,6 +93,8 @@ pub struct Lockstep {
     /// candump `-L` lines of every frame, if recording.
     pub log: Option<Vec<String>>,
     frames: u64,
+    /// The peers' output, reused for every call.
+    out: Vec<CanFrame>,
 }
 
 /// Safety valve: a frame storm (peers answering each other forever) is a bug, not a run.
@@ -108,6 +111,7 @@ impl Lockstep {
             now: 0,
             log: record.then(Vec::new),
             frames: 0,
+            out: Vec::new(),
         }
     }
 
@@ -150,14 +154,15 @@ impl Lockstep {
                         "frame storm at t = {} us",
                         self.now
                     );
-                    let out = peers[i].handle(&f, self.now);
+                    // On the virtual clock the deferred work is part of the same instant.
+                    let mut out = std::mem::take(&mut self.out);
+                    out.clear();
+                    peers[i].handle_into(&f, self.now, &mut out);
+                    peers[i].deferred_into(&mut out);
                     for o in &out {
                         self.send(i, o);
                     }
-                    // On the virtual clock the deferred work is part of the same instant.
-                    for o in &peers[i].deferred() {
-                        self.send(i, o);
-                    }
+                    self.out = out;
                 }
             }
             if !any {
@@ -184,10 +189,13 @@ impl Lockstep {
         self.bus.set_time_us(next);
         for i in 0..peers.len() {
             if peers[i].next_deadline().is_some_and(|d| d <= self.now) {
-                let out = peers[i].poll(self.now);
+                let mut out = std::mem::take(&mut self.out);
+                out.clear();
+                peers[i].poll_into(self.now, &mut out);
                 for o in &out {
                     self.send(i, o);
                 }
+                self.out = out;
             }
         }
         self.settle(peers);
@@ -208,14 +216,14 @@ impl Lockstep {
 }
 
 impl Peer for crate::emulator::Emulator {
-    fn handle(&mut self, frame: &CanFrame, now: Micros) -> Vec<CanFrame> {
-        crate::emulator::Emulator::handle(self, frame, now)
+    fn handle_into(&mut self, frame: &CanFrame, now: Micros, out: &mut Vec<CanFrame>) {
+        crate::emulator::Emulator::handle_into(self, frame, now, out)
     }
-    fn deferred(&mut self) -> Vec<CanFrame> {
-        self.run_pending()
+    fn deferred_into(&mut self, out: &mut Vec<CanFrame>) {
+        self.run_pending_into(out)
     }
-    fn poll(&mut self, now: Micros) -> Vec<CanFrame> {
-        crate::emulator::Emulator::poll(self, now)
+    fn poll_into(&mut self, now: Micros, out: &mut Vec<CanFrame>) {
+        crate::emulator::Emulator::poll_into(self, now, out)
     }
     fn next_deadline(&self) -> Option<Micros> {
         crate::emulator::Emulator::next_deadline(self)

@@ -159,8 +159,10 @@ pub async fn run(
     let ctrl_c = tokio::signal::ctrl_c();
     tokio::pin!(ctrl_c);
 
-    let out = master.start(0);
+    let mut out = master.start(0);
     send_all(&bus, &out).await?;
+    // The master's frames of each event, one buffer for the whole run.
+    out.clear();
     loop {
         for e in master.drain_events() {
             if e.is_error() {
@@ -268,7 +270,8 @@ pub async fn run(
                 match ev {
                     Ok(BusEvent::Frame { frame, .. }) => {
                         let t = Instant::now();
-                        let out = master.handle(&frame, clock.stamp(master.next_deadline()));
+                        out.clear();
+                        master.handle_into(&frame, clock.stamp(master.next_deadline()), &mut out);
                         let spent = t.elapsed().as_secs_f64() * 1e6;
                         let rpdos = out.iter().filter(|f| matches!(CobKind::classify(f.id()), CobKind::Rpdo(..))).count();
                         send_all(&bus, &out).await?;
@@ -283,7 +286,8 @@ pub async fn run(
             }
             _ = sleep => {
                 frames_in_row = 0;
-                let out = master.poll(clock.fire(deadline));
+                out.clear();
+                master.poll_into(clock.fire(deadline), &mut out);
                 if out.iter().any(|f| f.id() == 0x080) {
                     // Wall figures whatever the pacing: they describe the machine.
                     let now = wall_us();

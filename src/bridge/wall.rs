@@ -42,6 +42,8 @@ pub struct WallLink {
     /// Frames each peer's socket sent and received.
     sent: Vec<u64>,
     received: Vec<u64>,
+    /// The peers' output, reused for every call.
+    out: Vec<CanFrame>,
 }
 
 /// Bus pacing: how long frames sent may take to reach the other socket before the link says
@@ -85,6 +87,7 @@ impl WallLink {
             anchor: (Instant::now(), 0),
             sent: vec![0; peers],
             received: vec![0; peers],
+            out: Vec::new(),
         })
     }
 
@@ -132,8 +135,7 @@ impl WallLink {
         self.virt = next;
         for i in 0..peers.len() {
             if peers[i].next_deadline().is_some_and(|d| d <= next) {
-                let out = peers[i].poll(next);
-                self.send(i, &out)?;
+                self.poll_peer(peers, i, next)?;
             }
         }
         self.settle_counted(peers)?;
@@ -172,10 +174,27 @@ impl WallLink {
         frame: &CanFrame,
     ) -> Result<(), String> {
         let now = Link::now(self);
-        let out = peers[i].handle(frame, now);
-        self.send(i, &out)?;
-        let out = peers[i].deferred();
-        self.send(i, &out)
+        let mut out = std::mem::take(&mut self.out);
+        out.clear();
+        peers[i].handle_into(frame, now, &mut out);
+        let sent = self.send(i, &out);
+        if sent.is_ok() {
+            out.clear();
+            peers[i].deferred_into(&mut out);
+        }
+        let sent = sent.and_then(|()| self.send(i, &out));
+        self.out = out;
+        sent
+    }
+
+    /// Polls peer `i` at `now` and writes what it sends.
+    fn poll_peer(&mut self, peers: &mut [&mut dyn Peer], i: usize, now: Micros) -> Result<(), String> {
+        let mut out = std::mem::take(&mut self.out);
+        out.clear();
+        peers[i].poll_into(now, &mut out);
+        let sent = self.send(i, &out);
+        self.out = out;
+        sent
     }
 
     /// Waits up to `until` (bus µs) for an event on either socket.
@@ -265,8 +284,7 @@ impl Link for WallLink {
         let now = Link::now(self);
         for i in 0..peers.len() {
             if peers[i].next_deadline().is_some_and(|d| d <= now) {
-                let out = peers[i].poll(now);
-                self.send(i, &out)?;
+                self.poll_peer(peers, i, now)?;
             }
         }
         Ok(now < until)

@@ -187,16 +187,13 @@ impl PdoMapping {
         Ok(())
     }
 
-    /// Builds the PDO payload from the dictionary's current values. Assumes a mapping
-    /// validated for [`PdoDirection::Tx`]; a missing object is reported, never a panic.
-    pub fn pack(&self, od: &ObjectDictionary) -> Result<Vec<u8>, PdoError> {
-        if self.total_bits() > MAX_PDO_BITS {
-            return Err(PdoError::Object {
-                index: 0,
-                sub: 0,
-                code: AbortCode::MappingLengthExceeded,
-            });
-        }
+    /// Builds the PDO payload from the dictionary's current values into `out` (bytes past the
+    /// payload are zero) and returns its length, [`PdoMapping::byte_len`]: no allocation, so a
+    /// drive's SYNC can pack every TPDO into a stack buffer. Assumes a mapping validated for
+    /// [`PdoDirection::Tx`]; a missing object or an over-long mapping is reported, never a
+    /// panic.
+    pub fn pack(&self, od: &ObjectDictionary, out: &mut [u8; 8]) -> Result<usize, PdoError> {
+        self.check_length()?;
         let mut whole = 0u64;
         let mut offset = 0u32;
         for e in &self.entries {
@@ -212,23 +209,37 @@ impl PdoMapping {
                     code: AbortCode::GeneralParameterIncompatibility,
                 });
             }
-            let raw = v.to_le_u64().unwrap_or_else(|| {
-                let mut b = [0u8; 8];
-                let bytes = v.to_bytes();
-                let n = bytes.len().min(8);
-                b[..n].copy_from_slice(&bytes[..n]);
-                u64::from_le_bytes(b)
-            });
+            // Every type with a bit size fits in 64 bits; `to_le_u64` covers them all.
+            let raw = v.to_le_u64().ok_or(PdoError::Object {
+                index: e.index,
+                sub: e.sub,
+                code: AbortCode::CannotBeMapped,
+            })?;
             let bits = u32::from(e.bits);
             // checked: a zero-length entry may sit at offset 64.
             whole |= (raw & mask(bits)).checked_shl(offset).unwrap_or(0);
             offset += bits;
         }
-        Ok(whole.to_le_bytes()[..self.byte_len()].to_vec())
+        *out = whole.to_le_bytes();
+        Ok(self.byte_len())
+    }
+
+    /// At most 8 entries and 64 bits (what [`PdoMapping::validate`] enforces), checked again
+    /// when packing and unpacking a mapping nobody validated.
+    fn check_length(&self) -> Result<(), PdoError> {
+        if self.entries.len() > 8 || self.total_bits() > MAX_PDO_BITS {
+            return Err(PdoError::Object {
+                index: 0,
+                sub: 0,
+                code: AbortCode::MappingLengthExceeded,
+            });
+        }
+        Ok(())
     }
 
     /// Decodes a received PDO into the dictionary. All values are checked before any is
-    /// stored, so a refused PDO leaves the dictionary unchanged.
+    /// stored, so a refused PDO leaves the dictionary unchanged: one pass decodes and checks
+    /// every entry, a second decodes again and stores (no buffer of values, no allocation).
     pub fn unpack(&self, od: &mut ObjectDictionary, data: &[u8]) -> Result<(), PdoError> {
         let expected = self.byte_len();
         if data.len() < expected {
@@ -243,34 +254,55 @@ impl PdoMapping {
                 got: data.len(),
             });
         }
+        self.check_length()?;
         let mut b = [0u8; 8];
         b[..data.len()].copy_from_slice(data);
         let whole = u64::from_le_bytes(b);
         let mut offset = 0u32;
-        let mut values = Vec::with_capacity(self.entries.len());
         for e in &self.entries {
-            let err = |code| PdoError::Object {
-                index: e.index,
-                sub: e.sub,
-                code,
-            };
-            let ty = od.entry(e.index, e.sub).map_err(err)?.data_type();
-            let bits = u32::from(e.bits);
-            if ty.bit_size() != Some(bits) {
-                return Err(err(AbortCode::GeneralParameterIncompatibility));
-            }
-            let raw = whole.checked_shr(offset).unwrap_or(0) & mask(bits);
-            offset += bits;
-            let n = ty.byte_size().ok_or(err(AbortCode::CannotBeMapped))?;
-            let v = Value::from_bytes(ty, &raw.to_le_bytes()[..n]).map_err(err)?;
-            od.check(e.index, e.sub, &v).map_err(err)?;
-            values.push((e.index, e.sub, v));
+            let v = Self::decode(od, e, whole, offset)?;
+            od.check(e.index, e.sub, &v).map_err(|code| e.error(code))?;
+            offset += u32::from(e.bits);
         }
-        for (index, sub, v) in values {
-            od.set(index, sub, v)
-                .map_err(|code| PdoError::Object { index, sub, code })?;
+        let mut offset = 0u32;
+        for e in &self.entries {
+            let v = Self::decode(od, e, whole, offset)?;
+            od.set(e.index, e.sub, v).map_err(|code| e.error(code))?;
+            offset += u32::from(e.bits);
         }
         Ok(())
+    }
+
+    /// The value of entry `e`, whose bits start at `offset` in the payload `whole`.
+    fn decode(
+        od: &ObjectDictionary,
+        e: &MappingEntry,
+        whole: u64,
+        offset: u32,
+    ) -> Result<Value, PdoError> {
+        let ty = od
+            .entry(e.index, e.sub)
+            .map_err(|code| e.error(code))?
+            .data_type();
+        let bits = u32::from(e.bits);
+        if ty.bit_size() != Some(bits) {
+            return Err(e.error(AbortCode::GeneralParameterIncompatibility));
+        }
+        let raw = whole.checked_shr(offset).unwrap_or(0) & mask(bits);
+        let n = ty
+            .byte_size()
+            .ok_or(e.error(AbortCode::CannotBeMapped))?;
+        Value::from_bytes(ty, &raw.to_le_bytes()[..n]).map_err(|code| e.error(code))
+    }
+}
+
+impl MappingEntry {
+    fn error(&self, code: AbortCode) -> PdoError {
+        PdoError::Object {
+            index: self.index,
+            sub: self.sub,
+            code,
+        }
     }
 }
 
@@ -306,7 +338,9 @@ pub struct TpdoScheduler {
     inhibit: Micros,
     event_timer: Micros,
     sync_count: u8,
-    last_sent: Option<Vec<u8>>,
+    /// The last payload sent (bytes, length), for change-of-state detection; a fixed buffer,
+    /// so a send allocates nothing.
+    last_sent: Option<([u8; 8], u8)>,
     event_pending: bool,
     inhibit_until: Micros,
     timer_deadline: Option<Micros>,
@@ -346,12 +380,20 @@ impl TpdoScheduler {
         self.event_pending = true;
     }
 
+    /// Whether `data` differs from the last payload sent (a payload over 8 bytes, which no
+    /// classic-CAN PDO has, always counts as changed).
     fn changed(&self, data: &[u8]) -> bool {
-        self.last_sent.as_deref() != Some(data)
+        match &self.last_sent {
+            Some((b, n)) => data.len() > 8 || &b[..usize::from(*n)] != data,
+            None => true,
+        }
     }
 
     fn record(&mut self, now: Micros, data: &[u8]) {
-        self.last_sent = Some(data.to_vec());
+        let n = data.len().min(8);
+        let mut b = [0u8; 8];
+        b[..n].copy_from_slice(&data[..n]);
+        self.last_sent = Some((b, n as u8));
         self.event_pending = false;
         self.inhibit_until = now.saturating_add(self.inhibit);
         if self.event_timer > 0 && self.transmission == Transmission::Event {
@@ -425,6 +467,13 @@ mod tests {
         );
     }
 
+    /// `pack` into a fresh buffer, the payload as a Vec (tests compare whole payloads).
+    fn packed(m: &PdoMapping, od: &ObjectDictionary) -> Result<Vec<u8>, PdoError> {
+        let mut b = [0xEEu8; 8];
+        let n = m.pack(od, &mut b)?;
+        Ok(b[..n].to_vec())
+    }
+
     fn rpdo1_od() -> ObjectDictionary {
         let mut od = ObjectDictionary::new();
         var(&mut od, 0x6040, Value::Unsigned16(0));
@@ -443,7 +492,11 @@ mod tests {
         ]);
         assert_eq!(MappingEntry::new(0x6040, 0, 16).to_u32(), 0x6040_0010);
         assert_eq!(m.validate(&od, PdoDirection::Rx), Ok(()));
-        assert_eq!(m.pack(&od), Ok(vec![0x0F, 0x00, 0x9C, 0xFF]));
+        assert_eq!(packed(&m, &od), Ok(vec![0x0F, 0x00, 0x9C, 0xFF]));
+        // The bytes past the payload are zeroed.
+        let mut b = [0xEEu8; 8];
+        assert_eq!(m.pack(&od, &mut b), Ok(4));
+        assert_eq!(b, [0x0F, 0x00, 0x9C, 0xFF, 0, 0, 0, 0]);
 
         let mut other = rpdo1_od();
         m.unpack(&mut other, &[0x06, 0x00, 0xE8, 0x03]).unwrap();
@@ -464,7 +517,7 @@ mod tests {
         ]);
         // bit 0 = 1; bits 1..8 = 0xAB; bit 9 = 1 → 0x357 LE.
         assert_eq!(m.byte_len(), 2);
-        assert_eq!(m.pack(&od), Ok(vec![0x57, 0x03]));
+        assert_eq!(packed(&m, &od), Ok(vec![0x57, 0x03]));
     }
 
     #[test]
@@ -510,7 +563,7 @@ mod tests {
             bad.unpack(&mut od, &[0]),
             Err(PdoError::Object { .. })
         ));
-        assert!(bad.pack(&od).is_err());
+        assert!(packed(&bad, &od).is_err());
     }
 
     #[test]
@@ -532,7 +585,16 @@ mod tests {
             MappingEntry::new(0x2000, 0, 64),
             MappingEntry::new(0x2000, 0, 0),
         ]);
-        assert!(full.pack(&od8).is_err());
+        assert!(packed(&full, &od8).is_err());
+        // Nine one-bit entries fit in 64 bits but not in a mapping: refused both ways.
+        var(&mut od8, 0x2001, Value::Boolean(true));
+        let nine = PdoMapping::new(vec![MappingEntry::new(0x2001, 0, 1); 9]);
+        assert_eq!(
+            nine.validate(&od8, PdoDirection::Tx),
+            Err(AbortCode::MappingLengthExceeded)
+        );
+        assert!(packed(&nine, &od8).is_err());
+        assert!(nine.unpack(&mut od8, &[0x01, 0x01]).is_err());
         assert!(full.unpack(&mut od8, &[0; 8]).is_err());
         let sub = PdoMapping::new(vec![MappingEntry::new(0x6040, 1, 16)]);
         assert_eq!(
@@ -561,6 +623,12 @@ mod tests {
         assert!(s.on_sync(2, &[2]));
         s.request();
         assert!(s.on_sync(3, &[2]));
+        // Compared by length as well as bytes: a shorter or longer payload is a change.
+        assert!(s.on_sync(4, &[2, 0]));
+        assert!(s.on_sync(5, &[2]));
+        assert!(!s.on_sync(6, &[2]));
+        assert!(s.on_sync(7, &[]));
+        assert!(!s.on_sync(8, &[]));
     }
 
     #[test]
@@ -627,7 +695,7 @@ mod tests {
             let m = PdoMapping::new(entries);
             prop_assert_eq!(m.validate(&src, PdoDirection::Tx), Ok(()));
             prop_assert_eq!(m.validate(&dst, PdoDirection::Rx), Ok(()));
-            let data = m.pack(&src).unwrap();
+            let data = packed(&m, &src).unwrap();
             prop_assert!(data.len() <= 8);
             prop_assert_eq!(data.len(), m.byte_len());
             m.unpack(&mut dst, &data).unwrap();
@@ -642,7 +710,7 @@ mod tests {
             let mut od = rpdo1_od();
             let m = PdoMapping::new(raw.into_iter().map(MappingEntry::from_u32).collect());
             let _ = m.unpack(&mut od, &data);
-            let _ = m.pack(&od);
+            let _ = packed(&m, &od);
         }
     }
 }

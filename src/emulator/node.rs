@@ -729,11 +729,17 @@ impl Node {
         out: &mut Vec<CanFrame>,
         events: &mut Vec<Event>,
     ) -> Result<(), String> {
-        let mapping = self.rpdo[k].mapping.clone();
-        mapping
+        self.rpdo[k]
+            .mapping
             .unpack(&mut self.od, data)
             .map_err(|e| format!("RPDO 0x{:03X}: {e}", self.rpdo[k].cob))?;
-        for e in mapping.entries() {
+        // The entries copied to the stack (a mapping that unpacked has at most 8): the writes'
+        // side effects need the whole node, and one of them may reload the PDOs.
+        let entries = self.rpdo[k].mapping.entries();
+        let n = entries.len().min(8);
+        let mut written = [crate::canopen::pdo::MappingEntry::new(0, 0, 0); 8];
+        written[..n].copy_from_slice(&entries[..n]);
+        for e in &written[..n] {
             self.apply_write(e.index, e.sub, now, out, events);
         }
         Ok(())
@@ -791,9 +797,10 @@ impl Node {
                 if self.tpdo[k].sched.transmission() == Transmission::Event {
                     continue;
                 }
-                if let Ok(data) = self.tpdo[k].mapping.pack(&self.od) {
-                    if self.tpdo[k].sched.on_sync(now, &data) {
-                        out.push(self.tpdo_frame(k, &data));
+                let mut b = [0u8; 8];
+                if let Ok(n) = self.tpdo[k].mapping.pack(&self.od, &mut b) {
+                    if self.tpdo[k].sched.on_sync(now, &b[..n]) {
+                        out.push(self.tpdo_frame(k, &b[..n]));
                     }
                 }
             }
@@ -947,9 +954,10 @@ impl Node {
                 continue;
             }
             self.tpdo[k].checked = Some(gen);
-            if let Ok(data) = self.tpdo[k].mapping.pack(&self.od) {
-                if self.tpdo[k].sched.poll(now, &data) {
-                    out.push(self.tpdo_frame(k, &data));
+            let mut b = [0u8; 8];
+            if let Ok(n) = self.tpdo[k].mapping.pack(&self.od, &mut b) {
+                if self.tpdo[k].sched.poll(now, &b[..n]) {
+                    out.push(self.tpdo_frame(k, &b[..n]));
                 }
             }
         }

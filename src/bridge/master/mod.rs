@@ -568,7 +568,7 @@ impl Master {
         self.publish(now);
     }
 
-    /// Earliest time [`Master::poll`] must be called.
+    /// Earliest time [`Master::poll_into`] must be called.
     pub fn next_deadline(&self) -> Option<Micros> {
         let fault_stop = (self.opts.unattended && self.phase == Phase::Fault)
             .then(|| self.fault_at.map(|t| t + self.opts.fault_quick_stop_us))
@@ -597,12 +597,13 @@ impl Master {
     }
 
     /// Time-driven work: SYNC, heartbeats, timeouts, late cycles, phase deadlines, the
-    /// unattended stop after a fault.
-    pub fn poll(&mut self, now: Micros) -> Vec<CanFrame> {
-        let mut out = Vec::new();
+    /// unattended stop after a fault. The frames to send are appended to `out`, a buffer the
+    /// caller owns and reuses (as smoltcp's interfaces take theirs): once it has grown to a
+    /// cycle's frames, a running cycle allocates nothing (tests/alloc_free.rs).
+    pub fn poll_into(&mut self, now: Micros, out: &mut Vec<CanFrame>) {
         let step = self.sdo.poll(now);
-        self.on_sdo_step(step, now, &mut out);
-        self.resume_sdo(now, &mut out);
+        self.on_sdo_step(step, now, out);
+        self.resume_sdo(now, out);
         for ev in self.hb.poll(now) {
             if let HeartbeatEvent::Timeout { node, .. } = ev {
                 if !matches!(self.phase, Phase::Stopped | Phase::Idle) && !self.releasing {
@@ -636,15 +637,15 @@ impl Master {
             // Nobody will reset the fault: finish the stop it began. The drives have had
             // quick stop for the quick-stop time; disable, pre-operational, release.
             out.extend(self.finish_stop(now));
-            return out;
+            return;
         }
         if !self.cycle_done && now >= self.cycle_sync_at + self.late_after() {
-            self.finish_cycle(now, &mut out);
+            self.finish_cycle(now, out);
         }
         if let Some(sync) = self.sync.as_mut() {
             if let Some(f) = sync.poll(now) {
                 if !self.cycle_done {
-                    self.finish_cycle(now, &mut out);
+                    self.finish_cycle(now, out);
                 }
                 out.push(f);
                 self.stats.cycles += 1;
@@ -655,7 +656,6 @@ impl Master {
                 }
             }
         }
-        out
     }
 
     fn on_phase_timeout(&mut self, now: Micros) {
@@ -713,16 +713,17 @@ impl Master {
         }
     }
 
-    /// Handles one received frame.
-    pub fn handle(&mut self, frame: &CanFrame, now: Micros) -> Vec<CanFrame> {
-        let mut out = Vec::new();
+    /// Handles one received frame, appending the frames it causes to `out` (a buffer the
+    /// caller owns, as for [`Master::poll_into`]): the last TPDO1 of a cycle appends the
+    /// cycle's RPDOs.
+    pub fn handle_into(&mut self, frame: &CanFrame, now: Micros, out: &mut Vec<CanFrame>) {
         match CobKind::classify(frame.id()) {
-            CobKind::Heartbeat(node) => self.on_heartbeat(frame, node, now, &mut out),
+            CobKind::Heartbeat(node) => self.on_heartbeat(frame, node, now, out),
             CobKind::SdoTx(_) => {
                 let step = self.sdo.handle(frame, now);
-                self.on_sdo_step(step, now, &mut out);
+                self.on_sdo_step(step, now, out);
             }
-            CobKind::Tpdo(1, node) => self.on_tpdo1(frame, node, now, &mut out),
+            CobKind::Tpdo(1, node) => self.on_tpdo1(frame, node, now, out),
             CobKind::Tpdo(2, node) => self.on_tpdo2(frame, node, now),
             CobKind::Emcy(node) => self.on_emcy(frame, node, now),
             CobKind::Nmt | CobKind::Sync | CobKind::Rpdo(..) | CobKind::SdoRx(_) => {
@@ -732,7 +733,6 @@ impl Master {
                 self.protocol_error(now, None, frame, format!("unexpected frame ({other:?})"));
             }
         }
-        out
     }
 
     /// Counts and logs a frame that could not be used.
@@ -1008,9 +1008,15 @@ impl Master {
                 );
             }
         }
-        let tpdos: Vec<Option<Tpdo1>> = self.nodes.iter().map(|n| n.tpdo).collect();
-        let fresh: Vec<bool> = self.nodes.iter().map(|n| n.fresh).collect();
-        let Some(meas) = codec::measure(&tpdos, &fresh, &self.scaling) else {
+        // Fixed arrays, not Vecs: the cycle allocates nothing (six joints, as `Measured`).
+        let mut tpdos: [Option<Tpdo1>; 6] = [None; 6];
+        let mut fresh = [false; 6];
+        for (j, n) in self.nodes.iter().take(6).enumerate() {
+            tpdos[j] = n.tpdo;
+            fresh[j] = n.fresh;
+        }
+        let n = self.nodes.len().min(6);
+        let Some(meas) = codec::measure(&tpdos[..n], &fresh[..n], &self.scaling) else {
             // Not every drive has reported yet: keep the drives where they are.
             let csp = self.csp();
             for (j, n) in self.nodes.iter().enumerate() {
