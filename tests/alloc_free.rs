@@ -16,6 +16,7 @@
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
+use std::hint::black_box;
 use std::sync::atomic::{AtomicU64, Ordering};
 
 use urcan::bridge::master::{Command, Master, Phase};
@@ -116,6 +117,17 @@ fn count(warm: usize, n: usize) -> (u64, u64) {
         "the drives must answer every SYNC with their TPDO1s: {out:?}"
     );
     (at_sync, at_rpdo)
+}
+
+#[test]
+fn the_allocator_counts_this_thread() {
+    counting(true);
+    let c0 = COUNT.load(Ordering::Relaxed);
+    let v: Vec<u8> = Vec::with_capacity(black_box(16));
+    let c1 = COUNT.load(Ordering::Relaxed);
+    counting(false);
+    drop(black_box(v));
+    assert!(c1 > c0, "an allocation while counting was not counted");
 }
 
 #[test]

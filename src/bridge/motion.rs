@@ -298,10 +298,6 @@ impl CycleController for Motion {
                 (self.planned(t), source, t < end)
             }
         };
-        let jog_status = self
-            .jog
-            .as_ref()
-            .map(|j| serde_json::to_value(j.status()).unwrap_or_default());
         self.last_ref = r;
         let cmd = self.ctl.step(&est, &r, dt);
         let out = match cmd {
@@ -333,7 +329,12 @@ impl CycleController for Motion {
             st.saturated_cycles += 1;
         }
         st.controller_fault = self.ctl.fault().map(|f| format!("{f:?}"));
-        st.jog = jog_status;
+        // Into the status's own buffers: the report costs no allocation per cycle.
+        match (&self.jog, &mut st.jog) {
+            (Some(j), Some(s)) => j.status_into(s),
+            (Some(j), s) => *s = Some(j.status()),
+            (None, s) => *s = None,
+        }
         out
     }
 

@@ -362,7 +362,7 @@ pub enum JogError {
 }
 
 /// Something the engine is doing about a limit, reported in [`JogStatus`].
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, PartialEq, Serialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum JogWarning {
     /// Inside a singularity's approach zone: Cartesian speed is scaled down while approaching.
@@ -399,8 +399,41 @@ pub enum JogWarning {
     },
 }
 
+impl Clone for JogWarning {
+    fn clone(&self) -> Self {
+        match self {
+            JogWarning::SingularityApproach { which, measure } => JogWarning::SingularityApproach {
+                which: *which,
+                measure: *measure,
+            },
+            JogWarning::SingularityStop { which } => JogWarning::SingularityStop { which: *which },
+            JogWarning::JointLimit { joint } => JogWarning::JointLimit { joint: *joint },
+            JogWarning::Workspace { axis } => JogWarning::Workspace { axis: *axis },
+            JogWarning::Deadman => JogWarning::Deadman,
+            JogWarning::Lagging => JogWarning::Lagging,
+            JogWarning::Unreachable { reason } => JogWarning::Unreachable {
+                reason: reason.clone(),
+            },
+        }
+    }
+
+    /// Reuses the reason's buffer when both are `Unreachable` (telemetry copies the status
+    /// every cycle: no allocation while the warning stands).
+    fn clone_from(&mut self, source: &Self) {
+        match (self, source) {
+            (JogWarning::Unreachable { reason: to }, JogWarning::Unreachable { reason: from }) => {
+                to.clone_from(from)
+            }
+            (to, from) => *to = from.clone(),
+        }
+    }
+}
+
 /// What the engine reports for telemetry and the control socket.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+///
+/// `Clone::clone_from` copies field by field into the existing buffers (the warnings' Vec and
+/// strings), so the master's per-cycle copy into its telemetry allocates nothing.
+#[derive(Debug, PartialEq, Default, Serialize)]
 pub struct JogStatus {
     /// Commanded TCP position, base frame, m.
     pub position: [f64; 3],
@@ -428,6 +461,46 @@ pub struct JogStatus {
     pub input: Option<JogInput>,
     /// At rest with nothing pending.
     pub idle: bool,
+}
+
+impl Clone for JogStatus {
+    fn clone(&self) -> Self {
+        let mut s = Self::default();
+        s.clone_from(self);
+        s
+    }
+
+    fn clone_from(&mut self, source: &Self) {
+        // Exhaustive: a new field must be copied here too.
+        let Self {
+            position,
+            rotvec,
+            joints,
+            linear_speed,
+            angular_speed,
+            speed_scale,
+            wrist,
+            elbow,
+            shoulder,
+            condition,
+            warnings,
+            input,
+            idle,
+        } = source;
+        self.position = *position;
+        self.rotvec = *rotvec;
+        self.joints = *joints;
+        self.linear_speed = *linear_speed;
+        self.angular_speed = *angular_speed;
+        self.speed_scale = *speed_scale;
+        self.wrist = *wrist;
+        self.elbow = *elbow;
+        self.shoulder = *shoulder;
+        self.condition = *condition;
+        self.warnings.clone_from(warnings);
+        self.input = *input;
+        self.idle = *idle;
+    }
 }
 
 /// A motion the engine can execute: a twist at unit scale, or one joint's speed.
@@ -918,7 +991,23 @@ impl JogEngine {
 
     /// The engine's state for telemetry.
     pub fn status(&self) -> JogStatus {
-        let mut warnings = Vec::new();
+        let mut s = JogStatus::default();
+        self.status_into(&mut s);
+        s
+    }
+
+    /// [`JogEngine::status`] written into an existing status, reusing its buffers (the warnings'
+    /// Vec and an `Unreachable` reason's string): the motion layer's per-cycle report
+    /// allocates nothing once they have grown.
+    pub fn status_into(&self, s: &mut JogStatus) {
+        // An `Unreachable` reason's buffer, kept for this cycle's.
+        let mut reason = String::new();
+        for w in s.warnings.drain(..) {
+            if let JogWarning::Unreachable { reason: r } = w {
+                reason = r;
+            }
+        }
+        let warnings = &mut s.warnings;
         let f = &self.flags;
         for k in 0..4 {
             if f.approach[k] {
@@ -954,25 +1043,23 @@ impl JogEngine {
             warnings.push(JogWarning::Lagging);
         }
         if let Some(e) = &f.failure {
-            warnings.push(JogWarning::Unreachable {
-                reason: e.to_string(),
-            });
+            use std::fmt::Write;
+            reason.clear();
+            let _ = write!(reason, "{e}");
+            warnings.push(JogWarning::Unreachable { reason });
         }
-        JogStatus {
-            position: self.p.into(),
-            rotvec: self.rot.scaled_axis().into(),
-            joints: self.q,
-            linear_speed: self.lin_speed,
-            angular_speed: self.ang_speed,
-            speed_scale: self.s.clamp(0.0, 1.0),
-            wrist: self.meas[0],
-            elbow: self.meas[1],
-            shoulder: self.meas[2],
-            condition: self.measure_value(3),
-            warnings,
-            input: self.input,
-            idle: self.is_idle(),
-        }
+        s.position = self.p.into();
+        s.rotvec = self.rot.scaled_axis().into();
+        s.joints = self.q;
+        s.linear_speed = self.lin_speed;
+        s.angular_speed = self.ang_speed;
+        s.speed_scale = self.s.clamp(0.0, 1.0);
+        s.wrist = self.meas[0];
+        s.elbow = self.meas[1];
+        s.shoulder = self.meas[2];
+        s.condition = self.measure_value(3);
+        s.input = self.input;
+        s.idle = self.is_idle();
     }
 
     /// The measure in its natural unit (the condition number rather than its inverse).

@@ -7,7 +7,7 @@ use super::event::Fault;
 use super::{Phase, Stats};
 use crate::canopen::cia402::word::DriveState;
 use crate::canopen::Micros;
-use crate::control::Reference;
+use crate::control::{JogStatus, Reference};
 use serde::Serialize;
 use std::sync::{Arc, Mutex};
 
@@ -50,7 +50,10 @@ pub struct JointTelemetry {
 }
 
 /// What the motion layer reports each cycle.
-#[derive(Debug, Clone, PartialEq, Default, Serialize)]
+///
+/// `Clone::clone_from` copies field by field into the existing buffers (the jog report's), so
+/// the master's per-cycle copy into its telemetry and the slot allocate nothing.
+#[derive(Debug, PartialEq, Default, Serialize)]
 pub struct MotionStatus {
     /// Controller time of the cycle, s.
     pub t: f64,
@@ -80,13 +83,58 @@ pub struct MotionStatus {
     /// Controller time at which the current path starts and comes to rest.
     pub path_window: Option<(f64, f64)>,
     /// The jog engine's report, when it is the source.
-    pub jog: Option<serde_json::Value>,
+    pub jog: Option<JogStatus>,
     /// A latched controller fault (non-finite input or output).
     pub controller_fault: Option<String>,
 }
 
+impl Clone for MotionStatus {
+    fn clone(&self) -> Self {
+        let mut s = Self::default();
+        s.clone_from(self);
+        s
+    }
+
+    fn clone_from(&mut self, source: &Self) {
+        // Exhaustive: a new field must be copied here too.
+        let Self {
+            t,
+            reference,
+            estimate,
+            torque,
+            source: src,
+            busy,
+            tcp,
+            tcp_ref,
+            tcp_speed,
+            saturated,
+            saturated_cycles,
+            path_window,
+            jog,
+            controller_fault,
+        } = source;
+        self.t = *t;
+        self.reference = *reference;
+        self.estimate = *estimate;
+        self.torque = *torque;
+        self.source = src;
+        self.busy = *busy;
+        self.tcp = *tcp;
+        self.tcp_ref = *tcp_ref;
+        self.tcp_speed = *tcp_speed;
+        self.saturated = *saturated;
+        self.saturated_cycles = *saturated_cycles;
+        self.path_window = *path_window;
+        self.jog.clone_from(jog);
+        self.controller_fault.clone_from(controller_fault);
+    }
+}
+
 /// The master's state after a cycle.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+///
+/// `Clone::clone_from` copies field by field (the motion report's buffers are reused):
+/// publishing into a [`TelemetrySlot`] that already holds a snapshot allocates nothing.
+#[derive(Debug, PartialEq, Serialize)]
 pub struct Telemetry {
     /// Snapshot number (one per computed cycle).
     pub seq: u64,
@@ -102,6 +150,42 @@ pub struct Telemetry {
     pub fault: Option<Fault>,
     /// The motion layer.
     pub motion: MotionStatus,
+}
+
+impl Clone for Telemetry {
+    fn clone(&self) -> Self {
+        Self {
+            seq: self.seq,
+            at_us: self.at_us,
+            phase: self.phase,
+            joints: self.joints,
+            stats: self.stats.clone(),
+            fault: self.fault.clone(),
+            motion: self.motion.clone(),
+        }
+    }
+
+    fn clone_from(&mut self, source: &Self) {
+        // Exhaustive: a new field must be copied here too.
+        let Self {
+            seq,
+            at_us,
+            phase,
+            joints,
+            stats,
+            fault,
+            motion,
+        } = source;
+        self.seq = *seq;
+        self.at_us = *at_us;
+        self.phase = *phase;
+        self.joints = *joints;
+        self.stats.clone_from(stats);
+        if self.fault != *fault {
+            self.fault.clone_from(fault);
+        }
+        self.motion.clone_from(motion);
+    }
 }
 
 impl Telemetry {
