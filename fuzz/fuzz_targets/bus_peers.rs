@@ -25,6 +25,7 @@ fuzz_target!(|data: &[u8]| {
         .iter()
         .map(|j| DriveScaling::of_joint(j).link_torque_to_permille(j.torque_limit))
         .collect();
+    let mut out = Vec::new();
     for chunk in data.chunks(11) {
         if chunk.len() < 3 {
             break;
@@ -32,8 +33,9 @@ fuzz_target!(|data: &[u8]| {
         now += chunk[0] as u64 * 100;
         let id = u16::from_le_bytes([chunk[1], chunk[2]]) & 0x7FF;
         let Ok(f) = CanFrame::new(id, &chunk[3..]) else { continue };
-        let mut out = master.handle(&f, now);
-        out.extend(master.poll(now));
+        out.clear();
+        master.handle_into(&f, now, &mut out);
+        master.poll_into(now, &mut out);
         for o in &out {
             if (0x201..=0x206).contains(&o.id()) && o.len() == 4 {
                 let t = i16::from_le_bytes([o.data()[2], o.data()[3]]);
