@@ -47,20 +47,17 @@ fn bench(c: &mut Criterion) {
         });
 
         #[cfg(target_os = "linux")]
-        c.bench_function(
-            &format!("plant_sync_period_2ms_6_joints_{name}_cpu"),
-            |b| {
-                b.iter_custom(|iters| {
-                    let t0 = thread_cpu();
-                    for _ in 0..iters {
-                        for _ in 0..2000 / h {
-                            plant.step(black_box(h as f64 * 1e-6));
-                        }
+        c.bench_function(&format!("plant_sync_period_2ms_6_joints_{name}_cpu"), |b| {
+            b.iter_custom(|iters| {
+                let t0 = thread_cpu();
+                for _ in 0..iters {
+                    for _ in 0..2000 / h {
+                        plant.step(black_box(h as f64 * 1e-6));
                     }
-                    thread_cpu() - t0
-                })
-            },
-        );
+                }
+                thread_cpu() - t0
+            })
+        });
 
         let mut e = Emulator::new(
             &cfg,
@@ -81,9 +78,7 @@ fn bench(c: &mut Criterion) {
             t += 2000;
         }
         let sync = fr(0x80, &[]);
-        let rpdos: Vec<CanFrame> = (1..=6u16)
-            .map(|n| fr(0x200 + n, &[15, 0, 20, 0]))
-            .collect();
+        let rpdos: Vec<CanFrame> = (1..=6u16).map(|n| fr(0x200 + n, &[15, 0, 20, 0])).collect();
         // One cycle through the caller-owned-buffer API (allocation-free: tests/alloc_free.rs).
         let mut out = Vec::with_capacity(64);
         let cycle = |e: &mut Emulator, t: &mut u64, out: &mut Vec<CanFrame>| {

@@ -251,16 +251,21 @@ pub fn run_cycle() -> CycleReport {
     });
     let sync = crate::canopen::CanFrame::new_unchecked(0x080, &[]);
     let mut t = rig.now;
+    let mut out = Vec::with_capacity(64);
     let emulator_sync_ns = median_ns(11, 50, |_| {
         t += 2000;
-        black_box(rig.emu.handle(&sync, t));
+        out.clear();
+        rig.emu.handle_into(&sync, t, &mut out);
+        black_box(out.len());
     });
     rig.emu
         .plant_mut()
         .set_solver(crate::emulator::Solver::FAST);
     let emulator_sync_fast_ns = median_ns(11, 200, |_| {
         t += 2000;
-        black_box(rig.emu.handle(&sync, t));
+        out.clear();
+        rig.emu.handle_into(&sync, t, &mut out);
+        black_box(out.len());
     });
     let (template, t_jog) = cruising_jog();
     let mut jog = template.clone();

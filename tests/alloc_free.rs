@@ -252,7 +252,11 @@ impl Loop {
 
     fn run_until_running(&mut self) {
         while self.master.phase() != Phase::Running {
-            assert!(self.now < 10_000_000, "not running: {:?}", self.master.fault());
+            assert!(
+                self.now < 10_000_000,
+                "not running: {:?}",
+                self.master.fault()
+            );
             self.step();
         }
     }
@@ -278,8 +282,15 @@ fn master_allocations(kind: ControllerKind, warm: u64, n: u64) -> (u64, u64) {
     l.counting = false;
     let path = l.counted;
     let st = l.master.telemetry().motion.clone();
-    assert_eq!(st.source, "path", "{kind:?}: the path plays while counting: {st:?}");
-    assert!(l.master.fault().is_none(), "{kind:?}: {:?}", l.master.fault());
+    assert_eq!(
+        st.source, "path",
+        "{kind:?}: the path plays while counting: {st:?}"
+    );
+    assert!(
+        l.master.fault().is_none(),
+        "{kind:?}: {:?}",
+        l.master.fault()
+    );
     let cycles = l.master.stats().complete_cycles;
     assert!(cycles >= warm + n, "{kind:?}: {cycles} complete cycles");
 
@@ -307,7 +318,11 @@ fn master_allocations(kind: ControllerKind, warm: u64, n: u64) -> (u64, u64) {
     let st = &l.master.telemetry().motion;
     assert_eq!(st.source, "jog", "{kind:?}: jogging while counting: {st:?}");
     assert!(st.busy && st.jog.is_some(), "{kind:?}: {st:?}");
-    assert!(l.master.fault().is_none(), "{kind:?}: {:?}", l.master.fault());
+    assert!(
+        l.master.fault().is_none(),
+        "{kind:?}: {:?}",
+        l.master.fault()
+    );
     (path, jog)
 }
 

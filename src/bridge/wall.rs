@@ -188,7 +188,12 @@ impl WallLink {
     }
 
     /// Polls peer `i` at `now` and writes what it sends.
-    fn poll_peer(&mut self, peers: &mut [&mut dyn Peer], i: usize, now: Micros) -> Result<(), String> {
+    fn poll_peer(
+        &mut self,
+        peers: &mut [&mut dyn Peer],
+        i: usize,
+        now: Micros,
+    ) -> Result<(), String> {
         let mut out = std::mem::take(&mut self.out);
         out.clear();
         peers[i].poll_into(now, &mut out);

@@ -289,9 +289,7 @@ impl PdoMapping {
             return Err(e.error(AbortCode::GeneralParameterIncompatibility));
         }
         let raw = whole.checked_shr(offset).unwrap_or(0) & mask(bits);
-        let n = ty
-            .byte_size()
-            .ok_or(e.error(AbortCode::CannotBeMapped))?;
+        let n = ty.byte_size().ok_or(e.error(AbortCode::CannotBeMapped))?;
         Value::from_bytes(ty, &raw.to_le_bytes()[..n]).map_err(|code| e.error(code))
     }
 }
