@@ -2,6 +2,8 @@
 # urcan's test command (README): everything CI runs, in order. Fails on the first failure.
 #   1. scripts/deps.sh      Debian/PyPI packages and the vcan guest kernel, idempotently
 #   2. cargo fmt --check, cargo clippy --all-targets -D warnings
+#   2b. cargo build --no-default-features --lib: the core builds without tokio, socketcan, clap
+#       and plotters (and none of them is in its dependency graph)
 #   3. cargo test           unit, integration and property tests (in-process, deterministic)
 #   4. scripts/vcan-tests.sh   tests on a real kernel vcan (host, or a qemu guest) incl. can-utils,
 #                           python-canopen and cantools; fails if none ran
@@ -20,6 +22,14 @@ cargo fmt --check
 
 step "cargo clippy --all-targets -- -D warnings"
 cargo clippy --all-targets -- -D warnings
+
+step "cargo build --no-default-features --lib (the core without tokio, socketcan, clap, plotters)"
+cargo build --no-default-features --lib
+if cargo tree --no-default-features -e normal --prefix none |
+    grep -E '^(tokio|socketcan|clap|plotters|indicatif|ratatui|crossterm) '; then
+    echo "the core's dependency graph has the crates above; they belong behind features" >&2
+    exit 1
+fi
 
 step "cargo test"
 cargo test

@@ -38,13 +38,15 @@ pub mod bench;
 pub mod bridge;
 pub mod bus;
 pub mod canopen;
+#[cfg(feature = "cli")]
 pub mod commands;
 pub mod config;
 pub mod control;
 pub mod emulator;
 pub mod logging;
 pub mod model;
-#[cfg(unix)]
+#[cfg(all(unix, feature = "cli"))]
 pub mod pendant;
+#[cfg(feature = "cli")]
 pub mod progress;
 pub mod units;

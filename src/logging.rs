@@ -12,12 +12,16 @@ pub fn use_colour(stderr_is_terminal: bool, no_colour: Option<&std::ffi::OsStr>)
     stderr_is_terminal && no_colour.is_none_or(|v| v.is_empty())
 }
 
-/// stderr, with any progress bar hidden while a line is written (see [`crate::progress`]).
+/// stderr, with any progress bar hidden while a line is written (see `crate::progress`).
 struct StderrAroundBar;
 
 impl Write for StderrAroundBar {
     fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        #[cfg(feature = "cli")]
         crate::progress::suspend_bar(|| std::io::stderr().lock().write_all(buf))?;
+        // Without the CLI there are no progress bars to step around.
+        #[cfg(not(feature = "cli"))]
+        std::io::stderr().lock().write_all(buf)?;
         Ok(buf.len())
     }
 

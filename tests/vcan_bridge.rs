@@ -617,6 +617,8 @@ fn bridge_runs_a_circle_against_the_emulator_and_stops_cleanly() {
     // period is printed (held cycles), not asserted.
     assert_eq!(num(&r, &["tpdo_missing"]), 0.0, "{r}\n{}", run.logs());
     assert_eq!(num(&r, &["holds_expired"]), 0.0, "{r}");
+    // The kernel's receive-drop counter of the bridge's socket is read and is zero.
+    assert_eq!(num(&r, &["kernel_drops"]), 0.0, "{r}");
     assert!(num(&r, &["complete_cycles"]) >= cycles - 1.0, "{r}");
     assert!(r["fault"].is_null(), "fault: {r}");
     assert_eq!(r["phase"], "stopped", "{r}");

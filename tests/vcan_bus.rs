@@ -243,3 +243,43 @@ async fn timestamps_are_wall_clock_micros() {
         e => panic!("{e:?}"),
     }
 }
+
+#[tokio::test]
+#[ignore = "needs vcan: run by scripts/vcan-tests.sh"]
+async fn frames_the_kernel_drops_are_counted() {
+    // Range 0x480..0x4FF. A receiver with the smallest receive buffer that is not read while
+    // 2000 frames go out: the kernel must drop most of them, and the counter must say exactly
+    // how many of those sent did not arrive.
+    let range = IdFilter::new(0x480, 0x780);
+    let tx = open(vec![range], false);
+    let rx = open(vec![range], false);
+    rx.set_receive_buffer(0).unwrap();
+    assert_eq!(
+        rx.kernel_drops().unwrap(),
+        0,
+        "a fresh socket has dropped nothing"
+    );
+    const N: u64 = 2000;
+    for k in 0..N {
+        tx.send(&CanFrame::new(0x481, &(k as u32).to_le_bytes()).unwrap())
+            .await
+            .unwrap();
+    }
+    let mut received = 0u64;
+    while let Ok(ev) = timeout(Duration::from_millis(300), rx.recv()).await {
+        assert!(matches!(ev, Ok(BusEvent::Frame { .. })), "{ev:?}");
+        received += 1;
+    }
+    let dropped = rx.kernel_drops().unwrap();
+    assert!(
+        dropped > 0,
+        "2000 frames into a minimal buffer: none dropped?"
+    );
+    assert_eq!(
+        received + dropped,
+        N,
+        "{received} received + {dropped} dropped"
+    );
+    // The sender's own counter is untouched.
+    assert_eq!(tx.kernel_drops().unwrap(), 0);
+}

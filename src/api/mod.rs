@@ -9,11 +9,12 @@
 //! Threat model: local users only. The socket is a filesystem object with mode 0600 in the
 //! user's runtime directory; nothing listens on a network address.
 
-#[cfg(unix)]
+#[cfg(all(unix, feature = "tokio"))]
 pub mod client;
 pub mod protocol;
-#[cfg(unix)]
+#[cfg(all(unix, feature = "tokio"))]
 pub mod server;
+#[cfg(feature = "tokio")]
 pub mod tap;
 
 /// The default socket path for an interface: `$XDG_RUNTIME_DIR/urcan.sock` (one bridge per

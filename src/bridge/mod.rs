@@ -12,6 +12,7 @@
 //! - [`tune`]: the gain search on the simulated closed loop.
 
 pub mod budget;
+#[cfg(feature = "tokio")]
 pub mod clock;
 pub mod disturb;
 pub mod lockstep;
@@ -20,8 +21,9 @@ pub mod motion;
 pub mod pdo_map;
 pub mod plan;
 pub mod script;
+#[cfg(feature = "tokio")]
 pub mod service;
 pub mod sim;
 pub mod tune;
-#[cfg(target_os = "linux")]
+#[cfg(all(target_os = "linux", feature = "socketcan"))]
 pub mod wall;

@@ -75,6 +75,10 @@ pub struct RunReport {
     pub held_ms: f64,
     /// Holds that ran out.
     pub holds_expired: u64,
+    /// Frames the kernel dropped from the bridge's socket because its receive queue was full
+    /// (SocketCAN only; `None` on the in-process bus, which drops nothing). Not zero means the
+    /// bridge fell behind the bus: those frames are among the missing TPDOs.
+    pub kernel_drops: Option<u64>,
 }
 
 /// A command for the running master and where its answer goes.
@@ -299,6 +303,23 @@ pub async fn run(
         }
     }
     let st = master.stats().clone();
+    let kernel_drops = match bus.kernel_drops() {
+        Some(Ok(n)) => {
+            if n > 0 {
+                tracing::warn!(
+                    bus = %bus.name(),
+                    dropped = n,
+                    "the kernel dropped frames from the bridge's receive queue (it fell behind)"
+                );
+            }
+            Some(n)
+        }
+        Some(Err(e)) => {
+            tracing::warn!(error = %e, "cannot read the kernel's receive-drop counter");
+            None
+        }
+        None => None,
+    };
     // A fault stopped by an unattended run is still the outcome to report.
     let phase = if saw_fault || master.fault().is_some() {
         Phase::Fault
@@ -320,6 +341,7 @@ pub async fn run(
         held_cycles: clock.holds,
         held_ms: clock.held_total.as_secs_f64() * 1e3,
         holds_expired: clock.expired,
+        kernel_drops,
     })
 }
 

@@ -24,7 +24,8 @@ use serde::Serialize;
 use std::time::Instant;
 
 /// Which path to run.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum PathKind {
     /// urcan's circle (the training path of `urcan tune`): 0.10 m radius in the vertical yz
@@ -35,16 +36,16 @@ pub enum PathKind {
     Sine,
     /// Held out from tuning: 0.15 m radius in the horizontal xy plane, 2.5 s per revolution
     /// (0.38 m/s), two revolutions.
-    #[value(name = "circle-b")]
+    #[cfg_attr(feature = "cli", value(name = "circle-b"))]
     #[serde(rename = "circle-b")]
     CircleB,
     /// Held out from tuning: 0.10 m excursion along y over a 0.25 m sweep along z, 2 s period.
-    #[value(name = "sine-b")]
+    #[cfg_attr(feature = "cli", value(name = "sine-b"))]
     #[serde(rename = "sine-b")]
     SineB,
     /// The held-out circle (`circle-b`) with a fast stop: one revolution, 0.2 s ramps
     /// instead of 1 s; its residual error and ripple are the vibration left after a fast stop.
-    #[value(name = "circle-stop")]
+    #[cfg_attr(feature = "cli", value(name = "circle-stop"))]
     #[serde(rename = "circle-stop")]
     CircleStop,
     /// Stand still at the start pose.

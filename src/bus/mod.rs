@@ -28,8 +28,9 @@
 pub mod candump;
 mod event;
 mod filter;
+#[cfg(feature = "tokio")]
 mod inprocess;
-#[cfg(target_os = "linux")]
+#[cfg(all(target_os = "linux", feature = "socketcan"))]
 mod socket;
 pub mod sync;
 
@@ -41,8 +42,9 @@ pub use event::{
     UnsupportedKind,
 };
 pub use filter::IdFilter;
+#[cfg(feature = "tokio")]
 pub use inprocess::{InProcessBus, InProcessEndpoint};
-#[cfg(target_os = "linux")]
+#[cfg(all(target_os = "linux", feature = "socketcan"))]
 pub use socket::{events_from_socketcan, SocketCanBus, SocketCanOptions};
 pub use sync::{SyncBus, SyncEndpoint};
 
@@ -146,18 +148,20 @@ pub enum BusError {
 
 /// A connection to a CAN bus: real SocketCAN or the in-process bus. See the module docs for
 /// why this is an enum.
+#[cfg(feature = "tokio")]
 #[derive(Debug)]
 pub enum Bus {
     /// A SocketCAN raw socket (Linux only).
-    #[cfg(target_os = "linux")]
+    #[cfg(all(target_os = "linux", feature = "socketcan"))]
     Socket(SocketCanBus),
     /// An endpoint of an [`InProcessBus`].
     InProcess(InProcessEndpoint),
 }
 
+#[cfg(feature = "tokio")]
 impl Bus {
     /// Opens a SocketCAN interface with default options.
-    #[cfg(target_os = "linux")]
+    #[cfg(all(target_os = "linux", feature = "socketcan"))]
     pub fn socketcan(iface: &str) -> Result<Self, BusError> {
         SocketCanBus::open(iface).map(Bus::Socket)
     }
@@ -166,7 +170,7 @@ impl Bus {
     /// queue until its send timeout.
     pub async fn send(&self, frame: &CanFrame) -> Result<(), BusError> {
         match self {
-            #[cfg(target_os = "linux")]
+            #[cfg(all(target_os = "linux", feature = "socketcan"))]
             Bus::Socket(s) => s.send(frame).await,
             Bus::InProcess(e) => {
                 e.send(frame);
@@ -179,16 +183,27 @@ impl Bus {
     /// `tokio::select!` next to a deadline.
     pub async fn recv(&self) -> Result<BusEvent, BusError> {
         match self {
-            #[cfg(target_os = "linux")]
+            #[cfg(all(target_os = "linux", feature = "socketcan"))]
             Bus::Socket(s) => s.recv().await,
             Bus::InProcess(e) => Ok(e.recv().await),
+        }
+    }
+
+    /// Frames the kernel dropped from this endpoint's receive queue because it was full
+    /// ([`SocketCanBus::kernel_drops`]); `None` for the in-process bus, whose queues are
+    /// unbounded and drop nothing.
+    pub fn kernel_drops(&self) -> Option<Result<u64, BusError>> {
+        match self {
+            #[cfg(all(target_os = "linux", feature = "socketcan"))]
+            Bus::Socket(s) => Some(s.kernel_drops()),
+            Bus::InProcess(_) => None,
         }
     }
 
     /// Replaces the acceptance filters.
     pub fn set_filters(&self, filters: &[IdFilter]) -> Result<(), BusError> {
         match self {
-            #[cfg(target_os = "linux")]
+            #[cfg(all(target_os = "linux", feature = "socketcan"))]
             Bus::Socket(s) => s.set_filters(filters),
             Bus::InProcess(e) => {
                 e.set_filters(filters);
@@ -200,7 +215,7 @@ impl Bus {
     /// Enables or disables receiving own frames.
     pub fn set_recv_own(&self, on: bool) -> Result<(), BusError> {
         match self {
-            #[cfg(target_os = "linux")]
+            #[cfg(all(target_os = "linux", feature = "socketcan"))]
             Bus::Socket(s) => s.set_recv_own(on),
             Bus::InProcess(e) => {
                 e.set_recv_own(on);
@@ -212,27 +227,28 @@ impl Bus {
     /// A name for messages: the interface name, or the endpoint name.
     pub fn name(&self) -> String {
         match self {
-            #[cfg(target_os = "linux")]
+            #[cfg(all(target_os = "linux", feature = "socketcan"))]
             Bus::Socket(s) => s.interface().to_owned(),
             Bus::InProcess(e) => e.name(),
         }
     }
 }
 
+#[cfg(feature = "tokio")]
 impl From<InProcessEndpoint> for Bus {
     fn from(e: InProcessEndpoint) -> Self {
         Bus::InProcess(e)
     }
 }
 
-#[cfg(target_os = "linux")]
+#[cfg(all(target_os = "linux", feature = "socketcan"))]
 impl From<SocketCanBus> for Bus {
     fn from(s: SocketCanBus) -> Self {
         Bus::Socket(s)
     }
 }
 
-#[cfg(test)]
+#[cfg(all(test, feature = "tokio"))]
 mod tests {
     use super::*;
 

@@ -20,6 +20,14 @@ use super::filter::IdFilter;
 use super::BusError;
 use crate::canopen::CanFrame;
 
+/// `SO_MEMINFO` (include/uapi/asm-generic/socket.h; the value of every architecture urcan
+/// builds for — alpha, mips, parisc and sparc number it differently). The libc crate does not
+/// export it.
+const SO_MEMINFO: libc::c_int = 55;
+/// Fields of the `SO_MEMINFO` array (`SK_MEMINFO_VARS`, linux/sock_diag.h), the last of which
+/// is `SK_MEMINFO_DROPS`.
+const SK_MEMINFO_VARS: usize = 9;
+
 /// `CAN_EFF_FLAG`: set in the id word of extended frames (and used in filter masks).
 const CAN_EFF_FLAG: u32 = 0x8000_0000;
 
@@ -213,6 +221,68 @@ impl SocketCanBus {
             }
             self.pending_lock().extend(events);
         }
+    }
+
+    /// Frames the kernel has dropped from this socket's receive queue since it was opened,
+    /// because the queue was full (the reader fell behind). This is the socket's `sk_drops`
+    /// counter — the number `SO_RXQ_OVFL` attaches to each received message — read with
+    /// `getsockopt(SO_MEMINFO)`, so it costs one syscall when asked and nothing per frame.
+    /// A dropped frame is lost without trace otherwise: an SDO request that never gets an
+    /// answer, a SYNC whose TPDOs never go out.
+    pub fn kernel_drops(&self) -> Result<u64, BusError> {
+        use std::os::fd::AsRawFd;
+        let mut info = [0u32; SK_MEMINFO_VARS];
+        let mut len = std::mem::size_of_val(&info) as libc::socklen_t;
+        // SAFETY: `info` is a writable buffer of `len` bytes that outlives the call, and the
+        // descriptor belongs to the open socket `self.sock`.
+        let rc = unsafe {
+            libc::getsockopt(
+                self.sock.as_raw_fd(),
+                libc::SOL_SOCKET,
+                SO_MEMINFO,
+                info.as_mut_ptr().cast(),
+                &mut len,
+            )
+        };
+        if rc != 0 {
+            return Err(BusError::Configure {
+                iface: self.iface.clone(),
+                what: "the receive-drop counter (SO_MEMINFO)",
+                source: io::Error::last_os_error(),
+            });
+        }
+        let drops = libc::SK_MEMINFO_DROPS as usize;
+        if (len as usize) < (drops + 1) * std::mem::size_of::<u32>() {
+            return Err(BusError::Configure {
+                iface: self.iface.clone(),
+                what: "the receive-drop counter (SO_MEMINFO: kernel returned too few fields)",
+                source: io::Error::from(io::ErrorKind::InvalidData),
+            });
+        }
+        Ok(u64::from(info[drops]))
+    }
+
+    /// Sets the socket's receive buffer (`SO_RCVBUF`; the kernel doubles it and applies its
+    /// minimum). Tests use a small one to make the kernel drop frames on purpose.
+    pub fn set_receive_buffer(&self, bytes: usize) -> Result<(), BusError> {
+        use std::os::fd::AsRawFd;
+        let v = libc::c_int::try_from(bytes).unwrap_or(libc::c_int::MAX);
+        // SAFETY: `v` is a live c_int of the size passed; the descriptor is open.
+        let rc = unsafe {
+            libc::setsockopt(
+                self.sock.as_raw_fd(),
+                libc::SOL_SOCKET,
+                libc::SO_RCVBUF,
+                (&v as *const libc::c_int).cast(),
+                std::mem::size_of::<libc::c_int>() as libc::socklen_t,
+            )
+        };
+        let r = if rc == 0 {
+            Ok(())
+        } else {
+            Err(io::Error::last_os_error())
+        };
+        self.configure("the receive buffer (SO_RCVBUF)", r)
     }
 
     fn pending_lock(&self) -> std::sync::MutexGuard<'_, VecDeque<BusEvent>> {

@@ -255,6 +255,9 @@ pub async fn serve(
     let mut last_advance = wall();
     let mut tick = tokio::time::interval(Duration::from_millis(1));
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let mut drops = KernelDrops::default();
+    let mut drop_check = tokio::time::interval(KernelDrops::EVERY);
+    drop_check.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     loop {
         for ev in emu.take_events() {
             writeln!(out, "{ev}")?;
@@ -289,6 +292,11 @@ pub async fn serve(
                 let frames = emu.poll(now(false));
                 send(frames).await?;
             }
+            _ = drop_check.tick() => {
+                if let Some(w) = drops.check(bus) {
+                    writeln!(out, "{w}")?;
+                }
+            }
             _ = tick.tick(), if realtime => {
                 let t = wall();
                 let frames = emu.advance(t - last_advance);
@@ -297,19 +305,70 @@ pub async fn serve(
             }
         }
     }
+    if let Some(w) = drops.check(bus) {
+        writeln!(out, "{w}")?;
+    }
     let s = emu.stats();
     writeln!(
         out,
-        "stopped: {} frames in, {} out, {} SYNCs, {} protocol errors, {} dropped, {} delayed; {}",
+        "stopped: {} frames in, {} out, {} SYNCs, {} protocol errors, {} dropped, {} delayed, \
+         {}; {}",
         s.rx,
         s.tx,
         s.syncs,
         s.protocol_errors,
         s.dropped,
         s.delayed,
+        drops.summary(),
         pace.summary()
     )?;
     Ok(emu)
+}
+
+/// Frames the kernel dropped from the emulator's socket because its receive queue was full
+/// (the socket's overflow counter, [`Bus::kernel_drops`]): without this they vanish, and the
+/// master sees SDO requests unanswered and SYNCs without TPDOs with no cause. Read once every
+/// [`KernelDrops::EVERY`] and at the end; each increase is reported with the total.
+#[derive(Debug, Default)]
+struct KernelDrops {
+    /// The counter at the last report.
+    seen: u64,
+    /// The counter could not be read (reported once).
+    unreadable: bool,
+}
+
+impl KernelDrops {
+    const EVERY: Duration = Duration::from_secs(1);
+
+    fn check(&mut self, bus: &Bus) -> Option<String> {
+        match bus.kernel_drops()? {
+            Ok(n) => self.increase(n, &bus.name()),
+            Err(e) if !self.unreadable => {
+                self.unreadable = true;
+                Some(format!(
+                    "warning: {e}; frames the kernel drops will not be reported"
+                ))
+            }
+            Err(_) => None,
+        }
+    }
+
+    /// The pure part of [`KernelDrops::check`]: a report when the counter went up.
+    fn increase(&mut self, now: u64, name: &str) -> Option<String> {
+        if now <= self.seen {
+            return None;
+        }
+        let new = now - self.seen;
+        self.seen = now;
+        Some(format!(
+            "warning: the kernel dropped {new} frame(s) from {name}'s receive queue ({now} in \
+             all): the emulator fell behind; SDO requests and SYNCs among them went unanswered"
+        ))
+    }
+
+    fn summary(&self) -> String {
+        format!("{} dropped by the kernel", self.seen)
+    }
 }
 
 /// Whether the drives keep real time: each SYNC's work (its TPDOs and the plant's period) must
@@ -417,6 +476,24 @@ mod tests {
     use super::*;
     use crate::bus::InProcessBus;
     use crate::canopen::CanFrame;
+
+    #[test]
+    fn kernel_drops_are_reported_once_per_increase_with_the_total() {
+        let mut d = KernelDrops::default();
+        assert_eq!(d.increase(0, "vcan0"), None);
+        let w = d.increase(3, "vcan0").expect("a report");
+        assert!(
+            w.contains("dropped 3 frame(s) from vcan0") && w.contains("(3 in all)"),
+            "{w}"
+        );
+        assert_eq!(d.increase(3, "vcan0"), None);
+        let w = d.increase(10, "vcan0").expect("a report");
+        assert!(
+            w.contains("dropped 7 frame(s)") && w.contains("(10 in all)"),
+            "{w}"
+        );
+        assert_eq!(d.summary(), "10 dropped by the kernel");
+    }
 
     #[test]
     fn real_time_watch_warns_with_figures_and_not_too_often() {

@@ -138,8 +138,14 @@ pub fn run(
     } else {
         writeln!(
             out,
-            "{} cycles ({} complete), {} TPDOs missing, {} late",
-            report.cycles, report.complete_cycles, report.tpdo_missing, report.tpdo_late
+            "{} cycles ({} complete), {} TPDOs missing, {} late, {} frames dropped by the kernel",
+            report.cycles,
+            report.complete_cycles,
+            report.tpdo_missing,
+            report.tpdo_late,
+            report
+                .kernel_drops
+                .map_or_else(|| "unknown".to_owned(), |n| n.to_string())
         )?;
         writeln!(out, "SYNC jitter p50 {:.0} us p99 {:.0} us; compute p50 {:.1} us p99 {:.1} us; SYNC->last RPDO p50 {:.0} us p99 {:.0} us",
             report.sync_jitter_us.p50, report.sync_jitter_us.p99, report.compute_us.p50, report.compute_us.p99,

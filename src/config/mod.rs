@@ -4,9 +4,17 @@
 //! errors, and every error names the key path (`joints[2].stiffness`) and the offending value, so
 //! that a person editing a file by hand is told exactly what to fix.
 //!
+//! This module depends on nothing else of urcan's: it is the schema, and every other layer
+//! reads it (docs/architecture.md, "Layers").
+//!
+//! - [`control`]: the `[control]` table — controller choice, every controller's gains as data.
+//! - [`jog`]: the `[jog]` table — jogging limits and singularity thresholds.
 //! - `validate`: the checks behind [`validate()`] (physical ranges, consistency between tables).
+//! - `fixed`: fixed-length arrays that name a wrong length instead of truncating.
 
+pub mod control;
 pub(crate) mod fixed;
+pub mod jog;
 mod validate;
 
 use serde::{Deserialize, Serialize};
@@ -84,10 +92,10 @@ pub struct Config {
     pub bus: BusConfig,
     /// Controller choice, gains and estimator filters (`[control]`); defaults when absent.
     #[serde(default)]
-    pub control: crate::control::ControlConfig,
+    pub control: control::ControlConfig,
     /// Jogging limits and singularity thresholds (`[jog]`); the defaults when absent.
     #[serde(default)]
-    pub jog: crate::control::JogLimits,
+    pub jog: jog::JogLimits,
 }
 
 /// CAN bus and CANopen communication parameters.
@@ -250,11 +258,6 @@ pub struct Joint {
 }
 
 impl Joint {
-    /// Torque constant kt = 1.5·np·Ψf, N·m per peak amp (motor side).
-    pub fn torque_constant(&self) -> f64 {
-        crate::model::motor::torque_constant(self.pole_pairs, self.flux_linkage)
-    }
-
     /// Reflected rotor inertia B = N²·Jm, kg·m² (link side).
     pub fn reflected_inertia(&self) -> f64 {
         self.gear_ratio * self.gear_ratio * self.rotor_inertia
@@ -416,10 +419,7 @@ mod tests {
         let text = format!("{}\n[jog]\ntcp_speed = 0.1\n", ur5_text());
         let c = Config::from_toml_str(&text, "t").unwrap();
         assert_eq!(c.jog.tcp_speed, 0.1);
-        assert_eq!(
-            c.jog.angular_speed,
-            crate::control::JogLimits::default().angular_speed
-        );
+        assert_eq!(c.jog.angular_speed, jog::JogLimits::default().angular_speed);
         let text = format!("{}\n[jog]\ntcp_speed = -1.0\n", ur5_text());
         let e = Config::from_toml_str(&text, "t").unwrap_err().to_string();
         assert!(e.contains("jog.tcp_speed") && e.contains("-1"), "{e}");
@@ -467,12 +467,12 @@ mod tests {
         // ur10 ships without a [control] table (ur5 carries the tuned one).
         let ur10 = PRESETS.iter().find(|(n, _)| *n == "ur10").unwrap().1;
         let c = Config::preset("ur10").unwrap();
-        assert_eq!(c.control, crate::control::ControlConfig::default());
+        assert_eq!(c.control, control::ControlConfig::default());
         let text = format!("{}\n[control]\ncontroller = \"pd\"\n[control.pd]\nkp = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]\nkd = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]\n", ur10);
         let c = Config::from_toml_str(&text, "t").unwrap();
-        assert_eq!(c.control.controller, crate::control::ControllerKind::Pd);
+        assert_eq!(c.control.controller, control::ControllerKind::Pd);
         assert_eq!(c.control.pd.kp[5], 6.0);
-        assert_eq!(c.control.sp, crate::control::ControlConfig::default().sp);
+        assert_eq!(c.control.sp, control::ControlConfig::default().sp);
         let bad = text.replace("kd = [0.0, 0.0, 0.0", "kd = [0.0, -1.0, 0.0");
         let e = Config::from_toml_str(&bad, "t").unwrap_err().to_string();
         assert!(e.contains("control.pd.kd[1]") && e.contains("-1"), "{e}");

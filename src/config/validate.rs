@@ -302,14 +302,8 @@ pub fn validate(cfg: &Config, origin: &str) -> Result<(), ConfigError> {
             ));
         }
     }
-    match cfg.jog.validate() {
-        Ok(()) => {}
-        Err(crate::control::JogError::InvalidLimit {
-            field,
-            value,
-            reason,
-        }) => return Err(c.err(&format!("jog.{field}"), fmt_f(value), reason)),
-        Err(e) => return Err(c.err("jog", "[jog]", &e.to_string())),
+    if let Err(e) = cfg.jog.validate() {
+        return Err(c.err(&format!("jog.{}", e.field), fmt_f(e.value), e.reason));
     }
     if let Err((key, value, reason)) = cfg.control.check() {
         return Err(c.err(&key, fmt_f(value), reason));

@@ -10,7 +10,6 @@
 //! - [`estimator`]: joint state (q, q̇, τ, τ̇) from the TPDO measurements.
 //! - [`controllers`]: the controllers behind one [`Controller`].
 //! - [`eq17`]: the composite law of eq. 17, the one implementation every `sp` variant uses.
-//! - [`config`]: the `[control]` table, every controller's gains as data.
 //! - [`metrics`]: tracking metrics and the tuner's instability detector.
 //!
 //! ## Data flow per bus cycle
@@ -29,7 +28,6 @@
 //! the spring τ = K(θ − q). Positive error (reference ahead of the measurement) gives positive
 //! torque.
 
-pub mod config;
 pub mod controllers;
 pub mod eq17;
 pub mod estimator;
@@ -39,7 +37,11 @@ pub mod program;
 pub mod stream;
 pub mod trajectory;
 
-pub use config::{ControlConfig, ControllerKind, EstimatorConfig, PdGains, SpGains};
+/// The `[control]` table lives with the rest of the configuration schema (`config` depends on
+/// nothing of urcan's); the controllers read it.
+pub use crate::config::control::{
+    ControlConfig, ControllerKind, EstimatorConfig, PdGains, SpGains,
+};
 pub use controllers::{Command, ControlFault, Controller};
 pub use estimator::{Estimator, EstimatorError, RawSample};
 pub use jog::{

@@ -73,7 +73,8 @@ pub const STATIC_FRICTION_RATIO: f64 = 1.3;
 pub const STRIBECK_VELOCITY: f64 = 0.01;
 
 /// The friction model of the motor side (module docs, "Friction").
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "kebab-case")]
 pub enum FrictionModel {
     /// Stribeck friction with a stick phase (static friction holds a stopped rotor).
