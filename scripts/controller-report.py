@@ -39,7 +39,7 @@ def held_out(cfg, c, suffix=""):
 
 
 def checks(x):
-    """The tuner's checks (src/bridge/tune.rs `check`) on one run: [] or the failures."""
+    """The tuner's checks (src/harness/tune.rs `check`) on one run: [] or the failures."""
     if not ok(x):
         return ["fault"]
     out = []
@@ -103,7 +103,7 @@ print(
     "controller runs its own gains from `urcan tune` (the same search and the same budget for\n"
     "all, integral action searched for all, friction feed-forward on for all), **tuned on\n"
     "`circle` and `sine` and reported here on the held-out `circle-b` and `sine-b`** (another\n"
-    "radius, plane and speed; src/bridge/sim.rs `PathKind`). The paths are urcan's choice: the\n"
+    "radius, plane and speed; src/harness/sim.rs `PathKind`). The paths are urcan's choice: the\n"
     "seed paper gives no radius, period or duration for its paths.\n"
 )
 print(

@@ -92,10 +92,10 @@ pub struct CycleRig {
 impl CycleRig {
     /// Boots the closed loop (controller `kind`, hold) on the lock-step bus until Running.
     pub fn new(kind: crate::control::ControllerKind) -> Self {
-        use crate::bridge::lockstep::{Lockstep, Peer};
         use crate::bridge::master::{Master, Phase};
         use crate::bridge::motion::Motion;
         use crate::control::Program;
+        use crate::harness::lockstep::{Lockstep, Peer};
         let cfg = Config::preset("ur5").expect("shipped preset loads");
         let motion = Motion::new(&cfg, kind, Program::Hold);
         let mut master = Master::new(&cfg, Box::new(motion));

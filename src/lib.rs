@@ -19,7 +19,8 @@
 //! - [`emulator`]: six CiA 402 drives over one coupled flexible-joint arm plant (pure core).
 //! - [`bus`]: the only I/O to CAN — SocketCAN, the in-process bus (async and lockstep), candump logs.
 //! - [`control`]: trajectories, estimator, PD and singular-perturbation controllers, jog, metrics.
-//! - [`bridge`]: the master (pure state machine), its motion layer, and its drivers.
+//! - [`bridge`]: the master (pure state machine), its motion layer, and its tokio driver.
+//! - [`harness`]: master and emulated drives in one closed loop: lock-step and wall-clock links, `sim`, `tune`, scripts.
 //! - [`api`]: the control socket (protocol, server, client) of a running bridge.
 //! - [`commands`]: one function per CLI subcommand.
 //! - `pendant` (Unix): `urcan pendant`, the terminal teach pendant and bus monitor.
@@ -43,6 +44,7 @@ pub mod commands;
 pub mod config;
 pub mod control;
 pub mod emulator;
+pub mod harness;
 pub mod logging;
 pub mod model;
 #[cfg(all(unix, feature = "cli"))]

@@ -318,7 +318,7 @@ enum Command {
         controller: urcan::control::ControllerKind,
         /// Path to track.
         #[arg(long, value_enum, default_value = "circle")]
-        trajectory: urcan::bridge::sim::PathKind,
+        trajectory: urcan::harness::sim::PathKind,
         /// Total simulated time, s, at most 3600 (default: boot + path + 0.5 s residual window).
         #[arg(long, value_parser = sim_seconds, allow_hyphen_values = true)]
         duration: Option<f64>,
@@ -376,7 +376,7 @@ enum Command {
         controller: urcan::control::ControllerKind,
         /// What to do once enabled: hold the pose, or move to a path's start and run it.
         #[arg(long, value_enum, default_value = "hold")]
-        trajectory: urcan::bridge::sim::PathKind,
+        trajectory: urcan::harness::sim::PathKind,
         /// Stop by itself after this many seconds of running (at most 31 days).
         #[arg(long, value_parser = run_seconds, allow_hyphen_values = true)]
         duration: Option<f64>,
@@ -596,7 +596,7 @@ fn run(cli: Cli) -> Result<(), CommandError> {
         } => {
             let cfg = Config::from_model_arg(&config)?;
             let kind = controller;
-            let mut o = urcan::bridge::sim::SimOptions::new(kind, trajectory);
+            let mut o = urcan::harness::sim::SimOptions::new(kind, trajectory);
             o.duration_s = duration;
             o.solver = plant;
             o.plant = plant_args.settings()?;
@@ -626,12 +626,12 @@ fn run(cli: Cli) -> Result<(), CommandError> {
             if let Some(p) = write.as_deref() {
                 Config::load(p)?;
             }
-            let mut sim = urcan::bridge::sim::SimOptions::new(
+            let mut sim = urcan::harness::sim::SimOptions::new(
                 controller,
-                urcan::bridge::sim::PathKind::Circle,
+                urcan::harness::sim::PathKind::Circle,
             );
             sim.plant = plant;
-            let opts = urcan::bridge::tune::TuneOptions {
+            let opts = urcan::harness::tune::TuneOptions {
                 budget,
                 sim: Some(sim),
             };

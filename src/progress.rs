@@ -4,7 +4,7 @@
 //! belongs to the command's result (`--json` output stays machine-readable).
 //!
 //! The work itself does not print: the tuner and the simulation call a callback with how far
-//! they are ([`crate::bridge::tune::TuneProgress`], [`crate::bridge::sim::simulate_on_with`]),
+//! they are ([`crate::harness::tune::TuneProgress`], [`crate::harness::sim::simulate_on_with`]),
 //! and the command turns that into a [`Progress`]. That keeps the library usable from tests and
 //! other programs, which want the numbers, not a terminal.
 //!

@@ -71,6 +71,17 @@ impl DriveScaling {
             .min(u32::MAX as f64) as u32
     }
 
+    /// θ (link units) → motor encoder counts as a real number, before sampling (the emulator
+    /// adds its encoder noise here, then samples with [`encoder_sample`]).
+    pub fn theta_to_counts_exact(&self, theta: f64) -> f64 {
+        theta * self.gear_ratio / TAU * self.counts_per_rev
+    }
+
+    /// Motor encoder counts of any width (the emulator's sampled position) → θ, rad.
+    pub fn wide_counts_to_theta(&self, counts: i64) -> f64 {
+        counts as f64 / self.counts_per_rev * TAU / self.gear_ratio
+    }
+
     /// Motor counts/s² (0x6085) → link-side acceleration, rad/s².
     pub fn counts_per_s2_to_alpha(&self, c: u32) -> f64 {
         f64::from(c) / self.counts_per_rev * TAU / self.gear_ratio
@@ -110,6 +121,26 @@ impl DriveScaling {
         pm.clamp(0.0, u16::MAX as f64) as u16
     }
 
+    /// 0x6072 max torque (‰ of rated motor torque) → the link-side torque limit it allows, N·m.
+    pub fn max_torque_permille_to_link(&self, pm: u16) -> f64 {
+        self.motor
+            .link_torque(f64::from(pm) * self.rated_torque / 1000.0)
+    }
+
+    /// 0x6075 motor rated current, mA (rounded).
+    pub fn rated_current_milliamps(&self) -> u32 {
+        (self.rated_current * 1000.0)
+            .round()
+            .clamp(0.0, u32::MAX as f64) as u32
+    }
+
+    /// 0x6076 motor rated torque, mN·m (rounded).
+    pub fn rated_torque_millinewton_metres(&self) -> u32 {
+        (self.rated_torque * 1000.0)
+            .round()
+            .clamp(0.0, u32::MAX as f64) as u32
+    }
+
     /// Joint-torque sensor 0x2000 (0.01 N·m) → N·m.
     pub fn sensor_to_joint_torque(raw: i16) -> f64 {
         raw as f64 * TORQUE_SENSOR_LSB
@@ -119,6 +150,23 @@ impl DriveScaling {
     pub fn joint_torque_to_sensor(tau: f64) -> i16 {
         sat_i16(tau / TORQUE_SENSOR_LSB)
     }
+}
+
+/// An incremental encoder's reading of a position given in counts: the number of edges
+/// passed, i.e. the floor (a position of 10.7 counts reads 10, −0.2 reads −1). Saturates at the
+/// i64 range; NaN reads 0.
+pub fn encoder_sample(counts: f64) -> i64 {
+    if counts.is_nan() {
+        0
+    } else {
+        counts.floor().clamp(i64::MIN as f64, i64::MAX as f64) as i64
+    }
+}
+
+/// Link angle (rad) → the counts of a link-side encoder with `counts_per_rev` per revolution,
+/// sampled as [`encoder_sample`] does.
+pub fn link_encoder_counts(q: f64, counts_per_rev: u32) -> i64 {
+    encoder_sample(q * f64::from(counts_per_rev) / TAU)
 }
 
 #[cfg(test)]
@@ -143,5 +191,39 @@ mod tests {
         assert_eq!(DriveScaling::joint_torque_to_sensor(-12.34), -1234);
         assert_eq!(s.link_torque_to_permille(f64::NAN), 0);
         assert_eq!(s.link_torque_to_permille(1e9), i16::MAX);
+    }
+
+    #[test]
+    fn encoders_read_the_edges_passed_and_the_limit_never_grows() {
+        assert_eq!(encoder_sample(10.7), 10);
+        assert_eq!(encoder_sample(-0.2), -1);
+        assert_eq!(encoder_sample(f64::NAN), 0);
+        assert_eq!(encoder_sample(1e300), i64::MAX);
+        assert_eq!(link_encoder_counts(1.0, 1000), 159);
+        let cfg = Config::preset("ur5").unwrap();
+        let s = DriveScaling::of_joint(&cfg.joints[0]);
+        let c = s.theta_to_counts_exact(1.0);
+        assert!((s.wide_counts_to_theta(encoder_sample(c)) - 1.0).abs() < 1e-6);
+        assert!(s.wide_counts_to_theta(encoder_sample(c)) <= 1.0);
+        assert_eq!(s.rated_current_milliamps(), 8000);
+        assert_eq!(s.rated_torque_millinewton_metres(), 720);
+    }
+
+    proptest::proptest! {
+        /// The drive's limit as the master writes it (0x6072, rounded down) and as the drive
+        /// reads it back never exceeds the configured link torque limit, and is within one ‰.
+        #[test]
+        fn the_drive_limit_never_exceeds_the_configured_one(limit in 0.0f64..5000.0) {
+            let cfg = Config::preset("ur5").unwrap();
+            for j in &cfg.joints {
+                let s = DriveScaling::of_joint(j);
+                let pm = s.max_torque_permille(limit);
+                let back = s.max_torque_permille_to_link(pm);
+                proptest::prop_assert!(back <= limit + 1e-9, "{back} > {limit}");
+                if pm < u16::MAX {
+                    proptest::prop_assert!(limit - back <= s.max_torque_permille_to_link(1) + 1e-9);
+                }
+            }
+        }
     }
 }

@@ -4,10 +4,10 @@
 //! with a duration does: a stop to Stopped, or the unattended stop after a fault.
 
 use urcan::bridge::master::Phase;
-use urcan::bridge::sim::{simulate, PathKind, SimOptions, SimReport};
 use urcan::config::Config;
 use urcan::control::ControllerKind;
 use urcan::emulator::fault::{AtTime, DriveFault, Silence};
+use urcan::harness::sim::{simulate, PathKind, SimOptions, SimReport};
 
 const T_FAULT: u64 = 1_000_000;
 

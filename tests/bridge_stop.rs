@@ -3,7 +3,6 @@
 //! before it leaves, so that a clean stop does not turn into a heartbeat-loss fault in every
 //! drive a moment later.
 
-use urcan::bridge::lockstep::{Lockstep, Peer};
 use urcan::bridge::master::{Command, EventKind as MasterEvent, Master, Phase};
 use urcan::bridge::motion::Motion;
 use urcan::canopen::cia402::DriveState;
@@ -12,6 +11,7 @@ use urcan::config::Config;
 use urcan::control::ControllerKind;
 use urcan::control::Program;
 use urcan::emulator::{Emulator, EmulatorOptions, EventKind};
+use urcan::harness::lockstep::{Lockstep, Peer};
 
 #[test]
 fn a_clean_stop_releases_the_drives_heartbeat_consumers() {

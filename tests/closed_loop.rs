@@ -9,10 +9,10 @@
 //! plant, a controller or the shipped gains change, re-run it and update the README and these
 //! tables together.
 
-use urcan::bridge::disturb::{Impulse, PlantSettings};
-use urcan::bridge::sim::{simulate, PathKind, SimOptions, SimReport};
 use urcan::config::Config;
 use urcan::control::ControllerKind;
+use urcan::harness::disturb::{Impulse, PlantSettings};
+use urcan::harness::sim::{simulate, PathKind, SimOptions, SimReport};
 
 fn run_opts(o: &SimOptions) -> SimReport {
     let cfg = Config::preset("ur5").unwrap();

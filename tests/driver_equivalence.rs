@@ -11,14 +11,14 @@ mod common;
 use common::{first_diff, split};
 use std::time::Duration;
 
-use urcan::bridge::lockstep::{Lockstep, Peer};
 use urcan::bridge::master::{Command, Master, Phase};
 use urcan::bridge::motion::Motion;
-use urcan::bridge::sim::{build_path, PathKind};
 use urcan::canopen::{CanFrame, Micros};
 use urcan::config::Config;
 use urcan::control::{ControllerKind, Program};
 use urcan::emulator::{Emulator, EmulatorOptions};
+use urcan::harness::lockstep::{Lockstep, Peer};
+use urcan::harness::sim::{build_path, PathKind};
 
 const RUN_US: Micros = 2_000_000;
 

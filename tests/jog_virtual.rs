@@ -1,11 +1,11 @@
 //! Jogging on the virtual clock, through the same request parser as the control socket and the
-//! same master, motion layer and emulator as `urcan run` (`bridge::script`): what the jog
+//! same master, motion layer and emulator as `urcan run` (`harness::script`): what the jog
 //! engine promises, measured on the *true* plant (the emulator's link angles), deterministic.
 
-use urcan::bridge::script::{
+use urcan::config::Config;
+use urcan::harness::script::{
     orientation_change, parse_script, run_script, ScriptOptions, ScriptReport,
 };
-use urcan::config::Config;
 
 fn run(script: &str) -> ScriptReport {
     let cfg = Config::preset("ur5").unwrap();
@@ -15,7 +15,7 @@ fn run(script: &str) -> ScriptReport {
     r
 }
 
-fn snap<'a>(r: &'a ScriptReport, label: &str) -> &'a urcan::bridge::script::Snapshot {
+fn snap<'a>(r: &'a ScriptReport, label: &str) -> &'a urcan::harness::script::Snapshot {
     r.snapshots
         .iter()
         .find(|s| s.label.as_deref() == Some(label))
@@ -170,4 +170,149 @@ fn deadman_stops_a_jog_that_is_not_renewed() {
     // It did move first (the request was taken), less than the full 0.05 m/s × 0.15 s.
     let moved = travel(&r.start.position, &r.end.position)[0];
     assert!(moved > 1e-4 && moved < 0.05 * 0.15, "moved {moved} m");
+}
+
+/// A script run from another start pose (the same arm and bridge as `run`).
+fn run_from(start: urcan::model::Joints, script: &str) -> ScriptReport {
+    let cfg = Config::preset("ur5").unwrap();
+    let steps = parse_script(script).expect("script parses");
+    let opts = ScriptOptions {
+        start,
+        ..ScriptOptions::default()
+    };
+    let r = run_script(&cfg, &steps, &opts).expect("runs");
+    assert!(r.fault.is_none(), "{:?}\n{:#?}", r.fault, r.events);
+    for o in &r.outcomes {
+        assert!(o.ok, "{o:?}");
+    }
+    r
+}
+
+/// The tool-frame twist that, at `q`, turns joint `j` at `rate` alone (scaled inside the
+/// request limits): held constant, it drives that joint towards its singular angle.
+fn joint_twist(q: &urcan::model::Joints, j: usize, rate: f64) -> ([f64; 3], [f64; 3]) {
+    let cfg = Config::preset("ur5").unwrap();
+    let arm = urcan::model::Arm::from_config(&cfg);
+    let jac = arm.jacobian(q);
+    let r = arm.fk(q).rotation.transpose();
+    let v = r * nalgebra::Vector3::new(jac[(0, j)], jac[(1, j)], jac[(2, j)]) * rate;
+    let w = r * nalgebra::Vector3::new(jac[(3, j)], jac[(4, j)], jac[(5, j)]) * rate;
+    let k = (0.2 / v.norm()).min(0.9 / w.norm()).min(1.0);
+    ((v * k).into(), (w * k).into())
+}
+
+fn warnings(s: &urcan::harness::script::Snapshot) -> Vec<serde_json::Value> {
+    s.jog
+        .as_ref()
+        .and_then(|j| j["warnings"].as_array().cloned())
+        .unwrap_or_default()
+}
+
+fn v3(a: [f64; 3]) -> String {
+    format!("[{}, {}, {}]", a[0], a[1], a[2])
+}
+
+/// Through the whole bridge (socket parser, master, motion layer, drives, elastic plant): a
+/// Cartesian jog towards the wrist or elbow singularity slows, stops short of it with the
+/// singularity named in the status, never spikes a joint's velocity, and jogging back out moves.
+fn singularity_through_the_bridge(j: usize, q_start: f64, rate: f64, which: &str) {
+    let mut q0 = urcan::control::trajectory::COMFORTABLE_POSE;
+    q0[j] = q_start;
+    let (lin, ang) = joint_twist(&q0, j, rate);
+    let back = (lin.map(|x| -x), ang.map(|x| -x));
+    let r = run_from(
+        q0,
+        &format!(
+            r#"
+{{"at": 0.1, "cmd": "jog", "linear": {}, "angular": {}, "frame": "tool", "for": 4.0}}
+{{"at": 4.0, "cmd": "status", "label": "in"}}
+{{"at": 4.3, "cmd": "jog", "linear": {}, "angular": {}, "frame": "tool", "for": 1.0}}
+{{"at": 5.6, "cmd": "status", "label": "out"}}
+"#,
+            v3(lin),
+            v3(ang),
+            v3(back.0),
+            v3(back.1)
+        ),
+    );
+    let cfg = Config::preset("ur5").unwrap();
+    let limits = urcan::config::jog::JogLimits::default();
+    let (approach, stop) = match which {
+        "wrist" => (limits.wrist_approach, limits.wrist_stop),
+        _ => (limits.elbow_approach, limits.elbow_stop),
+    };
+    let inside = snap(&r, "in");
+    let w = warnings(inside);
+    assert!(
+        w.iter()
+            .any(|w| w["kind"] == "singularity_stop" && w["which"] == which),
+        "no {which} stop reported while held at it: {w:?}"
+    );
+    // Stopped short of the singular angle: the measure (|sin q|) on the true arm is at the
+    // stop threshold within what the elastic joints add, never past it towards zero.
+    let m_in = inside.q_true[j].sin().abs();
+    assert!(
+        m_in > 0.5 * stop && m_in < stop + 0.2 * (approach - stop),
+        "{which}: |sin q{}| = {m_in} (stop {stop}, approach {approach})",
+        j + 1
+    );
+    // No joint-velocity spike: every joint within the share of its limit jogging may use
+    // (the elastic arm may overshoot the commanded speed by a few per cent).
+    for (k, jt) in cfg.joints.iter().enumerate() {
+        let allowed = jt.velocity_limit * limits.joint_velocity_fraction;
+        assert!(
+            r.peak_joint_speed[k] <= 1.05 * allowed,
+            "joint {} peaked at {} rad/s (allowed {allowed})",
+            k + 1,
+            r.peak_joint_speed[k]
+        );
+    }
+    assert!(r.peak_tcp_speed_ref <= limits.tcp_speed + 1e-9);
+    // Back out: the measure grows again.
+    let m_out = snap(&r, "out").q_true[j].sin().abs();
+    assert!(
+        m_out > m_in + 0.5 * (approach - stop),
+        "{which}: jogging back out moved |sin q| only from {m_in} to {m_out}"
+    );
+}
+
+#[test]
+fn jogging_into_the_wrist_singularity_through_the_bridge_stops_and_backs_out() {
+    singularity_through_the_bridge(4, -0.6, 0.8, "wrist");
+}
+
+#[test]
+fn jogging_into_the_elbow_singularity_through_the_bridge_stops_and_backs_out() {
+    singularity_through_the_bridge(2, 0.6, -0.6, "elbow");
+}
+
+#[test]
+fn a_joint_jog_into_its_limit_stops_at_the_limit_minus_the_margin() {
+    let mut q0 = urcan::control::trajectory::COMFORTABLE_POSE;
+    q0[5] = 5.9;
+    let r = run_from(
+        q0,
+        r#"
+{"at": 0.1, "cmd": "jog_joint", "joint": 6, "speed": 1.0, "for": 2.0}
+{"at": 2.0, "cmd": "status", "label": "held"}
+"#,
+    );
+    let cfg = Config::preset("ur5").unwrap();
+    let margin = urcan::config::jog::JogLimits::default().joint_limit_margin;
+    let edge = cfg.joints[5].position_limits[1] - margin;
+    let s = snap(&r, "held");
+    assert!(
+        (s.q_true[5] - edge).abs() < 5e-3,
+        "joint 6 held at {} rad, limit − margin {edge}",
+        s.q_true[5]
+    );
+    let max_seen = r.series.iter().map(|x| x.q_ref[5]).fold(f64::MIN, f64::max);
+    assert!(max_seen <= edge + 1e-9, "commanded {max_seen} past {edge}");
+    let w = warnings(s);
+    assert!(
+        // The warning names the joint by its index 0..6.
+        w.iter()
+            .any(|w| w["kind"] == "joint_limit" && w["joint"] == 5),
+        "{w:?}"
+    );
 }

@@ -2,7 +2,6 @@
 //! typed events (no log text): a joint move mid-hold, disable/enable, a drive fault, the
 //! fault reset, running again, and a stop — on the virtual clock against the emulated drives.
 
-use urcan::bridge::lockstep::{Lockstep, Peer};
 use urcan::bridge::master::{Command, EventKind, Fault, Master, Phase, Refusal};
 use urcan::bridge::motion::Motion;
 use urcan::config::Config;
@@ -10,6 +9,7 @@ use urcan::control::trajectory::{MoveTiming, COMFORTABLE_POSE};
 use urcan::control::{ControllerKind, MotionCommand, Program};
 use urcan::emulator::fault::DriveFault;
 use urcan::emulator::{Emulator, EmulatorOptions, FaultPlan};
+use urcan::harness::lockstep::{Lockstep, Peer};
 
 struct Rig {
     master: Master,

@@ -4,7 +4,6 @@
 //! failure), a node that never boots, a drive that never reaches Operation enabled, and a
 //! heartbeat-consumer release that times out. Typed faults and events only, no log text.
 
-use urcan::bridge::lockstep::{Lockstep, Peer};
 use urcan::bridge::master::boot::SDO_RETRIES;
 use urcan::bridge::master::{
     Command, ConfigFailure, Event, EventKind, Fault, Master, Phase, SdoFailure, SdoFailureKind,
@@ -15,6 +14,7 @@ use urcan::config::Config;
 use urcan::control::trajectory::COMFORTABLE_POSE;
 use urcan::control::{ControllerKind, Program};
 use urcan::emulator::{Emulator, EmulatorOptions};
+use urcan::harness::lockstep::{Lockstep, Peer};
 
 /// What the man in the middle does with a frame on its way to the drives.
 enum Verdict {

@@ -1,12 +1,12 @@
-//! The gain search of `urcan tune` (src/bridge/tune.rs) is not an artefact of its grid and
+//! The gain search of `urcan tune` (src/harness/tune.rs) is not an artefact of its grid and
 //! counts saturation wherever a torque is clamped.
 
-use urcan::bridge::disturb::PlantSettings;
-use urcan::bridge::sim::{simulate, PathKind, SimOptions};
-use urcan::bridge::tune::{self, candidate_gains, Point, TuneOptions};
 use urcan::config::Config;
 use urcan::control::ControllerKind;
 use urcan::emulator::plant::FrictionModel;
+use urcan::harness::disturb::PlantSettings;
+use urcan::harness::sim::{simulate, PathKind, SimOptions};
+use urcan::harness::tune::{self, candidate_gains, Point, TuneOptions};
 
 /// A uniform-bandwidth point.
 fn uniform(omega: f64, zeta: f64) -> Point {

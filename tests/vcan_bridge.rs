@@ -709,7 +709,7 @@ fn in_process_circle(cfg: &Path) -> Vec<urcan::canopen::CanFrame> {
     let master = urcan::commands::run::bridge_master(
         &cfg,
         urcan::control::ControllerKind::Sp,
-        urcan::bridge::sim::PathKind::Circle,
+        urcan::harness::sim::PathKind::Circle,
     )
     .expect("master");
     let emu = urcan::emulator::EmulatorOptions {

@@ -6,7 +6,7 @@
 //!   runs at the period whatever happens, and a drive whose TPDO is late by 3/4 of the period
 //!   is counted missing. On a machine too slow or too busy for the period, cycles are lost.
 //! - [`Pacing::Bus`]: the master's time is virtual. It jumps to each deadline exactly (as on the
-//!   virtual clock of [`super::lockstep`]), never runs ahead of the wall clock, and does not
+//!   virtual clock of [`crate::harness::lockstep`]), never runs ahead of the wall clock, and does not
 //!   pass the instant at which a cycle's outstanding TPDOs would be missing until they have
 //!   arrived over the real socket (or `stall_limit` of wall time has passed, so that a drive that
 //!   really went silent is still detected). A slow machine then delays cycles instead of losing

@@ -17,7 +17,7 @@
 //! plotters' pure-Rust `ab_glyph` text), so a PNG has its labels on a machine without any system
 //! font or fontconfig. SVGs name the `sans-serif` family and leave the fonts to the viewer.
 
-use crate::bridge::sim::{PathKind, SeriesPoint, SimReport};
+use crate::harness::sim::{PathKind, SeriesPoint, SimReport};
 use nalgebra::{Matrix3, SymmetricEigen, Vector3};
 use plotters::coord::types::RangedCoordf64;
 use plotters::coord::Shift;

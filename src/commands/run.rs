@@ -7,11 +7,11 @@ use crate::bridge::clock::Pacing;
 use crate::bridge::master::Master;
 use crate::bridge::motion::Motion;
 use crate::bridge::service::{self, RunOptions, RunReport};
-use crate::bridge::sim::{build_path, simulate, PathKind, SimOptions, SimReport};
 use crate::bus::Bus;
 use crate::config::Config;
 use crate::control::ControllerKind;
 use crate::control::Program;
+use crate::harness::sim::{build_path, simulate, PathKind, SimOptions, SimReport};
 use std::io::Write;
 use std::path::Path;
 use std::time::Duration;
@@ -249,9 +249,9 @@ fn demo_run(cfg: &Config, o: &SimOptions, opts: &DemoOptions) -> Result<SimRepor
         #[cfg(target_os = "linux")]
         Some(iface) => {
             let mut link =
-                crate::bridge::wall::WallLink::open_paced(iface, 2, o.record_log, opts.pacing)
+                crate::harness::wall::WallLink::open_paced(iface, 2, o.record_log, opts.pacing)
                     .map_err(CommandError)?;
-            let r = crate::bridge::sim::simulate_on(cfg, o, &mut link).map_err(CommandError)?;
+            let r = crate::harness::sim::simulate_on(cfg, o, &mut link).map_err(CommandError)?;
             for n in link.notes() {
                 tracing::warn!("{n}");
             }

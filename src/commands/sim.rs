@@ -1,9 +1,9 @@
 //! `urcan sim`: one closed-loop run on the virtual clock, JSON or a readable summary, optional plot.
 
 use super::CommandError;
-use crate::bridge::lockstep::Lockstep;
-use crate::bridge::sim::{simulate_on_with, SimOptions, SimReport};
 use crate::config::Config;
+use crate::harness::lockstep::Lockstep;
+use crate::harness::sim::{simulate_on_with, SimOptions, SimReport};
 use crate::progress::{Mode, Progress, Unit};
 use std::io::Write;
 use std::time::Duration;
@@ -150,7 +150,7 @@ pub fn script(
     json: bool,
     out: &mut dyn Write,
 ) -> Result<(), CommandError> {
-    use crate::bridge::script::{orientation_change, parse_script, run_script, ScriptOptions};
+    use crate::harness::script::{orientation_change, parse_script, run_script, ScriptOptions};
     let text = std::fs::read_to_string(path)
         .map_err(|e| CommandError(format!("reading script {}: {e}", path.display())))?;
     let steps =
@@ -207,7 +207,7 @@ pub fn script(
 }
 
 /// The emulated plant's settings on the command line (`sim`, `tune`): what the controller is
-/// not told about (`bridge::disturb`).
+/// not told about (`harness::disturb`).
 #[derive(clap::Args, Debug, Clone, Default)]
 pub struct PlantArgs {
     /// Sensor noise of the emulated drives: on (datasheet-like levels, the default) or off
@@ -235,8 +235,8 @@ pub struct PlantArgs {
 
 impl PlantArgs {
     /// The settings these arguments describe.
-    pub fn settings(&self) -> Result<crate::bridge::disturb::PlantSettings, CommandError> {
-        let mut s = crate::bridge::disturb::PlantSettings {
+    pub fn settings(&self) -> Result<crate::harness::disturb::PlantSettings, CommandError> {
+        let mut s = crate::harness::disturb::PlantSettings {
             friction: self.friction,
             ..Default::default()
         };
@@ -268,7 +268,7 @@ impl PlantArgs {
                      and --impulse-for > 0 s"
                 )));
             }
-            s.impulse = Some(crate::bridge::disturb::Impulse {
+            s.impulse = Some(crate::harness::disturb::Impulse {
                 torque_nm: [v[0], v[1], v[2]],
                 at_s: self.impulse_at,
                 duration_s: self.impulse_for,

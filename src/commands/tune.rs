@@ -1,10 +1,10 @@
-//! `urcan tune`: the gain search of `bridge::tune`, with its progress shown on stderr (a bar on
+//! `urcan tune`: the gain search of `harness::tune`, with its progress shown on stderr (a bar on
 //! a terminal, periodic log lines otherwise) and its result on stdout.
 
 use super::CommandError;
-use crate::bridge::tune::{self, Candidate, TuneOptions, TuneProgress, TuneReport};
 use crate::config::Config;
 use crate::control::ControllerKind;
+use crate::harness::tune::{self, Candidate, TuneOptions, TuneProgress, TuneReport};
 use crate::progress::{Mode, Progress};
 use std::io::Write;
 use std::path::Path;

@@ -8,7 +8,7 @@
 //! link:  q = θ − τ/K                                          (the spring, from θ and τ)
 //! ```
 //!
-//! All torques are link side; ε·Dτ is stored as one number (see `control::config`).
+//! All torques are link side; ε·Dτ is stored as one number (see `config::control`).
 
 /// Gains of eq. 17 for one joint.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]

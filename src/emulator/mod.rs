@@ -38,6 +38,7 @@ use crate::canopen::nmt::NmtState;
 use crate::canopen::sync::Sync;
 use crate::canopen::{CanFrame, Micros, NodeId};
 use crate::config::Config;
+use crate::units::{self, DriveScaling};
 
 pub use fault::FaultPlan;
 pub use node::Node;
@@ -482,23 +483,20 @@ impl Emulator {
         let j = &self.cfg.joints[i];
         let s = self.plant.state();
         let tau = self.plant.joint_torque()[i];
-        let cpr = f64::from(j.encoder_counts);
-        let mut counts = s.theta[i] * j.gear_ratio * cpr / std::f64::consts::TAU;
+        let scaling = DriveScaling::of_joint(j);
+        let mut counts = scaling.theta_to_counts_exact(s.theta[i]);
         let mut t = tau;
         if let Some(nz) = self.noise.as_mut() {
             t += nz.n.torque_std * nz.gauss();
             counts += nz.n.encoder_std * nz.gauss();
         }
-        let link = self
-            .opts
-            .link_encoder_counts
-            .map_or(0.0, |c| s.q[i] * f64::from(c) / std::f64::consts::TAU);
         Measurement {
-            torque_lsb: (t / objects::TORQUE_SENSOR_RESOLUTION)
-                .round()
-                .clamp(-32768.0, 32767.0) as i16,
-            motor_counts: counts.floor() as i64,
-            link_counts: link.floor() as i64,
+            torque_lsb: DriveScaling::joint_torque_to_sensor(t),
+            motor_counts: units::encoder_sample(counts),
+            link_counts: self
+                .opts
+                .link_encoder_counts
+                .map_or(0, |c| units::link_encoder_counts(s.q[i], c)),
         }
     }
 

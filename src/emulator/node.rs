@@ -352,9 +352,8 @@ impl Node {
             kd: f64_at(od, objects::COMPOSITE_LOOP, 3),
             stiffness: f64_at(od, objects::COMPOSITE_LOOP, 4),
         };
-        self.ctl.torque_limit = f64::from(u16_at(od, o402::MAX_TORQUE, 0)) / 1000.0
-            * self.cfg.rated_torque
-            * self.cfg.gear_ratio;
+        self.ctl.torque_limit = crate::units::DriveScaling::of_joint(&self.cfg)
+            .max_torque_permille_to_link(u16_at(od, o402::MAX_TORQUE, 0));
         if old_rate != self.ctl.torque.rate_hz {
             self.ctl.reset();
         }
@@ -743,10 +742,7 @@ impl Node {
     pub fn sample(&mut self, m: &Measurement, plant: &ArmPlant) {
         let s = plant.state();
         let i = self.joint;
-        let cpr = f64::from(self.cfg.encoder_counts);
-        let n = self.cfg.gear_ratio;
-        let per_rad = n * cpr / std::f64::consts::TAU;
-        let sat32 = |x: f64| x.round().clamp(f64::from(i32::MIN), f64::from(i32::MAX)) as i32;
+        let scaling = crate::units::DriveScaling::of_joint(&self.cfg);
         let od = &mut self.od;
         let _ = od.set(
             o402::POSITION_ACTUAL,
@@ -756,16 +752,13 @@ impl Node {
         let _ = od.set(
             o402::VELOCITY_ACTUAL,
             0,
-            Value::Integer32(sat32(s.thetad[i] * per_rad)),
+            Value::Integer32(scaling.omega_to_counts_per_s(s.thetad[i])),
         );
         let _ = od.set(
             o402::CURRENT_ACTUAL,
             0,
-            Value::Integer16(
-                crate::units::DriveScaling::of_joint(&self.cfg).current_to_permille(s.isq[i]),
-            ),
+            Value::Integer16(scaling.current_to_permille(s.isq[i])),
         );
-        let scaling = crate::units::DriveScaling::of_joint(&self.cfg);
         let tm = self.params.motor.motor_torque(s.isq[i]);
         let _ = od.set(
             o402::TORQUE_ACTUAL,
@@ -894,9 +887,9 @@ impl Node {
             }
         };
         let sensors = Sensors {
-            tau: f64::from(m.torque_lsb) * objects::TORQUE_SENSOR_RESOLUTION,
-            theta: m.motor_counts as f64 * std::f64::consts::TAU
-                / (f64::from(self.cfg.encoder_counts) * self.cfg.gear_ratio),
+            tau: crate::units::DriveScaling::sensor_to_joint_torque(m.torque_lsb),
+            theta: crate::units::DriveScaling::of_joint(&self.cfg)
+                .wide_counts_to_theta(m.motor_counts),
         };
         let amps = self.ctl.tick(cmd, sensors);
         self.setpoint.ticks = self.setpoint.ticks.saturating_add(1);

@@ -12,6 +12,7 @@ use crate::canopen::pdo::{MappingEntry, PdoDirection};
 use crate::canopen::{cob, NodeId};
 use crate::config::{BusConfig, Joint};
 use crate::emulator::control::PositionLoopParams;
+use crate::units::DriveScaling;
 
 /// 0x1000: CiA 402, servo drive.
 pub const DEVICE_TYPE: u32 = 0x0002_0192;
@@ -50,17 +51,18 @@ pub const TORQUE_OFFSET: u16 = 0x60B2;
 /// Target velocity (CSV), INTEGER32 motor counts/s.
 pub const TARGET_VELOCITY: u16 = 0x60FF;
 
-/// Resolution of the joint-torque sensor, N·m per LSB of 0x2000.
-pub const TORQUE_SENSOR_RESOLUTION: f64 = 0.01;
+/// Resolution of the joint-torque sensor, N·m per LSB of 0x2000 (the one value is in
+/// `units.rs`).
+pub const TORQUE_SENSOR_RESOLUTION: f64 = crate::units::TORQUE_SENSOR_LSB;
 
 /// Supported modes (0x6502): CSP bit 7, CSV bit 8, CST bit 9.
 pub const SUPPORTED_MODES: u32 = (1 << 7) | (1 << 8) | (1 << 9);
 
-/// Default 0x6072 (‰ of rated motor torque) that allows the config's link torque limit.
+/// Default 0x6072 (‰ of rated motor torque): the config's link torque limit, rounded down by
+/// the same rule the master uses when it writes it (`units.rs`), so that the drive never
+/// allows more than the configured limit.
 pub fn default_max_torque_permille(j: &Joint) -> u16 {
-    (j.torque_limit / (j.gear_ratio * j.rated_torque) * 1000.0)
-        .round()
-        .clamp(0.0, f64::from(u16::MAX)) as u16
+    DriveScaling::of_joint(j).max_torque_permille(j.torque_limit)
 }
 
 fn var(name: &str, access: Access, v: Value) -> Object {
@@ -431,7 +433,7 @@ pub fn drive_od(j: &Joint, node: NodeId, bus: &BusConfig) -> ObjectDictionary {
         var(
             "Motor rated current",
             Access::Ro,
-            Value::Unsigned32((j.rated_current * 1000.0).round() as u32),
+            Value::Unsigned32(DriveScaling::of_joint(j).rated_current_milliamps()),
         ),
     );
     od.insert(
@@ -439,7 +441,7 @@ pub fn drive_od(j: &Joint, node: NodeId, bus: &BusConfig) -> ObjectDictionary {
         var(
             "Motor rated torque",
             Access::Ro,
-            Value::Unsigned32((j.rated_torque * 1000.0).round() as u32),
+            Value::Unsigned32(DriveScaling::of_joint(j).rated_torque_millinewton_metres()),
         ),
     );
     od.insert(
@@ -523,10 +525,11 @@ mod tests {
         assert_eq!(od.read(0x1018, 1), Ok(vec![0x43, 0x52, 0x55, 0x00]));
         assert_eq!(od.read(0x1018, 4), Ok(vec![3, 0, 0, 0]));
         assert_eq!(od.read(0x6502, 0), Ok(vec![0x80, 0x03, 0, 0]));
-        // 8 A = 8000 mA, 0.72 N·m = 720 mN·m; 150 N·m / (101 · 0.72) = 2063 ‰.
+        // 8 A = 8000 mA, 0.72 N·m = 720 mN·m; 150 N·m / (101 · 0.72) = 2062.7 ‰, rounded down
+        // (units.rs) so that the drive never allows more than the configured limit.
         assert_eq!(od.read(0x6075, 0), Ok(8000u32.to_le_bytes().to_vec()));
         assert_eq!(od.read(0x6076, 0), Ok(720u32.to_le_bytes().to_vec()));
-        assert_eq!(od.read(0x6072, 0), Ok(2063u16.to_le_bytes().to_vec()));
+        assert_eq!(od.read(0x6072, 0), Ok(2062u16.to_le_bytes().to_vec()));
         assert_eq!(
             od.read(0x1016, 1),
             Ok(0x007F_012Cu32.to_le_bytes().to_vec())

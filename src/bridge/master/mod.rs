@@ -2,7 +2,7 @@
 //! and the inbox through which a running cycle takes commands.
 //!
 //! It is fed received frames, commands and a monotonic time and returns frames to send; every
-//! driver ([`crate::bridge::service`] on tokio, [`crate::bridge::lockstep`] on the virtual clock)
+//! driver ([`crate::bridge::service`] on tokio, [`crate::harness::lockstep`] on the virtual clock)
 //! runs this same code, so a simulated run exchanges the frames a real one does
 //! (docs/architecture.md, "Clocks").
 //!

@@ -19,8 +19,8 @@ use std::time::Duration;
 use tokio::runtime::Runtime;
 use tokio::time::Instant;
 
-use super::clock::Pacing;
 use super::lockstep::{Link, Peer};
+use crate::bridge::clock::Pacing;
 use crate::bus::candump::format_line;
 use crate::bus::{BusEvent, SocketCanBus};
 use crate::canopen::{CanFrame, Micros};

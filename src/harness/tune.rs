@@ -812,7 +812,7 @@ pub fn write_control_table(path: &std::path::Path, gains: &ControlConfig) -> Res
     }
     let table = toml::to_string(&Wrap { control: gains }).map_err(|e| e.to_string())?;
     let out = format!(
-        "{}\n\n# Controller gains: found by `urcan tune --controller NAME --write FILE` (see src/bridge/tune.rs).\n{table}",
+        "{}\n\n# Controller gains: found by `urcan tune --controller NAME --write FILE` (see src/harness/tune.rs).\n{table}",
         kept.join("\n")
     );
     // Refuse to write something the loader would reject.

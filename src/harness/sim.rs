@@ -6,11 +6,11 @@
 //! reference of the cycle whose SYNC sampled that state. The controllers know nominal parameters
 //! only: the plant has friction they do not model.
 
-use super::budget::{self, Verdict};
 use super::lockstep::{Link, Lockstep, Peer};
-use super::master::{Command, MasterOptions};
-use super::master::{Master, Phase};
-use super::motion::Motion;
+use crate::bridge::budget::{self, Verdict};
+use crate::bridge::master::{Command, MasterOptions};
+use crate::bridge::master::{Master, Phase};
+use crate::bridge::motion::Motion;
 use crate::canopen::cia402::word::ModeOfOperation;
 use crate::config::Config;
 use crate::control::trajectory::{CircleParams, SineParams, COMFORTABLE_POSE};
@@ -138,7 +138,7 @@ pub struct SimReport {
     /// Fault, if the run ended in one.
     pub fault: Option<String>,
     /// The same fault, typed.
-    pub fault_detail: Option<super::master::Fault>,
+    pub fault_detail: Option<crate::bridge::master::Fault>,
     /// Planning/estimation errors.
     pub errors: Vec<String>,
     /// True if the run never reached the path (boot or enable failed).

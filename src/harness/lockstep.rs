@@ -25,15 +25,15 @@ pub trait Peer {
     fn next_deadline(&self) -> Option<Micros>;
 }
 
-impl Peer for super::master::Master {
+impl Peer for crate::bridge::master::Master {
     fn handle(&mut self, frame: &CanFrame, now: Micros) -> Vec<CanFrame> {
-        super::master::Master::handle(self, frame, now)
+        crate::bridge::master::Master::handle(self, frame, now)
     }
     fn poll(&mut self, now: Micros) -> Vec<CanFrame> {
-        super::master::Master::poll(self, now)
+        crate::bridge::master::Master::poll(self, now)
     }
     fn next_deadline(&self) -> Option<Micros> {
-        super::master::Master::next_deadline(self)
+        crate::bridge::master::Master::next_deadline(self)
     }
 }
 

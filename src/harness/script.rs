@@ -15,9 +15,9 @@
 //! snapshot: the true TCP pose (the plant) and the bridge's estimate.
 
 use super::lockstep::{Lockstep, Peer};
-use super::master::{Master, MasterOptions, Phase};
-use super::motion::Motion;
 use crate::api::protocol::{parse, Request};
+use crate::bridge::master::{Master, MasterOptions, Phase};
+use crate::bridge::motion::Motion;
 use crate::config::Config;
 use crate::control::{ControllerKind, Program};
 use crate::emulator::{Emulator, EmulatorOptions, Solver};
@@ -136,6 +136,9 @@ pub struct Snapshot {
     pub q_true: Joints,
     /// The bridge's phase.
     pub phase: Phase,
+    /// The jog engine's report (warnings, singularity measures, speed scale) as `urcan status`
+    /// shows it, when jogging is the motion source.
+    pub jog: Option<serde_json::Value>,
 }
 
 /// What happened to a step.
@@ -307,6 +310,7 @@ pub fn run_script(
                     },
                     q_true: tr.state.q,
                     phase: tel.phase,
+                    jog: tel.motion.jog.clone(),
                 });
                 outcomes.push(Outcome {
                     line: s.line,
