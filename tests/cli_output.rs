@@ -284,3 +284,51 @@ fn sim_plot_writes_png_and_svg() {
         assert!(svg.contains(s), "SVG lacks {s:?}");
     }
 }
+
+/// `urcan demo` ends with its jog part: a table of what the true TCP did for each jog, the
+/// peak speeds against the limit, and a plot. The figures are the jog engine's promises.
+#[test]
+fn demo_jogs_the_tool_and_plots_it() {
+    let dir = tmp("demo");
+    let out = Command::new(BIN)
+        .args(["demo", "--plant", "fast", "--out"])
+        .arg(&dir)
+        .env("URCAN_PROGRESS", "off")
+        .output()
+        .expect("urcan demo");
+    assert!(out.status.success(), "{out:?}");
+    let text = String::from_utf8_lossy(&out.stdout);
+    let row = |label: &str| -> Vec<f64> {
+        let l = text
+            .lines()
+            .find(|l| l.starts_with(&format!("| {label}")))
+            .unwrap_or_else(|| panic!("no row {label} in\n{text}"));
+        l.split('|')
+            .nth(2)
+            .unwrap()
+            .split(',')
+            .map(|x| x.trim().parse().unwrap())
+            .collect()
+    };
+    let x = row("base +X 50 mm");
+    assert!((x[0] - 50.0).abs() < 2.0 && x[1].hypot(x[2]) < 1.0, "{x:?}");
+    let back = row("base -X 50 mm");
+    assert!((back[0] + 50.0).abs() < 2.0, "{back:?}");
+    let end = text
+        .lines()
+        .find(|l| l.starts_with("peak TCP speed"))
+        .expect("peak line");
+    let ends: f64 = end
+        .split("ends ")
+        .nth(1)
+        .and_then(|r| r.split_whitespace().next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("{end}"));
+    assert!(ends < 1.0, "{end}");
+    for f in ["demo-jog.svg", "demo-jog.png"] {
+        let len = std::fs::metadata(dir.join(f)).map(|m| m.len()).unwrap_or(0);
+        assert!(len > 1000, "{f}: {len} bytes");
+    }
+    let svg = std::fs::read_to_string(dir.join("demo-jog.svg")).unwrap();
+    assert!(svg.contains("TCP speed") && svg.contains("travel (mm)"));
+}

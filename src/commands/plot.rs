@@ -18,6 +18,7 @@
 //! font or fontconfig. SVGs name the `sans-serif` family and leave the fonts to the viewer.
 
 use crate::harness::sim::{PathKind, SeriesPoint, SimReport};
+use crate::model::Arm;
 use nalgebra::{Matrix3, SymmetricEigen, Vector3};
 use plotters::coord::types::RangedCoordf64;
 use plotters::coord::Shift;
@@ -117,6 +118,123 @@ pub fn tracking_plot(path: &Path, reports: &[&SimReport]) -> Result<(), String> 
             root.present().map_err(|e| fail(e.to_string()))
         }
     }
+}
+
+/// Writes the jog figure of `urcan demo` (PNG or SVG by extension): the TCP's travel from its
+/// start along base x, y, z (true arm, mm) and its speed (commanded and true, mm/s) against
+/// time, with the speed limit drawn, for a jog script's `series` on the arm `arm`.
+pub fn jog_plot(
+    path: &Path,
+    arm: &Arm,
+    series: &[crate::harness::script::Sample],
+    speed_limit: f64,
+) -> Result<(), String> {
+    register_fonts();
+    let size = (2 * style::PANEL.0, style::PANEL.1);
+    let fail = |e: String| format!("plotting {}: {e}", path.display());
+    match Format::of(path) {
+        Format::Svg => {
+            let root = SVGBackend::new(path, size).into_drawing_area();
+            draw_jog(&root, arm, series, speed_limit).map_err(fail)?;
+            root.present().map_err(|e| fail(e.to_string()))
+        }
+        Format::Png => {
+            let root = BitMapBackend::new(path, size).into_drawing_area();
+            draw_jog(&root, arm, series, speed_limit).map_err(fail)?;
+            root.present().map_err(|e| fail(e.to_string()))
+        }
+    }
+}
+
+fn draw_jog<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    arm: &Arm,
+    s: &[crate::harness::script::Sample],
+    speed_limit: f64,
+) -> Result<(), String> {
+    root.fill(&WHITE).map_err(err)?;
+    let panels = root.split_evenly((1, 2));
+    let Some(first) = s.first() else {
+        return panels[0]
+            .draw(&Text::new(
+                "jog: no samples".to_string(),
+                (20, 40),
+                (style::FONT, style::TITLE),
+            ))
+            .map_err(err);
+    };
+    let t = first.t..s.last().map_or(first.t + 1.0, |x| x.t.max(first.t + 1e-3));
+    let p0 = arm.fk(&first.q_true).translation;
+    let travel: Vec<[f64; 3]> = s
+        .iter()
+        .map(|x| {
+            let d = (arm.fk(&x.q_true).translation - p0) * 1e3;
+            [d[0], d[1], d[2]]
+        })
+        .collect();
+    let (lo, hi) = travel
+        .iter()
+        .flatten()
+        .fold((f64::MAX, f64::MIN), |(a, b), v| (a.min(*v), b.max(*v)));
+    let (key, area) = key_and_chart(&panels[0]);
+    let axes = ["base x", "base y", "base z"];
+    draw_key(
+        &key,
+        &(0..3)
+            .map(|k| KeyEntry::solid(axes[k], style::JOINTS[k], 2))
+            .collect::<Vec<_>>(),
+    )?;
+    let mut c = chart(
+        &area,
+        "jog: TCP travel from the start (true arm)",
+        t.clone(),
+        padded(lo, hi, 0.08, 1.0),
+    )?;
+    mesh(&mut c, "t (s)", "travel (mm)")?;
+    for k in 0..3 {
+        let pts: Vec<(f64, f64)> = s.iter().zip(&travel).map(|(x, d)| (x.t, d[k])).collect();
+        c.draw_series(LineSeries::new(
+            thin(&pts, style::MAX_POINTS),
+            style::JOINTS[k].stroke_width(2),
+        ))
+        .map_err(err)?;
+    }
+    let (key, area) = key_and_chart(&panels[1]);
+    draw_key(
+        &key,
+        &[
+            KeyEntry::solid("true", style::ACTUAL, 2),
+            KeyEntry::dashed("commanded", style::REFERENCE),
+            KeyEntry::solid("limit", style::ERROR, 1),
+        ],
+    )?;
+    let top = s
+        .iter()
+        .map(|x| x.tcp_speed_true.max(x.tcp_speed_ref))
+        .fold(speed_limit, f64::max)
+        * 1e3;
+    let mut c = chart(&area, "jog: TCP speed", t.clone(), 0.0..top * 1.1)?;
+    mesh(&mut c, "t (s)", "speed (mm/s)")?;
+    let tr: Vec<(f64, f64)> = s.iter().map(|x| (x.t, x.tcp_speed_true * 1e3)).collect();
+    c.draw_series(LineSeries::new(
+        thin(&tr, style::MAX_POINTS),
+        style::ACTUAL.stroke_width(2),
+    ))
+    .map_err(err)?;
+    let rf: Vec<(f64, f64)> = s.iter().map(|x| (x.t, x.tcp_speed_ref * 1e3)).collect();
+    c.draw_series(DashedLineSeries::new(
+        thin(&rf, style::MAX_POINTS),
+        style::DASH.0,
+        style::DASH.1,
+        style::REFERENCE.stroke_width(1),
+    ))
+    .map_err(err)?;
+    c.draw_series(LineSeries::new(
+        [(t.start, speed_limit * 1e3), (t.end, speed_limit * 1e3)],
+        style::ERROR.stroke_width(1),
+    ))
+    .map_err(err)?;
+    Ok(())
 }
 
 fn err<E: std::fmt::Display>(e: E) -> String {

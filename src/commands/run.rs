@@ -377,5 +377,105 @@ pub fn demo(
         plots[0].display(),
         plots[1].display()
     )?;
+    demo_jog(cfg, out_dir, opts.solver, out)?;
     Ok(reports)
+}
+
+/// The jog part of `urcan demo`: what `urcan jog` does against a running bridge, replayed on
+/// the virtual clock through the control socket's parser, the same master and the emulated arm
+/// (`harness::script`): 50 mm along base X, 50 mm along tool Z, 0.5 rad about tool Z, then
+/// back along base X and tool Z, so the TCP ends where it started. A table of what the true TCP did, and a plot of its travel and speed.
+const DEMO_JOG: &str = r#"
+{"at": 0.1, "cmd": "status", "label": "start"}
+{"at": 0.2, "cmd": "jog", "linear": [0.05, 0, 0], "frame": "base", "for": 1.0}
+{"at": 1.8, "cmd": "status", "label": "base +X 50 mm"}
+{"at": 1.9, "cmd": "jog", "linear": [0, 0, 0.05], "frame": "tool", "for": 1.0}
+{"at": 3.5, "cmd": "status", "label": "tool +Z 50 mm"}
+{"at": 3.6, "cmd": "jog", "angular": [0, 0, 0.5], "frame": "tool", "for": 1.0}
+{"at": 5.2, "cmd": "status", "label": "tool RZ 0.5 rad"}
+{"at": 5.3, "cmd": "jog", "linear": [-0.05, 0, 0], "frame": "base", "for": 1.0}
+{"at": 6.9, "cmd": "status", "label": "base -X 50 mm"}
+{"at": 7.0, "cmd": "jog", "linear": [0, 0, -0.05], "frame": "tool", "for": 1.0}
+{"at": 8.6, "cmd": "status", "label": "tool -Z 50 mm"}
+"#;
+
+fn demo_jog(
+    cfg: &Config,
+    out_dir: &Path,
+    solver: crate::emulator::Solver,
+    out: &mut dyn Write,
+) -> Result<(), CommandError> {
+    use crate::harness::script::{orientation_change, parse_script, run_script, ScriptOptions};
+    writeln!(out)?;
+    write!(
+        out,
+        "jogging (sp, virtual clock, requests through the control socket's parser) ... "
+    )?;
+    out.flush()?;
+    let steps = parse_script(DEMO_JOG).map_err(CommandError)?;
+    let opts = ScriptOptions {
+        solver,
+        ..ScriptOptions::default()
+    };
+    let r = run_script(cfg, &steps, &opts).map_err(CommandError)?;
+    if let Some(f) = &r.fault {
+        return Err(CommandError(format!("the demo's jog: {f}")));
+    }
+    if let Some(o) = r.outcomes.iter().find(|o| !o.ok) {
+        return Err(CommandError(format!(
+            "the demo's jog: line {} ({}) refused: {}",
+            o.line,
+            o.cmd,
+            o.error.as_deref().unwrap_or("?")
+        )));
+    }
+    writeln!(out, "{} samples", r.series.len())?;
+    writeln!(
+        out,
+        "| jog             | travel x, y, z (mm)    | TCP moved (mm) | rotation (mrad) |"
+    )?;
+    writeln!(
+        out,
+        "|-----------------|------------------------|----------------|-----------------|"
+    )?;
+    for w in r.snapshots.windows(2) {
+        let (a, b) = (&w[0].tcp_true, &w[1].tcp_true);
+        let d: Vec<f64> = (0..3)
+            .map(|k| (b.position[k] - a.position[k]) * 1e3)
+            .collect();
+        let moved = d.iter().map(|x| x * x).sum::<f64>().sqrt();
+        writeln!(
+            out,
+            "| {:<15} | {:>+6.2}, {:>+6.2}, {:>+6.2} | {:>14.2} | {:>15.2} |",
+            w[1].label.as_deref().unwrap_or("?"),
+            d[0],
+            d[1],
+            d[2],
+            moved,
+            orientation_change(&a.rotvec, &b.rotvec) * 1e3
+        )?;
+    }
+    let (s, e) = (&r.start.position, &r.end.position);
+    let back = ((0..3).map(|k| (e[k] - s[k]).powi(2)).sum::<f64>()).sqrt() * 1e3;
+    writeln!(
+        out,
+        "peak TCP speed {:.1} mm/s commanded, {:.1} mm/s true (limit {:.0} mm/s); the TCP ends {:.2} mm from its start",
+        r.peak_tcp_speed_ref * 1e3,
+        r.peak_tcp_speed_true * 1e3,
+        cfg.jog.tcp_speed * 1e3,
+        back
+    )?;
+    let arm = crate::model::Arm::from_config(cfg);
+    let plots = [out_dir.join("demo-jog.svg"), out_dir.join("demo-jog.png")];
+    for p in &plots {
+        crate::commands::plot::jog_plot(p, &arm, &r.series, cfg.jog.tcp_speed)
+            .map_err(CommandError)?;
+    }
+    writeln!(
+        out,
+        "wrote {} and {}",
+        plots[0].display(),
+        plots[1].display()
+    )?;
+    Ok(())
 }
