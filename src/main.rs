@@ -106,6 +106,35 @@ fn node_id(s: &str) -> Result<u8, String> {
     }
 }
 
+/// The tuner's evaluation budget (`--budget`): 1..=2000 (each evaluation is a few seconds of
+/// simulated arm; 2000 is hours already).
+fn budget(s: &str) -> Result<usize, String> {
+    match s.trim().parse::<i64>() {
+        Ok(n) if (1..=2000).contains(&n) => Ok(n as usize),
+        Ok(n) => Err(format!("{n}: the budget is 1..=2000 evaluations")),
+        Err(e) => Err(format!(
+            "'{s}': {e} (expected a number of evaluations 1..=2000)"
+        )),
+    }
+}
+
+/// A positive, finite number (`move --speed`), checked before anything connects.
+fn positive(s: &str) -> Result<f64, String> {
+    match finite(s)? {
+        v if v > 0.0 => Ok(v),
+        v => Err(format!("{v}: must be > 0")),
+    }
+}
+
+/// A finite number (`jog --speed`), checked before anything connects.
+fn finite(s: &str) -> Result<f64, String> {
+    match s.trim().parse::<f64>() {
+        Ok(v) if v.is_finite() => Ok(v),
+        Ok(v) => Err(format!("{v} is not a finite number")),
+        Err(e) => Err(format!("'{s}': {e}")),
+    }
+}
+
 /// A positive SDO timeout, at most one minute (`--timeout-ms`).
 fn timeout_ms(s: &str) -> Result<u32, String> {
     match s.trim().parse::<i64>() {
@@ -174,7 +203,7 @@ enum Command {
         #[arg(long, conflicts_with_all = ["linear", "angular"], value_parser = clap::value_parser!(u8).range(1..=6))]
         joint: Option<u8>,
         /// Joint speed, rad/s.
-        #[arg(long, allow_hyphen_values = true, requires = "joint")]
+        #[arg(long, allow_hyphen_values = true, requires = "joint", value_parser = finite)]
         speed: Option<f64>,
         /// How long to jog (e.g. 1s, 500ms).
         #[arg(long = "for", value_parser = span)]
@@ -195,7 +224,7 @@ enum Command {
         #[arg(long, value_parser = sim_seconds, conflicts_with = "pose")]
         duration: Option<f64>,
         /// Joint move: fraction of the joint limits (0, 1]; pose move: TCP speed, m/s.
-        #[arg(long)]
+        #[arg(long, allow_hyphen_values = true, value_parser = positive)]
         speed: Option<f64>,
     },
     /// Forward kinematics: pose of the tool flange for six joint angles (rad).
@@ -357,8 +386,8 @@ enum Command {
         #[arg(long)]
         json: bool,
         /// Evaluation budget (default 150, the same for every controller; another value is a
-        /// quick look and refuses --write).
-        #[arg(long)]
+        /// quick look and refuses --write), 1..=2000.
+        #[arg(long, value_parser = budget, allow_hyphen_values = true)]
         budget: Option<usize>,
         #[command(flatten)]
         plant_args: commands::sim::PlantArgs,
@@ -600,6 +629,16 @@ fn run(cli: Cli) -> Result<(), CommandError> {
             o.duration_s = duration;
             o.solver = plant;
             o.plant = plant_args.settings()?;
+            if let (Some(i), Some(d)) = (&o.plant.impulse, duration) {
+                if i.at_s + i.duration_s >= d {
+                    return Err(CommandError(format!(
+                        "--impulse-at {} s + --impulse-for {} s ends after --duration {d} s \
+                         (counted from the start, the pulse from the path's): it would never \
+                         be applied",
+                        i.at_s, i.duration_s
+                    )));
+                }
+            }
             if let Some(i) = &o.plant.impulse {
                 // Record the response for 1.5 s after the pulse.
                 o.tail_s = o.tail_s.max(i.at_s + i.duration_s + 1.5);

@@ -333,3 +333,174 @@ fn tune_checks_its_output_file_before_searching() {
     ]);
     fails_with(&o, &["/nonexistent-dir/ur5.toml", "No such file"]);
 }
+
+/// Replaces the first line starting with `key =` in the UR5 preset.
+fn ur5_with(key: &str, value: &str) -> String {
+    let mut done = false;
+    let body: Vec<String> = ur5_text()
+        .lines()
+        .map(|l| {
+            if !done && l.starts_with(&format!("{key} =")) {
+                done = true;
+                format!("{key} = {value}")
+            } else {
+                l.to_string()
+            }
+        })
+        .collect();
+    assert!(done, "no {key} in the preset");
+    body.join("\n") + "\n"
+}
+
+#[test]
+fn finite_but_absurd_config_values_are_refused_naming_the_key() {
+    for (key, value, needles) in [
+        (
+            "stiffness",
+            "1e300",
+            &["joints[0].stiffness", "1e300", "<= 1e9"][..],
+        ),
+        ("gear_ratio", "1e300", &["joints[0].gear_ratio", "<= 1e4"]),
+        (
+            "position_limits",
+            "[-1e300, 1e300]",
+            &["joints[0].position_limits[0]", "rad"],
+        ),
+        (
+            "velocity_limit",
+            "1e300",
+            &["joints[0].velocity_limit", "<= 100 rad/s"],
+        ),
+        (
+            "gravity",
+            "[0.0, 0.0, -1e300]",
+            &["gravity[2]", "<= 100 m/s^2"],
+        ),
+        ("mass", "1e300", &["payload.mass", "<= 1e4 kg"]),
+        (
+            "encoder_counts",
+            "4294967295",
+            &["joints[0].encoder_counts", "INTEGER32"],
+        ),
+        (
+            "max_current",
+            "1000.0",
+            &["joints[0].max_current", "32.767"],
+        ),
+    ] {
+        let p = config_file(&format!("absurd-{key}"), ur5_with(key, value));
+        fails_with(&fk_with(&p), needles);
+        // And the simulation, which used to print NaN or wrapped positions and exit 0.
+        let o = urcan(&["sim", "--config", &p, "--plant", "fast", "--duration", "1"]);
+        fails_with(&o, needles);
+        assert!(text(&o.stdout).is_empty(), "{key}: {}", text(&o.stdout));
+    }
+}
+
+#[test]
+fn sim_plant_arguments_are_bounded_and_negative_numbers_are_values() {
+    for (args, needles) in [
+        (
+            vec!["--impulse", "1,0,0", "--impulse-at", "1e9"],
+            &["--impulse-at 1e9", "0 to 600"][..],
+        ),
+        (
+            vec!["--impulse", "1e308,0,0"],
+            &["1e308", "beyond 1000 N*m"],
+        ),
+        (
+            vec!["--impulse", "1,0,0", "--impulse-for", "-1"],
+            &["--impulse-for -1", "(0, 10] s"],
+        ),
+        (vec!["--payload", "-1"], &["--payload -1", "0 to 100"]),
+        (
+            vec!["--impulse", "1,0,0", "--impulse-at", "5", "--duration", "2"],
+            &["--duration 2", "never be applied"],
+        ),
+    ] {
+        let mut a = vec!["sim", "--plant", "fast"];
+        a.extend(&args);
+        let o = urcan(&a);
+        let err = fails_with(&o, needles);
+        assert!(!err.contains("unexpected argument"), "{args:?}: {err}");
+        assert!(text(&o.stdout).is_empty(), "{args:?}: ran anyway");
+    }
+}
+
+#[test]
+fn tune_budget_is_bounded() {
+    for b in ["100000000", "0", "-5"] {
+        fails_with(
+            &urcan(&["tune", "--controller", "pd", "--budget", b]),
+            &[b, "1..=2000"],
+        );
+    }
+}
+
+#[test]
+fn socket_client_arguments_are_checked_before_connecting() {
+    let sock = "/nonexistent-dir/urcan.sock";
+    for (args, needle) in [
+        (
+            vec!["move", "--joints", "0,0,0,0,0,0", "--speed", "nan"],
+            "not a finite number",
+        ),
+        (
+            vec!["move", "--joints", "0,0,0,0,0,0", "--speed", "-1"],
+            "must be > 0",
+        ),
+        (
+            vec!["jog", "--joint", "1", "--speed", "inf", "--for", "1s"],
+            "not a finite number",
+        ),
+        (
+            vec!["jog", "--joint", "1", "--speed", "-1e999", "--for", "1s"],
+            "not a finite number",
+        ),
+    ] {
+        let mut a = args.clone();
+        a.extend(["--socket", sock]);
+        let err = fails_with(&urcan(&a), &[needle]);
+        assert!(!err.contains("no urcan bridge"), "{args:?}: {err}");
+    }
+}
+
+#[test]
+fn emulate_start_pose_outside_the_joint_limits_is_refused_first() {
+    let o = urcan(&[
+        "emulate",
+        "--iface",
+        "nosuchcan0",
+        "--pose",
+        "0,1e308,0,0,0,0",
+    ]);
+    let err = fails_with(&o, &["--pose", "q[1] = 1e308", "joint 2's limits"]);
+    assert!(!err.contains("nosuchcan0"), "{err}");
+}
+
+#[test]
+fn sim_script_times_are_bounded_by_the_hour_of_sim_duration() {
+    let p = tmp_dir("script").join("late.jsonl");
+    std::fs::write(&p, "{\"at\": 1e6, \"cmd\": \"status\"}\n").unwrap();
+    let o = urcan(&["sim", "--script", p.to_str().unwrap(), "--plant", "fast"]);
+    fails_with(&o, &["late.jsonl", "line 1", "'at'", "0..=3600"]);
+}
+
+#[test]
+fn sim_that_diverges_says_so_instead_of_printing_nan() {
+    // Within every bound, but far too stiff for the wrist's tiny link inertias at the plant's
+    // step: the integration blows up.
+    let p = config_file(
+        "diverge",
+        ur5_text().replace("stiffness = 15000.0", "stiffness = 1e9"),
+    );
+    for json in [false, true] {
+        let mut a = vec!["sim", "--config", &p, "--plant", "fast", "--duration", "2"];
+        if json {
+            a.push("--json");
+        }
+        let o = urcan(&a);
+        fails_with(&o, &["diverged", "is NaN"]);
+        assert!(text(&o.stdout).is_empty(), "{}", text(&o.stdout));
+    }
+}

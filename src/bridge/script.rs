@@ -59,8 +59,10 @@ pub fn parse_script(text: &str) -> Result<Vec<Step>, String> {
             match o.remove(k) {
                 None => Ok(None),
                 Some(x) => match x.as_f64() {
-                    Some(f) if (0.0..=86_400.0).contains(&f) => Ok(Some(f)),
-                    _ => Err(format!("script line {line}: field '{k}' must be a number of seconds in 0..=86400, got {x}")),
+                    // An hour of simulated time, as `urcan sim --duration`: a later step
+                    // would keep the simulation running for hours before it got there.
+                    Some(f) if (0.0..=3600.0).contains(&f) => Ok(Some(f)),
+                    _ => Err(format!("script line {line}: field '{k}' must be a number of seconds in 0..=3600, got {x}")),
                 },
             }
         };

@@ -170,6 +170,18 @@ impl EmulateArgs {
                 )));
             }
         }
+        for (i, (q, j)) in self.pose.iter().zip(&cfg.joints).enumerate() {
+            let [lo, hi] = j.position_limits;
+            if !(lo..=hi).contains(q) {
+                return Err(CommandError::msg(format!(
+                    "--pose: q[{i}] = {} rad is outside joint {}'s limits [{lo}, {hi}] rad \
+                     (joints[{i}].position_limits of {})",
+                    crate::commands::kinematics::num(*q),
+                    i + 1,
+                    cfg.name
+                )));
+            }
+        }
         Ok(())
     }
 

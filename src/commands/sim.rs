@@ -110,6 +110,10 @@ pub fn run(
     o.series |= plot.is_some();
     o.record_log |= log.is_some();
     let r = simulate_with_progress(cfg, &o)?;
+    if !r.incomplete {
+        // (A run that never reached its path has no figures; it is reported below.)
+        check_finite(&r)?;
+    }
     if json {
         writeln!(out, "{}", serde_json::to_string(&r).expect("serialisable"))?;
     } else if !r.incomplete {
@@ -139,6 +143,29 @@ pub fn run(
         )));
     }
     Ok(r)
+}
+
+/// A run whose figures are not finite diverged (a plant or disturbance beyond what the
+/// integrator can follow): an error naming the figure, never a table or JSON of NaNs.
+fn check_finite(r: &SimReport) -> Result<(), CommandError> {
+    let m = &r.metrics;
+    for (name, v) in [
+        ("RMS link tracking error", m.rms_tracking_error_rad),
+        ("max link tracking error", m.max_tracking_error_rad),
+        ("RMS Cartesian error", m.rms_cartesian_error_m),
+        ("residual error", m.residual_error_rad),
+        ("residual torque ripple", m.residual_torque_ripple_nm),
+        ("peak current", m.peak_current_a),
+    ] {
+        if !v.is_finite() {
+            return Err(CommandError(format!(
+                "the simulation diverged: its {name} is {v} after {:.3} s simulated (the plant \
+                 or the disturbance is beyond what the integrator can follow)",
+                r.sim_time_s
+            )));
+        }
+    }
+    Ok(())
 }
 
 /// `urcan sim --script FILE`: replays timed control-socket requests on the virtual clock.
@@ -220,18 +247,25 @@ pub struct PlantArgs {
     pub friction: crate::emulator::plant::FrictionModel,
     /// A payload at the flange the controller does not know, kg (centre of mass 5 cm out
     /// along the flange's z axis).
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true)]
     pub payload: Option<f64>,
     /// A torque pulse at the flange, "TX,TY,TZ" in N·m about the base axes (`sim` only).
     #[arg(long, allow_hyphen_values = true)]
     pub impulse: Option<String>,
     /// When the pulse starts, s after the path started.
-    #[arg(long, default_value_t = 0.3)]
+    #[arg(long, default_value_t = 0.3, allow_hyphen_values = true)]
     pub impulse_at: f64,
     /// How long the pulse lasts, s (whole bus cycles).
-    #[arg(long, default_value_t = 0.01)]
+    #[arg(long, default_value_t = 0.01, allow_hyphen_values = true)]
     pub impulse_for: f64,
 }
+
+/// The largest flange torque `--impulse` takes, N·m per axis.
+pub const MAX_IMPULSE_NM: f64 = 1000.0;
+/// The latest start of the pulse, s after the path started.
+pub const MAX_IMPULSE_AT_S: f64 = 600.0;
+/// The longest pulse, s.
+pub const MAX_IMPULSE_FOR_S: f64 = 10.0;
 
 impl PlantArgs {
     /// The settings these arguments describe.
@@ -246,7 +280,8 @@ impl PlantArgs {
         if let Some(m) = self.payload {
             if !(m.is_finite() && (0.0..=100.0).contains(&m)) {
                 return Err(CommandError(format!(
-                    "--payload {m}: a mass in kg, 0 to 100"
+                    "--payload {}: a mass in kg, 0 to 100",
+                    crate::commands::kinematics::num(m)
                 )));
             }
             s.payload = Some((m, [0.0, 0.0, 0.05]));
@@ -258,14 +293,32 @@ impl PlantArgs {
                 .collect::<Result<_, _>>()
                 .map_err(|e| CommandError(format!("--impulse {t:?}: {e}")))?;
             let ok = v.len() == 3 && v.iter().all(|x| x.is_finite());
-            let timing = self.impulse_at.is_finite()
-                && self.impulse_at >= 0.0
-                && self.impulse_for.is_finite()
-                && self.impulse_for > 0.0;
-            if !ok || !timing {
+            if !ok {
                 return Err(CommandError(format!(
-                    "--impulse {t:?}: three finite torques TX,TY,TZ (N*m), with --impulse-at >= 0 \
-                     and --impulse-for > 0 s"
+                    "--impulse {t:?}: three finite torques TX,TY,TZ (N*m)"
+                )));
+            }
+            if let Some(x) = v.iter().find(|x| x.abs() > MAX_IMPULSE_NM) {
+                return Err(CommandError(format!(
+                    "--impulse {t:?}: {} N*m is beyond {MAX_IMPULSE_NM} N*m, more than any \
+                     joint of these arms can hold",
+                    crate::commands::kinematics::num(*x)
+                )));
+            }
+            if !(self.impulse_at.is_finite() && (0.0..=MAX_IMPULSE_AT_S).contains(&self.impulse_at))
+            {
+                return Err(CommandError(format!(
+                    "--impulse-at {}: seconds after the path started, 0 to {MAX_IMPULSE_AT_S}",
+                    crate::commands::kinematics::num(self.impulse_at)
+                )));
+            }
+            if !(self.impulse_for.is_finite()
+                && self.impulse_for > 0.0
+                && self.impulse_for <= MAX_IMPULSE_FOR_S)
+            {
+                return Err(CommandError(format!(
+                    "--impulse-for {}: a duration in (0, {MAX_IMPULSE_FOR_S}] s",
+                    crate::commands::kinematics::num(self.impulse_for)
                 )));
             }
             s.impulse = Some(crate::bridge::disturb::Impulse {

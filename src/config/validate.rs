@@ -6,6 +6,16 @@ use super::{Config, ConfigError};
 pub const MAX_SYNC_PERIOD_US: u32 = 100_000;
 /// The longest SDO or boot timeout accepted, ms.
 pub const MAX_TIMEOUT_MS: u32 = 60_000;
+/// The largest length (DH d, a; centres of mass; tool offset), m.
+pub const MAX_LENGTH_M: f64 = 10.0;
+/// The largest gravity component, m/s².
+pub const MAX_GRAVITY: f64 = 100.0;
+/// The largest link or payload mass, kg.
+pub const MAX_MASS_KG: f64 = 1e4;
+/// The largest inertia tensor element, kg·m².
+pub const MAX_INERTIA: f64 = 1e4;
+/// The largest joint position limit, rad (eight turns).
+pub const MAX_JOINT_TRAVEL_RAD: f64 = 16.0 * std::f64::consts::PI;
 
 struct Checker<'a> {
     origin: &'a str,
@@ -47,6 +57,35 @@ impl Checker<'_> {
         }
     }
 
+    /// `|v| <= max`: a finite value still far beyond any arm this models (1e300 N·m/rad is
+    /// finite, and turns a simulation into NaN).
+    fn at_most(&self, key: &str, v: f64, max: f64, unit: &str) -> Result<f64, ConfigError> {
+        self.finite(key, v)?;
+        if v.abs() <= max {
+            Ok(v)
+        } else {
+            Err(self.err(
+                key,
+                fmt_f(v),
+                &format!(
+                    "magnitude must be <= {} {unit} (no arm this models comes near)",
+                    if max >= 1e4 {
+                        format!("{max:e}")
+                    } else {
+                        format!("{max}")
+                    }
+                ),
+            ))
+        }
+    }
+
+    fn at_most_all(&self, key: &str, vs: &[f64], max: f64, unit: &str) -> Result<(), ConfigError> {
+        for (i, v) in vs.iter().enumerate() {
+            self.at_most(&format!("{key}[{i}]"), *v, max, unit)?;
+        }
+        Ok(())
+    }
+
     fn finite_all(&self, key: &str, vs: &[f64]) -> Result<(), ConfigError> {
         for (i, v) in vs.iter().enumerate() {
             self.finite(&format!("{key}[{i}]"), *v)?;
@@ -68,8 +107,8 @@ fn fmt_f(v: f64) -> String {
 pub fn validate(cfg: &Config, origin: &str) -> Result<(), ConfigError> {
     let c = Checker { origin };
     let k = &cfg.kinematics;
-    c.finite_all("kinematics.d", &k.d)?;
-    c.finite_all("kinematics.a", &k.a)?;
+    c.at_most_all("kinematics.d", &k.d, MAX_LENGTH_M, "m")?;
+    c.at_most_all("kinematics.a", &k.a, MAX_LENGTH_M, "m")?;
     c.finite_all("kinematics.alpha", &k.alpha)?;
     for (i, al) in k.alpha.iter().enumerate() {
         if al.abs() > std::f64::consts::PI + 1e-12 {
@@ -81,9 +120,17 @@ pub fn validate(cfg: &Config, origin: &str) -> Result<(), ConfigError> {
         }
     }
     if let Some(t) = &k.tool {
-        c.finite_all("kinematics.tool", t)?;
+        c.at_most_all("kinematics.tool", &t[..3], MAX_LENGTH_M, "m")?;
+        for (i, r) in t[3..].iter().enumerate() {
+            c.at_most(
+                &format!("kinematics.tool[{}]", i + 3),
+                *r,
+                4.0 * std::f64::consts::PI,
+                "rad",
+            )?;
+        }
     }
-    c.finite_all("gravity", &cfg.gravity)?;
+    c.at_most_all("gravity", &cfg.gravity, MAX_GRAVITY, "m/s^2")?;
 
     if cfg.links.len() != 6 {
         return Err(c.err(
@@ -95,8 +142,9 @@ pub fn validate(cfg: &Config, origin: &str) -> Result<(), ConfigError> {
     for (i, l) in cfg.links.iter().enumerate() {
         let p = format!("links[{i}]");
         c.positive(&format!("{p}.mass"), l.mass)?;
-        c.finite_all(&format!("{p}.com"), &l.com)?;
-        c.finite_all(&format!("{p}.inertia"), &l.inertia)?;
+        c.at_most(&format!("{p}.mass"), l.mass, MAX_MASS_KG, "kg")?;
+        c.at_most_all(&format!("{p}.com"), &l.com, MAX_LENGTH_M, "m")?;
+        c.at_most_all(&format!("{p}.inertia"), &l.inertia, MAX_INERTIA, "kg*m^2")?;
         let [ixx, iyy, izz, ixy, ixz, iyz] = l.inertia;
         for (n, v) in [("Ixx", ixx), ("Iyy", iyy), ("Izz", izz)] {
             if v <= 0.0 {
@@ -122,7 +170,8 @@ pub fn validate(cfg: &Config, origin: &str) -> Result<(), ConfigError> {
         }
     }
     c.non_negative("payload.mass", cfg.payload.mass)?;
-    c.finite_all("payload.com", &cfg.payload.com)?;
+    c.at_most("payload.mass", cfg.payload.mass, MAX_MASS_KG, "kg")?;
+    c.at_most_all("payload.com", &cfg.payload.com, MAX_LENGTH_M, "m")?;
 
     if cfg.joints.len() != 6 {
         return Err(c.err(
@@ -153,14 +202,35 @@ pub fn validate(cfg: &Config, origin: &str) -> Result<(), ConfigError> {
         if n < 1.0 {
             return Err(c.err(&format!("{p}.gear_ratio"), fmt_f(n), "must be >= 1"));
         }
+        c.at_most(
+            &format!("{p}.gear_ratio"),
+            n,
+            1e4,
+            "motor turns per joint turn",
+        )?;
         c.positive(&format!("{p}.stiffness"), j.stiffness)?;
+        c.at_most(&format!("{p}.stiffness"), j.stiffness, 1e9, "N*m/rad")?;
         c.non_negative(&format!("{p}.spring_damping"), j.spring_damping)?;
+        c.at_most(
+            &format!("{p}.spring_damping"),
+            j.spring_damping,
+            1e6,
+            "N*m*s/rad",
+        )?;
         c.positive(&format!("{p}.rotor_inertia"), j.rotor_inertia)?;
+        c.at_most(
+            &format!("{p}.rotor_inertia"),
+            j.rotor_inertia,
+            1.0,
+            "kg*m^2",
+        )?;
         if j.pole_pairs == 0 {
             return Err(c.err(&format!("{p}.pole_pairs"), 0, "must be >= 1"));
         }
         let psi = c.positive(&format!("{p}.flux_linkage"), j.flux_linkage)?;
+        c.at_most(&format!("{p}.flux_linkage"), psi, 10.0, "Wb")?;
         let irated = c.positive(&format!("{p}.rated_current"), j.rated_current)?;
+        c.at_most(&format!("{p}.rated_current"), irated, 1e4, "A")?;
         let trated = c.positive(&format!("{p}.rated_torque"), j.rated_torque)?;
         let expect = 1.5 * j.pole_pairs as f64 * psi * irated;
         if ((trated - expect) / expect).abs() > 0.01 {
@@ -181,6 +251,17 @@ pub fn validate(cfg: &Config, origin: &str) -> Result<(), ConfigError> {
                 &format!("must be >= rated_current ({irated})"),
             ));
         }
+        // Current actual 0x6078 and target torque 0x6071 are INTEGER16 in per mille of rated.
+        if imax > irated * 32.767 {
+            return Err(c.err(
+                &format!("{p}.max_current"),
+                fmt_f(imax),
+                &format!(
+                    "more than 32.767 x rated_current ({irated}): currents and torques travel \
+                     in per mille of rated as INTEGER16 (0x6078, 0x6071)"
+                ),
+            ));
+        }
         let tl = c.positive(&format!("{p}.torque_limit"), j.torque_limit)?;
         let tmax = n * 1.5 * j.pole_pairs as f64 * psi * imax;
         if tl > tmax * (1.0 + 1e-9) {
@@ -193,16 +274,45 @@ pub fn validate(cfg: &Config, origin: &str) -> Result<(), ConfigError> {
             ));
         }
         c.non_negative(&format!("{p}.viscous_friction"), j.viscous_friction)?;
+        c.at_most(
+            &format!("{p}.viscous_friction"),
+            j.viscous_friction,
+            1e5,
+            "N*m*s/rad",
+        )?;
         c.non_negative(&format!("{p}.coulomb_friction"), j.coulomb_friction)?;
+        c.at_most(
+            &format!("{p}.coulomb_friction"),
+            j.coulomb_friction,
+            tl,
+            "N*m (torque_limit)",
+        )?;
         if let Some(fs) = j.static_friction {
             c.non_negative(&format!("{p}.static_friction"), fs)?;
+            c.at_most(
+                &format!("{p}.static_friction"),
+                fs,
+                tl,
+                "N*m (torque_limit)",
+            )?;
         }
         if let Some(vs) = j.stribeck_velocity {
             c.positive(&format!("{p}.stribeck_velocity"), vs)?;
+            c.at_most(&format!("{p}.stribeck_velocity"), vs, 100.0, "rad/s")?;
         }
         let [lo, hi] = j.position_limits;
-        c.finite(&format!("{p}.position_limits[0]"), lo)?;
-        c.finite(&format!("{p}.position_limits[1]"), hi)?;
+        c.at_most(
+            &format!("{p}.position_limits[0]"),
+            lo,
+            MAX_JOINT_TRAVEL_RAD,
+            "rad",
+        )?;
+        c.at_most(
+            &format!("{p}.position_limits[1]"),
+            hi,
+            MAX_JOINT_TRAVEL_RAD,
+            "rad",
+        )?;
         if lo >= hi {
             return Err(c.err(
                 &format!("{p}.position_limits"),
@@ -211,12 +321,40 @@ pub fn validate(cfg: &Config, origin: &str) -> Result<(), ConfigError> {
             ));
         }
         c.positive(&format!("{p}.velocity_limit"), j.velocity_limit)?;
+        c.at_most(
+            &format!("{p}.velocity_limit"),
+            j.velocity_limit,
+            100.0,
+            "rad/s",
+        )?;
         c.positive(&format!("{p}.acceleration_limit"), j.acceleration_limit)?;
+        c.at_most(
+            &format!("{p}.acceleration_limit"),
+            j.acceleration_limit,
+            1e4,
+            "rad/s^2",
+        )?;
         if j.encoder_counts < 4 {
             return Err(c.err(
                 &format!("{p}.encoder_counts"),
                 j.encoder_counts,
                 "must be >= 4 counts per revolution",
+            ));
+        }
+        // Position actual 0x6064 and target 0x607A are INTEGER32 motor counts: the whole
+        // travel (with a turn of margin for the spring) must fit, or positions wrap.
+        let travel = lo.abs().max(hi.abs()) + 2.0 * std::f64::consts::PI;
+        let counts = travel * n * j.encoder_counts as f64 / (2.0 * std::f64::consts::PI);
+        if counts > i32::MAX as f64 {
+            return Err(c.err(
+                &format!("{p}.encoder_counts"),
+                j.encoder_counts,
+                &format!(
+                    "with gear_ratio {n} and position_limits [{lo}, {hi}] rad the motor \
+                     position reaches {counts:.3e} counts, beyond the INTEGER32 of 0x6064/0x607A \
+                     ({})",
+                    i32::MAX
+                ),
             ));
         }
     }
