@@ -7,7 +7,7 @@ use urcan::bridge::master::Phase;
 use urcan::bridge::sim::{simulate, PathKind, SimOptions, SimReport};
 use urcan::config::Config;
 use urcan::control::ControllerKind;
-use urcan::emulator::fault::{AtTime, DriveFault, Silence};
+use urcan::emulator::fault::{AtTime, CorruptPdo, DriveFault, Silence};
 
 const T_FAULT: u64 = 1_000_000;
 
@@ -135,4 +135,52 @@ fn rebooted_drive_is_brought_back_while_the_others_hold() {
     );
     // The others held: the arm stayed put.
     assert!(r.metrics.max_tracking_error_rad < 0.02, "{:?}", r.metrics);
+}
+
+/// CiA 301 PDO length rule at the master: a TPDO1 shorter than its mapping is not used. The
+/// cycle counts it missing (the last data is held), the event names the node and the length,
+/// and `missed_tpdo_limit` of them in a row is a fault naming the node.
+#[test]
+fn short_tpdo_is_treated_as_missing_and_reported_by_node() {
+    let r = run(&ur5(), |o| {
+        o.faults.corrupt_pdo.push(CorruptPdo {
+            node: 3,
+            tpdo: 1,
+            len: 7,
+            at: T_FAULT,
+        })
+    });
+    assert_eq!(r.phase, Phase::Fault, "{:#?}", r.events);
+    let f = r.fault.unwrap();
+    assert!(
+        f.contains("node 3: TPDO1 missing for 3 consecutive cycles"),
+        "{f}"
+    );
+    assert!(r.tpdo_missing >= 3, "missing {}", r.tpdo_missing);
+    let short: Vec<&String> = r
+        .events
+        .iter()
+        .filter(|e| e.contains("node 3: frame 183#") && e.contains("expected 8 data bytes, got 7"))
+        .collect();
+    assert!(!short.is_empty(), "{:#?}", r.events);
+    assert!(
+        r.events
+            .iter()
+            .any(|e| e.contains("node 3: TPDO1 missing at cycle")),
+        "{:#?}",
+        r.events
+    );
+    // Only node 3's data was short: until the fault nobody else was counted missing.
+    let fault = r
+        .events
+        .iter()
+        .position(|e| e.contains("FAULT"))
+        .expect("fault event");
+    assert!(
+        !r.events[..fault]
+            .iter()
+            .any(|e| e.contains("TPDO1 missing") && !e.contains("node 3:")),
+        "{:#?}",
+        r.events
+    );
 }

@@ -75,6 +75,10 @@ pub struct RunReport {
     pub held_ms: f64,
     /// Holds that ran out.
     pub holds_expired: u64,
+    /// Conditions the bus reported (error frames, overflows, foreign frames).
+    pub bus_conditions: u64,
+    /// Frames not sent because the transmit queue was full (counted, never waited for).
+    pub tx_dropped: u64,
 }
 
 /// A command for the running master and where its answer goes.
@@ -110,13 +114,30 @@ pub fn inbox() -> (CommandSender, tokio::sync::mpsc::Receiver<Request>) {
     tokio::sync::mpsc::channel(64)
 }
 
-async fn send_all(bus: &Bus, frames: &[CanFrame]) -> Result<(), String> {
+/// Sends `frames` in order. A frame the transmit queue has no room for (after the socket's
+/// short retry, [`bridge_send_timeout`]) is counted by the master and skipped, never waited
+/// for: the cycle goes on. Any other failure (interface down, I/O error) ends the run.
+async fn send_all(
+    bus: &Bus,
+    master: &mut Master,
+    frames: &[CanFrame],
+    now: Micros,
+) -> Result<(), String> {
     for f in frames {
-        bus.send(f)
-            .await
-            .map_err(|e| format!("sending {f} on {}: {e}", bus.name()))?;
+        match bus.send(f).await {
+            Ok(()) => {}
+            Err(crate::bus::BusError::TxBufferFull { .. }) => master.send_failed(f, now),
+            Err(e) => return Err(format!("sending {f} on {}: {e}", bus.name())),
+        }
     }
     Ok(())
+}
+
+/// How long the bridge's SocketCAN socket retries a full transmit queue before it gives a
+/// frame up (counted, [`Master::send_failed`]): an eighth of the cycle, so a full queue never
+/// holds up the cycle it is in.
+pub fn bridge_send_timeout(cfg: &Config) -> Duration {
+    Duration::from_micros(u64::from(cfg.bus.sync_period_us) / 8)
 }
 
 /// Runs the master on a bus until stopped (signal, duration) or faulted, then stops the drives.
@@ -160,7 +181,7 @@ pub async fn run(
     tokio::pin!(ctrl_c);
 
     let out = master.start(0);
-    send_all(&bus, &out).await?;
+    send_all(&bus, &mut master, &out, 0).await?;
     loop {
         for e in master.drain_events() {
             if e.is_error() {
@@ -190,10 +211,9 @@ pub async fn run(
                 && master.stats().cycles >= s + cycles
             {
                 stop_requested = true;
-                let f = master
-                    .command(Command::Stop, clock.now())
-                    .unwrap_or_default();
-                send_all(&bus, &f).await?;
+                let now = clock.now();
+                let f = master.command(Command::Stop, now).unwrap_or_default();
+                send_all(&bus, &mut master, &f, now).await?;
             }
         }
         if opts.status && last_status.elapsed() >= Duration::from_secs(1) {
@@ -233,18 +253,16 @@ pub async fn run(
             _ = &mut ctrl_c, if !stop_requested => {
                 tracing::info!("interrupt: stopping the arm");
                 stop_requested = true;
-                let f = master
-                    .command(Command::Stop, clock.now())
-                    .unwrap_or_default();
-                send_all(&bus, &f).await?;
+                let now = clock.now();
+                let f = master.command(Command::Stop, now).unwrap_or_default();
+                send_all(&bus, &mut master, &f, now).await?;
             }
             _ = term, if !stop_requested => {
                 tracing::info!("SIGTERM: stopping the arm");
                 stop_requested = true;
-                let f = master
-                    .command(Command::Stop, clock.now())
-                    .unwrap_or_default();
-                send_all(&bus, &f).await?;
+                let now = clock.now();
+                let f = master.command(Command::Stop, now).unwrap_or_default();
+                send_all(&bus, &mut master, &f, now).await?;
             }
             req = async { inbox.as_mut().expect("guarded").recv().await }, if inbox.is_some() => {
                 match req {
@@ -252,9 +270,10 @@ pub async fn run(
                         if matches!(command, Command::Stop) {
                             stop_requested = true;
                         }
-                        let r = master.command(command, clock.stamp(master.next_deadline()));
+                        let now = clock.stamp(master.next_deadline());
+                        let r = master.command(command, now);
                         let r = match r {
-                            Ok(f) => { send_all(&bus, &f).await?; Ok(()) }
+                            Ok(f) => { send_all(&bus, &mut master, &f, now).await?; Ok(()) }
                             Err(e) => Err(e),
                         };
                         let _ = reply.send(r);
@@ -268,22 +287,24 @@ pub async fn run(
                 match ev {
                     Ok(BusEvent::Frame { frame, .. }) => {
                         let t = Instant::now();
-                        let out = master.handle(&frame, clock.stamp(master.next_deadline()));
+                        let now = clock.stamp(master.next_deadline());
+                        let out = master.handle(&frame, now);
                         let spent = t.elapsed().as_secs_f64() * 1e6;
                         let rpdos = out.iter().filter(|f| matches!(CobKind::classify(f.id()), CobKind::Rpdo(..))).count();
-                        send_all(&bus, &out).await?;
+                        send_all(&bus, &mut master, &out, now).await?;
                         if rpdos > 0 && matches!(CobKind::classify(frame.id()), CobKind::Tpdo(1, _)) {
                             compute.push(spent);
                             latency.push((wall_us() - last_sync_at) as f64);
                         }
                     }
-                    Ok(BusEvent::Error(e)) => tracing::warn!("bus {}: {e}", bus.name()),
+                    Ok(BusEvent::Error(e)) => master.bus_condition(&e, clock.now()),
                     Err(e) => return Err(format!("bus {} failed: {e}", bus.name())),
                 }
             }
             _ = sleep => {
                 frames_in_row = 0;
-                let out = master.poll(clock.fire(deadline));
+                let fired = clock.fire(deadline);
+                let out = master.poll(fired);
                 if out.iter().any(|f| f.id() == 0x080) {
                     // Wall figures whatever the pacing: they describe the machine.
                     let now = wall_us();
@@ -294,7 +315,7 @@ pub async fn run(
                     sync_count += 1;
                     last_sync_at = now;
                 }
-                send_all(&bus, &out).await?;
+                send_all(&bus, &mut master, &out, fired).await?;
             }
         }
     }
@@ -320,6 +341,8 @@ pub async fn run(
         held_cycles: clock.holds,
         held_ms: clock.held_total.as_secs_f64() * 1e3,
         holds_expired: clock.expired,
+        bus_conditions: st.bus_conditions,
+        tx_dropped: st.tx_dropped,
     })
 }
 
@@ -420,6 +443,127 @@ mod tests {
                 .any(|f| f.id() == 0x201 && f.data()[..2] == [0x00, 0x00]),
             "disable voltage to node 1 before pre-operational"
         );
+    }
+
+    /// Waits until the probe sees node 1 told to run (controlword 0x000F: the bridge is in
+    /// Running), then returns the frames it saw.
+    async fn until_running(probe: &crate::bus::InProcessEndpoint) -> Vec<CanFrame> {
+        let mut seen = Vec::new();
+        loop {
+            if let BusEvent::Frame { frame, .. } = probe.recv().await {
+                seen.push(frame);
+                if frame.id() == 0x201 && frame.data()[..2] == [0x0F, 0x00] {
+                    return seen;
+                }
+            }
+        }
+    }
+
+    /// Bus-off of the master's controller (`CAN_ERR_BUSOFF`): a typed fault, quick stop of
+    /// every drive, and the unattended stop completes (disable, pre-operational).
+    #[tokio::test(flavor = "current_thread")]
+    async fn bus_off_faults_and_quick_stops_the_drives() {
+        let cfg = Config::preset("ur5").unwrap();
+        let bus = InProcessBus::with_capacity(1 << 20);
+        let probe = bus.endpoint("probe");
+        let b2 = bus.clone();
+        let injector = tokio::spawn(async move {
+            let mut seen = until_running(&probe).await;
+            b2.inject_error(crate::bus::BusErrorKind::BusOff);
+            // Then everything until pre-operational.
+            loop {
+                if let BusEvent::Frame { frame, .. } = probe.recv().await {
+                    seen.push(frame);
+                    if frame.id() == 0 && frame.data() == [0x80, 0x00] {
+                        return seen;
+                    }
+                }
+            }
+        });
+        let (r, _) = bridge_against_emulator(
+            &cfg,
+            &bus,
+            EmulatorOptions::default(),
+            Duration::from_secs(20),
+        )
+        .await;
+        assert_eq!(r.phase, Some(Phase::Fault), "{r:?}");
+        assert_eq!(r.fault_detail, Some(Fault::BusOff), "{r:?}");
+        assert!(
+            r.fault.as_deref().unwrap_or("").contains("bus-off"),
+            "{r:?}"
+        );
+        assert!(r.bus_conditions >= 1, "{r:?}");
+        let frames = tokio::time::timeout(Duration::from_secs(5), injector)
+            .await
+            .expect("pre-operational seen")
+            .expect("probe");
+        let running = frames
+            .iter()
+            .position(|f| f.id() == 0x201 && f.data()[..2] == [0x0F, 0x00])
+            .expect("running");
+        for node in 1..=6u16 {
+            assert!(
+                frames[running..]
+                    .iter()
+                    .any(|f| f.id() == 0x200 + node && f.data()[..2] == [0x02, 0x00]),
+                "quick stop to node {node} after the bus-off"
+            );
+        }
+    }
+
+    /// A full transmit queue loses the frames it refuses (counted), never blocks or ends the
+    /// run: five refused sends in Running are ridden through and the run stops cleanly.
+    #[tokio::test(flavor = "current_thread")]
+    async fn full_transmit_queue_is_counted_and_ridden_through() {
+        let cfg = Config::preset("ur5").unwrap();
+        let bus = InProcessBus::with_capacity(1 << 20);
+        let probe = bus.endpoint("probe");
+        let emu_end: Bus = bus.endpoint("emulator").into();
+        let master_ep = bus.endpoint("master");
+        let refusals = master_ep.tx_refusals();
+        let master_end: Bus = master_ep.into();
+        let injector = tokio::spawn(async move {
+            until_running(&probe).await;
+            refusals.store(5, std::sync::atomic::Ordering::Relaxed);
+        });
+        let motion = Motion::new(&cfg, ControllerKind::Pd, Program::Hold);
+        let master = Master::new(&cfg, Box::new(motion));
+        let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+        let mut sink = Vec::new();
+        let emu = crate::commands::emulate::serve(
+            &emu_end,
+            &cfg,
+            EmulatorOptions::default(),
+            &mut sink,
+            async {
+                let _ = stop_rx.await;
+            },
+        );
+        let bridge = async {
+            let r = run(
+                &cfg,
+                master,
+                master_end,
+                RunOptions {
+                    duration: Some(Duration::from_secs(2)),
+                    ..RunOptions::default()
+                },
+            )
+            .await;
+            let _ = stop_tx.send(());
+            r
+        };
+        let (r, e) =
+            tokio::time::timeout(Duration::from_secs(30), async { tokio::join!(bridge, emu) })
+                .await
+                .expect("finished");
+        e.expect("emulator");
+        let r = r.expect("a full queue does not end the run");
+        injector.await.expect("injected");
+        assert_eq!(r.tx_dropped, 5, "{r:?}");
+        assert!(r.fault.is_none(), "{r:?}");
+        assert_eq!(r.phase, Some(Phase::Stopped), "{r:?}");
     }
 
     /// `urcan emulate --realtime`: the plant follows the wall clock (1 ms ticks) instead of

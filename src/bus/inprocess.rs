@@ -5,6 +5,7 @@
 //! semantics of a SocketCAN socket (no own frames unless asked for, filters, events for
 //! conditions).
 
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 
 use tokio::sync::Notify;
@@ -67,6 +68,7 @@ impl InProcessBus {
             id,
             notify,
             epoch: self.epoch,
+            refusals: Arc::new(AtomicU64::new(0)),
         }
     }
 
@@ -90,6 +92,8 @@ pub struct InProcessEndpoint {
     id: u64,
     notify: Arc<Notify>,
     epoch: Instant,
+    /// Sends still to refuse as a full transmit queue would ([`Self::tx_refusals`]).
+    refusals: Arc<AtomicU64>,
 }
 
 impl std::fmt::Debug for InProcessEndpoint {
@@ -109,6 +113,31 @@ impl InProcessEndpoint {
     /// fill (a slow reader loses frames at its own receive queue, and is told so).
     pub fn send(&self, frame: &CanFrame) {
         self.hub.send(self.id, frame, Some(self.now_us()));
+    }
+
+    /// Sends `frame` through [`super::Bus::send`]: as [`Self::send`], unless sends are being
+    /// refused ([`Self::tx_refusals`]), when it fails as a full SocketCAN transmit queue does.
+    pub fn try_send(&self, frame: &CanFrame) -> Result<(), super::BusError> {
+        let refused = self
+            .refusals
+            .fetch_update(Ordering::Relaxed, Ordering::Relaxed, |n| n.checked_sub(1))
+            .is_ok();
+        if refused {
+            return Err(super::BusError::TxBufferFull {
+                iface: self.name(),
+                frame: *frame,
+                waited: std::time::Duration::ZERO,
+            });
+        }
+        self.send(frame);
+        Ok(())
+    }
+
+    /// A handle to the number of sends (through [`super::Bus::send`]) this endpoint refuses
+    /// as if its transmit queue were full, for tests of what a sender does then: store n, and
+    /// the next n sends fail with [`super::BusError::TxBufferFull`] and put nothing on the bus.
+    pub fn tx_refusals(&self) -> Arc<AtomicU64> {
+        self.refusals.clone()
     }
 
     /// The next event without waiting. Pending conditions (overflow, injected errors) come

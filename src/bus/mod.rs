@@ -162,16 +162,14 @@ impl Bus {
         SocketCanBus::open(iface).map(Bus::Socket)
     }
 
-    /// Sends one frame. The in-process bus never fails; SocketCAN retries a full transmit
-    /// queue until its send timeout.
+    /// Sends one frame. SocketCAN retries a full transmit queue until its send timeout; the
+    /// in-process bus fails only when a test asked it to
+    /// ([`InProcessEndpoint::tx_refusals`]).
     pub async fn send(&self, frame: &CanFrame) -> Result<(), BusError> {
         match self {
             #[cfg(target_os = "linux")]
             Bus::Socket(s) => s.send(frame).await,
-            Bus::InProcess(e) => {
-                e.send(frame);
-                Ok(())
-            }
+            Bus::InProcess(e) => e.try_send(frame),
         }
     }
 

@@ -123,7 +123,15 @@ pub fn run(
         .enable_all()
         .build()?;
     let report = rt.block_on(async {
-        let bus = Bus::socketcan(iface).map_err(CommandError::msg)?;
+        // A full transmit queue is retried for an eighth of the cycle, then the frame is
+        // given up and counted (`Master::send_failed`): the cycle never waits on it.
+        let opts = crate::bus::SocketCanOptions {
+            send_timeout: service::bridge_send_timeout(cfg),
+            ..crate::bus::SocketCanOptions::default()
+        };
+        let bus = crate::bus::SocketCanBus::open_with(iface, &opts)
+            .map(Bus::Socket)
+            .map_err(CommandError::msg)?;
         let master = bridge_master(cfg, kind, path)?;
         // No frame tap: on a real interface every client can read the bus itself (`urcan
         // pendant --iface`), which costs the bridge's cycle nothing.

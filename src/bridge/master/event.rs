@@ -2,6 +2,7 @@
 //! `Serialize` for machines (the control socket, `--json`). Nobody has to parse a sentence to
 //! learn which node failed or which abort code a drive sent.
 
+use crate::bus::BusErrorKind;
 use crate::canopen::sdo::SdoError;
 use crate::canopen::Micros;
 use serde::Serialize;
@@ -247,6 +248,8 @@ pub enum Fault {
         /// Its error code 0x603F.
         error_code: u16,
     },
+    /// The master's CAN controller went bus-off: nothing it sends reaches the drives.
+    BusOff,
     /// The controller refused its inputs or outputs (non-finite numbers).
     Controller {
         /// What it said.
@@ -263,9 +266,10 @@ impl Fault {
             | Fault::Emcy { node, .. }
             | Fault::TpdoMissing { node, .. }
             | Fault::LeftOperationEnabled { node, .. } => Some(*node),
-            Fault::BootTimeout { .. } | Fault::EnableTimeout { .. } | Fault::Controller { .. } => {
-                None
-            }
+            Fault::BootTimeout { .. }
+            | Fault::EnableTimeout { .. }
+            | Fault::BusOff
+            | Fault::Controller { .. } => None,
         }
     }
 }
@@ -325,6 +329,11 @@ impl fmt::Display for Fault {
             } => write!(
                 f,
                 "node {node} left Operation enabled (statusword 0x{statusword:04X}, error code 0x{error_code:04X})"
+            ),
+            Fault::BusOff => write!(
+                f,
+                "the master's CAN controller is bus-off (too many transmit errors); the drives \
+                 are quick-stopped once the bus returns"
             ),
             Fault::Controller { reason } => write!(f, "controller: {reason}"),
         }
@@ -468,6 +477,127 @@ pub enum EventKind {
         /// What it said.
         reason: String,
     },
+    /// A condition the bus reported (a SocketCAN error frame, a receive overflow, a foreign
+    /// frame) or a frame the transmit queue had no room for; see `Master::bus_condition`.
+    Bus {
+        /// What it was.
+        condition: BusCondition,
+        /// As the bus layer described it.
+        text: String,
+        /// Conditions of the same kind not reported since the last report (at most one
+        /// report per kind per second; every one is counted in `Stats`).
+        repeats: u64,
+    },
+}
+
+/// The kinds of bus condition the master tells apart (`linux/can/error.h` classes, the
+/// transmit queue, frames the CANopen core cannot represent). Each has its policy in
+/// `Master::bus_condition`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BusCondition {
+    /// An error counter reached the warning level (96).
+    ErrorWarning,
+    /// An error counter reached error-passive (128).
+    ErrorPassive,
+    /// The controller is back to error-active.
+    ErrorActive,
+    /// The controller went bus-off.
+    BusOff,
+    /// The controller was restarted after bus-off.
+    Restarted,
+    /// Frames were lost on reception (controller or socket queue).
+    RxOverflow,
+    /// The controller's transmit buffer overflowed.
+    TxOverflow,
+    /// The transmit queue was full: a frame of the master's was not sent.
+    TxQueueFull,
+    /// Arbitration lost (another node sent at the same time with a lower id).
+    LostArbitration,
+    /// Nobody acknowledged a transmitted frame.
+    NoAck,
+    /// A protocol violation (bit, stuff, form, CRC error).
+    ProtocolViolation,
+    /// The controller gave up transmitting a frame.
+    TxTimeout,
+    /// The transceiver reported a wiring problem.
+    Transceiver,
+    /// Any other bus error, error counters, unknown error classes.
+    BusError,
+    /// A frame the CANopen core cannot represent (extended id, remote, CAN FD).
+    ForeignFrame,
+}
+
+impl BusCondition {
+    /// Every condition, in declaration order (index = `self as usize`).
+    pub const ALL: [BusCondition; 15] = [
+        BusCondition::ErrorWarning,
+        BusCondition::ErrorPassive,
+        BusCondition::ErrorActive,
+        BusCondition::BusOff,
+        BusCondition::Restarted,
+        BusCondition::RxOverflow,
+        BusCondition::TxOverflow,
+        BusCondition::TxQueueFull,
+        BusCondition::LostArbitration,
+        BusCondition::NoAck,
+        BusCondition::ProtocolViolation,
+        BusCondition::TxTimeout,
+        BusCondition::Transceiver,
+        BusCondition::BusError,
+        BusCondition::ForeignFrame,
+    ];
+
+    /// The conditions one bus report stands for (a controller-status report may carry a
+    /// warning, a passive level and an overflow at once).
+    pub fn of(kind: &BusErrorKind) -> Vec<BusCondition> {
+        use crate::bus::ControllerStatus as C;
+        match kind {
+            BusErrorKind::TxTimeout => vec![BusCondition::TxTimeout],
+            BusErrorKind::LostArbitration { .. } => vec![BusCondition::LostArbitration],
+            BusErrorKind::Controller(st) => {
+                let mut v = Vec::new();
+                for (bit, c) in [
+                    (C::RX_OVERFLOW, BusCondition::RxOverflow),
+                    (C::TX_OVERFLOW, BusCondition::TxOverflow),
+                    (C::RX_WARNING | C::TX_WARNING, BusCondition::ErrorWarning),
+                    (C::RX_PASSIVE | C::TX_PASSIVE, BusCondition::ErrorPassive),
+                    (C::ACTIVE, BusCondition::ErrorActive),
+                ] {
+                    if st.0 & bit != 0 {
+                        v.push(c);
+                    }
+                }
+                if v.is_empty() {
+                    v.push(BusCondition::BusError);
+                }
+                v
+            }
+            BusErrorKind::Protocol(_) => vec![BusCondition::ProtocolViolation],
+            BusErrorKind::Transceiver { .. } => vec![BusCondition::Transceiver],
+            BusErrorKind::NoAck => vec![BusCondition::NoAck],
+            BusErrorKind::BusOff => vec![BusCondition::BusOff],
+            BusErrorKind::Restarted => vec![BusCondition::Restarted],
+            BusErrorKind::RxOverflow { .. } => vec![BusCondition::RxOverflow],
+            BusErrorKind::Unsupported { .. } => vec![BusCondition::ForeignFrame],
+            _ => vec![BusCondition::BusError],
+        }
+    }
+
+    /// True for the conditions that mean frames were or may be lost.
+    pub fn is_error(self) -> bool {
+        matches!(
+            self,
+            BusCondition::ErrorPassive
+                | BusCondition::BusOff
+                | BusCondition::RxOverflow
+                | BusCondition::TxOverflow
+                | BusCondition::TxQueueFull
+                | BusCondition::NoAck
+                | BusCondition::TxTimeout
+                | BusCondition::Transceiver
+        )
+    }
 }
 
 impl EventKind {
@@ -484,6 +614,7 @@ impl EventKind {
                 | EventKind::UnknownNode { .. }
                 | EventKind::Motion { .. }
         ) || matches!(self, EventKind::Emcy { code, .. } if *code != 0)
+            || matches!(self, EventKind::Bus { condition, .. } if condition.is_error())
     }
 }
 
@@ -575,6 +706,12 @@ impl fmt::Display for EventKind {
                 write!(f, "frame {frame} from a node not in the configuration")
             }
             EventKind::Motion { reason } => write!(f, "motion: {reason}"),
+            EventKind::Bus {
+                text, repeats: 0, ..
+            } => write!(f, "bus: {text}"),
+            EventKind::Bus { text, repeats, .. } => {
+                write!(f, "bus: {text} ({repeats} more since the last report)")
+            }
         }
     }
 }

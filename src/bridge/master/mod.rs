@@ -31,11 +31,14 @@ pub mod event;
 pub mod telemetry;
 
 pub use codec::{DriveCommand, Measured};
-pub use event::{ConfigFailure, Event, EventKind, Fault, Refusal, SdoFailure, SdoFailureKind};
+pub use event::{
+    BusCondition, ConfigFailure, Event, EventKind, Fault, Refusal, SdoFailure, SdoFailureKind,
+};
 pub use telemetry::{JointTelemetry, MotionStatus, TcpPose, Telemetry, TelemetrySlot};
 
 use super::pdo_map::{Tpdo1, Tpdo2};
 use super::plan::{plan, DriveSetup};
+use crate::bus::BusErrorKind;
 use crate::canopen::cia402::sequencer::{Progress, Sequencer};
 use crate::canopen::cia402::word::{controlword as cw, DriveState};
 use crate::canopen::emcy::Emcy;
@@ -185,6 +188,14 @@ pub struct Stats {
     pub protocol_errors: u64,
     /// EMCY frames received.
     pub emcy: u64,
+    /// Conditions the bus reported (error frames, overflows, foreign frames), each counted.
+    pub bus_conditions: u64,
+    /// Times the master's controller went bus-off.
+    pub bus_off: u64,
+    /// Frames received lost before the master read them (overflow reports).
+    pub rx_lost: u64,
+    /// Frames of the master's not sent because the transmit queue was full.
+    pub tx_dropped: u64,
 }
 
 /// Where a stop in progress ends.
@@ -226,6 +237,10 @@ pub struct Master {
     releasing: bool,
     telemetry: Telemetry,
     slot: TelemetrySlot,
+    /// The controller reported bus-off and has not come back yet.
+    bus_off: bool,
+    /// Per [`BusCondition`]: when it was last reported, and how many since then.
+    bus_reported: [(Option<Micros>, u64); BusCondition::ALL.len()],
 }
 
 impl Master {
@@ -294,6 +309,8 @@ impl Master {
                 motion: MotionStatus::default(),
             },
             slot: TelemetrySlot::new(),
+            bus_off: false,
+            bus_reported: [(None, 0); BusCondition::ALL.len()],
         }
     }
 
@@ -570,7 +587,7 @@ impl Master {
 
     /// Earliest time [`Master::poll`] must be called.
     pub fn next_deadline(&self) -> Option<Micros> {
-        let fault_stop = (self.opts.unattended && self.phase == Phase::Fault)
+        let fault_stop = (self.opts.unattended && self.phase == Phase::Fault && !self.bus_off)
             .then(|| self.fault_at.map(|t| t + self.opts.fault_quick_stop_us))
             .flatten();
         [
@@ -629,6 +646,7 @@ impl Master {
         }
         if self.opts.unattended
             && self.phase == Phase::Fault
+            && !self.bus_off
             && self
                 .fault_at
                 .is_some_and(|t| now >= t + self.opts.fault_quick_stop_us)
@@ -716,6 +734,14 @@ impl Master {
     /// Handles one received frame.
     pub fn handle(&mut self, frame: &CanFrame, now: Micros) -> Vec<CanFrame> {
         let mut out = Vec::new();
+        if self.bus_off {
+            // A controller that receives is on the bus again (not every driver reports the
+            // restart).
+            self.bus_returned(
+                now,
+                "a frame was received: the CAN controller is back on the bus",
+            );
+        }
         match CobKind::classify(frame.id()) {
             CobKind::Heartbeat(node) => self.on_heartbeat(frame, node, now, &mut out),
             CobKind::SdoTx(_) => {
@@ -733,6 +759,103 @@ impl Master {
             }
         }
         out
+    }
+
+    /// A condition the bus reported (a SocketCAN error frame decoded by `bus`, a receive
+    /// overflow, a frame the core cannot represent). The policy:
+    ///
+    /// - **bus-off**: a fault ([`Fault::BusOff`]) in every phase but Idle and Stopped. While
+    ///   the bus is off nothing reaches the drives; once it returns (a restart report, or any
+    ///   frame received) the fault's quick stop goes out with the next cycle, and an
+    ///   unattended run counts its `fault_quick_stop_ms` from then, not from the bus-off.
+    /// - **restarted / back to error-active**: an event; the bus is back.
+    /// - **error warning, error passive, RX/TX overflow, lost arbitration, no ACK, protocol
+    ///   violations, transceiver, foreign frames**: an event and a counter, nothing else.
+    ///   What they cost the arm shows up as missing TPDOs and lost heartbeats, which have
+    ///   watchdogs and limits of their own.
+    ///
+    /// Every condition is counted in [`Stats`]; events are at most one per kind per second,
+    /// each carrying how many of its kind were not reported in between.
+    pub fn bus_condition(&mut self, kind: &BusErrorKind, now: Micros) {
+        for c in BusCondition::of(kind) {
+            self.stats.bus_conditions += 1;
+            match c {
+                BusCondition::BusOff => {
+                    self.stats.bus_off += 1;
+                    self.bus_off = true;
+                    self.log(
+                        now,
+                        None,
+                        EventKind::Bus {
+                            condition: c,
+                            text: kind.to_string(),
+                            repeats: 0,
+                        },
+                    );
+                    if !matches!(self.phase, Phase::Idle | Phase::Stopped) {
+                        self.enter_fault(now, Fault::BusOff);
+                    }
+                }
+                BusCondition::Restarted | BusCondition::ErrorActive if self.bus_off => {
+                    self.bus_returned(now, &kind.to_string());
+                }
+                _ => {
+                    if let BusErrorKind::RxOverflow { dropped } = kind {
+                        self.stats.rx_lost += dropped;
+                    }
+                    self.report_bus(c, kind.to_string(), now);
+                }
+            }
+        }
+    }
+
+    /// A frame of the master's the transmit queue had no room for (the driver's short retry
+    /// ran out): counted and reported, never resent — the next cycle sends fresh targets, and
+    /// a lost SYNC or RPDO is what the drives' and the master's watchdogs are for.
+    pub fn send_failed(&mut self, frame: &CanFrame, now: Micros) {
+        self.stats.tx_dropped += 1;
+        self.report_bus(
+            BusCondition::TxQueueFull,
+            format!("transmit queue full: {frame} not sent"),
+            now,
+        );
+    }
+
+    /// True while the controller is bus-off (reported, not yet back).
+    pub fn is_bus_off(&self) -> bool {
+        self.bus_off
+    }
+
+    fn bus_returned(&mut self, now: Micros, text: &str) {
+        self.bus_off = false;
+        self.log(
+            now,
+            None,
+            EventKind::Bus {
+                condition: BusCondition::Restarted,
+                text: text.to_string(),
+                repeats: 0,
+            },
+        );
+        if self.phase == Phase::Fault {
+            // The quick stop the fault commands reaches the drives only from now on.
+            self.fault_at = Some(now);
+        }
+    }
+
+    fn report_bus(&mut self, condition: BusCondition, text: String, now: Micros) {
+        let (last, repeats) = &mut self.bus_reported[condition as usize];
+        if last.is_some_and(|t| now < t + 1_000_000) {
+            *repeats += 1;
+            return;
+        }
+        let kind = EventKind::Bus {
+            condition,
+            text,
+            repeats: std::mem::take(repeats),
+        };
+        *last = Some(now);
+        self.log(now, None, kind);
     }
 
     /// Counts and logs a frame that could not be used.
