@@ -1,6 +1,6 @@
-//! Runs the bodies of the config-loader, SDO-client and PDO-unpacker fuzz targets over their
-//! seed corpora (fuzz/seeds/<target>/), on the stable toolchain: the seeds stay valid inputs
-//! and the targets' invariants hold on them without cargo-fuzz.
+//! Runs the bodies of the config-loader, SDO-client, PDO-unpacker and control-socket fuzz
+//! targets over their seed corpora (fuzz/seeds/<target>/), on the stable toolchain: the seeds
+//! stay valid inputs and the targets' invariants hold on them without cargo-fuzz.
 
 mod config_loader {
     include!("../fuzz/fuzz_targets/bodies/config_loader.rs");
@@ -51,4 +51,22 @@ fn pdo_unpacker_seeds() {
     for (_, data) in seeds("pdo_unpacker") {
         pdo_unpacker::pdo_unpacker(&data);
     }
+}
+
+mod control_socket {
+    include!("../fuzz/fuzz_targets/bodies/control_socket.rs");
+}
+
+#[test]
+fn control_socket_seeds() {
+    let all = seeds("control_socket");
+    for (_, data) in &all {
+        control_socket::control_socket(data);
+    }
+    // The valid requests among them parse.
+    let ok = all
+        .iter()
+        .filter(|(_, d)| urcan::api::protocol::parse(std::str::from_utf8(d).unwrap()).is_ok())
+        .count();
+    assert!(ok >= 7, "{ok} of {} seeds parse", all.len());
 }
