@@ -867,6 +867,140 @@ fn silent_node_on_the_wire_stops_the_bridge() {
     stop_emulator(&mut emu);
 }
 
+/// Issue 14, Build 5: SIGKILL of the bridge mid-run. Nobody releases the drives' heartbeat
+/// consumers, so each drive sees the master's heartbeat stop: EMCY 0x8130 from all six, and
+/// the fault reaction the SDO plan configured (0x6007 = 1, 0x605E = 2: quick-stop ramp, then
+/// Fault) — no drive is left enabled with its last torque.
+#[test]
+#[ignore = "needs vcan: run by scripts/vcan-tests.sh"]
+fn sigkill_of_the_bridge_quick_stops_every_drive_with_emcy_8130() {
+    if skip_unless_realtime("sigkill-bridge") {
+        return;
+    }
+    let dir = workdir("sigkill-bridge");
+    let cfg = config(&dir, "");
+    let mut emu = emulator(&dir, &cfg, &[]);
+    let mut run = bridge(&dir, &cfg, &["--controller", "pd", "--duration", "60"]);
+    run.wait_for("Running", Duration::from_secs(30), |s| {
+        s.contains("controller running")
+    });
+    sleep(Duration::from_secs(1));
+    run.signal(libc::SIGKILL);
+    run.wait(Duration::from_secs(10));
+    emu.wait_for(
+        "EMCY 0x8130 from every drive",
+        Duration::from_secs(10),
+        |s| {
+            (1..=6).all(|n| {
+                s.lines()
+                    .any(|l| l.contains(&format!("node {n:>3}: EMCY 0x8130")))
+            })
+        },
+    );
+    // The quick-stop ramp lasts a moment; then every drive is in Fault, none enabled.
+    sleep(Duration::from_secs(2));
+    for n in 1..=6u8 {
+        let sw = u16::from_le_bytes(sdo_read(&dir, n, "0x6041:00")[..2].try_into().unwrap());
+        assert!(
+            !operation_enabled(sw) && sw & 0x0008 != 0,
+            "node {n} statusword 0x{sw:04X} after the bridge was killed: not Fault\n{}",
+            emu.logs()
+        );
+    }
+    stop_emulator(&mut emu);
+}
+
+/// Issue 14, Build 5: SIGKILL of the emulator mid-run: the bridge faults within its heartbeat
+/// timeout (or the TPDO limit, whichever comes first), exits non-zero and names the nodes.
+#[test]
+#[ignore = "needs vcan: run by scripts/vcan-tests.sh"]
+fn sigkill_of_the_emulator_faults_the_bridge_naming_the_nodes() {
+    if skip_unless_realtime("sigkill-emulator") {
+        return;
+    }
+    let dir = workdir("sigkill-emulator");
+    let cfg = config(&dir, "");
+    let mut emu = emulator(&dir, &cfg, &[]);
+    let mut run = bridge(&dir, &cfg, &["--controller", "pd", "--duration", "60"]);
+    run.wait_for("Running", Duration::from_secs(30), |s| {
+        s.contains("controller running")
+    });
+    sleep(Duration::from_secs(1));
+    emu.signal(libc::SIGKILL);
+    let killed = Instant::now();
+    let st = run.wait(Duration::from_secs(30));
+    let r = report(&run);
+    assert!(
+        !st.success(),
+        "urcan run exited with {st}: {r}\n{}",
+        run.logs()
+    );
+    assert_eq!(r["phase"], "fault", "{r}\n{}", run.logs());
+    let f = r["fault"].as_str().unwrap_or_default().to_string();
+    assert!(
+        f.contains("node ") && (f.contains("heartbeat") || f.contains("TPDO1 missing")),
+        "fault {f:?}\n{}",
+        run.logs()
+    );
+    assert!(
+        run.stderr().contains("urcan: stopped by a fault"),
+        "{}",
+        run.logs()
+    );
+    // Detected within the heartbeat timeout (plus the unattended stop and a process exit,
+    // generous for the guest): the fault line carries the bus time, the wall time is printed.
+    eprintln!(
+        "bridge exited {:?} after the emulator was killed",
+        killed.elapsed()
+    );
+}
+
+/// Issue 14, Build 3 on the wire: an error frame reporting bus-off reaches the bridge's socket
+/// (vcan has no controller of its own, but delivers error frames a socket writes to every
+/// socket whose error mask selects them): the bridge latches a bus-off fault, quick-stops the
+/// drives (the bus is back at once: vcan never really goes off), exits non-zero and says so.
+#[test]
+#[ignore = "needs vcan: run by scripts/vcan-tests.sh"]
+fn bus_off_error_frame_faults_the_bridge() {
+    use socketcan::CanErrorFrame;
+    if skip_unless_realtime("bus-off") {
+        return;
+    }
+    let dir = workdir("bus-off");
+    let cfg = config(&dir, "");
+    let mut emu = emulator(&dir, &cfg, &[]);
+    let mut run = bridge(&dir, &cfg, &["--controller", "pd", "--duration", "60"]);
+    run.wait_for("Running", Duration::from_secs(30), |s| {
+        s.contains("controller running")
+    });
+    let raw = CanSocket::open(&iface()).unwrap();
+    let err = CanErrorFrame::new_error(urcan::bus::err_class::BUSOFF, &[0; 8]).unwrap();
+    if let Err(e) = raw.write_frame(&err) {
+        eprintln!("kernel refused to inject an error frame ({e}); the policy is tested in tests/bus_conditions.rs");
+        return;
+    }
+    let st = run.wait(Duration::from_secs(30));
+    let r = report(&run);
+    assert!(
+        !st.success(),
+        "urcan run exited with {st}: {r}\n{}",
+        run.logs()
+    );
+    assert_eq!(r["phase"], "fault", "{r}\n{}", run.logs());
+    assert!(
+        r["fault"].as_str().unwrap_or_default().contains("bus-off"),
+        "{r}\n{}",
+        run.logs()
+    );
+    assert!(num(&r, &["bus_conditions"]) >= 1.0, "{r}");
+    let sw1 = u16::from_le_bytes(sdo_read(&dir, 1, "0x6041:00")[..2].try_into().unwrap());
+    assert!(
+        disabled_or_comm_fault(sw1),
+        "node 1 statusword 0x{sw1:04X} after the bus-off stop"
+    );
+    stop_emulator(&mut emu);
+}
+
 /// Starts the emulator (with `fault`) and a 12 s `pd` hold run that must end cleanly: for
 /// faults the bridge rides through. Returns (bridge, emulator, report).
 fn ridden_run(test: &str, fault: &[&str]) -> Option<(Proc, Proc, serde_json::Value)> {
