@@ -504,3 +504,33 @@ fn sim_that_diverges_says_so_instead_of_printing_nan() {
         assert!(text(&o.stdout).is_empty(), "{}", text(&o.stdout));
     }
 }
+
+#[test]
+fn run_checks_budget_and_socket_before_the_interface_opens() {
+    let p = config_file(
+        "run1000",
+        format!("{}\n[bus]\nsync_period_us = 1000\n", ur5_text()),
+    );
+    let err = fails_with(
+        &urcan(&["run", "--iface", "nosuchcan0", "--config", &p]),
+        &["over 100 %"],
+    );
+    assert!(!err.contains("nosuchcan0"), "{err}");
+    let err = fails_with(
+        &urcan(&[
+            "run",
+            "--iface",
+            "nosuchcan0",
+            "--socket",
+            "/nonexistent-dir/x.sock",
+        ]),
+        &["--socket /nonexistent-dir/x.sock", "does not exist"],
+    );
+    assert!(!err.contains("nosuchcan0"), "{err}");
+    let long = format!("/tmp/{}.sock", "a".repeat(120));
+    let err = fails_with(
+        &urcan(&["run", "--iface", "nosuchcan0", "--socket", &long]),
+        &["shorter than 108"],
+    );
+    assert!(!err.contains("nosuchcan0"), "{err}");
+}

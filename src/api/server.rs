@@ -63,6 +63,36 @@ pub struct Server {
 }
 
 impl Server {
+    /// What [`Server::bind`] would refuse, checked without binding: a socket in use by a
+    /// running urcan, a directory that does not exist, a path too long for a Unix socket
+    /// address. For callers that open other things first (`urcan run` opens the interface).
+    pub fn check_path(path: &Path) -> Result<(), String> {
+        // sun_path holds 108 bytes, the terminating NUL included.
+        let len = path.as_os_str().len();
+        if len >= 108 {
+            return Err(format!(
+                "control socket path {} is {len} bytes; a Unix socket path must be shorter \
+                 than 108",
+                path.display()
+            ));
+        }
+        if path.exists() && std::os::unix::net::UnixStream::connect(path).is_ok() {
+            return Err(format!(
+                "control socket {} is in use by a running urcan (stop it first, or pass --socket)",
+                path.display()
+            ));
+        }
+        if let Some(dir) = path.parent() {
+            if !dir.as_os_str().is_empty() && !dir.is_dir() {
+                return Err(format!(
+                    "control socket directory {} does not exist",
+                    dir.display()
+                ));
+            }
+        }
+        Ok(())
+    }
+
     /// Binds `path` with mode 0600. A socket file that no process answers on (left by a
     /// crash) is removed first; one that answers belongs to a live instance: refused.
     pub fn bind(path: &Path) -> Result<Self, String> {

@@ -119,6 +119,18 @@ pub fn run(
     json: bool,
     out: &mut dyn Write,
 ) -> Result<RunReport, CommandError> {
+    // What can be refused without the interface is refused before it opens: the bus budget
+    // and the control socket's path.
+    let master = bridge_master(cfg, kind, path)?;
+    let csp = master.setup().mode == crate::canopen::cia402::word::ModeOfOperation::CSP;
+    if let budget::Verdict::Refuse(m) = budget::compute(cfg, csp).verdict() {
+        return Err(CommandError(m));
+    }
+    #[cfg(unix)]
+    if let Some(p) = socket {
+        crate::api::server::Server::check_path(p)
+            .map_err(|e| CommandError(format!("--socket {}: {e}", p.display())))?;
+    }
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()?;
@@ -132,7 +144,6 @@ pub fn run(
         let bus = crate::bus::SocketCanBus::open_with(iface, &opts)
             .map(Bus::Socket)
             .map_err(CommandError::msg)?;
-        let master = bridge_master(cfg, kind, path)?;
         // No frame tap: on a real interface every client can read the bus itself (`urcan
         // pendant --iface`), which costs the bridge's cycle nothing.
         serve_bridge(cfg, master, bus, duration, socket, true, pacing).await
