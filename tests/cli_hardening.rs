@@ -534,3 +534,24 @@ fn run_checks_budget_and_socket_before_the_interface_opens() {
     );
     assert!(!err.contains("nosuchcan0"), "{err}");
 }
+
+#[test]
+fn decode_skips_an_endless_line_and_quotes_briefly() {
+    let mut input = vec![0u8; 20_000_000];
+    input.extend_from_slice(b"\n(1.000000) vcan0 080#\n");
+    input.extend_from_slice(format!("(2.0) {} 080#\n", "i".repeat(300)).as_bytes());
+    let o = urcan_stdin(&["decode"], &input);
+    let err = fails_with(&o, &["2 malformed"]);
+    let out = text(&o.stdout);
+    assert!(out.contains("SYNC"), "{out}");
+    assert!(
+        out.contains("line 1") && out.contains("longer than 4096 bytes"),
+        "{out}"
+    );
+    assert!(out.contains("(300 bytes in all)"), "{out}");
+    assert!(
+        out.len() + err.len() < 2000,
+        "{} bytes of output",
+        out.len()
+    );
+}

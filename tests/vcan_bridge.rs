@@ -920,7 +920,7 @@ fn sigkill_of_the_emulator_faults_the_bridge_naming_the_nodes() {
     }
     let dir = workdir("sigkill-emulator");
     let cfg = config(&dir, "");
-    let mut emu = emulator(&dir, &cfg, &[]);
+    let emu = emulator(&dir, &cfg, &[]);
     let mut run = bridge(&dir, &cfg, &["--controller", "pd", "--duration", "60"]);
     run.wait_for("Running", Duration::from_secs(30), |s| {
         s.contains("controller running")

@@ -22,7 +22,7 @@
 //! are skipped. The reader never panics on any input (there is a fuzz target for that).
 
 use std::fmt::{self, Write as _};
-use std::io::{self, BufRead, Write};
+use std::io::{self, BufRead, Read, Write};
 
 use super::event::{decode_error_frame, err_class, BusErrorKind, UnsupportedKind};
 use crate::canopen::CanFrame;
@@ -60,12 +60,26 @@ pub enum LogContent {
     Error(Vec<BusErrorKind>),
 }
 
+/// The longest log line read, bytes: a CAN FD frame with 64 data bytes and every candump
+/// field is under 300; anything longer is not a candump line and is skipped without being
+/// held in memory (a stream with no newline, `urcan decode < /dev/zero`, never fills it).
+pub const MAX_LINE_BYTES: usize = 4096;
+
+/// The offending text in an error message: at most 40 characters, then how much more there was.
+fn short(text: &str) -> String {
+    const KEEP: usize = 40;
+    match text.char_indices().nth(KEEP) {
+        None => text.to_string(),
+        Some((i, _)) => format!("{}… ({} bytes in all)", &text[..i], text.len()),
+    }
+}
+
 /// What was wrong with a log line.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 #[non_exhaustive]
 pub enum LineError {
     /// The `(seconds.micros)` field is malformed.
-    #[error("bad timestamp '{text}': {why}")]
+    #[error("bad timestamp '{}': {why}", short(.text))]
     BadTimestamp {
         /// The offending text.
         text: String,
@@ -76,7 +90,7 @@ pub enum LineError {
     #[error("missing interface name")]
     MissingInterface,
     /// The interface name is not one Linux would allow.
-    #[error("bad interface name '{text}': {why}")]
+    #[error("bad interface name '{}': {why}", short(.text))]
     BadInterface {
         /// The offending text.
         text: String,
@@ -87,7 +101,7 @@ pub enum LineError {
     #[error("missing frame after the interface name")]
     MissingFrame,
     /// The CAN identifier is malformed.
-    #[error("bad CAN identifier '{text}': {why}")]
+    #[error("bad CAN identifier '{}': {why}", short(.text))]
     BadId {
         /// The offending text.
         text: String,
@@ -95,7 +109,7 @@ pub enum LineError {
         why: &'static str,
     },
     /// The data bytes are malformed.
-    #[error("bad data '{text}': {why}")]
+    #[error("bad data '{}': {why}", short(.text))]
     BadData {
         /// The offending text.
         text: String,
@@ -103,7 +117,7 @@ pub enum LineError {
         why: &'static str,
     },
     /// The `[n]` length field is malformed.
-    #[error("bad length field '{text}': {why}")]
+    #[error("bad length field '{}': {why}", short(.text))]
     BadLength {
         /// The offending text.
         text: String,
@@ -119,11 +133,14 @@ pub enum LineError {
         found: usize,
     },
     /// Text after the frame that no candump option produces.
-    #[error("unexpected text after the frame: '{0}'")]
+    #[error("unexpected text after the frame: '{}'", short(.0))]
     Trailing(String),
     /// The line is not UTF-8.
     #[error("line is not valid UTF-8")]
     NotUtf8,
+    /// The line is longer than any candump line ([`MAX_LINE_BYTES`]); it is skipped unread.
+    #[error("line longer than {MAX_LINE_BYTES} bytes (candump writes under 300): skipped")]
+    TooLong,
     /// Reading failed.
     #[error("read error: {0}")]
     Io(String),
@@ -230,10 +247,28 @@ impl<R: BufRead> Iterator for CandumpReader<R> {
             self.buf.clear();
             self.line_no += 1;
             let line = self.line_no;
-            match self.input.read_until(b'\n', &mut self.buf) {
+            let limit = (MAX_LINE_BYTES + 1) as u64;
+            match (&mut self.input)
+                .take(limit)
+                .read_until(b'\n', &mut self.buf)
+            {
                 Ok(0) => {
                     self.done = true;
                     return None;
+                }
+                Ok(_) if self.buf.len() > MAX_LINE_BYTES && self.buf.last() != Some(&b'\n') => {
+                    // Skip the rest of the line without keeping it.
+                    if let Err(e) = skip_line(&mut self.input) {
+                        self.done = true;
+                        return Some(Err(CandumpError {
+                            line,
+                            kind: LineError::Io(e.to_string()),
+                        }));
+                    }
+                    return Some(Err(CandumpError {
+                        line,
+                        kind: LineError::TooLong,
+                    }));
                 }
                 Ok(_) => {}
                 Err(e) => {
@@ -257,6 +292,30 @@ impl<R: BufRead> Iterator for CandumpReader<R> {
             }
         }
         None
+    }
+}
+
+/// Consumes input up to and including the next newline (or to the end), keeping nothing.
+fn skip_line<R: BufRead>(input: &mut R) -> std::io::Result<()> {
+    loop {
+        let (done, used) = {
+            let buf = match input.fill_buf() {
+                Ok(b) => b,
+                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
+                Err(e) => return Err(e),
+            };
+            if buf.is_empty() {
+                return Ok(());
+            }
+            match buf.iter().position(|&b| b == b'\n') {
+                Some(i) => (true, i + 1),
+                None => (false, buf.len()),
+            }
+        };
+        input.consume(used);
+        if done {
+            return Ok(());
+        }
     }
 }
 
@@ -929,6 +988,34 @@ mod tests {
         assert!(
             matches!(&items[0], Err(CandumpError { line: 1, kind: LineError::Io(m) }) if m.contains("disk on fire"))
         );
+    }
+
+    #[test]
+    fn overlong_lines_are_skipped_unread_and_errors_quote_briefly() {
+        let mut input = vec![b'x'; 3 * MAX_LINE_BYTES];
+        input.extend_from_slice(b"\n(1.0) vcan0 080#\n");
+        input.extend(std::iter::repeat_n(0u8, 10 * MAX_LINE_BYTES));
+        let items: Vec<_> = CandumpReader::new(&input[..]).collect();
+        assert_eq!(items.len(), 3, "{items:?}");
+        assert_eq!(
+            items[0],
+            Err(CandumpError {
+                line: 1,
+                kind: LineError::TooLong
+            })
+        );
+        assert!(items[1].is_ok(), "{:?}", items[1]);
+        assert!(matches!(
+            &items[2],
+            Err(CandumpError {
+                line: 3,
+                kind: LineError::TooLong
+            })
+        ));
+        // A long bad field is quoted in 40 characters.
+        let long = format!("(1.0) {} 080#", "i".repeat(500));
+        let e = parse_str(&long).unwrap_err().to_string();
+        assert!(e.len() < 200 && e.contains("(500 bytes in all)"), "{e}");
     }
 
     #[test]
