@@ -124,6 +124,7 @@ def main():
         events = []
         faults = []
         refused = 0
+        refusals = []
         jog = pattern()
         req, fields, dur = next(jog)
         step_end = t0 + dur
@@ -151,6 +152,9 @@ def main():
                 if t:
                     if t.get("fault"):
                         faults.append(t.get("fault_text") or str(t["fault"]))
+                    if t.get("phase") != "running":
+                        # The reference after a fault or a stop is not a tracking target.
+                        continue
                     for j, jt in enumerate(t.get("joints", [])[:6]):
                         if jt.get("q") is not None and jt.get("q_ref") is not None:
                             max_err[j] = max(max_err[j], abs(jt["q_ref"] - jt["q"]))
@@ -159,6 +163,8 @@ def main():
                         events.append(m["text"])
                 elif m.get("ok") is False:
                     refused += 1
+                    if len(refusals) < 5:
+                        refusals.append((m.get("error") or {}).get("message"))
             if bridge.poll() is not None:
                 raise RuntimeError("the bridge exited during the soak")
             time.sleep(0.01)
@@ -189,6 +195,7 @@ def main():
             "sync_jitter_us": run.get("sync_jitter_us"),
             "compute_us": run.get("compute_us"),
             "refused_requests": refused,
+            "first_refusals": refusals,
             "events": events[:50],
         })
     finally:
