@@ -184,3 +184,89 @@ fn short_tpdo_is_treated_as_missing_and_reported_by_node() {
         r.events
     );
 }
+
+/// The frame-loss campaign on the virtual clock (issue 14, Build 5; on the wire it is not yet
+/// a test): every drive loses 1 %, 5 % or 20 % of the frames it sends, from power-on (seeded).
+/// 1 % is ridden through with TPDOs counted missing; at 5 % and 20 % the run may stop, but only
+/// by a watchdog (TPDO1 missing, heartbeat lost, an SDO of the boot unanswered after its
+/// retries) — and no RPDO1 ever commands more than the joint's torque limit. (Measured: at 5 %
+/// and 20 % the boot already stops on a lost drive heartbeat: the consumer's 300 ms is three
+/// 100 ms periods, and two heartbeats lost in a row can reach it.)
+#[test]
+fn frame_loss_is_ridden_through_or_stopped_and_never_over_the_torque_limit() {
+    use urcan::bridge::master::{ConfigFailure, Fault, SdoFailureKind};
+    use urcan::bus::candump::{parse_str, LogContent};
+    use urcan::emulator::fault::DropFrames;
+    use urcan::units::DriveScaling;
+    let cfg = ur5();
+    let limits: Vec<i32> = cfg
+        .joints
+        .iter()
+        .map(|j| i32::from(DriveScaling::of_joint(j).max_torque_permille(j.torque_limit)))
+        .collect();
+    for fraction in [0.01, 0.05, 0.20] {
+        let r = run(&cfg, |o| {
+            o.record_log = true;
+            for node in 1..=6 {
+                o.faults.drop.push(DropFrames { node, fraction });
+            }
+        });
+        match &r.fault_detail {
+            None => {
+                assert_eq!(r.phase, Phase::Stopped, "{fraction}: {:#?}", r.events);
+                assert!(r.tpdo_missing > 0, "{fraction}: nothing was lost");
+            }
+            Some(f) => {
+                assert!(
+                    fraction > 0.01,
+                    "1 % frame loss faulted: {f:?}\n{:#?}",
+                    r.events
+                );
+                let watchdog = matches!(
+                    f,
+                    Fault::TpdoMissing { .. }
+                        | Fault::HeartbeatLost { .. }
+                        | Fault::Configuration {
+                            failure: ConfigFailure::Sdo { .. },
+                            ..
+                        }
+                );
+                if let Fault::Configuration {
+                    failure: ConfigFailure::Sdo { failure },
+                    ..
+                } = f
+                {
+                    assert_eq!(failure.kind, SdoFailureKind::Timeout, "{fraction}: {f:?}");
+                }
+                assert!(watchdog, "{fraction}: {f:?}");
+            }
+        }
+        let log = parse_str(&r.log.join("\n")).expect("the run's own log parses");
+        let mut rpdos = 0;
+        for l in &log {
+            let LogContent::Frame(f) = &l.content else {
+                continue;
+            };
+            if (0x201..=0x206).contains(&f.id()) && f.len() == 4 {
+                rpdos += 1;
+                let j = usize::from(f.id() - 0x201);
+                let pm = i32::from(i16::from_le_bytes([f.data()[2], f.data()[3]]));
+                assert!(
+                    pm.abs() <= limits[j],
+                    "{fraction}: node {} commanded {pm} permille, limit {}",
+                    j + 1,
+                    limits[j]
+                );
+            }
+        }
+        if fraction == 0.01 {
+            assert!(rpdos > 1000, "only {rpdos} RPDO1s");
+        }
+        eprintln!(
+            "frame loss {:.0} %: {} TPDOs missing, {rpdos} RPDO1s checked, fault {:?}",
+            fraction * 100.0,
+            r.tpdo_missing,
+            r.fault
+        );
+    }
+}
