@@ -84,6 +84,27 @@ impl Format {
     }
 }
 
+/// Draws with `$draw` (a closure of the drawing area, generic over the backend, so a macro)
+/// on an SVG or a PNG backend by `$path`'s extension, and writes the file; errors name it.
+macro_rules! render {
+    ($path:expr, $size:expr, |$root:ident| $draw:expr) => {{
+        let path: &Path = $path;
+        let fail = |e: String| format!("plotting {}: {e}", path.display());
+        match Format::of(path) {
+            Format::Svg => {
+                let $root = SVGBackend::new(path, $size).into_drawing_area();
+                $draw.map_err(fail)?;
+                $root.present().map_err(|e| fail(e.to_string()))
+            }
+            Format::Png => {
+                let $root = BitMapBackend::new(path, $size).into_drawing_area();
+                $draw.map_err(fail)?;
+                $root.present().map_err(|e| fail(e.to_string()))
+            }
+        }
+    }};
+}
+
 /// Registers the embedded font for plotters' text (once per process). Without it, plotters'
 /// `ab_glyph` text has no font and every chart with text fails to draw.
 pub fn register_fonts() {
@@ -104,20 +125,9 @@ pub fn tracking_size(rows: usize) -> (u32, u32) {
 /// Writes the tracking figure of `reports` to `path`, as PNG or SVG by its extension.
 pub fn tracking_plot(path: &Path, reports: &[&SimReport]) -> Result<(), String> {
     register_fonts();
-    let size = tracking_size(reports.len());
-    let fail = |e: String| format!("plotting {}: {e}", path.display());
-    match Format::of(path) {
-        Format::Svg => {
-            let root = SVGBackend::new(path, size).into_drawing_area();
-            draw_tracking(&root, reports).map_err(fail)?;
-            root.present().map_err(|e| fail(e.to_string()))
-        }
-        Format::Png => {
-            let root = BitMapBackend::new(path, size).into_drawing_area();
-            draw_tracking(&root, reports).map_err(fail)?;
-            root.present().map_err(|e| fail(e.to_string()))
-        }
-    }
+    render!(path, tracking_size(reports.len()), |root| draw_tracking(
+        &root, reports
+    ))
 }
 
 /// Writes the jog figure of `urcan demo` (PNG or SVG by extension): the TCP's travel from its
@@ -130,20 +140,12 @@ pub fn jog_plot(
     speed_limit: f64,
 ) -> Result<(), String> {
     register_fonts();
-    let size = (2 * style::PANEL.0, style::PANEL.1);
-    let fail = |e: String| format!("plotting {}: {e}", path.display());
-    match Format::of(path) {
-        Format::Svg => {
-            let root = SVGBackend::new(path, size).into_drawing_area();
-            draw_jog(&root, arm, series, speed_limit).map_err(fail)?;
-            root.present().map_err(|e| fail(e.to_string()))
-        }
-        Format::Png => {
-            let root = BitMapBackend::new(path, size).into_drawing_area();
-            draw_jog(&root, arm, series, speed_limit).map_err(fail)?;
-            root.present().map_err(|e| fail(e.to_string()))
-        }
-    }
+    render!(path, (2 * style::PANEL.0, style::PANEL.1), |root| draw_jog(
+        &root,
+        arm,
+        series,
+        speed_limit
+    ))
 }
 
 fn draw_jog<DB: DrawingBackend>(
