@@ -141,7 +141,17 @@ fn workdir(test: &str) -> PathBuf {
 /// `[bus]` table, as a config file in `dir`.
 fn config(dir: &Path, bus: &str) -> PathBuf {
     let base = std::fs::read_to_string(base_config()).expect("base config");
-    let add = format!("missed_tpdo_limit = {}\n{bus}\n", miss_limit());
+    // In the guest, whole-machine stalls of 140–380 ms were measured while its host was loaded
+    // (2026-12-16, load 8.6 on 2 cores): longer than the shipped 300 ms heartbeat timeout, so
+    // the drives saw the master "lost" (EMCY 0x8130) on a machine that only paused. Those
+    // stalls are the emulated machine's, not urcan's: the guest's runs time heartbeats out
+    // after 6 periods (600 ms). On a host the shipped factor 3 stays.
+    let hb = if in_guest() && !bus.contains("heartbeat_timeout_factor") {
+        "heartbeat_timeout_factor = 6.0\n"
+    } else {
+        ""
+    };
+    let add = format!("missed_tpdo_limit = {}\n{hb}{bus}\n", miss_limit());
     let text = match base.find("\n[bus]\n") {
         Some(i) => {
             let at = i + "\n[bus]\n".len();
