@@ -21,12 +21,12 @@ use std::sync::atomic::{AtomicU64, Ordering};
 
 use urcan::bridge::master::{Command, Master, Phase};
 use urcan::bridge::motion::Motion;
-use urcan::bridge::sim::{build_path, PathKind};
 use urcan::canopen::{CanFrame, Micros};
 use urcan::config::Config;
 use urcan::control::jog::{JogFrame, JogInput};
 use urcan::control::{ControllerKind, MotionCommand, Program};
 use urcan::emulator::{Emulator, EmulatorOptions};
+use urcan::harness::sim::{build_path, PathKind};
 
 struct Counting;
 

@@ -26,15 +26,15 @@ pub trait Peer {
     fn next_deadline(&self) -> Option<Micros>;
 }
 
-impl Peer for super::master::Master {
+impl Peer for crate::bridge::master::Master {
     fn handle_into(&mut self, frame: &CanFrame, now: Micros, out: &mut Vec<CanFrame>) {
-        super::master::Master::handle_into(self, frame, now, out)
+        crate::bridge::master::Master::handle_into(self, frame, now, out)
     }
     fn poll_into(&mut self, now: Micros, out: &mut Vec<CanFrame>) {
-        super::master::Master::poll_into(self, now, out)
+        crate::bridge::master::Master::poll_into(self, now, out)
     }
     fn next_deadline(&self) -> Option<Micros> {
-        super::master::Master::next_deadline(self)
+        crate::bridge::master::Master::next_deadline(self)
     }
 }
 

@@ -15,9 +15,9 @@
 //! snapshot: the true TCP pose (the plant) and the bridge's estimate.
 
 use super::lockstep::{Lockstep, Peer};
-use super::master::{Master, MasterOptions, Phase};
-use super::motion::Motion;
 use crate::api::protocol::{parse, Request};
+use crate::bridge::master::{Master, MasterOptions, Phase};
+use crate::bridge::motion::Motion;
 use crate::config::Config;
 use crate::control::{ControllerKind, Program};
 use crate::emulator::{Emulator, EmulatorOptions, Solver};
@@ -59,8 +59,10 @@ pub fn parse_script(text: &str) -> Result<Vec<Step>, String> {
             match o.remove(k) {
                 None => Ok(None),
                 Some(x) => match x.as_f64() {
-                    Some(f) if (0.0..=86_400.0).contains(&f) => Ok(Some(f)),
-                    _ => Err(format!("script line {line}: field '{k}' must be a number of seconds in 0..=86400, got {x}")),
+                    // An hour of simulated time, as `urcan sim --duration`: a later step
+                    // would keep the simulation running for hours before it got there.
+                    Some(f) if (0.0..=3600.0).contains(&f) => Ok(Some(f)),
+                    _ => Err(format!("script line {line}: field '{k}' must be a number of seconds in 0..=3600, got {x}")),
                 },
             }
         };
@@ -136,6 +138,9 @@ pub struct Snapshot {
     pub q_true: Joints,
     /// The bridge's phase.
     pub phase: Phase,
+    /// The jog engine's report (warnings, singularity measures, speed scale) as `urcan status`
+    /// shows it, when jogging is the motion source.
+    pub jog: Option<serde_json::Value>,
 }
 
 /// What happened to a step.
@@ -307,6 +312,11 @@ pub fn run_script(
                     },
                     q_true: tr.state.q,
                     phase: tel.phase,
+                    jog: tel
+                        .motion
+                        .jog
+                        .as_ref()
+                        .and_then(|j| serde_json::to_value(j).ok()),
                 });
                 outcomes.push(Outcome {
                     line: s.line,
