@@ -10,7 +10,7 @@
 //! received between SYNC n and n+1 is applied from SYNC n+1.
 //!
 //! - [`plant`]: the physics, one coupled flexible-joint arm ([`Solver`]: reference or multirate).
-//! - [`control`]: the loops inside a drive (joint-torque loop, CSP, CSV, stop ramp).
+//! - [`drive_loop`]: the loops inside a drive (joint-torque loop, CSP, CSV, stop ramp).
 //! - [`node`]: one drive's CANopen stack.
 //! - [`objects`]: its object dictionary.
 //! - [`eds`]: the EDS generated from it (`config/drive.eds`).
@@ -18,7 +18,7 @@
 //! - [`clock`]: the SYNC-paced clock of the drives' timers (`urcan emulate --clock sync`).
 
 pub mod clock;
-pub mod control;
+pub mod drive_loop;
 pub mod eds;
 pub mod fault;
 pub mod node;

@@ -18,9 +18,9 @@ use crate::canopen::pdo::{PdoDirection, PdoMapping, TpdoScheduler, Transmission}
 use crate::canopen::sdo::{ObjectAccess, SdoServer, ServerEvent};
 use crate::canopen::{AbortCode, CanFrame, Micros, NodeId};
 use crate::config::{BusConfig, Joint};
-use crate::emulator::control::{self, Command, DriveLoop, Sensors, SUPPORTED_RATES_HZ};
+use crate::emulator::drive_loop::{self, DriveLoop, LoopCommand, Sensors, SUPPORTED_RATES_HZ};
 use crate::emulator::objects::{self, drive_od};
-use crate::emulator::plant::{ArmPlant, JointParams};
+use crate::emulator::plant::{ArmPlant, PlantJoint};
 use crate::emulator::{Event, EventKind, Measurement};
 
 /// A received RPDO's runtime configuration.
@@ -132,7 +132,7 @@ pub struct Node {
     id: NodeId,
     cfg: Joint,
     bus: BusConfig,
-    params: JointParams,
+    params: PlantJoint,
     nmt: NmtSlave,
     od: ObjectDictionary,
     drive: Drive,
@@ -172,7 +172,7 @@ fn f64_at(od: &ObjectDictionary, i: u16, s: u8) -> f64 {
 impl Node {
     /// A drive at `id` for joint `joint` (configuration `cfg`), not yet powered.
     pub fn new(joint: usize, id: NodeId, cfg: &Joint, bus: &BusConfig) -> Self {
-        let params = JointParams::of_joint(cfg);
+        let params = PlantJoint::of_joint(cfg);
         let od = drive_od(cfg, id, bus);
         let drive = Self::drive_from(&od);
         let mut n = Self {
@@ -342,11 +342,11 @@ impl Node {
             4000
         };
         t.filter_hz = f64_at(od, objects::TORQUE_LOOP, 5);
-        self.ctl.position = control::PositionLoopParams {
+        self.ctl.position = drive_loop::PositionLoopParams {
             kp: f64_at(od, objects::POSITION_LOOP, 1),
             kd: f64_at(od, objects::POSITION_LOOP, 2),
         };
-        self.ctl.composite = control::CompositeLoopParams {
+        self.ctl.composite = drive_loop::CompositeLoopParams {
             enabled: od.get_u64(objects::COMPOSITE_LOOP, 1).unwrap_or(0) != 0,
             kp: f64_at(od, objects::COMPOSITE_LOOP, 2),
             kd: f64_at(od, objects::COMPOSITE_LOOP, 3),
@@ -860,7 +860,7 @@ impl Node {
         }
         let sp = self.setpoint;
         let cmd = if !o.torque_enabled {
-            Command::Off
+            LoopCommand::Off
         } else if let Some(ramp) = o.stopping {
             let decel = crate::units::DriveScaling::of_joint(&self.cfg).counts_per_s2_to_alpha(
                 self.od
@@ -868,27 +868,27 @@ impl Node {
                     .unwrap_or(0) as u32,
             );
             if ramp == crate::canopen::cia402::StopRamp::QuickStop && decel > 0.0 {
-                Command::Ramp { decel }
+                LoopCommand::Ramp { decel }
             } else {
-                Command::Stop
+                LoopCommand::Stop
             }
         } else if o.follow_target {
             match self.drive.mode() {
-                ModeOfOperation::CyclicSyncTorque => Command::Torque(sp.torque),
-                ModeOfOperation::CyclicSyncPosition => Command::Position {
+                ModeOfOperation::CyclicSyncTorque => LoopCommand::Torque(sp.torque),
+                ModeOfOperation::CyclicSyncPosition => LoopCommand::Position {
                     theta: sp.theta + sp.theta_rate * f64::from(sp.ticks) * self.ctl.tick_s(),
                     theta_dot: sp.theta_rate,
                     offset: sp.offset,
                 },
-                ModeOfOperation::CyclicSyncVelocity => Command::Velocity {
+                ModeOfOperation::CyclicSyncVelocity => LoopCommand::Velocity {
                     theta_dot: sp.theta_dot,
                     offset: sp.offset,
                 },
-                _ => Command::Off,
+                _ => LoopCommand::Off,
             }
         } else {
             // Quick stop options 5..8 after the stop: hold the motor where it is.
-            Command::Velocity {
+            LoopCommand::Velocity {
                 theta_dot: 0.0,
                 offset: 0.0,
             }

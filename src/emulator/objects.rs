@@ -11,7 +11,7 @@ use crate::canopen::od::{Access, Entry, Identity, Object, ObjectDictionary, Obje
 use crate::canopen::pdo::{MappingEntry, PdoDirection};
 use crate::canopen::{cob, NodeId};
 use crate::config::{BusConfig, Joint};
-use crate::emulator::control::PositionLoopParams;
+use crate::emulator::drive_loop::PositionLoopParams;
 use crate::units::DriveScaling;
 
 /// 0x1000: CiA 402, servo drive.

@@ -139,7 +139,7 @@ struct Frozen {
 
 /// Constant parameters of one joint (link-side units, SI).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct JointParams {
+pub struct PlantJoint {
     /// Motor law (kt, N).
     pub motor: MotorLaw,
     /// Stiffness K, N·m/rad.
@@ -160,7 +160,7 @@ pub struct JointParams {
     pub max_current: f64,
 }
 
-impl JointParams {
+impl PlantJoint {
     /// From one joint of the configuration.
     pub fn of_joint(j: &crate::config::Joint) -> Self {
         Self {
@@ -198,7 +198,7 @@ pub struct PlantState {
 #[derive(Debug, Clone)]
 pub struct ArmPlant {
     dynamics: Dynamics,
-    joints: [JointParams; 6],
+    joints: [PlantJoint; 6],
     state: PlantState,
     i_cmd: [f64; 6],
     brake: [bool; 6],
@@ -228,7 +228,7 @@ type X = [f64; 30];
 /// it is the costliest call of a step under instruction-set emulation). Stick-slip: viscous
 /// plus the Stribeck curve with the sign `dir` fixed for the step.
 #[inline]
-fn friction(j: &JointParams, model: FrictionModel, dir: f64, thetad: f64) -> f64 {
+fn friction(j: &PlantJoint, model: FrictionModel, dir: f64, thetad: f64) -> f64 {
     match model {
         FrictionModel::Smooth => {
             let x = thetad / COULOMB_V_EPS;
@@ -339,7 +339,7 @@ impl ArmPlant {
     /// The arm of `cfg`, at rest at q = 0 in static equilibrium (springs pre-loaded by
     /// gravity), brakes engaged, no current.
     pub fn new(cfg: &Config) -> Self {
-        let joints = std::array::from_fn(|i| JointParams::of_joint(&cfg.joints[i]));
+        let joints = std::array::from_fn(|i| PlantJoint::of_joint(&cfg.joints[i]));
         let mut p = Self {
             dynamics: Dynamics::from_config(cfg),
             joints,
@@ -408,12 +408,12 @@ impl ArmPlant {
     }
 
     /// Joint parameters.
-    pub fn joint(&self, i: usize) -> &JointParams {
+    pub fn joint(&self, i: usize) -> &PlantJoint {
         &self.joints[i]
     }
 
     /// Changes one joint's parameters (tests: friction off, damping off…).
-    pub fn set_joint(&mut self, i: usize, p: JointParams) {
+    pub fn set_joint(&mut self, i: usize, p: PlantJoint) {
         self.joints[i] = p;
     }
 

@@ -147,7 +147,7 @@ pub struct SimReport {
     pub saturated_cycles: u64,
     /// Drive ticks, summed over the drives, in which a drive clamped the torque of its own
     /// loop (torque loop, CSP/CSV loop) or its current
-    /// ([`crate::emulator::control::DriveLoop::saturated_ticks`]).
+    /// ([`crate::emulator::drive_loop::DriveLoop::saturated_ticks`]).
     pub drive_saturated_ticks: u64,
     /// Drive ticks spent following a target, of the drive that spent most.
     pub drive_ticks: u64,

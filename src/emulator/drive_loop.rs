@@ -17,7 +17,7 @@
 //! torque becomes the motor torque command at once, as CiA 402 has it.
 
 use crate::control::eq17;
-use crate::emulator::plant::JointParams;
+use crate::emulator::plant::PlantJoint;
 
 /// Parameters of the joint-torque loop (object 0x2010).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -94,7 +94,7 @@ pub struct CompositeLoopParams {
 
 /// The command a drive follows this tick (already converted to SI, link side).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Command {
+pub enum LoopCommand {
     /// No torque (drive disabled, faulted, braked).
     Off,
     /// CST: target joint torque τd, N·m link side.
@@ -140,7 +140,7 @@ const STOP_RATE: f64 = 50.0;
 /// One drive's loop state.
 #[derive(Debug, Clone, PartialEq)]
 pub struct DriveLoop {
-    joint: JointParams,
+    joint: PlantJoint,
     /// Torque-loop parameters.
     pub torque: TorqueLoopParams,
     /// Position-loop gains.
@@ -155,7 +155,7 @@ pub struct DriveLoop {
     theta_dot: f64,
     delayed: f64,
     last_torque: f64,
-    /// The quick-stop ramp's velocity reference while a [`Command::Ramp`] runs.
+    /// The quick-stop ramp's velocity reference while a [`LoopCommand::Ramp`] runs.
     ramp_v: Option<f64>,
     /// Ticks following a target (torque, position or velocity command), since power-on.
     active_ticks: u64,
@@ -166,7 +166,7 @@ pub struct DriveLoop {
 
 impl DriveLoop {
     /// A loop for a joint with default parameters.
-    pub fn new(joint: JointParams, torque_limit: f64) -> Self {
+    pub fn new(joint: PlantJoint, torque_limit: f64) -> Self {
         Self {
             joint,
             torque: TorqueLoopParams::default(),
@@ -243,7 +243,7 @@ impl DriveLoop {
     }
 
     /// One drive tick: updates the estimators and returns the q-axis current command, A.
-    pub fn tick(&mut self, cmd: Command, s: Sensors) -> f64 {
+    pub fn tick(&mut self, cmd: LoopCommand, s: Sensors) -> f64 {
         self.tau_dot = self.filter(self.prev_tau, s.tau, self.tau_dot);
         self.theta_dot = self.filter(self.prev_theta, s.theta, self.theta_dot);
         self.prev_tau = Some(s.tau);
@@ -252,17 +252,17 @@ impl DriveLoop {
         let sat = |t: f64| t.clamp(-lim, lim);
         let following = matches!(
             cmd,
-            Command::Torque(_) | Command::Position { .. } | Command::Velocity { .. }
+            LoopCommand::Torque(_) | LoopCommand::Position { .. } | LoopCommand::Velocity { .. }
         );
         let (immediate, computed) = match cmd {
-            Command::Off => {
+            LoopCommand::Off => {
                 self.delayed = 0.0;
                 self.last_torque = 0.0;
                 self.ramp_v = None;
                 return 0.0;
             }
-            Command::Torque(td) if !self.torque.enabled => (Some(sat(td)), 0.0),
-            Command::Torque(td) => (
+            LoopCommand::Torque(td) if !self.torque.enabled => (Some(sat(td)), 0.0),
+            LoopCommand::Torque(td) => (
                 None,
                 eq17::fast(
                     td,
@@ -272,7 +272,7 @@ impl DriveLoop {
                     self.torque.d_tau,
                 ),
             ),
-            Command::Position {
+            LoopCommand::Position {
                 theta,
                 theta_dot,
                 offset,
@@ -291,7 +291,7 @@ impl DriveLoop {
                 let (_, tm) = law.torque(q_t - q, theta_dot - qd, offset, s.tau, self.tau_dot, lim);
                 (None, tm)
             }
-            Command::Position {
+            LoopCommand::Position {
                 theta,
                 theta_dot,
                 offset,
@@ -301,12 +301,12 @@ impl DriveLoop {
                     + self.position.kd * (theta_dot - self.theta_dot)
                     + offset,
             ),
-            Command::Velocity { theta_dot, offset } => (
+            LoopCommand::Velocity { theta_dot, offset } => (
                 None,
                 self.position.kd * (theta_dot - self.theta_dot) + offset,
             ),
-            Command::Stop => (None, -self.joint.rotor_inertia * STOP_RATE * self.theta_dot),
-            Command::Ramp { decel } => {
+            LoopCommand::Stop => (None, -self.joint.rotor_inertia * STOP_RATE * self.theta_dot),
+            LoopCommand::Ramp { decel } => {
                 let ts = self.tick_s();
                 let v0 = *self.ramp_v.get_or_insert(self.theta_dot);
                 let v = v0.signum() * (v0.abs() - decel.abs() * ts).max(0.0);
@@ -317,11 +317,11 @@ impl DriveLoop {
                 )
             }
         };
-        if !matches!(cmd, Command::Ramp { .. }) {
+        if !matches!(cmd, LoopCommand::Ramp { .. }) {
             self.ramp_v = None;
         }
         let (out, clamped) = match (immediate, cmd) {
-            (Some(t), Command::Torque(td)) => {
+            (Some(t), LoopCommand::Torque(td)) => {
                 self.delayed = t;
                 (t, td.abs() > lim)
             }
@@ -354,7 +354,7 @@ mod tests {
 
     fn lp() -> DriveLoop {
         let cfg = Config::preset("ur5").unwrap();
-        DriveLoop::new(JointParams::of_joint(&cfg.joints[0]), 150.0)
+        DriveLoop::new(PlantJoint::of_joint(&cfg.joints[0]), 150.0)
     }
 
     /// Torque the loop commands after `ticks` ticks of a quick-stop ramp at `decel` while the
@@ -368,7 +368,7 @@ mod tests {
         for _ in 0..200 {
             theta += ts;
             l.tick(
-                Command::Velocity {
+                LoopCommand::Velocity {
                     theta_dot: 1.0,
                     offset: 0.0,
                 },
@@ -377,7 +377,7 @@ mod tests {
         }
         for _ in 0..ticks {
             theta += ts;
-            out = l.tick(Command::Ramp { decel }, Sensors { tau: 0.0, theta });
+            out = l.tick(LoopCommand::Ramp { decel }, Sensors { tau: 0.0, theta });
         }
         out
     }
@@ -402,10 +402,10 @@ mod tests {
             tau: 0.0,
             theta: 0.0,
         };
-        let i = l.tick(Command::Torque(101.0 * 0.09), s);
+        let i = l.tick(LoopCommand::Torque(101.0 * 0.09), s);
         // 9.09 N·m link = 0.09 N·m motor = 1 A at kt = 0.09.
         assert!((i - 1.0).abs() < 1e-12, "{i}");
-        let i = l.tick(Command::Torque(1e6), s);
+        let i = l.tick(LoopCommand::Torque(1e6), s);
         assert!((i - 150.0 / 101.0 / 0.09).abs() < 1e-9);
     }
 
@@ -418,8 +418,8 @@ mod tests {
             tau: 0.0,
             theta: 0.0,
         };
-        assert_eq!(l.tick(Command::Torque(10.0), s), 0.0);
-        let i = l.tick(Command::Torque(10.0), s);
+        assert_eq!(l.tick(LoopCommand::Torque(10.0), s), 0.0);
+        let i = l.tick(LoopCommand::Torque(10.0), s);
         // τd − Kτ(0 − τd) = 20 N·m link.
         assert!((l.last_torque() - 20.0).abs() < 1e-12);
         assert!(i > 0.0);
@@ -438,17 +438,17 @@ mod tests {
         };
         // τd = 20 N·m within the 150 N·m limit, but τd − Kτ(τ − τd) = 100: no clamp.
         for _ in 0..10 {
-            l.tick(Command::Torque(20.0), s);
+            l.tick(LoopCommand::Torque(20.0), s);
         }
         assert_eq!((l.active_ticks(), l.saturated_ticks()), (10, 0));
         // τd = 40: the loop asks for 200 N·m and is clamped at 150, every tick.
         for _ in 0..10 {
-            l.tick(Command::Torque(40.0), s);
+            l.tick(LoopCommand::Torque(40.0), s);
         }
         assert_eq!((l.active_ticks(), l.saturated_ticks()), (20, 10));
         // The CSP loop: 1 rad of error at the default kp is far above the limit.
         l.tick(
-            Command::Position {
+            LoopCommand::Position {
                 theta: 1.0,
                 theta_dot: 0.0,
                 offset: 0.0,
@@ -458,9 +458,9 @@ mod tests {
         assert_eq!(l.saturated_ticks(), 11);
         // Open-loop CST above the limit is clamped too; stop ramps and Off are not counted.
         l.torque.enabled = false;
-        l.tick(Command::Torque(1e3), s);
-        l.tick(Command::Stop, s);
-        l.tick(Command::Off, s);
+        l.tick(LoopCommand::Torque(1e3), s);
+        l.tick(LoopCommand::Stop, s);
+        l.tick(LoopCommand::Off, s);
         assert_eq!((l.active_ticks(), l.saturated_ticks()), (22, 12));
     }
 
@@ -482,7 +482,7 @@ mod tests {
             tau: 10.0,
             theta: 0.001,
         };
-        let cmd = Command::Position {
+        let cmd = LoopCommand::Position {
             theta: 0.003,
             theta_dot: 0.0,
             offset: 20.0,
@@ -517,7 +517,7 @@ mod tests {
                 tau: 100.0 * k as f64 * ts,
                 theta: 0.0,
             };
-            l.tick(Command::Torque(0.0), s);
+            l.tick(LoopCommand::Torque(0.0), s);
         }
         assert!((l.tau_dot() - 100.0).abs() < 1e-6, "{}", l.tau_dot());
     }
