@@ -15,7 +15,8 @@
 # URCAN_REPORT_KS: the stiffnesses to run (default "1e4 2.5e4 5e4 1e5"); URCAN_REPORT_250=0
 # skips 250 Hz; URCAN_REPORT_JOBS (default 2) configurations at a time; URCAN_BIN: a binary
 # to use instead of building the release one; URCAN_REPORT_KEEP: copy the raw JSON lines there;
-# URCAN_REPORT_MERGE: JSON-lines files of an earlier run to add (a report built in parts).
+# URCAN_REPORT_MERGE: JSON-lines files of an earlier run to add (a report built in parts);
+# URCAN_REPORT_LOGS: a directory to copy each `urcan tune` log and each re-tuned config into.
 # Progress: one line per finished step on stderr.
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
@@ -50,6 +51,13 @@ one() {
                 echo "{\"cfg\":\"$name\",\"c\":\"$c\",\"case\":\"tune\",\"r\":{\"fault\":$(python3 -c 'import json,sys; print(json.dumps(open(sys.argv[1]).read().strip().splitlines()[-1][-200:]))' "$work/tune-$name-$c.log")}}"
                 note "$name: no gains for $c"
                 continue
+            fi
+            # What `urcan tune` printed (evaluations, winner, where it sits along every coordinate).
+            echo "{\"cfg\":\"$name\",\"c\":\"$c\",\"case\":\"tune-log\",\"r\":{\"log\":$(python3 -c 'import json,sys; print(json.dumps(open(sys.argv[1]).read()))' "$work/tune-$name-$c.log")}}"
+            if [ -n "${URCAN_REPORT_LOGS:-}" ]; then
+                mkdir -p "$URCAN_REPORT_LOGS"
+                cp "$work/tune-$name-$c.log" "$URCAN_REPORT_LOGS/tune-${name//[^A-Za-z0-9.+-]/_}-$c.log"
+                cp "$cfg" "$URCAN_REPORT_LOGS/${name//[^A-Za-z0-9.+-]/_}.toml"
             fi
             note "$name: tuned $c"
         fi
