@@ -85,6 +85,8 @@ def f(v, d=3):
 
 
 def why(cfg, c):
+    if not any(r["cfg"] == cfg and r["c"] == c for r in rows):
+        return "not run in this report"
     t = get(cfg, c, "tune")
     if t is not None:
         return "no gains: " + t.get("fault", "")[-120:].replace("|", "/")
@@ -164,11 +166,12 @@ for cfg in cfgs:
             settle = f(st, 3) if st is not None else f"— (final {ir['final_error_rad'] * 1e3:.3f} mrad)"
         else:
             peak, settle = "fault", "—"
+        ratio = f"{h / best:.2f}" if best else "—"
         print(
             f"| {c} | {f(rms(cfg, c, 'circle'))} / {f(rms(cfg, c, 'sine'))} "
-            f"| {f(rms(cfg, c, 'circle-b'))} / {f(rms(cfg, c, 'sine-b'))} "
-            f"| {h / best:.2f} " if best else f"| — "
-        , end="")
+            f"| {f(rms(cfg, c, 'circle-b'))} / {f(rms(cfg, c, 'sine-b'))} | {ratio} ",
+            end="",
+        )
         print(
             f"| {f(rms(cfg, c, 'circle-b+2kg'))} / {f(rms(cfg, c, 'sine-b+2kg'))} | {peak} | {settle} "
             f"| {f(cb['residual_error_rad'] * 1e3, 4)} | {f(cb['residual_torque_ripple_nm'], 3)} "
@@ -176,3 +179,228 @@ for cfg in cfgs:
             f"{verdict(cfg, c, ['circle-b+2kg', 'sine-b+2kg'])} |"
         )
     print()
+
+
+def sides(log):
+    """Parses what `urcan tune` printed: (first line, [(coordinate, value, below, above)])."""
+    lines = log.splitlines()
+    head = lines[0] if lines else ""
+    out = []
+    on = False
+    for l in lines:
+        if "where the optimum sits" in l:
+            on = True
+            continue
+        if not on or "  below " not in l:
+            continue
+        name_val, rest = l.split("  searched ", 1)
+        name, val = name_val.split()
+        rng, rest = rest.split("  below ", 1)
+        below, above = rest.split("  above ", 1)
+        out.append((name, float(val), rng, below.strip(), above.strip()))
+    return head, out
+
+
+def kind(side):
+    if "worse" in side:
+        return "interior"
+    if "rejected" in side:
+        return "limit"
+    if "hard limit" in side:
+        return "hard"
+    if "better" in side:
+        return "unconverged"
+    return "not evaluated"
+
+
+tuned = [(r["cfg"], r["c"], r["r"]["log"]) for r in rows if r["case"] == "tune-log"]
+if tuned:
+    print("## Where the re-tuned optima sit\n")
+    print(
+        "What `urcan tune` printed for every configuration re-tuned by this run: the evaluations\n"
+        "used, and every coordinate of the winner that is *not* interior (an evaluated neighbour\n"
+        "scoring worse on both sides). A side is either a named limit (the neighbour was rejected:\n"
+        "the rejection is quoted, e.g. the torque clamp or the 20 % margin run), the hard safety\n"
+        "limit of the search, a better neighbour found in the final bracket (the descent had not\n"
+        "converged there within the budget) or not evaluated. The shipped configurations (K=5e4,\n"
+        "250 Hz) were not re-tuned here; their gains are those `urcan tune --write` left in\n"
+        "config/ur5.toml and config/ur5-250hz.toml.\n"
+    )
+    print("| configuration | controller | search | coordinates not interior |")
+    print("|---|---|---|---|")
+    for cfg, c, log in sorted(tuned, key=lambda t: (order(t[0]), CTLS.index(t[1]))):
+        head, coords = sides(log)
+        used = head.split(";")[0].split(":", 1)[-1].strip()
+        notes = []
+        for name, val, rng, below, above in coords:
+            kb, ka = kind(below), kind(above)
+            if kb == ka == "interior":
+                continue
+            bits = []
+            for label, side, k in (("below", below, kb), ("above", above, ka)):
+                if k != "interior":
+                    bits.append(f"{label} {side[:110]}")
+            notes.append(f"{name} = {val:.4g}: " + "; ".join(bits).replace("|", "/"))
+        counts = {}
+        for name, val, rng, below, above in coords:
+            for k in (kind(below), kind(above)):
+                counts[k] = counts.get(k, 0) + 1
+        summary = ", ".join(f"{v} {k}" for k, v in sorted(counts.items()))
+        print(f"| {cfg} | {c} | {used} ({summary} sides) | {'<br>'.join(notes) or 'all interior'} |")
+    print()
+
+
+def diag_rows(label, c):
+    return [get("K=5e4", c, f"diag:{label}:{p}") for p in ("circle-b", "sine-b")]
+
+
+diag_labels = []
+for r in rows:
+    if r["case"].startswith("diag:"):
+        lab = r["case"][5:].rsplit(":", 1)[0]
+        if (lab, r["c"]) not in diag_labels:
+            diag_labels.append((lab, r["c"]))
+if diag_labels:
+    import tomllib
+
+    cfg5 = tomllib.load(open("config/ur5.toml", "rb"))
+    js = cfg5["joints"]
+    spd, pdd = cfg5["control"]["sp_drive"], cfg5["control"]["pd_drive"]
+    base_sp, base_pd = held_out("K=5e4", "sp-drive"), held_out("K=5e4", "pd-drive")
+    print("## Why `sp-drive` does not reach 0.7 × `pd-drive` (K=5e4)\n")
+    print(
+        "The goal was `sp-drive` ≤ 0.7 × `pd-drive` on held-out RMS at the shipped stiffness. Measured\n"
+        "above: "
+        + (f"{base_sp:.4f} against {base_pd:.4f} mrad, **{base_sp / base_pd:.2f} ×**." if base_sp and base_pd else "—")
+        + " To find what\n"
+        "limits it, the script runs the shipped `sp-drive` gains with one factor changed at a time\n"
+        "(same plant, held-out paths; ω scales the slow loop by the tuner's rules, kp ∝ ω², kd ∝ ω,\n"
+        "ki ∝ ω³; `k_tau N` sets Kτ and keeps the tuner's Dτ factor, i.e. Dτ ∝ √(1+Kτ); `d_tau ×2`\n"
+        "doubles that factor), and both drive loops with ideal sensors (`--noise off`):\n"
+    )
+    print("| variant | controller | circle-b / sine-b (mrad) | mean | / shipped sp-drive | / shipped pd-drive | drive-clamped ticks circle-b / sine-b | tuner's checks |")
+    print("|---|---|---|---|---|---|---|---|")
+    for lab, c in [("shipped", "pd-drive"), ("shipped", "sp-drive")] + diag_labels:
+        xs = [get("K=5e4", c, p) for p in ("circle-b", "sine-b")] if lab == "shipped" else diag_rows(lab, c)
+        if not all(ok(x) for x in xs):
+            print(f"| {lab} | {c} | fault | | | | | |")
+            continue
+        a, b = (x["rms_tracking_error_rad"] * 1e3 for x in xs)
+        m = (a + b) / 2
+        sat = " / ".join(f"{x['drive_saturated_ticks']}" for x in xs)
+        bad = [w for x in xs for w in checks(x)]
+        print(
+            f"| {lab} | {c} | {a:.4f} / {b:.4f} | {m:.4f} | {f(m / base_sp if base_sp else None, 2)} | {f(m / base_pd if base_pd else None, 2)} | {sat} "
+            f"| {'pass' if not bad else '; '.join(bad)} |"
+        )
+    print()
+    kt0 = spd["k_tau"][0]
+    print(
+        "Per joint, from config/ur5.toml (B = rotor inertia × gear ratio², the reflected rotor inertia;\n"
+        "ω_τ = √(K(1+Kτ)/B), the torque (fast) mode with the link held, at the shipped Kτ = "
+        f"{kt0:.3f}; the link\n"
+        "stiffness each loop puts against a torque at the link: `sp-drive` its kp on the link angle,\n"
+        "`pd-drive` its kp on the motor angle in series with the spring, kp·K/(kp+K)), and the\n"
+        "held-out RMS per joint on `circle-b`:\n"
+    )
+    cb_sp = get("K=5e4", "sp-drive", "circle-b") or {}
+    cb_pd = get("K=5e4", "pd-drive", "circle-b") or {}
+    print("| joint | K (N·m/rad) | B (kg·m²) | ω_τ at shipped Kτ (rad/s) | ω_τ at Kτ = 3 | sp-drive kp / K | pd-drive kp / K | pd-drive series kp·K/(kp+K) / K | circle-b RMS sp-drive / pd-drive (mrad) |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for j, jt in enumerate(js):
+        K = jt["stiffness"]
+        B = jt["rotor_inertia"] * jt["gear_ratio"] ** 2
+        wt = (K * (1 + kt0) / B) ** 0.5
+        wt3 = (K * 4 / B) ** 0.5
+        kps, kpm = spd["kp"][j], pdd["kp"][j]
+        ser = kpm * K / (kpm + K)
+        pj = lambda x: f"{x['rms_per_joint_rad'][j] * 1e3:.3f}" if x.get("rms_per_joint_rad") else "—"
+        print(
+            f"| {j + 1} | {K:.3g} | {B:.3f} | {wt:.0f} | {wt3:.0f} | {kps / K:.2f} | {kpm / K:.2f} | {ser / K:.2f} "
+            f"| {pj(cb_sp)} / {pj(cb_pd)} |"
+        )
+    print()
+    def jnum(j):
+        K = js[j]["stiffness"]
+        B = js[j]["rotor_inertia"] * js[j]["gear_ratio"] ** 2
+        return K, B, (K * (1 + kt0) / B) ** 0.5, spd["kp"][j] / K, pdd["kp"][j] / K, pdd["kp"][j] / (pdd["kp"][j] + K)
+
+    n3 = [jnum(j) for j in range(3)]
+    def span(v, d):
+        a, b = f"{min(v):.{d}f}", f"{max(v):.{d}f}"
+        return a if a == b else f"{a}–{b}"
+
+    wt3 = span([x[2] for x in n3], 0)
+    sp3 = span([x[3] for x in n3], 2)
+    pm3 = span([x[4] for x in n3], 1)
+    se3 = span([x[5] for x in n3], 2)
+
+    def verdict_of(lab):
+        xs = diag_rows(lab, "sp-drive")
+        if not all(x is not None for x in xs):
+            return None
+        return not [w for x in xs for w in checks(x)]
+
+    m_ship, m_kt3 = verdict_of("margin run (every loop x1.2)"), verdict_of("k_tau 3, d_tau x2, margin run")
+    margin_txt = {
+        (False, False): "The tuner did not keep such a point: a winner must also pass its 20 % margin run\n"
+        "  (every loop, Kτ included, raised as `ControlConfig::bandwidth_scaled` does), and the margin run\n"
+        "  of `k_tau 3, d_tau x2` fails on the held-out paths as the shipped gains' own does\n"
+        "  (rows `margin run`: the shipped gains sit at the edge of the margin rule).",
+        (True, False): "The tuner did not keep such a point: a winner must also pass its 20 % margin run\n"
+        "  (every loop, Kτ included, raised as `ControlConfig::bandwidth_scaled` does), and the margin run\n"
+        "  of `k_tau 3, d_tau x2` fails on the held-out paths where the shipped gains' passes (rows\n"
+        "  `margin run`).",
+    }.get((m_ship, m_kt3), "(The margin-run rows say whether the tuner's 20 % margin rule would have kept such a point.)")
+    imp = {c: ((get("K=5e4", c, "impulse") or {}).get("impulse") or {}) for c in CTLS}
+    settle = {c: v.get("settling_time_s") for c, v in imp.items() if v.get("settling_time_s") is not None}
+    fastest = min(settle, key=settle.get) if settle else None
+    pk = lambda c: imp[c].get("peak_deviation_rad", float("nan")) * 1e3
+    imp_txt = (
+        f"- On the impulse `sp-drive` settles in {settle.get('sp-drive', float('nan')):.3f} s against `pd-drive`'s "
+        f"{settle.get('pd-drive', float('nan')):.3f} s"
+        + (" (the fastest of the six)" if fastest == "sp-drive" else "")
+        + f", with a peak of {pk('sp-drive'):.2f} against {pk('pd-drive'):.2f} mrad.\n"
+    )
+    worst = max(range(6), key=lambda j: (cb_sp.get("rms_per_joint_rad") or [0] * 6)[j] - (cb_pd.get("rms_per_joint_rad") or [0] * 6)[j])
+    wj = jnum(worst)
+    w_sp = (cb_sp.get("rms_per_joint_rad") or [float("nan")] * 6)[worst] * 1e3
+    w_pd = (cb_pd.get("rms_per_joint_rad") or [float("nan")] * 6)[worst] * 1e3
+    passing = []
+    for lab, c in diag_labels:
+        xs = diag_rows(lab, c)
+        if c == "sp-drive" and all(ok(x) for x in xs) and not [w for x in xs for w in checks(x)] and base_sp and base_pd:
+            m = sum(x["rms_tracking_error_rad"] for x in xs) / 2 * 1e3
+            passing.append((m, lab))
+    best_v = min(passing, default=None)
+    best_txt = (
+        f"the best passing variant (`{best_v[1]}`) is at {best_v[0] / base_sp:.2f} of the shipped\n"
+        f"  `sp-drive` and {best_v[0] / base_pd:.2f} × `pd-drive`"
+        if best_v
+        else "no variant passes"
+    )
+    print(
+        "What the measurements say:\n"
+        "- **Not the sensor noise**: with ideal sensors both drive loops give the same RMS to the\n"
+        "  third digit (rows `noise off`); the Kτ = 3 variants fail or pass the same way with and\n"
+        "  without noise (`k_tau 3` / `k_tau 3, noise off`; `k_tau 3, d_tau x2` / `…, noise off`).\n"
+        "- **Not saturation while tracking**: the shipped gains clamp nothing on the held-out paths.\n"
+        "  The clamp counts of the rows that fail come with torque ripple and the current at its\n"
+        "  limit: an unstable loop, not a torque the path needs.\n"
+        "- **The slow loop sits against the torque mode**: the shipped slow loop raised alone by\n"
+        "  20 % (`omega x1.2`) is unstable on the held-out paths. With the shipped Kτ ≈ 0.18 the\n"
+        f"  torque mode it must stay below is ω_τ = {wt3} rad/s on joints 1–3 (table above), and the\n"
+        "  singular-perturbation split holds only with the slow loop well below it. That caps the\n"
+        f"  link stiffness of `sp-drive` at kp = {sp3} K on joints 1–3, while `pd-drive`'s\n"
+        "  collocated motor loop (motor angle and motor torque at the same place) runs at\n"
+        f"  kp = {pm3} K, {se3} K in series with the spring. Joint {worst + 1} is where `sp-drive` loses\n"
+        f"  most (circle-b {w_sp:.3f} against {w_pd:.3f} mrad: kp {wj[3]:.2f} K against {wj[5]:.2f} K in series).\n"
+        "- **Stronger torque feedback helps, but does not reach 0.7 × `pd-drive`**: Kτ = 1–2 at the\n"
+        "  tuner's Dτ factor, or Kτ = 3 with that factor doubled, lower `sp-drive`'s held-out RMS;\n"
+        f"  {best_txt}. {margin_txt}\n"
+        "  Kτ = 3 at the tuner's Dτ factor and Kτ = 6 are unstable: the torque loop runs out of\n"
+        "  phase with ω_τ at a few hundred rad/s, noise or not. In that loop are the one-tick\n"
+        "  (250 µs) computation delay at 4 kHz and the 500 Hz first-order filter on τ̇ (0x2010:5,\n"
+        "  not settable from the config file); this report does not separate the two.\n"
+        + imp_txt
+    )
