@@ -1,6 +1,7 @@
 #!/usr/bin/env python3
 """Formats the JSON lines of scripts/controller-report.sh as docs/controllers.md."""
 import json
+import re
 import sys
 
 rows = [json.loads(l) for l in open(sys.argv[1]) if l.strip()]
@@ -201,8 +202,19 @@ def sides(log):
     return head, out
 
 
-def kind(side):
+def winner_score(log):
+    """The winner's training score, rad (the mean of the training RMS `urcan tune` printed)."""
+    m = re.search(r"training RMS \(circle / sine\) ([0-9.]+) / ([0-9.]+) mrad", log)
+    return (float(m.group(1)) + float(m.group(2))) / 2 * 1e-3 if m else None
+
+
+def kind(side, score=None):
     if "worse" in side:
+        m = re.search(r"worse, ([0-9.e+-]+) rad", side)
+        # The search keeps a move only if it gains more than 0.2 %: a "worse" neighbour within
+        # that (or even slightly lower) means the score is flat along this coordinate.
+        if score and m and float(m.group(1)) < score * 1.002:
+            return "flat"
         return "interior"
     if "rejected" in side:
         return "limit"
@@ -222,7 +234,9 @@ if tuned:
         "scoring worse on both sides). A side is either a named limit (the neighbour was rejected:\n"
         "the rejection is quoted, e.g. the torque clamp or the 20 % margin run), the hard safety\n"
         "limit of the search, a better neighbour found in the final bracket (the descent had not\n"
-        "converged there within the budget) or not evaluated. The shipped configurations (K=5e4,\n"
+        "converged there within the budget) or not evaluated; coordinates along which a neighbour\n"
+        "scores within 0.2 % of the winner (the search's rule for keeping a move; `urcan tune` prints\n"
+        "it as \"worse\" even when it is a hair lower) are listed as flat. The shipped configurations (K=5e4,\n"
         "250 Hz) were not re-tuned here; their gains are those `urcan tune --write` left in\n"
         "config/ur5.toml and config/ur5-250hz.toml.\n"
     )
@@ -230,20 +244,29 @@ if tuned:
     print("|---|---|---|---|")
     for cfg, c, log in sorted(tuned, key=lambda t: (order(t[0]), CTLS.index(t[1]))):
         head, coords = sides(log)
+        sc = winner_score(log)
         used = head.split(";")[0].split(":", 1)[-1].strip()
         notes = []
+        flat = []
         for name, val, rng, below, above in coords:
-            kb, ka = kind(below), kind(above)
-            if kb == ka == "interior":
+            kb, ka = kind(below, sc), kind(above, sc)
+            if kb in ("interior", "flat") and ka in ("interior", "flat"):
+                if "flat" in (kb, ka):
+                    flat.append(name)
                 continue
             bits = []
             for label, side, k in (("below", below, kb), ("above", above, ka)):
-                if k != "interior":
+                if k not in ("interior", "flat"):
                     bits.append(f"{label} {side[:110]}")
             notes.append(f"{name} = {val:.4g}: " + "; ".join(bits).replace("|", "/"))
+        if flat:
+            notes.append(
+                "flat (a neighbour within the search's 0.2 % step rule, the score hardly depends on it): "
+                + ", ".join(flat)
+            )
         counts = {}
         for name, val, rng, below, above in coords:
-            for k in (kind(below), kind(above)):
+            for k in (kind(below, sc), kind(above, sc)):
                 counts[k] = counts.get(k, 0) + 1
         summary = ", ".join(f"{v} {k}" for k, v in sorted(counts.items()))
         print(f"| {cfg} | {c} | {used} ({summary} sides) | {'<br>'.join(notes) or 'all interior'} |")
