@@ -123,6 +123,24 @@ print(
     "after the stop) to the runs the tuner never saw: a controller can score well on a held-out\n"
     "path and still fail there.\n"
 )
+missing = []
+for cfg in cfgs:
+    absent = [c for c in CTLS if not any(r["cfg"] == cfg and r["c"] == c for r in rows)]
+    if absent:
+        missing.append(f"{cfg}: " + ", ".join(f"`{c}`" for c in absent))
+if missing:
+    print(
+        "**Not every controller was run at every configuration** (a report built in parts, as\n"
+        "far as the time of the run went; — in the tables): not run at "
+        + "; ".join(missing)
+        + ".\n"
+    )
+print(
+    "Saturation counts: the bridge counts the cycles in which any joint was clamped; the drives'\n"
+    "count (`drive_saturated_ticks`) is summed over the six drives and compared with the ticks of\n"
+    "one drive, so the 1 % rule is up to six times stricter for a loop that clamps in the drives\n"
+    "than for one that clamps in the bridge (a figure above 100 % of the ticks is possible).\n"
+)
 print(
     "## Summary: held-out RMS (mean of circle-b and sine-b), mrad, and ratio to the best bus-rate PD\n\n"
     "The best bus-rate PD is the better of `pd` and `pd-motor` among those that pass the checks on\n"
@@ -142,6 +160,36 @@ for cfg in cfgs:
     a, b = held_out(cfg, "sp-drive"), held_out(cfg, "pd-drive")
     cells.append(f"{a / b:.2f}" if a and b else "—")
     print(f"| {cfg} | " + " | ".join(cells) + " |")
+print()
+
+def imp_of(cfg, c):
+    x = get(cfg, c, "impulse")
+    return (x or {}).get("impulse") if ok(x) else None
+
+
+print("## `sp-drive` against `pd-drive`, every configuration\n")
+print(
+    "Both stream the same CSP targets and run their loops in the drive at 4 kHz. Held-out RMS\n"
+    "(mean of circle-b and sine-b), the same with the unknown 2 kg payload, the impulse (peak\n"
+    "deviation, settling to 0.1 mrad; — : not settled in the window), and what is left after the\n"
+    "fast stop; each cell `sp-drive` / `pd-drive`, then their ratio.\n"
+)
+print("| configuration | held-out RMS (mrad) | ratio | +2 kg RMS (mrad) | ratio | impulse peak (mrad) | settling (s) | fast stop residual (mrad) |")
+print("|---|---|---|---|---|---|---|---|")
+for cfg in cfgs:
+    a, b = held_out(cfg, "sp-drive"), held_out(cfg, "pd-drive")
+    if a is None and b is None:
+        continue
+    pa, pb = held_out(cfg, "sp-drive", "+2kg"), held_out(cfg, "pd-drive", "+2kg")
+    ia, ib = imp_of(cfg, "sp-drive"), imp_of(cfg, "pd-drive")
+    pk = lambda i: f(i["peak_deviation_rad"] * 1e3, 2) if i else "—"
+    st = lambda i: f(i["settling_time_s"], 3) if i and i["settling_time_s"] is not None else "—"
+    fs = lambda c: (lambda x: f(x["residual_error_rad"] * 1e3, 4) if ok(x) else "—")(get(cfg, c, "circle-stop"))
+    print(
+        f"| {cfg} | {f(a, 4)} / {f(b, 4)} | {f(a / b, 2) if a and b else '—'} "
+        f"| {f(pa, 3)} / {f(pb, 3)} | {f(pa / pb, 2) if pa and pb else '—'} "
+        f"| {pk(ia)} / {pk(ib)} | {st(ia)} / {st(ib)} | {fs('sp-drive')} / {fs('pd-drive')} |"
+    )
 print()
 
 for cfg in cfgs:
