@@ -414,15 +414,15 @@ if diag_labels:
 
     m_ship, m_kt3 = verdict_of("margin run (every loop x1.2)"), verdict_of("k_tau 3, d_tau x2, margin run")
     margin_txt = {
-        (False, False): "The tuner did not keep such a point: a winner must also pass its 20 % margin run\n"
-        "  (every loop, Kτ included, raised as `ControlConfig::bandwidth_scaled` does), and the margin run\n"
-        "  of `k_tau 3, d_tau x2` fails on the held-out paths as the shipped gains' own does\n"
-        "  (rows `margin run`: the shipped gains sit at the edge of the margin rule).",
-        (True, False): "The tuner did not keep such a point: a winner must also pass its 20 % margin run\n"
-        "  (every loop, Kτ included, raised as `ControlConfig::bandwidth_scaled` does), and the margin run\n"
-        "  of `k_tau 3, d_tau x2` fails on the held-out paths where the shipped gains' passes (rows\n"
-        "  `margin run`).",
-    }.get((m_ship, m_kt3), "(The margin-run rows say whether the tuner's 20 % margin rule would have kept such a point.)")
+        (False, False): "The tuner did not find such a point. Whether its margin rule (every loop, Kτ\n"
+        "  included, raised 20 % as `ControlConfig::bandwidth_scaled` does, on the training paths) would\n"
+        "  keep it is not run here; on the held-out paths the margin run of `k_tau 3, d_tau x2` fails, and\n"
+        "  so does the shipped gains' own (rows `margin run`), which passed on the training paths when\n"
+        "  the tuner chose them: the shipped gains sit at the edge of the margin rule.",
+        (True, False): "The tuner did not find such a point. Whether its margin rule (on the training\n"
+        "  paths) would keep it is not run here; on the held-out paths the margin run of\n"
+        "  `k_tau 3, d_tau x2` fails where the shipped gains' passes (rows `margin run`).",
+    }.get((m_ship, m_kt3), "(The margin-run rows say how such a point fares under the 20 % margin rule on the held-out paths.)")
     imp = {c: ((get("K=5e4", c, "impulse") or {}).get("impulse") or {}) for c in CTLS}
     settle = {c: v.get("settling_time_s") for c, v in imp.items() if v.get("settling_time_s") is not None}
     fastest = min(settle, key=settle.get) if settle else None
