@@ -285,8 +285,9 @@ if tuned:
         "converged there within the budget) or not evaluated; coordinates along which a neighbour\n"
         "scores within 0.2 % of the winner (the search's rule for keeping a move; `urcan tune` prints\n"
         "it as \"worse\" even when it is a hair lower) are listed as flat. The shipped configurations (K=5e4,\n"
-        "250 Hz) were not re-tuned here; their gains are those `urcan tune --write` left in\n"
-        "config/ur5.toml and config/ur5-250hz.toml.\n"
+        "250 Hz) are not re-tuned by the report: their gains are those `urcan tune --write` left in\n"
+        "config/ur5.toml and config/ur5-250hz.toml; a K=5e4 row here is `urcan tune --write` run again on\n"
+        "a copy of config/ur5.toml (the line's `log` says which gains it wrote).\n"
     )
     print("| configuration | controller | search | coordinates not interior |")
     print("|---|---|---|---|")
