@@ -113,8 +113,8 @@ print(
     "Disturbances: `+2 kg` is a 2 kg payload at the flange in the plant only (`--payload 2`);\n"
     "`impulse` is a 20 N·m torque about the base y axis at the flange for 10 ms during a hold\n"
     "(`--trajectory hold --impulse 0,20,0`): peak joint deviation and the time until the last\n"
-    "sample outside 0.1 mrad (— : still outside at the end of the 1.5 s window; then the final\n"
-    "error is given). Fast stop: `circle-stop` (`circle-b`, one revolution, 0.2 s ramps instead of\n"
+    "sample outside 0.1 mrad, from the pulse's start (— : still outside in the last 0.1 s of the\n"
+    "run, which goes on at least 1.5 s after the pulse; then the final error is given). Fast stop: `circle-stop` (`circle-b`, one revolution, 0.2 s ramps instead of\n"
     "1 s): the residual error and torque ripple in the 0.5 s after it stops.\n"
 )
 print(
