@@ -470,9 +470,9 @@ if diag_labels:
         "- **Stronger torque feedback helps, but does not reach 0.7 × `pd-drive`**: Kτ = 1–2 at the\n"
         "  tuner's Dτ factor, or Kτ = 3 with that factor doubled, lower `sp-drive`'s held-out RMS;\n"
         f"  {best_txt}. {margin_txt}\n"
-        "  Kτ = 3 at the tuner's Dτ factor and Kτ = 6 are unstable: the torque loop runs out of\n"
-        "  phase with ω_τ at a few hundred rad/s, noise or not. In that loop are the one-tick\n"
-        "  (250 µs) computation delay at 4 kHz and the 500 Hz first-order filter on τ̇ (0x2010:5,\n"
-        "  not settable from the config file); this report does not separate the two.\n"
+        "  Kτ = 3 at the tuner's Dτ factor is unstable with and without noise, and Kτ = 6 (Dτ doubled)\n"
+        "  is unstable: the torque loop itself limits Kτ (hence ω_τ, hence the slow loop), noise or not.\n"
+        "  In that loop are the one-tick (250 µs) computation delay at 4 kHz and the 500 Hz first-order\n"
+        "  filter on τ̇ (0x2010:5, not settable from the config file); this report does not separate the two.\n"
         + imp_txt
     )
