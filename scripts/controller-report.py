@@ -1,6 +1,7 @@
 #!/usr/bin/env python3
 """Formats the JSON lines of scripts/controller-report.sh as docs/controllers.md."""
 import json
+import re
 import sys
 
 rows = [json.loads(l) for l in open(sys.argv[1]) if l.strip()]
@@ -85,6 +86,8 @@ def f(v, d=3):
 
 
 def why(cfg, c):
+    if not any(r["cfg"] == cfg and r["c"] == c for r in rows):
+        return "not run in this report"
     t = get(cfg, c, "tune")
     if t is not None:
         return "no gains: " + t.get("fault", "")[-120:].replace("|", "/")
@@ -110,8 +113,8 @@ print(
     "Disturbances: `+2 kg` is a 2 kg payload at the flange in the plant only (`--payload 2`);\n"
     "`impulse` is a 20 N·m torque about the base y axis at the flange for 10 ms during a hold\n"
     "(`--trajectory hold --impulse 0,20,0`): peak joint deviation and the time until the last\n"
-    "sample outside 0.1 mrad (— : still outside at the end of the 1.5 s window; then the final\n"
-    "error is given). Fast stop: `circle-stop` (`circle-b`, one revolution, 0.2 s ramps instead of\n"
+    "sample outside 0.1 mrad, from the pulse's start (— : still outside in the last 0.1 s of the\n"
+    "run, which goes on at least 1.5 s after the pulse; then the final error is given). Fast stop: `circle-stop` (`circle-b`, one revolution, 0.2 s ramps instead of\n"
     "1 s): the residual error and torque ripple in the 0.5 s after it stops.\n"
 )
 print(
@@ -119,6 +122,24 @@ print(
     "time in the bridge and in the drives, residual error < 10 mrad and torque ripple < 5 N·m\n"
     "after the stop) to the runs the tuner never saw: a controller can score well on a held-out\n"
     "path and still fail there.\n"
+)
+missing = []
+for cfg in cfgs:
+    absent = [c for c in CTLS if not any(r["cfg"] == cfg and r["c"] == c for r in rows)]
+    if absent:
+        missing.append(f"{cfg}: " + ", ".join(f"`{c}`" for c in absent))
+if missing:
+    print(
+        "**Not every controller was run at every configuration** (a report built in parts, as\n"
+        "far as the time of the run went; — in the tables): not run at "
+        + "; ".join(missing)
+        + ".\n"
+    )
+print(
+    "Saturation counts: the bridge counts the cycles in which any joint was clamped; the drives'\n"
+    "count (`drive_saturated_ticks`) is summed over the six drives and compared with the ticks of\n"
+    "one drive, so the 1 % rule is up to six times stricter for a loop that clamps in the drives\n"
+    "than for one that clamps in the bridge (a figure above 100 % of the ticks is possible).\n"
 )
 print(
     "## Summary: held-out RMS (mean of circle-b and sine-b), mrad, and ratio to the best bus-rate PD\n\n"
@@ -139,6 +160,36 @@ for cfg in cfgs:
     a, b = held_out(cfg, "sp-drive"), held_out(cfg, "pd-drive")
     cells.append(f"{a / b:.2f}" if a and b else "—")
     print(f"| {cfg} | " + " | ".join(cells) + " |")
+print()
+
+def imp_of(cfg, c):
+    x = get(cfg, c, "impulse")
+    return (x or {}).get("impulse") if ok(x) else None
+
+
+print("## `sp-drive` against `pd-drive`, every configuration\n")
+print(
+    "Both stream the same CSP targets and run their loops in the drive at 4 kHz. Held-out RMS\n"
+    "(mean of circle-b and sine-b), the same with the unknown 2 kg payload, the impulse (peak\n"
+    "deviation, settling to 0.1 mrad; — : not settled in the window), and what is left after the\n"
+    "fast stop; each cell `sp-drive` / `pd-drive`, then their ratio.\n"
+)
+print("| configuration | held-out RMS (mrad) | ratio | +2 kg RMS (mrad) | ratio | impulse peak (mrad) | settling (s) | fast stop residual (mrad) |")
+print("|---|---|---|---|---|---|---|---|")
+for cfg in cfgs:
+    a, b = held_out(cfg, "sp-drive"), held_out(cfg, "pd-drive")
+    if a is None and b is None:
+        continue
+    pa, pb = held_out(cfg, "sp-drive", "+2kg"), held_out(cfg, "pd-drive", "+2kg")
+    ia, ib = imp_of(cfg, "sp-drive"), imp_of(cfg, "pd-drive")
+    pk = lambda i: f(i["peak_deviation_rad"] * 1e3, 2) if i else "—"
+    st = lambda i: f(i["settling_time_s"], 3) if i and i["settling_time_s"] is not None else "—"
+    fs = lambda c: (lambda x: f(x["residual_error_rad"] * 1e3, 4) if ok(x) else "—")(get(cfg, c, "circle-stop"))
+    print(
+        f"| {cfg} | {f(a, 4)} / {f(b, 4)} | {f(a / b, 2) if a and b else '—'} "
+        f"| {f(pa, 3)} / {f(pb, 3)} | {f(pa / pb, 2) if pa and pb else '—'} "
+        f"| {pk(ia)} / {pk(ib)} | {st(ia)} / {st(ib)} | {fs('sp-drive')} / {fs('pd-drive')} |"
+    )
 print()
 
 for cfg in cfgs:
@@ -164,11 +215,12 @@ for cfg in cfgs:
             settle = f(st, 3) if st is not None else f"— (final {ir['final_error_rad'] * 1e3:.3f} mrad)"
         else:
             peak, settle = "fault", "—"
+        ratio = f"{h / best:.2f}" if best else "—"
         print(
             f"| {c} | {f(rms(cfg, c, 'circle'))} / {f(rms(cfg, c, 'sine'))} "
-            f"| {f(rms(cfg, c, 'circle-b'))} / {f(rms(cfg, c, 'sine-b'))} "
-            f"| {h / best:.2f} " if best else f"| — "
-        , end="")
+            f"| {f(rms(cfg, c, 'circle-b'))} / {f(rms(cfg, c, 'sine-b'))} | {ratio} ",
+            end="",
+        )
         print(
             f"| {f(rms(cfg, c, 'circle-b+2kg'))} / {f(rms(cfg, c, 'sine-b+2kg'))} | {peak} | {settle} "
             f"| {f(cb['residual_error_rad'] * 1e3, 4)} | {f(cb['residual_torque_ripple_nm'], 3)} "
@@ -176,3 +228,251 @@ for cfg in cfgs:
             f"{verdict(cfg, c, ['circle-b+2kg', 'sine-b+2kg'])} |"
         )
     print()
+
+
+def sides(log):
+    """Parses what `urcan tune` printed: (first line, [(coordinate, value, below, above)])."""
+    lines = log.splitlines()
+    head = lines[0] if lines else ""
+    out = []
+    on = False
+    for l in lines:
+        if "where the optimum sits" in l:
+            on = True
+            continue
+        if not on or "  below " not in l:
+            continue
+        name_val, rest = l.split("  searched ", 1)
+        name, val = name_val.split()
+        rng, rest = rest.split("  below ", 1)
+        below, above = rest.split("  above ", 1)
+        out.append((name, float(val), rng, below.strip(), above.strip()))
+    return head, out
+
+
+def winner_score(log):
+    """The winner's training score, rad (the mean of the training RMS `urcan tune` printed)."""
+    m = re.search(r"training RMS \(circle / sine\) ([0-9.]+) / ([0-9.]+) mrad", log)
+    return (float(m.group(1)) + float(m.group(2))) / 2 * 1e-3 if m else None
+
+
+def kind(side, score=None):
+    if "worse" in side:
+        m = re.search(r"worse, ([0-9.e+-]+) rad", side)
+        # The search keeps a move only if it gains more than 0.2 %: a "worse" neighbour within
+        # that (or even slightly lower) means the score is flat along this coordinate.
+        if score and m and float(m.group(1)) < score * 1.002:
+            return "flat"
+        return "interior"
+    if "rejected" in side:
+        return "limit"
+    if "hard limit" in side:
+        return "hard"
+    if "better" in side:
+        return "unconverged"
+    return "not evaluated"
+
+
+tuned = [(r["cfg"], r["c"], r["r"]["log"]) for r in rows if r["case"] == "tune-log"]
+if tuned:
+    print("## Where the re-tuned optima sit\n")
+    print(
+        "What `urcan tune` printed for every configuration re-tuned by this run: the evaluations\n"
+        "used, and every coordinate of the winner that is *not* interior (an evaluated neighbour\n"
+        "scoring worse on both sides). A side is either a named limit (the neighbour was rejected:\n"
+        "the rejection is quoted, e.g. the torque clamp or the 20 % margin run), the hard safety\n"
+        "limit of the search, a better neighbour found in the final bracket (the descent had not\n"
+        "converged there within the budget) or not evaluated; coordinates along which a neighbour\n"
+        "scores within 0.2 % of the winner (the search's rule for keeping a move; `urcan tune` prints\n"
+        "it as \"worse\" even when it is a hair lower) are listed as flat. The shipped configurations (K=5e4,\n"
+        "250 Hz) are not re-tuned by the report: their gains are those `urcan tune --write` left in\n"
+        "config/ur5.toml and config/ur5-250hz.toml; a K=5e4 row here is `urcan tune --write` run again on\n"
+        "a copy of config/ur5.toml (the line's `log` says which gains it wrote).\n"
+    )
+    print("| configuration | controller | search | coordinates not interior |")
+    print("|---|---|---|---|")
+    for cfg, c, log in sorted(tuned, key=lambda t: (order(t[0]), CTLS.index(t[1]))):
+        head, coords = sides(log)
+        sc = winner_score(log)
+        used = head.split(";")[0].split(":", 1)[-1].strip()
+        notes = []
+        flat = []
+        for name, val, rng, below, above in coords:
+            kb, ka = kind(below, sc), kind(above, sc)
+            if kb in ("interior", "flat") and ka in ("interior", "flat"):
+                if "flat" in (kb, ka):
+                    flat.append(name)
+                continue
+            bits = []
+            for label, side, k in (("below", below, kb), ("above", above, ka)):
+                if k not in ("interior", "flat"):
+                    bits.append(f"{label} {side[:110]}")
+            notes.append(f"{name} = {val:.4g}: " + "; ".join(bits).replace("|", "/"))
+        if flat:
+            notes.append(
+                "flat (a neighbour within the search's 0.2 % step rule, the score hardly depends on it): "
+                + ", ".join(flat)
+            )
+        counts = {}
+        for name, val, rng, below, above in coords:
+            for k in (kind(below, sc), kind(above, sc)):
+                counts[k] = counts.get(k, 0) + 1
+        summary = ", ".join(f"{v} {k}" for k, v in sorted(counts.items()))
+        print(f"| {cfg} | {c} | {used} ({summary} sides) | {'<br>'.join(notes) or 'all interior'} |")
+    print()
+
+
+def diag_rows(label, c):
+    return [get("K=5e4", c, f"diag:{label}:{p}") for p in ("circle-b", "sine-b")]
+
+
+diag_labels = []
+for r in rows:
+    if r["case"].startswith("diag:"):
+        lab = r["case"][5:].rsplit(":", 1)[0]
+        if (lab, r["c"]) not in diag_labels:
+            diag_labels.append((lab, r["c"]))
+if diag_labels:
+    import tomllib
+
+    cfg5 = tomllib.load(open("config/ur5.toml", "rb"))
+    js = cfg5["joints"]
+    spd, pdd = cfg5["control"]["sp_drive"], cfg5["control"]["pd_drive"]
+    base_sp, base_pd = held_out("K=5e4", "sp-drive"), held_out("K=5e4", "pd-drive")
+    print("## Why `sp-drive` does not reach 0.7 × `pd-drive` (K=5e4)\n")
+    print(
+        "The goal was `sp-drive` ≤ 0.7 × `pd-drive` on held-out RMS at the shipped stiffness. Measured\n"
+        "above: "
+        + (f"{base_sp:.4f} against {base_pd:.4f} mrad, **{base_sp / base_pd:.2f} ×**." if base_sp and base_pd else "—")
+        + " To find what\n"
+        "limits it, the script runs the shipped `sp-drive` gains with one factor changed at a time\n"
+        "(same plant, held-out paths; ω scales the slow loop by the tuner's rules, kp ∝ ω², kd ∝ ω,\n"
+        "ki ∝ ω³; `k_tau N` sets Kτ and keeps the tuner's Dτ factor, i.e. Dτ ∝ √(1+Kτ); `d_tau ×2`\n"
+        "doubles that factor), and both drive loops with ideal sensors (`--noise off`):\n"
+    )
+    print("| variant | controller | circle-b / sine-b (mrad) | mean | / shipped sp-drive | / shipped pd-drive | drive-clamped ticks circle-b / sine-b | tuner's checks |")
+    print("|---|---|---|---|---|---|---|---|")
+    for lab, c in [("shipped", "pd-drive"), ("shipped", "sp-drive")] + diag_labels:
+        xs = [get("K=5e4", c, p) for p in ("circle-b", "sine-b")] if lab == "shipped" else diag_rows(lab, c)
+        if not all(ok(x) for x in xs):
+            print(f"| {lab} | {c} | fault | | | | | |")
+            continue
+        a, b = (x["rms_tracking_error_rad"] * 1e3 for x in xs)
+        m = (a + b) / 2
+        sat = " / ".join(f"{x['drive_saturated_ticks']}" for x in xs)
+        bad = [w for x in xs for w in checks(x)]
+        print(
+            f"| {lab} | {c} | {a:.4f} / {b:.4f} | {m:.4f} | {f(m / base_sp if base_sp else None, 2)} | {f(m / base_pd if base_pd else None, 2)} | {sat} "
+            f"| {'pass' if not bad else '; '.join(bad)} |"
+        )
+    print()
+    kt0 = spd["k_tau"][0]
+    print(
+        "Per joint, from config/ur5.toml (B = rotor inertia × gear ratio², the reflected rotor inertia;\n"
+        "ω_τ = √(K(1+Kτ)/B), the torque (fast) mode with the link held, at the shipped Kτ = "
+        f"{kt0:.3f}; the link\n"
+        "stiffness each loop puts against a torque at the link: `sp-drive` its kp on the link angle,\n"
+        "`pd-drive` its kp on the motor angle in series with the spring, kp·K/(kp+K)), and the\n"
+        "held-out RMS per joint on `circle-b`:\n"
+    )
+    cb_sp = get("K=5e4", "sp-drive", "circle-b") or {}
+    cb_pd = get("K=5e4", "pd-drive", "circle-b") or {}
+    print("| joint | K (N·m/rad) | B (kg·m²) | ω_τ at shipped Kτ (rad/s) | ω_τ at Kτ = 3 | sp-drive kp / K | pd-drive kp / K | pd-drive series kp·K/(kp+K) / K | circle-b RMS sp-drive / pd-drive (mrad) |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for j, jt in enumerate(js):
+        K = jt["stiffness"]
+        B = jt["rotor_inertia"] * jt["gear_ratio"] ** 2
+        wt = (K * (1 + kt0) / B) ** 0.5
+        wt3 = (K * 4 / B) ** 0.5
+        kps, kpm = spd["kp"][j], pdd["kp"][j]
+        ser = kpm * K / (kpm + K)
+        pj = lambda x: f"{x['rms_per_joint_rad'][j] * 1e3:.3f}" if x.get("rms_per_joint_rad") else "—"
+        print(
+            f"| {j + 1} | {K:.3g} | {B:.3f} | {wt:.0f} | {wt3:.0f} | {kps / K:.2f} | {kpm / K:.2f} | {ser / K:.2f} "
+            f"| {pj(cb_sp)} / {pj(cb_pd)} |"
+        )
+    print()
+    def jnum(j):
+        K = js[j]["stiffness"]
+        B = js[j]["rotor_inertia"] * js[j]["gear_ratio"] ** 2
+        return K, B, (K * (1 + kt0) / B) ** 0.5, spd["kp"][j] / K, pdd["kp"][j] / K, pdd["kp"][j] / (pdd["kp"][j] + K)
+
+    n3 = [jnum(j) for j in range(3)]
+    def span(v, d):
+        a, b = f"{min(v):.{d}f}", f"{max(v):.{d}f}"
+        return a if a == b else f"{a}–{b}"
+
+    wt3 = span([x[2] for x in n3], 0)
+    sp3 = span([x[3] for x in n3], 2)
+    pm3 = span([x[4] for x in n3], 1)
+    se3 = span([x[5] for x in n3], 2)
+
+    def verdict_of(lab):
+        xs = diag_rows(lab, "sp-drive")
+        if not all(x is not None for x in xs):
+            return None
+        return not [w for x in xs for w in checks(x)]
+
+    m_ship, m_kt3 = verdict_of("margin run (every loop x1.2)"), verdict_of("k_tau 3, d_tau x2, margin run")
+    margin_txt = {
+        (False, False): "The tuner did not find such a point. Whether its margin rule (every loop, Kτ\n"
+        "  included, raised 20 % as `ControlConfig::bandwidth_scaled` does, on the training paths) would\n"
+        "  keep it is not run here; on the held-out paths the margin run of `k_tau 3, d_tau x2` fails, and\n"
+        "  so does the shipped gains' own (rows `margin run`), which passed on the training paths when\n"
+        "  the tuner chose them: the shipped gains sit at the edge of the margin rule.",
+        (True, False): "The tuner did not find such a point. Whether its margin rule (on the training\n"
+        "  paths) would keep it is not run here; on the held-out paths the margin run of\n"
+        "  `k_tau 3, d_tau x2` fails where the shipped gains' passes (rows `margin run`).",
+    }.get((m_ship, m_kt3), "(The margin-run rows say how such a point fares under the 20 % margin rule on the held-out paths.)")
+    imp = {c: ((get("K=5e4", c, "impulse") or {}).get("impulse") or {}) for c in CTLS}
+    settle = {c: v.get("settling_time_s") for c, v in imp.items() if v.get("settling_time_s") is not None}
+    fastest = min(settle, key=settle.get) if settle else None
+    pk = lambda c: imp[c].get("peak_deviation_rad", float("nan")) * 1e3
+    imp_txt = (
+        f"- On the impulse `sp-drive` settles in {settle.get('sp-drive', float('nan')):.3f} s against `pd-drive`'s "
+        f"{settle.get('pd-drive', float('nan')):.3f} s"
+        + (" (the fastest of the six)" if fastest == "sp-drive" else "")
+        + f", with a peak of {pk('sp-drive'):.2f} against {pk('pd-drive'):.2f} mrad.\n"
+    )
+    worst = max(range(6), key=lambda j: (cb_sp.get("rms_per_joint_rad") or [0] * 6)[j] - (cb_pd.get("rms_per_joint_rad") or [0] * 6)[j])
+    wj = jnum(worst)
+    w_sp = (cb_sp.get("rms_per_joint_rad") or [float("nan")] * 6)[worst] * 1e3
+    w_pd = (cb_pd.get("rms_per_joint_rad") or [float("nan")] * 6)[worst] * 1e3
+    passing = []
+    for lab, c in diag_labels:
+        xs = diag_rows(lab, c)
+        if c == "sp-drive" and all(ok(x) for x in xs) and not [w for x in xs for w in checks(x)] and base_sp and base_pd:
+            m = sum(x["rms_tracking_error_rad"] for x in xs) / 2 * 1e3
+            passing.append((m, lab))
+    best_v = min(passing, default=None)
+    best_txt = (
+        f"the best passing variant (`{best_v[1]}`) is at {best_v[0] / base_sp:.2f} of the shipped\n"
+        f"  `sp-drive` and {best_v[0] / base_pd:.2f} × `pd-drive`"
+        if best_v
+        else "no variant passes"
+    )
+    print(
+        "What the measurements say:\n"
+        "- **Not the sensor noise**: with ideal sensors both drive loops give the same RMS to the\n"
+        "  third digit (rows `noise off`); the Kτ = 3 variants fail or pass the same way with and\n"
+        "  without noise (`k_tau 3` / `k_tau 3, noise off`; `k_tau 3, d_tau x2` / `…, noise off`).\n"
+        "- **Not saturation while tracking**: the shipped gains clamp nothing on the held-out paths.\n"
+        "  The clamp counts of the rows that fail come with torque ripple and the current at its\n"
+        "  limit: an unstable loop, not a torque the path needs.\n"
+        "- **The slow loop sits against the torque mode**: the shipped slow loop raised alone by\n"
+        "  20 % (`omega x1.2`) is unstable on the held-out paths. With the shipped Kτ ≈ 0.18 the\n"
+        f"  torque mode it must stay below is ω_τ = {wt3} rad/s on joints 1–3 (table above), and the\n"
+        "  singular-perturbation split holds only with the slow loop well below it. That caps the\n"
+        f"  link stiffness of `sp-drive` at kp = {sp3} K on joints 1–3, while `pd-drive`'s\n"
+        "  collocated motor loop (motor angle and motor torque at the same place) runs at\n"
+        f"  kp = {pm3} K, {se3} K in series with the spring. Joint {worst + 1} is where `sp-drive` loses\n"
+        f"  most (circle-b {w_sp:.3f} against {w_pd:.3f} mrad: kp {wj[3]:.2f} K against {wj[5]:.2f} K in series).\n"
+        "- **Stronger torque feedback helps, but does not reach 0.7 × `pd-drive`**: Kτ = 1–2 at the\n"
+        "  tuner's Dτ factor, or Kτ = 3 with that factor doubled, lower `sp-drive`'s held-out RMS;\n"
+        f"  {best_txt}. {margin_txt}\n"
+        "  Kτ = 3 at the tuner's Dτ factor is unstable with and without noise, and Kτ = 6 (Dτ doubled)\n"
+        "  is unstable: the torque loop itself limits Kτ (hence ω_τ, hence the slow loop), noise or not.\n"
+        "  In that loop are the one-tick (250 µs) computation delay at 4 kHz and the 500 Hz first-order\n"
+        "  filter on τ̇ (0x2010:5, not settable from the config file); this report does not separate the two.\n"
+        + imp_txt
+    )
