@@ -107,7 +107,7 @@ for line in m.group(1).splitlines():
         v[k] = json.loads(x) if x.startswith("[") else x
 kt0 = v["k_tau"][0]
 kt = kt0 if kt == "-" else float(kt)
-# The tuner's rules (src/bridge/tune.rs): kp ~ omega^2, kd ~ omega, ki ~ omega^3, and
+# The tuner's rules (src/harness/tune.rs): kp ~ omega^2, kd ~ omega, ki ~ omega^3, and
 # D_tau = factor * 2 * 0.7 * omega_tau * B / K with omega_tau^2 = K (1 + K_tau) / B, so at a
 # fixed factor D_tau ~ sqrt(1 + K_tau).
 v["kp"] = [x * f * f for x in v["kp"]]
