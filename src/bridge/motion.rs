@@ -16,7 +16,7 @@ use crate::control::estimator::{Estimator, RawSample};
 use crate::control::jog::{JogEngine, JogInput, JogLimits};
 use crate::control::trajectory::MoveTiming;
 use crate::control::{
-    Command, Controller, ControllerKind, JointMeasurements, JointParams, MotionCommand, Program,
+    Actuation, Controller, ControllerKind, JointMeasurements, JointParams, MotionCommand, Program,
     Reference, ReferenceSource, Trajectory,
 };
 use crate::model::{Arm, Joints};
@@ -301,11 +301,11 @@ impl CycleController for Motion {
         self.last_ref = r;
         let cmd = self.ctl.step(&est, &r, dt);
         let out = match cmd {
-            Command::Torque { tau } => DriveCommand {
+            Actuation::Torque { tau } => DriveCommand {
                 torque: tau,
                 position: None,
             },
-            Command::Position {
+            Actuation::Position {
                 theta,
                 torque_offset,
             } => DriveCommand {
@@ -319,8 +319,8 @@ impl CycleController for Motion {
         st.reference = r;
         st.estimate = est;
         st.torque = match cmd {
-            Command::Torque { tau } => tau,
-            Command::Position { torque_offset, .. } => torque_offset,
+            Actuation::Torque { tau } => tau,
+            Actuation::Position { torque_offset, .. } => torque_offset,
         };
         st.source = source;
         st.busy = busy;

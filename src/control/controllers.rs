@@ -48,9 +48,11 @@ use crate::control::{ControlConfig, ControllerKind, JointMeasurements, JointPara
 use crate::model::{Dynamics, Joints};
 use serde::Serialize;
 
-/// What the bridge sends to the drives.
+/// What a controller asks of the drives this cycle (the bridge encodes it into RPDOs). Named
+/// apart from `bridge::master::Command` (requests to the master) and the CiA 402 controlword
+/// `Command`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub enum Command {
+pub enum Actuation {
     /// CST: link-side torque targets, N·m (the bridge converts to ‰ of rated torque).
     Torque {
         /// Target torque per joint, N·m.
@@ -65,12 +67,12 @@ pub enum Command {
     },
 }
 
-impl Command {
+impl Actuation {
     /// True when every number is finite.
     pub fn is_finite(&self) -> bool {
         match self {
-            Command::Torque { tau } => tau.iter().all(|x| x.is_finite()),
-            Command::Position {
+            Actuation::Torque { tau } => tau.iter().all(|x| x.is_finite()),
+            Actuation::Position {
                 theta,
                 torque_offset,
             } => theta
@@ -146,7 +148,7 @@ pub struct Controller {
     dynamics: Dynamics,
     fault: Option<ControlFault>,
     bump: Bump,
-    last: Option<Command>,
+    last: Option<Actuation>,
     saturated: [bool; 6],
     /// ∫e dt per joint (integral action), rad·s.
     integral: Joints,
@@ -224,7 +226,7 @@ impl Controller {
     }
 
     /// The last command returned.
-    pub fn last_command(&self) -> Option<&Command> {
+    pub fn last_command(&self) -> Option<&Actuation> {
         self.last.as_ref()
     }
 
@@ -338,7 +340,7 @@ impl Controller {
     }
 
     /// The law's output without the bumpless offset and without saturation.
-    fn law(&self, m: &JointMeasurements, r: &Reference) -> Command {
+    fn law(&self, m: &JointMeasurements, r: &Reference) -> Actuation {
         let k = &self.params.stiffness;
         let lim = &self.params.torque_limit;
         let extra = self.extra_torque(r);
@@ -360,7 +362,7 @@ impl Controller {
             })
         };
         match self.kind {
-            ControllerKind::Pd => Command::Torque {
+            ControllerKind::Pd => Actuation::Torque {
                 tau: pd(&self.cfg.pd.kp, &self.cfg.pd.kd, self.cfg.feed_forward),
             },
             ControllerKind::PdMotor => {
@@ -371,7 +373,7 @@ impl Controller {
                 };
                 let gd = self.dynamics.gravity_torque(&r.q);
                 let (kp, kd) = (&self.cfg.pd_motor.kp, &self.cfg.pd_motor.kd);
-                Command::Torque {
+                Actuation::Torque {
                     tau: std::array::from_fn(|i| {
                         let theta_d = r.q[i] + gd[i] / k[i];
                         kp[i] * (theta_d - m.theta[i])
@@ -383,14 +385,14 @@ impl Controller {
             }
             ControllerKind::Sp => {
                 let g = &self.cfg.sp;
-                Command::Torque {
+                Actuation::Torque {
                     tau: pd(&g.kp, &g.kd, g.feed_forward || self.cfg.feed_forward),
                 }
             }
             ControllerKind::SpCentral => {
                 let g = &self.cfg.sp_central;
                 let td = pd(&g.kp, &g.kd, g.feed_forward || self.cfg.feed_forward);
-                Command::Torque {
+                Actuation::Torque {
                     tau: std::array::from_fn(|i| {
                         let td = clamp(td[i], lim[i]);
                         eq17::fast(td, m.tau[i], m.tau_d[i], g.k_tau[i], g.d_tau[i])
@@ -404,7 +406,7 @@ impl Controller {
                 } else {
                     gn
                 };
-                Command::Position {
+                Actuation::Position {
                     theta: std::array::from_fn(|i| r.q_next[i] + gn[i] / k[i]),
                     torque_offset: std::array::from_fn(|i| offset[i] + extra[i]),
                 }
@@ -418,7 +420,7 @@ impl Controller {
                     self.dynamics.gravity_torque(&r.q_next)
                 };
                 let offset: Joints = std::array::from_fn(|i| base[i] + extra[i]);
-                Command::Position {
+                Actuation::Position {
                     theta: std::array::from_fn(|i| r.q_next[i] + offset[i] / k[i]),
                     torque_offset: offset,
                 }
@@ -427,20 +429,20 @@ impl Controller {
     }
 
     /// Clamps a command to the limits and records which joints saturated.
-    fn saturate(&mut self, c: Command) -> Command {
+    fn saturate(&mut self, c: Actuation) -> Actuation {
         let lim = self.params.torque_limit;
         let mut sat = [false; 6];
         let out = match c {
-            Command::Torque { tau } => Command::Torque {
+            Actuation::Torque { tau } => Actuation::Torque {
                 tau: std::array::from_fn(|i| {
                     sat[i] = tau[i].abs() > lim[i];
                     clamp(tau[i], lim[i])
                 }),
             },
-            Command::Position {
+            Actuation::Position {
                 theta,
                 torque_offset,
-            } => Command::Position {
+            } => Actuation::Position {
                 theta: std::array::from_fn(|i| {
                     let [lo, hi] = self.params.position_limits[i];
                     let defl = lim[i] / self.params.stiffness[i];
@@ -459,9 +461,9 @@ impl Controller {
     }
 
     /// The safe command after a fault.
-    fn safe(&self, m: &JointMeasurements, r: &Reference) -> Command {
+    fn safe(&self, m: &JointMeasurements, r: &Reference) -> Actuation {
         if self.kind.is_position_mode() {
-            if let Some(c @ Command::Position { .. }) = self.last {
+            if let Some(c @ Actuation::Position { .. }) = self.last {
                 return c;
             }
             // Nothing held yet: stay where the motor is (or where it was asked to be).
@@ -471,7 +473,7 @@ impl Controller {
                     .find(|x| x.is_finite())
                     .unwrap_or(0.0)
             };
-            Command::Position {
+            Actuation::Position {
                 theta: std::array::from_fn(|i| {
                     let [lo, hi] = self.params.position_limits[i];
                     pick(i).clamp(lo, hi)
@@ -479,16 +481,16 @@ impl Controller {
                 torque_offset: [0.0; 6],
             }
         } else {
-            Command::Torque { tau: [0.0; 6] }
+            Actuation::Torque { tau: [0.0; 6] }
         }
     }
 
     /// The torque the drives are producing under a previous command, for a bumpless anchor
     /// across modes (CSP → CST: what the drive's own PD made of the last position target).
-    fn torque_of(&self, c: &Command, m: &JointMeasurements) -> Joints {
+    fn torque_of(&self, c: &Actuation, m: &JointMeasurements) -> Joints {
         match *c {
-            Command::Torque { tau } => tau,
-            Command::Position {
+            Actuation::Torque { tau } => tau,
+            Actuation::Position {
                 theta,
                 torque_offset,
             } => {
@@ -502,7 +504,7 @@ impl Controller {
 
     /// One control cycle: measurements at SYNC n, reference for the command applied from SYNC
     /// n+1, `dt` the period since the previous step, s.
-    pub fn step(&mut self, meas: &JointMeasurements, reference: &Reference, dt: f64) -> Command {
+    pub fn step(&mut self, meas: &JointMeasurements, reference: &Reference, dt: f64) -> Actuation {
         let fault = if !meas.is_finite() {
             Some(ControlFault::NonFiniteMeasurement)
         } else if !reference.is_finite() {
@@ -531,32 +533,32 @@ impl Controller {
         // On the first step after a switch the output is the anchor itself (exactly the last
         // command, or its cross-mode equivalent) and the offset is what separates it from the
         // new law; from then on the offset decays.
-        let mut anchor: Option<Command> = None;
+        let mut anchor: Option<Actuation> = None;
         if self.bump == Bump::Pending {
             let a = match (self.last, raw) {
                 (None, _) => None,
-                (Some(last), Command::Torque { .. }) => Some(Command::Torque {
+                (Some(last), Actuation::Torque { .. }) => Some(Actuation::Torque {
                     tau: self.torque_of(&last, meas),
                 }),
-                (Some(last @ Command::Position { .. }), Command::Position { .. }) => Some(last),
+                (Some(last @ Actuation::Position { .. }), Actuation::Position { .. }) => Some(last),
                 // CST → CSP: target the motor where it is, with the last torque as offset.
-                (Some(Command::Torque { tau }), Command::Position { .. }) => {
-                    Some(Command::Position {
+                (Some(Actuation::Torque { tau }), Actuation::Position { .. }) => {
+                    Some(Actuation::Position {
                         theta: meas.theta,
                         torque_offset: tau,
                     })
                 }
             };
             self.bump = match (a, raw) {
-                (Some(Command::Torque { tau: at }), Command::Torque { tau }) => {
+                (Some(Actuation::Torque { tau: at }), Actuation::Torque { tau }) => {
                     Bump::Torque(std::array::from_fn(|i| at[i] - tau[i]))
                 }
                 (
-                    Some(Command::Position {
+                    Some(Actuation::Position {
                         theta: at,
                         torque_offset: ao,
                     }),
-                    Command::Position {
+                    Actuation::Position {
                         theta,
                         torque_offset,
                     },
@@ -570,17 +572,17 @@ impl Controller {
         }
         let with_bump = match (anchor, raw, self.bump) {
             (Some(a), _, _) => a,
-            (None, Command::Torque { tau }, Bump::Torque(b)) => Command::Torque {
+            (None, Actuation::Torque { tau }, Bump::Torque(b)) => Actuation::Torque {
                 tau: std::array::from_fn(|i| tau[i] + b[i]),
             },
             (
                 None,
-                Command::Position {
+                Actuation::Position {
                     theta,
                     torque_offset,
                 },
                 Bump::Position { theta: bt, offset },
-            ) => Command::Position {
+            ) => Actuation::Position {
                 theta: std::array::from_fn(|i| theta[i] + bt[i]),
                 torque_offset: std::array::from_fn(|i| torque_offset[i] + offset[i]),
             },
@@ -629,9 +631,9 @@ mod tests {
         (Controller::new(kind, &cfg.control, &p, d.clone()), p, d)
     }
 
-    fn torque(c: Command) -> Joints {
+    fn torque(c: Actuation) -> Joints {
         match c {
-            Command::Torque { tau } => tau,
+            Actuation::Torque { tau } => tau,
             other => panic!("expected torque, got {other:?}"),
         }
     }
@@ -645,7 +647,7 @@ mod tests {
             let m = JointMeasurements::at_rest(&Q0, &g, &p);
             let out = c.step(&m, &Reference::hold(Q0), 0.002);
             match out {
-                Command::Torque { tau } => {
+                Actuation::Torque { tau } => {
                     for i in 0..6 {
                         assert!(
                             (tau[i] - g[i]).abs() < 1e-9,
@@ -653,7 +655,7 @@ mod tests {
                         );
                     }
                 }
-                Command::Position {
+                Actuation::Position {
                     theta,
                     torque_offset,
                 } => {
@@ -700,7 +702,7 @@ mod tests {
         let m = JointMeasurements::at_rest(&Q0, &d.gravity_torque(&Q0), &p);
         let mut r = Reference::hold(Q0);
         r.q_next[2] += 1e-3;
-        let Command::Position { theta, .. } = c.step(&m, &r, 0.002) else {
+        let Actuation::Position { theta, .. } = c.step(&m, &r, 0.002) else {
             panic!()
         };
         assert!(theta[2] > m.theta[2]);
@@ -719,14 +721,14 @@ mod tests {
                 r.qd[i] = s * 50.0;
             }
             match c.step(&m, &r, 0.002) {
-                Command::Torque { tau } => {
+                Actuation::Torque { tau } => {
                     for i in 0..6 {
                         let s = if i % 2 == 0 { 1.0 } else { -1.0 };
                         assert_eq!(tau[i], s * p.torque_limit[i], "{kind} joint {i}");
                     }
                     assert_eq!(c.saturated(), [true; 6]);
                 }
-                Command::Position {
+                Actuation::Position {
                     theta,
                     torque_offset,
                 } => {
@@ -744,7 +746,7 @@ mod tests {
         let m = JointMeasurements::at_rest(&Q0, &[0.0; 6], &p);
         let mut r = Reference::hold(Q0);
         r.q_next[0] = 100.0;
-        let Command::Position { theta, .. } = c.step(&m, &r, 0.002) else {
+        let Actuation::Position { theta, .. } = c.step(&m, &r, 0.002) else {
             panic!()
         };
         assert!(theta[0] <= p.position_limits[0][1] + p.torque_limit[0] / p.stiffness[0]);
@@ -765,8 +767,8 @@ mod tests {
             assert!(out.is_finite());
             assert_eq!(c.fault(), Some(ControlFault::NonFiniteMeasurement));
             match out {
-                Command::Torque { tau } => assert_eq!(tau, [0.0; 6], "{kind}"),
-                Command::Position { .. } => assert_eq!(out, before, "{kind} holds"),
+                Actuation::Torque { tau } => assert_eq!(tau, [0.0; 6], "{kind}"),
+                Actuation::Position { .. } => assert_eq!(out, before, "{kind} holds"),
             }
             // Latched: good input keeps the safe command until the fault is cleared.
             assert_eq!(c.step(&good, &r, 0.002), out);
@@ -788,7 +790,7 @@ mod tests {
             }
             let want = c.law(&good, &r);
             match (last, want) {
-                (Command::Torque { tau: a }, Command::Torque { tau: b }) => {
+                (Actuation::Torque { tau: a }, Actuation::Torque { tau: b }) => {
                     for i in 0..6 {
                         assert!((a[i] - b[i]).abs() < 1e-3, "{kind}");
                     }
@@ -908,8 +910,8 @@ mod tests {
             if prev_kind.is_position_mode() == next.is_position_mode() {
                 assert_eq!(first, last, "{prev_kind} -> {next}");
             } else if let (
-                Command::Torque { tau },
-                Command::Position {
+                Actuation::Torque { tau },
+                Actuation::Position {
                     theta,
                     torque_offset,
                 },
@@ -918,7 +920,7 @@ mod tests {
                 // CST → CSP: the motor held where it is, the last torque as the offset.
                 assert_eq!(theta, m.theta);
                 assert_eq!(torque_offset, tau);
-            } else if let (Command::Position { .. }, Command::Torque { tau }) = (last, first) {
+            } else if let (Actuation::Position { .. }, Actuation::Torque { tau }) = (last, first) {
                 // CSP → CST: the torque the drive's PD was producing.
                 assert_eq!(tau, c.torque_of(&last, &m));
             }
@@ -929,17 +931,17 @@ mod tests {
             }
             let want = c.saturate(c.law(&m, &r));
             match (out, want) {
-                (Command::Torque { tau: a }, Command::Torque { tau: b }) => {
+                (Actuation::Torque { tau: a }, Actuation::Torque { tau: b }) => {
                     for i in 0..6 {
                         assert!((a[i] - b[i]).abs() < 1e-2 * (1.0 + b[i].abs()), "{next}");
                     }
                 }
                 (
-                    Command::Position {
+                    Actuation::Position {
                         theta: a,
                         torque_offset: ao,
                     },
-                    Command::Position {
+                    Actuation::Position {
                         theta: b,
                         torque_offset: bo,
                     },
@@ -988,10 +990,10 @@ mod tests {
                 let out = c.step(&m, &r, dt);
                 prop_assert!(out.is_finite());
                 match out {
-                    Command::Torque { tau } => for i in 0..6 {
+                    Actuation::Torque { tau } => for i in 0..6 {
                         prop_assert!(tau[i].abs() <= p.torque_limit[i]);
                     },
-                    Command::Position { theta, torque_offset } => for i in 0..6 {
+                    Actuation::Position { theta, torque_offset } => for i in 0..6 {
                         let [lo, hi] = p.position_limits[i];
                         let defl = p.torque_limit[i] / p.stiffness[i];
                         prop_assert!(theta[i] >= lo - defl && theta[i] <= hi + defl);
@@ -1024,7 +1026,7 @@ mod tests {
         let n_sub = (period / sub).round() as usize;
         let sub_per_tick = (drive_tick / sub).round() as usize;
         let (mut q, mut qd, mut th, mut thd) = ([0.0; 6], [0.0; 6], [0.0; 6], [0.0; 6]);
-        let mut applied = Command::Torque { tau: [0.0; 6] };
+        let mut applied = Actuation::Torque { tau: [0.0; 6] };
         let mut pending = applied;
         let mut tau_m = [0.0; 6];
         let mut drive_taud = [crate::control::estimator::DiffFilter::new(1000.0); 6];
@@ -1059,7 +1061,7 @@ mod tests {
                 }
             }
             applied = pending;
-            if let Command::Position { theta, .. } = applied {
+            if let Actuation::Position { theta, .. } = applied {
                 if let Some(pt) = prev_target {
                     target_rate = std::array::from_fn(|i| (theta[i] - pt[i]) / period);
                 }
@@ -1074,14 +1076,14 @@ mod tests {
                         drive_taud_v[i] = drive_taud[i].update(tau_i, drive_tick);
                     }
                     tau_m = match applied {
-                        Command::Torque { tau } => match c.drive_torque_loop() {
+                        Actuation::Torque { tau } => match c.drive_torque_loop() {
                             Some(l) => std::array::from_fn(|i| {
                                 let tau_i = cfg.joints[i].stiffness * (th[i] - q[i]);
                                 eq17::fast(tau[i], tau_i, drive_taud_v[i], l.k_tau[i], l.d_tau[i])
                             }),
                             None => tau,
                         },
-                        Command::Position {
+                        Actuation::Position {
                             theta,
                             torque_offset,
                         } => match (c.drive_composite_loop(), c.drive_torque_loop()) {

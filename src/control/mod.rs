@@ -15,7 +15,7 @@
 //! ## Data flow per bus cycle
 //! ```text
 //! TPDOs (θ, isq, τ) ─► Estimator ─► JointMeasurements ─┐
-//!                                                      ├─► Controller::step ─► Command ─► RPDOs
+//!                                                      ├─► Controller::step ─► Actuation ─► RPDOs
 //! Trajectory::reference(t, T) ─────► Reference ────────┘                     (CST torque / CSP position)
 //!  or ReferenceSource (jog engine)
 //! each cycle: Metrics::record(t, reference, measurements)
@@ -42,7 +42,7 @@ pub mod trajectory;
 pub use crate::config::control::{
     ControlConfig, ControllerKind, EstimatorConfig, PdGains, SpGains,
 };
-pub use controllers::{Command, ControlFault, Controller};
+pub use controllers::{Actuation, ControlFault, Controller};
 pub use estimator::{Estimator, EstimatorError, RawSample};
 pub use jog::{
     JogEngine, JogError, JogFrame, JogInput, JogLimits, JogStatus, JogWarning, Singularity,
