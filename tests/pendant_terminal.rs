@@ -562,9 +562,20 @@ fn pendant_jogs_stops_resizes_and_quits() {
     // q quits and gives the terminal back.
     tmux.keys(&["q"]);
     let s = tmux.wait_text("quit", &["PENDANT-EXIT=0"]);
-    assert!(
-        !s.join("\n").contains("phase RUNNING"),
-        "the alternate screen is gone:\n{}",
+    // The terminal is given back: out of the alternate screen, cursor shown. Asked of tmux
+    // itself: what the main screen shows afterwards depends on tmux (after a resize in the
+    // alternate screen its saved main grid may carry rows of the last frame).
+    let flags = tmux.run(&[
+        "display-message",
+        "-p",
+        "-t",
+        "p",
+        "#{alternate_on} #{cursor_flag}",
+    ]);
+    assert_eq!(
+        flags.trim(),
+        "0 1",
+        "alternate screen / cursor after quitting:\n{}",
         s.join("\n")
     );
 }
