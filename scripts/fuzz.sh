@@ -1,5 +1,7 @@
 #!/usr/bin/env bash
-# Runs every cargo-fuzz target in fuzz/fuzz_targets for SECONDS each (default 10).
+# Runs every cargo-fuzz target in fuzz/fuzz_targets for SECONDS each (default 10), or, with
+# `--runs N`, for N executions each (the long campaign: `scripts/fuzz.sh --runs 10000000`), and
+# prints one line per target with the executions, the time and the rate libFuzzer reported.
 #
 # cargo fuzz needs nightly compiler features (sanitizers, -Z flags). CI machines may have only
 # the stable toolchain and nothing can be downloaded, so RUSTC_BOOTSTRAP=1 unlocks those
@@ -14,10 +16,22 @@
 # fuzz/corpus/TARGET/, which .gitignore keeps out of the repository.
 set -euo pipefail
 
-SECONDS_PER_TARGET="${1:-10}"
-if ! [[ "$SECONDS_PER_TARGET" =~ ^[0-9]+$ ]] || [ "$SECONDS_PER_TARGET" -lt 1 ]; then
-    echo "usage: $0 [SECONDS]   (whole seconds per target, default 10)" >&2
+usage() {
+    echo "usage: $0 [SECONDS] | --runs N [TARGET...]   (whole seconds per target, default 10;" >&2
+    echo "       or N executions per target, optionally only the named targets)" >&2
     exit 2
+}
+RUNS=
+SECONDS_PER_TARGET=10
+ONLY=()
+if [ "${1:-}" = --runs ]; then
+    RUNS="${2:-}"
+    [[ "$RUNS" =~ ^[0-9]+$ ]] && [ "$RUNS" -ge 1 ] || usage
+    shift 2
+    ONLY=("$@")
+elif [ $# -gt 0 ]; then
+    SECONDS_PER_TARGET="$1"
+    [[ "$SECONDS_PER_TARGET" =~ ^[0-9]+$ ]] && [ "$SECONDS_PER_TARGET" -ge 1 ] || usage
 fi
 
 cd "$(dirname "$0")/.."
@@ -42,7 +56,15 @@ if [ "${#TARGETS[@]}" -eq 0 ]; then
     exit 1
 fi
 
+if [ "${#ONLY[@]}" -gt 0 ]; then
+    for t in "${ONLY[@]}"; do
+        printf '%s\n' "${TARGETS[@]}" | grep -qx "$t" || { echo "fuzz.sh: no target '$t'" >&2; exit 2; }
+    done
+    TARGETS=("${ONLY[@]}")
+fi
+
 failed=()
+summary=()
 for target in "${TARGETS[@]}"; do
     # New inputs go to corpus/TARGET (git-ignored); the committed seeds in seeds/TARGET, if
     # any, are read as a second corpus and never written to.
@@ -51,14 +73,29 @@ for target in "${TARGETS[@]}"; do
     if [ -d "seeds/$target" ]; then
         corpora+=("seeds/$target")
     fi
-    echo "=== fuzzing $target for ${SECONDS_PER_TARGET}s (corpora: ${corpora[*]}) ==="
-    if cargo "${TOOLCHAIN[@]}" fuzz run "$target" "${corpora[@]}" -- -max_total_time="$SECONDS_PER_TARGET"; then
+    if [ -n "$RUNS" ]; then
+        limit=(-runs="$RUNS")
+        echo "=== fuzzing $target for $RUNS executions (corpora: ${corpora[*]}) ==="
+    else
+        limit=(-max_total_time="$SECONDS_PER_TARGET")
+        echo "=== fuzzing $target for ${SECONDS_PER_TARGET}s (corpora: ${corpora[*]}) ==="
+    fi
+    log=$(mktemp "${TMPDIR:-/tmp}/urcan-fuzz-$target.XXXXXX")
+    # -print_final_stats: libFuzzer's own count of executions and time, for the summary.
+    if cargo "${TOOLCHAIN[@]}" fuzz run "$target" "${corpora[@]}" -- "${limit[@]}" -print_final_stats=1 2>&1 | tee "$log" >&2; then
         echo "=== $target: no crash ==="
+        runs=$(sed -n 's/^stat::number_of_executed_units: *//p' "$log" | tail -1)
+        secs=$(sed -n 's/^Done [0-9]* runs in \([0-9]*\) second.*/\1/p' "$log" | tail -1)
+        rate=$(sed -n 's/^stat::average_exec_per_sec: *//p' "$log" | tail -1)
+        summary+=("$target: ${runs:-?} executions in ${secs:-?} s (${rate:-?}/s), no crash")
     else
         echo "=== $target: FAILED (see fuzz/artifacts/$target/) ===" >&2
         failed+=("$target")
     fi
+    rm -f "$log"
 done
+
+printf '%s\n' "${summary[@]}"
 
 if [ "${#failed[@]}" -gt 0 ]; then
     echo "fuzz.sh: ${#failed[@]} of ${#TARGETS[@]} target(s) failed: ${failed[*]}" >&2
