@@ -1,88 +1,16 @@
-//! PDOs (CiA 301 §7.2.2): mappings, packing to and from the object dictionary, and the TPDO
-//! transmission scheduler.
+//! PDOs (CiA 301 §7.2.2): packing frames to and from the object dictionary by a mapping, and
+//! the TPDO transmission scheduler. The mapping types themselves ([`PdoMapping`],
+//! [`MappingEntry`], [`PdoDirection`]) are defined in `od::mapping`, below this module, because
+//! the dictionary validates writes to its mapping parameters; they are re-exported here.
 //!
 //! A PDO is a bare ≤ 8-byte frame whose layout is only known from its mapping, so packing is
 //! done bit by bit (LSB first, CiA 301 §7.2.2.1) and the mapping is validated once, when the
 //! master writes it, not on every frame.
 
-use std::fmt;
-
 use super::abort::AbortCode;
-use super::od::{DataType, ObjectDictionary, Value};
+pub use super::od::mapping::{MappingEntry, PdoDirection, PdoMapping, MAX_PDO_BITS};
+use super::od::{ObjectDictionary, Value};
 use super::Micros;
-
-/// PDO direction, seen from the device owning the dictionary.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub enum PdoDirection {
-    /// Receive PDO: the device consumes it and writes mapped objects.
-    Rx,
-    /// Transmit PDO: the device produces it from mapped objects.
-    Tx,
-}
-
-/// Largest PDO payload on classic CAN, in bits.
-pub const MAX_PDO_BITS: u32 = 64;
-
-/// One mapped object: `index << 16 | sub << 8 | bit length` in 0x1600/0x1A00.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub struct MappingEntry {
-    /// Object index.
-    pub index: u16,
-    /// Sub-index.
-    pub sub: u8,
-    /// Length in bits.
-    pub bits: u8,
-}
-
-impl MappingEntry {
-    /// An entry.
-    pub fn new(index: u16, sub: u8, bits: u8) -> Self {
-        Self { index, sub, bits }
-    }
-
-    /// Parses a mapping-parameter value.
-    pub fn from_u32(v: u32) -> Self {
-        Self {
-            index: (v >> 16) as u16,
-            sub: (v >> 8) as u8,
-            bits: v as u8,
-        }
-    }
-
-    /// The mapping-parameter value.
-    pub fn to_u32(self) -> u32 {
-        (u32::from(self.index) << 16) | (u32::from(self.sub) << 8) | u32::from(self.bits)
-    }
-
-    /// Checks that the object exists, may be mapped in this direction, and that the bit length
-    /// equals its type's size. Returns the type.
-    pub fn validate(
-        &self,
-        od: &ObjectDictionary,
-        dir: PdoDirection,
-    ) -> Result<DataType, AbortCode> {
-        let e = od.entry(self.index, self.sub)?;
-        let access_ok = match dir {
-            PdoDirection::Rx => e.access.writable(),
-            PdoDirection::Tx => e.access.readable(),
-        };
-        if !e.pdo_mappable || !access_ok {
-            return Err(AbortCode::CannotBeMapped);
-        }
-        let ty = e.data_type();
-        match ty.bit_size() {
-            None => Err(AbortCode::CannotBeMapped),
-            Some(b) if b != u32::from(self.bits) => Err(AbortCode::GeneralParameterIncompatibility),
-            Some(_) => Ok(ty),
-        }
-    }
-}
-
-impl fmt::Display for MappingEntry {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "0x{:04X}:{} ({} bits)", self.index, self.sub, self.bits)
-    }
-}
 
 /// Why a received PDO could not be applied.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
@@ -129,12 +57,6 @@ impl PdoError {
     }
 }
 
-/// An ordered PDO mapping.
-#[derive(Debug, Clone, PartialEq, Eq, Default)]
-pub struct PdoMapping {
-    entries: Vec<MappingEntry>,
-}
-
 fn mask(bits: u32) -> u64 {
     if bits >= 64 {
         u64::MAX
@@ -144,49 +66,6 @@ fn mask(bits: u32) -> u64 {
 }
 
 impl PdoMapping {
-    /// A mapping (not yet validated).
-    pub fn new(entries: Vec<MappingEntry>) -> Self {
-        Self { entries }
-    }
-
-    /// Reads the mapping stored at `mapping_index` (0x1600.. / 0x1A00..), sub 0 entries.
-    pub fn from_od(od: &ObjectDictionary, mapping_index: u16) -> Result<Self, AbortCode> {
-        let n = od.get_u64(mapping_index, 0)? as u8;
-        let entries = (1..=n)
-            .map(|s| {
-                od.get_u64(mapping_index, s)
-                    .map(|v| MappingEntry::from_u32(v as u32))
-            })
-            .collect::<Result<_, _>>()?;
-        Ok(Self { entries })
-    }
-
-    /// The entries in PDO order.
-    pub fn entries(&self) -> &[MappingEntry] {
-        &self.entries
-    }
-
-    /// Sum of the entries' bit lengths.
-    pub fn total_bits(&self) -> u32 {
-        self.entries.iter().map(|e| u32::from(e.bits)).sum()
-    }
-
-    /// PDO length in bytes.
-    pub fn byte_len(&self) -> usize {
-        self.total_bits().div_ceil(8) as usize
-    }
-
-    /// Validates every entry and the total length (≤ 64 bits, abort 0x06040042 otherwise).
-    pub fn validate(&self, od: &ObjectDictionary, dir: PdoDirection) -> Result<(), AbortCode> {
-        if self.entries.len() > 8 || self.total_bits() > MAX_PDO_BITS {
-            return Err(AbortCode::MappingLengthExceeded);
-        }
-        for e in &self.entries {
-            e.validate(od, dir)?;
-        }
-        Ok(())
-    }
-
     /// Builds the PDO payload from the dictionary's current values into `out` (bytes past the
     /// payload are zero) and returns its length, [`PdoMapping::byte_len`]: no allocation, so a
     /// drive's SYNC can pack every TPDO into a stack buffer. Assumes a mapping validated for
@@ -196,7 +75,7 @@ impl PdoMapping {
         self.check_length()?;
         let mut whole = 0u64;
         let mut offset = 0u32;
-        for e in &self.entries {
+        for e in self.entries() {
             let v = od.get(e.index, e.sub).map_err(|code| PdoError::Object {
                 index: e.index,
                 sub: e.sub,
@@ -227,7 +106,7 @@ impl PdoMapping {
     /// At most 8 entries and 64 bits (what [`PdoMapping::validate`] enforces), checked again
     /// when packing and unpacking a mapping nobody validated.
     fn check_length(&self) -> Result<(), PdoError> {
-        if self.entries.len() > 8 || self.total_bits() > MAX_PDO_BITS {
+        if self.entries().len() > 8 || self.total_bits() > MAX_PDO_BITS {
             return Err(PdoError::Object {
                 index: 0,
                 sub: 0,
@@ -259,13 +138,13 @@ impl PdoMapping {
         b[..data.len()].copy_from_slice(data);
         let whole = u64::from_le_bytes(b);
         let mut offset = 0u32;
-        for e in &self.entries {
+        for e in self.entries() {
             let v = Self::decode(od, e, whole, offset)?;
             od.check(e.index, e.sub, &v).map_err(|code| e.error(code))?;
             offset += u32::from(e.bits);
         }
         let mut offset = 0u32;
-        for e in &self.entries {
+        for e in self.entries() {
             let v = Self::decode(od, e, whole, offset)?;
             od.set(e.index, e.sub, v).map_err(|code| e.error(code))?;
             offset += u32::from(e.bits);

@@ -8,7 +8,7 @@
 use super::{Access, Entry, Object, ObjectDictionary, ObjectKind, Value};
 use crate::canopen::abort::AbortCode;
 use crate::canopen::cob::{self, NodeId};
-use crate::canopen::pdo::{MappingEntry, PdoDirection, PdoMapping};
+use crate::canopen::od::mapping::{MappingEntry, PdoDirection, PdoMapping};
 
 /// COB-ID bit 31: the PDO (or EMCY, SYNC consumer) is not valid.
 pub const COB_ID_INVALID: u32 = 1 << 31;

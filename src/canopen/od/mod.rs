@@ -8,6 +8,7 @@
 //! access rights (a read-only statusword is written by the drive itself) but not types.
 
 pub mod comm;
+pub mod mapping;
 mod value;
 
 pub use comm::Identity;
