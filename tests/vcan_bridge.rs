@@ -753,10 +753,19 @@ fn bridge_latency_over_ten_thousand_cycles() {
     let cfg = config(&dir, "");
     let cycles_wanted = 10_000.0;
     let secs = cycles_wanted * sync_us() as f64 * 1e-6 + 1.0;
-    let mut emu = emulator(&dir, &cfg, &[]);
+    // In the guest the run is bus-paced: its whole-machine stalls (140–380 ms seen on a loaded
+    // host) would end a wall-clock run with a missing-TPDO fault, and this is a benchmark that
+    // prints, not a test of the machine. The latency it prints is still SYNC → last RPDO on the
+    // wall; held cycles show in the jitter and in `held_cycles`.
+    let paced = in_guest();
+    let mut emu = emulator(&dir, &cfg, if paced { &["--clock", "sync"] } else { &[] });
     let d = format!("{secs:.1}");
-    let mut run = bridge(&dir, &cfg, &["--controller", "pd", "--duration", &d]);
-    let st = run.wait(Duration::from_secs_f64(secs + 90.0));
+    let mut args = vec!["--controller", "pd", "--duration", &d];
+    if paced {
+        args.extend(["--pace", "bus"]);
+    }
+    let mut run = bridge(&dir, &cfg, &args);
+    let st = run.wait(Duration::from_secs_f64(secs * 4.0 + 120.0));
     assert!(
         st.success(),
         "urcan run exited with {st}\n{}\n{}",
@@ -771,7 +780,7 @@ fn bridge_latency_over_ten_thousand_cycles() {
     println!(
         "vcan latency ({}, SYNC every {} us, guest={}): {cycles} cycles, {} complete, {} TPDOs missing, {} late; \
          SYNC->last RPDO p50 {} us p99 {} us max {} us ({} samples); SYNC jitter p50 {} us p99 {} us max {} us; \
-         compute p50 {} us p99 {} us",
+         compute p50 {} us p99 {} us; {} cycles held ({} ms)",
         iface(),
         sync_us(),
         std::env::var("URCAN_IN_GUEST").unwrap_or_else(|_| "0".into()),
@@ -787,6 +796,8 @@ fn bridge_latency_over_ten_thousand_cycles() {
         jit["max"],
         cmp["p50"],
         cmp["p99"],
+        r["held_cycles"],
+        r["held_ms"],
     );
     // A benchmark that prints: how many cycles fit in the time, and how late they were,
     // measure the machine. Only the function is asserted — the run completed, cleanly, and
@@ -1015,15 +1026,20 @@ fn bus_off_error_frame_faults_the_bridge() {
 
 /// Starts the emulator (with `fault`) and a 12 s `pd` hold run that must end cleanly: for
 /// faults the bridge rides through. Returns (bridge, emulator, report).
-fn ridden_run(test: &str, fault: &[&str]) -> Option<(Proc, Proc, serde_json::Value)> {
-    if skip_unless_realtime(test) {
-        return None;
-    }
+fn ridden_run(test: &str, fault: &[&str]) -> (Proc, Proc, serde_json::Value) {
     let dir = workdir(test);
     let cfg = config(&dir, "");
-    let emu = emulator(&dir, &cfg, fault);
-    let mut run = bridge(&dir, &cfg, &["--controller", "pd", "--duration", "12"]);
-    let st = run.wait(Duration::from_secs(90));
+    // Bus-paced (the emulator's times, `4@6`, are then SYNC-paced too): a run that must ride
+    // a fault through must not be ended by a stall of a slow or loaded machine instead.
+    let mut args = vec!["--clock", "sync"];
+    args.extend_from_slice(fault);
+    let emu = emulator(&dir, &cfg, &args);
+    let mut run = bridge(
+        &dir,
+        &cfg,
+        &["--controller", "pd", "--duration", "12", "--pace", "bus"],
+    );
+    let st = run.wait(Duration::from_secs(300));
     let r = report(&run);
     assert!(
         st.success(),
@@ -1033,7 +1049,7 @@ fn ridden_run(test: &str, fault: &[&str]) -> Option<(Proc, Proc, serde_json::Val
     );
     assert!(r["fault"].is_null(), "fault: {r}");
     assert_eq!(r["phase"], "stopped", "{r}");
-    Some((run, emu, r))
+    (run, emu, r)
 }
 
 /// Must-show 5c: node 4 reboots mid-run (boot-up on the wire at 6 s of emulator time): the
@@ -1042,9 +1058,7 @@ fn ridden_run(test: &str, fault: &[&str]) -> Option<(Proc, Proc, serde_json::Val
 #[test]
 #[ignore = "needs vcan: run by scripts/vcan-tests.sh"]
 fn drive_reboot_on_the_wire_is_recovered() {
-    let Some((run, mut emu, r)) = ridden_run("reboot", &["--reboot", "4@6"]) else {
-        return;
-    };
+    let (run, mut emu, r) = ridden_run("reboot", &["--reboot", "4@6"]);
     let err = run.stderr();
     let at = err
         .find("rebooted mid-run")
@@ -1072,9 +1086,7 @@ fn drive_reboot_on_the_wire_is_recovered() {
 fn tpdo_burst_below_the_limit_is_ridden_through() {
     let burst_s = 1.5 * sync_us() as f64 * 1e-6;
     let window = format!("3@6..{:.4}", 6.0 + burst_s);
-    let Some((run, mut emu, r)) = ridden_run("burst", &["--silent", &window]) else {
-        return;
-    };
+    let (run, mut emu, r) = ridden_run("burst", &["--silent", &window]);
     assert!(num(&r, &["tpdo_missing"]) >= 1.0, "{r}");
     assert!(
         run.stderr().contains("node 3: TPDO1 missing at cycle"),
@@ -1238,12 +1250,13 @@ fn rot_between(a: [f64; 3], b: [f64; 3]) -> f64 {
 #[test]
 #[ignore = "needs vcan: run by scripts/vcan-tests.sh"]
 fn jog_over_the_control_socket_on_the_wire() {
-    if skip_unless_realtime("jog_over_the_control_socket_on_the_wire") {
-        return;
-    }
     let dir = workdir("jog");
     let cfg = config(&dir, "");
-    let mut emu = emulator(&dir, &cfg, &[]);
+    // Bus-paced, like the circle test: a stall of a slow or loaded machine holds the cycle
+    // instead of faulting it. The jog client streams for a wall-clock second, so a held cycle
+    // shortens the commanded travel: the test compares the measured TCP with the *commanded*
+    // one (the reference's TCP in `urcan status`), not with speed × duration.
+    let mut emu = emulator(&dir, &cfg, &["--clock", "sync"]);
     let sock = dir.join("urcan.sock");
     let mut run = bridge(
         &dir,
@@ -1255,6 +1268,8 @@ fn jog_over_the_control_socket_on_the_wire() {
             "pd-drive",
             "--socket",
             sock.to_str().unwrap(),
+            "--pace",
+            "bus",
         ],
     );
     let t0 = Instant::now();
@@ -1272,14 +1287,14 @@ fn jog_over_the_control_socket_on_the_wire() {
             }
         }
         assert!(
-            t0.elapsed() < Duration::from_secs(60),
+            t0.elapsed() < Duration::from_secs(120),
             "bridge not running: {}",
             tail(&run.stderr(), 30)
         );
         sleep(Duration::from_millis(100));
     }
-    // The guest's stalls stretch a 1 s stream by a few tens of ms (0.05 m/s × 40 ms = 2 mm).
-    let tol = if in_guest() { 5e-3 } else { 2e-3 };
+    // Half a second of cycles (not of wall time) for the elastic joints to settle.
+    let settle_cycles = (0.5e6 / f64::from(sync_us())).ceil();
     let jog = |args: &[&str]| {
         let before = status_json(&sock);
         let mut a = vec!["jog", "--socket", sock.to_str().unwrap()];
@@ -1294,37 +1309,106 @@ fn jog_over_the_control_socket_on_the_wire() {
             "jog {args:?}: {}",
             String::from_utf8_lossy(&o.stdout).trim()
         );
-        // Let the elastic joints settle before the measurement.
-        sleep(Duration::from_millis(500));
-        let after = status_json(&sock);
+        let c0 = num(&status_json(&sock), &["stats", "cycles"]);
+        let t = Instant::now();
+        let after = loop {
+            let s = status_json(&sock);
+            if num(&s, &["stats", "cycles"]) >= c0 + settle_cycles && s["motion"]["busy"] == false {
+                break s;
+            }
+            assert!(t.elapsed() < Duration::from_secs(120), "never settled: {s}");
+            sleep(Duration::from_millis(50));
+        };
         eprintln!(
-            "  status after: {} {}",
-            after["tcp"]["position"], after["tcp"]["rotvec"]
+            "  status after: measured {} {}, commanded {} {}, {} cycles",
+            after["tcp"]["position"],
+            after["tcp"]["rotvec"],
+            after["motion"]["tcp_ref"]["position"],
+            after["motion"]["tcp_ref"]["rotvec"],
+            after["stats"]["cycles"],
         );
         (before, after)
     };
+    let v = |s: &serde_json::Value, path: &[&str]| {
+        let mut x = s;
+        for k in path {
+            x = &x[*k];
+        }
+        nalgebra::Vector3::from(vec3(x))
+    };
+    let measured = |b: &serde_json::Value, a: &serde_json::Value| {
+        v(a, &["tcp", "position"]) - v(b, &["tcp", "position"])
+    };
+    let commanded = |b: &serde_json::Value, a: &serde_json::Value| {
+        v(a, &["motion", "tcp_ref", "position"]) - v(b, &["motion", "tcp_ref", "position"])
+    };
+    // The commanded travel of a 1 s jog at 0.05 m/s. Bus-paced, its length depends on how many
+    // cycles ran while the client streamed for its wall-clock second: ~50 mm on a quiet
+    // machine, 11.6 mm in the guest on a host at load 7 (every cycle held, 3x slower than real
+    // time). So the bounds are: it moved (2 mm), and never faster than commanded over the
+    // cycles that ran between the two status reads (the virtual time, cycles × period).
+    let check_travel = |along: f64, b: &serde_json::Value, a: &serde_json::Value, what: &str| {
+        let cycles = num(a, &["stats", "cycles"]) - num(b, &["stats", "cycles"]);
+        let virtual_s = cycles * f64::from(sync_us()) * 1e-6;
+        eprintln!(
+            "  {what}: commanded {:.2} mm in {cycles} cycles",
+            along * 1e3
+        );
+        assert!(
+            along >= 2e-3 && along <= 0.05 * virtual_s + 1e-4,
+            "{what}: commanded travel {along} m, expected 2 mm..={} m ({cycles} cycles)",
+            0.05 * virtual_s
+        );
+    };
+    let tracked = |m: nalgebra::Vector3<f64>, c: nalgebra::Vector3<f64>, what: &str| {
+        assert!(
+            (m - c).norm() < 2e-3,
+            "{what}: measured travel {m:?} vs commanded {c:?}"
+        );
+    };
     // Base X.
     let (b, a) = jog(&["--linear", "0.05,0,0", "--frame", "base", "--for", "1s"]);
-    let (p0, p1) = (vec3(&b["tcp"]["position"]), vec3(&a["tcp"]["position"]));
-    let d = [p1[0] - p0[0], p1[1] - p0[1], p1[2] - p0[2]];
-    assert!((d[0] - 0.05).abs() < tol, "base X travel {d:?}");
-    assert!(d[1].hypot(d[2]) < 1e-3, "off axis {d:?}");
+    let (m, c) = (measured(&b, &a), commanded(&b, &a));
+    check_travel(c[0], &b, &a, "base X");
+    assert!(c[1].hypot(c[2]) < 1e-4, "commanded off axis {c:?}");
+    assert!(m[1].hypot(m[2]) < 1e-3, "measured off axis {m:?}");
+    tracked(m, c, "base X");
     let r = rot_between(vec3(&b["tcp"]["rotvec"]), vec3(&a["tcp"]["rotvec"]));
     assert!(r < 1e-3, "orientation change {r} rad");
     // Tool Z.
     let (b, a) = jog(&["--linear", "0,0,0.05", "--frame", "tool", "--for", "1s"]);
-    let rb =
-        urcan::model::pose::rotvec_to_matrix(&nalgebra::Vector3::from(vec3(&b["tcp"]["rotvec"])));
-    let d = nalgebra::Vector3::from(vec3(&a["tcp"]["position"]))
-        - nalgebra::Vector3::from(vec3(&b["tcp"]["position"]));
-    let along = rb.column(2).dot(&d);
-    assert!((along - 0.05).abs() < tol, "tool Z travel {along}");
-    assert!((d - rb.column(2) * along).norm() < 1e-3, "off axis {d:?}");
-    // Rotation about tool Z keeps the TCP.
+    let rb = urcan::model::pose::rotvec_to_matrix(&v(&b, &["motion", "tcp_ref", "rotvec"]));
+    let (m, c) = (measured(&b, &a), commanded(&b, &a));
+    let along = rb.column(2).dot(&c);
+    check_travel(along, &b, &a, "tool Z");
+    assert!(
+        (c - rb.column(2) * along).norm() < 1e-4,
+        "commanded off axis {c:?}"
+    );
+    let m_along = rb.column(2).dot(&m);
+    assert!(
+        (m - rb.column(2) * m_along).norm() < 1e-3,
+        "measured off axis {m:?}"
+    );
+    tracked(m, c, "tool Z");
+    // Rotation about tool Z keeps the TCP, commanded and measured.
     let (b, a) = jog(&["--angular", "0,0,0.5", "--frame", "tool", "--for", "1s"]);
-    let d = nalgebra::Vector3::from(vec3(&a["tcp"]["position"]))
-        - nalgebra::Vector3::from(vec3(&b["tcp"]["position"]));
-    assert!(d.norm() < 1e-3, "TCP moved {d:?} during a rotation");
+    let (m, c) = (measured(&b, &a), commanded(&b, &a));
+    assert!(
+        c.norm() < 1e-4,
+        "commanded TCP moved {c:?} during a rotation"
+    );
+    assert!(m.norm() < 1e-3, "TCP moved {m:?} during a rotation");
+    let turned = rot_between(
+        vec3(&b["motion"]["tcp_ref"]["rotvec"]),
+        vec3(&a["motion"]["tcp_ref"]["rotvec"]),
+    );
+    let cycles = num(&a, &["stats", "cycles"]) - num(&b, &["stats", "cycles"]);
+    let virtual_s = cycles * f64::from(sync_us()) * 1e-6;
+    assert!(
+        turned >= 0.02 && turned <= 0.5 * virtual_s + 1e-3,
+        "commanded rotation {turned} rad at 0.5 rad/s, {cycles} cycles"
+    );
     // A request over the limit is refused by name.
     let o = Command::new(URCAN)
         .args([

@@ -19,6 +19,11 @@ What python-canopen 2.4.1's LocalNode does and does not do (so this script suppl
   in the previous cycle (mapping 0x1600) is applied (CiA 301 synchronous RPDO); a minimal CiA 402
   state machine follows the controlword, and TPDO2 (0x1A01) is sent when the statusword changes.
 
+The bridge runs bus-paced (`urcan run --pace bus`, the emulator on `--clock sync`): each SYNC
+waits for the previous cycle's TPDOs, so a stall of a slow or loaded machine (or of Python's
+callbacks) holds the cycle instead of faulting the run; the check is of the protocol, not of the
+machine's speed.
+
 Run by scripts/vcan-tests.sh as `python3 tests/python/bridge_localnode.py`; exit 0 = pass. Finds
 urcan at $URCAN_BIN, else $CARGO_TARGET_DIR (or target)/release/urcan (vcan-tests.sh builds it).
 """
@@ -257,7 +262,7 @@ def check(local_ids, tmp, urcan):
         if emu_ids:
             emu_out = os.path.join(tmp, "emulate.out")
             emu = subprocess.Popen(
-                [urcan, "emulate", "--iface", IFACE, "--config", cfg, *PLANT,
+                [urcan, "emulate", "--iface", IFACE, "--config", cfg, *PLANT, "--clock", "sync",
                  "--nodes", ",".join(map(str, emu_ids))],
                 stdout=open(emu_out, "w"), stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
             )
@@ -268,12 +273,12 @@ def check(local_ids, tmp, urcan):
         run_out, run_err = os.path.join(tmp, "run.out"), os.path.join(tmp, "run.err")
         run = subprocess.Popen(
             [urcan, "run", "--iface", IFACE, "--config", cfg, "--controller", "pd",
-             "--duration", str(RUN_S), "--json"],
+             "--duration", str(RUN_S), "--pace", "bus", "--json"],
             stdout=open(run_out, "w"), stderr=open(run_err, "w"), stdin=subprocess.DEVNULL,
         )
         procs.append(run)
         try:
-            rc = run.wait(timeout=90)
+            rc = run.wait(timeout=300)
         except subprocess.TimeoutExpired:
             rc = None
         err = open(run_err).read()
