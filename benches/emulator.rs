@@ -11,6 +11,7 @@
 
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
 use urcan::canopen::CanFrame;
+use urcan::canopen::Monotonic;
 use urcan::config::Config;
 use urcan::emulator::plant::ArmPlant;
 use urcan::emulator::{Emulator, EmulatorOptions, Solver};
@@ -66,8 +67,8 @@ fn bench(c: &mut Criterion) {
                 ..EmulatorOptions::default()
             },
         );
-        e.power_on(0);
-        let mut t = 0u64;
+        e.power_on(Monotonic::from_micros(0));
+        let mut t = Monotonic::ZERO;
         let fr = |id: u16, d: &[u8]| CanFrame::new(id, d).unwrap();
         e.handle(&fr(0, &[1, 0]), t);
         for cw in [6u8, 7, 15] {
@@ -81,7 +82,7 @@ fn bench(c: &mut Criterion) {
         let rpdos: Vec<CanFrame> = (1..=6u16).map(|n| fr(0x200 + n, &[15, 0, 20, 0])).collect();
         // One cycle through the caller-owned-buffer API (allocation-free: tests/alloc_free.rs).
         let mut out = Vec::with_capacity(64);
-        let cycle = |e: &mut Emulator, t: &mut u64, out: &mut Vec<CanFrame>| {
+        let cycle = |e: &mut Emulator, t: &mut Monotonic, out: &mut Vec<CanFrame>| {
             out.clear();
             for f in &rpdos {
                 e.handle_into(f, *t, out);

@@ -84,7 +84,7 @@ pub struct CycleRig {
     /// The emulated drives.
     pub emu: crate::emulator::Emulator,
     /// Bus time of the next SYNC, µs.
-    pub now: u64,
+    pub now: crate::canopen::Monotonic,
     period: u64,
     tpdos: Vec<crate::canopen::CanFrame>,
     /// The master's output, reused every cycle.
@@ -106,15 +106,15 @@ impl CycleRig {
         emu.plant_mut()
             .settle_at(&crate::control::trajectory::COMFORTABLE_POSE);
         let mut ls = Lockstep::new(2, false);
-        let b = emu.power_on(0);
+        let b = emu.power_on(crate::canopen::Monotonic::ZERO);
         ls.inject(1, &b);
-        let s = master.start(0);
+        let s = master.start(crate::canopen::Monotonic::ZERO);
         ls.inject(0, &s);
-        let mut t_end = 0;
+        let mut t_end = crate::canopen::Monotonic::ZERO;
         while master.phase() != Phase::Running {
             t_end += 2000;
             assert!(
-                t_end < 5_000_000,
+                t_end < crate::canopen::Monotonic::from_micros(5_000_000),
                 "the rig did not reach Running: {:?}",
                 master.fault()
             );

@@ -18,10 +18,11 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::hint::black_box;
 use std::sync::atomic::{AtomicU64, Ordering};
+use urcan::canopen::Monotonic;
 
 use urcan::bridge::master::{Command, Master, Phase};
 use urcan::bridge::motion::Motion;
-use urcan::canopen::{CanFrame, Micros};
+use urcan::canopen::CanFrame;
 use urcan::config::Config;
 use urcan::control::jog::{JogFrame, JogInput};
 use urcan::control::{ControllerKind, MotionCommand, Program};
@@ -74,8 +75,8 @@ fn fr(id: u16, d: &[u8]) -> CanFrame {
 fn count(warm: usize, n: usize) -> (u64, u64) {
     let cfg = Config::preset("ur5").unwrap();
     let mut e = Emulator::new(&cfg, EmulatorOptions::default());
-    e.power_on(0);
-    let mut t = 0u64;
+    e.power_on(Monotonic::from_micros(0));
+    let mut t = Monotonic::ZERO;
     e.handle(&fr(0, &[1, 0]), t);
     for cw in [6u8, 7, 15] {
         for node in 1..=6u16 {
@@ -145,7 +146,7 @@ fn zero_allocations_per_sync() {
 struct Loop {
     master: Master,
     emu: Emulator,
-    now: Micros,
+    now: Monotonic,
     to_emu: Vec<CanFrame>,
     to_master: Vec<CanFrame>,
     next: Vec<CanFrame>,
@@ -177,7 +178,7 @@ impl Loop {
         let mut l = Self {
             master,
             emu,
-            now: 0,
+            now: Monotonic::from_micros(0),
             to_emu: Vec::new(),
             to_master: Vec::new(),
             next: Vec::new(),
@@ -185,8 +186,8 @@ impl Loop {
             counting: false,
         };
         // The drives power on before the master is on the bus; its NMT reset reboots them.
-        l.emu.power_on(0);
-        l.to_emu = l.master.start(0);
+        l.emu.power_on(Monotonic::from_micros(0));
+        l.to_emu = l.master.start(Monotonic::from_micros(0));
         l.settle();
         l
     }
@@ -253,7 +254,7 @@ impl Loop {
     fn run_until_running(&mut self) {
         while self.master.phase() != Phase::Running {
             assert!(
-                self.now < 10_000_000,
+                self.now < Monotonic::from_micros(10_000_000),
                 "not running: {:?}",
                 self.master.fault()
             );

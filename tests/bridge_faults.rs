@@ -4,12 +4,13 @@
 //! with a duration does: a stop to Stopped, or the unattended stop after a fault.
 
 use urcan::bridge::master::Phase;
+use urcan::canopen::Monotonic;
 use urcan::config::Config;
 use urcan::control::ControllerKind;
 use urcan::emulator::fault::{AtTime, CorruptPdo, DriveFault, Silence};
 use urcan::harness::sim::{simulate, PathKind, SimOptions, SimReport};
 
-const T_FAULT: u64 = 1_000_000;
+const T_FAULT: Monotonic = Monotonic::from_micros(1_000_000);
 
 fn run(cfg: &Config, f: impl FnOnce(&mut SimOptions)) -> SimReport {
     let mut o = SimOptions::new(ControllerKind::Pd, PathKind::Hold);

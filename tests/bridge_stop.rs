@@ -7,6 +7,7 @@ use urcan::bridge::master::{Command, EventKind as MasterEvent, Master, Phase};
 use urcan::bridge::motion::Motion;
 use urcan::canopen::cia402::DriveState;
 use urcan::canopen::nmt::NmtState;
+use urcan::canopen::Monotonic;
 use urcan::config::Config;
 use urcan::control::ControllerKind;
 use urcan::control::Program;
@@ -22,14 +23,18 @@ fn a_clean_stop_releases_the_drives_heartbeat_consumers() {
     emu.plant_mut()
         .settle_at(&urcan::control::trajectory::COMFORTABLE_POSE);
     let mut ls = Lockstep::new(2, false);
-    let b = emu.power_on(0);
+    let b = emu.power_on(Monotonic::from_micros(0));
     ls.inject(1, &b);
-    let s = master.start(0);
+    let s = master.start(Monotonic::from_micros(0));
     ls.inject(0, &s);
-    let mut t = 0;
+    let mut t = Monotonic::ZERO;
     while master.phase() != Phase::Running {
         t += 2000;
-        assert!(t < 5_000_000, "not Running: {:?}", master.fault());
+        assert!(
+            t < Monotonic::from_micros(5_000_000),
+            "not Running: {:?}",
+            master.fault()
+        );
         let mut peers: [&mut dyn Peer; 2] = [&mut master, &mut emu];
         while ls.step(&mut peers, t) {}
     }
@@ -107,12 +112,12 @@ impl Peer for Gone {
     fn handle_into(
         &mut self,
         _: &urcan::canopen::CanFrame,
-        _: u64,
+        _: Monotonic,
         _: &mut Vec<urcan::canopen::CanFrame>,
     ) {
     }
-    fn poll_into(&mut self, _: u64, _: &mut Vec<urcan::canopen::CanFrame>) {}
-    fn next_deadline(&self) -> Option<u64> {
+    fn poll_into(&mut self, _: Monotonic, _: &mut Vec<urcan::canopen::CanFrame>) {}
+    fn next_deadline(&self) -> Option<Monotonic> {
         None
     }
 }

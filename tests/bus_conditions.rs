@@ -9,6 +9,7 @@ use std::cell::Cell;
 use urcan::bridge::master::{BusCondition, EventKind, Fault, Master, Phase};
 use urcan::bridge::motion::Motion;
 use urcan::bus::{BusErrorKind, ControllerStatus};
+use urcan::canopen::Monotonic;
 use urcan::canopen::{CanFrame, Micros};
 use urcan::config::Config;
 use urcan::control::trajectory::COMFORTABLE_POSE;
@@ -35,7 +36,7 @@ impl Cut<'_> {
 }
 
 impl Peer for Cut<'_> {
-    fn handle_into(&mut self, frame: &CanFrame, now: Micros, out: &mut Vec<CanFrame>) {
+    fn handle_into(&mut self, frame: &CanFrame, now: Monotonic, out: &mut Vec<CanFrame>) {
         if self.off.get() {
             return;
         }
@@ -46,12 +47,12 @@ impl Peer for Cut<'_> {
         self.emu.run_pending_into(out);
         self.gate(out, from)
     }
-    fn poll_into(&mut self, now: Micros, out: &mut Vec<CanFrame>) {
+    fn poll_into(&mut self, now: Monotonic, out: &mut Vec<CanFrame>) {
         let from = out.len();
         self.emu.poll_into(now, out);
         self.gate(out, from)
     }
-    fn next_deadline(&self) -> Option<Micros> {
+    fn next_deadline(&self) -> Option<Monotonic> {
         self.emu.next_deadline()
     }
 }
@@ -88,7 +89,7 @@ fn step_until(
     ls: &mut Lockstep,
     m: &mut Master,
     d: &mut Cut<'_>,
-    until: Micros,
+    until: Monotonic,
     mut done: impl FnMut(&Master) -> bool,
 ) {
     while !done(m) && ls.now() < until {
@@ -100,11 +101,13 @@ fn step_until(
 }
 
 fn boot(ls: &mut Lockstep, m: &mut Master, d: &mut Cut<'_>) {
-    let f = d.emu.power_on(0);
+    let f = d.emu.power_on(Monotonic::from_micros(0));
     ls.inject(1, &f);
-    let f = m.start(1000);
+    let f = m.start(Monotonic::from_micros(1000));
     ls.inject(0, &f);
-    step_until(ls, m, d, 10_000_000, |m| m.phase() == Phase::Running);
+    step_until(ls, m, d, Monotonic::from_micros(10_000_000), |m| {
+        m.phase() == Phase::Running
+    });
     assert_eq!(m.phase(), Phase::Running, "{:?}", m.fault());
 }
 
@@ -229,8 +232,8 @@ fn a_frame_the_transmit_queue_refused_is_counted_and_reported() {
     let cfg = cfg();
     let mut m = master(&cfg);
     let sync = CanFrame::new(0x080, &[]).unwrap();
-    m.send_failed(&sync, 10);
-    m.send_failed(&sync, 20);
+    m.send_failed(&sync, Monotonic::from_micros(10));
+    m.send_failed(&sync, Monotonic::from_micros(20));
     assert_eq!(m.stats().tx_dropped, 2);
     let ev = m.drain_events();
     let shown: Vec<String> = ev.iter().map(|e| e.to_string()).collect();

@@ -10,6 +10,7 @@ mod common;
 
 use common::{first_diff, split};
 use std::time::Duration;
+use urcan::canopen::Monotonic;
 
 use urcan::bridge::master::{Command, Master, Phase};
 use urcan::bridge::motion::Motion;
@@ -50,7 +51,7 @@ struct Rec<'a, P: Peer> {
 }
 
 impl<P: Peer> Peer for Rec<'_, P> {
-    fn handle_into(&mut self, frame: &CanFrame, now: Micros, out: &mut Vec<CanFrame>) {
+    fn handle_into(&mut self, frame: &CanFrame, now: Monotonic, out: &mut Vec<CanFrame>) {
         let from = out.len();
         self.inner.handle_into(frame, now, out);
         self.sent.borrow_mut().extend_from_slice(&out[from..]);
@@ -60,12 +61,12 @@ impl<P: Peer> Peer for Rec<'_, P> {
         self.inner.deferred_into(out);
         self.sent.borrow_mut().extend_from_slice(&out[from..]);
     }
-    fn poll_into(&mut self, now: Micros, out: &mut Vec<CanFrame>) {
+    fn poll_into(&mut self, now: Monotonic, out: &mut Vec<CanFrame>) {
         let from = out.len();
         self.inner.poll_into(now, out);
         self.sent.borrow_mut().extend_from_slice(&out[from..]);
     }
-    fn next_deadline(&self) -> Option<Micros> {
+    fn next_deadline(&self) -> Option<Monotonic> {
         self.inner.next_deadline()
     }
 }
@@ -76,14 +77,14 @@ fn on_the_virtual_clock(cfg: &Config) -> Vec<CanFrame> {
     let sent = std::cell::RefCell::new(Vec::new());
     let mut ls = Lockstep::new(2, false);
     // The drives power on before the master is on the bus: it never sees these boot-ups.
-    let boot = emu.power_on(0);
+    let boot = emu.power_on(Monotonic::from_micros(0));
     sent.borrow_mut().extend_from_slice(&boot);
-    let start = master.start(0);
+    let start = master.start(Monotonic::from_micros(0));
     sent.borrow_mut().extend_from_slice(&start);
     ls.inject(0, &start);
     let mut running_since = None;
     let mut stopped = false;
-    let limit = 30_000_000;
+    let limit = Monotonic::from_micros(30_000_000);
     loop {
         let (phase, due) = (master.phase(), master.tpdos_due_by());
         if phase == Phase::Stopped {

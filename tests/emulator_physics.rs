@@ -4,6 +4,7 @@
 mod common;
 
 use common::*;
+use urcan::canopen::Monotonic;
 use urcan::emulator::plant::ArmPlant;
 use urcan::emulator::EmulatorOptions;
 
@@ -126,7 +127,7 @@ fn gravity_disabled_arm_holds_on_its_brakes() {
     let mut e = booted(EmulatorOptions::default());
     let q0 = e.plant().state().q;
     let th0 = e.plant().state().theta;
-    let mut t = 0;
+    let mut t = Monotonic::ZERO;
     e.handle(&f(0x000, &[0x01, 0x00]), t);
     run_syncs(&mut e, &mut t, 500);
     let s = e.plant().state();
@@ -143,7 +144,7 @@ fn gravity_disabled_arm_holds_on_its_brakes() {
 #[test]
 fn gravity_enabled_zero_torque_arm_falls() {
     let mut e = booted(EmulatorOptions::default());
-    let mut t = 0;
+    let mut t = Monotonic::ZERO;
     let q0 = e.plant().state().q;
     enable_all(&mut e, &mut t, 0);
     for n in e.nodes() {
@@ -165,7 +166,7 @@ fn gravity_enabled_zero_torque_arm_falls() {
 
 /// Brings node 2 (joint index 1) to Operation enabled in CST with its links clamped and
 /// losses off; the torque loop configured over SDO when `loop_gains` is given.
-fn clamped_joint2(loop_gains: Option<(f32, f32)>) -> (urcan::emulator::Emulator, u64) {
+fn clamped_joint2(loop_gains: Option<(f32, f32)>) -> (urcan::emulator::Emulator, Monotonic) {
     let mut e = booted(EmulatorOptions::default());
     {
         let p = e.plant_mut();
@@ -182,7 +183,7 @@ fn clamped_joint2(loop_gains: Option<(f32, f32)>) -> (urcan::emulator::Emulator,
         s.theta[1] = s.q[1];
         p.set_state(s);
     }
-    let mut t = 0;
+    let mut t = Monotonic::ZERO;
     if let Some((kt, dt)) = loop_gains {
         assert_eq!(
             sdo_write(&mut e, 2, 0x2010, 2, &kt.to_le_bytes(), t)[0],

@@ -4,6 +4,7 @@
 
 use urcan::bridge::master::{Command, EventKind, Fault, Master, Phase, Refusal};
 use urcan::bridge::motion::Motion;
+use urcan::canopen::Monotonic;
 use urcan::config::Config;
 use urcan::control::trajectory::{MoveTiming, COMFORTABLE_POSE};
 use urcan::control::{ControllerKind, MotionCommand, Program};
@@ -19,7 +20,7 @@ struct Rig {
 }
 
 impl Rig {
-    fn run_until(&mut self, t: u64) {
+    fn run_until(&mut self, t: Monotonic) {
         let mut peers: [&mut dyn Peer; 2] = [&mut self.master, &mut self.emu];
         while self.ls.step(&mut peers, t) {}
         self.events.extend(self.master.drain_events());
@@ -53,7 +54,7 @@ fn commands_drive_a_running_master_through_a_fault_and_back() {
             faults: FaultPlan {
                 drive_fault: vec![DriveFault {
                     node: 4,
-                    at: 6_000_000,
+                    at: Monotonic::from_micros(6_000_000),
                     code: 0x2310,
                 }],
                 ..FaultPlan::default()
@@ -62,7 +63,7 @@ fn commands_drive_a_running_master_through_a_fault_and_back() {
         },
     );
     let mut ls = Lockstep::new(2, false);
-    let b = emu.power_on(0);
+    let b = emu.power_on(Monotonic::from_micros(0));
     ls.inject(1, &b);
     let mut rig = Rig {
         master,
@@ -70,12 +71,13 @@ fn commands_drive_a_running_master_through_a_fault_and_back() {
         ls,
         events: Vec::new(),
     };
-    let s = rig.master.start(1000);
+    let s = rig.master.start(Monotonic::from_micros(1000));
     rig.ls.inject(0, &s);
     // Motion before Running is refused with a typed reason.
-    let early = rig
-        .master
-        .command(Command::Motion(MotionCommand::Program(Program::Hold)), 1000);
+    let early = rig.master.command(
+        Command::Motion(MotionCommand::Program(Program::Hold)),
+        Monotonic::from_micros(1000),
+    );
     assert!(matches!(early, Err(Refusal::Phase { .. })), "{early:?}");
     rig.wait("running", |m| m.phase() == Phase::Running);
     let slot = rig.master.telemetry_slot();

@@ -9,7 +9,8 @@ use urcan::bridge::master::{
     Command, ConfigFailure, Event, EventKind, Fault, Master, Phase, SdoFailure, SdoFailureKind,
 };
 use urcan::bridge::motion::Motion;
-use urcan::canopen::{CanFrame, CobKind, Micros};
+use urcan::canopen::Monotonic;
+use urcan::canopen::{CanFrame, CobKind};
 use urcan::config::Config;
 use urcan::control::trajectory::COMFORTABLE_POSE;
 use urcan::control::{ControllerKind, Program};
@@ -32,7 +33,7 @@ struct Filtered<F: FnMut(&CanFrame) -> Verdict> {
 }
 
 impl<F: FnMut(&CanFrame) -> Verdict> Peer for Filtered<F> {
-    fn handle_into(&mut self, frame: &CanFrame, now: Micros, out: &mut Vec<CanFrame>) {
+    fn handle_into(&mut self, frame: &CanFrame, now: Monotonic, out: &mut Vec<CanFrame>) {
         match (self.filter)(frame) {
             Verdict::Pass => self.emu.handle_into(frame, now, out),
             Verdict::Drop => self.dropped += 1,
@@ -42,10 +43,10 @@ impl<F: FnMut(&CanFrame) -> Verdict> Peer for Filtered<F> {
     fn deferred_into(&mut self, out: &mut Vec<CanFrame>) {
         self.emu.run_pending_into(out)
     }
-    fn poll_into(&mut self, now: Micros, out: &mut Vec<CanFrame>) {
+    fn poll_into(&mut self, now: Monotonic, out: &mut Vec<CanFrame>) {
         self.emu.poll_into(now, out)
     }
-    fn next_deadline(&self) -> Option<Micros> {
+    fn next_deadline(&self) -> Option<Monotonic> {
         self.emu.next_deadline()
     }
 }
@@ -77,13 +78,13 @@ fn master(cfg: &Config) -> Master {
 fn run<F: FnMut(&CanFrame) -> Verdict>(
     master: &mut Master,
     drives: &mut Filtered<F>,
-    limit_us: Micros,
+    limit_us: Monotonic,
     mut done: impl FnMut(&Master) -> bool,
 ) -> Vec<Event> {
     let mut ls = Lockstep::new(2, false);
-    let boot = drives.emu.power_on(0);
+    let boot = drives.emu.power_on(Monotonic::from_micros(0));
     ls.inject(1, &boot);
-    let start = master.start(1000);
+    let start = master.start(Monotonic::from_micros(1000));
     ls.inject(0, &start);
     let mut events = Vec::new();
     loop {
@@ -131,7 +132,12 @@ fn an_sdo_write_aborted_during_configuration_names_node_object_and_abort() {
         },
         dropped: 0,
     };
-    let events = run(&mut m, &mut drives, 5_000_000, faulted);
+    let events = run(
+        &mut m,
+        &mut drives,
+        Monotonic::from_micros(5_000_000),
+        faulted,
+    );
     match m.fault() {
         Some(Fault::Configuration {
             node: 3,
@@ -186,7 +192,12 @@ fn an_sdo_never_answered_is_retried_then_fails_with_a_timeout() {
         },
         dropped: 0,
     };
-    let events = run(&mut m, &mut drives, 10_000_000, faulted);
+    let events = run(
+        &mut m,
+        &mut drives,
+        Monotonic::from_micros(10_000_000),
+        faulted,
+    );
     let retries: Vec<u32> = events
         .iter()
         .filter_map(|e| match &e.kind {
@@ -228,7 +239,7 @@ fn a_node_that_never_boots_is_named_in_the_boot_timeout() {
         filter: |_: &CanFrame| Verdict::Pass,
         dropped: 0,
     };
-    let limit = (u64::from(cfg.bus.boot_timeout_ms) + 2000) * 1000;
+    let limit = Monotonic::from_micros((u64::from(cfg.bus.boot_timeout_ms) + 2000) * 1000);
     run(&mut m, &mut drives, limit, faulted);
     match m.fault() {
         Some(Fault::BootTimeout {
@@ -255,7 +266,7 @@ fn a_drive_that_never_reaches_operation_enabled_is_named_with_its_statusword() {
         },
         dropped: 0,
     };
-    let limit = m.options().enable_timeout_us + 10_000_000;
+    let limit = Monotonic::ZERO + m.options().enable_timeout_us + 10_000_000;
     run(&mut m, &mut drives, limit, faulted);
     match m.fault() {
         Some(Fault::EnableTimeout { nodes, .. }) => {
@@ -290,19 +301,23 @@ fn a_release_that_times_out_is_reported_and_the_stop_completes() {
         dropped: 0,
     };
     let mut ls = Lockstep::new(2, false);
-    let boot = drives.emu.power_on(0);
+    let boot = drives.emu.power_on(Monotonic::from_micros(0));
     ls.inject(1, &boot);
-    let start = m.start(1000);
+    let start = m.start(Monotonic::from_micros(1000));
     ls.inject(0, &start);
     let mut events = Vec::new();
     let step = |m: &mut Master, drives: &mut Filtered<_>, ls: &mut Lockstep, until| {
         let mut peers: [&mut dyn Peer; 2] = [m, drives];
         while ls.step(&mut peers, until) {}
     };
-    let mut t = 0;
+    let mut t = Monotonic::ZERO;
     while m.phase() != Phase::Running {
         t += 100_000;
-        assert!(t < 10_000_000, "never running: {:?}", m.fault());
+        assert!(
+            t < Monotonic::from_micros(10_000_000),
+            "never running: {:?}",
+            m.fault()
+        );
         step(&mut m, &mut drives, &mut ls, t);
     }
     events.extend(m.drain_events());

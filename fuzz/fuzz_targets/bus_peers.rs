@@ -17,7 +17,7 @@ fuzz_target!(|data: &[u8]| {
     let motion = Motion::new(&cfg, ControllerKind::Sp, Program::Hold);
     let mut master = Master::new(&cfg, Box::new(motion));
     let mut emu = Emulator::new(&cfg, EmulatorOptions::default());
-    let mut now = 0u64;
+    let mut now = urcan::canopen::Monotonic::ZERO;
     let _ = emu.power_on(now);
     let _ = master.start(now);
     let limits: Vec<i16> = cfg

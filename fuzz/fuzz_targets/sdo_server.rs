@@ -33,7 +33,7 @@ impl ObjectAccess for Od {
 fuzz_target!(|data: &[u8]| {
     let mut server = SdoServer::new(5).unwrap();
     let mut od = Od(vec![0; 40]);
-    let mut now = 0u64;
+    let mut now = urcan::canopen::Monotonic::ZERO;
     for chunk in data.chunks(9) {
         let (dt, payload) = chunk.split_first().unwrap();
         now += *dt as u64 * 10_000;

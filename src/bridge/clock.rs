@@ -15,7 +15,7 @@
 //!
 //! Pure apart from reading the tokio clock (which tests can pause).
 
-use crate::canopen::Micros;
+use crate::canopen::{Micros, Monotonic};
 use std::time::Duration;
 use tokio::time::Instant;
 
@@ -59,11 +59,11 @@ pub struct DriverClock {
     pacing: Pacing,
     epoch: Instant,
     /// Bus pacing: the master's time.
-    virt: Micros,
+    virt: Monotonic,
     /// Bus pacing: virtual time `anchor_virt` was reached at wall time `anchor_wall`; later
     /// deadlines are not reached before the same span of wall time has passed.
     anchor_wall: Instant,
-    anchor_virt: Micros,
+    anchor_virt: Monotonic,
     /// Bus pacing: since when the clock has been held for a cycle's TPDOs.
     held_since: Option<Instant>,
     stall_limit: Duration,
@@ -82,9 +82,9 @@ impl DriverClock {
         Self {
             pacing,
             epoch: now,
-            virt: 0,
+            virt: Monotonic::ZERO,
             anchor_wall: now,
-            anchor_virt: 0,
+            anchor_virt: Monotonic::ZERO,
             held_since: None,
             stall_limit,
             holds: 0,
@@ -103,10 +103,10 @@ impl DriverClock {
         self.epoch
     }
 
-    /// The master's time now, µs.
-    pub fn now(&self) -> Micros {
+    /// The master's time now.
+    pub fn now(&self) -> Monotonic {
         match self.pacing {
-            Pacing::Wall => self.epoch.elapsed().as_micros() as Micros,
+            Pacing::Wall => Monotonic::from_micros(self.epoch.elapsed().as_micros() as u64),
             Pacing::Bus => self.virt,
         }
     }
@@ -116,13 +116,13 @@ impl DriverClock {
     /// deadline, kept before `next_deadline` (which only [`DriverClock::fire`] reaches), so that
     /// a peer on its own wall clock (`urcan emulate`'s heartbeats) is not seen older than it
     /// is, and a frame never passes a deadline that was due before it.
-    pub fn stamp(&mut self, next_deadline: Option<Micros>) -> Micros {
+    pub fn stamp(&mut self, next_deadline: Option<Monotonic>) -> Monotonic {
         match self.pacing {
             Pacing::Wall => self.now(),
             Pacing::Bus => {
                 let paced =
                     self.anchor_virt + (Instant::now() - self.anchor_wall).as_micros() as Micros;
-                let cap = next_deadline.map_or(Micros::MAX, |d| d.saturating_sub(1));
+                let cap = next_deadline.map_or(Monotonic::MAX, |d| d.saturating_earlier(1));
                 self.virt = paced.min(cap).max(self.virt);
                 self.virt
             }
@@ -132,12 +132,12 @@ impl DriverClock {
     /// When to wake for `deadline` (the master's next), given `due_by`
     /// ([`super::master::Master::tpdos_due_by`]): the instant the current cycle's outstanding
     /// TPDOs would be missing, if any are outstanding.
-    pub fn wake_at(&mut self, deadline: Option<Micros>, due_by: Option<Micros>) -> Instant {
+    pub fn wake_at(&mut self, deadline: Option<Monotonic>, due_by: Option<Monotonic>) -> Instant {
         let Some(d) = deadline else {
             return Instant::now() + Duration::from_millis(50);
         };
         match self.pacing {
-            Pacing::Wall => self.epoch + Duration::from_micros(d),
+            Pacing::Wall => self.epoch + Duration::from_micros(d.as_micros()),
             Pacing::Bus => {
                 if due_by.is_some_and(|due| d >= due) {
                     let since = *self.held_since.get_or_insert_with(|| {
@@ -147,7 +147,7 @@ impl DriverClock {
                     return since + self.stall_limit;
                 }
                 self.release();
-                self.anchor_wall + Duration::from_micros(d.saturating_sub(self.anchor_virt))
+                self.anchor_wall + Duration::from_micros(d.saturating_since(self.anchor_virt))
             }
         }
     }
@@ -165,7 +165,7 @@ impl DriverClock {
 
     /// The wake-up for `deadline` came: the time to poll the master with. On bus pacing the
     /// clock jumps to the deadline exactly; a hold that ran out is counted.
-    pub fn fire(&mut self, deadline: Option<Micros>) -> Micros {
+    pub fn fire(&mut self, deadline: Option<Monotonic>) -> Monotonic {
         match self.pacing {
             Pacing::Wall => self.now(),
             Pacing::Bus => {
@@ -201,15 +201,18 @@ mod tests {
     async fn bus_pacing_jumps_to_deadlines_no_faster_than_the_wall() {
         let mut c = DriverClock::new(Pacing::Bus, DEFAULT_STALL_LIMIT);
         let t0 = c.epoch();
-        let at = c.wake_at(Some(2000), None);
+        let at = c.wake_at(Some(Monotonic::from_micros(2000)), None);
         assert_eq!(at - t0, Duration::from_micros(2000));
         tokio::time::sleep_until(at + Duration::from_micros(700)).await;
         // Woken late: the master still sees the deadline itself.
-        assert_eq!(c.fire(Some(2000)), 2000);
-        assert_eq!(c.now(), 2000);
+        assert_eq!(
+            c.fire(Some(Monotonic::from_micros(2000))),
+            Monotonic::from_micros(2000)
+        );
+        assert_eq!(c.now(), Monotonic::from_micros(2000));
         // No catch-up drift: the next deadline keeps to the original anchor.
         assert_eq!(
-            c.wake_at(Some(4000), None) - t0,
+            c.wake_at(Some(Monotonic::from_micros(4000)), None) - t0,
             Duration::from_micros(4000)
         );
     }
@@ -217,24 +220,39 @@ mod tests {
     #[tokio::test(start_paused = true)]
     async fn bus_pacing_holds_a_cycle_until_its_tpdos_or_the_limit() {
         let mut c = DriverClock::new(Pacing::Bus, Duration::from_millis(300));
-        c.fire(Some(2000));
+        c.fire(Some(Monotonic::from_micros(2000)));
         // The cycle's TPDOs are due by 3500: the deadline at 3500 is held...
-        let held = c.wake_at(Some(3500), Some(3500));
+        let held = c.wake_at(
+            Some(Monotonic::from_micros(3500)),
+            Some(Monotonic::from_micros(3500)),
+        );
         assert_eq!(held - Instant::now(), Duration::from_millis(300));
         tokio::time::sleep(Duration::from_millis(100)).await;
         // ... the same wake-up while still waiting ...
-        assert_eq!(c.wake_at(Some(3500), Some(3500)), held);
+        assert_eq!(
+            c.wake_at(
+                Some(Monotonic::from_micros(3500)),
+                Some(Monotonic::from_micros(3500))
+            ),
+            held
+        );
         assert_eq!(c.holds, 1);
         // ... the frames arrive: the next deadline is paced from now, not from the anchor.
-        let next = c.wake_at(Some(4000), None);
+        let next = c.wake_at(Some(Monotonic::from_micros(4000)), None);
         assert_eq!(next - Instant::now(), Duration::from_micros(2000));
         assert_eq!(c.held_total, Duration::from_millis(100));
         assert_eq!(c.expired, 0);
         // A hold that runs out lets the master count the miss.
-        c.fire(Some(4000));
-        let at = c.wake_at(Some(5500), Some(5500));
+        c.fire(Some(Monotonic::from_micros(4000)));
+        let at = c.wake_at(
+            Some(Monotonic::from_micros(5500)),
+            Some(Monotonic::from_micros(5500)),
+        );
         tokio::time::sleep_until(at).await;
-        assert_eq!(c.fire(Some(5500)), 5500);
+        assert_eq!(
+            c.fire(Some(Monotonic::from_micros(5500))),
+            Monotonic::from_micros(5500)
+        );
         assert_eq!(c.expired, 1);
     }
 
@@ -243,10 +261,16 @@ mod tests {
         let mut c = DriverClock::new(Pacing::Wall, DEFAULT_STALL_LIMIT);
         let t0 = c.epoch();
         assert_eq!(
-            c.wake_at(Some(3000), Some(1000)) - t0,
+            c.wake_at(
+                Some(Monotonic::from_micros(3000)),
+                Some(Monotonic::from_micros(1000))
+            ) - t0,
             Duration::from_micros(3000)
         );
         tokio::time::sleep(Duration::from_millis(5)).await;
-        assert_eq!(c.fire(Some(3000)), 5000);
+        assert_eq!(
+            c.fire(Some(Monotonic::from_micros(3000))),
+            Monotonic::from_micros(5000)
+        );
     }
 }

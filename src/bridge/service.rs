@@ -7,7 +7,7 @@ use super::budget::{self, Verdict};
 use super::clock::{DriverClock, Pacing, DEFAULT_STALL_LIMIT};
 use super::master::{Command, Event, Fault, Master, Phase, Refusal};
 use crate::bus::{Bus, BusEvent};
-use crate::canopen::{CanFrame, CobKind, Micros};
+use crate::canopen::{CanFrame, CobKind, Micros, Monotonic};
 use crate::config::Config;
 use serde::Serialize;
 use std::time::{Duration, Instant};
@@ -125,7 +125,7 @@ async fn send_all(
     bus: &Bus,
     master: &mut Master,
     frames: &[CanFrame],
-    now: Micros,
+    now: Monotonic,
 ) -> Result<(), String> {
     for f in frames {
         match bus.send(f).await {
@@ -184,8 +184,8 @@ pub async fn run(
     let ctrl_c = tokio::signal::ctrl_c();
     tokio::pin!(ctrl_c);
 
-    let mut out = master.start(0);
-    send_all(&bus, &mut master, &out, 0).await?;
+    let mut out = master.start(Monotonic::ZERO);
+    send_all(&bus, &mut master, &out, Monotonic::ZERO).await?;
     // The master's frames of each event, one buffer for the whole run.
     out.clear();
     loop {
@@ -432,7 +432,7 @@ mod tests {
             faults: FaultPlan {
                 drive_fault: vec![DriveFault {
                     node: 3,
-                    at: 1_500_000,
+                    at: Monotonic::from_micros(1_500_000),
                     code: 0x2310,
                 }],
                 ..FaultPlan::default()

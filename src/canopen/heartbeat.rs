@@ -11,7 +11,7 @@ use std::collections::BTreeMap;
 use super::cob::{self, CobKind, InvalidNodeId, NodeId};
 use super::frame::CanFrame;
 use super::nmt::NmtState;
-use super::Micros;
+use super::{Micros, Monotonic};
 
 /// A heartbeat (or boot-up) message.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -79,13 +79,13 @@ impl Heartbeat {
 pub struct HeartbeatProducer {
     node: NodeId,
     period: Micros,
-    deadline: Option<Micros>,
+    deadline: Option<Monotonic>,
 }
 
 impl HeartbeatProducer {
     /// A producer whose first heartbeat is due one period after `now` (boot-up has just
     /// been sent and counts as the first sign of life).
-    pub fn new(node: NodeId, period_ms: u16, now: Micros) -> Self {
+    pub fn new(node: NodeId, period_ms: u16, now: Monotonic) -> Self {
         let mut p = Self {
             node,
             period: 0,
@@ -96,18 +96,18 @@ impl HeartbeatProducer {
     }
 
     /// Applies a write to 0x1017: the new period takes effect from `now`.
-    pub fn set_period(&mut self, period_ms: u16, now: Micros) {
+    pub fn set_period(&mut self, period_ms: u16, now: Monotonic) {
         self.period = Micros::from(period_ms) * 1000;
         self.deadline = (period_ms != 0).then(|| now.saturating_add(self.period));
     }
 
     /// When the next heartbeat is due, `None` if disabled.
-    pub fn next_deadline(&self) -> Option<Micros> {
+    pub fn next_deadline(&self) -> Option<Monotonic> {
         self.deadline
     }
 
     /// Emits the heartbeat with the node's current `state` if due.
-    pub fn poll(&mut self, now: Micros, state: NmtState) -> Option<CanFrame> {
+    pub fn poll(&mut self, now: Monotonic, state: NmtState) -> Option<CanFrame> {
         let d = self.deadline?;
         if now < d {
             return None;
@@ -190,7 +190,7 @@ struct Monitor {
     timeout: Micros,
     state: Option<NmtState>,
     /// Armed deadline; `None` before the first heartbeat and after a reported timeout.
-    deadline: Option<Micros>,
+    deadline: Option<Monotonic>,
     timed_out: bool,
 }
 
@@ -235,7 +235,7 @@ impl HeartbeatConsumer {
     pub fn on_frame(
         &mut self,
         frame: &CanFrame,
-        now: Micros,
+        now: Monotonic,
     ) -> Result<Option<HeartbeatEvent>, HeartbeatError> {
         if !matches!(CobKind::classify(frame.id()), CobKind::Heartbeat(_)) {
             return Ok(None);
@@ -268,7 +268,7 @@ impl HeartbeatConsumer {
     }
 
     /// Reports every node whose deadline has passed, once per silence.
-    pub fn poll(&mut self, now: Micros) -> Vec<HeartbeatEvent> {
+    pub fn poll(&mut self, now: Monotonic) -> Vec<HeartbeatEvent> {
         let mut events = Vec::new();
         for (&node, m) in &mut self.monitors {
             if m.deadline.is_some_and(|d| now >= d) {
@@ -284,7 +284,7 @@ impl HeartbeatConsumer {
     }
 
     /// Earliest armed deadline.
-    pub fn next_deadline(&self) -> Option<Micros> {
+    pub fn next_deadline(&self) -> Option<Monotonic> {
         self.monitors.values().filter_map(|m| m.deadline).min()
     }
 }
@@ -364,20 +364,30 @@ mod tests {
 
     #[test]
     fn producer_schedule() {
-        let mut p = HeartbeatProducer::new(n(3), 100, 0);
-        assert_eq!(p.next_deadline(), Some(100_000));
-        assert_eq!(p.poll(99_999, NmtState::PreOperational), None);
-        let f = p.poll(100_000, NmtState::PreOperational).unwrap();
-        assert_eq!(f.to_string(), "703#7F");
-        assert_eq!(p.next_deadline(), Some(200_000));
+        let mut p = HeartbeatProducer::new(n(3), 100, Monotonic::from_micros(0));
+        assert_eq!(p.next_deadline(), Some(Monotonic::from_micros(100_000)));
         assert_eq!(
-            p.poll(250_000, NmtState::Operational).unwrap().to_string(),
+            p.poll(Monotonic::from_micros(99_999), NmtState::PreOperational),
+            None
+        );
+        let f = p
+            .poll(Monotonic::from_micros(100_000), NmtState::PreOperational)
+            .unwrap();
+        assert_eq!(f.to_string(), "703#7F");
+        assert_eq!(p.next_deadline(), Some(Monotonic::from_micros(200_000)));
+        assert_eq!(
+            p.poll(Monotonic::from_micros(250_000), NmtState::Operational)
+                .unwrap()
+                .to_string(),
             "703#05"
         );
-        assert_eq!(p.next_deadline(), Some(300_000));
-        p.set_period(0, 300_000);
+        assert_eq!(p.next_deadline(), Some(Monotonic::from_micros(300_000)));
+        p.set_period(0, Monotonic::from_micros(300_000));
         assert_eq!(p.next_deadline(), None);
-        assert_eq!(p.poll(1_000_000, NmtState::Operational), None);
+        assert_eq!(
+            p.poll(Monotonic::from_micros(1_000_000), NmtState::Operational),
+            None
+        );
     }
 
     #[test]
@@ -389,34 +399,37 @@ mod tests {
         });
         // Not yet heard: no deadline, no timeout.
         assert_eq!(c.next_deadline(), None);
-        assert!(c.poll(10_000_000).is_empty());
+        assert!(c.poll(Monotonic::from_micros(10_000_000)).is_empty());
 
         assert_eq!(
-            c.on_frame(&frame(0x702, &[0x00]), 0),
+            c.on_frame(&frame(0x702, &[0x00]), Monotonic::from_micros(0)),
             Ok(Some(HeartbeatEvent::BootUp(n(2))))
         );
         assert_eq!(
-            c.on_frame(&frame(0x702, &[0x7F]), 1_000),
+            c.on_frame(&frame(0x702, &[0x7F]), Monotonic::from_micros(1_000)),
             Ok(Some(HeartbeatEvent::StateChanged {
                 node: n(2),
                 from: Some(NmtState::BootUp),
                 to: NmtState::PreOperational
             }))
         );
-        assert_eq!(c.next_deadline(), Some(151_000));
-        assert_eq!(c.on_frame(&frame(0x702, &[0x7F]), 100_000), Ok(None));
-        assert!(c.poll(249_999).is_empty());
+        assert_eq!(c.next_deadline(), Some(Monotonic::from_micros(151_000)));
         assert_eq!(
-            c.poll(250_000),
+            c.on_frame(&frame(0x702, &[0x7F]), Monotonic::from_micros(100_000)),
+            Ok(None)
+        );
+        assert!(c.poll(Monotonic::from_micros(249_999)).is_empty());
+        assert_eq!(
+            c.poll(Monotonic::from_micros(250_000)),
             vec![HeartbeatEvent::Timeout {
                 node: n(2),
                 last_state: Some(NmtState::PreOperational)
             }]
         );
         // Reported once.
-        assert!(c.poll(900_000).is_empty());
+        assert!(c.poll(Monotonic::from_micros(900_000)).is_empty());
         assert_eq!(
-            c.on_frame(&frame(0x702, &[0x05]), 1_000_000),
+            c.on_frame(&frame(0x702, &[0x05]), Monotonic::from_micros(1_000_000)),
             Ok(Some(HeartbeatEvent::Resumed {
                 node: n(2),
                 state: NmtState::Operational
@@ -424,9 +437,17 @@ mod tests {
         );
         assert_eq!(c.state(n(2)), Some(NmtState::Operational));
         // Unmonitored node and other frames are ignored; malformed heartbeats are errors.
-        assert_eq!(c.on_frame(&frame(0x703, &[0x05]), 0), Ok(None));
-        assert_eq!(c.on_frame(&frame(0x182, &[0x05]), 0), Ok(None));
-        assert!(c.on_frame(&frame(0x702, &[0x05, 0x00]), 0).is_err());
+        assert_eq!(
+            c.on_frame(&frame(0x703, &[0x05]), Monotonic::from_micros(0)),
+            Ok(None)
+        );
+        assert_eq!(
+            c.on_frame(&frame(0x182, &[0x05]), Monotonic::from_micros(0)),
+            Ok(None)
+        );
+        assert!(c
+            .on_frame(&frame(0x702, &[0x05, 0x00]), Monotonic::from_micros(0))
+            .is_err());
     }
 
     fn any_state() -> impl Strategy<Value = NmtState> {

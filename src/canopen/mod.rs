@@ -28,12 +28,11 @@ pub mod od;
 pub mod pdo;
 pub mod sdo;
 pub mod sync;
+pub mod time;
 
 pub use abort::AbortCode;
 pub use cob::{CobKind, NodeId};
 pub use decode::{decode_any, DecodeError, Decoded};
 pub use frame::{CanFrame, FrameError};
 
-/// Monotonic time in microseconds, supplied by the caller (a real clock in `bridge/`, a virtual
-/// clock in lockstep simulation).
-pub type Micros = u64;
+pub use time::{Micros, Monotonic};

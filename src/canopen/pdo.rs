@@ -10,7 +10,7 @@
 use super::abort::AbortCode;
 pub use super::od::mapping::{MappingEntry, PdoDirection, PdoMapping, MAX_PDO_BITS};
 use super::od::{ObjectDictionary, Value};
-use super::Micros;
+use super::{Micros, Monotonic};
 
 /// Why a received PDO could not be applied.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
@@ -219,8 +219,8 @@ pub struct TpdoScheduler {
     /// so a send allocates nothing.
     last_sent: Option<([u8; 8], u8)>,
     event_pending: bool,
-    inhibit_until: Micros,
-    timer_deadline: Option<Micros>,
+    inhibit_until: Monotonic,
+    timer_deadline: Option<Monotonic>,
 }
 
 impl TpdoScheduler {
@@ -230,7 +230,7 @@ impl TpdoScheduler {
         transmission_type: u8,
         inhibit_100us: u16,
         event_timer_ms: u16,
-        now: Micros,
+        now: Monotonic,
     ) -> Result<Self, PdoError> {
         let event_timer = Micros::from(event_timer_ms) * 1000;
         let transmission = Transmission::from_type(transmission_type)?;
@@ -241,7 +241,7 @@ impl TpdoScheduler {
             sync_count: 0,
             last_sent: None,
             event_pending: false,
-            inhibit_until: 0,
+            inhibit_until: Monotonic::ZERO,
             timer_deadline: (transmission == Transmission::Event && event_timer > 0)
                 .then(|| now.saturating_add(event_timer)),
         })
@@ -266,7 +266,7 @@ impl TpdoScheduler {
         }
     }
 
-    fn record(&mut self, now: Micros, data: &[u8]) {
+    fn record(&mut self, now: Monotonic, data: &[u8]) {
         let n = data.len().min(8);
         let mut b = [0u8; 8];
         b[..n].copy_from_slice(&data[..n]);
@@ -279,7 +279,7 @@ impl TpdoScheduler {
     }
 
     /// A SYNC was received; `data` is the payload sampled now. True = send it now.
-    pub fn on_sync(&mut self, now: Micros, data: &[u8]) -> bool {
+    pub fn on_sync(&mut self, now: Monotonic, data: &[u8]) -> bool {
         let send = match self.transmission {
             Transmission::SyncAcyclic => self.event_pending || self.changed(data),
             Transmission::SyncCyclic(n) => {
@@ -301,7 +301,7 @@ impl TpdoScheduler {
 
     /// Event-driven check with the current payload (call when data may have changed and at
     /// [`TpdoScheduler::next_deadline`]). True = send it now.
-    pub fn poll(&mut self, now: Micros, data: &[u8]) -> bool {
+    pub fn poll(&mut self, now: Monotonic, data: &[u8]) -> bool {
         if self.transmission != Transmission::Event {
             return false;
         }
@@ -319,7 +319,7 @@ impl TpdoScheduler {
 
     /// When [`TpdoScheduler::poll`] next needs calling even without new data: the event
     /// timer, or the end of the inhibit time if a change is waiting behind it.
-    pub fn next_deadline(&self) -> Option<Micros> {
+    pub fn next_deadline(&self) -> Option<Monotonic> {
         if self.transmission != Transmission::Event {
             return None;
         }
@@ -482,51 +482,62 @@ mod tests {
 
     #[test]
     fn cyclic_sync_schedule() {
-        let mut s = TpdoScheduler::new(3, 0, 0, 0).unwrap();
-        let sent: Vec<bool> = (0..7).map(|i| s.on_sync(i * 2000, &[1])).collect();
+        let mut s = TpdoScheduler::new(3, 0, 0, Monotonic::from_micros(0)).unwrap();
+        let sent: Vec<bool> = (0..7)
+            .map(|i| s.on_sync(Monotonic::from_micros(i * 2000), &[1]))
+            .collect();
         assert_eq!(sent, [false, false, true, false, false, true, false]);
-        assert!(!s.poll(100_000, &[2]));
+        assert!(!s.poll(Monotonic::from_micros(100_000), &[2]));
         assert_eq!(s.next_deadline(), None);
 
-        let mut every = TpdoScheduler::new(1, 0, 0, 0).unwrap();
-        assert!((0..5).all(|i| every.on_sync(i, &[0])));
+        let mut every = TpdoScheduler::new(1, 0, 0, Monotonic::from_micros(0)).unwrap();
+        assert!((0..5).all(|i| every.on_sync(Monotonic::from_micros(i), &[0])));
     }
 
     #[test]
     fn acyclic_sync_schedule() {
-        let mut s = TpdoScheduler::new(0, 0, 0, 0).unwrap();
-        assert!(s.on_sync(0, &[1]));
-        assert!(!s.on_sync(1, &[1]));
-        assert!(s.on_sync(2, &[2]));
+        let mut s = TpdoScheduler::new(0, 0, 0, Monotonic::from_micros(0)).unwrap();
+        assert!(s.on_sync(Monotonic::from_micros(0), &[1]));
+        assert!(!s.on_sync(Monotonic::from_micros(1), &[1]));
+        assert!(s.on_sync(Monotonic::from_micros(2), &[2]));
         s.request();
-        assert!(s.on_sync(3, &[2]));
+        assert!(s.on_sync(Monotonic::from_micros(3), &[2]));
         // Compared by length as well as bytes: a shorter or longer payload is a change.
-        assert!(s.on_sync(4, &[2, 0]));
-        assert!(s.on_sync(5, &[2]));
-        assert!(!s.on_sync(6, &[2]));
-        assert!(s.on_sync(7, &[]));
-        assert!(!s.on_sync(8, &[]));
+        assert!(s.on_sync(Monotonic::from_micros(4), &[2, 0]));
+        assert!(s.on_sync(Monotonic::from_micros(5), &[2]));
+        assert!(!s.on_sync(Monotonic::from_micros(6), &[2]));
+        assert!(s.on_sync(Monotonic::from_micros(7), &[]));
+        assert!(!s.on_sync(Monotonic::from_micros(8), &[]));
     }
 
     #[test]
     fn event_schedule_with_inhibit_and_timer() {
         // Inhibit 10 ms (100 × 100 µs), event timer 50 ms.
-        let mut s = TpdoScheduler::new(255, 100, 50, 0).unwrap();
-        assert_eq!(s.next_deadline(), Some(50_000));
-        assert!(s.poll(1_000, &[1]), "first payload is a change");
-        assert!(!s.poll(2_000, &[1]), "unchanged");
-        assert!(!s.poll(5_000, &[2]), "changed but inhibited");
-        assert_eq!(s.next_deadline(), Some(11_000));
-        assert!(s.poll(11_000, &[2]));
-        assert_eq!(s.next_deadline(), Some(61_000));
-        assert!(!s.poll(60_999, &[2]));
-        assert!(s.poll(61_000, &[2]), "event timer");
-        assert!(!s.on_sync(61_500, &[3]), "SYNC does not trigger event PDOs");
+        let mut s = TpdoScheduler::new(255, 100, 50, Monotonic::from_micros(0)).unwrap();
+        assert_eq!(s.next_deadline(), Some(Monotonic::from_micros(50_000)));
+        assert!(
+            s.poll(Monotonic::from_micros(1_000), &[1]),
+            "first payload is a change"
+        );
+        assert!(!s.poll(Monotonic::from_micros(2_000), &[1]), "unchanged");
+        assert!(
+            !s.poll(Monotonic::from_micros(5_000), &[2]),
+            "changed but inhibited"
+        );
+        assert_eq!(s.next_deadline(), Some(Monotonic::from_micros(11_000)));
+        assert!(s.poll(Monotonic::from_micros(11_000), &[2]));
+        assert_eq!(s.next_deadline(), Some(Monotonic::from_micros(61_000)));
+        assert!(!s.poll(Monotonic::from_micros(60_999), &[2]));
+        assert!(s.poll(Monotonic::from_micros(61_000), &[2]), "event timer");
+        assert!(
+            !s.on_sync(Monotonic::from_micros(61_500), &[3]),
+            "SYNC does not trigger event PDOs"
+        );
         assert!(matches!(
-            TpdoScheduler::new(252, 0, 0, 0),
+            TpdoScheduler::new(252, 0, 0, Monotonic::from_micros(0)),
             Err(PdoError::InvalidTransmissionType(252))
         ));
-        assert!(TpdoScheduler::new(241, 0, 0, 0).is_err());
+        assert!(TpdoScheduler::new(241, 0, 0, Monotonic::from_micros(0)).is_err());
     }
 
     fn any_value() -> impl Strategy<Value = Value> {

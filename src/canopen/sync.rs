@@ -7,7 +7,7 @@
 
 use super::cob;
 use super::frame::CanFrame;
-use super::Micros;
+use super::{Micros, Monotonic};
 
 /// Largest counter overflow value CiA 301 allows in 0x1019.
 pub const MAX_COUNTER_OVERFLOW: u8 = 240;
@@ -69,12 +69,12 @@ pub struct SyncProducer {
     period: Micros,
     overflow: u8,
     counter: u8,
-    deadline: Micros,
+    deadline: Monotonic,
 }
 
 impl SyncProducer {
     /// A producer whose first SYNC is due at `first`. `overflow` is 0x1019 (0 = no counter).
-    pub fn new(period: Micros, overflow: u8, first: Micros) -> Result<Self, SyncError> {
+    pub fn new(period: Micros, overflow: u8, first: Monotonic) -> Result<Self, SyncError> {
         if period == 0 {
             return Err(SyncError::ZeroPeriod);
         }
@@ -95,14 +95,14 @@ impl SyncProducer {
     }
 
     /// When the next SYNC is due.
-    pub fn next_deadline(&self) -> Micros {
+    pub fn next_deadline(&self) -> Monotonic {
         self.deadline
     }
 
     /// Emits the SYNC if it is due. If the caller fell more than a period behind, missed
     /// SYNCs are dropped (a burst of SYNCs would only overload the bus) and the schedule resumes
     /// on the original grid.
-    pub fn poll(&mut self, now: Micros) -> Option<CanFrame> {
+    pub fn poll(&mut self, now: Monotonic) -> Option<CanFrame> {
         if now < self.deadline {
             return None;
         }
@@ -148,38 +148,44 @@ mod tests {
         assert_eq!(Sync::decode(&f), Err(SyncError::CounterOutOfRange(241)));
         let f = CanFrame::new(0x81, &[]).unwrap();
         assert_eq!(Sync::decode(&f), Err(SyncError::WrongId(0x81)));
-        assert_eq!(SyncProducer::new(0, 0, 0), Err(SyncError::ZeroPeriod));
         assert_eq!(
-            SyncProducer::new(1, 1, 0),
+            SyncProducer::new(0, 0, Monotonic::from_micros(0)),
+            Err(SyncError::ZeroPeriod)
+        );
+        assert_eq!(
+            SyncProducer::new(1, 1, Monotonic::from_micros(0)),
             Err(SyncError::InvalidOverflow(1))
         );
         assert_eq!(
-            SyncProducer::new(1, 241, 0),
+            SyncProducer::new(1, 241, Monotonic::from_micros(0)),
             Err(SyncError::InvalidOverflow(241))
         );
     }
 
     #[test]
     fn producer_without_counter() {
-        let mut p = SyncProducer::new(2000, 0, 1000).unwrap();
-        assert_eq!(p.poll(999), None);
-        assert_eq!(p.poll(1000).unwrap().to_string(), "080#");
-        assert_eq!(p.next_deadline(), 3000);
-        assert_eq!(p.poll(2999), None);
+        let mut p = SyncProducer::new(2000, 0, Monotonic::from_micros(1000)).unwrap();
+        assert_eq!(p.poll(Monotonic::from_micros(999)), None);
+        assert_eq!(
+            p.poll(Monotonic::from_micros(1000)).unwrap().to_string(),
+            "080#"
+        );
+        assert_eq!(p.next_deadline(), Monotonic::from_micros(3000));
+        assert_eq!(p.poll(Monotonic::from_micros(2999)), None);
         // Late by 500 µs: still on the 2 ms grid afterwards.
-        assert!(p.poll(3500).is_some());
-        assert_eq!(p.next_deadline(), 5000);
+        assert!(p.poll(Monotonic::from_micros(3500)).is_some());
+        assert_eq!(p.next_deadline(), Monotonic::from_micros(5000));
         // Late by more than two periods: one SYNC, then back on the grid.
-        assert!(p.poll(10_100).is_some());
-        assert_eq!(p.next_deadline(), 11_000);
-        assert_eq!(p.poll(10_200), None);
+        assert!(p.poll(Monotonic::from_micros(10_100)).is_some());
+        assert_eq!(p.next_deadline(), Monotonic::from_micros(11_000));
+        assert_eq!(p.poll(Monotonic::from_micros(10_200)), None);
     }
 
     #[test]
     fn producer_counter_wraps_at_overflow() {
-        let mut p = SyncProducer::new(10, 3, 0).unwrap();
+        let mut p = SyncProducer::new(10, 3, Monotonic::from_micros(0)).unwrap();
         let got: Vec<String> = (0..7)
-            .map(|i| p.poll(i * 10).unwrap().to_string())
+            .map(|i| p.poll(Monotonic::from_micros(i * 10)).unwrap().to_string())
             .collect();
         assert_eq!(
             got,

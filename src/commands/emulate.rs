@@ -150,8 +150,8 @@ impl EmulateArgs {
                     return Err(CommandError::msg(format!(
                         "--silent {}@{}..{}: the end must be after the start",
                         s.node,
-                        s.at as f64 * 1e-6,
-                        u as f64 * 1e-6
+                        s.at.as_secs_f64(),
+                        u.as_secs_f64()
                     )));
                 }
             }
@@ -237,7 +237,7 @@ pub async fn serve(
     let paced = opts.lockstep && opts.sync_clock;
     let mut emu = Emulator::new(cfg, opts);
     let start = Instant::now();
-    let wall = || start.elapsed().as_micros() as u64;
+    let wall = || crate::canopen::Monotonic::from_micros(start.elapsed().as_micros() as u64);
     // `--clock sync`: the drives' timers on the plant's SYNC-paced time (emulator/clock.rs).
     let mut clock = SyncPacedClock::new(emu.cycle_period_us());
     let mut now = move |sync: bool| match (paced, sync) {
@@ -276,7 +276,7 @@ pub async fn serve(
         }
         let deadline = emu.next_deadline();
         let sleep_for = deadline
-            .map(|d| Duration::from_micros(d.saturating_sub(now(false))))
+            .map(|d| Duration::from_micros(d.saturating_since(now(false))))
             .unwrap_or(Duration::from_secs(3600));
         tokio::select! {
             _ = &mut stop => break,

@@ -5,7 +5,7 @@
 use super::CommandError;
 use crate::bus::{Bus, BusEvent};
 use crate::canopen::sdo::client::{ClientConfig, Outcome, SdoClient};
-use crate::canopen::{CanFrame, Micros};
+use crate::canopen::{CanFrame, Micros, Monotonic};
 use std::time::{Duration, Instant};
 
 /// `IIII:SS` or `0xIIII:SS` (hex) → (index, sub).
@@ -86,7 +86,7 @@ pub async fn transfer(
     timeout_ms: u32,
 ) -> Result<Vec<u8>, CommandError> {
     let epoch = Instant::now();
-    let now = || epoch.elapsed().as_micros() as Micros;
+    let now = || Monotonic::from_micros(epoch.elapsed().as_micros() as u64);
     let mut client = SdoClient::with_config(ClientConfig {
         timeout: timeout_ms as Micros * 1000,
         ..ClientConfig::default()
@@ -101,7 +101,7 @@ pub async fn transfer(
     bus.send(&first).await.map_err(CommandError::msg)?;
     loop {
         let deadline = client.next_deadline().unwrap_or(now() + 1_000_000);
-        let wait = Duration::from_micros(deadline.saturating_sub(now()));
+        let wait = Duration::from_micros(deadline.saturating_since(now()));
         let step = match tokio::time::timeout(wait, bus.recv()).await {
             Ok(Ok(BusEvent::Frame { frame, .. })) => client.handle(&frame, now()),
             Ok(Ok(BusEvent::Error(e))) => {

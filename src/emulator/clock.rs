@@ -14,7 +14,7 @@
 //!
 //! Pure: the wall time comes in as an argument.
 
-use crate::canopen::Micros;
+use crate::canopen::{Micros, Monotonic};
 
 /// How long without a SYNC before the clock follows the wall again, µs.
 pub const SYNC_GONE: Micros = 1_000_000;
@@ -24,9 +24,9 @@ pub const SYNC_GONE: Micros = 1_000_000;
 pub struct SyncPacedClock {
     period: Micros,
     /// The clock's time and the wall time at the last SYNC.
-    last_sync: Option<(Micros, Micros)>,
+    last_sync: Option<(Monotonic, Monotonic)>,
     /// The last time handed out (the clock never goes back).
-    last: Micros,
+    last: Monotonic,
 }
 
 impl SyncPacedClock {
@@ -35,16 +35,16 @@ impl SyncPacedClock {
         Self {
             period: period.max(1),
             last_sync: None,
-            last: 0,
+            last: Monotonic::ZERO,
         }
     }
 
     /// The time at wall time `wall`.
-    pub fn now(&mut self, wall: Micros) -> Micros {
+    pub fn now(&mut self, wall: Monotonic) -> Monotonic {
         let t = match self.last_sync {
             None => wall,
             Some((t, w)) => {
-                let since = wall.saturating_sub(w);
+                let since = wall.saturating_since(w);
                 let within = since.min(self.period - 1);
                 t + within + since.saturating_sub(SYNC_GONE.max(self.period))
             }
@@ -54,10 +54,10 @@ impl SyncPacedClock {
     }
 
     /// A SYNC arrived at wall time `wall`: the time it happens at.
-    pub fn on_sync(&mut self, wall: Micros) -> Micros {
+    pub fn on_sync(&mut self, wall: Monotonic) -> Monotonic {
         let now = self.now(wall);
         let t = match self.last_sync {
-            Some((t, w)) if wall.saturating_sub(w) < SYNC_GONE.max(self.period) => {
+            Some((t, w)) if wall.saturating_since(w) < SYNC_GONE.max(self.period) => {
                 now.max(t + self.period)
             }
             _ => now,
@@ -75,42 +75,66 @@ mod tests {
     #[test]
     fn wall_clock_before_any_sync() {
         let mut c = SyncPacedClock::new(2000);
-        assert_eq!(c.now(123_456), 123_456);
+        assert_eq!(
+            c.now(Monotonic::from_micros(123_456)),
+            Monotonic::from_micros(123_456)
+        );
     }
 
     #[test]
     fn one_period_per_sync_when_syncs_come_slowly() {
         let mut c = SyncPacedClock::new(2000);
-        assert_eq!(c.on_sync(10_000), 10_000);
+        assert_eq!(
+            c.on_sync(Monotonic::from_micros(10_000)),
+            Monotonic::from_micros(10_000)
+        );
         // Between SYNCs: the wall, for at most a period.
-        assert_eq!(c.now(10_500), 10_500);
-        assert_eq!(c.now(15_000), 11_999);
+        assert_eq!(
+            c.now(Monotonic::from_micros(10_500)),
+            Monotonic::from_micros(10_500)
+        );
+        assert_eq!(
+            c.now(Monotonic::from_micros(15_000)),
+            Monotonic::from_micros(11_999)
+        );
         // SYNCs every 5 ms of wall: the clock still advances 2 ms per SYNC.
-        assert_eq!(c.on_sync(15_000), 12_000);
-        assert_eq!(c.on_sync(20_000), 14_000);
-        assert_eq!(c.now(20_700), 14_700);
+        assert_eq!(
+            c.on_sync(Monotonic::from_micros(15_000)),
+            Monotonic::from_micros(12_000)
+        );
+        assert_eq!(
+            c.on_sync(Monotonic::from_micros(20_000)),
+            Monotonic::from_micros(14_000)
+        );
+        assert_eq!(
+            c.now(Monotonic::from_micros(20_700)),
+            Monotonic::from_micros(14_700)
+        );
     }
 
     #[test]
     fn syncs_on_time_keep_the_wall() {
         let mut c = SyncPacedClock::new(2000);
-        let mut t = 0;
+        let mut t = Monotonic::ZERO;
         for k in 0..100u64 {
-            t = c.on_sync(50_000 + 2000 * k);
+            t = c.on_sync(Monotonic::from_micros(50_000 + 2000 * k));
         }
-        assert_eq!(t, 50_000 + 2000 * 99);
+        assert_eq!(t, Monotonic::from_micros(50_000 + 2000 * 99));
     }
 
     #[test]
     fn follows_the_wall_again_when_syncs_stop_and_never_goes_back() {
         let mut c = SyncPacedClock::new(2000);
-        c.on_sync(0);
-        assert_eq!(c.now(500_000), 1999);
-        let late = c.now(3_000_000);
-        assert_eq!(late, 1999 + 2_000_000);
-        assert!(c.now(3_000_001) > late);
+        c.on_sync(Monotonic::from_micros(0));
+        assert_eq!(
+            c.now(Monotonic::from_micros(500_000)),
+            Monotonic::from_micros(1999)
+        );
+        let late = c.now(Monotonic::from_micros(3_000_000));
+        assert_eq!(late, Monotonic::from_micros(1999) + 2_000_000);
+        assert!(c.now(Monotonic::from_micros(3_000_001)) > late);
         // A SYNC after the gap starts from the clock's time, not below it.
-        let s = c.on_sync(3_000_010);
+        let s = c.on_sync(Monotonic::from_micros(3_000_010));
         assert!(s >= late, "{s} < {late}");
     }
 }

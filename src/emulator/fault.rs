@@ -7,7 +7,7 @@
 //! `--reboot NODE@T`, `--drive-fault NODE@T[:CODE]` (default 0x2310 over-current),
 //! `--corrupt-pdo NODE:TPDO:LEN@T`.
 
-use crate::canopen::Micros;
+use crate::canopen::{Micros, Monotonic};
 use std::str::FromStr;
 
 /// Drop a fraction of a node's transmitted frames.
@@ -35,10 +35,10 @@ pub struct DelayFrames {
 pub struct Silence {
     /// Node id.
     pub node: u8,
-    /// Start, µs.
-    pub at: Micros,
-    /// End, µs (`None`: for good).
-    pub until: Option<Micros>,
+    /// Start, on the emulator's clock (µs since it powered on).
+    pub at: Monotonic,
+    /// End (`None`: for good).
+    pub until: Option<Monotonic>,
 }
 
 /// Something that happens to a node at a time.
@@ -46,8 +46,8 @@ pub struct Silence {
 pub struct AtTime {
     /// Node id.
     pub node: u8,
-    /// When, µs.
-    pub at: Micros,
+    /// When, on the emulator's clock (µs since it powered on).
+    pub at: Monotonic,
 }
 
 /// A drive fault with its EMCY code.
@@ -55,8 +55,8 @@ pub struct AtTime {
 pub struct DriveFault {
     /// Node id.
     pub node: u8,
-    /// When, µs.
-    pub at: Micros,
+    /// When, on the emulator's clock (µs since it powered on).
+    pub at: Monotonic,
     /// EMCY error code (0x2310 over-current, 0x7300..=0x73FF sensor).
     pub code: u16,
 }
@@ -70,8 +70,8 @@ pub struct CorruptPdo {
     pub tpdo: u8,
     /// DLC to send, 0..=8.
     pub len: u8,
-    /// From, µs.
-    pub at: Micros,
+    /// From, on the emulator's clock (µs since it powered on).
+    pub at: Monotonic,
 }
 
 /// Everything to inject in one run.
@@ -130,7 +130,8 @@ fn fraction(s: &str) -> Result<f64, String> {
     Ok(f)
 }
 
-fn seconds(s: &str) -> Result<Micros, String> {
+/// A time on the command line, seconds after the emulator powered on.
+fn seconds(s: &str) -> Result<Monotonic, String> {
     let t: f64 = s
         .trim()
         .parse()
@@ -138,7 +139,7 @@ fn seconds(s: &str) -> Result<Micros, String> {
     if !(t >= 0.0 && t.is_finite()) {
         return Err(format!("time {t} s must be ≥ 0"));
     }
-    Ok((t * 1e6).round() as Micros)
+    Ok(Monotonic::from_micros((t * 1e6).round() as u64))
 }
 
 fn split2<'a>(s: &'a str, sep: char, what: &str) -> Result<(&'a str, &'a str), String> {
@@ -292,15 +293,15 @@ mod tests {
             "4@1.5..2".parse::<Silence>(),
             Ok(Silence {
                 node: 4,
-                at: 1_500_000,
-                until: Some(2_000_000)
+                at: Monotonic::from_micros(1_500_000),
+                until: Some(Monotonic::from_micros(2_000_000))
             })
         );
         assert_eq!(
             "6@0.01".parse::<AtTime>(),
             Ok(AtTime {
                 node: 6,
-                at: 10_000
+                at: Monotonic::from_micros(10_000)
             })
         );
         assert_eq!("1@2".parse::<DriveFault>().unwrap().code, 0x2310);
@@ -311,7 +312,7 @@ mod tests {
                 node: 5,
                 tpdo: 1,
                 len: 7,
-                at: 500_000
+                at: Monotonic::from_micros(500_000)
             })
         );
     }

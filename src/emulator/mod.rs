@@ -36,7 +36,7 @@ use crate::canopen::cob;
 use crate::canopen::emcy::codes;
 use crate::canopen::nmt::NmtState;
 use crate::canopen::sync::Sync;
-use crate::canopen::{CanFrame, Micros, NodeId};
+use crate::canopen::{CanFrame, Micros, Monotonic, NodeId};
 use crate::config::Config;
 use crate::units::{self, DriveScaling};
 
@@ -126,7 +126,7 @@ pub struct Measurement {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Event {
     /// When, µs.
-    pub time: Micros,
+    pub time: Monotonic,
     /// Node id.
     pub node: u8,
     /// What.
@@ -175,7 +175,7 @@ impl fmt::Display for Event {
         write!(
             f,
             "{:>10.6} s node {:>3}: ",
-            self.time as f64 * 1e-6,
+            self.time.as_secs_f64(),
             self.node
         )?;
         match &self.kind {
@@ -240,7 +240,7 @@ pub struct Emulator {
     stats: Stats,
     rng: ChaCha8Rng,
     noise: Option<Noiser>,
-    delayed: VecDeque<(Micros, CanFrame)>,
+    delayed: VecDeque<(Monotonic, CanFrame)>,
     plant_us: Micros,
     carry_us: Micros,
     /// Physics owed since the last SYNC, µs: stepped by [`Emulator::run_pending`] (or at the
@@ -315,7 +315,7 @@ impl Emulator {
     }
 
     /// Powers every drive on: boot-up messages, Pre-operational, Switch on disabled.
-    pub fn power_on(&mut self, now: Micros) -> Vec<CanFrame> {
+    pub fn power_on(&mut self, now: Monotonic) -> Vec<CanFrame> {
         let mut out = Vec::new();
         for k in 0..self.nodes.len() {
             let mut o = std::mem::take(&mut self.scratch);
@@ -328,7 +328,7 @@ impl Emulator {
 
     /// Everything a received frame causes (including the TPDOs after a SYNC and whatever
     /// timers were due at `now`).
-    pub fn handle(&mut self, frame: &CanFrame, now: Micros) -> Vec<CanFrame> {
+    pub fn handle(&mut self, frame: &CanFrame, now: Monotonic) -> Vec<CanFrame> {
         let mut out = Vec::new();
         self.handle_into(frame, now, &mut out);
         out
@@ -336,7 +336,7 @@ impl Emulator {
 
     /// [`Emulator::handle`] appending to a buffer the caller owns: once the buffers have grown
     /// to a cycle's frames, a SYNC allocates nothing in the emulator itself.
-    pub fn handle_into(&mut self, frame: &CanFrame, now: Micros, out: &mut Vec<CanFrame>) {
+    pub fn handle_into(&mut self, frame: &CanFrame, now: Monotonic, out: &mut Vec<CanFrame>) {
         self.run_pending_into(out);
         self.stats.rx += 1;
         self.timers(now, out);
@@ -366,7 +366,7 @@ impl Emulator {
             || (0x200..0x580).contains(&id)
     }
 
-    fn protocol_error(&mut self, k: usize, now: Micros, e: String) {
+    fn protocol_error(&mut self, k: usize, now: Monotonic, e: String) {
         self.stats.protocol_errors += 1;
         self.events.push(Event {
             time: now,
@@ -377,21 +377,21 @@ impl Emulator {
 
     /// Timers due at `now`: heartbeats, consumer timeouts, SDO timeouts, event timers,
     /// scheduled faults, delayed frames.
-    pub fn poll(&mut self, now: Micros) -> Vec<CanFrame> {
+    pub fn poll(&mut self, now: Monotonic) -> Vec<CanFrame> {
         let mut out = Vec::new();
         self.poll_into(now, &mut out);
         out
     }
 
     /// [`Emulator::poll`] appending to a buffer the caller owns.
-    pub fn poll_into(&mut self, now: Micros, out: &mut Vec<CanFrame>) {
+    pub fn poll_into(&mut self, now: Monotonic, out: &mut Vec<CanFrame>) {
         self.run_pending_into(out);
         self.timers(now, out);
         self.event_tpdos(now, out);
     }
 
     /// When [`Emulator::poll`] must be called next.
-    pub fn next_deadline(&self) -> Option<Micros> {
+    pub fn next_deadline(&self) -> Option<Monotonic> {
         let f = &self.opts.faults;
         let nodes = self.nodes.iter().filter_map(Node::next_deadline);
         let delayed = self.delayed.iter().map(|(t, _)| *t);
@@ -500,7 +500,7 @@ impl Emulator {
         }
     }
 
-    fn on_sync(&mut self, frame: &CanFrame, now: Micros, out: &mut Vec<CanFrame>) {
+    fn on_sync(&mut self, frame: &CanFrame, now: Monotonic, out: &mut Vec<CanFrame>) {
         if let Err(e) = Sync::decode(frame) {
             // CiA 301: a SYNC of the wrong length is not processed; every drive reports it.
             for k in 0..self.nodes.len() {
@@ -583,9 +583,11 @@ impl Emulator {
             }
         }
         for _ in 0..steps {
-            let t = self.plant_us;
+            let plant_us = self.plant_us;
+            // The plant's clock, as an instant for the drives' timers.
+            let t = Monotonic::from_micros(plant_us);
             for k in 0..self.nodes.len() {
-                if t % self.nodes[k].tick_us() == 0 {
+                if plant_us % self.nodes[k].tick_us() == 0 {
                     let m = self.measure(k);
                     let mut o = std::mem::take(&mut self.scratch);
                     self.nodes[k].tick(t, &m, &mut self.plant, &mut o, &mut self.events);
@@ -599,7 +601,7 @@ impl Emulator {
         }
     }
 
-    fn timers(&mut self, now: Micros, out: &mut Vec<CanFrame>) {
+    fn timers(&mut self, now: Monotonic, out: &mut Vec<CanFrame>) {
         self.inject(now, out);
         while let Some(&(t, f)) = self.delayed.front() {
             if t > now {
@@ -616,7 +618,7 @@ impl Emulator {
         }
     }
 
-    fn event_tpdos(&mut self, now: Micros, out: &mut Vec<CanFrame>) {
+    fn event_tpdos(&mut self, now: Monotonic, out: &mut Vec<CanFrame>) {
         for k in 0..self.nodes.len() {
             let mut o = std::mem::take(&mut self.scratch);
             self.nodes[k].event_tpdos(now, &mut o);
@@ -628,7 +630,7 @@ impl Emulator {
         self.nodes.iter().position(|n| n.id().get() == id)
     }
 
-    fn injected(&mut self, now: Micros, node: u8, what: String) {
+    fn injected(&mut self, now: Monotonic, node: u8, what: String) {
         self.events.push(Event {
             time: now,
             node,
@@ -636,7 +638,7 @@ impl Emulator {
         });
     }
 
-    fn inject(&mut self, now: Micros, out: &mut Vec<CanFrame>) {
+    fn inject(&mut self, now: Monotonic, out: &mut Vec<CanFrame>) {
         // By index into the plan (no copy of it per call: this runs on every frame).
         for idx in 0..self.opts.faults.silent.len() {
             let s = self.opts.faults.silent[idx];
@@ -687,7 +689,13 @@ impl Emulator {
     }
 
     /// Sends a node's frames through the fault plan: silence, drops, delays.
-    fn emit(&mut self, k: usize, mut frames: Vec<CanFrame>, now: Micros, out: &mut Vec<CanFrame>) {
+    fn emit(
+        &mut self,
+        k: usize,
+        mut frames: Vec<CanFrame>,
+        now: Monotonic,
+        out: &mut Vec<CanFrame>,
+    ) {
         let id = self.nodes[k].id().get();
         for f in frames.drain(..) {
             if self.nodes[k].silent {

@@ -16,7 +16,7 @@ use crate::canopen::nmt::{NmtSlave, NmtState, ResetScope, Service};
 use crate::canopen::od::{comm, ObjectDictionary, Value};
 use crate::canopen::pdo::{PdoDirection, PdoMapping, TpdoScheduler, Transmission};
 use crate::canopen::sdo::{ObjectAccess, SdoServer, ServerEvent};
-use crate::canopen::{AbortCode, CanFrame, Micros, NodeId};
+use crate::canopen::{AbortCode, CanFrame, Micros, Monotonic, NodeId};
 use crate::config::{BusConfig, Joint};
 use crate::emulator::drive_loop::{self, DriveLoop, LoopCommand, Sensors, SUPPORTED_RATES_HZ};
 use crate::emulator::objects::{self, drive_od};
@@ -146,7 +146,7 @@ pub struct Node {
     /// The CSP position target latched at the previous SYNC while following it.
     csp_prev_target: Option<f64>,
     options_pending: bool,
-    stop_since: Option<Micros>,
+    stop_since: Option<Monotonic>,
     pdo_len_error: bool,
     /// Silent nodes neither send nor receive (fault injection).
     pub silent: bool,
@@ -185,7 +185,7 @@ impl Node {
             od,
             drive,
             sdo: SdoServer::new(id.get()).expect("NodeId is 1..=127"),
-            hb: HeartbeatProducer::new(id, 0, 0),
+            hb: HeartbeatProducer::new(id, 0, Monotonic::ZERO),
             hb_cons: HeartbeatConsumer::new(),
             rpdo: Vec::new(),
             tpdo: Vec::new(),
@@ -198,7 +198,7 @@ impl Node {
             silent: false,
             corrupt_tpdo: None,
         };
-        n.load_all(0);
+        n.load_all(Monotonic::ZERO);
         n
     }
 
@@ -249,7 +249,7 @@ impl Node {
         1_000_000 / u64::from(self.ctl.torque.rate_hz.max(1))
     }
 
-    fn ev(&self, now: Micros, kind: EventKind, events: &mut Vec<Event>) {
+    fn ev(&self, now: Monotonic, kind: EventKind, events: &mut Vec<Event>) {
         events.push(Event {
             time: now,
             node: self.id.get(),
@@ -258,7 +258,7 @@ impl Node {
     }
 
     /// Re-reads every parameter from the OD (power-on, resets).
-    fn load_all(&mut self, now: Micros) {
+    fn load_all(&mut self, now: Monotonic) {
         self.hb.set_period(u16_at(&self.od, 0x1017, 0), now);
         self.load_consumer();
         self.load_pdos(now);
@@ -284,7 +284,7 @@ impl Node {
         }
     }
 
-    fn load_pdos(&mut self, now: Micros) {
+    fn load_pdos(&mut self, now: Monotonic) {
         self.rpdo.clear();
         self.tpdo.clear();
         for n in 1..=4u8 {
@@ -376,7 +376,7 @@ impl Node {
 
     /// Power-on (or a reboot injected by a fault plan): everything back to its defaults,
     /// initialisation, boot-up message, self-test done.
-    pub fn power_on(&mut self, now: Micros, out: &mut Vec<CanFrame>, events: &mut Vec<Event>) {
+    pub fn power_on(&mut self, now: Monotonic, out: &mut Vec<CanFrame>, events: &mut Vec<Event>) {
         let silent = self.silent;
         let corrupt = self.corrupt_tpdo;
         *self = Self::new(self.joint, self.id, &self.cfg.clone(), &self.bus.clone());
@@ -412,7 +412,7 @@ impl Node {
         reg_bits: u8,
         out: &mut Vec<CanFrame>,
         events: &mut Vec<Event>,
-        now: Micros,
+        now: Monotonic,
     ) {
         let reg = u16_at(&self.od, 0x1001, 0) as u8 | er::GENERIC | reg_bits;
         let _ = self.od.set(0x1001, 0, Value::Unsigned8(reg));
@@ -435,14 +435,14 @@ impl Node {
     pub fn raise_emcy_only(
         &mut self,
         code: u16,
-        now: Micros,
+        now: Monotonic,
         out: &mut Vec<CanFrame>,
         events: &mut Vec<Event>,
     ) {
         self.emcy(code, er::COMMUNICATION, out, events, now);
     }
 
-    fn emcy_reset(&mut self, out: &mut Vec<CanFrame>, events: &mut Vec<Event>, now: Micros) {
+    fn emcy_reset(&mut self, out: &mut Vec<CanFrame>, events: &mut Vec<Event>, now: Monotonic) {
         let _ = self.od.set(0x1001, 0, Value::Unsigned8(0));
         let _ = self.od.set(objects::ERROR_CODE, 0, Value::Unsigned16(0));
         if self.sends(Service::Emcy) {
@@ -463,7 +463,7 @@ impl Node {
     pub fn raise_fault(
         &mut self,
         code: u16,
-        now: Micros,
+        now: Monotonic,
         out: &mut Vec<CanFrame>,
         events: &mut Vec<Event>,
     ) {
@@ -485,7 +485,12 @@ impl Node {
     /// option code 0x6007: EMCY 0x8130 always, then 0 nothing more, 1 fault (the fault
     /// reaction of 0x605E), 2 the disable voltage command, 3 the quick stop command (the
     /// quick stop option of 0x605A).
-    fn abort_connection(&mut self, now: Micros, out: &mut Vec<CanFrame>, events: &mut Vec<Event>) {
+    fn abort_connection(
+        &mut self,
+        now: Monotonic,
+        out: &mut Vec<CanFrame>,
+        events: &mut Vec<Event>,
+    ) {
         let option = i64_at(&self.od, o402::ABORT_CONNECTION_OPTION, 0);
         if option == 1 {
             return self.raise_fault(codes::HEARTBEAT, now, out, events);
@@ -504,7 +509,7 @@ impl Node {
     fn after_drive_change(
         &mut self,
         from: DriveState,
-        now: Micros,
+        now: Monotonic,
         out: &mut Vec<CanFrame>,
         events: &mut Vec<Event>,
     ) {
@@ -540,7 +545,12 @@ impl Node {
         self.ev(now, EventKind::Drive { from, to }, events);
     }
 
-    fn apply_controlword(&mut self, now: Micros, out: &mut Vec<CanFrame>, events: &mut Vec<Event>) {
+    fn apply_controlword(
+        &mut self,
+        now: Monotonic,
+        out: &mut Vec<CanFrame>,
+        events: &mut Vec<Event>,
+    ) {
         let cw = u16_at(&self.od, o402::CONTROLWORD, 0);
         let from = self.drive.state();
         self.drive.on_controlword(cw);
@@ -552,7 +562,7 @@ impl Node {
         &mut self,
         index: u16,
         sub: u8,
-        now: Micros,
+        now: Monotonic,
         out: &mut Vec<CanFrame>,
         events: &mut Vec<Event>,
     ) {
@@ -594,7 +604,7 @@ impl Node {
     fn nmt_transition(
         &mut self,
         t: crate::canopen::nmt::NmtTransition,
-        now: Micros,
+        now: Monotonic,
         out: &mut Vec<CanFrame>,
         events: &mut Vec<Event>,
     ) {
@@ -632,7 +642,7 @@ impl Node {
     pub fn handle(
         &mut self,
         frame: &CanFrame,
-        now: Micros,
+        now: Monotonic,
         out: &mut Vec<CanFrame>,
         events: &mut Vec<Event>,
     ) -> Result<(), String> {
@@ -724,7 +734,7 @@ impl Node {
         &mut self,
         k: usize,
         data: &[u8],
-        now: Micros,
+        now: Monotonic,
         out: &mut Vec<CanFrame>,
         events: &mut Vec<Event>,
     ) -> Result<(), String> {
@@ -781,7 +791,7 @@ impl Node {
 
     /// SYNC: send synchronous TPDOs (the OD was sampled by the caller), then take over the
     /// set points of synchronous RPDOs received since the last SYNC.
-    pub fn on_sync(&mut self, now: Micros, out: &mut Vec<CanFrame>, events: &mut Vec<Event>) {
+    pub fn on_sync(&mut self, now: Monotonic, out: &mut Vec<CanFrame>, events: &mut Vec<Event>) {
         if !self.sends(Service::Sync) {
             return;
         }
@@ -847,7 +857,7 @@ impl Node {
     /// One drive tick at plant time `t`: brake, loop, current command.
     pub fn tick(
         &mut self,
-        t: Micros,
+        t: Monotonic,
         m: &Measurement,
         plant: &mut ArmPlant,
         out: &mut Vec<CanFrame>,
@@ -904,7 +914,7 @@ impl Node {
         if o.stopping.is_some() {
             let since = *self.stop_since.get_or_insert(t);
             let still = plant.state().thetad[i].abs() < STANDSTILL && t > since;
-            if still || t.saturating_sub(since) >= STOP_TIMEOUT {
+            if still || t.saturating_since(since) >= STOP_TIMEOUT {
                 let from = self.drive.state();
                 self.drive.stop_complete();
                 self.stop_since = None;
@@ -914,7 +924,7 @@ impl Node {
     }
 
     /// Timers: heartbeat production and consumption, SDO timeout, event-driven TPDOs.
-    pub fn poll(&mut self, now: Micros, out: &mut Vec<CanFrame>, events: &mut Vec<Event>) {
+    pub fn poll(&mut self, now: Monotonic, out: &mut Vec<CanFrame>, events: &mut Vec<Event>) {
         if let Some(f) = self.hb.poll(now, self.nmt.state()) {
             if self.sends(Service::ErrorControl) {
                 out.push(f);
@@ -932,7 +942,7 @@ impl Node {
     }
 
     /// Sends event-driven TPDOs whose data changed (subject to their inhibit times).
-    pub fn event_tpdos(&mut self, now: Micros, out: &mut Vec<CanFrame>) {
+    pub fn event_tpdos(&mut self, now: Monotonic, out: &mut Vec<CanFrame>) {
         if !self.sends(Service::Pdo) {
             return;
         }
@@ -957,7 +967,7 @@ impl Node {
     }
 
     /// The earliest time this node needs [`Node::poll`].
-    pub fn next_deadline(&self) -> Option<Micros> {
+    pub fn next_deadline(&self) -> Option<Monotonic> {
         [
             self.hb.next_deadline(),
             self.hb_cons.next_deadline(),

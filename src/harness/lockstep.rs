@@ -8,32 +8,32 @@
 
 use crate::bus::candump::format_line;
 use crate::bus::sync::{SyncBus, SyncEndpoint};
-use crate::canopen::{CanFrame, Micros};
+use crate::canopen::{CanFrame, Monotonic};
 
 /// A sans-IO participant on the bus. Every method appends the frames to send to `out`, a
 /// buffer the driver owns and reuses, so a driver's steady state allocates nothing for them.
 pub trait Peer {
     /// Frames caused by a received frame.
-    fn handle_into(&mut self, frame: &CanFrame, now: Micros, out: &mut Vec<CanFrame>);
+    fn handle_into(&mut self, frame: &CanFrame, now: Monotonic, out: &mut Vec<CanFrame>);
     /// Work a received frame started that may run once its replies are on the bus (the
     /// emulator's physics after a SYNC's TPDOs), and the frames it causes.
     fn deferred_into(&mut self, out: &mut Vec<CanFrame>) {
         let _ = out;
     }
     /// Time-driven frames.
-    fn poll_into(&mut self, now: Micros, out: &mut Vec<CanFrame>);
+    fn poll_into(&mut self, now: Monotonic, out: &mut Vec<CanFrame>);
     /// When `poll_into` must next be called.
-    fn next_deadline(&self) -> Option<Micros>;
+    fn next_deadline(&self) -> Option<Monotonic>;
 }
 
 impl Peer for crate::bridge::master::Master {
-    fn handle_into(&mut self, frame: &CanFrame, now: Micros, out: &mut Vec<CanFrame>) {
+    fn handle_into(&mut self, frame: &CanFrame, now: Monotonic, out: &mut Vec<CanFrame>) {
         crate::bridge::master::Master::handle_into(self, frame, now, out)
     }
-    fn poll_into(&mut self, now: Micros, out: &mut Vec<CanFrame>) {
+    fn poll_into(&mut self, now: Monotonic, out: &mut Vec<CanFrame>) {
         crate::bridge::master::Master::poll_into(self, now, out)
     }
-    fn next_deadline(&self) -> Option<Micros> {
+    fn next_deadline(&self) -> Option<Monotonic> {
         crate::bridge::master::Master::next_deadline(self)
     }
 }
@@ -42,8 +42,8 @@ impl Peer for crate::bridge::master::Master {
 /// bus) or, on Linux, [`super::wall::WallLink`] (wall clock, one SocketCAN socket per peer).
 /// `simulate` runs the same loop over either.
 pub trait Link {
-    /// Bus time, µs.
-    fn now(&self) -> Micros;
+    /// Bus time.
+    fn now(&self) -> Monotonic;
     /// Frames the peers have sent so far.
     fn frames(&self) -> u64;
     /// Sends frames from peer `i` now.
@@ -52,7 +52,7 @@ pub trait Link {
     fn settle(&mut self, peers: &mut [&mut dyn Peer]) -> Result<(), String>;
     /// Runs to the earliest deadline (not beyond `until`), polling the peers due and
     /// delivering frames. Ok(false) once `until` is reached.
-    fn step(&mut self, peers: &mut [&mut dyn Peer], until: Micros) -> Result<bool, String>;
+    fn step(&mut self, peers: &mut [&mut dyn Peer], until: Monotonic) -> Result<bool, String>;
     /// The candump `-L` lines of every frame sent, if recording.
     fn take_log(&mut self) -> Vec<String>;
     /// What the link is, for reports ("in-process bus, virtual clock", "vcan0, wall clock").
@@ -60,7 +60,7 @@ pub trait Link {
 }
 
 impl Link for Lockstep {
-    fn now(&self) -> Micros {
+    fn now(&self) -> Monotonic {
         self.now
     }
     fn frames(&self) -> u64 {
@@ -74,7 +74,7 @@ impl Link for Lockstep {
         Lockstep::settle(self, peers);
         Ok(())
     }
-    fn step(&mut self, peers: &mut [&mut dyn Peer], until: Micros) -> Result<bool, String> {
+    fn step(&mut self, peers: &mut [&mut dyn Peer], until: Monotonic) -> Result<bool, String> {
         Ok(Lockstep::step(self, peers, until))
     }
     fn take_log(&mut self) -> Vec<String> {
@@ -89,7 +89,7 @@ impl Link for Lockstep {
 pub struct Lockstep {
     bus: SyncBus,
     endpoints: Vec<SyncEndpoint>,
-    now: Micros,
+    now: Monotonic,
     /// candump `-L` lines of every frame, if recording.
     pub log: Option<Vec<String>>,
     frames: u64,
@@ -108,15 +108,15 @@ impl Lockstep {
         Self {
             bus,
             endpoints,
-            now: 0,
+            now: Monotonic::ZERO,
             log: record.then(Vec::new),
             frames: 0,
             out: Vec::new(),
         }
     }
 
-    /// Virtual time, µs.
-    pub fn now(&self) -> Micros {
+    /// Virtual time.
+    pub fn now(&self) -> Monotonic {
         self.now
     }
 
@@ -135,7 +135,7 @@ impl Lockstep {
     fn send(&mut self, i: usize, f: &CanFrame) {
         self.frames += 1;
         if let Some(log) = self.log.as_mut() {
-            log.push(format_line(self.now, "vcan0", f));
+            log.push(format_line(self.now.as_micros(), "vcan0", f));
         }
         self.endpoints[i].send(f);
     }
@@ -173,7 +173,7 @@ impl Lockstep {
 
     /// Advances to the earliest deadline (not beyond `until`), polls every peer due, delivers.
     /// Returns false when `until` is reached.
-    pub fn step(&mut self, peers: &mut [&mut dyn Peer], until: Micros) -> bool {
+    pub fn step(&mut self, peers: &mut [&mut dyn Peer], until: Monotonic) -> bool {
         let next = peers
             .iter()
             .filter_map(|p| p.next_deadline())
@@ -182,11 +182,11 @@ impl Lockstep {
             .max(self.now);
         if next > until {
             self.now = until;
-            self.bus.set_time_us(until);
+            self.bus.set_time_us(until.as_micros());
             return false;
         }
         self.now = next;
-        self.bus.set_time_us(next);
+        self.bus.set_time_us(next.as_micros());
         for i in 0..peers.len() {
             if peers[i].next_deadline().is_some_and(|d| d <= self.now) {
                 let mut out = std::mem::take(&mut self.out);
@@ -206,8 +206,8 @@ impl Lockstep {
     pub fn run_until(
         &mut self,
         peers: &mut [&mut dyn Peer],
-        until: Micros,
-        mut each: impl FnMut(Micros, &mut [&mut dyn Peer]),
+        until: Monotonic,
+        mut each: impl FnMut(Monotonic, &mut [&mut dyn Peer]),
     ) {
         while self.step(peers, until) {
             each(self.now, peers);
@@ -216,16 +216,16 @@ impl Lockstep {
 }
 
 impl Peer for crate::emulator::Emulator {
-    fn handle_into(&mut self, frame: &CanFrame, now: Micros, out: &mut Vec<CanFrame>) {
+    fn handle_into(&mut self, frame: &CanFrame, now: Monotonic, out: &mut Vec<CanFrame>) {
         crate::emulator::Emulator::handle_into(self, frame, now, out)
     }
     fn deferred_into(&mut self, out: &mut Vec<CanFrame>) {
         self.run_pending_into(out)
     }
-    fn poll_into(&mut self, now: Micros, out: &mut Vec<CanFrame>) {
+    fn poll_into(&mut self, now: Monotonic, out: &mut Vec<CanFrame>) {
         crate::emulator::Emulator::poll_into(self, now, out)
     }
-    fn next_deadline(&self) -> Option<Micros> {
+    fn next_deadline(&self) -> Option<Monotonic> {
         crate::emulator::Emulator::next_deadline(self)
     }
 }

@@ -18,6 +18,7 @@ use super::lockstep::{Lockstep, Peer};
 use crate::api::protocol::{parse, Request};
 use crate::bridge::master::{Master, MasterOptions, Phase};
 use crate::bridge::motion::Motion;
+use crate::canopen::Monotonic;
 use crate::config::Config;
 use crate::control::{ControllerKind, Program};
 use crate::emulator::{Emulator, EmulatorOptions, Solver};
@@ -250,16 +251,16 @@ pub fn run_script(
     );
     let arm = Arm::from_config(cfg);
     let mut ls = Lockstep::new(2, false);
-    let boot = emu.power_on(0);
+    let boot = emu.power_on(Monotonic::ZERO);
     ls.inject(1, &boot);
-    let f = master.start(1000);
+    let f = master.start(Monotonic::from_micros(1000));
     ls.inject(0, &f);
     let period = cfg.bus.sync_period_us as u64;
     // Boot and enable.
-    let mut t_us = 0u64;
+    let mut t = Monotonic::ZERO;
     while master.phase() != Phase::Running {
-        t_us += period;
-        if t_us > 10_000_000 || master.fault().is_some() {
+        t += period;
+        if t > Monotonic::from_micros(10_000_000) || master.fault().is_some() {
             return Err(format!(
                 "the bridge did not reach Running: {}",
                 master
@@ -268,10 +269,10 @@ pub fn run_script(
             ));
         }
         let mut peers: [&mut dyn Peer; 2] = [&mut master, &mut emu];
-        while ls.step(&mut peers, t_us) {}
+        while ls.step(&mut peers, t) {}
     }
     let t_run = ls.now();
-    let secs = |now: u64| (now.saturating_sub(t_run)) as f64 * 1e-6;
+    let secs = |now: Monotonic| now.saturating_since(t_run) as f64 * 1e-6;
     let end_s = steps
         .iter()
         .map(|s| s.at + s.hold_for.unwrap_or(0.0))
@@ -372,7 +373,7 @@ pub fn run_script(
         for e in master.drain_events() {
             events.push(format!(
                 "{:>9.4} s {}{e}",
-                e.at as f64 * 1e-6,
+                e.at.as_secs_f64(),
                 if e.is_error() { "ERROR " } else { "" }
             ));
         }
@@ -423,7 +424,12 @@ pub fn run_script(
 }
 
 /// Maps a request to a master command and applies it now; `Err` is the refusal.
-fn apply(master: &mut Master, ls: &mut Lockstep, req: &Request, now: u64) -> Result<(), String> {
+fn apply(
+    master: &mut Master,
+    ls: &mut Lockstep,
+    req: &Request,
+    now: Monotonic,
+) -> Result<(), String> {
     let Some(cmd) = crate::api::to_command(req) else {
         return Ok(());
     };

@@ -12,6 +12,7 @@ use crate::bridge::master::{Command, MasterOptions};
 use crate::bridge::master::{Master, Phase};
 use crate::bridge::motion::Motion;
 use crate::canopen::cia402::word::ModeOfOperation;
+use crate::canopen::Monotonic;
 use crate::config::Config;
 use crate::control::trajectory::{CircleParams, SineParams, COMFORTABLE_POSE};
 use crate::control::Program;
@@ -316,11 +317,12 @@ pub fn simulate_on_with(
     let wall = Instant::now();
     let mut last_wall = Instant::now();
     // Boot takes ~0.1–0.3 s of bus time; the budget covers boot + settle + path + residual.
-    let limit_us = opts
-        .duration_s
-        .map_or(((2.0 + path_len + 0.5 + opts.tail_s) * 1e6) as u64, |d| {
-            (d * 1e6) as u64
-        });
+    let limit = Monotonic::from_micros(
+        opts.duration_s
+            .map_or(((2.0 + path_len + 0.5 + opts.tail_s) * 1e6) as u64, |d| {
+                (d * 1e6) as u64
+            }),
+    );
     // The stop sequence (hold, quick stop, disable, release) gets this long past the end.
     let mo = master.options();
     let stop_budget_us = mo.stop_hold_us
@@ -328,7 +330,7 @@ pub fn simulate_on_with(
         + mo.fault_quick_stop_us
         + mo.release_timeout_us
         + 1_000_000;
-    let mut stop_at: Option<u64> = None;
+    let mut stop_at: Option<Monotonic> = None;
     let mut saw_fault = false;
     loop {
         let mut peers: [&mut dyn Peer; 2] = [&mut master, &mut emu];
@@ -341,7 +343,7 @@ pub fn simulate_on_with(
             started = true;
             continue;
         }
-        let until = stop_at.map_or(limit_us, |s| s + stop_budget_us);
+        let until = stop_at.map_or(limit, |s| s + stop_budget_us);
         if !ls.step(&mut peers, until)? {
             if stop_at.is_none() {
                 // The time budget is over: stop the arm as an operator would.
@@ -410,15 +412,15 @@ pub fn simulate_on_with(
                     total_s: t1 + 0.5 + opts.tail_s,
                 },
                 _ => SimProgress {
-                    done_s: now as f64 * 1e-6,
-                    total_s: limit_us as f64 * 1e-6,
+                    done_s: now.as_secs_f64(),
+                    total_s: limit.as_secs_f64(),
                 },
             });
         }
         for e in master.drain_events() {
             events.push(format!(
                 "{:>9.4} s {}{}",
-                e.at as f64 * 1e-6,
+                e.at.as_secs_f64(),
                 if e.is_error() { "ERROR " } else { "" },
                 e
             ));
@@ -434,7 +436,7 @@ pub fn simulate_on_with(
     for e in master.drain_events() {
         events.push(format!(
             "{:>9.4} s {}{}",
-            e.at as f64 * 1e-6,
+            e.at.as_secs_f64(),
             if e.is_error() { "ERROR " } else { "" },
             e
         ));
@@ -463,7 +465,7 @@ pub fn simulate_on_with(
         cycles: st.cycles,
         frames: ls.frames(),
         tpdo_missing: st.tpdo_missing,
-        sim_time_s: ls.now() as f64 * 1e-6,
+        sim_time_s: ls.now().as_secs_f64(),
         wall_time_s: wall.elapsed().as_secs_f64(),
         cycle_wall_us: cycle_walls
             .get(cycle_walls.len() / 2)

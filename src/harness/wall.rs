@@ -23,7 +23,7 @@ use super::lockstep::{Link, Peer};
 use crate::bridge::clock::Pacing;
 use crate::bus::candump::format_line;
 use crate::bus::{BusEvent, SocketCanBus};
-use crate::canopen::{CanFrame, Micros};
+use crate::canopen::{CanFrame, Monotonic};
 
 /// Two peers on one SocketCAN interface, on the wall clock.
 pub struct WallLink {
@@ -37,8 +37,8 @@ pub struct WallLink {
     notes: Vec<String>,
     pacing: Pacing,
     /// Bus pacing: the peers' time, and the wall instant it was anchored at.
-    virt: Micros,
-    anchor: (Instant, Micros),
+    virt: Monotonic,
+    anchor: (Instant, Monotonic),
     /// Frames each peer's socket sent and received.
     sent: Vec<u64>,
     received: Vec<u64>,
@@ -83,8 +83,8 @@ impl WallLink {
             log: record.then(Vec::new),
             notes: Vec::new(),
             pacing,
-            virt: 0,
-            anchor: (Instant::now(), 0),
+            virt: Monotonic::ZERO,
+            anchor: (Instant::now(), Monotonic::ZERO),
             sent: vec![0; peers],
             received: vec![0; peers],
             out: Vec::new(),
@@ -116,7 +116,11 @@ impl WallLink {
     }
 
     /// Bus pacing: one step of the virtual clock, paced by the wall.
-    fn step_paced(&mut self, peers: &mut [&mut dyn Peer], until: Micros) -> Result<bool, String> {
+    fn step_paced(
+        &mut self,
+        peers: &mut [&mut dyn Peer],
+        until: Monotonic,
+    ) -> Result<bool, String> {
         self.settle_counted(peers)?;
         let next = peers
             .iter()
@@ -147,8 +151,9 @@ impl WallLink {
         &self.notes
     }
 
-    fn micros(&self, t: Instant) -> Micros {
-        t.duration_since(self.epoch).as_micros() as Micros
+    /// The link's time at wall instant `t`.
+    fn micros(&self, t: Instant) -> Monotonic {
+        Monotonic::from_micros(t.duration_since(self.epoch).as_micros() as u64)
     }
 
     fn send(&mut self, i: usize, frames: &[CanFrame]) -> Result<(), String> {
@@ -160,7 +165,7 @@ impl WallLink {
             self.sent[i] += 1;
             let now = Link::now(self);
             if let Some(log) = self.log.as_mut() {
-                log.push(format_line(now, &self.iface, f));
+                log.push(format_line(now.as_micros(), &self.iface, f));
             }
         }
         Ok(())
@@ -192,7 +197,7 @@ impl WallLink {
         &mut self,
         peers: &mut [&mut dyn Peer],
         i: usize,
-        now: Micros,
+        now: Monotonic,
     ) -> Result<(), String> {
         let mut out = std::mem::take(&mut self.out);
         out.clear();
@@ -203,8 +208,8 @@ impl WallLink {
     }
 
     /// Waits up to `until` (bus µs) for an event on either socket.
-    fn wait(&mut self, until: Micros) -> Result<Option<(usize, BusEvent)>, String> {
-        let deadline = self.epoch + Duration::from_micros(until);
+    fn wait(&mut self, until: Monotonic) -> Result<Option<(usize, BusEvent)>, String> {
+        let deadline = self.epoch + Duration::from_micros(until.as_micros());
         let (a, b) = (&self.buses[0], &self.buses[1]);
         self.rt.block_on(async {
             tokio::select! {
@@ -238,7 +243,7 @@ impl WallLink {
 }
 
 impl Link for WallLink {
-    fn now(&self) -> Micros {
+    fn now(&self) -> Monotonic {
         match self.pacing {
             Pacing::Wall => self.micros(Instant::now()),
             Pacing::Bus => self.virt,
@@ -268,7 +273,7 @@ impl Link for WallLink {
         }
     }
 
-    fn step(&mut self, peers: &mut [&mut dyn Peer], until: Micros) -> Result<bool, String> {
+    fn step(&mut self, peers: &mut [&mut dyn Peer], until: Monotonic) -> Result<bool, String> {
         if self.pacing == Pacing::Bus {
             return self.step_paced(peers, until);
         }

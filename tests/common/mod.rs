@@ -8,6 +8,7 @@ use urcan::bridge::master::Master;
 use urcan::bridge::service::{self, RunOptions, RunReport};
 use urcan::bus::{Bus, BusEvent, InProcessBus};
 use urcan::canopen::CobKind;
+use urcan::canopen::Monotonic;
 
 use urcan::canopen::CanFrame;
 use urcan::config::Config;
@@ -28,7 +29,7 @@ pub fn ur5() -> Config {
 /// An emulator powered on at t = 0.
 pub fn booted(opts: EmulatorOptions) -> Emulator {
     let mut e = Emulator::new(&ur5(), opts);
-    e.power_on(0);
+    e.power_on(Monotonic::from_micros(0));
     e
 }
 
@@ -39,7 +40,7 @@ pub fn sdo_write(
     index: u16,
     sub: u8,
     data: &[u8],
-    now: u64,
+    now: Monotonic,
 ) -> Vec<u8> {
     let cs = match data.len() {
         1 => 0x2F,
@@ -60,7 +61,7 @@ pub fn sdo_write(
 }
 
 /// Expedited SDO upload; returns the answer's data bytes 4..8 (or panics on abort).
-pub fn sdo_read(e: &mut Emulator, node: u8, index: u16, sub: u8, now: u64) -> Vec<u8> {
+pub fn sdo_read(e: &mut Emulator, node: u8, index: u16, sub: u8, now: Monotonic) -> Vec<u8> {
     let i = index.to_le_bytes();
     let out = e.handle(
         &f(
@@ -85,7 +86,7 @@ pub fn sdo_read(e: &mut Emulator, node: u8, index: u16, sub: u8, now: u64) -> Ve
 }
 
 /// Runs `n` SYNC periods from `*t`, returning every frame sent.
-pub fn run_syncs(e: &mut Emulator, t: &mut u64, n: usize) -> Vec<CanFrame> {
+pub fn run_syncs(e: &mut Emulator, t: &mut Monotonic, n: usize) -> Vec<CanFrame> {
     let p = e.cycle_period_us();
     let mut all = Vec::new();
     for _ in 0..n {
@@ -98,7 +99,7 @@ pub fn run_syncs(e: &mut Emulator, t: &mut u64, n: usize) -> Vec<CanFrame> {
 
 /// NMT start for all, then controlwords 6, 7, 15 with target torque `permille` to every node
 /// via RPDO1, one SYNC after each.
-pub fn enable_all(e: &mut Emulator, t: &mut u64, permille: i16) {
+pub fn enable_all(e: &mut Emulator, t: &mut Monotonic, permille: i16) {
     e.handle(&f(0x000, &[0x01, 0x00]), *t);
     for cw in [0x0006u16, 0x0007, 0x000F] {
         for n in 1..=6u16 {

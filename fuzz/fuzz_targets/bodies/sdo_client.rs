@@ -1,6 +1,7 @@
 // The body of the `sdo_client` fuzz target, shared with tests/fuzz_seeds.rs (which runs it
 // over fuzz/seeds/sdo_client on the stable toolchain).
 
+use urcan::canopen::Monotonic;
 use urcan::canopen::sdo::{ClientStep, SdoClient};
 use urcan::canopen::CanFrame;
 
@@ -19,16 +20,16 @@ pub fn sdo_client(data: &[u8]) {
     let mut client = SdoClient::new();
     let payload: Vec<u8> = (0..=(mode >> 2) % 48).collect();
     let first = match mode % 4 {
-        0 => client.start_upload(5, 0x2000, 1, 0),
-        1 => client.start_download(5, 0x2000, 1, &payload, 0),
-        2 => client.start_block_upload(5, 0x2000, 1, 0),
-        _ => client.start_block_download(5, 0x2000, 1, &payload, 0),
+        0 => client.start_upload(5, 0x2000, 1, Monotonic::from_micros(0)),
+        1 => client.start_download(5, 0x2000, 1, &payload, Monotonic::from_micros(0)),
+        2 => client.start_block_upload(5, 0x2000, 1, Monotonic::from_micros(0)),
+        _ => client.start_block_download(5, 0x2000, 1, &payload, Monotonic::from_micros(0)),
     };
     let Ok(first) = first else {
         return;
     };
     assert_eq!(first.id(), 0x605);
-    let mut now = 0u64;
+    let mut now = Monotonic::ZERO;
     let mut completions = 0usize;
     for chunk in rest.chunks(9) {
         let (dt, p) = chunk.split_first().expect("chunks are non-empty");

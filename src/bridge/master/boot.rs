@@ -12,7 +12,7 @@ use crate::bridge::pdo_map::Tpdo1;
 use crate::bridge::plan::SdoStep;
 use crate::canopen::cia402::sequencer::Sequencer;
 use crate::canopen::sdo::client::{ClientStep, Outcome};
-use crate::canopen::{CanFrame, Micros, NodeId};
+use crate::canopen::{CanFrame, Micros, Monotonic, NodeId};
 
 /// How often a broken SDO exchange is retried before the configuration fails.
 pub const SDO_RETRIES: u32 = 2;
@@ -43,7 +43,7 @@ pub(super) struct NodeCtl {
     pub consecutive_missing: u32,
     /// The plan restarts at this time: a transfer was cancelled under it, and its answer may
     /// still be on the way (see [`STALE_ANSWER_US`]).
-    pub sdo_resume_at: Option<Micros>,
+    pub sdo_resume_at: Option<Monotonic>,
 }
 
 /// How long a node's plan waits after its running transfer was cancelled by a boot-up before
@@ -76,7 +76,7 @@ impl NodeCtl {
 
 impl Master {
     /// Starts node `i`'s configuration from its first step.
-    pub(super) fn begin_sdo(&mut self, i: usize, now: Micros, out: &mut Vec<CanFrame>) {
+    pub(super) fn begin_sdo(&mut self, i: usize, now: Monotonic, out: &mut Vec<CanFrame>) {
         let id = self.nodes[i].id.get();
         let cancelled = self.sdo.is_busy(id);
         if cancelled {
@@ -102,7 +102,7 @@ impl Master {
     }
 
     /// Restarts the plans whose wait after a cancelled transfer is over.
-    pub(super) fn resume_sdo(&mut self, now: Micros, out: &mut Vec<CanFrame>) {
+    pub(super) fn resume_sdo(&mut self, now: Monotonic, out: &mut Vec<CanFrame>) {
         for i in 0..self.nodes.len() {
             if self.nodes[i].sdo_resume_at.is_some_and(|t| now >= t) {
                 self.nodes[i].sdo_resume_at = None;
@@ -113,7 +113,12 @@ impl Master {
 
     /// A stop's last step: switch each booted drive's heartbeat consumer of this master off
     /// (0x1016:01 = 0) so that it does not fault when the master leaves.
-    pub(super) fn begin_release(&mut self, nodes: &[usize], now: Micros, out: &mut Vec<CanFrame>) {
+    pub(super) fn begin_release(
+        &mut self,
+        nodes: &[usize],
+        now: Monotonic,
+        out: &mut Vec<CanFrame>,
+    ) {
         for &i in nodes {
             self.nodes[i].plan = vec![SdoStep::Write {
                 index: 0x1016,
@@ -125,7 +130,7 @@ impl Master {
     }
 
     /// Starts the node's next SDO step, or finishes its plan.
-    fn advance_sdo(&mut self, i: usize, now: Micros, out: &mut Vec<CanFrame>) {
+    fn advance_sdo(&mut self, i: usize, now: Monotonic, out: &mut Vec<CanFrame>) {
         let NodePhase::Sdo { idx, busy: false } = self.nodes[i].phase else {
             return;
         };
@@ -171,7 +176,12 @@ impl Master {
     }
 
     /// Completions from the SDO client: check, retry, advance, or fail.
-    pub(super) fn on_sdo_step(&mut self, step: ClientStep, now: Micros, out: &mut Vec<CanFrame>) {
+    pub(super) fn on_sdo_step(
+        &mut self,
+        step: ClientStep,
+        now: Monotonic,
+        out: &mut Vec<CanFrame>,
+    ) {
         out.extend(step.frames);
         for c in step.completions {
             let Some(i) = self.node_index(c.node) else {
@@ -261,7 +271,7 @@ impl Master {
     }
 
     /// A node's release write completed (or failed); stops once all have.
-    fn on_released(&mut self, i: usize, now: Micros, err: Option<SdoFailure>) {
+    fn on_released(&mut self, i: usize, now: Monotonic, err: Option<SdoFailure>) {
         let id = self.nodes[i].id.get();
         self.nodes[i].phase = NodePhase::Configured;
         if let Some(failure) = err {

@@ -4,7 +4,7 @@
 
 use crate::bus::BusErrorKind;
 use crate::canopen::sdo::SdoError;
-use crate::canopen::Micros;
+use crate::canopen::Monotonic;
 use serde::Serialize;
 use std::fmt;
 
@@ -720,7 +720,7 @@ impl fmt::Display for EventKind {
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Event {
     /// Bus time, µs.
-    pub at: Micros,
+    pub at: Monotonic,
     /// Node concerned, if any.
     pub node: Option<u8>,
     /// What happened.

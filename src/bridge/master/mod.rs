@@ -48,7 +48,7 @@ use crate::canopen::heartbeat::{
 use crate::canopen::nmt::{NmtCommand, NmtCommandKind, NmtState};
 use crate::canopen::sdo::client::{ClientConfig, SdoClient};
 use crate::canopen::sync::SyncProducer;
-use crate::canopen::{CanFrame, CobKind, Micros, NodeId};
+use crate::canopen::{CanFrame, CobKind, Micros, Monotonic, NodeId};
 use crate::config::Config;
 use crate::control::MotionCommand;
 use crate::units::DriveScaling;
@@ -218,19 +218,19 @@ pub struct Master {
     hb_out: Option<HeartbeatProducer>,
     sync: Option<SyncProducer>,
     phase: Phase,
-    phase_deadline: Option<Micros>,
+    phase_deadline: Option<Monotonic>,
     ctl: Box<dyn CycleController>,
     setup: DriveSetup,
     started_ctl: bool,
-    t0: Option<Micros>,
-    cycle_sync_at: Micros,
+    t0: Option<Monotonic>,
+    cycle_sync_at: Monotonic,
     cycle_done: bool,
     events: Vec<Event>,
     stats: Stats,
     fault: Option<Fault>,
-    fault_at: Option<Micros>,
+    fault_at: Option<Monotonic>,
     last_meas: Measured,
-    stop_at: Option<Micros>,
+    stop_at: Option<Monotonic>,
     stop_target: StopTarget,
     /// The drives are disabled and pre-operational; their heartbeat consumers of this master
     /// are being switched off over SDO before the master leaves the bus.
@@ -240,7 +240,7 @@ pub struct Master {
     /// The controller reported bus-off and has not come back yet.
     bus_off: bool,
     /// Per [`BusCondition`]: when it was last reported, and how many since then.
-    bus_reported: [(Option<Micros>, u64); BusCondition::ALL.len()],
+    bus_reported: [(Option<Monotonic>, u64); BusCondition::ALL.len()],
 }
 
 impl Master {
@@ -289,7 +289,7 @@ impl Master {
             setup,
             started_ctl: false,
             t0: None,
-            cycle_sync_at: 0,
+            cycle_sync_at: Monotonic::ZERO,
             cycle_done: true,
             events: Vec::new(),
             stats: Stats::default(),
@@ -301,7 +301,7 @@ impl Master {
             releasing: false,
             telemetry: Telemetry {
                 seq: 0,
-                at_us: 0,
+                at_us: Monotonic::ZERO,
                 phase: Phase::Idle,
                 joints: Default::default(),
                 stats: Stats::default(),
@@ -359,15 +359,15 @@ impl Master {
     }
 
     /// Seconds since the controller started (None before).
-    pub fn control_time(&self, now: Micros) -> Option<f64> {
-        self.t0.map(|t0| now.saturating_sub(t0) as f64 * 1e-6)
+    pub fn control_time(&self, now: Monotonic) -> Option<f64> {
+        self.t0.map(|t0| now.saturating_since(t0) as f64 * 1e-6)
     }
 
     /// While the current cycle still waits for some active drive's TPDO1: the time at which
     /// the master will call them missing (3/4 of the period after the SYNC). A bus-paced
     /// driver ([`crate::bridge::service::Pacing::Bus`]) holds its clock before this instant
     /// until the frames are in, so a slow machine delays the cycle instead of losing it.
-    pub fn tpdos_due_by(&self) -> Option<Micros> {
+    pub fn tpdos_due_by(&self) -> Option<Monotonic> {
         let waiting = !self.cycle_done
             && self
                 .nodes
@@ -386,12 +386,12 @@ impl Master {
         std::mem::take(&mut self.events)
     }
 
-    fn log(&mut self, at: Micros, node: Option<u8>, kind: EventKind) {
+    fn log(&mut self, at: Monotonic, node: Option<u8>, kind: EventKind) {
         self.events.push(Event { at, node, kind });
     }
 
     /// Starts the boot: NMT reset communication to all nodes.
-    pub fn start(&mut self, now: Micros) -> Vec<CanFrame> {
+    pub fn start(&mut self, now: Monotonic) -> Vec<CanFrame> {
         self.phase = Phase::Booting;
         self.phase_deadline = Some(now + self.cfg.bus.boot_timeout_ms as Micros * 1000);
         for n in &mut self.nodes {
@@ -403,7 +403,7 @@ impl Master {
 
     /// Takes a command at `now`. `Ok` holds the frames it causes at once (often none: most
     /// commands act through the following cycles); `Err` says why it makes no sense now.
-    pub fn command(&mut self, cmd: Command, now: Micros) -> Result<Vec<CanFrame>, Refusal> {
+    pub fn command(&mut self, cmd: Command, now: Monotonic) -> Result<Vec<CanFrame>, Refusal> {
         let name = cmd.name();
         let refuse = |phase: Phase, allowed: &str| {
             Err(Refusal::Phase {
@@ -480,7 +480,7 @@ impl Master {
     /// runs (the controller lives on the SYNC grid, and a command's exact arrival between two
     /// SYNCs must not change what the drives are sent: docs/architecture.md, "Clocks"), else
     /// `now`.
-    fn on_grid(&self, now: Micros) -> Micros {
+    fn on_grid(&self, now: Monotonic) -> Monotonic {
         if self.sync.is_some() {
             self.cycle_sync_at.min(now)
         } else {
@@ -488,7 +488,7 @@ impl Master {
         }
     }
 
-    fn begin_stop(&mut self, now: Micros, target: StopTarget) {
+    fn begin_stop(&mut self, now: Monotonic, target: StopTarget) {
         let at = self.on_grid(now);
         let t = self.control_time(at).unwrap_or(0.0);
         self.ctl.hold(t);
@@ -499,7 +499,7 @@ impl Master {
         self.log(now, None, EventKind::StopRequested);
     }
 
-    fn reset_fault(&mut self, now: Micros) -> Vec<CanFrame> {
+    fn reset_fault(&mut self, now: Monotonic) -> Vec<CanFrame> {
         if let Some(was) = self.fault.take() {
             self.log(now, None, EventKind::FaultReset { was });
         }
@@ -518,7 +518,7 @@ impl Master {
         self.start(now)
     }
 
-    pub(super) fn enter_fault(&mut self, now: Micros, fault: Fault) {
+    pub(super) fn enter_fault(&mut self, now: Monotonic, fault: Fault) {
         if self.phase == Phase::Fault || self.fault.is_some() {
             return;
         }
@@ -536,7 +536,7 @@ impl Master {
         self.releasing = false;
     }
 
-    fn finish_stop(&mut self, now: Micros) -> Vec<CanFrame> {
+    fn finish_stop(&mut self, now: Monotonic) -> Vec<CanFrame> {
         let mut out = Vec::new();
         let csp = self.csp();
         for (j, n) in self.nodes.iter().enumerate() {
@@ -577,7 +577,7 @@ impl Master {
     }
 
     /// The last step of a stop: every drive released (or given up on).
-    pub(super) fn complete_stop(&mut self, now: Micros) {
+    pub(super) fn complete_stop(&mut self, now: Monotonic) {
         self.releasing = false;
         self.phase_deadline = None;
         self.phase = Phase::Stopped;
@@ -586,7 +586,7 @@ impl Master {
     }
 
     /// Earliest time [`Master::poll_into`] must be called.
-    pub fn next_deadline(&self) -> Option<Micros> {
+    pub fn next_deadline(&self) -> Option<Monotonic> {
         let fault_stop = (self.opts.unattended && self.phase == Phase::Fault && !self.bus_off)
             .then(|| self.fault_at.map(|t| t + self.opts.fault_quick_stop_us))
             .flatten();
@@ -617,7 +617,7 @@ impl Master {
     /// unattended stop after a fault. The frames to send are appended to `out`, a buffer the
     /// caller owns and reuses (as smoltcp's interfaces take theirs): once it has grown to a
     /// cycle's frames, a running cycle allocates nothing (tests/alloc_free.rs).
-    pub fn poll_into(&mut self, now: Micros, out: &mut Vec<CanFrame>) {
+    pub fn poll_into(&mut self, now: Monotonic, out: &mut Vec<CanFrame>) {
         let step = self.sdo.poll(now);
         self.on_sdo_step(step, now, out);
         self.resume_sdo(now, out);
@@ -676,7 +676,7 @@ impl Master {
         }
     }
 
-    fn on_phase_timeout(&mut self, now: Micros) {
+    fn on_phase_timeout(&mut self, now: Monotonic) {
         match self.phase {
             Phase::Booting => {
                 let missing = self
@@ -734,7 +734,7 @@ impl Master {
     /// Handles one received frame, appending the frames it causes to `out` (a buffer the
     /// caller owns, as for [`Master::poll_into`]): the last TPDO1 of a cycle appends the
     /// cycle's RPDOs.
-    pub fn handle_into(&mut self, frame: &CanFrame, now: Micros, out: &mut Vec<CanFrame>) {
+    pub fn handle_into(&mut self, frame: &CanFrame, now: Monotonic, out: &mut Vec<CanFrame>) {
         if self.bus_off {
             // A controller that receives is on the bus again (not every driver reports the
             // restart).
@@ -776,7 +776,7 @@ impl Master {
     ///
     /// Every condition is counted in [`Stats`]; events are at most one per kind per second,
     /// each carrying how many of its kind were not reported in between.
-    pub fn bus_condition(&mut self, kind: &BusErrorKind, now: Micros) {
+    pub fn bus_condition(&mut self, kind: &BusErrorKind, now: Monotonic) {
         for c in BusCondition::of(kind) {
             self.stats.bus_conditions += 1;
             match c {
@@ -812,7 +812,7 @@ impl Master {
     /// A frame of the master's the transmit queue had no room for (the driver's short retry
     /// ran out): counted and reported, never resent — the next cycle sends fresh targets, and
     /// a lost SYNC or RPDO is what the drives' and the master's watchdogs are for.
-    pub fn send_failed(&mut self, frame: &CanFrame, now: Micros) {
+    pub fn send_failed(&mut self, frame: &CanFrame, now: Monotonic) {
         self.stats.tx_dropped += 1;
         self.report_bus(
             BusCondition::TxQueueFull,
@@ -826,7 +826,7 @@ impl Master {
         self.bus_off
     }
 
-    fn bus_returned(&mut self, now: Micros, text: &str) {
+    fn bus_returned(&mut self, now: Monotonic, text: &str) {
         self.bus_off = false;
         self.log(
             now,
@@ -843,7 +843,7 @@ impl Master {
         }
     }
 
-    fn report_bus(&mut self, condition: BusCondition, text: String, now: Micros) {
+    fn report_bus(&mut self, condition: BusCondition, text: String, now: Monotonic) {
         let (last, repeats) = &mut self.bus_reported[condition as usize];
         if last.is_some_and(|t| now < t + 1_000_000) {
             *repeats += 1;
@@ -859,13 +859,19 @@ impl Master {
     }
 
     /// Counts and logs a frame that could not be used.
-    fn protocol_error(&mut self, now: Micros, node: Option<u8>, frame: &CanFrame, reason: String) {
+    fn protocol_error(
+        &mut self,
+        now: Monotonic,
+        node: Option<u8>,
+        frame: &CanFrame,
+        reason: String,
+    ) {
         self.stats.protocol_errors += 1;
         let frame = frame.to_string();
         self.log(now, node, EventKind::ProtocolError { frame, reason });
     }
 
-    fn known(&mut self, node: NodeId, frame: &CanFrame, now: Micros) -> Option<usize> {
+    fn known(&mut self, node: NodeId, frame: &CanFrame, now: Monotonic) -> Option<usize> {
         let i = self.node_index(node.get());
         if i.is_none() {
             self.stats.protocol_errors += 1;
@@ -884,7 +890,7 @@ impl Master {
         &mut self,
         frame: &CanFrame,
         node: NodeId,
-        now: Micros,
+        now: Monotonic,
         out: &mut Vec<CanFrame>,
     ) {
         let Some(i) = self.known(node, frame, now) else {
@@ -919,7 +925,7 @@ impl Master {
         }
     }
 
-    fn on_boot_up(&mut self, i: usize, now: Micros, out: &mut Vec<CanFrame>) {
+    fn on_boot_up(&mut self, i: usize, now: Monotonic, out: &mut Vec<CanFrame>) {
         let id = self.nodes[i].id.get();
         match self.phase {
             Phase::Booting => {
@@ -954,7 +960,7 @@ impl Master {
     }
 
     /// A node finished its SDO plan (configuration, or reconfiguration after a reboot).
-    pub(super) fn on_configured(&mut self, i: usize, now: Micros, out: &mut Vec<CanFrame>) {
+    pub(super) fn on_configured(&mut self, i: usize, now: Monotonic, out: &mut Vec<CanFrame>) {
         let id = self.nodes[i].id;
         match self.phase {
             Phase::Configuring if self.nodes.iter().all(|n| n.phase == NodePhase::Configured) => {
@@ -991,7 +997,13 @@ impl Master {
         }
     }
 
-    fn on_tpdo1(&mut self, frame: &CanFrame, node: NodeId, now: Micros, out: &mut Vec<CanFrame>) {
+    fn on_tpdo1(
+        &mut self,
+        frame: &CanFrame,
+        node: NodeId,
+        now: Monotonic,
+        out: &mut Vec<CanFrame>,
+    ) {
         let Some(i) = self.known(node, frame, now) else {
             return;
         };
@@ -1018,7 +1030,7 @@ impl Master {
         }
     }
 
-    fn on_tpdo2(&mut self, frame: &CanFrame, node: NodeId, now: Micros) {
+    fn on_tpdo2(&mut self, frame: &CanFrame, node: NodeId, now: Monotonic) {
         let Some(i) = self.known(node, frame, now) else {
             return;
         };
@@ -1055,7 +1067,7 @@ impl Master {
         }
     }
 
-    fn on_emcy(&mut self, frame: &CanFrame, node: NodeId, now: Micros) {
+    fn on_emcy(&mut self, frame: &CanFrame, node: NodeId, now: Monotonic) {
         if self.known(node, frame, now).is_none() {
             return;
         }
@@ -1090,7 +1102,7 @@ impl Master {
         }
     }
 
-    fn finish_cycle(&mut self, now: Micros, out: &mut Vec<CanFrame>) {
+    fn finish_cycle(&mut self, now: Monotonic, out: &mut Vec<CanFrame>) {
         self.cycle_done = true;
         let active = |p: &NodePhase| matches!(p, NodePhase::Started | NodePhase::Enabled);
         let limit = self.cfg.bus.missed_tpdo_limit;
@@ -1112,7 +1124,7 @@ impl Master {
         for id in missed {
             let kind = EventKind::TpdoMissing {
                 cycle: self.stats.cycles,
-                after_sync_us: now.saturating_sub(self.cycle_sync_at),
+                after_sync_us: now.saturating_since(self.cycle_sync_at),
             };
             self.log(now, Some(id), kind);
         }
@@ -1164,7 +1176,7 @@ impl Master {
         let sync_at = self.cycle_sync_at;
         let phase = self.phase;
         let t0 = *self.t0.get_or_insert(sync_at);
-        let t = sync_at.saturating_sub(t0) as f64 * 1e-6;
+        let t = sync_at.saturating_since(t0) as f64 * 1e-6;
         // Disabled drives get no controller: it re-anchors when they are enabled again.
         let controlling = phase != Phase::Disabled;
         if controlling && !self.started_ctl {
@@ -1184,7 +1196,7 @@ impl Master {
             self.enter_fault(now, Fault::Controller { reason });
         }
         let phase = self.phase;
-        let stop_elapsed = self.stop_at.map(|s| sync_at.saturating_sub(s));
+        let stop_elapsed = self.stop_at.map(|s| sync_at.saturating_since(s));
         let quick_from = self.opts.stop_hold_us;
         let done_at = self.opts.stop_hold_us + self.opts.quick_stop_us;
         // Controlwords.
@@ -1263,7 +1275,7 @@ impl Master {
     }
 
     /// Builds this cycle's [`Telemetry`] and publishes it.
-    fn publish(&mut self, at_us: Micros) {
+    fn publish(&mut self, at_us: Monotonic) {
         let status = self.ctl.status();
         let tel = &mut self.telemetry;
         tel.seq += 1;

@@ -6,7 +6,7 @@
 use super::event::Fault;
 use super::{Phase, Stats};
 use crate::canopen::cia402::word::DriveState;
-use crate::canopen::Micros;
+use crate::canopen::Monotonic;
 use crate::control::{JogStatus, Reference};
 use serde::Serialize;
 use std::sync::{Arc, Mutex};
@@ -139,7 +139,7 @@ pub struct Telemetry {
     /// Snapshot number (one per computed cycle).
     pub seq: u64,
     /// Bus time of the cycle's SYNC, µs.
-    pub at_us: Micros,
+    pub at_us: Monotonic,
     /// Phase after the cycle.
     pub phase: Phase,
     /// Per joint.

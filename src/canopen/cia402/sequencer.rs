@@ -6,7 +6,7 @@
 //! so from Fault it sends 0x0000 and then 0x0080, alternating until the drive leaves Fault.
 
 use super::word::{controlword as cw, DriveState};
-use crate::canopen::Micros;
+use crate::canopen::{Micros, Monotonic};
 
 /// Where the sequence stands after a step.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -24,7 +24,7 @@ pub enum Progress {
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Sequencer {
     timeout: Micros,
-    started: Option<Micros>,
+    started: Option<Monotonic>,
     last_sent: Option<u16>,
 }
 
@@ -46,7 +46,7 @@ impl Sequencer {
     }
 
     /// The controlword to send for `statusword`, and the progress.
-    pub fn step(&mut self, statusword: u16, now: Micros) -> (u16, Progress) {
+    pub fn step(&mut self, statusword: u16, now: Monotonic) -> (u16, Progress) {
         let state = DriveState::from_statusword(statusword);
         let word = match state {
             Some(DriveState::SwitchOnDisabled) => cw::CMD_SHUTDOWN,
@@ -74,7 +74,7 @@ impl Sequencer {
             return (word, Progress::Reached);
         }
         let started = *self.started.get_or_insert(now);
-        if now.saturating_sub(started) >= self.timeout {
+        if now.saturating_since(started) >= self.timeout {
             (word, Progress::TimedOut(state))
         } else {
             (word, Progress::Pending(state))
@@ -91,43 +91,52 @@ mod tests {
     #[test]
     fn controlwords_by_hand() {
         let mut s = Sequencer::new(400_000);
-        assert_eq!(s.step(0x0250, 0).0, 0x0006);
-        assert_eq!(s.step(0x0231, 1).0, 0x0007);
-        assert_eq!(s.step(0x0233, 2).0, 0x000F);
-        assert_eq!(s.step(0x0237, 3), (0x000F, Progress::Reached));
-        assert_eq!(s.step(0x0217, 4).0, 0x0000);
+        assert_eq!(s.step(0x0250, Monotonic::from_micros(0)).0, 0x0006);
+        assert_eq!(s.step(0x0231, Monotonic::from_micros(1)).0, 0x0007);
+        assert_eq!(s.step(0x0233, Monotonic::from_micros(2)).0, 0x000F);
+        assert_eq!(
+            s.step(0x0237, Monotonic::from_micros(3)),
+            (0x000F, Progress::Reached)
+        );
+        assert_eq!(s.step(0x0217, Monotonic::from_micros(4)).0, 0x0000);
         // Fault: 0x0000 first, then the 0x0080 edge, and again if the drive stays in Fault.
         let mut s = Sequencer::new(400_000);
-        assert_eq!(s.step(0x0218, 0).0, 0x0000);
-        assert_eq!(s.step(0x0218, 1).0, 0x0080);
-        assert_eq!(s.step(0x0218, 2).0, 0x0000);
-        assert_eq!(s.step(0x0218, 3).0, 0x0080);
-        assert_eq!(s.step(0x0001, 4), (0x0000, Progress::Pending(None)));
+        assert_eq!(s.step(0x0218, Monotonic::from_micros(0)).0, 0x0000);
+        assert_eq!(s.step(0x0218, Monotonic::from_micros(1)).0, 0x0080);
+        assert_eq!(s.step(0x0218, Monotonic::from_micros(2)).0, 0x0000);
+        assert_eq!(s.step(0x0218, Monotonic::from_micros(3)).0, 0x0080);
+        assert_eq!(
+            s.step(0x0001, Monotonic::from_micros(4)),
+            (0x0000, Progress::Pending(None))
+        );
     }
 
     #[test]
     fn timeout() {
         let mut s = Sequencer::new(400_000);
         assert_eq!(
-            s.step(0x0000, 1_000).1,
+            s.step(0x0000, Monotonic::from_micros(1_000)).1,
             Progress::Pending(Some(DriveState::NotReadyToSwitchOn))
         );
         assert_eq!(
-            s.step(0x0000, 400_999).1,
+            s.step(0x0000, Monotonic::from_micros(400_999)).1,
             Progress::Pending(Some(DriveState::NotReadyToSwitchOn))
         );
         assert_eq!(
-            s.step(0x0000, 401_000).1,
+            s.step(0x0000, Monotonic::from_micros(401_000)).1,
             Progress::TimedOut(Some(DriveState::NotReadyToSwitchOn))
         );
         // Reaching the goal clears the clock; dropping out restarts it.
-        assert_eq!(s.step(0x0027, 500_000).1, Progress::Reached);
         assert_eq!(
-            s.step(0x0040, 600_000).1,
+            s.step(0x0027, Monotonic::from_micros(500_000)).1,
+            Progress::Reached
+        );
+        assert_eq!(
+            s.step(0x0040, Monotonic::from_micros(600_000)).1,
             Progress::Pending(Some(DriveState::SwitchOnDisabled))
         );
         assert_eq!(
-            s.step(0x0040, 999_999).1,
+            s.step(0x0040, Monotonic::from_micros(999_999)).1,
             Progress::Pending(Some(DriveState::SwitchOnDisabled))
         );
     }
@@ -159,7 +168,7 @@ mod tests {
     fn run(d: &mut Drive, limit: usize) -> Option<usize> {
         let mut s = Sequencer::new(u64::MAX);
         for i in 0..limit {
-            let (w, p) = s.step(d.statusword(), i as u64 * 2000);
+            let (w, p) = s.step(d.statusword(), Monotonic::from_micros(i as u64 * 2000));
             if p == Progress::Reached {
                 return Some(i);
             }

@@ -23,7 +23,7 @@ use super::codec::{
     MAX_BLOCK_SIZE, RESPONSE_COB_BASE,
 };
 use super::{valid_node, AbortCode, ProtocolError, SdoCounters, SdoError};
-use crate::canopen::{CanFrame, Micros};
+use crate::canopen::{CanFrame, Micros, Monotonic};
 
 /// Tunables of an [`SdoClient`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -87,7 +87,7 @@ pub struct ClientStep {
     /// Transfers that ended.
     pub completions: Vec<Completion>,
     /// When to call [`SdoClient::poll`] next (`None`: nothing running).
-    pub deadline: Option<Micros>,
+    pub deadline: Option<Monotonic>,
 }
 
 #[derive(Debug)]
@@ -147,7 +147,7 @@ impl Phase {
 #[derive(Debug)]
 struct Transfer {
     mux: Mux,
-    deadline: Micros,
+    deadline: Monotonic,
     phase: Phase,
 }
 
@@ -192,7 +192,7 @@ impl SdoClient {
     }
 
     /// Earliest deadline of all running transfers.
-    pub fn next_deadline(&self) -> Option<Micros> {
+    pub fn next_deadline(&self) -> Option<Monotonic> {
         self.transfers.values().map(|t| t.deadline).min()
     }
 
@@ -201,7 +201,7 @@ impl SdoClient {
         &self.counters
     }
 
-    fn begin(&mut self, node: u8, mux: Mux, now: Micros, phase: Phase) -> Result<(), SdoError> {
+    fn begin(&mut self, node: u8, mux: Mux, now: Monotonic, phase: Phase) -> Result<(), SdoError> {
         if !valid_node(node) {
             return Err(SdoError::InvalidNode(node));
         }
@@ -230,7 +230,7 @@ impl SdoClient {
         node: u8,
         index: u16,
         sub: u8,
-        now: Micros,
+        now: Monotonic,
     ) -> Result<CanFrame, SdoError> {
         let mux = Mux::new(index, sub);
         self.begin(node, mux, now, Phase::UploadInit)?;
@@ -245,7 +245,7 @@ impl SdoClient {
         index: u16,
         sub: u8,
         data: &[u8],
-        now: Micros,
+        now: Monotonic,
     ) -> Result<CanFrame, SdoError> {
         let mux = Mux::new(index, sub);
         let initiate = match InitiateData::expedited(data) {
@@ -271,7 +271,7 @@ impl SdoClient {
         node: u8,
         index: u16,
         sub: u8,
-        now: Micros,
+        now: Monotonic,
     ) -> Result<CanFrame, SdoError> {
         let mux = Mux::new(index, sub);
         self.begin(node, mux, now, Phase::BlockUploadInit)?;
@@ -291,7 +291,7 @@ impl SdoClient {
         index: u16,
         sub: u8,
         data: &[u8],
-        now: Micros,
+        now: Monotonic,
     ) -> Result<CanFrame, SdoError> {
         let mux = Mux::new(index, sub);
         let size = Self::size32(node, mux, data.len())?;
@@ -327,7 +327,7 @@ impl SdoClient {
 
     /// Ends transfers whose deadline has passed: each yields [`SdoError::Timeout`] and an
     /// abort 0x0504_0000 to its server.
-    pub fn poll(&mut self, now: Micros) -> ClientStep {
+    pub fn poll(&mut self, now: Monotonic) -> ClientStep {
         let mut out = ClientStep::default();
         let expired: Vec<u8> = self
             .transfers
@@ -368,7 +368,7 @@ impl SdoClient {
 
     /// Handles one received frame. Frames that are not SDO responses (COB-ID outside
     /// 0x581..=0x5FF) are ignored.
-    pub fn handle(&mut self, frame: &CanFrame, now: Micros) -> ClientStep {
+    pub fn handle(&mut self, frame: &CanFrame, now: Monotonic) -> ClientStep {
         let mut out = ClientStep::default();
         let id = frame.id();
         if !(RESPONSE_COB_BASE + 1..=RESPONSE_COB_BASE + 127).contains(&id) {
@@ -863,9 +863,11 @@ mod tests {
     #[test]
     fn expedited_upload() {
         let mut c = SdoClient::new();
-        let f = c.start_upload(5, 0x1000, 0, 0).unwrap();
+        let f = c
+            .start_upload(5, 0x1000, 0, Monotonic::from_micros(0))
+            .unwrap();
         assert_eq!(f.to_string(), "605#4000100000000000");
-        let step = c.handle(&frame("585#4300100092010200"), 100);
+        let step = c.handle(&frame("585#4300100092010200"), Monotonic::from_micros(100));
         assert!(step.frames.is_empty());
         assert_eq!(
             step.completions,
@@ -882,8 +884,9 @@ mod tests {
     #[test]
     fn expedited_upload_without_size_takes_four_bytes() {
         let mut c = SdoClient::new();
-        c.start_upload(5, 0x6041, 0, 0).unwrap();
-        let step = c.handle(&frame("585#4241600037020000"), 1);
+        c.start_upload(5, 0x6041, 0, Monotonic::from_micros(0))
+            .unwrap();
+        let step = c.handle(&frame("585#4241600037020000"), Monotonic::from_micros(1));
         assert_eq!(
             step.completions[0].result,
             Ok(Outcome::Upload(vec![0x37, 0x02, 0, 0]))
@@ -893,22 +896,25 @@ mod tests {
     #[test]
     fn expedited_download() {
         let mut c = SdoClient::new();
-        let f = c.start_download(5, 0x6040, 0, &[0x0F, 0x00], 0).unwrap();
+        let f = c
+            .start_download(5, 0x6040, 0, &[0x0F, 0x00], Monotonic::from_micros(0))
+            .unwrap();
         assert_eq!(f.to_string(), "605#2B4060000F000000");
-        let step = c.handle(&frame("585#6040600000000000"), 1);
+        let step = c.handle(&frame("585#6040600000000000"), Monotonic::from_micros(1));
         assert_eq!(step.completions[0].result, Ok(Outcome::Download));
     }
 
     #[test]
     fn segmented_upload_without_size() {
         let mut c = SdoClient::new();
-        c.start_upload(5, 0x1008, 0, 0).unwrap();
-        let step = c.handle(&frame("585#4008100000000000"), 1);
+        c.start_upload(5, 0x1008, 0, Monotonic::from_micros(0))
+            .unwrap();
+        let step = c.handle(&frame("585#4008100000000000"), Monotonic::from_micros(1));
         assert_eq!(strs(&step.frames), ["605#6000000000000000"]);
-        let step = c.handle(&frame("585#00757263616E2065"), 2);
+        let step = c.handle(&frame("585#00757263616E2065"), Monotonic::from_micros(2));
         assert_eq!(strs(&step.frames), ["605#7000000000000000"]);
         // t = 1, 1 byte (n = 6 → 0x0C), c = 1: 0x1D.
-        let step = c.handle(&frame("585#1D6D000000000000"), 3);
+        let step = c.handle(&frame("585#1D6D000000000000"), Monotonic::from_micros(3));
         assert!(step.frames.is_empty());
         assert_eq!(
             step.completions[0].result,
@@ -920,31 +926,40 @@ mod tests {
     fn segmented_download() {
         let mut c = SdoClient::new();
         let f = c
-            .start_download(5, 0x2000, 1, &[1, 2, 3, 4, 5, 6, 7, 8, 9], 0)
+            .start_download(
+                5,
+                0x2000,
+                1,
+                &[1, 2, 3, 4, 5, 6, 7, 8, 9],
+                Monotonic::from_micros(0),
+            )
             .unwrap();
         assert_eq!(f.to_string(), "605#2100200109000000");
-        let step = c.handle(&frame("585#6000200100000000"), 1);
+        let step = c.handle(&frame("585#6000200100000000"), Monotonic::from_micros(1));
         assert_eq!(strs(&step.frames), ["605#0001020304050607"]);
-        let step = c.handle(&frame("585#2000000000000000"), 2);
+        let step = c.handle(&frame("585#2000000000000000"), Monotonic::from_micros(2));
         assert_eq!(strs(&step.frames), ["605#1B08090000000000"]);
-        let step = c.handle(&frame("585#3000000000000000"), 3);
+        let step = c.handle(&frame("585#3000000000000000"), Monotonic::from_micros(3));
         assert_eq!(step.completions[0].result, Ok(Outcome::Download));
     }
 
     #[test]
     fn empty_download_is_segmented_with_empty_last_segment() {
         let mut c = SdoClient::new();
-        let f = c.start_download(5, 0x2000, 1, &[], 0).unwrap();
+        let f = c
+            .start_download(5, 0x2000, 1, &[], Monotonic::from_micros(0))
+            .unwrap();
         assert_eq!(f.to_string(), "605#2100200100000000");
-        let step = c.handle(&frame("585#6000200100000000"), 1);
+        let step = c.handle(&frame("585#6000200100000000"), Monotonic::from_micros(1));
         assert_eq!(strs(&step.frames), ["605#0F00000000000000"]);
     }
 
     #[test]
     fn abort_from_device_is_a_device_answer() {
         let mut c = SdoClient::new();
-        c.start_upload(5, 0x6071, 0, 0).unwrap();
-        let step = c.handle(&frame("585#8071600000000206"), 1);
+        c.start_upload(5, 0x6071, 0, Monotonic::from_micros(0))
+            .unwrap();
+        let step = c.handle(&frame("585#8071600000000206"), Monotonic::from_micros(1));
         assert!(step.frames.is_empty(), "never answer an abort");
         let err = step.completions[0].result.clone().unwrap_err();
         assert!(err.is_device_answer());
@@ -958,8 +973,9 @@ mod tests {
     #[test]
     fn wrong_mux_in_response() {
         let mut c = SdoClient::new();
-        c.start_upload(5, 0x1000, 0, 0).unwrap();
-        let step = c.handle(&frame("585#4318100001000000"), 1);
+        c.start_upload(5, 0x1000, 0, Monotonic::from_micros(0))
+            .unwrap();
+        let step = c.handle(&frame("585#4318100001000000"), Monotonic::from_micros(1));
         assert_eq!(strs(&step.frames), ["605#8000100000000008"]);
         let err = step.completions[0].result.clone().unwrap_err();
         assert_eq!(
@@ -972,10 +988,11 @@ mod tests {
     #[test]
     fn toggle_error_in_upload_segment() {
         let mut c = SdoClient::new();
-        c.start_upload(5, 0x1008, 0, 0).unwrap();
-        c.handle(&frame("585#4108100014000000"), 1);
+        c.start_upload(5, 0x1008, 0, Monotonic::from_micros(0))
+            .unwrap();
+        c.handle(&frame("585#4108100014000000"), Monotonic::from_micros(1));
         // First segment must have t = 0; server sends t = 1.
-        let step = c.handle(&frame("585#10757263616E2065"), 2);
+        let step = c.handle(&frame("585#10757263616E2065"), Monotonic::from_micros(2));
         assert_eq!(strs(&step.frames), ["605#8008100000000305"]);
         assert!(matches!(
             step.completions[0].result,
@@ -989,20 +1006,23 @@ mod tests {
     #[test]
     fn malformed_responses() {
         let mut c = SdoClient::new();
-        c.start_upload(5, 0x1000, 0, 0).unwrap();
-        let step = c.handle(&frame("585#430010"), 1);
+        c.start_upload(5, 0x1000, 0, Monotonic::from_micros(0))
+            .unwrap();
+        let step = c.handle(&frame("585#430010"), Monotonic::from_micros(1));
         assert_eq!(strs(&step.frames), ["605#8000100001000405"]);
         assert_eq!(c.counters().wrong_length, 1);
-        c.start_upload(5, 0x1000, 0, 2).unwrap();
-        let step = c.handle(&frame("585#E300100000000000"), 3);
+        c.start_upload(5, 0x1000, 0, Monotonic::from_micros(2))
+            .unwrap();
+        let step = c.handle(&frame("585#E300100000000000"), Monotonic::from_micros(3));
         assert_eq!(strs(&step.frames), ["605#8000100001000405"]);
         // A download response to an upload request.
-        c.start_upload(5, 0x1000, 0, 4).unwrap();
-        let step = c.handle(&frame("585#6000100000000000"), 5);
+        c.start_upload(5, 0x1000, 0, Monotonic::from_micros(4))
+            .unwrap();
+        let step = c.handle(&frame("585#6000100000000000"), Monotonic::from_micros(5));
         assert_eq!(strs(&step.frames), ["605#8000100001000405"]);
         assert_eq!(c.counters().invalid_command, 2);
         // Late response: counted, not answered.
-        let step = c.handle(&frame("585#4300100092010200"), 6);
+        let step = c.handle(&frame("585#4300100092010200"), Monotonic::from_micros(6));
         assert!(step.frames.is_empty() && step.completions.is_empty());
         assert_eq!(c.counters().unexpected, 1);
     }
@@ -1010,10 +1030,14 @@ mod tests {
     #[test]
     fn timeout_is_not_an_abort() {
         let mut c = SdoClient::new();
-        c.start_upload(5, 0x1000, 0, 0).unwrap();
-        assert_eq!(c.next_deadline(), Some(500_000));
-        assert!(c.poll(499_999).completions.is_empty());
-        let step = c.poll(500_000);
+        c.start_upload(5, 0x1000, 0, Monotonic::from_micros(0))
+            .unwrap();
+        assert_eq!(c.next_deadline(), Some(Monotonic::from_micros(500_000)));
+        assert!(c
+            .poll(Monotonic::from_micros(499_999))
+            .completions
+            .is_empty());
+        let step = c.poll(Monotonic::from_micros(500_000));
         assert_eq!(strs(&step.frames), ["605#8000100000000405"]);
         let err = step.completions[0].result.clone().unwrap_err();
         assert_eq!(
@@ -1034,10 +1058,12 @@ mod tests {
     #[test]
     fn one_transfer_per_node_many_nodes() {
         let mut c = SdoClient::new();
-        c.start_upload(1, 0x1000, 0, 0).unwrap();
-        c.start_upload(2, 0x1000, 0, 0).unwrap();
+        c.start_upload(1, 0x1000, 0, Monotonic::from_micros(0))
+            .unwrap();
+        c.start_upload(2, 0x1000, 0, Monotonic::from_micros(0))
+            .unwrap();
         assert_eq!(
-            c.start_upload(1, 0x6041, 0, 0),
+            c.start_upload(1, 0x6041, 0, Monotonic::from_micros(0)),
             Err(SdoError::Busy {
                 node: 1,
                 index: 0x1000,
@@ -1045,14 +1071,14 @@ mod tests {
             })
         );
         assert_eq!(
-            c.start_upload(0, 0x1000, 0, 0),
+            c.start_upload(0, 0x1000, 0, Monotonic::from_micros(0)),
             Err(SdoError::InvalidNode(0))
         );
         assert_eq!(
-            c.start_upload(128, 0x1000, 0, 0),
+            c.start_upload(128, 0x1000, 0, Monotonic::from_micros(0)),
             Err(SdoError::InvalidNode(128))
         );
-        let step = c.handle(&frame("582#4300100092010200"), 1);
+        let step = c.handle(&frame("582#4300100092010200"), Monotonic::from_micros(1));
         assert_eq!(step.completions[0].node, 2);
         assert!(c.is_busy(1) && !c.is_busy(2));
     }
@@ -1060,10 +1086,11 @@ mod tests {
     #[test]
     fn size_mismatch_on_upload() {
         let mut c = SdoClient::new();
-        c.start_upload(5, 0x1008, 0, 0).unwrap();
-        c.handle(&frame("585#4108100014000000"), 1);
+        c.start_upload(5, 0x1008, 0, Monotonic::from_micros(0))
+            .unwrap();
+        c.handle(&frame("585#4108100014000000"), Monotonic::from_micros(1));
         // Claims last after 7 of 20 bytes.
-        let step = c.handle(&frame("585#01757263616E2065"), 2);
+        let step = c.handle(&frame("585#01757263616E2065"), Monotonic::from_micros(2));
         assert_eq!(strs(&step.frames), ["605#8008100010000706"]);
     }
 }

@@ -6,7 +6,7 @@ use std::collections::{BTreeMap, VecDeque};
 use proptest::prelude::*;
 
 use super::*;
-use crate::canopen::{CanFrame, Micros};
+use crate::canopen::{CanFrame, Micros, Monotonic};
 
 const NODE: u8 = 7;
 const OBJ: (u16, u8) = (0x2000, 1);
@@ -56,8 +56,8 @@ struct Link {
     client: SdoClient,
     server: SdoServer,
     od: MemOd,
-    now: Micros,
-    wire: VecDeque<(Micros, bool, CanFrame)>,
+    now: Monotonic,
+    wire: VecDeque<(Monotonic, bool, CanFrame)>,
     delays: Vec<Micros>,
     sent: usize,
     drop: Option<usize>,
@@ -85,7 +85,7 @@ impl Link {
             client,
             server,
             od,
-            now: 0,
+            now: Monotonic::from_micros(0),
             wire: VecDeque::new(),
             delays,
             sent: 0,
@@ -107,7 +107,7 @@ impl Link {
             } else {
                 self.delays[n % self.delays.len()]
             };
-            let last = self.wire.back().map_or(0, |w| w.0);
+            let last = self.wire.back().map_or(Monotonic::ZERO, |w| w.0);
             self.wire
                 .push_back(((self.now + delay).max(last), to_server, f));
         }
@@ -272,7 +272,7 @@ proptest! {
         let mut od = MemOd::default();
         od.0.insert(OBJ, (0..40).collect());
         od.0.insert((0x1000, 0), vec![1, 2, 3, 4]);
-        let mut now = 0;
+        let mut now = Monotonic::ZERO;
         for (dt, f) in frames {
             now += dt;
             let step = server.handle(&f, now, &mut od);
@@ -297,7 +297,7 @@ proptest! {
         frames in prop::collection::vec(garbage_frame(0x580 + NODE as u16), 1..60),
     ) {
         let mut client = SdoClient::new();
-        let mut now = 0;
+        let mut now = Monotonic::ZERO;
         let mut kinds = kinds.into_iter().cycle();
         for (dt, f) in frames {
             now += dt;
