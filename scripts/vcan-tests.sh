@@ -71,6 +71,11 @@ urcan_log "${#exes[@]} vcan test executable(s); running them on the $mode"
 runner=()
 if [ "$mode" = guest ]; then
     runner=("$URCAN_ROOT/scripts/vcan-guest.sh")
+    # The whole suite takes ~7 min in the guest on a quiet 2-core host and over 10 min at host
+    # load 8 (measured 2026-12-16: the Rust tests alone took 503 s, then the 600 s default of
+    # vcan-guest.sh killed the guest in the Python checks). A hung test is caught by its own
+    # timeouts long before this; the guest's limit only has to outlast a slow machine.
+    export URCAN_GUEST_TIMEOUT=${URCAN_GUEST_TIMEOUT:-2700}
 fi
 set +e
 "${runner[@]}" "$URCAN_ROOT/scripts/vcan-run.sh" "${exes[@]}" 2>&1 | tee "$log"
