@@ -545,7 +545,8 @@ fn control_socket_against_a_running_bridge() {
     {
         let mut j = connect(&sock);
         let mut obs = connect(&sock);
-        let before = tcp(&wait_rest(&mut j, "5: before"));
+        let before_st = wait_rest(&mut j, "5: before");
+        let before = tcp(&before_st);
         let v = 0.05;
         let fields = json!({"linear": [v, 0.0, 0.0], "frame": "base"});
         command(&mut j, "jog", fields.clone()).expect("5: first jog accepted");
@@ -573,11 +574,13 @@ fn control_socket_against_a_running_bridge() {
             samples += 1;
             assert_ne!(st["phase"], "fault", "5: fault: {st}");
             if st["motion"]["busy"] == false {
-                break tcp(&st);
+                break st;
             }
             assert!(t1.elapsed() < REST_TIMEOUT, "5: still busy: {st}");
             std::thread::sleep(Duration::from_millis(20));
         };
+        let after_st = wait_rest(&mut obs, "5: after");
+        let after = tcp(&after_st);
         let d = [
             after[0] - before[0],
             after[1] - before[1],
@@ -589,14 +592,38 @@ fn control_socket_against_a_running_bridge() {
             d[1] * 1e3,
             d[2] * 1e3
         );
-        // Commanded travel: v for the streaming time (the ramp up and down roughly cancel).
-        // The streaming time is measured, not assumed, so a slow machine does not fail this.
-        let expect = v * streamed;
+        // The commanded travel (the reference's TCP, `motion.tcp_ref`) is what the jog engine
+        // integrated over the cycles the bridge ran while the jog was live. On a quiet machine
+        // that is v × the streaming time; on a loaded one the client's renewals, its jog_stop
+        // and the bridge's cycles are all late by different amounts (56.7 mm measured once at
+        // load 8 for 1.002 s streamed), so the commanded travel is bounded by the bridge's own
+        // clock — never faster than v over the master time between the two status reads — and
+        // the measured TCP must have followed it.
+        let ref_pos = |st: &Value| {
+            let p = vec_of(&st["motion"]["tcp_ref"]["position"]);
+            [p[0], p[1], p[2]]
+        };
+        let (rb, ra) = (ref_pos(&before_st), ref_pos(&after_st));
+        let c = [ra[0] - rb[0], ra[1] - rb[1], ra[2] - rb[2]];
+        let master_s = (after_st["at_us"].as_f64().expect("at_us")
+            - before_st["at_us"].as_f64().expect("at_us"))
+            * 1e-6;
+        eprintln!(
+            "5: commanded [{:.2}, {:.2}, {:.2}] mm over {master_s:.3} s of master time",
+            c[0] * 1e3,
+            c[1] * 1e3,
+            c[2] * 1e3
+        );
         assert!(
-            (d[0] - expect).abs() < 5e-3,
-            "5: +X travel {:.2} mm, expected {:.2} ± 5 mm (streamed {streamed:.3} s)",
-            d[0] * 1e3,
-            expect * 1e3
+            c[0] >= 0.2 * v * streamed && c[0] <= v * master_s + 1e-4,
+            "5: commanded +X travel {:.2} mm: expected at least {:.2} mm and at most v × {master_s:.3} s",
+            c[0] * 1e3,
+            0.2 * v * streamed * 1e3
+        );
+        assert!(c[1].hypot(c[2]) < 1e-4, "5: commanded off axis {c:?}");
+        assert!(
+            dist(after, ra) < 2e-3 && (d[0] - c[0]).abs() < 2e-3,
+            "5: measured travel {d:?} did not follow the commanded {c:?}"
         );
         assert!(
             d[1].hypot(d[2]) < 2e-3,
