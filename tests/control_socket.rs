@@ -568,17 +568,17 @@ fn control_socket_against_a_running_bridge() {
         let streamed = t0.elapsed().as_secs_f64();
         // Sample the deceleration too.
         let t1 = Instant::now();
-        let after = loop {
+        loop {
             let st = status(&mut obs);
             max_speed = max_speed.max(speed(&st));
             samples += 1;
             assert_ne!(st["phase"], "fault", "5: fault: {st}");
             if st["motion"]["busy"] == false {
-                break st;
+                break;
             }
             assert!(t1.elapsed() < REST_TIMEOUT, "5: still busy: {st}");
             std::thread::sleep(Duration::from_millis(20));
-        };
+        }
         let after_st = wait_rest(&mut obs, "5: after");
         let after = tcp(&after_st);
         let d = [
