@@ -67,6 +67,15 @@ CLASSES = {
     12: (1.0e4, 1.0, 2.0e-5, 0.003, 2.0, 4.0),
 }
 POLE_PAIRS = 10
+# The joint-torque sensor 0x2000 is INTEGER16 in 0.01 N*m: it reads at most 327.67 N*m, and the
+# configuration refuses a torque_limit it cannot represent. The 330 N*m class (UR's published
+# figure) is limited to the sensor's range, rounded down to a whole N*m.
+SENSOR_MAX = 327.67
+
+
+def torque_limit(tc):
+    return float(min(tc, math.floor(SENSOR_MAX)))
+
 
 
 def cyl(m, r, length, axis):
@@ -127,10 +136,11 @@ def write(key):
         tc = classes[i]
         k, damp, jm, psi, irated, imax = CLASSES[tc]
         kt = 1.5 * POLE_PAIRS * psi
+        tl = torque_limit(tc)
         out.append("")
         out.append("[[joints]]")
         out.append(f"# joint {i+1}: {tc} N*m class; kt = 1.5*np*psi_f = {kt:.4f} N*m/A; "
-                   f"B = N^2*Jm = {N*N*jm:.3f} kg*m^2; limit needs {tc/N/kt:.2f} A of {imax} A")
+                   f"B = N^2*Jm = {N*N*jm:.3f} kg*m^2; limit needs {tl/N/kt:.2f} A of {imax} A")
         out.append(f"node_id = {i+1}")
         out.append(f"gear_ratio = {fmt(N)}")
         out.append(f"stiffness = {fmt(k)}")
@@ -141,7 +151,7 @@ def write(key):
         out.append(f"rated_current = {fmt(irated)}")
         out.append(f"rated_torque = {fmt(round(kt * irated, 9))}")
         out.append(f"max_current = {fmt(imax)}")
-        out.append(f"torque_limit = {fmt(tc)}")
+        out.append(f"torque_limit = {fmt(tl)}")
         out.append("viscous_friction = 0.5")
         out.append("coulomb_friction = 1.0")
         out.append(f"position_limits = [{fmt(-2*PI)}, {fmt(2*PI)}]")

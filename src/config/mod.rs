@@ -484,6 +484,36 @@ mod tests {
     }
 
     #[test]
+    fn a_torque_limit_beyond_the_torque_sensor_range_is_refused_naming_the_key() {
+        // 0x2000 is INTEGER16 in 0.01 N*m: 327.67 N*m is the most it can read. The ur10's
+        // first joint (330 N*m class, 30 A: 409 N*m producible) as the presets once had it.
+        let ur10 = PRESETS.iter().find(|(n, _)| *n == "ur10").unwrap().1;
+        let bad = ur10.replacen("torque_limit = 327.0", "torque_limit = 330.0", 1);
+        assert_ne!(
+            bad, ur10,
+            "the ur10 preset's first joint no longer has 327.0"
+        );
+        let e = Config::from_toml_str(&bad, "t").unwrap_err().to_string();
+        assert!(
+            e.contains("joints[0].torque_limit") && e.contains("330") && e.contains("327.67"),
+            "{e}"
+        );
+        // The sensor's last value is accepted; one hundredth more is not.
+        let edge = ur10.replacen("torque_limit = 327.0", "torque_limit = 327.67", 1);
+        Config::from_toml_str(&edge, "t").unwrap();
+        let over = ur10.replacen("torque_limit = 327.0", "torque_limit = 327.68", 1);
+        let e = Config::from_toml_str(&over, "t").unwrap_err().to_string();
+        assert!(e.contains("joints[0].torque_limit"), "{e}");
+        // Every preset (ur10, ur10e and ur16e included) is within the range.
+        for (name, _) in PRESETS {
+            let c = Config::preset(name).unwrap_or_else(|e| panic!("{name}: {e}"));
+            for j in &c.joints {
+                assert!(j.torque_limit <= 327.67, "{name}: {}", j.torque_limit);
+            }
+        }
+    }
+
+    #[test]
     fn unknown_model_is_explained() {
         let e = Config::from_model_arg("ur7").unwrap_err().to_string();
         assert!(e.contains("ur7") && e.contains("ur5"), "{e}");

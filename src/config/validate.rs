@@ -263,6 +263,20 @@ pub fn validate(cfg: &Config, origin: &str) -> Result<(), ConfigError> {
             ));
         }
         let tl = c.positive(&format!("{p}.torque_limit"), j.torque_limit)?;
+        // The joint-torque sensor 0x2000 is INTEGER16 in 0.01 N*m: a limit beyond its range
+        // could never be measured, so the torque loop and the limit checks would see it clipped.
+        let sensor_max = f64::from(i16::MAX) * crate::units::TORQUE_SENSOR_LSB;
+        if tl > sensor_max + 1e-9 {
+            return Err(c.err(
+                &format!("{p}.torque_limit"),
+                fmt_f(tl),
+                &format!(
+                    "beyond the joint-torque sensor's range (0x2000, INTEGER16 in {} N*m: at \
+                     most {sensor_max:.2} N*m)",
+                    crate::units::TORQUE_SENSOR_LSB
+                ),
+            ));
+        }
         let tmax = n * 1.5 * j.pole_pairs as f64 * psi * imax;
         if tl > tmax * (1.0 + 1e-9) {
             return Err(c.err(
