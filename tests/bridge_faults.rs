@@ -55,6 +55,79 @@ fn heartbeat_loss_stops_the_arm_and_names_the_node() {
     );
 }
 
+/// Every node falls silent at once (an emulator killed, a cable pulled): the TPDO watchdog
+/// reaches its limit for all six in the same cycle, and the fault names all six, not only the
+/// first.
+#[test]
+fn every_node_silent_at_once_is_named_in_the_fault() {
+    use urcan::bridge::master::Fault;
+    let r = run(&ur5(), |o| {
+        for node in 1..=6 {
+            o.faults.silent.push(Silence {
+                node,
+                at: T_FAULT,
+                until: None,
+            });
+        }
+    });
+    assert_eq!(r.phase, Phase::Fault);
+    let f = r.fault.clone().unwrap();
+    assert!(
+        f.contains("node 1: TPDO1 missing for 3 consecutive cycles")
+            && f.contains("node(s) 2, 3, 4, 5, 6 silent too"),
+        "{f}"
+    );
+    match &r.fault_detail {
+        Some(Fault::TpdoMissing { node: 1, also, .. }) => assert_eq!(also, &[2, 3, 4, 5, 6]),
+        other => panic!("{other:?}"),
+    }
+}
+
+/// Heartbeats lost one after the other: the first latches the fault; the others that time out
+/// within the heartbeat timeout of it (300 ms) are added to it and logged; a node that stays
+/// alive, or falls silent only later, is not named.
+#[test]
+fn heartbeats_lost_within_the_timeout_are_collected_in_the_fault() {
+    use urcan::bridge::master::Fault;
+    let mut cfg = ur5();
+    cfg.bus.missed_tpdo_limit = 10_000;
+    let r = run(&cfg, |o| {
+        for (node, at) in [(2, T_FAULT), (4, T_FAULT + 50_000), (6, T_FAULT + 120_000)] {
+            o.faults.silent.push(Silence {
+                node,
+                at,
+                until: None,
+            });
+        }
+        // Silent 700 ms after the others: its heartbeat times out well after the window.
+        o.faults.silent.push(Silence {
+            node: 5,
+            at: T_FAULT + 700_000,
+            until: None,
+        });
+    });
+    assert_eq!(r.phase, Phase::Fault);
+    let f = r.fault.clone().unwrap();
+    assert!(
+        f.contains("heartbeat of node 2 lost") && f.contains("node(s) 4, 6 silent too"),
+        "{f}\n{:#?}",
+        r.events
+    );
+    match &r.fault_detail {
+        Some(Fault::HeartbeatLost { node: 2, also, .. }) => assert_eq!(also, &[4, 6]),
+        other => panic!("{other:?}"),
+    }
+    for n in [4, 6] {
+        assert!(
+            r.events
+                .iter()
+                .any(|e| e.contains(&format!("node {n}")) && e.contains("silent too")),
+            "node {n}: {:#?}",
+            r.events
+        );
+    }
+}
+
 #[test]
 fn short_tpdo_burst_is_ridden_out_and_counted() {
     let r = run(&ur5(), |o| {

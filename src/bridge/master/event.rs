@@ -218,6 +218,11 @@ pub enum Fault {
         node: u8,
         /// The consumer timeout, ms.
         timeout_ms: u32,
+        /// Other nodes found silent (heartbeat lost or TPDO1 at the limit) within the
+        /// heartbeat timeout of this fault, ascending: a bus or an emulator that went away
+        /// takes every node with it, and the report names them all.
+        #[serde(skip_serializing_if = "Vec::is_empty")]
+        also: Vec<u8>,
     },
     /// A drive sent an emergency.
     Emcy {
@@ -238,6 +243,10 @@ pub enum Fault {
         consecutive: u32,
         /// The configured limit.
         limit: u32,
+        /// Other nodes silent too: at the limit in the same cycle, or found silent (heartbeat
+        /// lost, TPDO1 at the limit) within the heartbeat timeout of this fault; ascending.
+        #[serde(skip_serializing_if = "Vec::is_empty")]
+        also: Vec<u8>,
     },
     /// A drive left Operation enabled while the controller was running.
     LeftOperationEnabled {
@@ -274,6 +283,18 @@ impl Fault {
     }
 }
 
+/// "; node(s) 2, 3 silent too" after a watchdog fault that found more than one node silent.
+fn also_silent(f: &mut fmt::Formatter<'_>, also: &[u8]) -> fmt::Result {
+    if also.is_empty() {
+        return Ok(());
+    }
+    write!(
+        f,
+        "; node(s) {} silent too",
+        list(also.iter().map(u8::to_string))
+    )
+}
+
 fn list(nodes: impl Iterator<Item = String>) -> String {
     nodes.collect::<Vec<_>>().join(", ")
 }
@@ -301,10 +322,17 @@ impl fmt::Display for Fault {
             Fault::Configuration { node, failure } => {
                 write!(f, "node {node}: configuration failed: {failure}")
             }
-            Fault::HeartbeatLost { node, timeout_ms } => write!(
-                f,
-                "heartbeat of node {node} lost (no heartbeat for {timeout_ms} ms)"
-            ),
+            Fault::HeartbeatLost {
+                node,
+                timeout_ms,
+                also,
+            } => {
+                write!(
+                    f,
+                    "heartbeat of node {node} lost (no heartbeat for {timeout_ms} ms)"
+                )?;
+                also_silent(f, also)
+            }
             Fault::Emcy {
                 node,
                 code,
@@ -318,10 +346,14 @@ impl fmt::Display for Fault {
                 node,
                 consecutive,
                 limit,
-            } => write!(
-                f,
-                "node {node}: TPDO1 missing for {consecutive} consecutive cycles (limit {limit})"
-            ),
+                also,
+            } => {
+                write!(
+                    f,
+                    "node {node}: TPDO1 missing for {consecutive} consecutive cycles (limit {limit})"
+                )?;
+                also_silent(f, also)
+            }
             Fault::LeftOperationEnabled {
                 node,
                 statusword,
@@ -421,6 +453,12 @@ pub enum EventKind {
     /// The master latched a fault and quick-stops every drive.
     Fault {
         /// The fault.
+        fault: Fault,
+    },
+    /// Another node found silent within the heartbeat timeout of a latched watchdog fault
+    /// (heartbeat lost, TPDO1 missing): added to the fault, which is shown as it now reads.
+    SilentToo {
+        /// The latched fault, with this node in its `also` list.
         fault: Fault,
     },
     /// An operator reset the fault; booting again.
@@ -606,6 +644,7 @@ impl EventKind {
         matches!(
             self,
             EventKind::Fault { .. }
+                | EventKind::SilentToo { .. }
                 | EventKind::DriveRebooted
                 | EventKind::SdoRetry { .. }
                 | EventKind::ReleaseFailed { .. }
@@ -673,6 +712,7 @@ impl fmt::Display for EventKind {
                 "TPDO1 missing at cycle {cycle} ({after_sync_us} µs after SYNC)"
             ),
             EventKind::Fault { fault } => write!(f, "FAULT: {fault}; quick stop of all drives"),
+            EventKind::SilentToo { fault } => write!(f, "silent too; the fault now reads: {fault}"),
             EventKind::FaultReset { was } => write!(f, "fault reset by operator (was: {was})"),
             EventKind::Command { command } => write!(f, "command: {command}"),
             EventKind::StopRequested => {

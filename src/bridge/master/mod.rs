@@ -520,6 +520,9 @@ impl Master {
 
     pub(super) fn enter_fault(&mut self, now: Micros, fault: Fault) {
         if self.phase == Phase::Fault || self.fault.is_some() {
+            if let Fault::HeartbeatLost { node, .. } | Fault::TpdoMissing { node, .. } = fault {
+                self.note_silent(now, node);
+            }
             return;
         }
         self.log(
@@ -534,6 +537,33 @@ impl Master {
         self.phase = Phase::Fault;
         self.phase_deadline = None;
         self.releasing = false;
+    }
+
+    /// A watchdog (heartbeat lost, TPDO1 at the limit) fired for `node` while a fault is
+    /// latched. When that fault is itself a watchdog fault and this comes within the heartbeat
+    /// timeout of it, the node is added to its `also` list (and logged): an emulator killed or a
+    /// cable pulled silences every node at once, and the report names them all, not just the
+    /// first to time out.
+    fn note_silent(&mut self, now: Micros, id: u8) {
+        let window = Micros::from(Self::heartbeat_timeout_ms(&self.cfg)) * 1000;
+        if self.fault_at.is_none_or(|at| now > at + window) {
+            return;
+        }
+        let Some(Fault::HeartbeatLost { node, also, .. } | Fault::TpdoMissing { node, also, .. }) =
+            self.fault.as_mut()
+        else {
+            return;
+        };
+        if *node == id || also.contains(&id) {
+            return;
+        }
+        also.push(id);
+        also.sort_unstable();
+        let kind = EventKind::SilentToo {
+            fault: self.fault.clone().expect("latched"),
+        };
+        self.log(now, Some(id), kind);
+        self.publish(now);
     }
 
     fn finish_stop(&mut self, now: Micros) -> Vec<CanFrame> {
@@ -629,8 +659,13 @@ impl Master {
                         Fault::HeartbeatLost {
                             node: node.get(),
                             timeout_ms: Self::heartbeat_timeout_ms(&self.cfg),
+                            also: Vec::new(),
                         },
                     );
+                } else {
+                    // After the stop began (the fault's own unattended stop included): only
+                    // named, when it belongs to a latched watchdog fault.
+                    self.note_silent(now, node.get());
                 }
             }
         }
@@ -1095,6 +1130,7 @@ impl Master {
         let active = |p: &NodePhase| matches!(p, NodePhase::Started | NodePhase::Enabled);
         let limit = self.cfg.bus.missed_tpdo_limit;
         let mut lost = None;
+        let mut at_limit = 0usize;
         let mut missed = Vec::new();
         for n in &mut self.nodes {
             if active(&n.phase) && !n.fresh {
@@ -1104,8 +1140,11 @@ impl Master {
                     // The first of a run is logged (the limit, if reached, faults below).
                     missed.push(n.id.get());
                 }
-                if n.consecutive_missing >= limit && lost.is_none() {
-                    lost = Some((n.id.get(), n.consecutive_missing));
+                if n.consecutive_missing >= limit {
+                    at_limit += 1;
+                    if lost.is_none() {
+                        lost = Some((n.id.get(), n.consecutive_missing));
+                    }
                 }
             }
         }
@@ -1117,6 +1156,22 @@ impl Master {
             self.log(now, Some(id), kind);
         }
         if let Some((node, consecutive)) = lost {
+            // Every other node at the limit in the same cycle is named with the first (a
+            // Vec only on the way into a fault: a running cycle allocates nothing).
+            let also: Vec<u8> = if at_limit > 1 {
+                self.nodes
+                    .iter()
+                    .filter(|n| {
+                        active(&n.phase)
+                            && !n.fresh
+                            && n.consecutive_missing >= limit
+                            && n.id.get() != node
+                    })
+                    .map(|n| n.id.get())
+                    .collect()
+            } else {
+                Vec::new()
+            };
             if matches!(
                 self.phase,
                 Phase::Running | Phase::Enabling | Phase::Stopping | Phase::Disabled
@@ -1127,8 +1182,14 @@ impl Master {
                         node,
                         consecutive,
                         limit,
+                        also,
                     },
                 );
+            } else if self.fault.is_some() {
+                self.note_silent(now, node);
+                for id in also {
+                    self.note_silent(now, id);
+                }
             }
         }
         // Fixed arrays, not Vecs: the cycle allocates nothing (six joints, as `Measured`).
