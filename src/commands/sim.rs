@@ -114,8 +114,24 @@ pub fn run(
         // (A run that never reached its path has no figures; it is reported below.)
         check_finite(&r)?;
     }
+    let never_reached = r.incomplete.then(|| {
+        let within = match opts.duration_s {
+            Some(d) => format!(
+                " within --duration {d} s ({:.3} s simulated; boot, SDO configuration and enable take a few tenths of a second: omit --duration or give more)",
+                r.sim_time_s
+            ),
+            None => String::new(),
+        };
+        format!(
+            "the run never reached its path{within}{}",
+            r.fault
+                .as_deref()
+                .map_or(String::new(), |f| format!(": {f}"))
+        )
+    });
     if json {
-        writeln!(out, "{}", serde_json::to_string(&r).expect("serialisable"))?;
+        let v = json_report(&r, never_reached.as_deref());
+        writeln!(out, "{v}")?;
     } else if !r.incomplete {
         print_report(&r, out)?;
     }
@@ -127,22 +143,57 @@ pub fn run(
         std::fs::write(p, r.log.join("\n") + "\n")
             .map_err(|e| CommandError(format!("--log {}: {e}", p.display())))?;
     }
-    if r.incomplete {
-        let within = match opts.duration_s {
-            Some(d) => format!(
-                " within --duration {d} s ({:.3} s simulated; boot, SDO configuration and enable take a few tenths of a second: omit --duration or give more)",
-                r.sim_time_s
-            ),
-            None => String::new(),
-        };
-        return Err(CommandError(format!(
-            "the run never reached its path{within}{}",
-            r.fault
-                .as_deref()
-                .map_or(String::new(), |f| format!(": {f}"))
-        )));
+    if let Some(why) = never_reached {
+        return Err(CommandError(why));
     }
     Ok(r)
+}
+
+/// The figures of a run's report: measured only once the path began.
+const FIGURES: [&str; 7] = [
+    "rms_tracking_error_rad",
+    "max_tracking_error_rad",
+    "rms_cartesian_error_m",
+    "residual_error_rad",
+    "residual_torque_ripple_nm",
+    "peak_current_a",
+    "rms_per_joint_rad",
+];
+
+/// `urcan sim --json`: the report with a `status` first: `complete`, `fault` (the path ran, then
+/// a fault stopped it: the figures cover the run up to the stop, `fault` says why) or
+/// `incomplete` (the path never began: no figures at all, `reason` says why, and the command
+/// fails). Never a figure of `null` or of zeros standing for "not measured".
+fn json_report(r: &SimReport, never_reached: Option<&str>) -> String {
+    #[derive(serde::Serialize)]
+    struct Report<'a> {
+        status: &'static str,
+        #[serde(skip_serializing_if = "Option::is_none")]
+        reason: Option<&'a str>,
+        #[serde(flatten)]
+        report: &'a SimReport,
+    }
+    let status = match (never_reached, &r.fault) {
+        (Some(_), _) => "incomplete",
+        (None, Some(_)) => "fault",
+        (None, None) => "complete",
+    };
+    let out = Report {
+        status,
+        reason: never_reached,
+        report: r,
+    };
+    if never_reached.is_none() {
+        return serde_json::to_string(&out).expect("serialisable");
+    }
+    // Not measured: the figures are left out, not given as null or zero.
+    let mut v = serde_json::to_value(&out).expect("serialisable");
+    if let Some(o) = v.as_object_mut() {
+        for k in FIGURES {
+            o.remove(k);
+        }
+    }
+    v.to_string()
 }
 
 /// A run whose figures are not finite diverged (a plant or disturbance beyond what the
@@ -328,5 +379,79 @@ impl PlantArgs {
             });
         }
         Ok(s)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::control::ControllerKind;
+    use crate::emulator::fault::DriveFault;
+    use crate::harness::sim::PathKind;
+
+    fn json_of(o: &SimOptions) -> (Result<SimReport, CommandError>, serde_json::Value) {
+        let cfg = Config::preset("ur5").unwrap();
+        let mut out = Vec::new();
+        let r = run(&cfg, o, true, None, None, &mut out);
+        let text = String::from_utf8(out).unwrap();
+        let v = serde_json::from_str(text.trim()).unwrap_or_else(|e| panic!("{e}: {text}"));
+        (r, v)
+    }
+
+    fn figures_are_numbers(v: &serde_json::Value) {
+        for k in FIGURES {
+            match &v[k] {
+                serde_json::Value::Array(a) => assert!(a.iter().all(|x| x.is_f64()), "{k}: {v}"),
+                x => assert!(x.is_f64(), "{k}: {x}"),
+            }
+        }
+    }
+
+    #[test]
+    fn a_run_that_never_reached_its_path_says_so_and_prints_no_figures() {
+        let mut o = SimOptions::new(ControllerKind::Pd, PathKind::Hold);
+        o.duration_s = Some(0.1);
+        o.solver = "fast".parse().unwrap();
+        let (r, v) = json_of(&o);
+        let e = r.unwrap_err().to_string();
+        assert!(e.contains("never reached its path"), "{e}");
+        assert_eq!(v["status"], "incomplete", "{v}");
+        assert!(
+            v["reason"].as_str().unwrap().contains("--duration 0.1"),
+            "{v}"
+        );
+        for k in FIGURES {
+            assert!(
+                v.get(k).is_none(),
+                "{k} printed for a run with no figures: {v}"
+            );
+        }
+        assert!(!v.to_string().contains("NaN"));
+    }
+
+    #[test]
+    fn a_complete_and_a_faulted_run_carry_their_status_and_numbers() {
+        let mut o = SimOptions::new(ControllerKind::Pd, PathKind::Hold);
+        o.duration_s = Some(1.5);
+        o.solver = "fast".parse().unwrap();
+        let (r, v) = json_of(&o);
+        r.unwrap();
+        assert_eq!(v["status"], "complete", "{v}");
+        assert!(v.get("reason").is_none());
+        figures_are_numbers(&v);
+        // A drive fault after the path began: the figures up to the stop, and why it stopped.
+        o.faults.drive_fault.push(DriveFault {
+            node: 2,
+            at: 1_000_000,
+            code: 0x7310,
+        });
+        let (r, v) = json_of(&o);
+        r.unwrap();
+        assert_eq!(v["status"], "fault", "{v}");
+        assert!(
+            v["fault"].as_str().unwrap().contains("node 2: EMCY 0x7310"),
+            "{v}"
+        );
+        figures_are_numbers(&v);
     }
 }
