@@ -224,6 +224,56 @@ fn warnings_and_overflows_are_counted_events_at_most_one_per_second() {
     assert_eq!(m.phase(), Phase::Running, "{:?}", m.fault());
 }
 
+/// A flood of frames of no service the master uses (id 0x001, as `cangen -I 001` sends them in
+/// the vcan test): each one a foreign frame, counted; the event at most once a second with the
+/// count of the rest, never one per frame; the arm keeps running.
+#[test]
+fn a_foreign_flood_is_counted_and_logged_at_most_once_a_second() {
+    let cfg = cfg();
+    let off = Cell::new(false);
+    let mut m = master(&cfg);
+    let mut d = drives(&cfg, &off);
+    let mut ls = Lockstep::new(2, false);
+    boot(&mut ls, &mut m, &mut d);
+    assert_eq!(m.phase(), Phase::Running);
+    m.drain_events();
+    let t = ls.now();
+    let before = m.stats().bus_conditions;
+    let mut out = Vec::new();
+    // 3000 frames over 1.5 s.
+    for i in 0..3000u64 {
+        let f = CanFrame::new(0x001, &i.to_le_bytes()).unwrap();
+        m.handle_into(&f, t + i * 500, &mut out);
+    }
+    assert!(
+        out.is_empty(),
+        "the master answered a foreign frame: {out:?}"
+    );
+    assert_eq!(m.stats().bus_conditions - before, 3000);
+    let foreign: Vec<(u64, String)> = m
+        .drain_events()
+        .into_iter()
+        .filter_map(|e| match &e.kind {
+            EventKind::Bus {
+                condition: BusCondition::ForeignFrame,
+                repeats,
+                ..
+            } => Some((*repeats, e.to_string())),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(foreign.len(), 2, "{foreign:#?}");
+    assert_eq!(foreign[0].0, 0);
+    assert_eq!(foreign[1].0, 1999, "{foreign:#?}");
+    assert!(
+        foreign[0].1.contains("foreign frame 001#"),
+        "{}",
+        foreign[0].1
+    );
+    assert!(m.fault().is_none());
+    assert_eq!(m.phase(), Phase::Running);
+}
+
 #[test]
 fn a_frame_the_transmit_queue_refused_is_counted_and_reported() {
     let cfg = cfg();

@@ -357,7 +357,14 @@ pub fn num(v: &serde_json::Value, path: &[&str]) -> f64 {
 
 /// candump -L on the interface into a file; returns once it demonstrably receives.
 pub fn candump(dir: &Path) -> Proc {
+    candump_filtered(dir, "")
+}
+
+/// [`candump`] with a candump filter list appended to the interface (`",001~7FF"` leaves out
+/// id 0x001, for a flood on it).
+pub fn candump_filtered(dir: &Path, filter: &str) -> Proc {
     let ifname = iface();
+    let spec = format!("{ifname}{filter}");
     // At the lowest priority with a large receive buffer: in the guest the capture otherwise
     // takes the CPU the bridge and the emulator need (measured there: 20 % of cycles missed
     // with candump at normal priority, ~1 % without it) and a backlog waits in the socket.
@@ -366,7 +373,7 @@ pub fn candump(dir: &Path) -> Proc {
         dir,
         "candump",
         "nice",
-        &["-n", "19", "candump", "-d", "-r", "8388608", "-L", &ifname],
+        &["-n", "19", "candump", "-d", "-r", "8388608", "-L", &spec],
     );
     // candump gives no sign that it listens: send a marker until it shows up in the file.
     // 0x7F1 is outside every CANopen service the bridge and the emulator use.

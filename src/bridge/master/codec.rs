@@ -79,7 +79,7 @@ pub fn encode_targets(
         return rpdo1(
             node,
             controlword,
-            scaling.link_torque_to_permille(clamp(cmd.torque[j])),
+            torque_permille(scaling, clamp(cmd.torque[j]), limit),
         );
     }
     let (p, off) = match cmd.position {
@@ -91,8 +91,17 @@ pub fn encode_targets(
         node,
         controlword,
         scaling.theta_to_counts(p),
-        scaling.link_torque_to_permille(clamp(off)),
+        torque_permille(scaling, clamp(off), limit),
     )
+}
+
+/// A torque already clamped to `limit` (N·m) → the RPDO's per mille of rated motor torque,
+/// held within the limit's per mille rounded down (0x6072's). Rounding alone could command one
+/// per mille above the limit (150 N·m is 2062.6 per mille: a clamped -150 N·m rounded to -2063,
+/// seen on the wire during a bus flood).
+fn torque_permille(scaling: &DriveScaling, tau: f64, limit: f64) -> i16 {
+    let max = i16::try_from(scaling.max_torque_permille(limit)).unwrap_or(i16::MAX);
+    scaling.link_torque_to_permille(tau).clamp(-max, max)
 }
 
 /// The RPDO that disables a drive (controlword Disable voltage, zero torque; in CSP the
@@ -115,4 +124,54 @@ pub fn disable_frame(
         scaling,
         true,
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A command at (and beyond) each joint's limit, in either direction, encodes to at most the
+    /// limit's per mille rounded down, CST and CSP alike.
+    #[test]
+    fn a_torque_at_the_limit_never_encodes_above_it() {
+        let cfg = crate::config::Config::preset("ur5").unwrap();
+        for (j, joint) in cfg.joints.iter().enumerate() {
+            let s = DriveScaling::of_joint(joint);
+            let max = i32::from(s.max_torque_permille(joint.torque_limit));
+            for tau in [joint.torque_limit, -joint.torque_limit, 1e9, -1e9] {
+                let mut cmd = DriveCommand::default();
+                cmd.torque[j] = tau;
+                let m = Measured::default();
+                let f = encode_targets(1, 0x0F, j, false, &cmd, &m, joint.torque_limit, &s, false);
+                let pm = i32::from(i16::from_le_bytes([f.data()[2], f.data()[3]]));
+                assert!(pm.abs() <= max, "joint {j}: {tau} N*m -> {pm}, limit {max}");
+                cmd.position = Some(([0.0; 6], cmd.torque));
+                let f = encode_targets(1, 0x0F, j, true, &cmd, &m, joint.torque_limit, &s, false);
+                let d = f.data();
+                let pm = i32::from(i16::from_le_bytes([d[d.len() - 2], d[d.len() - 1]]));
+                assert!(
+                    pm.abs() <= max,
+                    "joint {j} CSP: {tau} N*m -> {pm}, limit {max}"
+                );
+            }
+            // At the limit itself the command is the limit's per mille, not less.
+            let mut cmd = DriveCommand::default();
+            cmd.torque[j] = -joint.torque_limit;
+            let f = encode_targets(
+                1,
+                0x0F,
+                j,
+                false,
+                &cmd,
+                &Measured::default(),
+                joint.torque_limit,
+                &s,
+                false,
+            );
+            assert_eq!(
+                i32::from(i16::from_le_bytes([f.data()[2], f.data()[3]])),
+                -max
+            );
+        }
+    }
 }

@@ -791,7 +791,16 @@ impl Master {
                 // Another master's traffic or our own echo: not ours to answer.
             }
             other => {
-                self.protocol_error(now, None, frame, format!("unexpected frame ({other:?})"));
+                // A frame of no service this master uses (a foreign device, a flood on a
+                // high-priority id): a foreign frame, counted, and an event at most once a
+                // second with the count of the rest, so a flood cannot flood the log too.
+                self.stats.protocol_errors += 1;
+                self.stats.bus_conditions += 1;
+                self.report_bus(
+                    BusCondition::ForeignFrame,
+                    format!("foreign frame {frame} ({other:?})"),
+                    now,
+                );
             }
         }
     }
