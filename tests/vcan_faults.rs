@@ -188,6 +188,7 @@ fn exited(st: &ExitStatus, p: &Proc) {
 #[test]
 #[ignore = "needs vcan: run by scripts/vcan-tests.sh"]
 fn frame_loss_on_the_wire_is_ridden_through_or_stopped_never_over_the_torque_limit() {
+    let mut failures = Vec::new();
     for (pct, fraction) in [(1, "0.01"), (5, "0.05"), (20, "0.20")] {
         let drops: Vec<String> = (1..=6).map(|n| format!("{n}:{fraction}")).collect();
         let mut emu_args = vec!["--clock", "sync"];
@@ -233,45 +234,51 @@ fn frame_loss_on_the_wire_is_ridden_through_or_stopped_never_over_the_torque_lim
             100.0 * c.max_ratio
         );
         c.assert_within_limits();
+        // Every level is run and printed before anything is asserted.
+        let why = |e: &str| format!("{pct} %: {e}: {r}\n{}", tail(&run.stderr(), 40));
         match r["phase"].as_str() {
             Some("stopped") => {
                 // Ridden through: the run finished, the losses counted as missing TPDOs.
-                assert!(st.success(), "{r}\n{}", run.logs());
-                assert!(r["fault"].is_null(), "{r}");
-                assert!(missing >= 1.0, "{pct} %: nothing was lost: {r}");
-                assert!(cycles >= 5.0e6 / sync_us() as f64, "{r}");
-                assert!(c.rpdos as f64 >= 6.0 * cycles * 0.9, "{} RPDO1s", c.rpdos);
-                assert!(
-                    run.stderr().contains("TPDO1 missing at cycle"),
-                    "the losses were not logged\n{}",
-                    run.logs()
-                );
+                if !(st.success() && r["fault"].is_null()) {
+                    failures.push(why("stopped but not cleanly"));
+                }
+                if missing < 1.0 || !run.stderr().contains("TPDO1 missing at cycle") {
+                    failures.push(why("nothing lost, or the losses not logged"));
+                }
+                if cycles < 5.0e6 / sync_us() as f64 || (c.rpdos as f64) < 6.0 * cycles * 0.9 {
+                    failures.push(why("too few cycles or RPDO1s"));
+                }
             }
             Some("fault") => {
-                // Stopped by a watchdog that the losses tripped, named in the fault.
-                assert!(pct > 1, "1 % frame loss faulted: {r}\n{}", run.logs());
-                assert!(!st.success(), "{r}");
+                // Stopped by a watchdog or a timeout that the losses tripped, named in the
+                // fault. At 1 % only the enable timeout was ever seen (a lost statusword TPDO2:
+                // TPDO2 is sent on change only, so the master's view of that drive stays at its
+                // previous state); the heartbeat (6 periods in the guest) and TPDO (25 cycles)
+                // watchdogs need a run of losses 1 % does not give.
                 let f = r["fault"].as_str().unwrap_or_default();
                 let named = match kind.as_str() {
-                    "tpdo_missing" | "heartbeat_lost" => f.contains("node "),
+                    "tpdo_missing" | "heartbeat_lost" => pct > 1 && f.contains("node "),
                     // An SDO answer lost while configuring: a timeout naming node and object.
-                    "configuration" => f.contains("node ") && f.contains("0x"),
+                    "configuration" => pct > 1 && f.contains("node ") && f.contains("0x"),
                     // A boot-up lost after the NMT reset.
-                    "boot_timeout" => f.contains("no boot-up from node"),
-                    // A statusword TPDO2 lost while enabling (measured at 5 % in the guest:
-                    // node 5 left at 0x0221 Ready to switch on in the master's view).
+                    "boot_timeout" => pct > 1 && f.contains("no boot-up from node"),
+                    // A statusword TPDO2 lost while enabling (measured at 1 % and 5 % in the
+                    // guest: the node left at 0x0221 Ready to switch on in the master's view).
                     "enable_timeout" => {
                         f.contains("not in Operation enabled") && f.contains("statusword")
                     }
                     _ => false,
                 };
-                assert!(named, "{pct} %: not a watchdog fault: {r}\n{}", run.logs());
+                if st.success() || !named {
+                    failures.push(why("not a named watchdog or timeout fault"));
+                }
             }
-            _ => panic!("{pct} %: phase {}: {r}\n{}", r["phase"], run.logs()),
+            _ => failures.push(why("neither stopped nor faulted")),
         }
         assert!(emu.running(), "the emulator died\n{}", emu.logs());
         stop_emulator(&mut emu);
     }
+    assert!(failures.is_empty(), "{}", failures.join("\n\n"));
 }
 
 /// Item 5, a torque-sensor fault on the wire: node 3 reports EMCY 0x7310 at 6 s. The bridge
