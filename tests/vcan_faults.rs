@@ -197,7 +197,12 @@ fn frame_loss_on_the_wire_is_ridden_through_or_stopped_never_over_the_torque_lim
         }
         let test = format!("loss-{pct}");
         let dir = workdir(&test);
-        let cfg = config(&dir, "");
+        // Heartbeats time out after 20 periods (2 s) here: the drives' consumer of the
+        // master's heartbeat runs on SYNC time (`--clock sync`), the master's producer on its
+        // own, and a stall of the machine between them was measured to look like a lost master
+        // (EMCY 0x8130 at 1 % while the host compiled). The losses, not the machine, are the
+        // subject; the heartbeat watchdog against lost frames is the virtual-clock test's.
+        let cfg = config(&dir, "heartbeat_timeout_factor = 20.0\n");
         let lim = limits(&cfg);
         let mut dump = candump(&dir);
         let mut emu = emulator(&dir, &cfg, &emu_args);
