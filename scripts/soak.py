@@ -11,6 +11,10 @@ missing, faults, max tracking error, RSS after the warm-up and at the end, bridg
 one core and µs per cycle).
 
 Usage: soak.py SECONDS CONFIG URCAN_BIN
+Env: URCAN_SOAK_PACE=wall (default: the drives and the bridge on the wall clock, the real-time
+figures are the machine's) or bus (`urcan run --pace bus`, `urcan emulate --clock sync`: a slow or
+loaded machine holds cycles instead of missing them; what CI runs, where only faults, RSS growth
+and tracking are judged).
 """
 import json
 import os
@@ -20,6 +24,8 @@ import sys
 import tempfile
 import time
 
+# RSS growth is measured from the first sample after this much of the soak (60 s, or half of a
+# shorter soak such as CI's 60 s one).
 WARMUP_S = 60.0
 
 
@@ -88,6 +94,12 @@ def pattern():
 
 def main():
     seconds, config, urcan = float(sys.argv[1]), sys.argv[2], sys.argv[3]
+    warmup_s = min(WARMUP_S, seconds / 2)
+    pace = os.environ.get("URCAN_SOAK_PACE", "wall")
+    if pace not in ("wall", "bus"):
+        sys.exit(f"soak: URCAN_SOAK_PACE must be wall or bus, not {pace!r}")
+    emu_clock = ["--clock", "sync"] if pace == "bus" else []
+    run_pace = ["--pace", "bus"] if pace == "bus" else []
     iface = os.environ.get("URCAN_VCAN", "vcan0")
     plant = ["--plant", "fast"]
     tmp = tempfile.mkdtemp(prefix="urcan-soak-")
@@ -96,14 +108,16 @@ def main():
     for n in range(1, 7):
         drops += ["--drop", f"{n}:0.01"]
     emu_log = open(os.path.join(tmp, "emulate.log"), "w")
-    emu = subprocess.Popen([urcan, "emulate", "--iface", iface, "--config", config, *plant, *drops],
+    emu = subprocess.Popen([urcan, "emulate", "--iface", iface, "--config", config, *plant, *emu_clock,
+                            *drops],
                            stdin=subprocess.DEVNULL, stdout=emu_log, stderr=subprocess.STDOUT)
     time.sleep(2.0)
     run_log = open(os.path.join(tmp, "run.log"), "w")
     bridge = subprocess.Popen([urcan, "run", "--iface", iface, "--config", config, "--controller",
-                               "pd", "--socket", sock, "--json"],
+                               "pd", "--socket", sock, *run_pace, "--json"],
                               stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=run_log)
-    report = {"seconds": seconds, "config": config, "iface": iface, "drop_fraction": 0.01}
+    report = {"seconds": seconds, "config": config, "iface": iface, "drop_fraction": 0.01,
+              "pace": pace}
     try:
         c = Socket(sock)
         c.send("subscribe", rate_hz=50)
@@ -173,7 +187,7 @@ def main():
         c.send("stop")
         out, _ = bridge.communicate(timeout=60)
         run = json.loads(out.decode().strip().splitlines()[-1]) if out.strip() else {}
-        warm = [s for s in samples if s[0] >= WARMUP_S] or samples
+        warm = [s for s in samples if s[0] >= warmup_s] or samples
         wall = samples[-1][0] - samples[0][0] if len(samples) > 1 else 0.0
         cpu_s = samples[-1][2] - samples[0][2] if len(samples) > 1 else 0.0
         cycles = run.get("cycles", 0)
@@ -184,6 +198,8 @@ def main():
             "tpdo_late": run.get("tpdo_late"),
             "bus_conditions": run.get("bus_conditions"),
             "tx_dropped": run.get("tx_dropped"),
+            "held_cycles": run.get("held_cycles"),
+            "kernel_drops": run.get("kernel_drops"),
             "phase": run.get("phase"),
             "fault": run.get("fault") or (faults[0] if faults else None),
             "max_tracking_error_rad": max_err,

@@ -2,7 +2,8 @@
 # soak.sh [SECONDS] — a long run of `urcan emulate` + `urcan run` on vcan (issue 14, Build 8): the
 # bridge drives the six emulated drives, each of which loses 1 % of the frames it sends, while a
 # jog pattern runs over the control socket (Cartesian ±x/±z and every joint both ways, renewed
-# every 50 ms). Default 1800 s (30 min). Not part of CI (scripts/test.sh does not run it).
+# every 50 ms). Default 1800 s (30 min), on the wall clock. scripts/test.sh runs 60 s of it
+# bus-paced (`--pace bus`: cycles held, never missed, on a slow CI machine), judging faults.
 #
 # Reports (one JSON line on stdout, a summary on stderr): missed cycles (SYNCs without every
 # TPDO1), TPDOs missing, the fault if any, the largest |q_ref - q| per joint seen at 50 Hz, the
@@ -21,11 +22,18 @@ set -euo pipefail
 . "$(dirname "${BASH_SOURCE[0]}")/lib.sh"
 cd "$URCAN_ROOT"
 
+pace=wall
+if [ "${1:-}" = --pace ]; then
+    pace=${2:-}
+    shift 2
+fi
 seconds=${1:-1800}
-if ! [[ "$seconds" =~ ^[0-9]+$ ]] || [ "$seconds" -lt 70 ]; then
-    echo "usage: $0 [SECONDS]   (whole seconds, at least 70: the warm-up is 60 s; default 1800)" >&2
+if ! [[ "$seconds" =~ ^[0-9]+$ ]] || [ "$seconds" -lt 20 ] || ! [[ "$pace" =~ ^(wall|bus)$ ]]; then
+    echo "usage: $0 [--pace wall|bus] [SECONDS]   (whole seconds, at least 20; default 1800;" >&2
+    echo "       the RSS warm-up is 60 s, or half of a shorter soak)" >&2
     exit 2
 fi
+export URCAN_SOAK_PACE=$pace
 
 "$URCAN_ROOT/scripts/deps.sh"
 export PATH="$URCAN_VENV/bin:$PATH"
@@ -39,22 +47,28 @@ cfgdir=$(mktemp -d "${TMPDIR:-/tmp}/urcan-soak-cfg.XXXXXX")
 trap 'rm -rf "$cfgdir"' EXIT
 # The same config with the longer TPDO limit (a [bus] key the base file already sets is
 # replaced; otherwise it is added to the [bus] table, or a [bus] table is added).
-python3 - "$base" "$cfgdir/soak.toml" <<'PY'
+python3 - "$base" "$cfgdir/soak.toml" "$mode" <<'PY'
 import re, sys
 src = open(sys.argv[1]).read()
-if re.search(r"^missed_tpdo_limit\s*=", src, re.M):
-    src = re.sub(r"^missed_tpdo_limit\s*=.*$", "missed_tpdo_limit = 10", src, flags=re.M)
-elif re.search(r"^\[bus\]\s*$", src, re.M):
-    src = re.sub(r"^\[bus\]\s*$", "[bus]\nmissed_tpdo_limit = 10", src, count=1, flags=re.M)
-else:
-    src += "\n[bus]\nmissed_tpdo_limit = 10\n"
+# In the guest, heartbeats time out after 6 periods (as in tests/vcan_bridge.rs): whole-guest
+# stalls of 140-380 ms were measured on a loaded host, longer than the shipped 3 periods.
+extra = {"missed_tpdo_limit": "10"}
+if sys.argv[3] == "guest":
+    extra["heartbeat_timeout_factor"] = "6.0"
+for key, value in extra.items():
+    if re.search(rf"^{key}\s*=", src, re.M):
+        src = re.sub(rf"^{key}\s*=.*$", f"{key} = {value}", src, flags=re.M)
+    elif re.search(r"^\[bus\]\s*$", src, re.M):
+        src = re.sub(r"^\[bus\]\s*$", f"[bus]\n{key} = {value}", src, count=1, flags=re.M)
+    else:
+        src += f"\n[bus]\n{key} = {value}\n"
 open(sys.argv[2], "w").write(src)
 PY
-urcan_log "soak for $seconds s on the $mode ($base, missed_tpdo_limit 10, 1 % frame loss)"
+urcan_log "soak for $seconds s on the $mode, $pace-paced ($base, missed_tpdo_limit 10, 1 % frame loss)"
 
 runner=()
 if [ "$mode" = guest ]; then
-    export URCAN_GUEST_TIMEOUT=$((seconds + 300))
+    export URCAN_GUEST_TIMEOUT=$((seconds + 900))
     export URCAN_GUEST_KEEP=$cfgdir
     runner=("$URCAN_ROOT/scripts/vcan-guest.sh")
 fi

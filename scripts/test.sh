@@ -7,7 +7,8 @@
 #   3. cargo test           unit, integration and property tests (in-process, deterministic)
 #   4. scripts/vcan-tests.sh   tests on a real kernel vcan (host, or a qemu guest) incl. can-utils,
 #                           python-canopen and cantools; fails if none ran
-#   5. scripts/fuzz.sh      every cargo-fuzz target for a bounded time (URCAN_FUZZ_SECONDS, default 10)
+#   5. scripts/soak.sh --pace bus 60   a minute of the soak (scripts/soak.sh alone: 30 min, wall clock)
+#   6. scripts/fuzz.sh      every cargo-fuzz target for a bounded time (URCAN_FUZZ_SECONDS, default 10)
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 
@@ -36,6 +37,9 @@ cargo test
 
 step "vcan tests (real SocketCAN)"
 scripts/vcan-tests.sh
+
+step "soak (60 s on vcan, bus-paced, 1 % frame loss, jogging over the control socket)"
+scripts/soak.sh --pace bus 60
 
 step "fuzz (bounded)"
 scripts/fuzz.sh "${URCAN_FUZZ_SECONDS:-10}"
