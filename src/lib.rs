@@ -18,6 +18,7 @@
 //! - [`canopen`]: sans-IO protocol code.
 //! - [`emulator`]: six CiA 402 drives over one coupled flexible-joint arm plant (pure core).
 //! - [`bus`]: the only I/O to CAN — SocketCAN, the in-process bus (async and lockstep), candump logs.
+//! - [`driver`]: the sans-IO peer trait and the one tokio driver that runs any peer on a bus.
 //! - [`control`]: trajectories, estimator, PD and singular-perturbation controllers, jog, metrics.
 //! - [`bridge`]: the master (pure state machine), its motion layer, and its tokio driver.
 //! - [`harness`]: master and emulated drives in one closed loop: lock-step and wall-clock links, `sim`, `tune`, scripts.
@@ -43,6 +44,7 @@ pub mod canopen;
 pub mod commands;
 pub mod config;
 pub mod control;
+pub mod driver;
 pub mod emulator;
 pub mod harness;
 pub mod logging;

@@ -419,7 +419,7 @@ enum Command {
         /// SYNC waits until the previous cycle's TPDOs are in, so a slow machine delays
         /// cycles instead of losing them (tests between processes; never for a real arm).
         #[arg(long, default_value = "wall")]
-        pace: urcan::bridge::clock::Pacing,
+        pace: urcan::driver::clock::Pacing,
         /// Print the final report as JSON.
         #[arg(long)]
         json: bool,
@@ -440,7 +440,7 @@ enum Command {
         /// With --iface: `wall` (real time, as an arm runs) or `bus` (each step waits for the
         /// frames on the wire: the frames and the table of the in-process run, at any speed).
         #[arg(long, default_value = "wall", requires = "iface")]
-        pace: urcan::bridge::clock::Pacing,
+        pace: urcan::driver::clock::Pacing,
         /// The emulator's plant solver: reference or fast (for slow hosts, such as the guest).
         #[arg(long, default_value = "reference")]
         plant: urcan::emulator::Solver,

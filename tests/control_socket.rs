@@ -93,7 +93,7 @@ fn start_bridge(socket: &Path) -> BridgeThread {
                     None,
                     Some(&socket),
                     false,
-                    urcan::bridge::clock::Pacing::Wall,
+                    urcan::driver::clock::Pacing::Wall,
                     Some(tap),
                 )
                 .await;

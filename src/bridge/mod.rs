@@ -5,15 +5,13 @@
 //! - [`plan`]: the SDO configuration each drive gets at boot.
 //! - [`pdo_map`]: the default cyclic PDO set, encoded and decoded.
 //! - [`budget`]: whether one cycle fits the bus's bit time.
-//! - [`clock`]: the tokio driver's clock (wall or bus-paced).
-//! - [`service`]: the tokio shell of `urcan run`: a real clock, a `Bus`, signals, the inbox.
+//! - [`service`]: the master as a service of the tokio driver ([`crate::driver`]): `urcan run`,
+//!   its signals, command inbox, status line and wall-clock figures.
 //!
 //! The closed loop of master and emulated drives (lock-step links, `sim`, `tune`, scripts)
 //! is [`crate::harness`], above both this module and [`crate::emulator`].
 
 pub mod budget;
-#[cfg(feature = "tokio")]
-pub mod clock;
 pub mod master;
 pub mod motion;
 pub mod pdo_map;

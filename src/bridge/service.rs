@@ -1,17 +1,18 @@
-//! The async shell around [`Master`]: a real clock, a [`Bus`], signals, and the once-a-second
-//! status line. All protocol decisions stay in the pure core; this file only moves frames and
-//! time, and measures what only a real clock can (period jitter, compute time, SYNC-to-RPDO
-//! latency).
+//! The master on a real clock and a [`Bus`] (`urcan run`, `urcan demo --serve`): the pure
+//! [`Master`] as a [`crate::driver::Service`] of the generic tokio driver, plus signals, the
+//! command inbox and the once-a-second status line. All protocol decisions stay in the pure
+//! core and the loop is the driver's; this file adds what only a process on a real clock has,
+//! and measures what only a real clock can (period jitter, compute time, SYNC-to-RPDO latency).
 
 use super::budget::{self, Verdict};
-use super::clock::{DriverClock, Pacing, DEFAULT_STALL_LIMIT};
 use super::master::{Command, Event, Fault, Master, Phase, Refusal};
-use crate::bus::{Bus, BusEvent};
+use crate::bus::Bus;
 use crate::canopen::{CanFrame, CobKind, Micros};
 use crate::config::Config;
+use crate::driver::clock::Pacing;
+use crate::driver::{drive, Clock};
 use serde::Serialize;
 use std::time::{Duration, Instant};
-use tokio::time::sleep_until;
 
 /// Percentiles of a sample set, µs.
 #[derive(Debug, Clone, Default, Serialize)]
@@ -94,6 +95,9 @@ pub struct Request {
     pub reply: tokio::sync::oneshot::Sender<Result<(), Refusal>>,
 }
 
+/// Where a [`Request`]'s answer goes.
+type Reply = tokio::sync::oneshot::Sender<Result<(), Refusal>>;
+
 /// The sending side of a running master's inbox (cheap to clone, `Send`).
 pub type CommandSender = tokio::sync::mpsc::Sender<Request>;
 
@@ -118,25 +122,6 @@ pub fn inbox() -> (CommandSender, tokio::sync::mpsc::Receiver<Request>) {
     tokio::sync::mpsc::channel(64)
 }
 
-/// Sends `frames` in order. A frame the transmit queue has no room for (after the socket's
-/// short retry, [`bridge_send_timeout`]) is counted by the master and skipped, never waited
-/// for: the cycle goes on. Any other failure (interface down, I/O error) ends the run.
-async fn send_all(
-    bus: &Bus,
-    master: &mut Master,
-    frames: &[CanFrame],
-    now: Micros,
-) -> Result<(), String> {
-    for f in frames {
-        match bus.send(f).await {
-            Ok(()) => {}
-            Err(crate::bus::BusError::TxBufferFull { .. }) => master.send_failed(f, now),
-            Err(e) => return Err(format!("sending {f} on {}: {e}", bus.name())),
-        }
-    }
-    Ok(())
-}
-
 /// How long the bridge's SocketCAN socket retries a full transmit queue before it gives a
 /// frame up (counted, [`Master::send_failed`]): an eighth of the cycle, so a full queue never
 /// holds up the cycle it is in.
@@ -144,8 +129,224 @@ pub fn bridge_send_timeout(cfg: &Config) -> Duration {
     Duration::from_micros(u64::from(cfg.bus.sync_period_us) / 8)
 }
 
+/// The master as the tokio driver runs it for `urcan run`: the pure [`Master`] plus what only a
+/// process on a real clock has — the stop of a `--duration`, the events sent to subscribers,
+/// the status line, and the wall-clock figures of [`RunReport`].
+struct MasterService<'a> {
+    master: Master,
+    cfg: &'a Config,
+    csp: bool,
+    opts: RunOptions,
+    /// Wall time 0 (the driver clock's epoch): the figures describe the machine, whatever the
+    /// pacing.
+    epoch: tokio::time::Instant,
+    period: f64,
+    jitter: Vec<f64>,
+    compute: Vec<f64>,
+    latency: Vec<f64>,
+    last_sync_at: Micros,
+    sync_count: u64,
+    running_since: Option<u64>,
+    stop_requested: bool,
+    saw_fault: bool,
+    last_status: Instant,
+    last_cycles: u64,
+    /// A TPDO1 completed a cycle: its RPDOs' latency is measured once they are sent.
+    completed_cycle: bool,
+    /// The answer to a command, given once its frames are on the bus.
+    reply: Option<(Reply, Result<(), Refusal>)>,
+}
+
+impl MasterService<'_> {
+    fn wall_us(&self) -> Micros {
+        self.epoch.elapsed().as_micros() as Micros
+    }
+
+    fn report_events(&mut self) {
+        for e in self.master.drain_events() {
+            if e.is_error() {
+                tracing::error!("{e}");
+            } else {
+                tracing::info!("{e}");
+            }
+            if let Some(tx) = &self.opts.events {
+                let _ = tx.send(e);
+            }
+        }
+    }
+
+    fn status_line(&mut self) {
+        let st = self.master.stats();
+        let rate = (st.cycles - self.last_cycles) as f64 / self.last_status.elapsed().as_secs_f64();
+        let mut j = self.jitter.clone();
+        let p = Percentiles::of(&mut j);
+        let words: Vec<String> = self
+            .master
+            .statuswords()
+            .iter()
+            .map(|s| s.map_or("----".into(), |w| format!("{w:04X}")))
+            .collect();
+        tracing::info!(
+            "{:?}: {:.0} cycles/s, jitter p50 {:.0} us p99 {:.0} us, missing {} late {}, statuswords [{}], bus load {:.0} % worst case",
+            self.master.phase(), rate, p.p50, p.p99, st.tpdo_missing, st.tpdo_late, words.join(" "),
+            budget::compute(self.cfg, self.csp).load_max * 100.0
+        );
+        self.last_cycles = st.cycles;
+        self.last_status = Instant::now();
+    }
+}
+
+impl crate::driver::Peer for MasterService<'_> {
+    fn handle_into(&mut self, frame: &CanFrame, now: Micros, out: &mut Vec<CanFrame>) {
+        let t = Instant::now();
+        let from = out.len();
+        self.master.handle_into(frame, now, out);
+        let spent = t.elapsed().as_secs_f64() * 1e6;
+        let rpdos = out[from..]
+            .iter()
+            .any(|f| matches!(CobKind::classify(f.id()), CobKind::Rpdo(..)));
+        if rpdos && matches!(CobKind::classify(frame.id()), CobKind::Tpdo(1, _)) {
+            self.compute.push(spent);
+            self.completed_cycle = true;
+        }
+    }
+    fn poll_into(&mut self, now: Micros, out: &mut Vec<CanFrame>) {
+        let from = out.len();
+        self.master.poll_into(now, out);
+        if out[from..]
+            .iter()
+            .any(|f| f.id() == crate::canopen::cob::SYNC)
+        {
+            let now = self.wall_us();
+            // Period jitter: how far each SYNC-to-SYNC interval is from the period.
+            if self.sync_count > 0 {
+                self.jitter
+                    .push(((now - self.last_sync_at) as f64 - self.period).abs());
+            }
+            self.sync_count += 1;
+            self.last_sync_at = now;
+        }
+    }
+    fn next_deadline(&self) -> Option<Micros> {
+        self.master.next_deadline()
+    }
+    fn bus_condition(&mut self, kind: &crate::bus::BusErrorKind, now: Micros) {
+        self.master.bus_condition(kind, now)
+    }
+    fn send_failed(&mut self, frame: &CanFrame, now: Micros) {
+        self.master.send_failed(frame, now)
+    }
+    fn finished(&self) -> bool {
+        self.master.phase() == Phase::Stopped
+    }
+    fn awaited_by(&self) -> Option<Micros> {
+        self.master.tpdos_due_by()
+    }
+}
+
+impl crate::driver::Service for MasterService<'_> {
+    type Input = Request;
+
+    fn start(&mut self, now: Micros, out: &mut Vec<CanFrame>) {
+        out.extend(self.master.start(now));
+    }
+
+    /// A signal: the arm is stopped (unless a stop is already under way), and the run ends
+    /// when the master is Stopped.
+    fn stop(&mut self, now: Micros, out: &mut Vec<CanFrame>) {
+        if !self.stop_requested {
+            self.stop_requested = true;
+            out.extend(self.master.command(Command::Stop, now).unwrap_or_default());
+        }
+    }
+
+    fn input(&mut self, input: Request, now: Micros, out: &mut Vec<CanFrame>) {
+        let Request { command, reply } = input;
+        if matches!(command, Command::Stop) {
+            self.stop_requested = true;
+        }
+        let r = match self.master.command(command, now) {
+            Ok(f) => {
+                out.extend(f);
+                Ok(())
+            }
+            Err(e) => Err(e),
+        };
+        self.reply = Some((reply, r));
+    }
+
+    fn turn(&mut self, now: Micros, out: &mut Vec<CanFrame>) {
+        self.report_events();
+        let phase = self.master.phase();
+        self.saw_fault |= self.master.fault().is_some();
+        if phase == Phase::Stopped {
+            return;
+        }
+        if phase == Phase::Running && self.running_since.is_none() {
+            self.running_since = Some(self.master.stats().cycles);
+        }
+        if let (Some(d), Some(s)) = (self.opts.duration, self.running_since) {
+            // The duration is counted in SYNC cycles, and the stop waits for the current
+            // cycle's TPDOs (at most 3/4 of a period): it comes between the same two cycles on
+            // every clock, as on the virtual one.
+            let cycles = (d.as_micros() as u64).div_ceil(self.period as u64);
+            if !self.stop_requested
+                && self.master.tpdos_due_by().is_none()
+                && self.master.stats().cycles >= s + cycles
+            {
+                self.stop_requested = true;
+                out.extend(self.master.command(Command::Stop, now).unwrap_or_default());
+            }
+        }
+        if self.opts.status && self.last_status.elapsed() >= Duration::from_secs(1) {
+            self.status_line();
+        }
+    }
+
+    fn flushed(&mut self) {
+        if std::mem::take(&mut self.completed_cycle) {
+            self.latency
+                .push((self.wall_us() - self.last_sync_at) as f64);
+        }
+        if let Some((tx, r)) = self.reply.take() {
+            let _ = tx.send(r);
+        }
+    }
+
+    fn kernel_drops(&mut self, bus: &str, new: u64, total: u64) {
+        tracing::warn!(
+            bus = %bus,
+            dropped = new,
+            total,
+            "the kernel dropped frames from the bridge's receive queue (it fell behind)"
+        );
+    }
+
+    fn kernel_drops_unreadable(&mut self, _bus: &str, error: &crate::bus::BusError) {
+        tracing::warn!(error = %error, "cannot read the kernel's receive-drop counter");
+    }
+}
+
+/// Stops on Ctrl-C or SIGTERM, saying which.
+async fn signals() -> Result<impl std::future::Future<Output = ()>, String> {
+    #[cfg(unix)]
+    let mut sigterm = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
+        .map_err(|e| e.to_string())?;
+    Ok(async move {
+        #[cfg(unix)]
+        let term = sigterm.recv();
+        #[cfg(not(unix))]
+        let term = std::future::pending::<Option<()>>();
+        tokio::select! {
+            _ = tokio::signal::ctrl_c() => tracing::info!("interrupt: stopping the arm"),
+            _ = term => tracing::info!("SIGTERM: stopping the arm"),
+        }
+    })
+}
+
 /// Runs the master on a bus until stopped (signal, duration) or faulted, then stops the drives.
-/// Refuses a configuration over the bus budget.
+/// Refuses a configuration over the bus budget. The loop is the generic tokio driver
+/// ([`crate::driver::drive`]) on the wall or bus-paced clock of `opts.pacing`.
 pub async fn run(
     cfg: &Config,
     mut master: Master,
@@ -162,211 +363,60 @@ pub async fn run(
         // Nobody watches a run with a duration: a fault is stopped by the master itself.
         master.set_unattended(true);
     }
-    let mut clock = DriverClock::new(opts.pacing, DEFAULT_STALL_LIMIT);
-    let epoch = clock.epoch();
-    let wall_us = || epoch.elapsed().as_micros() as Micros;
-    let period = cfg.bus.sync_period_us as f64;
-    let mut jitter = Vec::new();
-    let mut compute = Vec::new();
-    let mut latency = Vec::new();
-    let mut last_sync_at: Micros = 0;
-    let mut sync_count: u64 = 0;
-    let mut running_since: Option<u64> = None;
-    let mut stop_requested = false;
-    let mut frames_in_row = 0u32;
-    let mut saw_fault = false;
-    let mut inbox = opts.inbox.take();
-    let mut last_status = Instant::now();
-    let mut last_cycles = 0u64;
-    #[cfg(unix)]
-    let mut sigterm = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
-        .map_err(|e| e.to_string())?;
-    let ctrl_c = tokio::signal::ctrl_c();
-    tokio::pin!(ctrl_c);
-
-    let mut out = master.start(0);
-    send_all(&bus, &mut master, &out, 0).await?;
-    // The master's frames of each event, one buffer for the whole run.
-    out.clear();
-    loop {
-        for e in master.drain_events() {
-            if e.is_error() {
-                tracing::error!("{e}");
-            } else {
-                tracing::info!("{e}");
-            }
-            if let Some(tx) = &opts.events {
-                let _ = tx.send(e);
-            }
-        }
-        let phase = master.phase();
-        saw_fault |= master.fault().is_some();
-        if phase == Phase::Stopped {
-            break;
-        }
-        if phase == Phase::Running && running_since.is_none() {
-            running_since = Some(master.stats().cycles);
-        }
-        if let (Some(d), Some(s)) = (opts.duration, running_since) {
-            // The duration is counted in SYNC cycles, and the stop waits for the current
-            // cycle's TPDOs (at most 3/4 of a period): it comes between the same two cycles on
-            // every clock, as on the virtual one.
-            let cycles = (d.as_micros() as u64).div_ceil(period as u64);
-            if !stop_requested
-                && master.tpdos_due_by().is_none()
-                && master.stats().cycles >= s + cycles
-            {
-                stop_requested = true;
-                let now = clock.now();
-                let f = master.command(Command::Stop, now).unwrap_or_default();
-                send_all(&bus, &mut master, &f, now).await?;
-            }
-        }
-        if opts.status && last_status.elapsed() >= Duration::from_secs(1) {
-            let st = master.stats();
-            let rate = (st.cycles - last_cycles) as f64 / last_status.elapsed().as_secs_f64();
-            let mut j = jitter.clone();
-            let p = Percentiles::of(&mut j);
-            let words: Vec<String> = master
-                .statuswords()
-                .iter()
-                .map(|s| s.map_or("----".into(), |w| format!("{w:04X}")))
-                .collect();
-            tracing::info!(
-                "{:?}: {:.0} cycles/s, jitter p50 {:.0} us p99 {:.0} us, missing {} late {}, statuswords [{}], bus load {:.0} % worst case",
-                master.phase(), rate, p.p50, p.p99, st.tpdo_missing, st.tpdo_late, words.join(" "),
-                budget::compute(cfg, csp).load_max * 100.0
-            );
-            last_cycles = st.cycles;
-            last_status = Instant::now();
-        }
-        let deadline = master.next_deadline();
-        let wake = clock.wake_at(deadline, master.tpdos_due_by());
-        if wake > tokio::time::Instant::now() {
-            frames_in_row = 0;
-        }
-        let sleep = sleep_until(wake);
-        #[cfg(unix)]
-        let term = sigterm.recv();
-        #[cfg(not(unix))]
-        let term = std::future::pending::<Option<()>>();
-        // Biased: signals first, then frames already received, then timers. After the process
-        // was held up (a stall of the machine), TPDOs that arrived in time are queued in the
-        // socket: they must be seen before the timer that would call them missing. A flood of
-        // frames cannot starve the timers: after 64 frames in a row with a timer due, it runs.
-        tokio::select! {
-            biased;
-            _ = &mut ctrl_c, if !stop_requested => {
-                tracing::info!("interrupt: stopping the arm");
-                stop_requested = true;
-                let now = clock.now();
-                let f = master.command(Command::Stop, now).unwrap_or_default();
-                send_all(&bus, &mut master, &f, now).await?;
-            }
-            _ = term, if !stop_requested => {
-                tracing::info!("SIGTERM: stopping the arm");
-                stop_requested = true;
-                let now = clock.now();
-                let f = master.command(Command::Stop, now).unwrap_or_default();
-                send_all(&bus, &mut master, &f, now).await?;
-            }
-            req = async { inbox.as_mut().expect("guarded").recv().await }, if inbox.is_some() => {
-                match req {
-                    Some(Request { command, reply }) => {
-                        if matches!(command, Command::Stop) {
-                            stop_requested = true;
-                        }
-                        let now = clock.stamp(master.next_deadline());
-                        let r = master.command(command, now);
-                        let r = match r {
-                            Ok(f) => { send_all(&bus, &mut master, &f, now).await?; Ok(()) }
-                            Err(e) => Err(e),
-                        };
-                        let _ = reply.send(r);
-                    }
-                    // Every sender is gone: no more commands, the run goes on.
-                    None => inbox = None,
-                }
-            }
-            ev = bus.recv(), if frames_in_row < 64 => {
-                frames_in_row += 1;
-                match ev {
-                    Ok(BusEvent::Frame { frame, .. }) => {
-                        let t = Instant::now();
-                        let now = clock.stamp(master.next_deadline());
-                        out.clear();
-                        master.handle_into(&frame, now, &mut out);
-                        let spent = t.elapsed().as_secs_f64() * 1e6;
-                        let rpdos = out.iter().filter(|f| matches!(CobKind::classify(f.id()), CobKind::Rpdo(..))).count();
-                        send_all(&bus, &mut master, &out, now).await?;
-                        if rpdos > 0 && matches!(CobKind::classify(frame.id()), CobKind::Tpdo(1, _)) {
-                            compute.push(spent);
-                            latency.push((wall_us() - last_sync_at) as f64);
-                        }
-                    }
-                    Ok(BusEvent::Error(e)) => master.bus_condition(&e, clock.now()),
-                    Err(e) => return Err(format!("bus {} failed: {e}", bus.name())),
-                }
-            }
-            _ = sleep => {
-                frames_in_row = 0;
-                let fired = clock.fire(deadline);
-                out.clear();
-                master.poll_into(fired, &mut out);
-                if out.iter().any(|f| f.id() == 0x080) {
-                    // Wall figures whatever the pacing: they describe the machine.
-                    let now = wall_us();
-                    // Period jitter: how far each SYNC-to-SYNC interval is from the period.
-                    if sync_count > 0 {
-                        jitter.push(((now - last_sync_at) as f64 - period).abs());
-                    }
-                    sync_count += 1;
-                    last_sync_at = now;
-                }
-                send_all(&bus, &mut master, &out, fired).await?;
-            }
-        }
-    }
-    let st = master.stats().clone();
-    let kernel_drops = match bus.kernel_drops() {
-        Some(Ok(n)) => {
-            if n > 0 {
-                tracing::warn!(
-                    bus = %bus.name(),
-                    dropped = n,
-                    "the kernel dropped frames from the bridge's receive queue (it fell behind)"
-                );
-            }
-            Some(n)
-        }
-        Some(Err(e)) => {
-            tracing::warn!(error = %e, "cannot read the kernel's receive-drop counter");
-            None
-        }
-        None => None,
+    let stop = signals().await?;
+    let mut clock = Clock::paced(opts.pacing);
+    let inbox = opts.inbox.take();
+    let mut service = MasterService {
+        master,
+        cfg,
+        csp,
+        opts,
+        epoch: clock.epoch(),
+        period: cfg.bus.sync_period_us as f64,
+        jitter: Vec::new(),
+        compute: Vec::new(),
+        latency: Vec::new(),
+        last_sync_at: 0,
+        sync_count: 0,
+        running_since: None,
+        stop_requested: false,
+        saw_fault: false,
+        last_status: Instant::now(),
+        last_cycles: 0,
+        completed_cycle: false,
+        reply: None,
     };
+    let drove = drive(&mut service, &bus, &mut clock, stop, inbox)
+        .await
+        .map_err(|e| e.to_string())?;
+    let s = &mut service;
+    let master = &s.master;
+    let st = master.stats().clone();
     // A fault stopped by an unattended run is still the outcome to report.
-    let phase = if saw_fault || master.fault().is_some() {
+    let phase = if s.saw_fault || master.fault().is_some() {
         Phase::Fault
     } else {
         master.phase()
     };
+    let c = clock
+        .paced_clock()
+        .expect("the master runs on a paced clock");
     Ok(RunReport {
         cycles: st.cycles,
         complete_cycles: st.complete_cycles,
         tpdo_missing: st.tpdo_missing,
         tpdo_late: st.tpdo_late,
-        sync_jitter_us: Percentiles::of(&mut jitter),
-        compute_us: Percentiles::of(&mut compute),
-        sync_to_last_rpdo_us: Percentiles::of(&mut latency),
+        sync_jitter_us: Percentiles::of(&mut s.jitter),
+        compute_us: Percentiles::of(&mut s.compute),
+        sync_to_last_rpdo_us: Percentiles::of(&mut s.latency),
         phase: Some(phase),
         fault: master.fault().map(|f| f.to_string()),
         fault_detail: master.fault().cloned(),
-        pacing: clock.pacing(),
-        held_cycles: clock.holds,
-        held_ms: clock.held_total.as_secs_f64() * 1e3,
-        holds_expired: clock.expired,
-        kernel_drops,
+        pacing: c.pacing(),
+        held_cycles: c.holds,
+        held_ms: c.held_total.as_secs_f64() * 1e3,
+        holds_expired: c.expired,
+        kernel_drops: drove.kernel_drops,
         bus_conditions: st.bus_conditions,
         tx_dropped: st.tx_dropped,
     })
@@ -376,7 +426,7 @@ pub async fn run(
 mod tests {
     use super::*;
     use crate::bridge::motion::Motion;
-    use crate::bus::InProcessBus;
+    use crate::bus::{BusEvent, InProcessBus};
     use crate::control::ControllerKind;
     use crate::control::Program;
     use crate::emulator::fault::DriveFault;

@@ -13,7 +13,7 @@ use std::time::{Duration, Instant};
 use crate::bus::{Bus, BusEvent};
 use crate::commands::CommandError;
 use crate::config::Config;
-use crate::emulator::clock::SyncPacedClock;
+use crate::driver::sync_paced::SyncPacedClock;
 use crate::emulator::{fault, Emulator, EmulatorOptions, FaultPlan, Noise};
 
 /// Arguments of `urcan emulate`.

@@ -3,7 +3,6 @@
 
 use super::CommandError;
 use crate::bridge::budget;
-use crate::bridge::clock::Pacing;
 use crate::bridge::master::Master;
 use crate::bridge::motion::Motion;
 use crate::bridge::service::{self, RunOptions, RunReport};
@@ -11,6 +10,7 @@ use crate::bus::Bus;
 use crate::config::Config;
 use crate::control::ControllerKind;
 use crate::control::Program;
+use crate::driver::clock::Pacing;
 use crate::harness::sim::{build_path, simulate, PathKind, SimOptions, SimReport};
 use std::io::Write;
 use std::path::Path;

@@ -15,9 +15,9 @@
 //! - [`objects`]: its object dictionary.
 //! - [`eds`]: the EDS generated from it (`config/drive.eds`).
 //! - [`fault`]: deterministic fault injection ([`FaultPlan`]).
-//! - [`clock`]: the SYNC-paced clock of the drives' timers (`urcan emulate --clock sync`).
+//! - `serve` (feature `tokio`): the drives on a [`crate::bus::Bus`], run by the tokio driver
+//!   ([`crate::driver::drive`]): `urcan emulate`, `urcan demo --serve`.
 
-pub mod clock;
 pub mod drive_loop;
 pub mod eds;
 pub mod fault;
@@ -726,5 +726,22 @@ impl Emulator {
             out.push(f);
         }
         self.scratch = frames;
+    }
+}
+
+/// The drives as any driver runs them: on the virtual clock the deferred physics is part of the
+/// same instant; the tokio driver ([`serve`]) runs it once the SYNC's TPDOs are sent.
+impl crate::driver::Peer for Emulator {
+    fn handle_into(&mut self, frame: &CanFrame, now: Micros, out: &mut Vec<CanFrame>) {
+        Emulator::handle_into(self, frame, now, out)
+    }
+    fn deferred_into(&mut self, out: &mut Vec<CanFrame>) {
+        self.run_pending_into(out)
+    }
+    fn poll_into(&mut self, now: Micros, out: &mut Vec<CanFrame>) {
+        Emulator::poll_into(self, now, out)
+    }
+    fn next_deadline(&self) -> Option<Micros> {
+        Emulator::next_deadline(self)
     }
 }

@@ -10,33 +10,10 @@ use crate::bus::candump::format_line;
 use crate::bus::sync::{SyncBus, SyncEndpoint};
 use crate::canopen::{CanFrame, Micros};
 
-/// A sans-IO participant on the bus. Every method appends the frames to send to `out`, a
-/// buffer the driver owns and reuses, so a driver's steady state allocates nothing for them.
-pub trait Peer {
-    /// Frames caused by a received frame.
-    fn handle_into(&mut self, frame: &CanFrame, now: Micros, out: &mut Vec<CanFrame>);
-    /// Work a received frame started that may run once its replies are on the bus (the
-    /// emulator's physics after a SYNC's TPDOs), and the frames it causes.
-    fn deferred_into(&mut self, out: &mut Vec<CanFrame>) {
-        let _ = out;
-    }
-    /// Time-driven frames.
-    fn poll_into(&mut self, now: Micros, out: &mut Vec<CanFrame>);
-    /// When `poll_into` must next be called.
-    fn next_deadline(&self) -> Option<Micros>;
-}
-
-impl Peer for crate::bridge::master::Master {
-    fn handle_into(&mut self, frame: &CanFrame, now: Micros, out: &mut Vec<CanFrame>) {
-        crate::bridge::master::Master::handle_into(self, frame, now, out)
-    }
-    fn poll_into(&mut self, now: Micros, out: &mut Vec<CanFrame>) {
-        crate::bridge::master::Master::poll_into(self, now, out)
-    }
-    fn next_deadline(&self) -> Option<Micros> {
-        crate::bridge::master::Master::next_deadline(self)
-    }
-}
+/// The sans-IO peer this loop drives: the same trait as the tokio driver's
+/// ([`crate::driver::Peer`]), implemented by the master (`bridge`) and the emulator beside
+/// their own code. On the virtual clock only its first four methods matter.
+pub use crate::driver::Peer;
 
 /// How a closed loop's peers are connected and clocked: [`Lockstep`] (virtual clock, in-process
 /// bus) or, on Linux, [`super::wall::WallLink`] (wall clock, one SocketCAN socket per peer).
@@ -212,20 +189,5 @@ impl Lockstep {
         while self.step(peers, until) {
             each(self.now, peers);
         }
-    }
-}
-
-impl Peer for crate::emulator::Emulator {
-    fn handle_into(&mut self, frame: &CanFrame, now: Micros, out: &mut Vec<CanFrame>) {
-        crate::emulator::Emulator::handle_into(self, frame, now, out)
-    }
-    fn deferred_into(&mut self, out: &mut Vec<CanFrame>) {
-        self.run_pending_into(out)
-    }
-    fn poll_into(&mut self, now: Micros, out: &mut Vec<CanFrame>) {
-        crate::emulator::Emulator::poll_into(self, now, out)
-    }
-    fn next_deadline(&self) -> Option<Micros> {
-        crate::emulator::Emulator::next_deadline(self)
     }
 }

@@ -20,10 +20,10 @@ use tokio::runtime::Runtime;
 use tokio::time::Instant;
 
 use super::lockstep::{Link, Peer};
-use crate::bridge::clock::Pacing;
 use crate::bus::candump::format_line;
 use crate::bus::{BusEvent, SocketCanBus};
 use crate::canopen::{CanFrame, Micros};
+use crate::driver::clock::Pacing;
 
 /// Two peers on one SocketCAN interface, on the wall clock.
 pub struct WallLink {

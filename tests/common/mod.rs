@@ -3,11 +3,11 @@
 #![allow(dead_code)]
 
 use std::time::Duration;
-use urcan::bridge::clock::Pacing;
 use urcan::bridge::master::Master;
 use urcan::bridge::service::{self, RunOptions, RunReport};
 use urcan::bus::{Bus, BusEvent, InProcessBus};
 use urcan::canopen::CobKind;
+use urcan::driver::clock::Pacing;
 
 use urcan::canopen::CanFrame;
 use urcan::config::Config;

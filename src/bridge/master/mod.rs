@@ -1304,3 +1304,29 @@ impl Master {
         self.setup.mode == crate::canopen::cia402::word::ModeOfOperation::CSP
     }
 }
+
+/// The master as any driver runs it: the virtual clock ([`crate::harness::lockstep`]) or the
+/// tokio driver (through [`crate::bridge::service`]).
+impl crate::driver::Peer for Master {
+    fn handle_into(&mut self, frame: &CanFrame, now: Micros, out: &mut Vec<CanFrame>) {
+        Master::handle_into(self, frame, now, out)
+    }
+    fn poll_into(&mut self, now: Micros, out: &mut Vec<CanFrame>) {
+        Master::poll_into(self, now, out)
+    }
+    fn next_deadline(&self) -> Option<Micros> {
+        Master::next_deadline(self)
+    }
+    fn bus_condition(&mut self, kind: &BusErrorKind, now: Micros) {
+        Master::bus_condition(self, kind, now)
+    }
+    fn send_failed(&mut self, frame: &CanFrame, now: Micros) {
+        Master::send_failed(self, frame, now)
+    }
+    fn finished(&self) -> bool {
+        self.phase() == Phase::Stopped
+    }
+    fn awaited_by(&self) -> Option<Micros> {
+        self.tpdos_due_by()
+    }
+}

@@ -1,4 +1,6 @@
 //! The emulated drives' clock in `urcan emulate --clock sync` (lock-step): paced by the SYNCs.
+//! One of the tokio driver's clocks ([`super::Clock::SyncPaced`]); the arithmetic is here, pure,
+//! so that it builds and is tested without tokio.
 //!
 //! In lock-step the plant advances one SYNC period per SYNC, whatever the wall clock does. The
 //! drives' other timers (heartbeat production, the consumer timeout of the master's heartbeat,

@@ -1,5 +1,6 @@
-//! The clock of the tokio driver ([`super::service::run`]): when to wake for the master's next
-//! deadline, and what time to tell it.
+//! The wall and bus-paced clocks of the tokio driver ([`super::drive`]): when to wake for a
+//! peer's next deadline, and what time to tell it. Written for the master (whose cycle they
+//! pace), usable by any peer.
 //!
 //! Two pacings (docs/architecture.md, "Clocks"):
 //! - [`Pacing::Wall`]: the master's time is the wall clock. What a real arm needs: the cycle
@@ -130,7 +131,8 @@ impl DriverClock {
     }
 
     /// When to wake for `deadline` (the master's next), given `due_by`
-    /// ([`super::master::Master::tpdos_due_by`]): the instant the current cycle's outstanding
+    /// ([`crate::bridge::master::Master::tpdos_due_by`], through [`super::Peer::awaited_by`]):
+    /// the instant the current cycle's outstanding
     /// TPDOs would be missing, if any are outstanding.
     pub fn wake_at(&mut self, deadline: Option<Micros>, due_by: Option<Micros>) -> Instant {
         let Some(d) = deadline else {
