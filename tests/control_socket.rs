@@ -78,7 +78,7 @@ fn start_bridge(socket: &Path) -> BridgeThread {
             let cfg2 = cfg.clone();
             let emu = async move {
                 let mut sink = Vec::new();
-                urcan::commands::emulate::serve(&emu_end, &cfg2, emu_opts, &mut sink, async {
+                urcan::emulator::serve(&emu_end, &cfg2, emu_opts, &mut sink, async {
                     let _ = stop_rx.await;
                 })
                 .await

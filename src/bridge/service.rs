@@ -446,7 +446,7 @@ mod tests {
         let master = Master::new(cfg, Box::new(motion));
         let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
         let mut sink = Vec::new();
-        let emu = crate::commands::emulate::serve(&emu_end, cfg, opts, &mut sink, async {
+        let emu = crate::emulator::serve(&emu_end, cfg, opts, &mut sink, async {
             let _ = stop_rx.await;
         });
         let bridge = async {
@@ -607,7 +607,7 @@ mod tests {
         let master = Master::new(&cfg, Box::new(motion));
         let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
         let mut sink = Vec::new();
-        let emu = crate::commands::emulate::serve(
+        let emu = crate::emulator::serve(
             &emu_end,
             &cfg,
             EmulatorOptions::default(),

@@ -1,20 +1,14 @@
 //! `urcan emulate`: the six emulated drives on a CAN bus, for any CANopen master.
 //!
-//! The thin async shell around the pure [`Emulator`]: frames from the bus go to
-//! [`Emulator::handle`], its deadlines are slept on and served by [`Emulator::poll`], every
-//! frame it returns is sent, and every state change it logs is printed. In lockstep (the
-//! default) the plant advances one period per SYNC; with `--realtime` it follows the wall clock
-//! instead (one [`Emulator::advance`] per millisecond). Ctrl-C (or the `stop` future) ends it.
+//! Argument parsing and checking; the drives on the bus are [`crate::emulator::serve`] (the
+//! generic tokio driver, [`crate::driver`]), whose log this prints: a header line, the drives'
+//! state changes, warnings, and the `stopped:` line. Ctrl-C ends it.
 
-use std::future::Future;
 use std::io::Write;
-use std::time::{Duration, Instant};
 
-use crate::bus::{Bus, BusEvent};
 use crate::commands::CommandError;
 use crate::config::Config;
-use crate::driver::sync_paced::SyncPacedClock;
-use crate::emulator::{fault, Emulator, EmulatorOptions, FaultPlan, Noise};
+use crate::emulator::{fault, EmulatorOptions, FaultPlan, Noise};
 
 /// Arguments of `urcan emulate`.
 #[derive(Debug, Clone, clap::Args)]
@@ -225,230 +219,6 @@ pub fn main(args: &EmulateArgs, out: &mut dyn Write) -> Result<(), CommandError>
     run(&args.iface, &cfg, args.options(), out)
 }
 
-/// Runs the emulator on `bus` until `stop` completes. Returns the emulator (for its stats).
-pub async fn serve(
-    bus: &Bus,
-    cfg: &Config,
-    opts: EmulatorOptions,
-    out: &mut dyn Write,
-    stop: impl Future<Output = ()>,
-) -> Result<Emulator, CommandError> {
-    let realtime = !opts.lockstep;
-    let paced = opts.lockstep && opts.sync_clock;
-    let mut emu = Emulator::new(cfg, opts);
-    let start = Instant::now();
-    let wall = || start.elapsed().as_micros() as u64;
-    // `--clock sync`: the drives' timers on the plant's SYNC-paced time (emulator/clock.rs).
-    let mut clock = SyncPacedClock::new(emu.cycle_period_us());
-    let mut now = move |sync: bool| match (paced, sync) {
-        (false, _) => wall(),
-        (true, true) => clock.on_sync(wall()),
-        (true, false) => clock.now(wall()),
-    };
-    let send = |frames: Vec<crate::canopen::CanFrame>| async move {
-        for f in frames {
-            bus.send(&f)
-                .await
-                .map_err(|e| CommandError::msg(format!("sending {f}: {e}")))?;
-        }
-        Ok::<(), CommandError>(())
-    };
-    writeln!(
-        out,
-        "urcan emulate on {}: nodes {:?}, {} (SYNC period {} µs)",
-        bus.name(),
-        emu.nodes().iter().map(|n| n.id().get()).collect::<Vec<_>>(),
-        if realtime { "real time" } else { "lockstep" },
-        emu.cycle_period_us()
-    )?;
-    let mut pace = RealTimeWatch::new(Duration::from_micros(emu.cycle_period_us()));
-    send(emu.power_on(now(false))).await?;
-    tokio::pin!(stop);
-    let mut last_advance = wall();
-    let mut tick = tokio::time::interval(Duration::from_millis(1));
-    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
-    let mut drops = KernelDrops::default();
-    let mut drop_check = tokio::time::interval(KernelDrops::EVERY);
-    drop_check.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
-    loop {
-        for ev in emu.take_events() {
-            writeln!(out, "{ev}")?;
-        }
-        let deadline = emu.next_deadline();
-        let sleep_for = deadline
-            .map(|d| Duration::from_micros(d.saturating_sub(now(false))))
-            .unwrap_or(Duration::from_secs(3600));
-        tokio::select! {
-            _ = &mut stop => break,
-            ev = bus.recv() => {
-                match ev.map_err(|e| CommandError::msg(format!("receiving on {}: {e}", bus.name())))? {
-                    BusEvent::Frame { frame, .. } => {
-                        let sync = frame.id() == 0x080;
-                        let began = Instant::now();
-                        let t = now(sync);
-                        let frames = emu.handle(&frame, t);
-                        send(frames).await?;
-                        // A SYNC's physics, now that its TPDOs are on the bus.
-                        let frames = emu.run_pending();
-                        send(frames).await?;
-                        if sync {
-                            if let Some(w) = pace.sync(began.elapsed()) {
-                                writeln!(out, "{w}")?;
-                            }
-                        }
-                    }
-                    BusEvent::Error(kind) => writeln!(out, "bus: {kind}")?,
-                }
-            }
-            _ = tokio::time::sleep(sleep_for) => {
-                let frames = emu.poll(now(false));
-                send(frames).await?;
-            }
-            _ = drop_check.tick() => {
-                if let Some(w) = drops.check(bus) {
-                    writeln!(out, "{w}")?;
-                }
-            }
-            _ = tick.tick(), if realtime => {
-                let t = wall();
-                let frames = emu.advance(t - last_advance);
-                last_advance = t;
-                send(frames).await?;
-            }
-        }
-    }
-    if let Some(w) = drops.check(bus) {
-        writeln!(out, "{w}")?;
-    }
-    let s = emu.stats();
-    writeln!(
-        out,
-        "stopped: {} frames in, {} out, {} SYNCs, {} protocol errors, {} dropped, {} delayed, \
-         {}; {}",
-        s.rx,
-        s.tx,
-        s.syncs,
-        s.protocol_errors,
-        s.dropped,
-        s.delayed,
-        drops.summary(),
-        pace.summary()
-    )?;
-    Ok(emu)
-}
-
-/// Frames the kernel dropped from the emulator's socket because its receive queue was full
-/// (the socket's overflow counter, [`Bus::kernel_drops`]): without this they vanish, and the
-/// master sees SDO requests unanswered and SYNCs without TPDOs with no cause. Read once every
-/// [`KernelDrops::EVERY`] and at the end; each increase is reported with the total.
-#[derive(Debug, Default)]
-struct KernelDrops {
-    /// The counter at the last report.
-    seen: u64,
-    /// The counter could not be read (reported once).
-    unreadable: bool,
-}
-
-impl KernelDrops {
-    const EVERY: Duration = Duration::from_secs(1);
-
-    fn check(&mut self, bus: &Bus) -> Option<String> {
-        match bus.kernel_drops()? {
-            Ok(n) => self.increase(n, &bus.name()),
-            Err(e) if !self.unreadable => {
-                self.unreadable = true;
-                Some(format!(
-                    "warning: {e}; frames the kernel drops will not be reported"
-                ))
-            }
-            Err(_) => None,
-        }
-    }
-
-    /// The pure part of [`KernelDrops::check`]: a report when the counter went up.
-    fn increase(&mut self, now: u64, name: &str) -> Option<String> {
-        if now <= self.seen {
-            return None;
-        }
-        let new = now - self.seen;
-        self.seen = now;
-        Some(format!(
-            "warning: the kernel dropped {new} frame(s) from {name}'s receive queue ({now} in \
-             all): the emulator fell behind; SDO requests and SYNCs among them went unanswered"
-        ))
-    }
-
-    fn summary(&self) -> String {
-        format!("{} dropped by the kernel", self.seen)
-    }
-}
-
-/// Whether the drives keep real time: each SYNC's work (its TPDOs and the plant's period) must
-/// take less than the period, or SYNCs queue up in the socket and the master sees the drives
-/// late. Says so, with the figures, at most once every [`RealTimeWatch::EVERY`].
-#[derive(Debug)]
-struct RealTimeWatch {
-    period: Duration,
-    syncs: u64,
-    over: u64,
-    total: Duration,
-    worst: Duration,
-    last_warning: Option<Instant>,
-    over_since_warning: u64,
-}
-
-impl RealTimeWatch {
-    const EVERY: Duration = Duration::from_secs(5);
-
-    fn new(period: Duration) -> Self {
-        Self {
-            period,
-            syncs: 0,
-            over: 0,
-            total: Duration::ZERO,
-            worst: Duration::ZERO,
-            last_warning: None,
-            over_since_warning: 0,
-        }
-    }
-
-    /// One SYNC's work took `spent`; a warning when the drives are falling behind.
-    fn sync(&mut self, spent: Duration) -> Option<String> {
-        self.syncs += 1;
-        self.total += spent;
-        self.worst = self.worst.max(spent);
-        if spent <= self.period {
-            return None;
-        }
-        self.over += 1;
-        self.over_since_warning += 1;
-        if self.last_warning.is_some_and(|t| t.elapsed() < Self::EVERY) {
-            return None;
-        }
-        self.last_warning = Some(Instant::now());
-        let n = std::mem::take(&mut self.over_since_warning);
-        Some(format!(
-            "warning: behind real time: a SYNC's work took {:.2} ms of a {:.2} ms period              ({n} SYNC(s) over the period since the last warning, {:.1} % of all); the master              will see the drives late (try --plant fast, a longer SYNC period, or a bus-paced              master with --clock sync)",
-            spent.as_secs_f64() * 1e3,
-            self.period.as_secs_f64() * 1e3,
-            100.0 * self.over as f64 / self.syncs as f64
-        ))
-    }
-
-    fn summary(&self) -> String {
-        if self.syncs == 0 {
-            return "no SYNC".to_string();
-        }
-        format!(
-            "SYNC work mean {:.0} us, worst {:.0} us of a {:.0} us period ({} over it)",
-            self.total.as_secs_f64() * 1e6 / self.syncs as f64,
-            self.worst.as_secs_f64() * 1e6,
-            self.period.as_secs_f64() * 1e6,
-            self.over
-        )
-    }
-}
-
 /// `urcan emulate --iface IFACE`: opens SocketCAN and serves until Ctrl-C.
 #[cfg(target_os = "linux")]
 pub fn run(
@@ -462,11 +232,14 @@ pub fn run(
         .build()
         .map_err(|e| CommandError::msg(format!("tokio runtime: {e}")))?;
     rt.block_on(async {
-        let bus = Bus::socketcan(iface).map_err(CommandError::msg)?;
+        let bus = crate::bus::Bus::socketcan(iface).map_err(CommandError::msg)?;
         let stop = async {
             let _ = tokio::signal::ctrl_c().await;
         };
-        serve(&bus, cfg, opts, out, stop).await.map(|_| ())
+        crate::emulator::serve(&bus, cfg, opts, out, stop)
+            .await
+            .map(|_| ())
+            .map_err(CommandError::msg)
     })
 }
 
@@ -481,86 +254,4 @@ pub fn run(
     Err(CommandError::msg(format!(
         "cannot open {iface}: SocketCAN is Linux-only"
     )))
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::bus::InProcessBus;
-    use crate::canopen::CanFrame;
-
-    #[test]
-    fn kernel_drops_are_reported_once_per_increase_with_the_total() {
-        let mut d = KernelDrops::default();
-        assert_eq!(d.increase(0, "vcan0"), None);
-        let w = d.increase(3, "vcan0").expect("a report");
-        assert!(
-            w.contains("dropped 3 frame(s) from vcan0") && w.contains("(3 in all)"),
-            "{w}"
-        );
-        assert_eq!(d.increase(3, "vcan0"), None);
-        let w = d.increase(10, "vcan0").expect("a report");
-        assert!(
-            w.contains("dropped 7 frame(s)") && w.contains("(10 in all)"),
-            "{w}"
-        );
-        assert_eq!(d.summary(), "10 dropped by the kernel");
-    }
-
-    #[test]
-    fn real_time_watch_warns_with_figures_and_not_too_often() {
-        let mut w = RealTimeWatch::new(Duration::from_millis(2));
-        assert_eq!(w.sync(Duration::from_micros(800)), None);
-        let first = w.sync(Duration::from_micros(3100)).expect("a warning");
-        assert!(first.contains("3.10 ms of a 2.00 ms period"), "{first}");
-        assert!(first.contains("50.0 % of all"), "{first}");
-        // Within the next 5 s: counted, not repeated.
-        assert_eq!(w.sync(Duration::from_micros(2500)), None);
-        assert!(w.summary().contains("worst 3100 us") && w.summary().contains("(2 over it)"));
-    }
-
-    #[tokio::test]
-    async fn serves_boot_and_sdo_over_the_in_process_bus() {
-        let bus = InProcessBus::new();
-        let emu_end: Bus = bus.endpoint("emulator").into();
-        let master = bus.endpoint("master");
-        let cfg = Config::preset("ur5").unwrap();
-        let mut log = Vec::new();
-        let stop = async {
-            // Six boot-ups, then read 0x1000 of node 2 over SDO.
-            let mut boots = 0;
-            while boots < 6 {
-                if let BusEvent::Frame { frame, .. } = master.recv().await {
-                    if frame.data() == [0] && frame.id() > 0x700 {
-                        boots += 1;
-                    }
-                }
-            }
-            master.send(&CanFrame::new(0x602, &[0x40, 0x00, 0x10, 0, 0, 0, 0, 0]).unwrap());
-            loop {
-                if let BusEvent::Frame { frame, .. } = master.recv().await {
-                    if frame.id() == 0x582 {
-                        assert_eq!(
-                            frame.data(),
-                            [0x43, 0x00, 0x10, 0x00, 0x92, 0x01, 0x02, 0x00]
-                        );
-                        break;
-                    }
-                }
-            }
-        };
-        let emu = tokio::time::timeout(
-            Duration::from_secs(10),
-            serve(&emu_end, &cfg, EmulatorOptions::default(), &mut log, stop),
-        )
-        .await
-        .expect("finished")
-        .unwrap();
-        let text = String::from_utf8(log).unwrap();
-        assert!(
-            text.contains("node   2: NMT BootUp -> PreOperational"),
-            "{text}"
-        );
-        assert!(emu.stats().rx >= 1);
-    }
 }

@@ -213,7 +213,7 @@ pub fn demo_serve(
         let mut sink = Vec::new();
         let cfg2 = cfg.clone();
         let emu = async move {
-            crate::commands::emulate::serve(&emu_end, &cfg2, emu_opts, &mut sink, async {
+            crate::emulator::serve(&emu_end, &cfg2, emu_opts, &mut sink, async {
                 let _ = stop_rx.await;
             })
             .await
@@ -237,7 +237,7 @@ pub fn demo_serve(
         };
         let (r, e) = tokio::join!(bridge, emu);
         fwd.abort();
-        e?;
+        e.map_err(CommandError::msg)?;
         r
     })?;
     writeln!(

@@ -3,10 +3,10 @@
 //! cross-process SDO tests.
 
 use super::CommandError;
-use crate::bus::{Bus, BusEvent};
-use crate::canopen::sdo::client::{ClientConfig, Outcome, SdoClient};
+use crate::bus::{Bus, BusErrorKind};
+use crate::canopen::sdo::client::{ClientConfig, ClientStep, Outcome, SdoClient};
 use crate::canopen::{CanFrame, Micros};
-use std::time::{Duration, Instant};
+use crate::driver::{drive, Clock, Peer, Service};
 
 /// `IIII:SS` or `0xIIII:SS` (hex) → (index, sub).
 pub fn parse_mux(s: &str) -> Result<(u16, u8), CommandError> {
@@ -76,6 +76,8 @@ pub fn parse_value(s: &str) -> Result<Vec<u8>, CommandError> {
 }
 
 /// Runs one transfer against `node` on `bus`; returns the uploaded bytes (empty for a write).
+/// The client runs on the generic tokio driver ([`crate::driver::drive`], wall clock) until
+/// the transfer completes, is aborted or times out (the client's own timeout).
 pub async fn transfer(
     bus: &Bus,
     node: u8,
@@ -85,42 +87,120 @@ pub async fn transfer(
     block: bool,
     timeout_ms: u32,
 ) -> Result<Vec<u8>, CommandError> {
-    let epoch = Instant::now();
-    let now = || epoch.elapsed().as_micros() as Micros;
-    let mut client = SdoClient::with_config(ClientConfig {
-        timeout: timeout_ms as Micros * 1000,
-        ..ClientConfig::default()
-    });
-    let first: CanFrame = match (&write, block) {
-        (Some(d), false) => client.start_download(node, index, sub, d, now()),
-        (Some(d), true) => client.start_block_download(node, index, sub, d, now()),
-        (None, false) => client.start_upload(node, index, sub, now()),
-        (None, true) => client.start_block_upload(node, index, sub, now()),
-    }
-    .map_err(CommandError::msg)?;
-    bus.send(&first).await.map_err(CommandError::msg)?;
-    loop {
-        let deadline = client.next_deadline().unwrap_or(now() + 1_000_000);
-        let wait = Duration::from_micros(deadline.saturating_sub(now()));
-        let step = match tokio::time::timeout(wait, bus.recv()).await {
-            Ok(Ok(BusEvent::Frame { frame, .. })) => client.handle(&frame, now()),
-            Ok(Ok(BusEvent::Error(e))) => {
-                tracing::warn!("bus error: {e}");
-                continue;
-            }
-            Ok(Err(e)) => return Err(CommandError::msg(e)),
-            Err(_) => client.poll(now()),
-        };
-        for f in &step.frames {
-            bus.send(f).await.map_err(CommandError::msg)?;
-        }
+    let mut t = Transfer {
+        client: SdoClient::with_config(ClientConfig {
+            timeout: timeout_ms as Micros * 1000,
+            ..ClientConfig::default()
+        }),
+        request: Some(Request {
+            node,
+            index,
+            sub,
+            write,
+            block,
+        }),
+        result: None,
+    };
+    let mut clock = Clock::wall();
+    drive(&mut t, bus, &mut clock, std::future::pending(), None)
+        .await
+        .map_err(CommandError::msg)?;
+    t.result
+        .unwrap_or_else(|| Err(CommandError::msg("the transfer ended without a result")))
+}
+
+/// One SDO transfer as a peer of the tokio driver: the sans-IO client, the request it starts
+/// with, and its outcome, which ends the run.
+struct Transfer {
+    client: SdoClient,
+    /// What to transfer; taken by `start`.
+    request: Option<Request>,
+    result: Option<Result<Vec<u8>, CommandError>>,
+}
+
+/// The transfer `urcan sdo` was asked for.
+struct Request {
+    node: u8,
+    index: u16,
+    sub: u8,
+    /// The data of a write; `None` reads.
+    write: Option<Vec<u8>>,
+    /// Block transfer instead of expedited/segmented.
+    block: bool,
+}
+
+impl Transfer {
+    fn step(&mut self, step: ClientStep, out: &mut Vec<CanFrame>) {
+        out.extend(step.frames);
         if let Some(c) = step.completions.into_iter().next() {
-            return match c.result {
+            self.result = Some(match c.result {
                 Ok(Outcome::Upload(d)) => Ok(d),
                 Ok(Outcome::Download) => Ok(Vec::new()),
                 Err(e) => Err(CommandError::msg(e)),
-            };
+            });
         }
+    }
+}
+
+impl Peer for Transfer {
+    fn handle_into(&mut self, frame: &CanFrame, now: Micros, out: &mut Vec<CanFrame>) {
+        let step = self.client.handle(frame, now);
+        self.step(step, out);
+    }
+    fn poll_into(&mut self, now: Micros, out: &mut Vec<CanFrame>) {
+        let step = self.client.poll(now);
+        self.step(step, out);
+    }
+    fn next_deadline(&self) -> Option<Micros> {
+        self.client.next_deadline()
+    }
+    fn bus_condition(&mut self, kind: &BusErrorKind, _now: Micros) {
+        tracing::warn!("bus error: {kind}");
+    }
+    /// A request that could not be sent will not be answered: the transfer has failed.
+    fn send_failed(&mut self, frame: &CanFrame, _now: Micros) {
+        self.result.get_or_insert_with(|| {
+            Err(CommandError(format!(
+                "sending {frame} failed: the transmit queue stayed full (bus saturated, or no \
+                 other node acknowledging)"
+            )))
+        });
+    }
+    fn finished(&self) -> bool {
+        self.result.is_some()
+    }
+}
+
+impl Service for Transfer {
+    type Input = std::convert::Infallible;
+
+    fn start(&mut self, now: Micros, out: &mut Vec<CanFrame>) {
+        let Some(Request {
+            node,
+            index,
+            sub,
+            write,
+            block,
+        }) = self.request.take()
+        else {
+            return;
+        };
+        let first = match (&write, block) {
+            (Some(d), false) => self.client.start_download(node, index, sub, d, now),
+            (Some(d), true) => self.client.start_block_download(node, index, sub, d, now),
+            (None, false) => self.client.start_upload(node, index, sub, now),
+            (None, true) => self.client.start_block_upload(node, index, sub, now),
+        };
+        match first {
+            Ok(f) => out.push(f),
+            Err(e) => self.result = Some(Err(CommandError::msg(e))),
+        }
+    }
+
+    /// `urcan sdo` has no stop of its own (the transfer times out); Ctrl-C ends the process.
+    fn stop(&mut self, _now: Micros, _out: &mut Vec<CanFrame>) {
+        self.result
+            .get_or_insert_with(|| Err(CommandError::msg("stopped")));
     }
 }
 

@@ -361,3 +361,245 @@ pub async fn drive<S: Service>(
         kernel_drops: drops.last,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bus::{BusErrorKind, InProcessBus, InProcessEndpoint};
+
+    /// What the fake peer saw, in order.
+    #[derive(Debug, Clone, PartialEq, Eq)]
+    enum Seen {
+        Frame(u16),
+        Poll(Micros),
+        Condition,
+        Refused(u16),
+        Input(u32),
+        Stop,
+    }
+
+    /// A peer with a list of deadlines: at each it sends one frame (id 0x100 + its index), and
+    /// it is finished after the last (or after a stop).
+    struct Fake {
+        deadlines: Vec<Micros>,
+        next: usize,
+        seen: Vec<Seen>,
+        stopped: bool,
+        reply_to_frames: bool,
+        drops: Vec<(u64, u64)>,
+    }
+
+    impl Fake {
+        fn new(deadlines: &[Micros]) -> Self {
+            Self {
+                deadlines: deadlines.to_vec(),
+                next: 0,
+                seen: Vec::new(),
+                stopped: false,
+                reply_to_frames: false,
+                drops: Vec::new(),
+            }
+        }
+    }
+
+    impl Peer for Fake {
+        fn handle_into(&mut self, frame: &CanFrame, _now: Micros, out: &mut Vec<CanFrame>) {
+            self.seen.push(Seen::Frame(frame.id()));
+            if self.reply_to_frames {
+                out.push(CanFrame::new(frame.id() + 1, &[]).unwrap());
+            }
+        }
+        fn poll_into(&mut self, now: Micros, out: &mut Vec<CanFrame>) {
+            self.seen.push(Seen::Poll(now));
+            if self.deadlines.get(self.next).is_some_and(|&d| d <= now) {
+                out.push(CanFrame::new(0x100 + self.next as u16, &[]).unwrap());
+                self.next += 1;
+            }
+        }
+        fn next_deadline(&self) -> Option<Micros> {
+            self.deadlines.get(self.next).copied()
+        }
+        fn bus_condition(&mut self, _kind: &BusErrorKind, _now: Micros) {
+            self.seen.push(Seen::Condition);
+        }
+        fn send_failed(&mut self, frame: &CanFrame, _now: Micros) {
+            self.seen.push(Seen::Refused(frame.id()));
+        }
+        fn finished(&self) -> bool {
+            self.stopped || self.next == self.deadlines.len()
+        }
+    }
+
+    impl Service for Fake {
+        type Input = u32;
+        fn start(&mut self, _now: Micros, out: &mut Vec<CanFrame>) {
+            out.push(CanFrame::new(0x700, &[0]).unwrap());
+        }
+        fn stop(&mut self, _now: Micros, _out: &mut Vec<CanFrame>) {
+            self.seen.push(Seen::Stop);
+            self.stopped = true;
+        }
+        fn input(&mut self, input: u32, _now: Micros, _out: &mut Vec<CanFrame>) {
+            self.seen.push(Seen::Input(input));
+        }
+        fn kernel_drops(&mut self, _bus: &str, new: u64, total: u64) {
+            self.drops.push((new, total));
+        }
+    }
+
+    fn ids(probe: &InProcessEndpoint) -> Vec<u16> {
+        let mut v = Vec::new();
+        while let Some(ev) = probe.try_recv() {
+            if let BusEvent::Frame { frame, .. } = ev {
+                v.push(frame.id());
+            }
+        }
+        v
+    }
+
+    fn polls(seen: &[Seen]) -> Vec<Micros> {
+        seen.iter()
+            .filter_map(|s| match s {
+                Seen::Poll(t) => Some(*t),
+                _ => None,
+            })
+            .collect()
+    }
+
+    /// Deadlines fire in order, each polled at its own time on the bus-paced clock, and the
+    /// run ends when the peer is finished.
+    #[tokio::test(start_paused = true)]
+    async fn deadlines_fire_and_a_finished_peer_ends_the_run() {
+        let bus = InProcessBus::new();
+        let probe = bus.endpoint("probe");
+        let end: Bus = bus.endpoint("peer").into();
+        let mut peer = Fake::new(&[1000, 2500, 7000]);
+        let mut clock = Clock::paced(Pacing::Bus);
+        let r = drive(&mut peer, &end, &mut clock, std::future::pending(), None)
+            .await
+            .unwrap();
+        assert_eq!(polls(&peer.seen), [1000, 2500, 7000]);
+        assert_eq!(ids(&probe), [0x700, 0x100, 0x101, 0x102]);
+        // The in-process bus has no kernel counter.
+        assert_eq!(r.kernel_drops, None);
+        assert!(peer.drops.is_empty());
+    }
+
+    /// Frames already received come before a timer that is due: queued before the run, all of
+    /// them are handled before the first poll.
+    #[tokio::test(start_paused = true)]
+    async fn frames_come_before_a_due_timer() {
+        let bus = InProcessBus::new();
+        let other = bus.endpoint("other");
+        let end: Bus = bus.endpoint("peer").into();
+        for i in 0..10 {
+            other.send(&CanFrame::new(0x200 + i, &[]).unwrap());
+        }
+        let mut peer = Fake::new(&[0]);
+        let mut clock = Clock::wall();
+        drive(&mut peer, &end, &mut clock, std::future::pending(), None)
+            .await
+            .unwrap();
+        let first_poll = peer
+            .seen
+            .iter()
+            .position(|s| matches!(s, Seen::Poll(_)))
+            .unwrap();
+        assert_eq!(first_poll, 10, "{:?}", peer.seen);
+        assert!(peer.seen[..10].iter().all(|s| matches!(s, Seen::Frame(_))));
+    }
+
+    /// A flood of frames cannot starve a due timer: after [`MAX_FRAMES_IN_ROW`] frames the
+    /// timer runs, then the frames go on.
+    #[tokio::test(start_paused = true)]
+    async fn a_flood_of_frames_does_not_starve_the_timer() {
+        let bus = InProcessBus::new();
+        let other = bus.endpoint("other");
+        let end: Bus = bus.endpoint("peer").into();
+        for i in 0..100 {
+            other.send(&CanFrame::new(0x200 + (i % 0x100), &[]).unwrap());
+        }
+        let mut peer = Fake::new(&[0, 1]);
+        let mut clock = Clock::paced(Pacing::Bus);
+        drive(&mut peer, &end, &mut clock, std::future::pending(), None)
+            .await
+            .unwrap();
+        let first_poll = peer
+            .seen
+            .iter()
+            .position(|s| matches!(s, Seen::Poll(_)))
+            .unwrap();
+        assert_eq!(first_poll, MAX_FRAMES_IN_ROW as usize, "{:?}", peer.seen);
+    }
+
+    /// A frame the transmit queue refuses goes back to the peer and the run goes on; a bus
+    /// condition is handed over as such.
+    #[tokio::test(start_paused = true)]
+    async fn refused_frames_and_bus_conditions_reach_the_peer() {
+        let bus = InProcessBus::new();
+        let probe = bus.endpoint("probe");
+        let ep = bus.endpoint("peer");
+        ep.tx_refusals()
+            .store(2, std::sync::atomic::Ordering::Relaxed);
+        let end: Bus = ep.into();
+        bus.inject_error(BusErrorKind::BusOff);
+        let mut peer = Fake::new(&[1000, 2000, 3000]);
+        let mut clock = Clock::paced(Pacing::Bus);
+        drive(&mut peer, &end, &mut clock, std::future::pending(), None)
+            .await
+            .unwrap();
+        // The start frame and the first deadline's were refused; the rest went out.
+        assert_eq!(
+            peer.seen
+                .iter()
+                .filter(|s| matches!(s, Seen::Refused(_)))
+                .cloned()
+                .collect::<Vec<_>>(),
+            [Seen::Refused(0x700), Seen::Refused(0x100)]
+        );
+        assert!(peer.seen.contains(&Seen::Condition), "{:?}", peer.seen);
+        assert_eq!(ids(&probe), [0x101, 0x102]);
+    }
+
+    /// Side inputs are handed to the peer; the stop future ends a peer that stops at once, and
+    /// a frame's replies and its deferred work are sent.
+    #[tokio::test(start_paused = true)]
+    async fn inputs_and_stop_reach_the_peer() {
+        let bus = InProcessBus::new();
+        let other = bus.endpoint("other");
+        let end: Bus = bus.endpoint("peer").into();
+        let (tx, rx) = tokio::sync::mpsc::channel(4);
+        let mut peer = Fake::new(&[3_600_000_000]);
+        peer.reply_to_frames = true;
+        let mut clock = Clock::wall();
+        let stop = async {
+            tx.send(7).await.unwrap();
+            other.send(&CanFrame::new(0x300, &[]).unwrap());
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        };
+        drive(&mut peer, &end, &mut clock, stop, Some(rx))
+            .await
+            .unwrap();
+        assert_eq!(
+            peer.seen,
+            [Seen::Input(7), Seen::Frame(0x300), Seen::Stop],
+            "{:?}",
+            peer.seen
+        );
+        assert_eq!(ids(&other), [0x700, 0x301]);
+    }
+
+    /// The SYNC-paced clock: a SYNC is stamped one period after the last, whatever the wall
+    /// says, and deadlines are slept on in its time.
+    #[tokio::test(start_paused = true)]
+    async fn sync_paced_clock_stamps_syncs_one_period_apart() {
+        let mut c = Clock::sync_paced(2000);
+        tokio::time::advance(Duration::from_millis(10)).await;
+        assert_eq!(c.stamp(true, None), 10_000);
+        tokio::time::advance(Duration::from_millis(5)).await;
+        assert_eq!(c.stamp(true, None), 12_000);
+        let at = c.wake_at(Some(13_000), None);
+        assert_eq!(at - Instant::now(), Duration::from_micros(1000));
+        assert!(c.paced_clock().is_none());
+    }
+}

@@ -24,6 +24,8 @@ pub mod fault;
 pub mod node;
 pub mod objects;
 pub mod plant;
+#[cfg(feature = "tokio")]
+mod service;
 
 use std::collections::VecDeque;
 use std::fmt;
@@ -43,6 +45,8 @@ use crate::units::{self, DriveScaling};
 pub use fault::FaultPlan;
 pub use node::Node;
 pub use plant::{ArmPlant, PlantState, Solver};
+#[cfg(feature = "tokio")]
+pub use service::{serve, ServeError};
 
 /// The reference solver's RK4 sub-step, µs. Divides every supported drive tick
 /// (1000..=20000 Hz).

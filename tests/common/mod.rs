@@ -147,7 +147,7 @@ pub async fn tokio_in_process(
         r
     };
     let mut sink = Vec::new();
-    let emulator = urcan::commands::emulate::serve(&emu_end, cfg, emu, &mut sink, async {
+    let emulator = urcan::emulator::serve(&emu_end, cfg, emu, &mut sink, async {
         let _ = stop_rx.await;
     });
     let (e, r) = tokio::time::timeout(Duration::from_secs(600), async {
