@@ -1,8 +1,8 @@
 //! The closed loop: the master and the emulated drives run together, above both
 //! [`crate::bridge`] and [`crate::emulator`] (neither knows the other; this module knows both).
 //!
-//! - [`lockstep`]: the `Peer` trait (implemented here for the master and the emulator) and the
-//!   virtual-clock driver over the in-process `SyncBus`.
+//! - [`lockstep`]: the virtual-clock driver over the in-process `SyncBus`, of any
+//!   [`crate::driver::Peer`] (the master and the emulator implement it beside their code).
 //! - [`wall`]: the same peers on a SocketCAN interface and the wall clock (`demo --iface`).
 //! - [`sim`]: one closed loop over either link, with metrics (`urcan sim`, `urcan demo`).
 //! - [`disturb`]: the plant settings of a simulation (noise, friction, payload, impulse).
