@@ -3,7 +3,6 @@
 
 use super::CommandError;
 use crate::bridge::budget;
-use crate::bridge::clock::Pacing;
 use crate::bridge::master::Master;
 use crate::bridge::motion::Motion;
 use crate::bridge::service::{self, RunOptions, RunReport};
@@ -11,6 +10,7 @@ use crate::bus::Bus;
 use crate::config::Config;
 use crate::control::ControllerKind;
 use crate::control::Program;
+use crate::driver::clock::Pacing;
 use crate::harness::sim::{build_path, simulate, PathKind, SimOptions, SimReport};
 use std::io::Write;
 use std::path::Path;
@@ -213,7 +213,7 @@ pub fn demo_serve(
         let mut sink = Vec::new();
         let cfg2 = cfg.clone();
         let emu = async move {
-            crate::commands::emulate::serve(&emu_end, &cfg2, emu_opts, &mut sink, async {
+            crate::emulator::serve(&emu_end, &cfg2, emu_opts, &mut sink, async {
                 let _ = stop_rx.await;
             })
             .await
@@ -237,7 +237,7 @@ pub fn demo_serve(
         };
         let (r, e) = tokio::join!(bridge, emu);
         fwd.abort();
-        e?;
+        e.map_err(CommandError::msg)?;
         r
     })?;
     writeln!(

@@ -3,12 +3,12 @@
 #![allow(dead_code)]
 
 use std::time::Duration;
-use urcan::bridge::clock::Pacing;
 use urcan::bridge::master::Master;
 use urcan::bridge::service::{self, RunOptions, RunReport};
 use urcan::bus::{Bus, BusEvent, InProcessBus};
 use urcan::canopen::CobKind;
 use urcan::canopen::Monotonic;
+use urcan::driver::clock::Pacing;
 
 use urcan::canopen::CanFrame;
 use urcan::config::Config;
@@ -148,7 +148,7 @@ pub async fn tokio_in_process(
         r
     };
     let mut sink = Vec::new();
-    let emulator = urcan::commands::emulate::serve(&emu_end, cfg, emu, &mut sink, async {
+    let emulator = urcan::emulator::serve(&emu_end, cfg, emu, &mut sink, async {
         let _ = stop_rx.await;
     });
     let (e, r) = tokio::time::timeout(Duration::from_secs(600), async {

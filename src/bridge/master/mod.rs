@@ -1386,3 +1386,29 @@ impl Master {
         self.setup.mode == crate::canopen::cia402::word::ModeOfOperation::CSP
     }
 }
+
+/// The master as any driver runs it: the virtual clock ([`crate::harness::lockstep`]) or the
+/// tokio driver (through [`crate::bridge::service`]).
+impl crate::driver::Peer for Master {
+    fn handle_into(&mut self, frame: &CanFrame, now: Monotonic, out: &mut Vec<CanFrame>) {
+        Master::handle_into(self, frame, now, out)
+    }
+    fn poll_into(&mut self, now: Monotonic, out: &mut Vec<CanFrame>) {
+        Master::poll_into(self, now, out)
+    }
+    fn next_deadline(&self) -> Option<Monotonic> {
+        Master::next_deadline(self)
+    }
+    fn bus_condition(&mut self, kind: &BusErrorKind, now: Monotonic) {
+        Master::bus_condition(self, kind, now)
+    }
+    fn send_failed(&mut self, frame: &CanFrame, now: Monotonic) {
+        Master::send_failed(self, frame, now)
+    }
+    fn finished(&self) -> bool {
+        self.phase() == Phase::Stopped
+    }
+    fn awaited_by(&self) -> Option<Monotonic> {
+        self.tpdos_due_by()
+    }
+}
