@@ -542,7 +542,7 @@ fn run(cli: Cli) -> Result<(), CommandError> {
                 )?;
                 writeln!(
                     out,
-                    "  heartbeats (avg):      {:.1} bits per cycle",
+                    "  heartbeats + TPDO2:    {:.1} bits per cycle (average)",
                     b.heartbeat_bits_per_cycle
                 )?;
                 writeln!(

@@ -281,6 +281,9 @@ fn frame_loss_is_ridden_through_or_stopped_and_never_over_the_torque_limit() {
     for fraction in [0.01, 0.05, 0.20] {
         let r = run(&cfg, |o| {
             o.record_log = true;
+            // Long enough for a configuration slowed by lost SDO answers (each costs a 500 ms
+            // timeout and a retry) to finish and the hold to run.
+            o.duration_s = Some(6.0);
             for node in 1..=6 {
                 o.faults.drop.push(DropFrames { node, fraction });
             }
@@ -288,7 +291,12 @@ fn frame_loss_is_ridden_through_or_stopped_and_never_over_the_torque_limit() {
         match &r.fault_detail {
             None => {
                 assert_eq!(r.phase, Phase::Stopped, "{fraction}: {:#?}", r.events);
-                assert!(r.tpdo_missing > 0, "{fraction}: nothing was lost");
+                assert!(
+                    r.tpdo_missing > 0,
+                    "{fraction}: nothing was lost: {} cycles, {:#?}",
+                    r.cycles,
+                    r.events
+                );
             }
             Some(f) => {
                 assert!(

@@ -30,21 +30,47 @@ struct Filtered<F: FnMut(&CanFrame) -> Verdict> {
     emu: Emulator,
     filter: F,
     dropped: usize,
+    /// Frames the drives send that are lost on their way to the master (true = lost).
+    lost: Option<Box<dyn FnMut(&CanFrame) -> bool>>,
+}
+
+impl<F: FnMut(&CanFrame) -> Verdict> Filtered<F> {
+    /// Removes the frames `lost` picks from those appended to `out` since `from`.
+    fn lose(&mut self, out: &mut Vec<CanFrame>, from: usize) {
+        if let Some(lost) = self.lost.as_mut() {
+            let mut i = from;
+            while i < out.len() {
+                if lost(&out[i]) {
+                    out.remove(i);
+                } else {
+                    i += 1;
+                }
+            }
+        }
+    }
 }
 
 impl<F: FnMut(&CanFrame) -> Verdict> Peer for Filtered<F> {
     fn handle_into(&mut self, frame: &CanFrame, now: Monotonic, out: &mut Vec<CanFrame>) {
         match (self.filter)(frame) {
-            Verdict::Pass => self.emu.handle_into(frame, now, out),
+            Verdict::Pass => {
+                let from = out.len();
+                self.emu.handle_into(frame, now, out);
+                self.lose(out, from);
+            }
             Verdict::Drop => self.dropped += 1,
             Verdict::Answer(f) => out.extend(f),
         }
     }
     fn deferred_into(&mut self, out: &mut Vec<CanFrame>) {
-        self.emu.run_pending_into(out)
+        let from = out.len();
+        self.emu.run_pending_into(out);
+        self.lose(out, from);
     }
     fn poll_into(&mut self, now: Monotonic, out: &mut Vec<CanFrame>) {
-        self.emu.poll_into(now, out)
+        let from = out.len();
+        self.emu.poll_into(now, out);
+        self.lose(out, from);
     }
     fn next_deadline(&self) -> Option<Monotonic> {
         self.emu.next_deadline()
@@ -131,6 +157,7 @@ fn an_sdo_write_aborted_during_configuration_names_node_object_and_abort() {
             _ => Verdict::Pass,
         },
         dropped: 0,
+        lost: None,
     };
     let events = run(
         &mut m,
@@ -191,6 +218,7 @@ fn an_sdo_never_answered_is_retried_then_fails_with_a_timeout() {
             None => Verdict::Pass,
         },
         dropped: 0,
+        lost: None,
     };
     let events = run(
         &mut m,
@@ -238,6 +266,7 @@ fn a_node_that_never_boots_is_named_in_the_boot_timeout() {
         emu: emulator(&cfg, Some(vec![1, 2, 3, 4, 6])),
         filter: |_: &CanFrame| Verdict::Pass,
         dropped: 0,
+        lost: None,
     };
     let limit = Monotonic::from_micros((u64::from(cfg.bus.boot_timeout_ms) + 2000) * 1000);
     run(&mut m, &mut drives, limit, faulted);
@@ -265,6 +294,7 @@ fn a_drive_that_never_reaches_operation_enabled_is_named_with_its_statusword() {
             _ => Verdict::Pass,
         },
         dropped: 0,
+        lost: None,
     };
     let limit = Monotonic::ZERO + m.options().enable_timeout_us + 10_000_000;
     run(&mut m, &mut drives, limit, faulted);
@@ -299,6 +329,7 @@ fn a_release_that_times_out_is_reported_and_the_stop_completes() {
             }
         },
         dropped: 0,
+        lost: None,
     };
     let mut ls = Lockstep::new(2, false);
     let boot = drives.emu.power_on(Monotonic::from_micros(0));
@@ -344,4 +375,53 @@ fn a_release_that_times_out_is_reported_and_the_stop_completes() {
         drives.dropped > 0,
         "the release request to node 6 was never sent"
     );
+}
+
+/// A drive's statusword TPDO2 is sent on change, so the one that says "Operation enabled" can be
+/// the last for a long time. When it is lost (1 % frame loss on vcan did it), the event timer
+/// (0x1801:05, `bus.tpdo2_event_timer_ms`, written by the boot plan) sends it again and the
+/// master reaches Running; without the timer the same loss ends in an enable timeout naming
+/// the node.
+#[test]
+fn a_lost_operation_enabled_statusword_is_repaired_by_the_tpdo2_event_timer() {
+    let outcome = |event_timer_ms: u16| {
+        let mut cfg = cfg();
+        cfg.bus.tpdo2_event_timer_ms = event_timer_ms;
+        let mut m = master(&cfg);
+        let lost = std::rc::Rc::new(std::cell::Cell::new(0u32));
+        let counter = lost.clone();
+        let mut drives = Filtered {
+            emu: emulator(&cfg, None),
+            filter: |_: &CanFrame| Verdict::Pass,
+            dropped: 0,
+            // Node 5's first TPDO2 reporting Operation enabled never arrives.
+            lost: Some(Box::new(move |f: &CanFrame| {
+                let d = f.data();
+                let oe = f.id() == 0x285
+                    && d.len() >= 2
+                    && u16::from_le_bytes([d[0], d[1]]) & 0x6F == 0x27;
+                if oe && counter.get() == 0 {
+                    counter.set(1);
+                    return true;
+                }
+                false
+            })),
+        };
+        let limit = Monotonic::ZERO + m.options().enable_timeout_us + 3_000_000;
+        run(&mut m, &mut drives, limit, |m| {
+            faulted(m) || m.phase() == Phase::Running
+        });
+        assert_eq!(lost.get(), 1, "the statusword was never dropped");
+        (m.phase(), m.fault().cloned())
+    };
+    let (phase, fault) = outcome(100);
+    assert_eq!(phase, Phase::Running, "with the event timer: {fault:?}");
+    match outcome(0).1 {
+        Some(Fault::EnableTimeout { nodes, .. }) => {
+            assert_eq!(nodes.iter().map(|n| n.0).collect::<Vec<_>>(), [5]);
+        }
+        other => {
+            panic!("without the event timer: expected an enable timeout of node 5, got {other:?}")
+        }
+    }
 }

@@ -29,7 +29,8 @@ pub struct Budget {
     pub bits_min: u32,
     /// Bits per cycle with worst-case stuffing.
     pub bits_max: u32,
-    /// Average bits per cycle of heartbeats (drives + master), worst-case stuffing.
+    /// Average bits per cycle of heartbeats (drives + master) and of the drives' status TPDO2
+    /// repeated by its event timer (`bus.tpdo2_event_timer_ms`), worst-case stuffing.
     pub heartbeat_bits_per_cycle: f64,
     /// Bit rate, bit/s.
     pub bitrate: u32,
@@ -66,9 +67,14 @@ pub fn compute(cfg: &Config, csp: bool) -> Budget {
     let bits_max: u32 = sizes.iter().map(|&s| frame_bits_max(s)).sum();
     let b = &cfg.bus;
     let period_s = b.sync_period_us as f64 * 1e-6;
-    let hb = frame_bits_max(1) as f64
+    let mut hb = frame_bits_max(1) as f64
         * (n as f64 * period_s / (b.drive_heartbeat_ms as f64 * 1e-3)
             + period_s / (b.master_heartbeat_ms as f64 * 1e-3));
+    if b.tpdo2_event_timer_ms > 0 {
+        // TPDO2: statusword, mode display, error code (5 bytes).
+        hb += frame_bits_max(5) as f64 * n as f64 * period_s
+            / (f64::from(b.tpdo2_event_timer_ms) * 1e-3);
+    }
     let capacity = b.bitrate as f64 * period_s;
     Budget {
         frames_per_cycle: sizes.len(),

@@ -143,7 +143,7 @@ fn map_entry((index, sub, bits): (u16, u8, u8)) -> [u8; 4] {
     (((index as u32) << 16) | ((sub as u32) << 8) | bits as u32).to_le_bytes()
 }
 
-/// Writes that configure one PDO: invalidate, remap, type, (inhibit), validate.
+/// Writes that configure one PDO: invalidate, remap, type, (inhibit), (event timer), validate.
 fn pdo_steps(
     comm: u16,
     mapping: u16,
@@ -151,6 +151,7 @@ fn pdo_steps(
     entries: &[(u16, u8, u8)],
     ttype: u8,
     inhibit: Option<u16>,
+    event_timer_ms: Option<u16>,
 ) -> Vec<SdoStep> {
     let mut v = vec![
         w(comm, 1, &(cob | 0x8000_0000).to_le_bytes()),
@@ -163,6 +164,9 @@ fn pdo_steps(
     v.push(w(comm, 2, &[ttype]));
     if let Some(t) = inhibit {
         v.push(w(comm, 3, &t.to_le_bytes()));
+    }
+    if let Some(t) = event_timer_ms {
+        v.push(w(comm, 5, &t.to_le_bytes()));
     }
     v.push(w(comm, 1, &cob.to_le_bytes()));
     v
@@ -198,9 +202,25 @@ pub fn plan(cfg: &Config, j: usize, setup: &DriveSetup) -> Vec<SdoStep> {
     if setup.mode == ModeOfOperation::CSP {
         // One RPDO per drive: controlword and targets together in RPDO2; RPDO1 off.
         v.push(w(0x1400, 1, &(0x8000_0200 + n).to_le_bytes()));
-        v.extend(pdo_steps(0x1401, 0x1601, 0x300 + n, &RPDO2_MAP, 1, None));
+        v.extend(pdo_steps(
+            0x1401,
+            0x1601,
+            0x300 + n,
+            &RPDO2_MAP,
+            1,
+            None,
+            None,
+        ));
     } else {
-        v.extend(pdo_steps(0x1400, 0x1600, 0x200 + n, &RPDO1_MAP, 1, None));
+        v.extend(pdo_steps(
+            0x1400,
+            0x1600,
+            0x200 + n,
+            &RPDO1_MAP,
+            1,
+            None,
+            None,
+        ));
     }
     // TPDOs: bit 30 (no RTR) set.
     v.extend(pdo_steps(
@@ -210,6 +230,7 @@ pub fn plan(cfg: &Config, j: usize, setup: &DriveSetup) -> Vec<SdoStep> {
         &TPDO1_MAP,
         1,
         None,
+        None,
     ));
     v.extend(pdo_steps(
         0x1801,
@@ -218,6 +239,9 @@ pub fn plan(cfg: &Config, j: usize, setup: &DriveSetup) -> Vec<SdoStep> {
         &TPDO2_MAP,
         255,
         Some(b.tpdo2_inhibit_100us),
+        // Statusword at least every event-timer period (0 = on change only): a lost TPDO2
+        // is repaired by the next one, not by an enable timeout.
+        Some(b.tpdo2_event_timer_ms),
     ));
     v.push(w(0x1017, 0, &b.drive_heartbeat_ms.to_le_bytes()));
     let consumer_ms = (b.master_heartbeat_ms as f64 * b.heartbeat_timeout_factor)

@@ -120,6 +120,10 @@ pub struct BusConfig {
     pub sdo_timeout_ms: u32,
     /// Inhibit time of the event-driven status TPDO2, in 100 µs units (0x1801:03).
     pub tpdo2_inhibit_100us: u16,
+    /// Event timer of the status TPDO2, ms (0x1801:05; 0 = only on change): the drive sends its
+    /// statusword at least this often, so one lost TPDO2 cannot leave the master waiting for a
+    /// state change that already happened (an enable timeout at 1 % frame loss, seen on vcan).
+    pub tpdo2_event_timer_ms: u16,
     /// Time to wait for every drive's boot-up after NMT reset, ms.
     pub boot_timeout_ms: u32,
     /// Every drive must reach Operation enabled within this after NMT start, ms.
@@ -147,6 +151,7 @@ impl Default for BusConfig {
             missed_tpdo_limit: 3,
             sdo_timeout_ms: 500,
             tpdo2_inhibit_100us: 10,
+            tpdo2_event_timer_ms: 100,
             boot_timeout_ms: 3000,
             enable_timeout_ms: 2000,
             stop_hold_ms: 300,

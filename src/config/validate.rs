@@ -437,6 +437,12 @@ pub fn validate(cfg: &Config, origin: &str) -> Result<(), ConfigError> {
         ("bus.quick_stop_ms", b.quick_stop_ms, 0, 10_000),
         ("bus.fault_quick_stop_ms", b.fault_quick_stop_ms, 0, 10_000),
         ("bus.release_timeout_ms", b.release_timeout_ms, 1, 60_000),
+        (
+            "bus.tpdo2_event_timer_ms",
+            u32::from(b.tpdo2_event_timer_ms),
+            0,
+            10_000,
+        ),
     ] {
         if !(lo..=hi).contains(&v) {
             return Err(c.err(key, v, &format!("must be {lo}..={hi} ms")));

@@ -966,15 +966,23 @@ impl Node {
         }
     }
 
-    /// The earliest time this node needs [`Node::poll`].
+    /// The earliest time this node needs [`Node::poll`]. A TPDO's event timer counts only
+    /// while the node may send PDOs: in Pre-operational (or silent) [`Node::event_tpdos`] sends
+    /// nothing, so a due timer would be a deadline that never passes.
     pub fn next_deadline(&self) -> Option<Monotonic> {
+        let pdos = self.sends(Service::Pdo);
         [
             self.hb.next_deadline(),
             self.hb_cons.next_deadline(),
             self.sdo.next_deadline(),
         ]
         .into_iter()
-        .chain(self.tpdo.iter().map(|t| t.sched.next_deadline()))
+        .chain(
+            self.tpdo
+                .iter()
+                .filter(|_| pdos)
+                .map(|t| t.sched.next_deadline()),
+        )
         .flatten()
         .min()
     }
