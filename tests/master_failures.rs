@@ -31,8 +31,11 @@ struct Filtered<F: FnMut(&CanFrame) -> Verdict> {
     filter: F,
     dropped: usize,
     /// Frames the drives send that are lost on their way to the master (true = lost).
-    lost: Option<Box<dyn FnMut(&CanFrame) -> bool>>,
+    lost: Option<LossFilter>,
 }
+
+/// Picks the drives' frames that are lost on their way to the master.
+type LossFilter = Box<dyn FnMut(&CanFrame) -> bool>;
 
 impl<F: FnMut(&CanFrame) -> Verdict> Filtered<F> {
     /// Removes the frames `lost` picks from those appended to `out` since `from`.
