@@ -55,7 +55,13 @@ type BridgeThread = std::thread::JoinHandle<Result<urcan::bridge::service::RunRe
 fn start_bridge(socket: &Path) -> BridgeThread {
     let socket = socket.to_path_buf();
     std::thread::spawn(move || {
-        let cfg = Config::preset("ur5").map_err(|e| e.to_string())?;
+        let mut cfg = Config::preset("ur5").map_err(|e| e.to_string())?;
+        // The bridge and the drives run on the wall clock beside the rest of `cargo test`; a
+        // loaded machine stalls for hundreds of ms (a drive saw the master's heartbeat lost,
+        // EMCY 0x8130, at load 8). This test is of the socket, not of the machine: heartbeats
+        // time out after 20 periods and TPDO1 may be missing for 1000 cycles.
+        cfg.bus.heartbeat_timeout_factor = 20.0;
+        cfg.bus.missed_tpdo_limit = 1000;
         let rt = tokio::runtime::Builder::new_current_thread()
             .enable_all()
             .build()
