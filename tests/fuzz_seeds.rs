@@ -1,5 +1,4 @@
-//! Runs the bodies of the config-loader, SDO-client, PDO-unpacker and control-socket fuzz
-//! targets over their seed corpora (fuzz/seeds/<target>/), on the stable toolchain: the seeds
+//! Runs the bodies of all eight fuzz targets over their seed corpora (fuzz/seeds/<target>/), on the stable toolchain: the seeds
 //! stay valid inputs and the targets' invariants hold on them without cargo-fuzz.
 
 mod config_loader {
@@ -69,4 +68,65 @@ fn control_socket_seeds() {
         .filter(|(_, d)| urcan::api::protocol::parse(std::str::from_utf8(d).unwrap()).is_ok())
         .count();
     assert!(ok >= 7, "{ok} of {} seeds parse", all.len());
+}
+
+mod frame_decoders {
+    include!("../fuzz/fuzz_targets/bodies/frame_decoders.rs");
+}
+mod sdo_server {
+    include!("../fuzz/fuzz_targets/bodies/sdo_server.rs");
+}
+mod candump_reader {
+    include!("../fuzz/fuzz_targets/bodies/candump_reader.rs");
+}
+mod bus_peers {
+    include!("../fuzz/fuzz_targets/bodies/bus_peers.rs");
+}
+
+#[test]
+fn frame_decoders_seeds() {
+    let all = seeds("frame_decoders");
+    for (_, data) in &all {
+        frame_decoders::frame_decoders(data);
+    }
+    // Every seed is a frame the describer recognises, not an unknown COB-ID.
+    let cfg = urcan::config::Config::preset("ur5").unwrap();
+    for (name, data) in &all {
+        let id = u16::from_le_bytes([data[0], data[1]]);
+        let frame = urcan::canopen::CanFrame::new(id, &data[2..]).unwrap();
+        let text = urcan::commands::decode::describe(&cfg, &frame);
+        assert!(!text.is_empty(), "{name}");
+    }
+}
+
+#[test]
+fn sdo_server_seeds() {
+    for (_, data) in seeds("sdo_server") {
+        sdo_server::sdo_server(&data);
+    }
+}
+
+#[test]
+fn candump_reader_seeds() {
+    let all = seeds("candump_reader");
+    let mut frames = 0;
+    for (_, data) in &all {
+        candump_reader::candump_reader(data);
+        frames += urcan::bus::candump::CandumpReader::new(data.as_slice())
+            .filter(|l| matches!(l, Ok(l) if matches!(l.content, urcan::bus::candump::LogContent::Frame(_))))
+            .count();
+    }
+    assert!(frames >= 8, "{frames} frames in the candump seeds");
+}
+
+#[test]
+fn bus_peers_seeds() {
+    for (name, data) in seeds("bus_peers") {
+        let run = bus_peers::bus_peers(&data);
+        eprintln!("{name}: {run:?}");
+        // Both seeds let the master boot the drives and command torques, so the limit
+        // check in the target is exercised, not vacuous.
+        assert!(run.reached_running, "{name}: {run:?}");
+        assert!(run.torque_commands > 1000, "{name}: {run:?}");
+    }
 }

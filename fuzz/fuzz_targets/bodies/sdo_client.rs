@@ -1,9 +1,9 @@
 // The body of the `sdo_client` fuzz target, shared with tests/fuzz_seeds.rs (which runs it
 // over fuzz/seeds/sdo_client on the stable toolchain).
 
-use urcan::canopen::Monotonic;
 use urcan::canopen::sdo::{ClientStep, SdoClient};
 use urcan::canopen::CanFrame;
+use urcan::canopen::Monotonic;
 
 fn check(step: &ClientStep, completions: &mut usize) {
     for f in &step.frames {
@@ -46,7 +46,10 @@ pub fn sdo_client(data: &[u8]) {
             assert!(step.frames.is_empty() && completions == before);
         }
     }
-    assert!(completions <= 1, "{completions} completions of one transfer");
+    assert!(
+        completions <= 1,
+        "{completions} completions of one transfer"
+    );
     if completions == 1 {
         assert!(!client.is_busy(5));
     }
