@@ -12,9 +12,15 @@
 # target finds a crash (its reproducer is left in fuzz/artifacts/TARGET/).
 #
 # Seed corpora live in fuzz/seeds/TARGET/ (committed; tests/fuzz_seeds.rs runs the bodies of
-# the targets that have them over them on stable); what libFuzzer finds goes to
+# every target over them on stable); what libFuzzer finds goes to
 # fuzz/corpus/TARGET/, which .gitignore keeps out of the repository.
+#
+# Env: URCAN_FUZZ_SANITIZER (default address) is passed to `cargo fuzz -s`: `none` runs the
+# long campaign 2-3x faster. urcan has no unsafe code on the paths the targets reach, so what
+# remains to find there is a panic, an overflow or a failed assertion (debug assertions stay
+# on), which libFuzzer catches without a sanitizer.
 set -euo pipefail
+SANITIZER=${URCAN_FUZZ_SANITIZER:-address}
 
 usage() {
     echo "usage: $0 [SECONDS] | --runs N [TARGET...]   (whole seconds per target, default 10;" >&2
@@ -82,7 +88,7 @@ for target in "${TARGETS[@]}"; do
     fi
     log=$(mktemp "${TMPDIR:-/tmp}/urcan-fuzz-$target.XXXXXX")
     # -print_final_stats: libFuzzer's own count of executions and time, for the summary.
-    if cargo "${TOOLCHAIN[@]}" fuzz run "$target" "${corpora[@]}" -- "${limit[@]}" -print_final_stats=1 2>&1 | tee "$log" >&2; then
+    if cargo "${TOOLCHAIN[@]}" fuzz run -s "$SANITIZER" "$target" "${corpora[@]}" -- "${limit[@]}" -print_final_stats=1 2>&1 | tee "$log" >&2; then
         echo "=== $target: no crash ==="
         runs=$(sed -n 's/^stat::number_of_executed_units: *//p' "$log" | tail -1)
         secs=$(sed -n 's/^Done [0-9]* runs in \([0-9]*\) second.*/\1/p' "$log" | tail -1)
