@@ -19,12 +19,20 @@ pub fn pdo_unpacker(data: &[u8]) {
         .chunks(4)
         .map(|c| MappingEntry::from_u32(u32::from_le_bytes([c[0], c[1], c[2], c[3]])))
         .collect();
-    let cfg = Config::preset("ur5").expect("preset loads");
-    let mut od = urcan::emulator::objects::drive_od(
-        &cfg.joints[0],
-        NodeId::new(cfg.joints[0].node_id).expect("valid id"),
-        &cfg.bus,
-    );
+    // The dictionary is built once per process (parsing the preset per input held the target
+    // at 750 inputs/s) and cloned for each input, so no input sees another's writes.
+    static OD: std::sync::OnceLock<urcan::canopen::od::ObjectDictionary> =
+        std::sync::OnceLock::new();
+    let mut od = OD
+        .get_or_init(|| {
+            let cfg = Config::preset("ur5").expect("preset loads");
+            urcan::emulator::objects::drive_od(
+                &cfg.joints[0],
+                NodeId::new(cfg.joints[0].node_id).expect("valid id"),
+                &cfg.bus,
+            )
+        })
+        .clone();
     let mapping = PdoMapping::new(entries.clone());
     let before: Vec<_> = entries.iter().map(|e| od.read(e.index, e.sub)).collect();
     match mapping.unpack(&mut od, pdo) {
