@@ -10,6 +10,11 @@ use urcan::canopen::Monotonic;
 use urcan::emulator::fault::*;
 use urcan::emulator::{EmulatorOptions, EventKind};
 
+/// An instant `us` µs after time 0.
+fn at(us: u64) -> Monotonic {
+    Monotonic::from_micros(us)
+}
+
 fn ids(frames: &[urcan::canopen::CanFrame]) -> Vec<u16> {
     frames.iter().map(|f| f.id()).collect()
 }
@@ -17,12 +22,12 @@ fn ids(frames: &[urcan::canopen::CanFrame]) -> Vec<u16> {
 #[test]
 fn boot_start_and_enable_cst_with_statusword_bits() {
     let mut e = urcan::emulator::Emulator::new(&ur5(), EmulatorOptions::default());
-    let boot = e.power_on(Monotonic::from_micros(0));
+    let boot = e.power_on(at(0));
     for n in 1..=6u16 {
         assert!(boot.contains(&f(0x700 + n, &[0x00])), "boot-up of {n}");
     }
     // NMT start node 1 only.
-    let out = e.handle(&f(0x000, &[0x01, 0x01]), Monotonic::from_micros(100));
+    let out = e.handle(&f(0x000, &[0x01, 0x01]), at(100));
     // TPDO2 (event) goes out at once: Switch on disabled 0x0060 + remote (bit 9), CST (10),
     // no error.
     assert!(
@@ -32,7 +37,7 @@ fn boot_start_and_enable_cst_with_statusword_bits() {
     assert_eq!(e.node(1).unwrap().nmt_state(), NmtState::Operational);
     assert_eq!(e.node(2).unwrap().nmt_state(), NmtState::PreOperational);
 
-    let mut t = Monotonic::from_micros(1000);
+    let mut t = at(1000);
     // RPDO1 = controlword + target torque; applied at the next SYNC.
     let steps: [(&[u8], &[u8]); 3] = [
         (&[0x06, 0x00, 0x00, 0x00], &[0x21, 0x02, 0x0A, 0x00, 0x00]),
@@ -100,66 +105,33 @@ fn cst_target_received_in_cycle_n_is_applied_from_sync_n_plus_1() {
 fn sdo_serves_manufacturer_objects_and_refuses_bad_values() {
     let mut e = booted(EmulatorOptions::default());
     assert_eq!(
-        sdo_read(&mut e, 3, 0x1000, 0, Monotonic::from_micros(0)),
+        sdo_read(&mut e, 3, 0x1000, 0, at(0)),
         vec![0x92, 0x01, 0x02, 0x00]
     );
+    assert_eq!(sdo_read(&mut e, 3, 0x1018, 4, at(0)), vec![3, 0, 0, 0]);
     assert_eq!(
-        sdo_read(&mut e, 3, 0x1018, 4, Monotonic::from_micros(0)),
-        vec![3, 0, 0, 0]
-    );
-    assert_eq!(
-        sdo_read(&mut e, 3, 0x6502, 0, Monotonic::from_micros(0)),
+        sdo_read(&mut e, 3, 0x6502, 0, at(0)),
         vec![0x80, 0x03, 0, 0]
     );
-    assert_eq!(
-        sdo_read(&mut e, 3, 0x2020, 1, Monotonic::from_micros(0)),
-        vec![10]
-    );
+    assert_eq!(sdo_read(&mut e, 3, 0x2020, 1, at(0)), vec![10]);
     // Loop rate 3000 Hz does not divide into 50 µs sub-steps: invalid value 0x06090030.
-    let a = sdo_write(
-        &mut e,
-        3,
-        0x2010,
-        4,
-        &3000u32.to_le_bytes(),
-        Monotonic::from_micros(0),
-    );
+    let a = sdo_write(&mut e, 3, 0x2010, 4, &3000u32.to_le_bytes(), at(0));
     assert_eq!(a, vec![0x80, 0x10, 0x20, 0x04, 0x30, 0x00, 0x09, 0x06]);
     assert_eq!(
-        sdo_write(
-            &mut e,
-            3,
-            0x2010,
-            4,
-            &10000u32.to_le_bytes(),
-            Monotonic::from_micros(0)
-        )[0],
+        sdo_write(&mut e, 3, 0x2010, 4, &10000u32.to_le_bytes(), at(0))[0],
         0x60
     );
     assert_eq!(e.node(3).unwrap().tick_us(), 100);
     // Negative Kτ: value too low.
-    let a = sdo_write(
-        &mut e,
-        3,
-        0x2010,
-        2,
-        &(-1.0f32).to_le_bytes(),
-        Monotonic::from_micros(0),
-    );
+    let a = sdo_write(&mut e, 3, 0x2010, 2, &(-1.0f32).to_le_bytes(), at(0));
     assert_eq!(&a[4..], &[0x32, 0x00, 0x09, 0x06]);
     // Profile position (1) is not supported.
-    let a = sdo_write(&mut e, 3, 0x6060, 0, &[1], Monotonic::from_micros(0));
+    let a = sdo_write(&mut e, 3, 0x6060, 0, &[1], at(0));
     assert_eq!(&a[4..], &[0x30, 0x00, 0x09, 0x06]);
-    assert_eq!(
-        sdo_write(&mut e, 3, 0x6060, 0, &[8], Monotonic::from_micros(0))[0],
-        0x60
-    );
-    assert_eq!(
-        sdo_read(&mut e, 3, 0x6061, 0, Monotonic::from_micros(0)),
-        vec![8]
-    );
+    assert_eq!(sdo_write(&mut e, 3, 0x6060, 0, &[8], at(0))[0], 0x60);
+    assert_eq!(sdo_read(&mut e, 3, 0x6061, 0, at(0)), vec![8]);
     // Read-only 0x2000.
-    let a = sdo_write(&mut e, 3, 0x2000, 0, &[0, 0], Monotonic::from_micros(0));
+    let a = sdo_write(&mut e, 3, 0x2000, 0, &[0, 0], at(0));
     assert_eq!(&a[4..], &[0x02, 0x00, 0x01, 0x06]);
 }
 
@@ -168,56 +140,29 @@ fn pdo_remapping_in_pre_operational() {
     let mut e = booted(EmulatorOptions::default());
     // TPDO1 of node 1 → statusword only: invalidate, clear, map, count, validate.
     assert_eq!(
-        sdo_write(
-            &mut e,
-            1,
-            0x1800,
-            1,
-            &0xC000_0181u32.to_le_bytes(),
-            Monotonic::from_micros(0)
-        )[0],
+        sdo_write(&mut e, 1, 0x1800, 1, &0xC000_0181u32.to_le_bytes(), at(0))[0],
         0x60
     );
+    assert_eq!(sdo_write(&mut e, 1, 0x1A00, 0, &[0], at(0))[0], 0x60);
     assert_eq!(
-        sdo_write(&mut e, 1, 0x1A00, 0, &[0], Monotonic::from_micros(0))[0],
+        sdo_write(&mut e, 1, 0x1A00, 1, &0x6041_0010u32.to_le_bytes(), at(0))[0],
         0x60
     );
+    assert_eq!(sdo_write(&mut e, 1, 0x1A00, 0, &[1], at(0))[0], 0x60);
     assert_eq!(
-        sdo_write(
-            &mut e,
-            1,
-            0x1A00,
-            1,
-            &0x6041_0010u32.to_le_bytes(),
-            Monotonic::from_micros(0)
-        )[0],
+        sdo_write(&mut e, 1, 0x1800, 1, &0x4000_0181u32.to_le_bytes(), at(0))[0],
         0x60
     );
-    assert_eq!(
-        sdo_write(&mut e, 1, 0x1A00, 0, &[1], Monotonic::from_micros(0))[0],
-        0x60
-    );
-    assert_eq!(
-        sdo_write(
-            &mut e,
-            1,
-            0x1800,
-            1,
-            &0x4000_0181u32.to_le_bytes(),
-            Monotonic::from_micros(0)
-        )[0],
-        0x60
-    );
-    e.handle(&f(0x000, &[0x01, 0x01]), Monotonic::from_micros(0));
-    let out = e.handle(&sync(), Monotonic::from_micros(10));
+    e.handle(&f(0x000, &[0x01, 0x01]), at(0));
+    let out = e.handle(&sync(), at(10));
     assert!(out.contains(&f(0x181, &[0x60, 0x02])), "{out:?}");
 }
 
 #[test]
 fn rpdo_with_wrong_length_is_counted_and_reported_by_emcy_8210() {
     let mut e = booted(EmulatorOptions::default());
-    e.handle(&f(0x000, &[0x01, 0x00]), Monotonic::from_micros(0));
-    let out = e.handle(&f(0x203, &[0x0F, 0x00, 0x00]), Monotonic::from_micros(10));
+    e.handle(&f(0x000, &[0x01, 0x00]), at(0));
+    let out = e.handle(&f(0x203, &[0x0F, 0x00, 0x00]), at(10));
     assert!(
         out.contains(&f(0x083, &[0x10, 0x82, 0x11, 0, 0, 0, 0, 0])),
         "{out:?}"
@@ -225,23 +170,17 @@ fn rpdo_with_wrong_length_is_counted_and_reported_by_emcy_8210() {
     assert_eq!(e.stats().protocol_errors, 1);
     // 0x1003:1 holds it, 0x1001 shows generic + communication.
     assert_eq!(
-        sdo_read(&mut e, 3, 0x1003, 1, Monotonic::from_micros(20)),
+        sdo_read(&mut e, 3, 0x1003, 1, at(20)),
         vec![0x10, 0x82, 0, 0]
     );
-    assert_eq!(
-        sdo_read(&mut e, 3, 0x1001, 0, Monotonic::from_micros(20)),
-        vec![0x11]
-    );
+    assert_eq!(sdo_read(&mut e, 3, 0x1001, 0, at(20)), vec![0x11]);
     // A good RPDO clears it with an EMCY reset.
-    let out = e.handle(
-        &f(0x203, &[0x00, 0x00, 0x00, 0x00]),
-        Monotonic::from_micros(30),
-    );
+    let out = e.handle(&f(0x203, &[0x00, 0x00, 0x00, 0x00]), at(30));
     assert!(out.contains(&f(0x083, &[0; 8])), "{out:?}");
     // Too long: 0x8220. A SYNC with 3 bytes: 0x8240 from every node, no step.
-    let out = e.handle(&f(0x203, &[0; 5]), Monotonic::from_micros(40));
+    let out = e.handle(&f(0x203, &[0; 5]), at(40));
     assert!(out.contains(&f(0x083, &[0x20, 0x82, 0x11, 0, 0, 0, 0, 0])));
-    let out = e.handle(&f(0x080, &[1, 2, 3]), Monotonic::from_micros(50));
+    let out = e.handle(&f(0x080, &[1, 2, 3]), at(50));
     assert_eq!(
         out.iter().filter(|f| f.data()[..2] == [0x40, 0x82]).count(),
         6
@@ -252,54 +191,36 @@ fn rpdo_with_wrong_length_is_counted_and_reported_by_emcy_8210() {
 #[test]
 fn rpdo_longer_than_its_mapping_applies_its_first_bytes_with_emcy_8220() {
     let mut e = booted(EmulatorOptions::default());
-    e.handle(&f(0x000, &[0x01, 0x00]), Monotonic::from_micros(0));
+    e.handle(&f(0x000, &[0x01, 0x00]), at(0));
     // RPDO1 maps controlword (u16) and target torque (i16): 4 bytes; 6 arrive.
-    let out = e.handle(
-        &f(0x203, &[0x06, 0x00, 0x2C, 0x01, 0xAA, 0xBB]),
-        Monotonic::from_micros(10),
-    );
+    let out = e.handle(&f(0x203, &[0x06, 0x00, 0x2C, 0x01, 0xAA, 0xBB]), at(10));
     assert!(
         out.contains(&f(0x083, &[0x20, 0x82, 0x11, 0, 0, 0, 0, 0])),
         "{out:?}"
     );
     assert_eq!(e.stats().protocol_errors, 1);
     // Synchronous RPDO: applied at the next SYNC, from its first four bytes.
-    e.handle(&sync(), Monotonic::from_micros(20));
-    assert_eq!(
-        sdo_read(&mut e, 3, 0x6040, 0, Monotonic::from_micros(30)),
-        vec![0x06, 0x00]
-    );
-    assert_eq!(
-        sdo_read(&mut e, 3, 0x6071, 0, Monotonic::from_micros(40)),
-        vec![0x2C, 0x01]
-    );
+    e.handle(&sync(), at(20));
+    assert_eq!(sdo_read(&mut e, 3, 0x6040, 0, at(30)), vec![0x06, 0x00]);
+    assert_eq!(sdo_read(&mut e, 3, 0x6071, 0, at(40)), vec![0x2C, 0x01]);
     // The right length again: EMCY reset.
-    let out = e.handle(
-        &f(0x203, &[0x06, 0x00, 0x00, 0x00]),
-        Monotonic::from_micros(50),
-    );
+    let out = e.handle(&f(0x203, &[0x06, 0x00, 0x00, 0x00]), at(50));
     assert!(out.contains(&f(0x083, &[0; 8])), "{out:?}");
 }
 
 #[test]
 fn rpdo_shorter_than_its_mapping_is_not_applied_with_emcy_8210() {
     let mut e = booted(EmulatorOptions::default());
-    e.handle(&f(0x000, &[0x01, 0x00]), Monotonic::from_micros(0));
-    let before_cw = sdo_read(&mut e, 3, 0x6040, 0, Monotonic::from_micros(5));
-    let out = e.handle(&f(0x203, &[0x06, 0x00, 0x2C]), Monotonic::from_micros(10));
+    e.handle(&f(0x000, &[0x01, 0x00]), at(0));
+    let before_cw = sdo_read(&mut e, 3, 0x6040, 0, at(5));
+    let out = e.handle(&f(0x203, &[0x06, 0x00, 0x2C]), at(10));
     assert!(
         out.contains(&f(0x083, &[0x10, 0x82, 0x11, 0, 0, 0, 0, 0])),
         "{out:?}"
     );
-    e.handle(&sync(), Monotonic::from_micros(20));
-    assert_eq!(
-        sdo_read(&mut e, 3, 0x6040, 0, Monotonic::from_micros(30)),
-        before_cw
-    );
-    assert_eq!(
-        sdo_read(&mut e, 3, 0x6071, 0, Monotonic::from_micros(40)),
-        vec![0x00, 0x00]
-    );
+    e.handle(&sync(), at(20));
+    assert_eq!(sdo_read(&mut e, 3, 0x6040, 0, at(30)), before_cw);
+    assert_eq!(sdo_read(&mut e, 3, 0x6071, 0, at(40)), vec![0x00, 0x00]);
 }
 
 /// Enables every drive with 0x6007 = `option` (written over SDO in pre-operational), lets
@@ -311,18 +232,11 @@ fn heartbeat_loss_with_abort_option(
     let mut e = booted(EmulatorOptions::default());
     for n in 1..=6u8 {
         assert_eq!(
-            sdo_write(
-                &mut e,
-                n,
-                0x6007,
-                0,
-                &option.to_le_bytes(),
-                Monotonic::from_micros(0)
-            )[0],
+            sdo_write(&mut e, n, 0x6007, 0, &option.to_le_bytes(), at(0))[0],
             0x60
         );
         assert_eq!(
-            sdo_read(&mut e, n, 0x6007, 0, Monotonic::from_micros(0)),
+            sdo_read(&mut e, n, 0x6007, 0, at(0)),
             option.to_le_bytes().to_vec()
         );
     }
@@ -388,46 +302,20 @@ fn abort_connection_option_3_quick_stops_by_0x605a() {
 #[test]
 fn fault_reaction_objects_are_served_with_their_limits() {
     let mut e = booted(EmulatorOptions::default());
-    assert_eq!(
-        sdo_read(&mut e, 2, 0x6007, 0, Monotonic::from_micros(0)),
-        vec![1, 0]
-    );
-    assert_eq!(
-        sdo_read(&mut e, 2, 0x605A, 0, Monotonic::from_micros(0)),
-        vec![2, 0]
-    );
-    assert_eq!(
-        sdo_read(&mut e, 2, 0x605E, 0, Monotonic::from_micros(0)),
-        vec![2, 0]
-    );
-    let decel = sdo_read(&mut e, 2, 0x6085, 0, Monotonic::from_micros(0));
+    assert_eq!(sdo_read(&mut e, 2, 0x6007, 0, at(0)), vec![1, 0]);
+    assert_eq!(sdo_read(&mut e, 2, 0x605A, 0, at(0)), vec![2, 0]);
+    assert_eq!(sdo_read(&mut e, 2, 0x605E, 0, at(0)), vec![2, 0]);
+    let decel = sdo_read(&mut e, 2, 0x6085, 0, at(0));
     assert!(u32::from_le_bytes(decel[..4].try_into().unwrap()) > 0);
     // 0x6007 = 4 is out of range: abort 0x06090031.
-    let r = sdo_write(
-        &mut e,
-        2,
-        0x6007,
-        0,
-        &4i16.to_le_bytes(),
-        Monotonic::from_micros(0),
-    );
+    let r = sdo_write(&mut e, 2, 0x6007, 0, &4i16.to_le_bytes(), at(0));
     assert_eq!(r[0], 0x80);
     assert_eq!(r[4..8], 0x0609_0031u32.to_le_bytes());
     assert_eq!(
-        sdo_write(
-            &mut e,
-            2,
-            0x6085,
-            0,
-            &1000u32.to_le_bytes(),
-            Monotonic::from_micros(0)
-        )[0],
+        sdo_write(&mut e, 2, 0x6085, 0, &1000u32.to_le_bytes(), at(0))[0],
         0x60
     );
-    assert_eq!(
-        sdo_read(&mut e, 2, 0x6085, 0, Monotonic::from_micros(0)),
-        1000u32.to_le_bytes()
-    );
+    assert_eq!(sdo_read(&mut e, 2, 0x6085, 0, at(0)), 1000u32.to_le_bytes());
 }
 
 #[test]
@@ -465,9 +353,9 @@ fn master_heartbeat_loss_gives_emcy_8130_and_the_fault_reaction() {
 #[test]
 fn heartbeats_are_produced_at_0x1017() {
     let mut e = booted(EmulatorOptions::default());
-    let out = e.poll(Monotonic::from_micros(100_000));
+    let out = e.poll(at(100_000));
     assert!(out.contains(&f(0x701, &[0x7F])));
-    assert_eq!(e.next_deadline(), Some(Monotonic::from_micros(200_000)));
+    assert_eq!(e.next_deadline(), Some(at(200_000)));
 }
 
 #[test]
@@ -483,7 +371,7 @@ fn fault_drop_all_and_some_frames_of_a_node() {
     });
     opts.faults.seed = 7;
     let mut e = urcan::emulator::Emulator::new(&ur5(), opts);
-    let boot = e.power_on(Monotonic::from_micros(0));
+    let boot = e.power_on(at(0));
     assert!(!ids(&boot).contains(&0x702));
     let mut t = Monotonic::ZERO;
     e.handle(&f(0x000, &[0x01, 0x00]), t);
@@ -504,11 +392,11 @@ fn fault_delay_frames_of_a_node() {
         delay_us: 700,
     });
     let mut e = urcan::emulator::Emulator::new(&ur5(), opts);
-    let boot = e.power_on(Monotonic::from_micros(0));
+    let boot = e.power_on(at(0));
     assert!(!ids(&boot).contains(&0x704));
-    assert_eq!(e.next_deadline(), Some(Monotonic::from_micros(700)));
-    assert!(e.poll(Monotonic::from_micros(699)).is_empty());
-    assert_eq!(e.poll(Monotonic::from_micros(700)), vec![f(0x704, &[0x00])]);
+    assert_eq!(e.next_deadline(), Some(at(700)));
+    assert!(e.poll(at(699)).is_empty());
+    assert_eq!(e.poll(at(700)), vec![f(0x704, &[0x00])]);
 }
 
 #[test]
@@ -516,15 +404,15 @@ fn fault_node_falls_silent_then_speaks_again() {
     let mut opts = EmulatorOptions::default();
     opts.faults.silent.push(Silence {
         node: 5,
-        at: Monotonic::from_micros(50_000),
-        until: Some(Monotonic::from_micros(450_000)),
+        at: at(50_000),
+        until: Some(at(450_000)),
     });
     let mut e = booted(opts);
     let mut t = Monotonic::ZERO;
     e.handle(&f(0x000, &[0x01, 0x00]), t);
     let before = run_syncs(&mut e, &mut t, 25);
     assert!(ids(&before).contains(&0x185));
-    assert_eq!(t, Monotonic::from_micros(50_000));
+    assert_eq!(t, at(50_000));
     // 50 ms .. 348 ms: nothing from node 5 (its TPDO1, heartbeat 0x705).
     let during = run_syncs(&mut e, &mut t, 150);
     assert!(during.iter().all(|f| f.id() & 0x7F != 5), "{during:?}");
@@ -545,7 +433,7 @@ fn fault_reboot_sends_boot_up_mid_run_and_forgets_configuration() {
     let mut opts = EmulatorOptions::default();
     opts.faults.reboot.push(AtTime {
         node: 6,
-        at: Monotonic::from_micros(100_000),
+        at: at(100_000),
     });
     let mut e = booted(opts);
     let mut t = Monotonic::ZERO;
@@ -556,9 +444,8 @@ fn fault_reboot_sends_boot_up_mid_run_and_forgets_configuration() {
     );
     sdo_write(&mut e, 6, 0x2010, 1, &[1], t);
     assert_eq!(
-        e.next_deadline()
-            .map(|d| d.min(Monotonic::from_micros(100_000))),
-        Some(Monotonic::from_micros(100_000))
+        e.next_deadline().map(|d| d.min(at(100_000))),
+        Some(at(100_000))
     );
     let out = run_syncs(&mut e, &mut t, 60);
     assert!(out.contains(&f(0x706, &[0x00])));
@@ -574,12 +461,12 @@ fn fault_drive_over_current_and_sensor_fault_with_reset() {
     let mut opts = EmulatorOptions::default();
     opts.faults.drive_fault.push(DriveFault {
         node: 1,
-        at: Monotonic::from_micros(20_000),
+        at: at(20_000),
         code: 0x2310,
     });
     opts.faults.drive_fault.push(DriveFault {
         node: 2,
-        at: Monotonic::from_micros(20_000),
+        at: at(20_000),
         code: 0x7305,
     });
     let mut e = booted(opts);
@@ -613,7 +500,7 @@ fn fault_corrupt_pdo_length() {
         node: 3,
         tpdo: 1,
         len: 7,
-        at: Monotonic::from_micros(8_000),
+        at: at(8_000),
     });
     let mut e = booted(opts);
     let mut t = Monotonic::ZERO;
@@ -633,23 +520,16 @@ fn fault_corrupt_pdo_length() {
 fn nmt_reset_node_reboots_and_reset_communication_restores_pdos() {
     let mut e = booted(EmulatorOptions::default());
     assert_eq!(
-        sdo_write(
-            &mut e,
-            2,
-            0x1017,
-            0,
-            &500u16.to_le_bytes(),
-            Monotonic::from_micros(0)
-        )[0],
+        sdo_write(&mut e, 2, 0x1017, 0, &500u16.to_le_bytes(), at(0))[0],
         0x60
     );
-    let out = e.handle(&f(0x000, &[0x82, 0x02]), Monotonic::from_micros(10));
+    let out = e.handle(&f(0x000, &[0x82, 0x02]), at(10));
     assert!(out.contains(&f(0x702, &[0x00])));
     assert_eq!(
-        sdo_read(&mut e, 2, 0x1017, 0, Monotonic::from_micros(20)),
+        sdo_read(&mut e, 2, 0x1017, 0, at(20)),
         100u16.to_le_bytes().to_vec()
     );
-    let out = e.handle(&f(0x000, &[0x81, 0x00]), Monotonic::from_micros(30));
+    let out = e.handle(&f(0x000, &[0x81, 0x00]), at(30));
     assert_eq!(
         out.iter()
             .filter(|f| f.data() == [0x00] && f.id() > 0x700)

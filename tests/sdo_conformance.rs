@@ -10,6 +10,11 @@ use urcan::canopen::sdo::{ClientStep, ObjectAccess, SdoClient, SdoError, SdoServ
 use urcan::canopen::CanFrame;
 use urcan::canopen::Monotonic;
 
+/// An instant `us` µs after time 0.
+fn at(us: u64) -> Monotonic {
+    Monotonic::from_micros(us)
+}
+
 /// `"605#4008100000000000"` → frame.
 fn frame(s: &str) -> CanFrame {
     let (id, data) = s.split_once('#').unwrap();
@@ -79,44 +84,24 @@ fn ask(s: &mut SdoServer, od: &mut Od, req: &str, now: Monotonic) -> Vec<String>
 #[test]
 fn server_aborts_an_unknown_command_specifier_with_05040001() {
     let (mut s, mut od) = (SdoServer::new(5).unwrap(), od());
-    let got = ask(
-        &mut s,
-        &mut od,
-        "605#E040600000000000",
-        Monotonic::from_micros(0),
-    );
+    let got = ask(&mut s, &mut od, "605#E040600000000000", at(0));
     assert_eq!(got.len(), 1);
     assert!(
         got[0].starts_with("585#80") && got[0].ends_with("01000405"),
         "{got:?}"
     );
     // A segment with no transfer running: the same code.
-    let got = ask(
-        &mut s,
-        &mut od,
-        "605#6000000000000000",
-        Monotonic::from_micros(1),
-    );
+    let got = ask(&mut s, &mut od, "605#6000000000000000", at(1));
     assert!(got[0].ends_with("01000405"), "{got:?}");
 }
 
 #[test]
 fn server_aborts_a_toggle_error_with_05030000() {
     let (mut s, mut od) = (SdoServer::new(5).unwrap(), od());
-    let got = ask(
-        &mut s,
-        &mut od,
-        "605#4008100000000000",
-        Monotonic::from_micros(0),
-    );
+    let got = ask(&mut s, &mut od, "605#4008100000000000", at(0));
     assert_eq!(got, ["585#410810000B000000"]);
     // First segment must carry t = 0.
-    let got = ask(
-        &mut s,
-        &mut od,
-        "605#7000000000000000",
-        Monotonic::from_micros(1),
-    );
+    let got = ask(&mut s, &mut od, "605#7000000000000000", at(1));
     assert_eq!(got, [abort(0x585, 0x1008, 0, 0x0503_0000)]);
     assert!(!s.is_busy());
 }
@@ -124,24 +109,14 @@ fn server_aborts_a_toggle_error_with_05030000() {
 #[test]
 fn server_abandons_a_stalled_transfer_after_its_timeout_with_05040000() {
     let (mut s, mut od) = (SdoServer::new(5).unwrap(), od());
-    ask(
-        &mut s,
-        &mut od,
-        "605#4008100000000000",
-        Monotonic::from_micros(0),
-    );
+    ask(&mut s, &mut od, "605#4008100000000000", at(0));
     assert!(s.is_busy());
-    assert!(s.poll(Monotonic::from_micros(999_999)).frames.is_empty());
-    let step = s.poll(Monotonic::from_micros(1_000_000));
+    assert!(s.poll(at(999_999)).frames.is_empty());
+    let step = s.poll(at(1_000_000));
     assert_eq!(strs(&step.frames), [abort(0x585, 0x1008, 0, 0x0504_0000)]);
     assert!(!s.is_busy());
     // The abandoned transfer is gone: its next segment is answered as unexpected.
-    let got = ask(
-        &mut s,
-        &mut od,
-        "605#6000000000000000",
-        Monotonic::from_micros(1_000_001),
-    );
+    let got = ask(&mut s, &mut od, "605#6000000000000000", at(1_000_001));
     assert!(got[0].ends_with("01000405"), "{got:?}");
 }
 
@@ -153,7 +128,7 @@ fn server_aborts_an_invalid_block_size_with_05040002() {
             &mut s,
             &mut od,
             &format!("605#A4081000{blksize}000000"),
-            Monotonic::from_micros(0),
+            at(0),
         );
         assert_eq!(got.len(), 1, "{blksize}: {got:?}");
         assert!(
@@ -167,21 +142,11 @@ fn server_aborts_an_invalid_block_size_with_05040002() {
 fn server_aborts_a_block_crc_error_with_05040004() {
     let (mut s, mut od) = (SdoServer::new(5).unwrap(), od());
     assert_eq!(
-        ask(
-            &mut s,
-            &mut od,
-            "605#C602200003000000",
-            Monotonic::from_micros(0)
-        ),
+        ask(&mut s, &mut od, "605#C602200003000000", at(0)),
         ["585#A40220007F000000"]
     );
     assert_eq!(
-        ask(
-            &mut s,
-            &mut od,
-            "605#8101020300000000",
-            Monotonic::from_micros(1)
-        ),
+        ask(&mut s, &mut od, "605#8101020300000000", at(1)),
         ["585#A2017F0000000000"]
     );
     // n = 4 unused bytes: 0xC1 | 4 << 2 = 0xD1; the right CRC would be crc16(01 02 03).
@@ -191,7 +156,7 @@ fn server_aborts_a_block_crc_error_with_05040004() {
         &mut s,
         &mut od,
         &format!("605#D1{:02X}{:02X}0000000000", b[0], b[1]),
-        Monotonic::from_micros(2),
+        at(2),
     );
     assert_eq!(got, [abort(0x585, 0x2002, 0, 0x0504_0004)]);
     assert_eq!(od.0.read(0x2002, 0).unwrap(), vec![0, 0, 0], "not stored");
@@ -216,17 +181,12 @@ fn server_aborts_dictionary_refusals_with_their_codes() {
     ];
     for (req, index, sub, code) in cases {
         let (mut s, mut od) = (SdoServer::new(5).unwrap(), od());
-        let got = ask(&mut s, &mut od, req, Monotonic::from_micros(0));
+        let got = ask(&mut s, &mut od, req, at(0));
         assert_eq!(got, [abort(0x585, *index, *sub, *code)], "{req}");
     }
     // Nothing refused was stored.
     let (mut s, mut od) = (SdoServer::new(5).unwrap(), od());
-    ask(
-        &mut s,
-        &mut od,
-        "605#2B726000A00F0000",
-        Monotonic::from_micros(0),
-    );
+    ask(&mut s, &mut od, "605#2B726000A00F0000", at(0));
     assert_eq!(od.0.read(0x6072, 0).unwrap(), 1000u16.to_le_bytes());
 }
 
@@ -235,20 +195,10 @@ fn server_aborts_a_segmented_length_mismatch_with_06070010() {
     let (mut s, mut od) = (SdoServer::new(5).unwrap(), od());
     // Announces 9 bytes, sends 7 and claims the last segment.
     assert_eq!(
-        ask(
-            &mut s,
-            &mut od,
-            "605#2102200009000000",
-            Monotonic::from_micros(0)
-        ),
+        ask(&mut s, &mut od, "605#2102200009000000", at(0)),
         ["585#6002200000000000"]
     );
-    let got = ask(
-        &mut s,
-        &mut od,
-        "605#0101020304050607",
-        Monotonic::from_micros(1),
-    );
+    let got = ask(&mut s, &mut od, "605#0101020304050607", at(1));
     assert_eq!(got, [abort(0x585, 0x2002, 0, 0x0607_0010)]);
 }
 
@@ -262,9 +212,8 @@ fn completion_err(step: &ClientStep) -> SdoError {
 #[test]
 fn client_aborts_an_unknown_command_specifier_with_05040001() {
     let mut c = SdoClient::new();
-    c.start_upload(5, 0x1008, 0, Monotonic::from_micros(0))
-        .unwrap();
-    let step = c.handle(&frame("585#E008100000000000"), Monotonic::from_micros(1));
+    c.start_upload(5, 0x1008, 0, at(0)).unwrap();
+    let step = c.handle(&frame("585#E008100000000000"), at(1));
     assert_eq!(strs(&step.frames), [abort(0x605, 0x1008, 0, 0x0504_0001)]);
     assert!(matches!(completion_err(&step), SdoError::Protocol { .. }));
 }
@@ -272,12 +221,11 @@ fn client_aborts_an_unknown_command_specifier_with_05040001() {
 #[test]
 fn client_aborts_a_toggle_error_with_05030000() {
     let mut c = SdoClient::new();
-    c.start_upload(5, 0x1008, 0, Monotonic::from_micros(0))
-        .unwrap();
-    let step = c.handle(&frame("585#410810000B000000"), Monotonic::from_micros(1));
+    c.start_upload(5, 0x1008, 0, at(0)).unwrap();
+    let step = c.handle(&frame("585#410810000B000000"), at(1));
     assert_eq!(strs(&step.frames), ["605#6000000000000000"]);
     // Segment with t = 1 where t = 0 is due.
-    let step = c.handle(&frame("585#10757263616E206A"), Monotonic::from_micros(2));
+    let step = c.handle(&frame("585#10757263616E206A"), at(2));
     assert_eq!(strs(&step.frames), [abort(0x605, 0x1008, 0, 0x0503_0000)]);
     assert!(matches!(completion_err(&step), SdoError::Protocol { .. }));
 }
@@ -286,12 +234,12 @@ fn client_aborts_a_toggle_error_with_05030000() {
 fn client_aborts_on_its_own_timeout_and_never_resends_a_write() {
     let mut c = SdoClient::new();
     let first = c
-        .start_download(5, 0x6040, 0, &[0x0F, 0x00], Monotonic::from_micros(0))
+        .start_download(5, 0x6040, 0, &[0x0F, 0x00], at(0))
         .unwrap()
         .to_string();
     assert_eq!(first, "605#2B4060000F000000");
-    assert!(c.poll(Monotonic::from_micros(499_999)).frames.is_empty());
-    let step = c.poll(Monotonic::from_micros(500_000));
+    assert!(c.poll(at(499_999)).frames.is_empty());
+    let step = c.poll(at(500_000));
     assert_eq!(strs(&step.frames), [abort(0x605, 0x6040, 0, 0x0504_0000)]);
     let e = completion_err(&step);
     assert!(matches!(e, SdoError::Timeout { node: 5, .. }), "{e}");
@@ -300,26 +248,19 @@ fn client_aborts_on_its_own_timeout_and_never_resends_a_write() {
     assert!(step.completions[0].download && step.completions[0].write_in_doubt());
     assert!(!c.is_busy(5));
     for t in [600_000, 1_000_000, 10_000_000] {
-        let step = c.poll(Monotonic::from_micros(t));
+        let step = c.poll(at(t));
         assert!(step.frames.is_empty() && step.completions.is_empty());
     }
     assert_eq!(c.next_deadline(), None);
     // A timed-out read is no write in doubt; neither is a write the device refused.
-    c.start_upload(5, 0x6040, 0, Monotonic::from_micros(20_000_000))
-        .unwrap();
-    let step = c.poll(Monotonic::from_micros(20_500_000));
+    c.start_upload(5, 0x6040, 0, at(20_000_000)).unwrap();
+    let step = c.poll(at(20_500_000));
     assert!(!step.completions[0].download && !step.completions[0].write_in_doubt());
-    c.start_download(
-        5,
-        0x6040,
-        0,
-        &[0x0F, 0x00],
-        Monotonic::from_micros(30_000_000),
-    )
-    .unwrap();
+    c.start_download(5, 0x6040, 0, &[0x0F, 0x00], at(30_000_000))
+        .unwrap();
     let step = c.handle(
         &frame(&abort(0x585, 0x6040, 0, 0x0609_0030)),
-        Monotonic::from_micros(30_000_001),
+        at(30_000_001),
     );
     assert!(step.completions[0].download && !step.completions[0].write_in_doubt());
 }
@@ -327,10 +268,10 @@ fn client_aborts_on_its_own_timeout_and_never_resends_a_write() {
 #[test]
 fn client_aborts_an_invalid_block_size_with_05040002() {
     let mut c = SdoClient::new();
-    c.start_block_download(5, 0x2002, 0, &[1, 2, 3], Monotonic::from_micros(0))
+    c.start_block_download(5, 0x2002, 0, &[1, 2, 3], at(0))
         .unwrap();
     // The server's initiate response asks for block size 0.
-    let step = c.handle(&frame("585#A402200000000000"), Monotonic::from_micros(1));
+    let step = c.handle(&frame("585#A402200000000000"), at(1));
     assert_eq!(strs(&step.frames), [abort(0x605, 0x2002, 0, 0x0504_0002)]);
     assert!(matches!(completion_err(&step), SdoError::Protocol { .. }));
 }
@@ -338,17 +279,16 @@ fn client_aborts_an_invalid_block_size_with_05040002() {
 #[test]
 fn client_aborts_a_block_crc_error_with_05040004() {
     let mut c = SdoClient::new();
-    c.start_block_upload(5, 0x2002, 0, Monotonic::from_micros(0))
-        .unwrap();
+    c.start_block_upload(5, 0x2002, 0, at(0)).unwrap();
     // Initiate response: CRC supported, size 3.
-    let step = c.handle(&frame("585#C602200003000000"), Monotonic::from_micros(1));
+    let step = c.handle(&frame("585#C602200003000000"), at(1));
     assert_eq!(strs(&step.frames), ["605#A300000000000000"]);
-    let step = c.handle(&frame("585#8101020300000000"), Monotonic::from_micros(2));
+    let step = c.handle(&frame("585#8101020300000000"), at(2));
     assert_eq!(strs(&step.frames).len(), 1);
     assert!(strs(&step.frames)[0].starts_with("605#A201"), "{step:?}");
     let bad = (crc16(&[1, 2, 3]) ^ 0xFFFF).to_le_bytes();
     let end = format!("585#D1{:02X}{:02X}0000000000", bad[0], bad[1]);
-    let step = c.handle(&frame(&end), Monotonic::from_micros(3));
+    let step = c.handle(&frame(&end), at(3));
     assert_eq!(strs(&step.frames), [abort(0x605, 0x2002, 0, 0x0504_0004)]);
     assert!(matches!(completion_err(&step), SdoError::Protocol { .. }));
 }
@@ -368,12 +308,9 @@ fn client_reports_device_aborts_with_their_codes_and_answers_none() {
         0x0609_0032,
     ] {
         let mut c = SdoClient::new();
-        c.start_download(5, 0x6072, 0, &[0xA0, 0x0F], Monotonic::from_micros(0))
+        c.start_download(5, 0x6072, 0, &[0xA0, 0x0F], at(0))
             .unwrap();
-        let step = c.handle(
-            &frame(&abort(0x585, 0x6072, 0, code)),
-            Monotonic::from_micros(1),
-        );
+        let step = c.handle(&frame(&abort(0x585, 0x6072, 0, code)), at(1));
         assert!(step.frames.is_empty(), "an abort is never answered");
         match completion_err(&step) {
             SdoError::Aborted {

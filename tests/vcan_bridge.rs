@@ -439,11 +439,13 @@ fn sigkill_of_the_bridge_quick_stops_every_drive_with_emcy_8130() {
     }
     let dir = workdir("sigkill-bridge");
     let cfg = config(&dir, "");
-    let mut emu = emulator(&dir, &cfg, &[]);
-    let mut run = bridge(&dir, &cfg, &["--controller", "pd", "--duration", "60"]);
-    run.wait_for("Running", Duration::from_secs(30), |s| {
-        s.contains("controller running")
-    });
+    let (mut emu, mut run) = running_pair(
+        &dir,
+        &cfg,
+        &[],
+        &["--controller", "pd", "--duration", "60"],
+        30,
+    );
     sleep(Duration::from_secs(1));
     run.signal(libc::SIGKILL);
     run.wait(Duration::from_secs(10));
@@ -481,11 +483,13 @@ fn sigkill_of_the_emulator_faults_the_bridge_naming_the_nodes() {
     }
     let dir = workdir("sigkill-emulator");
     let cfg = config(&dir, "");
-    let emu = emulator(&dir, &cfg, &[]);
-    let mut run = bridge(&dir, &cfg, &["--controller", "pd", "--duration", "60"]);
-    run.wait_for("Running", Duration::from_secs(30), |s| {
-        s.contains("controller running")
-    });
+    let (emu, mut run) = running_pair(
+        &dir,
+        &cfg,
+        &[],
+        &["--controller", "pd", "--duration", "60"],
+        30,
+    );
     sleep(Duration::from_secs(1));
     emu.signal(libc::SIGKILL);
     let killed = Instant::now();
@@ -540,11 +544,13 @@ fn bus_off_error_frame_faults_the_bridge() {
     }
     let dir = workdir("bus-off");
     let cfg = config(&dir, "");
-    let mut emu = emulator(&dir, &cfg, &[]);
-    let mut run = bridge(&dir, &cfg, &["--controller", "pd", "--duration", "60"]);
-    run.wait_for("Running", Duration::from_secs(30), |s| {
-        s.contains("controller running")
-    });
+    let (mut emu, mut run) = running_pair(
+        &dir,
+        &cfg,
+        &[],
+        &["--controller", "pd", "--duration", "60"],
+        30,
+    );
     let raw = CanSocket::open(&iface()).unwrap();
     let err = CanErrorFrame::new_error(urcan::bus::err_class::BUSOFF, &[0; 8]).unwrap();
     if let Err(e) = raw.write_frame(&err) {

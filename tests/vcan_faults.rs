@@ -125,11 +125,7 @@ fn wired(
     let cfg = config(&dir, "");
     let limits = limits(&cfg);
     let mut dump = candump_filtered(&dir, filter);
-    let emu = emulator(&dir, &cfg, emu_args);
-    let mut run = bridge(&dir, &cfg, run_args);
-    run.wait_for("Running", Duration::from_secs(120), |s| {
-        s.contains("controller running")
-    });
+    let (emu, mut run) = running_pair(&dir, &cfg, emu_args, run_args, 120);
     during(&mut run);
     let st = run.wait(Duration::from_secs(900));
     sleep(Duration::from_millis(300));
@@ -150,6 +146,17 @@ fn wired(
         log,
         dir,
         limits,
+    }
+}
+
+impl Wired {
+    /// The fault the bridge exited with, after checking that it exited by itself, non-zero,
+    /// in phase "fault".
+    fn fault(&self) -> String {
+        exited(&self.st, &self.run);
+        assert!(!self.st.success(), "{}", self.r);
+        assert_eq!(self.r["phase"], "fault", "{}\n{}", self.r, self.run.logs());
+        self.r["fault"].as_str().unwrap_or_default().to_string()
     }
 }
 
@@ -302,10 +309,7 @@ fn torque_sensor_fault_on_the_wire_stops_the_bridge_naming_node_and_code() {
         &["--controller", "pd", "--duration", "30"],
         |_| {},
     );
-    exited(&w.st, &w.run);
-    assert!(!w.st.success(), "{}", w.r);
-    assert_eq!(w.r["phase"], "fault", "{}\n{}", w.r, w.run.logs());
-    let f = w.r["fault"].as_str().unwrap_or_default();
+    let f = w.fault();
     assert!(
         f.contains("node 3") && f.contains("0x7310"),
         "fault {f:?}\n{}",
@@ -355,10 +359,7 @@ fn short_tpdo_on_the_wire_is_treated_as_missing_and_reported_by_node() {
         &["--controller", "pd", "--duration", "30"],
         |_| {},
     );
-    exited(&w.st, &w.run);
-    assert!(!w.st.success(), "{}", w.r);
-    assert_eq!(w.r["phase"], "fault", "{}\n{}", w.r, w.run.logs());
-    let f = w.r["fault"].as_str().unwrap_or_default();
+    let f = w.fault();
     assert!(
         f.starts_with("node 2: TPDO1 missing for"),
         "fault {f:?}\n{}",

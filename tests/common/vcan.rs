@@ -461,17 +461,36 @@ pub fn operation_enabled(sw: u16) -> bool {
 }
 
 /// Runs the bridge against an emulator with a fault flag; returns (bridge, emulator, report).
+/// Starts `urcan emulate` (with `emu_args`) and `urcan run` (with `run_args`) and waits up to
+/// `wait_s` seconds for the bridge's controller to run.
+pub fn running_pair(
+    dir: &Path,
+    cfg: &Path,
+    emu_args: &[&str],
+    run_args: &[&str],
+    wait_s: u64,
+) -> (Proc, Proc) {
+    let emu = emulator(dir, cfg, emu_args);
+    let mut run = bridge(dir, cfg, run_args);
+    run.wait_for("Running", Duration::from_secs(wait_s), |s| {
+        s.contains("controller running")
+    });
+    (emu, run)
+}
+
 pub fn faulted_run(test: &str, fault: &[&str]) -> Option<(Proc, Proc, serde_json::Value, PathBuf)> {
     if skip_unless_realtime(test) {
         return None;
     }
     let dir = workdir(test);
     let cfg = config(&dir, "");
-    let mut emu = emulator(&dir, &cfg, fault);
-    let mut run = bridge(&dir, &cfg, &["--controller", "pd", "--duration", "30"]);
-    run.wait_for("Running", Duration::from_secs(30), |s| {
-        s.contains("controller running")
-    });
+    let (mut emu, mut run) = running_pair(
+        &dir,
+        &cfg,
+        fault,
+        &["--controller", "pd", "--duration", "30"],
+        30,
+    );
     let st = run.wait(Duration::from_secs(60));
     let r = report(&run);
     assert!(

@@ -847,6 +847,11 @@ mod tests {
     //! Frames are written by hand from CiA 301, not produced by the codec under test.
     use super::*;
 
+    /// An instant `us` µs after time 0.
+    fn at(us: u64) -> Monotonic {
+        Monotonic::from_micros(us)
+    }
+
     fn frame(s: &str) -> CanFrame {
         let (id, data) = s.split_once('#').unwrap();
         let data: Vec<u8> = (0..data.len())
@@ -863,11 +868,9 @@ mod tests {
     #[test]
     fn expedited_upload() {
         let mut c = SdoClient::new();
-        let f = c
-            .start_upload(5, 0x1000, 0, Monotonic::from_micros(0))
-            .unwrap();
+        let f = c.start_upload(5, 0x1000, 0, at(0)).unwrap();
         assert_eq!(f.to_string(), "605#4000100000000000");
-        let step = c.handle(&frame("585#4300100092010200"), Monotonic::from_micros(100));
+        let step = c.handle(&frame("585#4300100092010200"), at(100));
         assert!(step.frames.is_empty());
         assert_eq!(
             step.completions,
@@ -884,9 +887,8 @@ mod tests {
     #[test]
     fn expedited_upload_without_size_takes_four_bytes() {
         let mut c = SdoClient::new();
-        c.start_upload(5, 0x6041, 0, Monotonic::from_micros(0))
-            .unwrap();
-        let step = c.handle(&frame("585#4241600037020000"), Monotonic::from_micros(1));
+        c.start_upload(5, 0x6041, 0, at(0)).unwrap();
+        let step = c.handle(&frame("585#4241600037020000"), at(1));
         assert_eq!(
             step.completions[0].result,
             Ok(Outcome::Upload(vec![0x37, 0x02, 0, 0]))
@@ -897,24 +899,23 @@ mod tests {
     fn expedited_download() {
         let mut c = SdoClient::new();
         let f = c
-            .start_download(5, 0x6040, 0, &[0x0F, 0x00], Monotonic::from_micros(0))
+            .start_download(5, 0x6040, 0, &[0x0F, 0x00], at(0))
             .unwrap();
         assert_eq!(f.to_string(), "605#2B4060000F000000");
-        let step = c.handle(&frame("585#6040600000000000"), Monotonic::from_micros(1));
+        let step = c.handle(&frame("585#6040600000000000"), at(1));
         assert_eq!(step.completions[0].result, Ok(Outcome::Download));
     }
 
     #[test]
     fn segmented_upload_without_size() {
         let mut c = SdoClient::new();
-        c.start_upload(5, 0x1008, 0, Monotonic::from_micros(0))
-            .unwrap();
-        let step = c.handle(&frame("585#4008100000000000"), Monotonic::from_micros(1));
+        c.start_upload(5, 0x1008, 0, at(0)).unwrap();
+        let step = c.handle(&frame("585#4008100000000000"), at(1));
         assert_eq!(strs(&step.frames), ["605#6000000000000000"]);
-        let step = c.handle(&frame("585#00757263616E2065"), Monotonic::from_micros(2));
+        let step = c.handle(&frame("585#00757263616E2065"), at(2));
         assert_eq!(strs(&step.frames), ["605#7000000000000000"]);
         // t = 1, 1 byte (n = 6 → 0x0C), c = 1: 0x1D.
-        let step = c.handle(&frame("585#1D6D000000000000"), Monotonic::from_micros(3));
+        let step = c.handle(&frame("585#1D6D000000000000"), at(3));
         assert!(step.frames.is_empty());
         assert_eq!(
             step.completions[0].result,
@@ -926,40 +927,31 @@ mod tests {
     fn segmented_download() {
         let mut c = SdoClient::new();
         let f = c
-            .start_download(
-                5,
-                0x2000,
-                1,
-                &[1, 2, 3, 4, 5, 6, 7, 8, 9],
-                Monotonic::from_micros(0),
-            )
+            .start_download(5, 0x2000, 1, &[1, 2, 3, 4, 5, 6, 7, 8, 9], at(0))
             .unwrap();
         assert_eq!(f.to_string(), "605#2100200109000000");
-        let step = c.handle(&frame("585#6000200100000000"), Monotonic::from_micros(1));
+        let step = c.handle(&frame("585#6000200100000000"), at(1));
         assert_eq!(strs(&step.frames), ["605#0001020304050607"]);
-        let step = c.handle(&frame("585#2000000000000000"), Monotonic::from_micros(2));
+        let step = c.handle(&frame("585#2000000000000000"), at(2));
         assert_eq!(strs(&step.frames), ["605#1B08090000000000"]);
-        let step = c.handle(&frame("585#3000000000000000"), Monotonic::from_micros(3));
+        let step = c.handle(&frame("585#3000000000000000"), at(3));
         assert_eq!(step.completions[0].result, Ok(Outcome::Download));
     }
 
     #[test]
     fn empty_download_is_segmented_with_empty_last_segment() {
         let mut c = SdoClient::new();
-        let f = c
-            .start_download(5, 0x2000, 1, &[], Monotonic::from_micros(0))
-            .unwrap();
+        let f = c.start_download(5, 0x2000, 1, &[], at(0)).unwrap();
         assert_eq!(f.to_string(), "605#2100200100000000");
-        let step = c.handle(&frame("585#6000200100000000"), Monotonic::from_micros(1));
+        let step = c.handle(&frame("585#6000200100000000"), at(1));
         assert_eq!(strs(&step.frames), ["605#0F00000000000000"]);
     }
 
     #[test]
     fn abort_from_device_is_a_device_answer() {
         let mut c = SdoClient::new();
-        c.start_upload(5, 0x6071, 0, Monotonic::from_micros(0))
-            .unwrap();
-        let step = c.handle(&frame("585#8071600000000206"), Monotonic::from_micros(1));
+        c.start_upload(5, 0x6071, 0, at(0)).unwrap();
+        let step = c.handle(&frame("585#8071600000000206"), at(1));
         assert!(step.frames.is_empty(), "never answer an abort");
         let err = step.completions[0].result.clone().unwrap_err();
         assert!(err.is_device_answer());
@@ -973,9 +965,8 @@ mod tests {
     #[test]
     fn wrong_mux_in_response() {
         let mut c = SdoClient::new();
-        c.start_upload(5, 0x1000, 0, Monotonic::from_micros(0))
-            .unwrap();
-        let step = c.handle(&frame("585#4318100001000000"), Monotonic::from_micros(1));
+        c.start_upload(5, 0x1000, 0, at(0)).unwrap();
+        let step = c.handle(&frame("585#4318100001000000"), at(1));
         assert_eq!(strs(&step.frames), ["605#8000100000000008"]);
         let err = step.completions[0].result.clone().unwrap_err();
         assert_eq!(
@@ -988,11 +979,10 @@ mod tests {
     #[test]
     fn toggle_error_in_upload_segment() {
         let mut c = SdoClient::new();
-        c.start_upload(5, 0x1008, 0, Monotonic::from_micros(0))
-            .unwrap();
-        c.handle(&frame("585#4108100014000000"), Monotonic::from_micros(1));
+        c.start_upload(5, 0x1008, 0, at(0)).unwrap();
+        c.handle(&frame("585#4108100014000000"), at(1));
         // First segment must have t = 0; server sends t = 1.
-        let step = c.handle(&frame("585#10757263616E2065"), Monotonic::from_micros(2));
+        let step = c.handle(&frame("585#10757263616E2065"), at(2));
         assert_eq!(strs(&step.frames), ["605#8008100000000305"]);
         assert!(matches!(
             step.completions[0].result,
@@ -1006,23 +996,20 @@ mod tests {
     #[test]
     fn malformed_responses() {
         let mut c = SdoClient::new();
-        c.start_upload(5, 0x1000, 0, Monotonic::from_micros(0))
-            .unwrap();
-        let step = c.handle(&frame("585#430010"), Monotonic::from_micros(1));
+        c.start_upload(5, 0x1000, 0, at(0)).unwrap();
+        let step = c.handle(&frame("585#430010"), at(1));
         assert_eq!(strs(&step.frames), ["605#8000100001000405"]);
         assert_eq!(c.counters().wrong_length, 1);
-        c.start_upload(5, 0x1000, 0, Monotonic::from_micros(2))
-            .unwrap();
-        let step = c.handle(&frame("585#E300100000000000"), Monotonic::from_micros(3));
+        c.start_upload(5, 0x1000, 0, at(2)).unwrap();
+        let step = c.handle(&frame("585#E300100000000000"), at(3));
         assert_eq!(strs(&step.frames), ["605#8000100001000405"]);
         // A download response to an upload request.
-        c.start_upload(5, 0x1000, 0, Monotonic::from_micros(4))
-            .unwrap();
-        let step = c.handle(&frame("585#6000100000000000"), Monotonic::from_micros(5));
+        c.start_upload(5, 0x1000, 0, at(4)).unwrap();
+        let step = c.handle(&frame("585#6000100000000000"), at(5));
         assert_eq!(strs(&step.frames), ["605#8000100001000405"]);
         assert_eq!(c.counters().invalid_command, 2);
         // Late response: counted, not answered.
-        let step = c.handle(&frame("585#4300100092010200"), Monotonic::from_micros(6));
+        let step = c.handle(&frame("585#4300100092010200"), at(6));
         assert!(step.frames.is_empty() && step.completions.is_empty());
         assert_eq!(c.counters().unexpected, 1);
     }
@@ -1030,14 +1017,10 @@ mod tests {
     #[test]
     fn timeout_is_not_an_abort() {
         let mut c = SdoClient::new();
-        c.start_upload(5, 0x1000, 0, Monotonic::from_micros(0))
-            .unwrap();
-        assert_eq!(c.next_deadline(), Some(Monotonic::from_micros(500_000)));
-        assert!(c
-            .poll(Monotonic::from_micros(499_999))
-            .completions
-            .is_empty());
-        let step = c.poll(Monotonic::from_micros(500_000));
+        c.start_upload(5, 0x1000, 0, at(0)).unwrap();
+        assert_eq!(c.next_deadline(), Some(at(500_000)));
+        assert!(c.poll(at(499_999)).completions.is_empty());
+        let step = c.poll(at(500_000));
         assert_eq!(strs(&step.frames), ["605#8000100000000405"]);
         let err = step.completions[0].result.clone().unwrap_err();
         assert_eq!(
@@ -1058,12 +1041,10 @@ mod tests {
     #[test]
     fn one_transfer_per_node_many_nodes() {
         let mut c = SdoClient::new();
-        c.start_upload(1, 0x1000, 0, Monotonic::from_micros(0))
-            .unwrap();
-        c.start_upload(2, 0x1000, 0, Monotonic::from_micros(0))
-            .unwrap();
+        c.start_upload(1, 0x1000, 0, at(0)).unwrap();
+        c.start_upload(2, 0x1000, 0, at(0)).unwrap();
         assert_eq!(
-            c.start_upload(1, 0x6041, 0, Monotonic::from_micros(0)),
+            c.start_upload(1, 0x6041, 0, at(0)),
             Err(SdoError::Busy {
                 node: 1,
                 index: 0x1000,
@@ -1071,14 +1052,14 @@ mod tests {
             })
         );
         assert_eq!(
-            c.start_upload(0, 0x1000, 0, Monotonic::from_micros(0)),
+            c.start_upload(0, 0x1000, 0, at(0)),
             Err(SdoError::InvalidNode(0))
         );
         assert_eq!(
-            c.start_upload(128, 0x1000, 0, Monotonic::from_micros(0)),
+            c.start_upload(128, 0x1000, 0, at(0)),
             Err(SdoError::InvalidNode(128))
         );
-        let step = c.handle(&frame("582#4300100092010200"), Monotonic::from_micros(1));
+        let step = c.handle(&frame("582#4300100092010200"), at(1));
         assert_eq!(step.completions[0].node, 2);
         assert!(c.is_busy(1) && !c.is_busy(2));
     }
@@ -1086,11 +1067,10 @@ mod tests {
     #[test]
     fn size_mismatch_on_upload() {
         let mut c = SdoClient::new();
-        c.start_upload(5, 0x1008, 0, Monotonic::from_micros(0))
-            .unwrap();
-        c.handle(&frame("585#4108100014000000"), Monotonic::from_micros(1));
+        c.start_upload(5, 0x1008, 0, at(0)).unwrap();
+        c.handle(&frame("585#4108100014000000"), at(1));
         // Claims last after 7 of 20 bytes.
-        let step = c.handle(&frame("585#01757263616E2065"), Monotonic::from_micros(2));
+        let step = c.handle(&frame("585#01757263616E2065"), at(2));
         assert_eq!(strs(&step.frames), ["605#8008100010000706"]);
     }
 }

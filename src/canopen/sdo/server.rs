@@ -995,6 +995,11 @@ mod tests {
         step.frames.iter().map(|f| f.to_string()).collect()
     }
 
+    /// An instant `us` µs after time 0.
+    fn at(us: u64) -> Monotonic {
+        Monotonic::from_micros(us)
+    }
+
     fn server() -> (SdoServer, TestOd) {
         (SdoServer::new(5).unwrap(), TestOd::new())
     }
@@ -1002,11 +1007,7 @@ mod tests {
     #[test]
     fn expedited_upload_device_type() {
         let (mut s, mut od) = server();
-        let step = s.handle(
-            &frame("605#4000100000000000"),
-            Monotonic::from_micros(0),
-            &mut od,
-        );
+        let step = s.handle(&frame("605#4000100000000000"), at(0), &mut od);
         assert_eq!(frames(&step), ["585#4300100092010200"]);
         assert_eq!(
             step.events,
@@ -1021,11 +1022,7 @@ mod tests {
     #[test]
     fn expedited_download_controlword() {
         let (mut s, mut od) = server();
-        let step = s.handle(
-            &frame("605#2B4060000F000000"),
-            Monotonic::from_micros(0),
-            &mut od,
-        );
+        let step = s.handle(&frame("605#2B4060000F000000"), at(0), &mut od);
         assert_eq!(frames(&step), ["585#6040600000000000"]);
         assert_eq!(od.0[&(0x6040, 0)], vec![0x0F, 0x00]);
     }
@@ -1034,25 +1031,13 @@ mod tests {
     fn od_refusals_become_aborts() {
         let (mut s, mut od) = server();
         // Missing object 0x6071:00.
-        let step = s.handle(
-            &frame("605#4071600000000000"),
-            Monotonic::from_micros(0),
-            &mut od,
-        );
+        let step = s.handle(&frame("605#4071600000000000"), at(0), &mut od);
         assert_eq!(frames(&step), ["585#8071600000000206"]);
         // Wrong length to 0x6040 (4 bytes): 0x06070010.
-        let step = s.handle(
-            &frame("605#234060000F000000"),
-            Monotonic::from_micros(0),
-            &mut od,
-        );
+        let step = s.handle(&frame("605#234060000F000000"), at(0), &mut od);
         assert_eq!(frames(&step), ["585#8040600010000706"]);
         // Segmented download to a read-only object is refused at initiate: 0x06010002.
-        let step = s.handle(
-            &frame("605#2108100014000000"),
-            Monotonic::from_micros(0),
-            &mut od,
-        );
+        let step = s.handle(&frame("605#2108100014000000"), at(0), &mut od);
         assert_eq!(frames(&step), ["585#8008100002000106"]);
         assert!(!s.is_busy());
     }
@@ -1060,31 +1045,15 @@ mod tests {
     #[test]
     fn segmented_upload_device_name() {
         let (mut s, mut od) = server();
-        let step = s.handle(
-            &frame("605#4008100000000000"),
-            Monotonic::from_micros(0),
-            &mut od,
-        );
+        let step = s.handle(&frame("605#4008100000000000"), at(0), &mut od);
         assert_eq!(frames(&step), ["585#4108100014000000"]);
-        assert_eq!(step.deadline, Some(Monotonic::from_micros(1_000_000)));
+        assert_eq!(step.deadline, Some(at(1_000_000)));
         // "urcan e" / "mulated" / " drive" — t alternates, last has n = 1, c = 1.
-        let step = s.handle(
-            &frame("605#6000000000000000"),
-            Monotonic::from_micros(10),
-            &mut od,
-        );
+        let step = s.handle(&frame("605#6000000000000000"), at(10), &mut od);
         assert_eq!(frames(&step), ["585#00757263616E2065"]);
-        let step = s.handle(
-            &frame("605#7000000000000000"),
-            Monotonic::from_micros(20),
-            &mut od,
-        );
+        let step = s.handle(&frame("605#7000000000000000"), at(20), &mut od);
         assert_eq!(frames(&step), ["585#106D756C61746564"]);
-        let step = s.handle(
-            &frame("605#6000000000000000"),
-            Monotonic::from_micros(30),
-            &mut od,
-        );
+        let step = s.handle(&frame("605#6000000000000000"), at(30), &mut od);
         assert_eq!(frames(&step), ["585#0320647269766500"]);
         assert_eq!(
             step.events,
@@ -1100,17 +1069,9 @@ mod tests {
     fn segmented_download_written_once_complete() {
         let (mut s, mut od) = server();
         // 9 bytes to 0x2000:01: initiate 0x21 size 9.
-        let step = s.handle(
-            &frame("605#2100200109000000"),
-            Monotonic::from_micros(0),
-            &mut od,
-        );
+        let step = s.handle(&frame("605#2100200109000000"), at(0), &mut od);
         assert_eq!(frames(&step), ["585#6000200100000000"]);
-        let step = s.handle(
-            &frame("605#0001020304050607"),
-            Monotonic::from_micros(1),
-            &mut od,
-        );
+        let step = s.handle(&frame("605#0001020304050607"), at(1), &mut od);
         assert_eq!(frames(&step), ["585#2000000000000000"]);
         assert_eq!(
             od.0[&(0x2000, 1)],
@@ -1118,11 +1079,7 @@ mod tests {
             "not written before completion"
         );
         // t = 1, 2 bytes (n = 5), c = 1: 0x1B.
-        let step = s.handle(
-            &frame("605#1B08090000000000"),
-            Monotonic::from_micros(2),
-            &mut od,
-        );
+        let step = s.handle(&frame("605#1B08090000000000"), at(2), &mut od);
         assert_eq!(frames(&step), ["585#3000000000000000"]);
         assert_eq!(od.0[&(0x2000, 1)], (1..=9).collect::<Vec<u8>>());
     }
@@ -1131,21 +1088,9 @@ mod tests {
     fn python_canopen_unsized_download_with_empty_last_segment() {
         let (mut s, mut od) = server();
         // python-canopen without size: 0x20, then full segments, closed by 0x0F|t (no data).
-        s.handle(
-            &frame("605#2000200100000000"),
-            Monotonic::from_micros(0),
-            &mut od,
-        );
-        s.handle(
-            &frame("605#0001020304050607"),
-            Monotonic::from_micros(1),
-            &mut od,
-        );
-        let step = s.handle(
-            &frame("605#1F00000000000000"),
-            Monotonic::from_micros(2),
-            &mut od,
-        );
+        s.handle(&frame("605#2000200100000000"), at(0), &mut od);
+        s.handle(&frame("605#0001020304050607"), at(1), &mut od);
+        let step = s.handle(&frame("605#1F00000000000000"), at(2), &mut od);
         assert_eq!(frames(&step), ["585#3000000000000000"]);
         assert_eq!(od.0[&(0x2000, 1)], (1..=7).collect::<Vec<u8>>());
     }
@@ -1153,16 +1098,8 @@ mod tests {
     #[test]
     fn toggle_error_aborts() {
         let (mut s, mut od) = server();
-        s.handle(
-            &frame("605#4008100000000000"),
-            Monotonic::from_micros(0),
-            &mut od,
-        );
-        let step = s.handle(
-            &frame("605#7000000000000000"),
-            Monotonic::from_micros(1),
-            &mut od,
-        );
+        s.handle(&frame("605#4008100000000000"), at(0), &mut od);
+        let step = s.handle(&frame("605#7000000000000000"), at(1), &mut od);
         assert_eq!(frames(&step), ["585#8008100000000305"]);
         assert!(matches!(
             step.events[..],
@@ -1179,18 +1116,10 @@ mod tests {
     fn unknown_and_unexpected_commands_abort() {
         let (mut s, mut od) = server();
         // ccs = 7 is reserved.
-        let step = s.handle(
-            &frame("605#E000100000000000"),
-            Monotonic::from_micros(0),
-            &mut od,
-        );
+        let step = s.handle(&frame("605#E000100000000000"), at(0), &mut od);
         assert_eq!(frames(&step), ["585#8000000001000405"]);
         // Upload segment while idle.
-        let step = s.handle(
-            &frame("605#6000000000000000"),
-            Monotonic::from_micros(0),
-            &mut od,
-        );
+        let step = s.handle(&frame("605#6000000000000000"), at(0), &mut od);
         assert_eq!(frames(&step), ["585#8000000001000405"]);
         assert_eq!(s.counters().invalid_command, 2);
     }
@@ -1198,15 +1127,11 @@ mod tests {
     #[test]
     fn wrong_dlc_is_not_silent() {
         let (mut s, mut od) = server();
-        let step = s.handle(&frame("605#40001000"), Monotonic::from_micros(0), &mut od);
+        let step = s.handle(&frame("605#40001000"), at(0), &mut od);
         assert_eq!(frames(&step), ["585#8000000001000405"]);
         assert_eq!(s.counters().wrong_length, 1);
         // Other COB-IDs are not ours: ignored.
-        let step = s.handle(
-            &frame("606#4000100000000000"),
-            Monotonic::from_micros(0),
-            &mut od,
-        );
+        let step = s.handle(&frame("606#4000100000000000"), at(0), &mut od);
         assert!(step.frames.is_empty() && step.events.is_empty());
     }
 
@@ -1221,30 +1146,18 @@ mod tests {
         )
         .unwrap();
         let mut od = TestOd::new();
-        let step = s.handle(
-            &frame("605#A40810007F000000"),
-            Monotonic::from_micros(0),
-            &mut od,
-        );
+        let step = s.handle(&frame("605#A40810007F000000"), at(0), &mut od);
         assert_eq!(frames(&step), ["585#8008100001000405"]);
-        let step = s.handle(
-            &frame("605#C600200109000000"),
-            Monotonic::from_micros(0),
-            &mut od,
-        );
+        let step = s.handle(&frame("605#C600200109000000"), at(0), &mut od);
         assert_eq!(frames(&step), ["585#8000200101000405"]);
     }
 
     #[test]
     fn timeout_aborts_and_resets() {
         let (mut s, mut od) = server();
-        s.handle(
-            &frame("605#2100200109000000"),
-            Monotonic::from_micros(0),
-            &mut od,
-        );
-        assert!(s.poll(Monotonic::from_micros(999_999)).frames.is_empty());
-        let step = s.poll(Monotonic::from_micros(1_000_000));
+        s.handle(&frame("605#2100200109000000"), at(0), &mut od);
+        assert!(s.poll(at(999_999)).frames.is_empty());
+        let step = s.poll(at(1_000_000));
         assert_eq!(frames(&step), ["585#8000200100000405"]);
         assert_eq!(
             step.events,
@@ -1259,21 +1172,9 @@ mod tests {
     #[test]
     fn new_initiate_supersedes_running_transfer() {
         let (mut s, mut od) = server();
-        s.handle(
-            &frame("605#2100200109000000"),
-            Monotonic::from_micros(0),
-            &mut od,
-        );
-        s.handle(
-            &frame("605#0001020304050607"),
-            Monotonic::from_micros(1),
-            &mut od,
-        );
-        let step = s.handle(
-            &frame("605#4000100000000000"),
-            Monotonic::from_micros(2),
-            &mut od,
-        );
+        s.handle(&frame("605#2100200109000000"), at(0), &mut od);
+        s.handle(&frame("605#0001020304050607"), at(1), &mut od);
+        let step = s.handle(&frame("605#4000100000000000"), at(2), &mut od);
         assert_eq!(frames(&step), ["585#4300100092010200"]);
         assert_eq!(
             step.events[0],
@@ -1291,16 +1192,8 @@ mod tests {
     #[test]
     fn client_abort_is_not_answered() {
         let (mut s, mut od) = server();
-        s.handle(
-            &frame("605#4008100000000000"),
-            Monotonic::from_micros(0),
-            &mut od,
-        );
-        let step = s.handle(
-            &frame("605#8000000000000405"),
-            Monotonic::from_micros(1),
-            &mut od,
-        );
+        s.handle(&frame("605#4008100000000000"), at(0), &mut od);
+        let step = s.handle(&frame("605#8000000000000405"), at(1), &mut od);
         assert!(step.frames.is_empty());
         assert!(!s.is_busy());
         assert_eq!(s.counters().aborts_received, 1);
@@ -1310,16 +1203,8 @@ mod tests {
     fn size_mismatch_on_download() {
         let (mut s, mut od) = server();
         // Announces 9, sends 7 and claims last.
-        s.handle(
-            &frame("605#2100200109000000"),
-            Monotonic::from_micros(0),
-            &mut od,
-        );
-        let step = s.handle(
-            &frame("605#0101020304050607"),
-            Monotonic::from_micros(1),
-            &mut od,
-        );
+        s.handle(&frame("605#2100200109000000"), at(0), &mut od);
+        let step = s.handle(&frame("605#0101020304050607"), at(1), &mut od);
         assert_eq!(frames(&step), ["585#8000200110000706"]);
         assert_eq!(s.counters().size_errors, 1);
     }
@@ -1328,31 +1213,19 @@ mod tests {
     fn block_download_by_hand() {
         let (mut s, mut od) = server();
         // 9 bytes, CRC, size: C6 / response A4 blksize 7F.
-        let step = s.handle(
-            &frame("605#C600200109000000"),
-            Monotonic::from_micros(0),
-            &mut od,
-        );
+        let step = s.handle(&frame("605#C600200109000000"), at(0), &mut od);
         assert_eq!(frames(&step), ["585#A40020017F000000"]);
         assert!(s
-            .handle(
-                &frame("605#0101020304050607"),
-                Monotonic::from_micros(1),
-                &mut od
-            )
+            .handle(&frame("605#0101020304050607"), at(1), &mut od)
             .frames
             .is_empty());
         // Last segment seqno 2: 0x82; ack A2 ackseq 2 blksize 7F.
-        let step = s.handle(
-            &frame("605#8208090000000000"),
-            Monotonic::from_micros(2),
-            &mut od,
-        );
+        let step = s.handle(&frame("605#8208090000000000"), at(2), &mut od);
         assert_eq!(frames(&step), ["585#A2027F0000000000"]);
         // End: n = 5 → 0xC1 | 5<<2 = 0xD5, CRC of 01..09.
         let crc = crc16(&[1, 2, 3, 4, 5, 6, 7, 8, 9]).to_le_bytes();
         let end = format!("605#D5{:02X}{:02X}0000000000", crc[0], crc[1]);
-        let step = s.handle(&frame(&end), Monotonic::from_micros(3), &mut od);
+        let step = s.handle(&frame(&end), at(3), &mut od);
         assert_eq!(frames(&step), ["585#A100000000000000"]);
         assert_eq!(od.0[&(0x2000, 1)], (1..=9).collect::<Vec<u8>>());
     }
@@ -1360,26 +1233,10 @@ mod tests {
     #[test]
     fn block_download_bad_crc() {
         let (mut s, mut od) = server();
-        s.handle(
-            &frame("605#C600200109000000"),
-            Monotonic::from_micros(0),
-            &mut od,
-        );
-        s.handle(
-            &frame("605#0101020304050607"),
-            Monotonic::from_micros(1),
-            &mut od,
-        );
-        s.handle(
-            &frame("605#8208090000000000"),
-            Monotonic::from_micros(2),
-            &mut od,
-        );
-        let step = s.handle(
-            &frame("605#D500000000000000"),
-            Monotonic::from_micros(3),
-            &mut od,
-        );
+        s.handle(&frame("605#C600200109000000"), at(0), &mut od);
+        s.handle(&frame("605#0101020304050607"), at(1), &mut od);
+        s.handle(&frame("605#8208090000000000"), at(2), &mut od);
+        let step = s.handle(&frame("605#D500000000000000"), at(3), &mut od);
         assert_eq!(frames(&step), ["585#8000200104000405"]);
         assert_eq!(s.counters().block_errors, 1);
     }
@@ -1388,17 +1245,9 @@ mod tests {
     fn block_upload_by_hand() {
         let (mut s, mut od) = server();
         // Initiate: A4 blksize 7F pst 0 → C6 size 20.
-        let step = s.handle(
-            &frame("605#A40810007F000000"),
-            Monotonic::from_micros(0),
-            &mut od,
-        );
+        let step = s.handle(&frame("605#A40810007F000000"), at(0), &mut od);
         assert_eq!(frames(&step), ["585#C608100014000000"]);
-        let step = s.handle(
-            &frame("605#A300000000000000"),
-            Monotonic::from_micros(1),
-            &mut od,
-        );
+        let step = s.handle(&frame("605#A300000000000000"), at(1), &mut od);
         assert_eq!(
             frames(&step),
             [
@@ -1407,22 +1256,14 @@ mod tests {
                 "585#8320647269766500"
             ]
         );
-        let step = s.handle(
-            &frame("605#A2037F0000000000"),
-            Monotonic::from_micros(2),
-            &mut od,
-        );
+        let step = s.handle(&frame("605#A2037F0000000000"), at(2), &mut od);
         let crc = crc16(b"urcan emulated drive").to_le_bytes();
         // End: n = 1 → 0xC1 | 1<<2 = 0xC5.
         assert_eq!(
             frames(&step),
             [format!("585#C5{:02X}{:02X}0000000000", crc[0], crc[1])]
         );
-        let step = s.handle(
-            &frame("605#A100000000000000"),
-            Monotonic::from_micros(3),
-            &mut od,
-        );
+        let step = s.handle(&frame("605#A100000000000000"), at(3), &mut od);
         assert!(step.frames.is_empty());
         assert_eq!(
             step.events,
@@ -1439,49 +1280,25 @@ mod tests {
         let (mut s, mut od) = server();
         // download(0x2000, 1, b"") → segmented, size 0, one empty last segment.
         assert_eq!(
-            frames(&s.handle(
-                &frame("605#2100200100000000"),
-                Monotonic::from_micros(0),
-                &mut od
-            )),
+            frames(&s.handle(&frame("605#2100200100000000"), at(0), &mut od)),
             ["585#6000200100000000"]
         );
         assert_eq!(
-            frames(&s.handle(
-                &frame("605#0F00000000000000"),
-                Monotonic::from_micros(1),
-                &mut od
-            )),
+            frames(&s.handle(&frame("605#0F00000000000000"), at(1), &mut od)),
             ["585#2000000000000000"]
         );
         // open(0x1008, 0, "rb", block_transfer=True): CRC requested, blksize 127, pst 0.
-        let step = s.handle(
-            &frame("605#A40810007F000000"),
-            Monotonic::from_micros(2),
-            &mut od,
-        );
+        let step = s.handle(&frame("605#A40810007F000000"), at(2), &mut od);
         assert_eq!(frames(&step), ["585#C608100014000000"]);
         assert_eq!(
-            s.handle(
-                &frame("605#A300000000000000"),
-                Monotonic::from_micros(3),
-                &mut od
-            )
-            .frames
-            .len(),
+            s.handle(&frame("605#A300000000000000"), at(3), &mut od)
+                .frames
+                .len(),
             3
         );
-        let step = s.handle(
-            &frame("605#A2037F0000000000"),
-            Monotonic::from_micros(4),
-            &mut od,
-        );
+        let step = s.handle(&frame("605#A2037F0000000000"), at(4), &mut od);
         assert_eq!(step.frames[0].data()[0], 0xC5);
-        let step = s.handle(
-            &frame("605#A100000000000000"),
-            Monotonic::from_micros(5),
-            &mut od,
-        );
+        let step = s.handle(&frame("605#A100000000000000"), at(5), &mut od);
         assert!(step.frames.is_empty());
         assert_eq!(s.counters().protocol_errors(), 0);
         assert_eq!(s.counters().completed, 2);
@@ -1491,11 +1308,7 @@ mod tests {
     fn block_upload_pst_switches_to_normal_upload() {
         let (mut s, mut od) = server();
         // pst = 4 and the object is 4 bytes: expedited answer.
-        let step = s.handle(
-            &frame("605#A40010007F040000"),
-            Monotonic::from_micros(0),
-            &mut od,
-        );
+        let step = s.handle(&frame("605#A40010007F040000"), at(0), &mut od);
         assert_eq!(frames(&step), ["585#4300100092010200"]);
     }
 }
