@@ -294,6 +294,11 @@ mod tests {
     use super::*;
     use proptest::prelude::*;
 
+    /// An instant `us` µs after time 0.
+    fn at(us: u64) -> Monotonic {
+        Monotonic::from_micros(us)
+    }
+
     fn n(v: u8) -> NodeId {
         NodeId::new(v).unwrap()
     }
@@ -364,30 +369,22 @@ mod tests {
 
     #[test]
     fn producer_schedule() {
-        let mut p = HeartbeatProducer::new(n(3), 100, Monotonic::from_micros(0));
-        assert_eq!(p.next_deadline(), Some(Monotonic::from_micros(100_000)));
-        assert_eq!(
-            p.poll(Monotonic::from_micros(99_999), NmtState::PreOperational),
-            None
-        );
-        let f = p
-            .poll(Monotonic::from_micros(100_000), NmtState::PreOperational)
-            .unwrap();
+        let mut p = HeartbeatProducer::new(n(3), 100, at(0));
+        assert_eq!(p.next_deadline(), Some(at(100_000)));
+        assert_eq!(p.poll(at(99_999), NmtState::PreOperational), None);
+        let f = p.poll(at(100_000), NmtState::PreOperational).unwrap();
         assert_eq!(f.to_string(), "703#7F");
-        assert_eq!(p.next_deadline(), Some(Monotonic::from_micros(200_000)));
+        assert_eq!(p.next_deadline(), Some(at(200_000)));
         assert_eq!(
-            p.poll(Monotonic::from_micros(250_000), NmtState::Operational)
+            p.poll(at(250_000), NmtState::Operational)
                 .unwrap()
                 .to_string(),
             "703#05"
         );
-        assert_eq!(p.next_deadline(), Some(Monotonic::from_micros(300_000)));
-        p.set_period(0, Monotonic::from_micros(300_000));
+        assert_eq!(p.next_deadline(), Some(at(300_000)));
+        p.set_period(0, at(300_000));
         assert_eq!(p.next_deadline(), None);
-        assert_eq!(
-            p.poll(Monotonic::from_micros(1_000_000), NmtState::Operational),
-            None
-        );
+        assert_eq!(p.poll(at(1_000_000), NmtState::Operational), None);
     }
 
     #[test]
@@ -399,37 +396,34 @@ mod tests {
         });
         // Not yet heard: no deadline, no timeout.
         assert_eq!(c.next_deadline(), None);
-        assert!(c.poll(Monotonic::from_micros(10_000_000)).is_empty());
+        assert!(c.poll(at(10_000_000)).is_empty());
 
         assert_eq!(
-            c.on_frame(&frame(0x702, &[0x00]), Monotonic::from_micros(0)),
+            c.on_frame(&frame(0x702, &[0x00]), at(0)),
             Ok(Some(HeartbeatEvent::BootUp(n(2))))
         );
         assert_eq!(
-            c.on_frame(&frame(0x702, &[0x7F]), Monotonic::from_micros(1_000)),
+            c.on_frame(&frame(0x702, &[0x7F]), at(1_000)),
             Ok(Some(HeartbeatEvent::StateChanged {
                 node: n(2),
                 from: Some(NmtState::BootUp),
                 to: NmtState::PreOperational
             }))
         );
-        assert_eq!(c.next_deadline(), Some(Monotonic::from_micros(151_000)));
+        assert_eq!(c.next_deadline(), Some(at(151_000)));
+        assert_eq!(c.on_frame(&frame(0x702, &[0x7F]), at(100_000)), Ok(None));
+        assert!(c.poll(at(249_999)).is_empty());
         assert_eq!(
-            c.on_frame(&frame(0x702, &[0x7F]), Monotonic::from_micros(100_000)),
-            Ok(None)
-        );
-        assert!(c.poll(Monotonic::from_micros(249_999)).is_empty());
-        assert_eq!(
-            c.poll(Monotonic::from_micros(250_000)),
+            c.poll(at(250_000)),
             vec![HeartbeatEvent::Timeout {
                 node: n(2),
                 last_state: Some(NmtState::PreOperational)
             }]
         );
         // Reported once.
-        assert!(c.poll(Monotonic::from_micros(900_000)).is_empty());
+        assert!(c.poll(at(900_000)).is_empty());
         assert_eq!(
-            c.on_frame(&frame(0x702, &[0x05]), Monotonic::from_micros(1_000_000)),
+            c.on_frame(&frame(0x702, &[0x05]), at(1_000_000)),
             Ok(Some(HeartbeatEvent::Resumed {
                 node: n(2),
                 state: NmtState::Operational
@@ -437,17 +431,9 @@ mod tests {
         );
         assert_eq!(c.state(n(2)), Some(NmtState::Operational));
         // Unmonitored node and other frames are ignored; malformed heartbeats are errors.
-        assert_eq!(
-            c.on_frame(&frame(0x703, &[0x05]), Monotonic::from_micros(0)),
-            Ok(None)
-        );
-        assert_eq!(
-            c.on_frame(&frame(0x182, &[0x05]), Monotonic::from_micros(0)),
-            Ok(None)
-        );
-        assert!(c
-            .on_frame(&frame(0x702, &[0x05, 0x00]), Monotonic::from_micros(0))
-            .is_err());
+        assert_eq!(c.on_frame(&frame(0x703, &[0x05]), at(0)), Ok(None));
+        assert_eq!(c.on_frame(&frame(0x182, &[0x05]), at(0)), Ok(None));
+        assert!(c.on_frame(&frame(0x702, &[0x05, 0x00]), at(0)).is_err());
     }
 
     fn any_state() -> impl Strategy<Value = NmtState> {

@@ -337,6 +337,11 @@ mod tests {
     use crate::canopen::od::{Access, Entry, Object};
     use proptest::prelude::*;
 
+    /// An instant `us` µs after time 0.
+    fn at(us: u64) -> Monotonic {
+        Monotonic::from_micros(us)
+    }
+
     fn var(od: &mut ObjectDictionary, index: u16, v: Value) {
         od.insert(
             index,
@@ -482,62 +487,54 @@ mod tests {
 
     #[test]
     fn cyclic_sync_schedule() {
-        let mut s = TpdoScheduler::new(3, 0, 0, Monotonic::from_micros(0)).unwrap();
-        let sent: Vec<bool> = (0..7)
-            .map(|i| s.on_sync(Monotonic::from_micros(i * 2000), &[1]))
-            .collect();
+        let mut s = TpdoScheduler::new(3, 0, 0, at(0)).unwrap();
+        let sent: Vec<bool> = (0..7).map(|i| s.on_sync(at(i * 2000), &[1])).collect();
         assert_eq!(sent, [false, false, true, false, false, true, false]);
-        assert!(!s.poll(Monotonic::from_micros(100_000), &[2]));
+        assert!(!s.poll(at(100_000), &[2]));
         assert_eq!(s.next_deadline(), None);
 
-        let mut every = TpdoScheduler::new(1, 0, 0, Monotonic::from_micros(0)).unwrap();
-        assert!((0..5).all(|i| every.on_sync(Monotonic::from_micros(i), &[0])));
+        let mut every = TpdoScheduler::new(1, 0, 0, at(0)).unwrap();
+        assert!((0..5).all(|i| every.on_sync(at(i), &[0])));
     }
 
     #[test]
     fn acyclic_sync_schedule() {
-        let mut s = TpdoScheduler::new(0, 0, 0, Monotonic::from_micros(0)).unwrap();
-        assert!(s.on_sync(Monotonic::from_micros(0), &[1]));
-        assert!(!s.on_sync(Monotonic::from_micros(1), &[1]));
-        assert!(s.on_sync(Monotonic::from_micros(2), &[2]));
+        let mut s = TpdoScheduler::new(0, 0, 0, at(0)).unwrap();
+        assert!(s.on_sync(at(0), &[1]));
+        assert!(!s.on_sync(at(1), &[1]));
+        assert!(s.on_sync(at(2), &[2]));
         s.request();
-        assert!(s.on_sync(Monotonic::from_micros(3), &[2]));
+        assert!(s.on_sync(at(3), &[2]));
         // Compared by length as well as bytes: a shorter or longer payload is a change.
-        assert!(s.on_sync(Monotonic::from_micros(4), &[2, 0]));
-        assert!(s.on_sync(Monotonic::from_micros(5), &[2]));
-        assert!(!s.on_sync(Monotonic::from_micros(6), &[2]));
-        assert!(s.on_sync(Monotonic::from_micros(7), &[]));
-        assert!(!s.on_sync(Monotonic::from_micros(8), &[]));
+        assert!(s.on_sync(at(4), &[2, 0]));
+        assert!(s.on_sync(at(5), &[2]));
+        assert!(!s.on_sync(at(6), &[2]));
+        assert!(s.on_sync(at(7), &[]));
+        assert!(!s.on_sync(at(8), &[]));
     }
 
     #[test]
     fn event_schedule_with_inhibit_and_timer() {
         // Inhibit 10 ms (100 × 100 µs), event timer 50 ms.
-        let mut s = TpdoScheduler::new(255, 100, 50, Monotonic::from_micros(0)).unwrap();
-        assert_eq!(s.next_deadline(), Some(Monotonic::from_micros(50_000)));
+        let mut s = TpdoScheduler::new(255, 100, 50, at(0)).unwrap();
+        assert_eq!(s.next_deadline(), Some(at(50_000)));
+        assert!(s.poll(at(1_000), &[1]), "first payload is a change");
+        assert!(!s.poll(at(2_000), &[1]), "unchanged");
+        assert!(!s.poll(at(5_000), &[2]), "changed but inhibited");
+        assert_eq!(s.next_deadline(), Some(at(11_000)));
+        assert!(s.poll(at(11_000), &[2]));
+        assert_eq!(s.next_deadline(), Some(at(61_000)));
+        assert!(!s.poll(at(60_999), &[2]));
+        assert!(s.poll(at(61_000), &[2]), "event timer");
         assert!(
-            s.poll(Monotonic::from_micros(1_000), &[1]),
-            "first payload is a change"
-        );
-        assert!(!s.poll(Monotonic::from_micros(2_000), &[1]), "unchanged");
-        assert!(
-            !s.poll(Monotonic::from_micros(5_000), &[2]),
-            "changed but inhibited"
-        );
-        assert_eq!(s.next_deadline(), Some(Monotonic::from_micros(11_000)));
-        assert!(s.poll(Monotonic::from_micros(11_000), &[2]));
-        assert_eq!(s.next_deadline(), Some(Monotonic::from_micros(61_000)));
-        assert!(!s.poll(Monotonic::from_micros(60_999), &[2]));
-        assert!(s.poll(Monotonic::from_micros(61_000), &[2]), "event timer");
-        assert!(
-            !s.on_sync(Monotonic::from_micros(61_500), &[3]),
+            !s.on_sync(at(61_500), &[3]),
             "SYNC does not trigger event PDOs"
         );
         assert!(matches!(
-            TpdoScheduler::new(252, 0, 0, Monotonic::from_micros(0)),
+            TpdoScheduler::new(252, 0, 0, at(0)),
             Err(PdoError::InvalidTransmissionType(252))
         ));
-        assert!(TpdoScheduler::new(241, 0, 0, Monotonic::from_micros(0)).is_err());
+        assert!(TpdoScheduler::new(241, 0, 0, at(0)).is_err());
     }
 
     fn any_value() -> impl Strategy<Value = Value> {

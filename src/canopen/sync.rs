@@ -130,6 +130,11 @@ mod tests {
     use super::*;
     use proptest::prelude::*;
 
+    /// An instant `us` µs after time 0.
+    fn at(us: u64) -> Monotonic {
+        Monotonic::from_micros(us)
+    }
+
     #[test]
     fn frames_by_hand() {
         assert_eq!(Sync { counter: None }.encode().to_string(), "080#");
@@ -148,44 +153,38 @@ mod tests {
         assert_eq!(Sync::decode(&f), Err(SyncError::CounterOutOfRange(241)));
         let f = CanFrame::new(0x81, &[]).unwrap();
         assert_eq!(Sync::decode(&f), Err(SyncError::WrongId(0x81)));
+        assert_eq!(SyncProducer::new(0, 0, at(0)), Err(SyncError::ZeroPeriod));
         assert_eq!(
-            SyncProducer::new(0, 0, Monotonic::from_micros(0)),
-            Err(SyncError::ZeroPeriod)
-        );
-        assert_eq!(
-            SyncProducer::new(1, 1, Monotonic::from_micros(0)),
+            SyncProducer::new(1, 1, at(0)),
             Err(SyncError::InvalidOverflow(1))
         );
         assert_eq!(
-            SyncProducer::new(1, 241, Monotonic::from_micros(0)),
+            SyncProducer::new(1, 241, at(0)),
             Err(SyncError::InvalidOverflow(241))
         );
     }
 
     #[test]
     fn producer_without_counter() {
-        let mut p = SyncProducer::new(2000, 0, Monotonic::from_micros(1000)).unwrap();
-        assert_eq!(p.poll(Monotonic::from_micros(999)), None);
-        assert_eq!(
-            p.poll(Monotonic::from_micros(1000)).unwrap().to_string(),
-            "080#"
-        );
-        assert_eq!(p.next_deadline(), Monotonic::from_micros(3000));
-        assert_eq!(p.poll(Monotonic::from_micros(2999)), None);
+        let mut p = SyncProducer::new(2000, 0, at(1000)).unwrap();
+        assert_eq!(p.poll(at(999)), None);
+        assert_eq!(p.poll(at(1000)).unwrap().to_string(), "080#");
+        assert_eq!(p.next_deadline(), at(3000));
+        assert_eq!(p.poll(at(2999)), None);
         // Late by 500 µs: still on the 2 ms grid afterwards.
-        assert!(p.poll(Monotonic::from_micros(3500)).is_some());
-        assert_eq!(p.next_deadline(), Monotonic::from_micros(5000));
+        assert!(p.poll(at(3500)).is_some());
+        assert_eq!(p.next_deadline(), at(5000));
         // Late by more than two periods: one SYNC, then back on the grid.
-        assert!(p.poll(Monotonic::from_micros(10_100)).is_some());
-        assert_eq!(p.next_deadline(), Monotonic::from_micros(11_000));
-        assert_eq!(p.poll(Monotonic::from_micros(10_200)), None);
+        assert!(p.poll(at(10_100)).is_some());
+        assert_eq!(p.next_deadline(), at(11_000));
+        assert_eq!(p.poll(at(10_200)), None);
     }
 
     #[test]
     fn producer_counter_wraps_at_overflow() {
-        let mut p = SyncProducer::new(10, 3, Monotonic::from_micros(0)).unwrap();
+        let mut p = SyncProducer::new(10, 3, at(0)).unwrap();
         let got: Vec<String> = (0..7)
-            .map(|i| p.poll(Monotonic::from_micros(i * 10)).unwrap().to_string())
+            .map(|i| p.poll(at(i * 10)).unwrap().to_string())
             .collect();
         assert_eq!(
             got,

@@ -188,6 +188,11 @@ impl DriverClock {
 mod tests {
     use super::*;
 
+    /// An instant `us` µs after time 0.
+    fn at(us: u64) -> Monotonic {
+        Monotonic::from_micros(us)
+    }
+
     #[test]
     fn parses_and_prints() {
         for p in [Pacing::Wall, Pacing::Bus] {
@@ -203,18 +208,15 @@ mod tests {
     async fn bus_pacing_jumps_to_deadlines_no_faster_than_the_wall() {
         let mut c = DriverClock::new(Pacing::Bus, DEFAULT_STALL_LIMIT);
         let t0 = c.epoch();
-        let at = c.wake_at(Some(Monotonic::from_micros(2000)), None);
-        assert_eq!(at - t0, Duration::from_micros(2000));
-        tokio::time::sleep_until(at + Duration::from_micros(700)).await;
+        let woke = c.wake_at(Some(at(2000)), None);
+        assert_eq!(woke - t0, Duration::from_micros(2000));
+        tokio::time::sleep_until(woke + Duration::from_micros(700)).await;
         // Woken late: the master still sees the deadline itself.
-        assert_eq!(
-            c.fire(Some(Monotonic::from_micros(2000))),
-            Monotonic::from_micros(2000)
-        );
-        assert_eq!(c.now(), Monotonic::from_micros(2000));
+        assert_eq!(c.fire(Some(at(2000))), at(2000));
+        assert_eq!(c.now(), at(2000));
         // No catch-up drift: the next deadline keeps to the original anchor.
         assert_eq!(
-            c.wake_at(Some(Monotonic::from_micros(4000)), None) - t0,
+            c.wake_at(Some(at(4000)), None) - t0,
             Duration::from_micros(4000)
         );
     }
@@ -222,39 +224,24 @@ mod tests {
     #[tokio::test(start_paused = true)]
     async fn bus_pacing_holds_a_cycle_until_its_tpdos_or_the_limit() {
         let mut c = DriverClock::new(Pacing::Bus, Duration::from_millis(300));
-        c.fire(Some(Monotonic::from_micros(2000)));
+        c.fire(Some(at(2000)));
         // The cycle's TPDOs are due by 3500: the deadline at 3500 is held...
-        let held = c.wake_at(
-            Some(Monotonic::from_micros(3500)),
-            Some(Monotonic::from_micros(3500)),
-        );
+        let held = c.wake_at(Some(at(3500)), Some(at(3500)));
         assert_eq!(held - Instant::now(), Duration::from_millis(300));
         tokio::time::sleep(Duration::from_millis(100)).await;
         // ... the same wake-up while still waiting ...
-        assert_eq!(
-            c.wake_at(
-                Some(Monotonic::from_micros(3500)),
-                Some(Monotonic::from_micros(3500))
-            ),
-            held
-        );
+        assert_eq!(c.wake_at(Some(at(3500)), Some(at(3500))), held);
         assert_eq!(c.holds, 1);
         // ... the frames arrive: the next deadline is paced from now, not from the anchor.
-        let next = c.wake_at(Some(Monotonic::from_micros(4000)), None);
+        let next = c.wake_at(Some(at(4000)), None);
         assert_eq!(next - Instant::now(), Duration::from_micros(2000));
         assert_eq!(c.held_total, Duration::from_millis(100));
         assert_eq!(c.expired, 0);
         // A hold that runs out lets the master count the miss.
-        c.fire(Some(Monotonic::from_micros(4000)));
-        let at = c.wake_at(
-            Some(Monotonic::from_micros(5500)),
-            Some(Monotonic::from_micros(5500)),
-        );
-        tokio::time::sleep_until(at).await;
-        assert_eq!(
-            c.fire(Some(Monotonic::from_micros(5500))),
-            Monotonic::from_micros(5500)
-        );
+        c.fire(Some(at(4000)));
+        let woke = c.wake_at(Some(at(5500)), Some(at(5500)));
+        tokio::time::sleep_until(woke).await;
+        assert_eq!(c.fire(Some(at(5500))), at(5500));
         assert_eq!(c.expired, 1);
     }
 
@@ -263,16 +250,10 @@ mod tests {
         let mut c = DriverClock::new(Pacing::Wall, DEFAULT_STALL_LIMIT);
         let t0 = c.epoch();
         assert_eq!(
-            c.wake_at(
-                Some(Monotonic::from_micros(3000)),
-                Some(Monotonic::from_micros(1000))
-            ) - t0,
+            c.wake_at(Some(at(3000)), Some(at(1000))) - t0,
             Duration::from_micros(3000)
         );
         tokio::time::sleep(Duration::from_millis(5)).await;
-        assert_eq!(
-            c.fire(Some(Monotonic::from_micros(3000))),
-            Monotonic::from_micros(5000)
-        );
+        assert_eq!(c.fire(Some(at(3000))), at(5000));
     }
 }

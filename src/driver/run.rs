@@ -472,6 +472,13 @@ mod tests {
             .collect()
     }
 
+    /// Where the first poll is among what the peer saw.
+    fn first_poll(seen: &[Seen]) -> usize {
+        seen.iter()
+            .position(|s| matches!(s, Seen::Poll(_)))
+            .expect("the peer was polled")
+    }
+
     /// Deadlines fire in order, each polled at its own time on the bus-paced clock, and the
     /// run ends when the peer is finished.
     #[tokio::test(start_paused = true)]
@@ -506,11 +513,7 @@ mod tests {
         drive(&mut peer, &end, &mut clock, std::future::pending(), None)
             .await
             .unwrap();
-        let first_poll = peer
-            .seen
-            .iter()
-            .position(|s| matches!(s, Seen::Poll(_)))
-            .unwrap();
+        let first_poll = first_poll(&peer.seen);
         assert_eq!(first_poll, 10, "{:?}", peer.seen);
         assert!(peer.seen[..10].iter().all(|s| matches!(s, Seen::Frame(_))));
     }
@@ -530,11 +533,7 @@ mod tests {
         drive(&mut peer, &end, &mut clock, std::future::pending(), None)
             .await
             .unwrap();
-        let first_poll = peer
-            .seen
-            .iter()
-            .position(|s| matches!(s, Seen::Poll(_)))
-            .unwrap();
+        let first_poll = first_poll(&peer.seen);
         assert_eq!(first_poll, MAX_FRAMES_IN_ROW as usize, "{:?}", peer.seen);
     }
 

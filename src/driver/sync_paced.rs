@@ -74,44 +74,28 @@ impl SyncPacedClock {
 mod tests {
     use super::*;
 
+    /// An instant `us` µs after time 0.
+    fn at(us: u64) -> Monotonic {
+        Monotonic::from_micros(us)
+    }
+
     #[test]
     fn wall_clock_before_any_sync() {
         let mut c = SyncPacedClock::new(2000);
-        assert_eq!(
-            c.now(Monotonic::from_micros(123_456)),
-            Monotonic::from_micros(123_456)
-        );
+        assert_eq!(c.now(at(123_456)), at(123_456));
     }
 
     #[test]
     fn one_period_per_sync_when_syncs_come_slowly() {
         let mut c = SyncPacedClock::new(2000);
-        assert_eq!(
-            c.on_sync(Monotonic::from_micros(10_000)),
-            Monotonic::from_micros(10_000)
-        );
+        assert_eq!(c.on_sync(at(10_000)), at(10_000));
         // Between SYNCs: the wall, for at most a period.
-        assert_eq!(
-            c.now(Monotonic::from_micros(10_500)),
-            Monotonic::from_micros(10_500)
-        );
-        assert_eq!(
-            c.now(Monotonic::from_micros(15_000)),
-            Monotonic::from_micros(11_999)
-        );
+        assert_eq!(c.now(at(10_500)), at(10_500));
+        assert_eq!(c.now(at(15_000)), at(11_999));
         // SYNCs every 5 ms of wall: the clock still advances 2 ms per SYNC.
-        assert_eq!(
-            c.on_sync(Monotonic::from_micros(15_000)),
-            Monotonic::from_micros(12_000)
-        );
-        assert_eq!(
-            c.on_sync(Monotonic::from_micros(20_000)),
-            Monotonic::from_micros(14_000)
-        );
-        assert_eq!(
-            c.now(Monotonic::from_micros(20_700)),
-            Monotonic::from_micros(14_700)
-        );
+        assert_eq!(c.on_sync(at(15_000)), at(12_000));
+        assert_eq!(c.on_sync(at(20_000)), at(14_000));
+        assert_eq!(c.now(at(20_700)), at(14_700));
     }
 
     #[test]
@@ -119,24 +103,21 @@ mod tests {
         let mut c = SyncPacedClock::new(2000);
         let mut t = Monotonic::ZERO;
         for k in 0..100u64 {
-            t = c.on_sync(Monotonic::from_micros(50_000 + 2000 * k));
+            t = c.on_sync(at(50_000 + 2000 * k));
         }
-        assert_eq!(t, Monotonic::from_micros(50_000 + 2000 * 99));
+        assert_eq!(t, at(50_000 + 2000 * 99));
     }
 
     #[test]
     fn follows_the_wall_again_when_syncs_stop_and_never_goes_back() {
         let mut c = SyncPacedClock::new(2000);
-        c.on_sync(Monotonic::from_micros(0));
-        assert_eq!(
-            c.now(Monotonic::from_micros(500_000)),
-            Monotonic::from_micros(1999)
-        );
-        let late = c.now(Monotonic::from_micros(3_000_000));
-        assert_eq!(late, Monotonic::from_micros(1999) + 2_000_000);
-        assert!(c.now(Monotonic::from_micros(3_000_001)) > late);
+        c.on_sync(at(0));
+        assert_eq!(c.now(at(500_000)), at(1999));
+        let late = c.now(at(3_000_000));
+        assert_eq!(late, at(1999) + 2_000_000);
+        assert!(c.now(at(3_000_001)) > late);
         // A SYNC after the gap starts from the clock's time, not below it.
-        let s = c.on_sync(Monotonic::from_micros(3_000_010));
+        let s = c.on_sync(at(3_000_010));
         assert!(s >= late, "{s} < {late}");
     }
 }

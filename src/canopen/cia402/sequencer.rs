@@ -88,55 +88,51 @@ mod tests {
     use super::*;
     use proptest::prelude::*;
 
+    /// An instant `us` µs after time 0.
+    fn at(us: u64) -> Monotonic {
+        Monotonic::from_micros(us)
+    }
+
     #[test]
     fn controlwords_by_hand() {
         let mut s = Sequencer::new(400_000);
-        assert_eq!(s.step(0x0250, Monotonic::from_micros(0)).0, 0x0006);
-        assert_eq!(s.step(0x0231, Monotonic::from_micros(1)).0, 0x0007);
-        assert_eq!(s.step(0x0233, Monotonic::from_micros(2)).0, 0x000F);
-        assert_eq!(
-            s.step(0x0237, Monotonic::from_micros(3)),
-            (0x000F, Progress::Reached)
-        );
-        assert_eq!(s.step(0x0217, Monotonic::from_micros(4)).0, 0x0000);
+        assert_eq!(s.step(0x0250, at(0)).0, 0x0006);
+        assert_eq!(s.step(0x0231, at(1)).0, 0x0007);
+        assert_eq!(s.step(0x0233, at(2)).0, 0x000F);
+        assert_eq!(s.step(0x0237, at(3)), (0x000F, Progress::Reached));
+        assert_eq!(s.step(0x0217, at(4)).0, 0x0000);
         // Fault: 0x0000 first, then the 0x0080 edge, and again if the drive stays in Fault.
         let mut s = Sequencer::new(400_000);
-        assert_eq!(s.step(0x0218, Monotonic::from_micros(0)).0, 0x0000);
-        assert_eq!(s.step(0x0218, Monotonic::from_micros(1)).0, 0x0080);
-        assert_eq!(s.step(0x0218, Monotonic::from_micros(2)).0, 0x0000);
-        assert_eq!(s.step(0x0218, Monotonic::from_micros(3)).0, 0x0080);
-        assert_eq!(
-            s.step(0x0001, Monotonic::from_micros(4)),
-            (0x0000, Progress::Pending(None))
-        );
+        assert_eq!(s.step(0x0218, at(0)).0, 0x0000);
+        assert_eq!(s.step(0x0218, at(1)).0, 0x0080);
+        assert_eq!(s.step(0x0218, at(2)).0, 0x0000);
+        assert_eq!(s.step(0x0218, at(3)).0, 0x0080);
+        assert_eq!(s.step(0x0001, at(4)), (0x0000, Progress::Pending(None)));
     }
 
     #[test]
     fn timeout() {
         let mut s = Sequencer::new(400_000);
         assert_eq!(
-            s.step(0x0000, Monotonic::from_micros(1_000)).1,
+            s.step(0x0000, at(1_000)).1,
             Progress::Pending(Some(DriveState::NotReadyToSwitchOn))
         );
         assert_eq!(
-            s.step(0x0000, Monotonic::from_micros(400_999)).1,
+            s.step(0x0000, at(400_999)).1,
             Progress::Pending(Some(DriveState::NotReadyToSwitchOn))
         );
         assert_eq!(
-            s.step(0x0000, Monotonic::from_micros(401_000)).1,
+            s.step(0x0000, at(401_000)).1,
             Progress::TimedOut(Some(DriveState::NotReadyToSwitchOn))
         );
         // Reaching the goal clears the clock; dropping out restarts it.
+        assert_eq!(s.step(0x0027, at(500_000)).1, Progress::Reached);
         assert_eq!(
-            s.step(0x0027, Monotonic::from_micros(500_000)).1,
-            Progress::Reached
-        );
-        assert_eq!(
-            s.step(0x0040, Monotonic::from_micros(600_000)).1,
+            s.step(0x0040, at(600_000)).1,
             Progress::Pending(Some(DriveState::SwitchOnDisabled))
         );
         assert_eq!(
-            s.step(0x0040, Monotonic::from_micros(999_999)).1,
+            s.step(0x0040, at(999_999)).1,
             Progress::Pending(Some(DriveState::SwitchOnDisabled))
         );
     }
@@ -168,7 +164,7 @@ mod tests {
     fn run(d: &mut Drive, limit: usize) -> Option<usize> {
         let mut s = Sequencer::new(u64::MAX);
         for i in 0..limit {
-            let (w, p) = s.step(d.statusword(), Monotonic::from_micros(i as u64 * 2000));
+            let (w, p) = s.step(d.statusword(), at(i as u64 * 2000));
             if p == Progress::Reached {
                 return Some(i);
             }
