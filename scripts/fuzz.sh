@@ -107,4 +107,8 @@ if [ "${#failed[@]}" -gt 0 ]; then
     echo "fuzz.sh: ${#failed[@]} of ${#TARGETS[@]} target(s) failed: ${failed[*]}" >&2
     exit 1
 fi
-echo "fuzz.sh: ${#TARGETS[@]} target(s) ran ${SECONDS_PER_TARGET}s each without a crash"
+if [ -n "$RUNS" ]; then
+    echo "fuzz.sh: ${#TARGETS[@]} target(s) ran $RUNS executions each without a crash"
+else
+    echo "fuzz.sh: ${#TARGETS[@]} target(s) ran ${SECONDS_PER_TARGET}s each without a crash"
+fi

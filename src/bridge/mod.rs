@@ -12,6 +12,7 @@
 //! is [`crate::harness`], above both this module and [`crate::emulator`].
 
 pub mod budget;
+pub mod histogram;
 pub mod master;
 pub mod motion;
 pub mod pdo_map;

@@ -5,6 +5,7 @@
 //! and measures what only a real clock can (period jitter, compute time, SYNC-to-RPDO latency).
 
 use super::budget::{self, Verdict};
+use super::histogram::Histogram;
 use super::master::{Command, Event, Fault, Master, Phase, Refusal};
 use crate::bus::Bus;
 use crate::canopen::{CanFrame, CobKind, Micros, Monotonic};
@@ -28,18 +29,14 @@ pub struct Percentiles {
 }
 
 impl Percentiles {
-    /// From samples (sorted in place).
-    pub fn of(samples: &mut [f64]) -> Self {
-        if samples.is_empty() {
-            return Self::default();
-        }
-        samples.sort_by(|a, b| a.total_cmp(b));
-        let at = |q: f64| samples[((samples.len() - 1) as f64 * q).round() as usize];
+    /// From a histogram (percentiles within 1.6 %, the count and maximum exact; see
+    /// [`Histogram`]).
+    pub fn of(h: &Histogram) -> Self {
         Self {
-            count: samples.len(),
-            p50: at(0.5),
-            p99: at(0.99),
-            max: samples[samples.len() - 1],
+            count: h.count() as usize,
+            p50: h.quantile(0.5),
+            p99: h.quantile(0.99),
+            max: h.max(),
         }
     }
 }
@@ -141,9 +138,12 @@ struct MasterService<'a> {
     /// pacing.
     epoch: tokio::time::Instant,
     period: f64,
-    jitter: Vec<f64>,
-    compute: Vec<f64>,
-    latency: Vec<f64>,
+    /// The run's figures, in fixed memory (a service runs for days).
+    jitter: Histogram,
+    compute: Histogram,
+    latency: Histogram,
+    /// Period jitter since the last status line.
+    jitter_window: Histogram,
     last_sync_at: Micros,
     sync_count: u64,
     running_since: Option<u64>,
@@ -178,8 +178,8 @@ impl MasterService<'_> {
     fn status_line(&mut self) {
         let st = self.master.stats();
         let rate = (st.cycles - self.last_cycles) as f64 / self.last_status.elapsed().as_secs_f64();
-        let mut j = self.jitter.clone();
-        let p = Percentiles::of(&mut j);
+        let p = Percentiles::of(&self.jitter_window);
+        self.jitter_window.clear();
         let words: Vec<String> = self
             .master
             .statuswords()
@@ -187,7 +187,7 @@ impl MasterService<'_> {
             .map(|s| s.map_or("----".into(), |w| format!("{w:04X}")))
             .collect();
         tracing::info!(
-            "{:?}: {:.0} cycles/s, jitter p50 {:.0} us p99 {:.0} us, missing {} late {}, statuswords [{}], bus load {:.0} % worst case",
+            "{:?}: {:.0} cycles/s, jitter (last second) p50 {:.0} us p99 {:.0} us, missing {} late {}, statuswords [{}], bus load {:.0} % worst case",
             self.master.phase(), rate, p.p50, p.p99, st.tpdo_missing, st.tpdo_late, words.join(" "),
             budget::compute(self.cfg, self.csp).load_max * 100.0
         );
@@ -206,7 +206,7 @@ impl crate::driver::Peer for MasterService<'_> {
             .iter()
             .any(|f| matches!(CobKind::classify(f.id()), CobKind::Rpdo(..)));
         if rpdos && matches!(CobKind::classify(frame.id()), CobKind::Tpdo(1, _)) {
-            self.compute.push(spent);
+            self.compute.record(spent);
             self.completed_cycle = true;
         }
     }
@@ -220,8 +220,9 @@ impl crate::driver::Peer for MasterService<'_> {
             let now = self.wall_us();
             // Period jitter: how far each SYNC-to-SYNC interval is from the period.
             if self.sync_count > 0 {
-                self.jitter
-                    .push(((now - self.last_sync_at) as f64 - self.period).abs());
+                let j = ((now - self.last_sync_at) as f64 - self.period).abs();
+                self.jitter.record(j);
+                self.jitter_window.record(j);
             }
             self.sync_count += 1;
             self.last_sync_at = now;
@@ -306,7 +307,7 @@ impl crate::driver::Service for MasterService<'_> {
     fn flushed(&mut self) {
         if std::mem::take(&mut self.completed_cycle) {
             self.latency
-                .push((self.wall_us() - self.last_sync_at) as f64);
+                .record((self.wall_us() - self.last_sync_at) as f64);
         }
         if let Some((tx, r)) = self.reply.take() {
             let _ = tx.send(r);
@@ -373,9 +374,10 @@ pub async fn run(
         opts,
         epoch: clock.epoch(),
         period: cfg.bus.sync_period_us as f64,
-        jitter: Vec::new(),
-        compute: Vec::new(),
-        latency: Vec::new(),
+        jitter: Histogram::new(),
+        compute: Histogram::new(),
+        jitter_window: Histogram::new(),
+        latency: Histogram::new(),
         last_sync_at: 0,
         sync_count: 0,
         running_since: None,
@@ -406,9 +408,9 @@ pub async fn run(
         complete_cycles: st.complete_cycles,
         tpdo_missing: st.tpdo_missing,
         tpdo_late: st.tpdo_late,
-        sync_jitter_us: Percentiles::of(&mut s.jitter),
-        compute_us: Percentiles::of(&mut s.compute),
-        sync_to_last_rpdo_us: Percentiles::of(&mut s.latency),
+        sync_jitter_us: Percentiles::of(&s.jitter),
+        compute_us: Percentiles::of(&s.compute),
+        sync_to_last_rpdo_us: Percentiles::of(&s.latency),
         phase: Some(phase),
         fault: master.fault().map(|f| f.to_string()),
         fault_detail: master.fault().cloned(),
