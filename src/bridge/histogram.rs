@@ -94,9 +94,7 @@ impl Histogram {
         // `as` saturates: +inf and huge values land in the last bucket.
         self.counts[bucket_of(v.round() as u64)] += 1;
         self.count += 1;
-        if v > self.max || self.count == 1 {
-            self.max = v;
-        }
+        self.max = self.max.max(v);
     }
 
     /// How many values were recorded.
