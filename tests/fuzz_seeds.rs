@@ -89,13 +89,18 @@ fn frame_decoders_seeds() {
     for (_, data) in &all {
         frame_decoders::frame_decoders(data);
     }
-    // Every seed is a frame the describer recognises, not an unknown COB-ID.
+    // Every seed is a frame the describer recognises (no unknown node, nothing malformed;
+    // the block segment reads as an abort, as any context-free decoder must read it),
+    // except the short TPDO, which is meant to be malformed.
     let cfg = urcan::config::Config::preset("ur5").unwrap();
     for (name, data) in &all {
         let id = u16::from_le_bytes([data[0], data[1]]);
         let frame = urcan::canopen::CanFrame::new(id, &data[2..]).unwrap();
         let text = urcan::commands::decode::describe(&cfg, &frame);
-        assert!(!text.is_empty(), "{name}");
+        eprintln!("{name}: {text}");
+        let malformed = text.contains("MALFORMED");
+        assert_eq!(malformed, name.ends_with("short_tpdo1"), "{name}: {text}");
+        assert!(!text.contains("unknown node"), "{name}: {text}");
     }
 }
 
