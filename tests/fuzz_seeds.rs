@@ -126,12 +126,52 @@ fn candump_reader_seeds() {
 
 #[test]
 fn bus_peers_seeds() {
-    for (name, data) in seeds("bus_peers") {
-        let run = bus_peers::bus_peers(&data);
-        eprintln!("{name}: {run:?}");
-        // Both seeds let the master boot the drives and command torques, so the limit
-        // check in the target is exercised, not vacuous.
-        assert!(run.reached_running, "{name}: {run:?}");
-        assert!(run.torque_commands > 1000, "{name}: {run:?}");
+    use urcan::bridge::master::Phase;
+    // The timelines leave a snapshot in every phase a started master can be in, so that the
+    // fuzzer reaches each from its first input.
+    let phases = bus_peers::snapshot_phases();
+    for p in &bus_peers::PHASES[1..] {
+        assert!(phases.contains(p), "no snapshot in {p:?}: {phases:?}");
     }
+    // Each seed starts in the phase its name begins with (byte 0 picks by phase), and a few
+    // end as the master's policy says they must, within the input's 10 ms.
+    let ends: [(&str, Phase, &str); 6] = [
+        ("running_quiet", Phase::Running, ""),
+        ("running_emcy_overcurrent", Phase::Fault, "EMCY 0x2310"),
+        ("running_bus_off", Phase::Fault, "bus-off"),
+        ("running_nmt_stop_all", Phase::Fault, "TPDO1 missing"),
+        (
+            "running_sdo_to_drive",
+            Phase::Fault,
+            "node 2 left Operation enabled",
+        ),
+        ("fault_reset", Phase::Enabling, ""),
+    ];
+    let mut checked = 0;
+    for (path, data) in seeds("bus_peers") {
+        let run = bus_peers::bus_peers(&data);
+        let name = path.rsplit('/').next().unwrap();
+        eprintln!("{name}: {run:?}");
+        let start = format!("{:?}", run.start_phase.unwrap()).to_lowercase();
+        assert!(name.starts_with(&start), "{name} started in {start}");
+        if name.starts_with("running_") {
+            assert!(run.torque_commands > 0, "{name}: {run:?}");
+        }
+        if let Some((_, phase, fault)) = ends.iter().find(|(n, ..)| *n == name) {
+            assert_eq!(run.end_phase, Some(*phase), "{name}: {run:?}");
+            let text = run.fault.clone().unwrap_or_default();
+            assert!(text.contains(fault), "{name}: {text}");
+            checked += 1;
+        }
+    }
+    assert_eq!(checked, ends.len());
+    // Undisturbed, the running master commands all six drives every cycle: five SYNCs in 10 ms.
+    let quiet = bus_peers::bus_peers(
+        &std::fs::read(
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("fuzz/seeds/bus_peers/running_quiet"),
+        )
+        .unwrap(),
+    );
+    assert_eq!(quiet.torque_commands, 30, "{quiet:?}");
 }

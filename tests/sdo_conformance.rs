@@ -52,7 +52,7 @@ impl ObjectAccess for Od {
 
 fn od() -> Od {
     let mut od = ObjectDictionary::new();
-    let var = |name: &str, access, v| Object::var(Entry::new(name, access, v));
+    let var = |name: &'static str, access, v| Object::var(Entry::new(name, access, v));
     od.insert(
         0x1008,
         var(

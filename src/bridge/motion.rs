@@ -22,6 +22,7 @@ use crate::control::{
 use crate::model::{Arm, Joints};
 
 /// The motion layer.
+#[derive(Clone)]
 pub struct Motion {
     ctl: Controller,
     est: Estimator,

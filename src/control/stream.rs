@@ -10,10 +10,31 @@
 
 use super::{JointMeasurements, Reference};
 
+/// A boxed copy of a source, for `Clone` on `Box<dyn ReferenceSource>`; implemented for
+/// every `Clone` source.
+pub trait CloneSource {
+    /// A copy of this source, state included.
+    fn clone_box(&self) -> Box<dyn ReferenceSource>;
+}
+
+impl<T: ReferenceSource + Clone + 'static> CloneSource for T {
+    fn clone_box(&self) -> Box<dyn ReferenceSource> {
+        Box::new(self.clone())
+    }
+}
+
+impl Clone for Box<dyn ReferenceSource> {
+    fn clone(&self) -> Self {
+        self.clone_box()
+    }
+}
+
 /// Something that produces one joint reference per cycle.
 ///
-/// `Send` so that a master owning one can be moved to the thread or task that drives it.
-pub trait ReferenceSource: Send {
+/// `Send` so that a master owning one can be moved to the thread or task that drives it;
+/// cloneable through [`CloneSource`] (every `Clone` source has it), so that a master can be
+/// forked mid-stream.
+pub trait ReferenceSource: Send + CloneSource {
     /// The reference for controller time `t` (s), `dt` (s) after the previous call.
     ///
     /// `last` is the reference the master commanded in the previous cycle (the starting point

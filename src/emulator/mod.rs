@@ -234,7 +234,7 @@ impl Noiser {
 }
 
 /// The emulator: drives, plant, fault injection.
-#[derive(Debug)]
+#[derive(Debug, Clone)]
 pub struct Emulator {
     cfg: Config,
     opts: EmulatorOptions,

@@ -125,7 +125,7 @@ impl ObjectAccess for Access<'_> {
 }
 
 /// One emulated drive.
-#[derive(Debug)]
+#[derive(Debug, Clone)]
 pub struct Node {
     /// Index of the joint (0..6) this drive moves.
     pub joint: usize,

@@ -65,11 +65,11 @@ pub fn default_max_torque_permille(j: &Joint) -> u16 {
     DriveScaling::of_joint(j).max_torque_permille(j.torque_limit)
 }
 
-fn var(name: &str, access: Access, v: Value) -> Object {
+fn var(name: &'static str, access: Access, v: Value) -> Object {
     Object::var(Entry::new(name, access, v))
 }
 
-fn mvar(name: &str, access: Access, v: Value) -> Object {
+fn mvar(name: &'static str, access: Access, v: Value) -> Object {
     Object::var(Entry::new(name, access, v).mappable())
 }
 
@@ -137,8 +137,8 @@ fn pdo_comm_object(
         ),
     };
     let invalid = if valid { 0 } else { COB_ID_INVALID };
-    let u8e = |n: &str, v| Entry::new(n, Access::Rw, Value::Unsigned8(v));
-    let u16e = |n: &str, v| Entry::new(n, Access::Rw, Value::Unsigned16(v));
+    let u8e = |n: &'static str, v| Entry::new(n, Access::Rw, Value::Unsigned8(v));
+    let u16e = |n: &'static str, v| Entry::new(n, Access::Rw, Value::Unsigned16(v));
     let mut subs = vec![
         (
             1,
@@ -227,8 +227,9 @@ pub fn drive_od(j: &Joint, node: NodeId, bus: &BusConfig) -> ObjectDictionary {
         JOINT_TORQUE,
         mvar("Joint torque sensor", Access::Ro, Value::Integer16(0)),
     );
-    let r32 =
-        |name: &str, access: Access, v: f64| Entry::new(name, access, Value::Real32(v as f32));
+    let r32 = |name: &'static str, access: Access, v: f64| {
+        Entry::new(name, access, Value::Real32(v as f32))
+    };
     let nonneg = Some(Value::Real32(0.0));
     od.insert(
         TORQUE_LOOP,

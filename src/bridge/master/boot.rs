@@ -28,7 +28,7 @@ pub(super) enum NodePhase {
 }
 
 /// The master's view of one node.
-#[derive(Debug)]
+#[derive(Debug, Clone)]
 pub(super) struct NodeCtl {
     pub id: NodeId,
     pub phase: NodePhase,

@@ -57,8 +57,11 @@ use serde::Serialize;
 
 /// The controller as the master sees it: the bridge's motion layer implements it.
 ///
-/// `Send`, so that a master can be built on one thread and driven on another.
-pub trait CycleController: Send {
+/// `Send`, so that a master can be built on one thread and driven on another; cloneable
+/// (through [`CloneController`], which every `Clone` controller has), so that a master can be
+/// forked with its controller's state — what the `bus_peers` fuzz target does to start each
+/// input from a booted pair instead of booting it again.
+pub trait CycleController: Send + CloneController {
     /// Drive configuration this controller needs (mode, drive torque loop, CSP gains).
     fn setup(&self) -> DriveSetup;
     /// Called once with the first complete measurement, before enabling: the controller
@@ -207,7 +210,31 @@ enum StopTarget {
     Stopped,
 }
 
+/// A boxed copy of a controller, for [`Master`]'s `Clone`; implemented for every `Clone`
+/// controller.
+pub trait CloneController {
+    /// A copy of this controller, state included.
+    fn clone_box(&self) -> Box<dyn CycleController>;
+}
+
+impl<T: CycleController + Clone + 'static> CloneController for T {
+    fn clone_box(&self) -> Box<dyn CycleController> {
+        Box::new(self.clone())
+    }
+}
+
+impl Clone for Box<dyn CycleController> {
+    fn clone(&self) -> Self {
+        self.clone_box()
+    }
+}
+
 /// The master.
+///
+/// `Clone` forks it, state and timers included; the clone publishes its telemetry to the same
+/// [`TelemetrySlot`] as the original, so a fork that runs on should get its own
+/// ([`Master::telemetry_slot`] is what a reader holds).
+#[derive(Clone)]
 pub struct Master {
     cfg: Config,
     opts: MasterOptions,

@@ -30,13 +30,13 @@ pub struct Identity {
     pub serial: u32,
 }
 
-fn u8e(name: &str, access: Access, v: u8) -> Entry {
+fn u8e(name: &'static str, access: Access, v: u8) -> Entry {
     Entry::new(name, access, Value::Unsigned8(v))
 }
-fn u16e(name: &str, access: Access, v: u16) -> Entry {
+fn u16e(name: &'static str, access: Access, v: u16) -> Entry {
     Entry::new(name, access, Value::Unsigned16(v))
 }
-fn u32e(name: &str, access: Access, v: u32) -> Entry {
+fn u32e(name: &'static str, access: Access, v: u32) -> Entry {
     Entry::new(name, access, Value::Unsigned32(v))
 }
 

@@ -14,6 +14,7 @@ mod value;
 pub use comm::Identity;
 pub use value::{DataType, Value};
 
+use std::borrow::Cow;
 use std::collections::BTreeMap;
 
 use crate::canopen::abort::AbortCode;
@@ -46,8 +47,9 @@ impl Access {
 /// One sub-object: its type, rights, limits, default and current value.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Entry {
-    /// Parameter name, for messages.
-    pub name: String,
+    /// Parameter name, for messages. A `Cow`: almost every name is a literal, and a
+    /// dictionary is cloned whenever an emulator is forked, so literals are not copied.
+    pub name: Cow<'static, str>,
     /// Access rights.
     pub access: Access,
     /// Whether a PDO may map it.
@@ -63,7 +65,7 @@ pub struct Entry {
 
 impl Entry {
     /// An entry holding `default`, not mappable, without limits.
-    pub fn new(name: impl Into<String>, access: Access, default: Value) -> Self {
+    pub fn new(name: impl Into<Cow<'static, str>>, access: Access, default: Value) -> Self {
         Self {
             name: name.into(),
             access,
@@ -127,11 +129,50 @@ pub enum ObjectKind {
 /// An object: one index with its sub-entries.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Object {
-    /// Object name, for messages.
-    pub name: String,
+    /// Object name, for messages (a `Cow` as [`Entry::name`]).
+    pub name: Cow<'static, str>,
     /// VAR, ARRAY or RECORD.
     pub kind: ObjectKind,
-    subs: BTreeMap<u8, Entry>,
+    subs: Subs,
+}
+
+/// An object's sub-entries, sorted by sub-index. A sorted `Vec`, not a `BTreeMap`: objects
+/// have one to a few dozen entries, and a B-tree leaf reserves room for eleven — a drive's
+/// dictionary was 97 KiB that way, and cloning one (an emulator fork) took 28 µs.
+#[derive(Debug, Clone, PartialEq)]
+struct Subs(Vec<(u8, Entry)>);
+
+impl Subs {
+    fn from_entries(entries: impl IntoIterator<Item = (u8, Entry)>) -> Self {
+        let mut v: Vec<(u8, Entry)> = Vec::new();
+        for (sub, e) in entries {
+            match v.binary_search_by_key(&sub, |(s, _)| *s) {
+                // A later entry for the same sub-index replaces the earlier, as a map's would.
+                Ok(i) => v[i].1 = e,
+                Err(i) => v.insert(i, (sub, e)),
+            }
+        }
+        v.shrink_to_fit();
+        Self(v)
+    }
+
+    fn get(&self, sub: u8) -> Option<&Entry> {
+        let i = self.0.binary_search_by_key(&sub, |(s, _)| *s).ok()?;
+        Some(&self.0[i].1)
+    }
+
+    fn get_mut(&mut self, sub: u8) -> Option<&mut Entry> {
+        let i = self.0.binary_search_by_key(&sub, |(s, _)| *s).ok()?;
+        Some(&mut self.0[i].1)
+    }
+
+    fn keys(&self) -> impl Iterator<Item = u8> + '_ {
+        self.0.iter().map(|(s, _)| *s)
+    }
+
+    fn values_mut(&mut self) -> impl Iterator<Item = &mut Entry> + '_ {
+        self.0.iter_mut().map(|(_, e)| e)
+    }
 }
 
 impl Object {
@@ -140,20 +181,20 @@ impl Object {
         Self {
             name: entry.name.clone(),
             kind: ObjectKind::Var,
-            subs: BTreeMap::from([(0, entry)]),
+            subs: Subs(vec![(0, entry)]),
         }
     }
 
     /// An ARRAY or RECORD object from its entries 1..; sub 0 (UNSIGNED8 "highest sub-index
     /// supported") is added as a constant unless `sub0` provides it (e.g. a writable count).
     pub fn compound(
-        name: impl Into<String>,
+        name: impl Into<Cow<'static, str>>,
         kind: ObjectKind,
         sub0: Option<Entry>,
         entries: impl IntoIterator<Item = (u8, Entry)>,
     ) -> Self {
-        let mut subs: BTreeMap<u8, Entry> = entries.into_iter().filter(|(s, _)| *s != 0).collect();
-        let highest = subs.keys().next_back().copied().unwrap_or(0);
+        let entries: Vec<(u8, Entry)> = entries.into_iter().filter(|(s, _)| *s != 0).collect();
+        let highest = entries.iter().map(|(s, _)| *s).max().unwrap_or(0);
         let sub0 = sub0.unwrap_or_else(|| {
             Entry::new(
                 "Highest sub-index supported",
@@ -161,22 +202,21 @@ impl Object {
                 Value::Unsigned8(highest),
             )
         });
-        subs.insert(0, sub0);
         Self {
             name: name.into(),
             kind,
-            subs,
+            subs: Subs::from_entries(std::iter::once((0, sub0)).chain(entries)),
         }
     }
 
     /// A sub-entry.
     pub fn entry(&self, sub: u8) -> Option<&Entry> {
-        self.subs.get(&sub)
+        self.subs.get(sub)
     }
 
     /// Sub-indices present.
     pub fn sub_indices(&self) -> impl Iterator<Item = u8> + '_ {
-        self.subs.keys().copied()
+        self.subs.keys()
     }
 }
 
@@ -224,7 +264,7 @@ impl ObjectDictionary {
             .get(&index)
             .ok_or(AbortCode::ObjectDoesNotExist)?
             .subs
-            .get(&sub)
+            .get(sub)
             .ok_or(AbortCode::SubIndexDoesNotExist)
     }
 
@@ -239,7 +279,7 @@ impl ObjectDictionary {
             .get_mut(&index)
             .ok_or(AbortCode::ObjectDoesNotExist)?
             .subs
-            .get_mut(&sub)
+            .get_mut(sub)
             .ok_or(AbortCode::SubIndexDoesNotExist)
     }
 

@@ -90,7 +90,7 @@ pub struct ClientStep {
     pub deadline: Option<Monotonic>,
 }
 
-#[derive(Debug)]
+#[derive(Debug, Clone)]
 enum Phase {
     UploadInit,
     Upload {
@@ -144,7 +144,7 @@ impl Phase {
     }
 }
 
-#[derive(Debug)]
+#[derive(Debug, Clone)]
 struct Transfer {
     mux: Mux,
     deadline: Monotonic,
@@ -160,7 +160,7 @@ enum Next {
 }
 
 /// An SDO client for any number of server nodes.
-#[derive(Debug, Default)]
+#[derive(Debug, Clone, Default)]
 pub struct SdoClient {
     config: ClientConfig,
     transfers: BTreeMap<u8, Transfer>,

@@ -131,7 +131,7 @@ pub struct ServerStep {
     pub deadline: Option<Monotonic>,
 }
 
-#[derive(Debug)]
+#[derive(Debug, Clone)]
 enum State {
     Idle,
     /// Segmented download in progress.
@@ -202,7 +202,7 @@ fn block_segments(len: usize) -> usize {
 }
 
 /// An SDO server for one node id.
-#[derive(Debug)]
+#[derive(Debug, Clone)]
 pub struct SdoServer {
     node: u8,
     config: ServerConfig,
