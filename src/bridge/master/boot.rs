@@ -13,6 +13,7 @@ use crate::bridge::plan::SdoStep;
 use crate::canopen::cia402::sequencer::Sequencer;
 use crate::canopen::sdo::client::{ClientStep, Outcome};
 use crate::canopen::{CanFrame, Micros, Monotonic, NodeId};
+use std::sync::Arc;
 
 /// How often a broken SDO exchange is retried before the configuration fails.
 pub const SDO_RETRIES: u32 = 2;
@@ -32,9 +33,12 @@ pub(super) enum NodePhase {
 pub(super) struct NodeCtl {
     pub id: NodeId,
     pub phase: NodePhase,
-    pub plan: Vec<SdoStep>,
+    /// Shared, not owned: a plan never changes once made (it is replaced whole), and a
+    /// master is cloned with all six nodes' plans (the `bus_peers` fuzz target forks one per
+    /// input; ~700 steps with their byte vectors were most of the cost).
+    pub plan: Arc<[SdoStep]>,
     /// The configuration plan, kept while `plan` holds the release step of a stop.
-    pub config_plan: Vec<SdoStep>,
+    pub config_plan: Arc<[SdoStep]>,
     pub retries: u32,
     pub seq: Sequencer,
     pub statusword: Option<u16>,
@@ -58,10 +62,11 @@ pub const STALE_ANSWER_US: Micros = 20_000;
 
 impl NodeCtl {
     pub fn new(id: NodeId, plan: Vec<SdoStep>, seq: Sequencer) -> Self {
+        let plan: Arc<[SdoStep]> = plan.into();
         Self {
             id,
             phase: NodePhase::WaitBootUp,
-            config_plan: plan.clone(),
+            config_plan: Arc::clone(&plan),
             plan,
             retries: 0,
             seq,
@@ -120,11 +125,11 @@ impl Master {
         out: &mut Vec<CanFrame>,
     ) {
         for &i in nodes {
-            self.nodes[i].plan = vec![SdoStep::Write {
+            self.nodes[i].plan = Arc::from([SdoStep::Write {
                 index: 0x1016,
                 sub: 1,
                 data: 0u32.to_le_bytes().to_vec(),
-            }];
+            }]);
             self.begin_sdo(i, now, out);
         }
     }
