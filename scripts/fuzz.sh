@@ -86,9 +86,16 @@ for target in "${TARGETS[@]}"; do
         limit=(-max_total_time="$SECONDS_PER_TARGET")
         echo "=== fuzzing $target for ${SECONDS_PER_TARGET}s (corpora: ${corpora[*]}) ==="
     fi
+    # bus_peers runs each input for a fixed 10 ms of bus time, so a longer input only packs
+    # more events into it: left to grow (libFuzzer's default), inputs reached 2 KB and the
+    # rate halved. 600 bytes is 54 events, one per 185 us on average.
+    extra=()
+    if [ "$target" = bus_peers ]; then
+        extra=(-max_len=600)
+    fi
     log=$(mktemp "${TMPDIR:-/tmp}/urcan-fuzz-$target.XXXXXX")
     # -print_final_stats: libFuzzer's own count of executions and time, for the summary.
-    if cargo "${TOOLCHAIN[@]}" fuzz run -s "$SANITIZER" "$target" "${corpora[@]}" -- "${limit[@]}" -print_final_stats=1 2>&1 | tee "$log" >&2; then
+    if cargo "${TOOLCHAIN[@]}" fuzz run -s "$SANITIZER" "$target" "${corpora[@]}" -- "${limit[@]}" "${extra[@]}" -print_final_stats=1 2>&1 | tee "$log" >&2; then
         echo "=== $target: no crash ==="
         runs=$(sed -n 's/^stat::number_of_executed_units: *//p' "$log" | tail -1)
         secs=$(sed -n 's/^Done [0-9]* runs in \([0-9]*\) second.*/\1/p' "$log" | tail -1)
