@@ -3,12 +3,11 @@
 //! drive rebooting mid-run (brought back while the others hold). Every run ends as `urcan run`
 //! with a duration does: a stop to Stopped, or the unattended stop after a fault.
 
-use urcan::bridge::master::{Fault, Phase};
+use urcan::bridge::master::Phase;
 use urcan::canopen::Monotonic;
 use urcan::config::Config;
 use urcan::control::ControllerKind;
 use urcan::emulator::fault::{AtTime, CorruptPdo, DriveFault, Silence};
-use urcan::harness::disturb::Impulse;
 use urcan::harness::sim::{simulate, PathKind, SimOptions, SimReport};
 
 const T_FAULT: Monotonic = Monotonic::from_micros(1_000_000);
@@ -352,79 +351,4 @@ fn frame_loss_is_ridden_through_or_stopped_and_never_over_the_torque_limit() {
             r.fault
         );
     }
-}
-
-/// A collision that wins: a 400 N·m torque about y at the flange for 1.5 s pushes the arm
-/// farther than any joint's torque limit can hold it. The master's following-error
-/// supervision (`bus.following_error_window_rad`, 0.5 rad, for 20 ms) faults the arm and
-/// names the joint; the drives are quick-stopped.
-#[test]
-fn arm_pushed_off_its_reference_faults_on_following_error() {
-    let r = run(&ur5(), |o| {
-        o.plant.impulse = Some(Impulse {
-            torque_nm: [0.0, 400.0, 0.0],
-            at_s: 0.2,
-            duration_s: 1.5,
-        })
-    });
-    assert_eq!(r.phase, Phase::Fault, "{:#?}", r.events);
-    let f = r.fault.clone().unwrap();
-    assert!(f.contains("following error"), "{f}");
-    let Some(Fault::FollowingError {
-        error_rad,
-        window_rad,
-        for_ms,
-        ..
-    }) = r.fault_detail
-    else {
-        panic!("{:?}", r.fault_detail)
-    };
-    assert!(
-        error_rad.abs() > 0.5 && window_rad == 0.5 && for_ms >= 20,
-        "{f}"
-    );
-    assert!(
-        r.events
-            .iter()
-            .any(|e| e.contains("quick stop of all drives")),
-        "{:#?}",
-        r.events
-    );
-}
-
-/// The supervision's timer: a short pulse takes the arm beyond a tight window (1 mrad) for
-/// less than a 1 s timeout, and the run rides through; with timeout 0 the first cycle beyond
-/// faults. Without the pulse the same tight window is never crossed (a held pose tracks to
-/// well under 1 mrad).
-#[test]
-fn following_error_timeout_rides_through_a_short_excursion() {
-    let pulse = |o: &mut SimOptions| {
-        o.plant.impulse = Some(Impulse {
-            torque_nm: [0.0, 20.0, 0.0],
-            at_s: 0.2,
-            duration_s: 0.05,
-        })
-    };
-    let mut cfg = ur5();
-    cfg.bus.following_error_window_rad = 1e-3;
-    cfg.bus.following_error_timeout_ms = 1000;
-    let quiet = run(&cfg, |_| {});
-    assert!(quiet.fault.is_none(), "{:?}", quiet.fault);
-    let ridden = run(&cfg, pulse);
-    assert!(ridden.fault.is_none(), "{:?}", ridden.fault);
-    let peak = ridden.impulse.as_ref().unwrap().peak_deviation_rad;
-    assert!(
-        peak > 1e-3,
-        "the pulse must leave the window: peak {peak} rad"
-    );
-    cfg.bus.following_error_timeout_ms = 0;
-    let tripped = run(&cfg, pulse);
-    assert!(
-        matches!(
-            tripped.fault_detail,
-            Some(Fault::FollowingError { for_ms: 0, .. })
-        ),
-        "{:?}",
-        tripped.fault
-    );
 }

@@ -137,17 +137,6 @@ pub struct BusConfig {
     pub fault_quick_stop_ms: u32,
     /// A stop waits this long for the drives to confirm their heartbeat-consumer release, ms.
     pub release_timeout_ms: u32,
-    /// Following-error supervision, the master's (in cyclic synchronous torque the drives
-    /// have no position target to supervise; CiA 402's 0x6065 window serves CSP): while
-    /// running, a joint whose estimate is farther than this from its reference, rad, for
-    /// `following_error_timeout_ms` faults the arm. A protective stop for an arm
-    /// that no longer follows, not a tracking-quality check: the default, 0.5 rad, is the
-    /// tuner's divergence bound, so no candidate it accepts can trip it; the jog's lag bound
-    /// (0.05 rad) is the fine one.
-    pub following_error_window_rad: f64,
-    /// How long a following error beyond the window is tolerated, ms (0x6066's meaning; 0:
-    /// the first cycle beyond faults).
-    pub following_error_timeout_ms: u32,
 }
 
 impl Default for BusConfig {
@@ -169,8 +158,6 @@ impl Default for BusConfig {
             quick_stop_ms: 100,
             fault_quick_stop_ms: 300,
             release_timeout_ms: 500,
-            following_error_window_rad: 0.5,
-            following_error_timeout_ms: 20,
         }
     }
 }
@@ -585,26 +572,6 @@ mod tests {
             assert!(e.contains(key) && e.contains("must"), "{line}: {e}");
         }
         assert!(Config::from_toml_str(&with_bus("sync_period_us = 100000"), "t").is_ok());
-    }
-
-    #[test]
-    fn following_error_supervision_cannot_be_switched_off() {
-        for line in [
-            "following_error_window_rad = 0.0",
-            "following_error_window_rad = -0.1",
-            "following_error_window_rad = nan",
-            "following_error_window_rad = inf",
-            "following_error_window_rad = 4.0",
-            "following_error_timeout_ms = 10001",
-        ] {
-            let e = Config::from_toml_str(&with_bus(line), "t")
-                .unwrap_err()
-                .to_string();
-            let key = line.split(' ').next().unwrap();
-            assert!(e.contains(&format!("bus.{key}")), "{line}: {e}");
-        }
-        let c = Config::from_toml_str(&with_bus("following_error_timeout_ms = 0"), "t").unwrap();
-        assert_eq!(c.bus.following_error_window_rad, 0.5);
     }
 
     #[test]

@@ -424,17 +424,6 @@ pub fn validate(cfg: &Config, origin: &str) -> Result<(), ConfigError> {
     if b.missed_tpdo_limit == 0 {
         return Err(c.err("bus.missed_tpdo_limit", 0, "must be >= 1"));
     }
-    let w = c.finite(
-        "bus.following_error_window_rad",
-        b.following_error_window_rad,
-    )?;
-    if !(w > 0.0 && w <= std::f64::consts::PI) {
-        return Err(c.err(
-            "bus.following_error_window_rad",
-            fmt_f(w),
-            "must lie in (0, pi] rad: the supervision cannot be switched off",
-        ));
-    }
     if b.sdo_timeout_ms == 0 || b.boot_timeout_ms == 0 {
         return Err(c.err(
             "bus.sdo_timeout_ms/boot_timeout_ms",
@@ -448,12 +437,6 @@ pub fn validate(cfg: &Config, origin: &str) -> Result<(), ConfigError> {
         ("bus.quick_stop_ms", b.quick_stop_ms, 0, 10_000),
         ("bus.fault_quick_stop_ms", b.fault_quick_stop_ms, 0, 10_000),
         ("bus.release_timeout_ms", b.release_timeout_ms, 1, 60_000),
-        (
-            "bus.following_error_timeout_ms",
-            b.following_error_timeout_ms,
-            0,
-            10_000,
-        ),
         (
             "bus.tpdo2_event_timer_ms",
             u32::from(b.tpdo2_event_timer_ms),

@@ -259,19 +259,6 @@ pub enum Fault {
     },
     /// The master's CAN controller went bus-off: nothing it sends reaches the drives.
     BusOff,
-    /// A joint stayed farther from its reference than `bus.following_error_window_rad` for
-    /// `bus.following_error_timeout_ms` while running: the arm no longer follows
-    /// (a collision, a drive that does not apply its torque, a loop gone unstable).
-    FollowingError {
-        /// The node of the joint with the largest error.
-        node: u8,
-        /// Its error (reference − estimate), rad.
-        error_rad: f64,
-        /// The window, rad.
-        window_rad: f64,
-        /// How long the error had been beyond the window, ms.
-        for_ms: u64,
-    },
     /// The controller refused its inputs or outputs (non-finite numbers).
     Controller {
         /// What it said.
@@ -287,8 +274,7 @@ impl Fault {
             | Fault::HeartbeatLost { node, .. }
             | Fault::Emcy { node, .. }
             | Fault::TpdoMissing { node, .. }
-            | Fault::LeftOperationEnabled { node, .. }
-            | Fault::FollowingError { node, .. } => Some(*node),
+            | Fault::LeftOperationEnabled { node, .. } => Some(*node),
             Fault::BootTimeout { .. }
             | Fault::EnableTimeout { .. }
             | Fault::BusOff
@@ -380,17 +366,6 @@ impl fmt::Display for Fault {
                 f,
                 "the master's CAN controller is bus-off (too many transmit errors); the drives \
                  are quick-stopped once the bus returns"
-            ),
-            Fault::FollowingError {
-                node,
-                error_rad,
-                window_rad,
-                for_ms,
-            } => write!(
-                f,
-                "node {node}: following error {error_rad:.3} rad beyond the window of \
-                 {window_rad} rad for {for_ms} ms (bus.following_error_window_rad / \
-                 following_error_timeout_ms): the arm no longer follows its reference"
             ),
             Fault::Controller { reason } => write!(f, "controller: {reason}"),
         }

@@ -268,8 +268,6 @@ pub struct Master {
     bus_off: bool,
     /// Per [`BusCondition`]: when it was last reported, and how many since then.
     bus_reported: [(Option<Monotonic>, u64); BusCondition::ALL.len()],
-    /// The SYNC of the first cycle of the current run of following errors beyond the window.
-    following_since: Option<Monotonic>,
 }
 
 impl Master {
@@ -340,7 +338,6 @@ impl Master {
             slot: TelemetrySlot::new(),
             bus_off: false,
             bus_reported: [(None, 0); BusCondition::ALL.len()],
-            following_since: None,
         }
     }
 
@@ -1295,7 +1292,6 @@ impl Master {
             let reason = reason.clone();
             self.enter_fault(now, Fault::Controller { reason });
         }
-        self.supervise_following(now, sync_at);
         let phase = self.phase;
         let stop_elapsed = self.stop_at.map(|s| sync_at.saturating_since(s));
         let quick_from = self.opts.stop_hold_us;
@@ -1373,46 +1369,6 @@ impl Master {
             _ => {}
         }
         self.publish(sync_at);
-    }
-
-    /// Following-error supervision (`bus.following_error_*`), once per computed cycle: only
-    /// while running — a hold, a stop's ramp or a recovery is not a reference the arm is
-    /// asked to follow. The timer starts at the first cycle beyond the window and is reset by
-    /// any cycle with every joint inside it. A non-finite error counts as beyond.
-    fn supervise_following(&mut self, now: Monotonic, sync_at: Monotonic) {
-        if self.phase != Phase::Running {
-            self.following_since = None;
-            return;
-        }
-        let window = self.cfg.bus.following_error_window_rad;
-        let status = self.ctl.status();
-        // (joint, error, |error| with NaN as infinite) of the joint farthest beyond.
-        let mut worst: Option<(usize, f64, f64)> = None;
-        for j in 0..self.nodes.len().min(6) {
-            let e = status.reference.q[j] - status.estimate.q[j];
-            let mag = if e.is_nan() { f64::INFINITY } else { e.abs() };
-            if mag > window && worst.is_none_or(|(.., m)| mag > m) {
-                worst = Some((j, e, mag));
-            }
-        }
-        let Some((j, error_rad, _)) = worst else {
-            self.following_since = None;
-            return;
-        };
-        let since = *self.following_since.get_or_insert(sync_at);
-        let for_us = sync_at.saturating_since(since);
-        if for_us >= u64::from(self.cfg.bus.following_error_timeout_ms) * 1000 {
-            let node = self.nodes[j].id.get();
-            self.enter_fault(
-                now,
-                Fault::FollowingError {
-                    node,
-                    error_rad,
-                    window_rad: window,
-                    for_ms: for_us / 1000,
-                },
-            );
-        }
     }
 
     /// Builds this cycle's [`Telemetry`] and publishes it.
