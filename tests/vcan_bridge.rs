@@ -238,15 +238,20 @@ fn bridge_runs_a_circle_against_the_emulator_and_stops_cleanly() {
         );
     }
     // The same run on the in-process bus: the same frames, byte for byte, from each side
-    // (the drives' heartbeats, timed by the emulator's wall clock, left out; the SDO reads
-    // above come after the run and are not part of it).
+    // (the drives' heartbeats, timed by the emulator's wall clock, left out, and the TPDO2s
+    // after the last SYNC, which race the stop's NMT on the wire: a fresh clone's run on a
+    // slow machine had all six report Switch on disabled before going pre-operational, where
+    // the in-process run has none; the SDO reads above come after the run and are not part
+    // of it).
     let wire: Vec<urcan::canopen::CanFrame> = log
         .iter()
         .filter(|f| f.id != 0x7F1) // candump's start-up markers
         .map(|f| urcan::canopen::CanFrame::new(f.id, &f.data).expect("a CAN frame"))
         .collect();
-    let (wm, wd) = common::split(&wire);
-    let (im, id) = common::split(&in_process_circle(&cfg));
+    let (wm, wd) = common::split(&common::without_tpdo2_after_last_sync(&wire));
+    let (im, id) = common::split(&common::without_tpdo2_after_last_sync(&in_process_circle(
+        &cfg,
+    )));
     let context = |v: &[String], i: usize| v[i.saturating_sub(8)..(i + 8).min(v.len())].join(" ");
     if let Some((i, a, b)) = common::first_diff(&wm, &im) {
         panic!(

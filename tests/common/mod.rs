@@ -192,6 +192,26 @@ pub fn split(frames: &[CanFrame]) -> (Vec<String>, Vec<String>) {
     (master, drives)
 }
 
+/// `frames` without the TPDO2s sent after the last SYNC. The stop's last SYNC makes the drives
+/// act on the final disable RPDOs, and the master sends NMT pre-operational right after it:
+/// whether a drive's TPDO2 reporting Switch on disabled leaves before the NMT reaches it is a
+/// race on the wire (on the in-process bus the NMT arrives in the same instant and it never
+/// does). The drives' state after the stop is checked on its own, by SDO.
+pub fn without_tpdo2_after_last_sync(frames: &[CanFrame]) -> Vec<CanFrame> {
+    let last_sync = frames
+        .iter()
+        .rposition(|f| CobKind::classify(f.id()) == CobKind::Sync);
+    frames
+        .iter()
+        .enumerate()
+        .filter(|(i, f)| {
+            last_sync.is_none_or(|s| *i < s)
+                || !matches!(CobKind::classify(f.id()), CobKind::Tpdo(2, _))
+        })
+        .map(|(_, f)| *f)
+        .collect()
+}
+
 /// The first index at which two sequences differ, with both entries.
 pub fn first_diff(a: &[String], b: &[String]) -> Option<(usize, String, String)> {
     a.iter()
