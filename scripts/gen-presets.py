@@ -13,6 +13,11 @@ Drive parameters follow the UR5 joint table (docs/architecture.md, "Physical par
 presets scale them by torque class (UR's published joint torque limits): the stiffness, rotor
 inertia and motor constants of a torque class are the same in every preset, so that the stiffness sweep varies K alone.
 
+Every preset gets the same [safety] table (SAFETY below: the defaults of src/config/safety.rs,
+written out so that a file says what it is held to). A preset's [control] tables come from
+`urcan tune --write` and are kept: everything from the "# Controller gains" line of an existing
+file on is carried over unchanged.
+
 Run from the repository root: python3 scripts/gen-presets.py
 """
 import math
@@ -67,6 +72,23 @@ CLASSES = {
     12: (1.0e4, 1.0, 2.0e-5, 0.003, 2.0, 4.0),
 }
 POLE_PAIRS = 10
+
+# [safety]: (key, value, comment) as written into every preset; the values are the defaults of
+# src/config/safety.rs (README, "Supervision", explains each).
+SAFETY = [
+    ("following_error_window_rad", "0.5", "|q_ref - q| beyond this ..."),
+    ("following_error_time_ms", "20", "... for this long faults (0x6065/0x6066 in CSP drives too)"),
+    ("drive_position_margin_rad", "0.05", "0x607D = position_limits widened by this"),
+    ("speed_tolerance_rad_s", "0.2", "speed limit = velocity_limit + this (UR: 191 deg/s); 0x607F/0x6080"),
+    ("speed_filter_hz", "20.0", "low-pass of the supervised joint speed"),
+    ("speed_time_ms", "10", "filtered speed over the limit this long faults"),
+    ("torque_sensor_bound_fraction", "0.1", "sensor vs motor side (N*tau_m - B*thetadd - friction), of torque_limit ..."),
+    ("torque_sensor_time_ms", "20", "... for this long faults"),
+    ("torque_sensor_observer_hz", "8.0", "bandwidth of that momentum observer"),
+    ("standstill_window_rad", "0.05", "held arm (stop, disabled) drifting beyond this ..."),
+    ("standstill_time_ms", "20", "... for this long faults"),
+    ("stop_torque_limit_fraction", "0.8", "the bridge's torque limit while stopping, of torque_limit"),
+]
 # The joint-torque sensor 0x2000 is INTEGER16 in 0.01 N*m: it reads at most 327.67 N*m, and the
 # configuration refuses a torque_limit it cannot represent. The 330 N*m class (UR's published
 # figure) is limited to the sensor's range, rounded down to a whole N*m.
@@ -159,8 +181,25 @@ def write(key):
         out.append(f"acceleration_limit = {fmt(10.0 if big else 20.0)}")
         out.append("# 17-bit absolute motor encoder")
         out.append("encoder_counts = 131072")
-    with open(f"config/{key}.toml", "w") as f:
-        f.write("\n".join(out) + "\n")
+    out.append("")
+    out.append("# Supervision (bridge::supervisor) and the drives' own limits; every check always on.")
+    out.append("[safety]")
+    for k, v, comment in SAFETY:
+        out.append(f"# {comment}")
+        out.append(f"{k} = {v}")
+    path = f"config/{key}.toml"
+    tail = []
+    try:
+        with open(path) as f:
+            lines = f.read().splitlines()
+        for i, line in enumerate(lines):
+            if line.startswith("# Controller gains"):
+                tail = [""] + lines[i:]
+                break
+    except FileNotFoundError:
+        pass
+    with open(path, "w") as f:
+        f.write("\n".join(out + tail) + "\n")
 
 
 for key in MODELS:

@@ -368,6 +368,10 @@ enum Command {
         /// jogs may have "for") against the simulated arm instead of running a path.
         #[arg(long)]
         script: Option<std::path::PathBuf>,
+        /// Make a joint-torque sensor lie from a time on (bus time, s), as `urcan emulate
+        /// --sensor-fault`: NODE@SECONDS:KIND, KIND `frozen`, `flipped`, `offset=NM`, `noisy=NM`.
+        #[arg(long, allow_hyphen_values = true)]
+        sensor_fault: Vec<urcan::emulator::fault::SensorFault>,
         #[command(flatten)]
         plant_args: commands::sim::PlantArgs,
     },
@@ -605,6 +609,7 @@ fn run(cli: Cli) -> Result<(), CommandError> {
             log,
             plant,
             script: Some(script),
+            sensor_fault: _,
             plant_args: _,
         } => {
             let cfg = Config::from_model_arg(&config)?;
@@ -621,11 +626,21 @@ fn run(cli: Cli) -> Result<(), CommandError> {
             log,
             plant,
             script: None,
+            sensor_fault,
             plant_args,
         } => {
             let cfg = Config::from_model_arg(&config)?;
             let kind = controller;
             let mut o = urcan::harness::sim::SimOptions::new(kind, trajectory);
+            for f in &sensor_fault {
+                if !cfg.joints.iter().any(|j| j.node_id == f.node) {
+                    return Err(CommandError(format!(
+                        "--sensor-fault: node {} is no joint of the configuration",
+                        f.node
+                    )));
+                }
+            }
+            o.faults.sensor_fault = sensor_fault;
             o.duration_s = duration;
             o.solver = plant;
             o.plant = plant_args.settings()?;

@@ -92,6 +92,44 @@ impl DriveScaling {
         sat_i32(omega * self.gear_ratio / TAU * self.counts_per_rev)
     }
 
+    /// A link-side angle magnitude, rad → motor counts, rounded, saturated to u32 (0x6065
+    /// following error window).
+    pub fn window_to_counts(&self, rad: f64) -> u32 {
+        (rad.abs() * self.gear_ratio / TAU * self.counts_per_rev)
+            .round()
+            .min(u32::MAX as f64) as u32
+    }
+
+    /// Motor counts (0x6065) → link-side angle, rad.
+    pub fn counts_to_window(&self, counts: u32) -> f64 {
+        f64::from(counts) / self.counts_per_rev * TAU / self.gear_ratio
+    }
+
+    /// A link-side speed magnitude, rad/s → motor counts/s, rounded down, saturated to u32
+    /// (0x607F max profile velocity): the drive's limit never above the bridge's.
+    pub fn speed_to_counts_per_s(&self, omega: f64) -> u32 {
+        (omega.abs() * self.gear_ratio / TAU * self.counts_per_rev)
+            .floor()
+            .min(u32::MAX as f64) as u32
+    }
+
+    /// Motor counts/s (0x607F) → link-side speed, rad/s.
+    pub fn counts_per_s_to_speed(&self, c: u32) -> f64 {
+        f64::from(c) / self.counts_per_rev * TAU / self.gear_ratio
+    }
+
+    /// A link-side speed magnitude, rad/s → motor rpm, rounded down (0x6080 max motor speed).
+    pub fn speed_to_motor_rpm(&self, omega: f64) -> u32 {
+        (omega.abs() * self.gear_ratio * 60.0 / TAU)
+            .floor()
+            .min(u32::MAX as f64) as u32
+    }
+
+    /// Motor rpm (0x6080) → link-side speed, rad/s.
+    pub fn motor_rpm_to_speed(&self, rpm: u32) -> f64 {
+        f64::from(rpm) * TAU / 60.0 / self.gear_ratio
+    }
+
     /// Current actual 0x6078 (‰ of rated current) → A.
     pub fn permille_to_current(&self, pm: i16) -> f64 {
         pm as f64 * self.rated_current / 1000.0

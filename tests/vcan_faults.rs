@@ -112,17 +112,19 @@ struct Wired {
 }
 
 /// Starts candump (with `filter`), `urcan emulate` (with `emu_args`) and `urcan run --json`
-/// (with `run_args`); `during` runs once the controller is running (given the bridge); then
-/// waits for the bridge to exit and for candump to have written the rest.
+/// (with `run_args`), the configuration's `[bus]` with `bus_extra`; `during` runs once the
+/// controller is running (given the bridge); then waits for the bridge to exit and for candump
+/// to have written the rest.
 fn wired(
     test: &str,
     filter: &str,
+    bus_extra: &str,
     emu_args: &[&str],
     run_args: &[&str],
     during: impl FnOnce(&mut Proc),
 ) -> Wired {
     let dir = workdir(test);
-    let cfg = config(&dir, "");
+    let cfg = config(&dir, bus_extra);
     let limits = limits(&cfg);
     let mut dump = candump_filtered(&dir, filter);
     let (emu, mut run) = running_pair(&dir, &cfg, emu_args, run_args, 120);
@@ -296,17 +298,20 @@ fn frame_loss_on_the_wire_is_ridden_through_or_stopped_never_over_the_torque_lim
 /// Item 5, a torque-sensor fault on the wire: node 3 reports EMCY 0x7310 at 6 s. The bridge
 /// latches a fault naming node 3 and the code, quick-stops every drive (seen on the wire after
 /// the EMCY) and exits non-zero; node 3 stays in Fault.
+///
+/// Bus-paced (`--pace bus`, `--clock sync`, heartbeats timed out after 20 periods as in the
+/// frame-loss test): on the wall clock in the TCG guest the bridge missed cycles and the elbow
+/// sagged 0.72 rad before 6 s, which a supervised arm rightly ends in a following-error fault
+/// — the EMCY, not the guest's speed, is this test's subject.
 #[test]
 #[ignore = "needs vcan: run by scripts/vcan-tests.sh"]
 fn torque_sensor_fault_on_the_wire_stops_the_bridge_naming_node_and_code() {
-    if skip_unless_realtime("sensor-fault") {
-        return;
-    }
     let mut w = wired(
         "sensor-fault",
         "",
-        &["--drive-fault", "3@6:0x7310"],
-        &["--controller", "pd", "--duration", "30"],
+        "heartbeat_timeout_factor = 20.0\n",
+        &["--drive-fault", "3@6:0x7310", "--clock", "sync"],
+        &["--controller", "pd", "--duration", "30", "--pace", "bus"],
         |_| {},
     );
     let f = w.fault();
@@ -346,17 +351,20 @@ fn torque_sensor_fault_on_the_wire_stops_the_bridge_naming_node_and_code() {
 /// instead of its mapping's 8. The bridge uses none of them: each is a protocol error naming
 /// node 2 and the length (logged), counted missing; at `missed_tpdo_limit` consecutive cycles
 /// it quick-stops with a fault naming node 2.
+///
+/// Bus-paced, as the sensor-fault test and for the same reason: on the wall clock in the TCG
+/// guest the elbow sagged 0.72 rad before the corruption began (a following-error fault a
+/// supervised arm must give); here each short TPDO1 is waited for until the SYNC's hold runs
+/// out, then counted missing.
 #[test]
 #[ignore = "needs vcan: run by scripts/vcan-tests.sh"]
 fn short_tpdo_on_the_wire_is_treated_as_missing_and_reported_by_node() {
-    if skip_unless_realtime("short-tpdo") {
-        return;
-    }
     let mut w = wired(
         "short-tpdo",
         "",
-        &["--corrupt-pdo", "2:1:3@6"],
-        &["--controller", "pd", "--duration", "30"],
+        "heartbeat_timeout_factor = 20.0\n",
+        &["--corrupt-pdo", "2:1:3@6", "--clock", "sync"],
+        &["--controller", "pd", "--duration", "30", "--pace", "bus"],
         |_| {},
     );
     let f = w.fault();
@@ -413,6 +421,7 @@ fn foreign_flood_is_counted_and_the_bridge_keeps_control_or_stops_cleanly() {
         "flood",
         // candump leaves the flood out (it would be most of the log).
         ",001~7FF",
+        "",
         &[],
         &["--controller", "pd", "--duration", "10"],
         |run| {
@@ -530,6 +539,7 @@ fn random_frames_on_every_cob_id_leave_the_arm_safe() {
     let mut sent: Vec<(u16, Vec<u8>)> = Vec::new();
     let mut w = wired(
         "random",
+        "",
         "",
         &[],
         &["--controller", "pd", "--duration", "10"],

@@ -4,6 +4,9 @@
 //! - [`motion`]: the motion layer behind the master (estimator → reference → controller).
 //! - [`plan`]: the SDO configuration each drive gets at boot.
 //! - [`pdo_map`]: the default cyclic PDO set, encoded and decoded.
+//! - [`supervisor`]: the checks of `[safety]` (following error, position and speed limits,
+//!   torque-sensor plausibility, standstill), pure, one call per computed cycle.
+//! - [`plan_safety`]: the drives' own limits (0x6065/0x6066, 0x607D, 0x607F, 0x6080) in the plan.
 //! - [`budget`]: whether one cycle fits the bus's bit time.
 //! - [`service`]: the master as a service of the tokio driver ([`crate::driver`]): `urcan run`,
 //!   its signals, command inbox, status line and wall-clock figures.
@@ -17,5 +20,7 @@ pub mod master;
 pub mod motion;
 pub mod pdo_map;
 pub mod plan;
+pub mod plan_safety;
 #[cfg(feature = "tokio")]
 pub mod service;
+pub mod supervisor;

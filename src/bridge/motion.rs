@@ -80,6 +80,7 @@ impl Motion {
             last_ref: Reference::default(),
             status: MotionStatus {
                 source: "hold",
+                torque_feedback: kind.feeds_back_joint_torque(),
                 ..MotionStatus::default()
             },
             errors: Vec::new(),

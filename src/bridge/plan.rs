@@ -299,6 +299,7 @@ pub fn plan(cfg: &Config, j: usize, setup: &DriveSetup) -> Vec<SdoStep> {
         }
         None => v.push(w(COMPOSITE_LOOP, 1, &[0])),
     }
+    v.extend(super::plan_safety::safety_steps(cfg, j, setup));
     // Read back the final value of every object written.
     let mut finals: Vec<(u16, u8, Vec<u8>)> = Vec::new();
     for s in &v {

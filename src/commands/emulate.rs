@@ -62,6 +62,10 @@ pub struct EmulateArgs {
     /// Send a TPDO with a wrong length: NODE:TPDO:LEN@SECONDS.
     #[arg(long, allow_hyphen_values = true)]
     pub corrupt_pdo: Vec<fault::CorruptPdo>,
+    /// Make a joint-torque sensor lie from a time on: NODE@SECONDS:KIND, KIND `frozen`,
+    /// `flipped`, `offset=NM` or `noisy=NM` (standard deviation).
+    #[arg(long, allow_hyphen_values = true)]
+    pub sensor_fault: Vec<fault::SensorFault>,
     /// Where the arm is at power-on (rad, six comma-separated angles), at rest; `home` is
     /// [0, −1.9, 1.9, −1.57, −1.57, 0], clear of every singularity; `zero` stretches the arm
     /// out horizontally.
@@ -130,7 +134,8 @@ impl EmulateArgs {
             .chain(f.silent.iter().map(|x| ("--silent", x.node)))
             .chain(f.reboot.iter().map(|x| ("--reboot", x.node)))
             .chain(f.drive_fault.iter().map(|x| ("--drive-fault", x.node)))
-            .chain(f.corrupt_pdo.iter().map(|x| ("--corrupt-pdo", x.node)));
+            .chain(f.corrupt_pdo.iter().map(|x| ("--corrupt-pdo", x.node)))
+            .chain(f.sensor_fault.iter().map(|x| ("--sensor-fault", x.node)));
         for (flag, n) in named {
             if !emulated.contains(&n) {
                 return Err(CommandError::msg(format!(
@@ -199,6 +204,7 @@ impl EmulateArgs {
                 reboot: self.reboot.clone(),
                 drive_fault: self.drive_fault.clone(),
                 corrupt_pdo: self.corrupt_pdo.clone(),
+                sensor_fault: self.sensor_fault.clone(),
             },
             solver: self.plant,
             start_pose: Some(self.pose),

@@ -42,6 +42,18 @@ pub fn print_report(r: &SimReport, out: &mut dyn Write) -> std::io::Result<()> {
     if let Some(f) = &r.fault {
         writeln!(out, "  FAULT: {f}")?;
     }
+    if let Some(m) = &r.fault_motion {
+        writeln!(
+            out,
+            "  fault at {:.4} s: max error before {:.4} rad; after it {:.4} rad from the \
+             reference, the arm moved at most {:.4} rad (joint {})",
+            m.fault_at_s,
+            m.max_error_before_rad,
+            m.max_error_after_rad,
+            m.excursion_after_rad,
+            m.excursion_joint
+        )?;
+    }
     for e in &r.errors {
         writeln!(out, "  error: {e}")?;
     }

@@ -87,6 +87,15 @@ impl ControllerKind {
     pub fn is_position_mode(self) -> bool {
         matches!(self, ControllerKind::PdDrive | ControllerKind::SpDrive)
     }
+
+    /// True for controllers that feed the joint-torque sensor back (Kτ, Dτ): for them a
+    /// sensor that lies moves the arm, so its plausibility is supervised.
+    pub fn feeds_back_joint_torque(self) -> bool {
+        matches!(
+            self,
+            ControllerKind::Sp | ControllerKind::SpCentral | ControllerKind::SpDrive
+        )
+    }
 }
 
 impl std::fmt::Display for ControllerKind {

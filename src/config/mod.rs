@@ -9,12 +9,15 @@
 //!
 //! - [`control`]: the `[control]` table — controller choice, every controller's gains as data.
 //! - [`jog`]: the `[jog]` table — jogging limits and singularity thresholds.
+//! - [`safety`]: the `[safety]` table — supervision limits (following error, speed, torque
+//!   sensor, standstill) and the drives' own limits written at boot.
 //! - `validate`: the checks behind [`validate()`] (physical ranges, consistency between tables).
 //! - `fixed`: fixed-length arrays that name a wrong length instead of truncating.
 
 pub mod control;
 pub(crate) mod fixed;
 pub mod jog;
+pub mod safety;
 mod validate;
 
 use serde::{Deserialize, Serialize};
@@ -96,6 +99,9 @@ pub struct Config {
     /// Jogging limits and singularity thresholds (`[jog]`); the defaults when absent.
     #[serde(default)]
     pub jog: jog::JogLimits,
+    /// Supervision limits (`[safety]`); the defaults when absent.
+    #[serde(default)]
+    pub safety: safety::SafetyConfig,
 }
 
 /// CAN bus and CANopen communication parameters.

@@ -466,5 +466,29 @@ pub fn validate(cfg: &Config, origin: &str) -> Result<(), ConfigError> {
     if let Err((key, value, reason)) = cfg.control.check() {
         return Err(c.err(&key, fmt_f(value), reason));
     }
+    validate_safety(&c, cfg)?;
+    Ok(())
+}
+
+/// `[safety]`: every key in range (none can switch its check off), and the drive-side limits
+/// representable in the drives' objects (0x607D in i32 motor counts).
+fn validate_safety(c: &Checker, cfg: &Config) -> Result<(), ConfigError> {
+    let s = &cfg.safety;
+    if let Err((key, value, reason)) = s.check() {
+        return Err(c.err(&format!("safety.{key}"), fmt_f(value), reason));
+    }
+    for (i, j) in cfg.joints.iter().enumerate() {
+        let counts_per_rad = j.gear_ratio * f64::from(j.encoder_counts) / std::f64::consts::TAU;
+        let reach = j.position_limits[0].abs().max(j.position_limits[1].abs())
+            + s.drive_position_margin_rad;
+        if reach * counts_per_rad > f64::from(i32::MAX) {
+            return Err(c.err(
+                &format!("joints[{i}].position_limits"),
+                format!("{:?}", j.position_limits),
+                "with safety.drive_position_margin_rad, beyond the drive's software position \
+                 limit range (0x607D, i32 motor counts)",
+            ));
+        }
+    }
     Ok(())
 }

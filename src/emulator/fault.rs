@@ -5,7 +5,8 @@
 //! CLI syntax (one flag per fault, repeatable; times in seconds):
 //! `--drop NODE:FRACTION`, `--delay NODE:FRACTION:MICROS`, `--silent NODE@T[..T2]`,
 //! `--reboot NODE@T`, `--drive-fault NODE@T[:CODE]` (default 0x2310 over-current),
-//! `--corrupt-pdo NODE:TPDO:LEN@T`.
+//! `--corrupt-pdo NODE:TPDO:LEN@T`, `--sensor-fault NODE@T:KIND` (KIND `frozen`, `flipped`,
+//! `offset=NM`, `noisy=NM`: the joint-torque sensor 0x2000 from T on).
 
 use crate::canopen::{Micros, Monotonic};
 use std::str::FromStr;
@@ -74,6 +75,32 @@ pub struct CorruptPdo {
     pub at: Monotonic,
 }
 
+/// What goes wrong with a joint-torque sensor.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum SensorFaultKind {
+    /// It keeps reading what it read when the fault began.
+    Frozen,
+    /// It reads the true torque plus this, N·m.
+    Offset(f64),
+    /// It reads the true torque with its sign reversed.
+    Flipped,
+    /// It reads the true torque plus Gaussian noise of this standard deviation, N·m (seeded
+    /// by the plan's seed).
+    Noisy(f64),
+}
+
+/// From `at` on, a node's joint-torque sensor (0x2000, and the drive's own loops that read it)
+/// is wrong in the way `kind` says.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SensorFault {
+    /// Node id.
+    pub node: u8,
+    /// From, on the emulator's clock (µs since it powered on).
+    pub at: Monotonic,
+    /// How it is wrong.
+    pub kind: SensorFaultKind,
+}
+
 /// Everything to inject in one run.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct FaultPlan {
@@ -91,6 +118,8 @@ pub struct FaultPlan {
     pub drive_fault: Vec<DriveFault>,
     /// PDO length corruption.
     pub corrupt_pdo: Vec<CorruptPdo>,
+    /// Joint-torque sensor faults.
+    pub sensor_fault: Vec<SensorFault>,
 }
 
 impl FaultPlan {
@@ -102,6 +131,7 @@ impl FaultPlan {
             && self.reboot.is_empty()
             && self.drive_fault.is_empty()
             && self.corrupt_pdo.is_empty()
+            && self.sensor_fault.is_empty()
     }
 }
 
@@ -268,6 +298,63 @@ impl FromStr for CorruptPdo {
     }
 }
 
+/// The largest sensor offset or noise accepted, N·m (the sensor reads ±327.67 N·m).
+pub const MAX_SENSOR_FAULT_NM: f64 = 1000.0;
+
+impl FromStr for SensorFault {
+    type Err = String;
+    /// `NODE@T:KIND`, KIND one of `frozen`, `flipped`, `offset=NM`, `noisy=NM`.
+    fn from_str(s: &str) -> Result<Self, String> {
+        let (n, rest) = split2(s, '@', "NODE@SECONDS:frozen|flipped|offset=NM|noisy=NM")?;
+        let (t, k) = split2(rest, ':', "NODE@SECONDS:frozen|flipped|offset=NM|noisy=NM")?;
+        let amount = |v: &str, what: &str| -> Result<f64, String> {
+            let x: f64 = v
+                .trim()
+                .parse()
+                .map_err(|e| format!("sensor {what} '{v}' (N·m): {e}"))?;
+            if !(x.is_finite() && x.abs() <= MAX_SENSOR_FAULT_NM) {
+                return Err(format!(
+                    "sensor {what} {x} N·m is outside ±{MAX_SENSOR_FAULT_NM}"
+                ));
+            }
+            Ok(x)
+        };
+        let kind = match k.trim().split_once('=') {
+            None if k.trim() == "frozen" => SensorFaultKind::Frozen,
+            None if k.trim() == "flipped" => SensorFaultKind::Flipped,
+            Some(("offset", v)) => SensorFaultKind::Offset(amount(v, "offset")?),
+            Some(("noisy", v)) => {
+                let x = amount(v, "noise")?;
+                if x <= 0.0 {
+                    return Err(format!("sensor noise {x} N·m must be > 0"));
+                }
+                SensorFaultKind::Noisy(x)
+            }
+            _ => {
+                return Err(format!(
+                    "sensor fault '{k}': expected frozen, flipped, offset=NM or noisy=NM"
+                ))
+            }
+        };
+        Ok(Self {
+            node: node(n)?,
+            at: seconds(t)?,
+            kind,
+        })
+    }
+}
+
+impl std::fmt::Display for SensorFaultKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            SensorFaultKind::Frozen => write!(f, "frozen"),
+            SensorFaultKind::Flipped => write!(f, "sign-flipped"),
+            SensorFaultKind::Offset(x) => write!(f, "offset by {x} N·m"),
+            SensorFaultKind::Noisy(x) => write!(f, "noisy ({x} N·m standard deviation)"),
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -315,6 +402,24 @@ mod tests {
                 at: Monotonic::from_micros(500_000)
             })
         );
+    }
+
+    #[test]
+    fn parses_sensor_faults() {
+        let f = |s: &str| s.parse::<SensorFault>().map(|f| f.kind);
+        assert_eq!(f("2@1.5:frozen"), Ok(SensorFaultKind::Frozen));
+        assert_eq!(f("2@1.5:flipped"), Ok(SensorFaultKind::Flipped));
+        assert_eq!(f("2@1:offset=-20"), Ok(SensorFaultKind::Offset(-20.0)));
+        assert_eq!(f("2@1:noisy=5"), Ok(SensorFaultKind::Noisy(5.0)));
+        assert_eq!(
+            "3@0.25:frozen".parse::<SensorFault>().unwrap().at,
+            Monotonic::from_micros(250_000)
+        );
+        assert!(f("2@1:stuck").unwrap_err().contains("stuck"));
+        assert!(f("2@1:noisy=0").unwrap_err().contains("> 0"));
+        assert!(f("2@1:offset=nan").unwrap_err().contains("offset"));
+        assert!(f("2@1").unwrap_err().contains("expected"));
+        assert!(f("0@1:frozen").unwrap_err().contains("node id 0"));
     }
 
     #[test]

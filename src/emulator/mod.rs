@@ -252,6 +252,8 @@ pub struct Emulator {
     pending_step_us: Micros,
     reboots_done: Vec<bool>,
     faults_done: Vec<bool>,
+    /// Per node: the sensor fault in force and, when frozen, the reading it froze at.
+    sensor_faults: Vec<Option<(fault::SensorFaultKind, i16)>>,
     sync_truth: Option<SyncTruth>,
     /// One node's outgoing frames before fault injection, reused (no allocation per call once
     /// it has grown).
@@ -288,6 +290,7 @@ impl Emulator {
             }
         }
         let f = &opts.faults;
+        let n_nodes = nodes.len();
         Self {
             cfg: cfg.clone(),
             plant: {
@@ -312,6 +315,7 @@ impl Emulator {
             pending_step_us: 0,
             reboots_done: vec![false; f.reboot.len()],
             faults_done: vec![false; f.drive_fault.len()],
+            sensor_faults: vec![None; n_nodes],
             sync_truth: None,
             scratch: Vec::new(),
             opts,
@@ -494,8 +498,22 @@ impl Emulator {
             t += nz.n.torque_std * nz.gauss();
             counts += nz.n.encoder_std * nz.gauss();
         }
+        let torque_lsb = match self.sensor_faults.get(k).copied().flatten() {
+            None => DriveScaling::joint_torque_to_sensor(t),
+            Some((fault::SensorFaultKind::Frozen, held)) => held,
+            Some((fault::SensorFaultKind::Offset(x), _)) => {
+                DriveScaling::joint_torque_to_sensor(t + x)
+            }
+            Some((fault::SensorFaultKind::Flipped, _)) => DriveScaling::joint_torque_to_sensor(-t),
+            Some((fault::SensorFaultKind::Noisy(sd), _)) => {
+                let u1: f64 = self.rng.gen_range(f64::EPSILON..1.0);
+                let u2: f64 = self.rng.gen();
+                let g = (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos();
+                DriveScaling::joint_torque_to_sensor(t + sd * g)
+            }
+        };
         Measurement {
-            torque_lsb: DriveScaling::joint_torque_to_sensor(t),
+            torque_lsb,
             motor_counts: units::encoder_sample(counts),
             link_counts: self
                 .opts
@@ -665,6 +683,17 @@ impl Emulator {
                     format!("TPDO{} sent with {} bytes", c.tpdo, c.len),
                 );
             }
+        }
+        for idx in 0..self.opts.faults.sensor_fault.len() {
+            let f = self.opts.faults.sensor_fault[idx];
+            let Some(k) = self.find(f.node) else { continue };
+            if now < f.at || self.sensor_faults[k].is_some() {
+                continue;
+            }
+            // A frozen sensor keeps the reading of this instant.
+            let held = self.measure(k).torque_lsb;
+            self.sensor_faults[k] = Some((f.kind, held));
+            self.injected(now, f.node, format!("torque sensor {}", f.kind));
         }
         for done in 0..self.opts.faults.reboot.len() {
             let r = self.opts.faults.reboot[done];

@@ -60,8 +60,58 @@ struct Setpoint {
     ticks: u32,
 }
 
+/// The drive's supervision limits (0x6065/0x6066, 0x607D, 0x607F, 0x6080) in SI units, link
+/// side, read from the dictionary at each SYNC; `None` where the object switches it off.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+struct DriveLimits {
+    /// CSP following error window, rad, and time out, µs (0x6065 = 0xFFFFFFFF: off).
+    following: Option<(f64, Micros)>,
+    /// Software position limits [min, max] on the position target, rad (min ≥ max: off).
+    position: Option<(f64, f64)>,
+    /// The CSP target's rate, rad/s (0x607F).
+    profile_speed: Option<f64>,
+    /// The motor's speed, rad/s link side (0x6080).
+    motor_speed: Option<f64>,
+}
+
+impl DriveLimits {
+    fn from_od(od: &ObjectDictionary, sc: &crate::units::DriveScaling) -> Self {
+        let u32_of = |i, s| od.get_u64(i, s).ok().map(|v| v as u32);
+        let i32_of = |i, s| i64_at(od, i, s).clamp(i32::MIN as i64, i32::MAX as i64) as i32;
+        let following = match u32_of(o402::FOLLOWING_ERROR_WINDOW, 0) {
+            Some(w) if w != u32::MAX => Some((
+                sc.counts_to_window(w),
+                Micros::from(u16_at(od, o402::FOLLOWING_ERROR_TIMEOUT, 0)) * 1000,
+            )),
+            _ => None,
+        };
+        let (lo, hi) = (
+            i32_of(o402::SOFTWARE_POSITION_LIMIT, 1),
+            i32_of(o402::SOFTWARE_POSITION_LIMIT, 2),
+        );
+        let position = (lo < hi).then(|| (sc.counts_to_theta(lo), sc.counts_to_theta(hi)));
+        let speed = |v: Option<u32>, f: &dyn Fn(u32) -> f64| match v {
+            Some(c) if c != u32::MAX => Some(f(c)),
+            _ => None,
+        };
+        Self {
+            following,
+            position,
+            profile_speed: speed(u32_of(o402::MAX_PROFILE_VELOCITY, 0), &|c| {
+                sc.counts_per_s_to_speed(c)
+            }),
+            motor_speed: speed(u32_of(o402::MAX_MOTOR_SPEED, 0), &|c| {
+                sc.motor_rpm_to_speed(c)
+            }),
+        }
+    }
+}
+
 /// Standstill threshold that ends a stop ramp, rad/s (link side).
 const STANDSTILL: f64 = 0.01;
+/// How far above the quick-stop ramp's speed envelope a motor may run before the drive stops
+/// it at once (brake on), rad/s link side.
+const RAMP_TOLERANCE: f64 = 0.5;
 /// A stop ramp that has not reached standstill after this long ends anyway, µs.
 const STOP_TIMEOUT: Micros = 1_000_000;
 
@@ -152,6 +202,12 @@ pub struct Node {
     pub silent: bool,
     /// Fault injection: (TPDO number, DLC) sent instead of the mapped length.
     pub corrupt_tpdo: Option<(u8, u8)>,
+    /// The supervision limits in force (from the dictionary at each SYNC).
+    limits: DriveLimits,
+    /// Since when the CSP following error has been beyond 0x6065.
+    following_since: Option<Monotonic>,
+    /// The motor's speed when the current stop ramp began, rad/s link side.
+    stop_speed0: Option<f64>,
 }
 
 fn u16_at(od: &ObjectDictionary, i: u16, s: u8) -> u16 {
@@ -197,6 +253,9 @@ impl Node {
             pdo_len_error: false,
             silent: false,
             corrupt_tpdo: None,
+            limits: DriveLimits::default(),
+            following_since: None,
+            stop_speed0: None,
         };
         n.load_all(Monotonic::ZERO);
         n
@@ -526,6 +585,7 @@ impl Node {
             // frame's arrival on the process's clock, which in `urcan emulate` is the wall,
             // not the plant's SYNC-paced time.
             self.stop_since = None;
+            self.stop_speed0 = None;
         }
         if to == DriveState::OperationEnabled {
             self.ctl.reset();
@@ -852,6 +912,7 @@ impl Node {
             theta_rate,
             ticks: 0,
         };
+        self.limits = DriveLimits::from_od(&self.od, &sc);
     }
 
     /// One drive tick at plant time `t`: brake, loop, current command.
@@ -869,6 +930,12 @@ impl Node {
             plant.set_brake(i, o.brake_engaged);
         }
         let sp = self.setpoint;
+        let lim = self.limits;
+        // Bit 11 (internal limit active): a target clamped to 0x607D, its rate to 0x607F, or
+        // the motor's torque cut at 0x6080, this tick.
+        let mut limited = false;
+        let mut csp_target = None;
+        let mut ramp_decel = None;
         let cmd = if !o.torque_enabled {
             LoopCommand::Off
         } else if let Some(ramp) = o.stopping {
@@ -878,6 +945,7 @@ impl Node {
                     .unwrap_or(0) as u32,
             );
             if ramp == crate::canopen::cia402::StopRamp::QuickStop && decel > 0.0 {
+                ramp_decel = Some(decel);
                 LoopCommand::Ramp { decel }
             } else {
                 LoopCommand::Stop
@@ -885,11 +953,28 @@ impl Node {
         } else if o.follow_target {
             match self.drive.mode() {
                 ModeOfOperation::CyclicSyncTorque => LoopCommand::Torque(sp.torque),
-                ModeOfOperation::CyclicSyncPosition => LoopCommand::Position {
-                    theta: sp.theta + sp.theta_rate * f64::from(sp.ticks) * self.ctl.tick_s(),
-                    theta_dot: sp.theta_rate,
-                    offset: sp.offset,
-                },
+                ModeOfOperation::CyclicSyncPosition => {
+                    let mut rate = sp.theta_rate;
+                    if let Some(max) = lim.profile_speed {
+                        if rate.abs() > max {
+                            rate = rate.clamp(-max, max);
+                            limited = true;
+                        }
+                    }
+                    let mut theta = sp.theta + rate * f64::from(sp.ticks) * self.ctl.tick_s();
+                    if let Some((lo, hi)) = lim.position {
+                        if !(lo..=hi).contains(&theta) {
+                            theta = theta.clamp(lo, hi);
+                            limited = true;
+                        }
+                    }
+                    csp_target = Some(theta);
+                    LoopCommand::Position {
+                        theta,
+                        theta_dot: rate,
+                        offset: sp.offset,
+                    }
+                }
                 ModeOfOperation::CyclicSyncVelocity => LoopCommand::Velocity {
                     theta_dot: sp.theta_dot,
                     offset: sp.offset,
@@ -908,13 +993,53 @@ impl Node {
             theta: crate::units::DriveScaling::of_joint(&self.cfg)
                 .wide_counts_to_theta(m.motor_counts),
         };
-        let amps = self.ctl.tick(cmd, sensors);
+        let theta_meas = sensors.theta;
+        let mut amps = self.ctl.tick(cmd, sensors);
         self.setpoint.ticks = self.setpoint.ticks.saturating_add(1);
+        // 0x6080: over the max motor speed no torque in the direction of motion (a speed
+        // limiter, as drives limit in the torque modes; not a fault).
+        let w = plant.state().thetad[i];
+        if lim.motor_speed.is_some_and(|max| w.abs() > max) && amps * w > 0.0 {
+            amps = 0.0;
+            limited = true;
+        }
         plant.set_current_command(i, amps);
+        // CSP following error (0x6065/0x6066): the target against the motor position;
+        // beyond the window for the time out is a fault, EMCY 0x8611.
+        let beyond = match (csp_target, lim.following) {
+            (Some(target), Some((window, _))) => (target - theta_meas).abs() > window,
+            _ => false,
+        };
+        if self.drive.flags.internal_limit != limited || self.drive.flags.following_error != beyond
+        {
+            self.drive.flags.internal_limit = limited;
+            self.drive.flags.following_error = beyond;
+            self.refresh_status();
+        }
+        if beyond {
+            let since = *self.following_since.get_or_insert(t);
+            let timeout = lim.following.map_or(0, |(_, us)| us);
+            if t.saturating_since(since) >= timeout {
+                self.following_since = None;
+                self.raise_fault(codes::FOLLOWING_ERROR, t, out, events);
+                return;
+            }
+        } else {
+            self.following_since = None;
+        }
         if o.stopping.is_some() {
             let since = *self.stop_since.get_or_insert(t);
-            let still = plant.state().thetad[i].abs() < STANDSTILL && t > since;
-            if still || t.saturating_since(since) >= STOP_TIMEOUT {
+            let speed = plant.state().thetad[i].abs();
+            let v0 = *self.stop_speed0.get_or_insert(speed);
+            let still = speed < STANDSTILL && t > since;
+            // Ramp monitoring (IEC 61800-5-2's SS1 with a monitored ramp): a motor faster than
+            // the quick-stop ramp allows — an arm pushed harder than the drive can brake — is
+            // stopped at once, torque off and the brake on, instead of at the ramp's end.
+            let elapsed_s = t.saturating_since(since) as f64 * 1e-6;
+            let overrun =
+                ramp_decel.is_some_and(|d| speed > (v0 - d * elapsed_s).max(0.0) + RAMP_TOLERANCE);
+            if still || overrun || t.saturating_since(since) >= STOP_TIMEOUT {
+                self.stop_speed0 = None;
                 let from = self.drive.state();
                 self.drive.stop_complete();
                 self.stop_since = None;

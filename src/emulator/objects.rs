@@ -485,6 +485,52 @@ pub fn drive_od(j: &Joint, node: NodeId, bus: &BusConfig) -> ObjectDictionary {
             Value::Unsigned32(SUPPORTED_MODES),
         ),
     );
+    // Supervision limits (`crate::emulator::node` honours them). The defaults switch each off
+    // until the master writes its limits (CiA 402: 0x6065 = 0xFFFFFFFF disables the
+    // following-error check; 0x607D min = max = 0 disables the software limits; 0x607F/0x6080
+    // at their maximum).
+    od.insert(
+        o402::FOLLOWING_ERROR_WINDOW,
+        var(
+            "Following error window",
+            Access::Rw,
+            Value::Unsigned32(u32::MAX),
+        ),
+    );
+    od.insert(
+        o402::FOLLOWING_ERROR_TIMEOUT,
+        var("Following error time out", Access::Rw, Value::Unsigned16(0)),
+    );
+    od.insert(
+        o402::SOFTWARE_POSITION_LIMIT,
+        Object::compound(
+            "Software position limit",
+            ObjectKind::Array,
+            None,
+            [
+                (
+                    1,
+                    Entry::new("Min position limit", Access::Rw, Value::Integer32(0)),
+                ),
+                (
+                    2,
+                    Entry::new("Max position limit", Access::Rw, Value::Integer32(0)),
+                ),
+            ],
+        ),
+    );
+    od.insert(
+        o402::MAX_PROFILE_VELOCITY,
+        var(
+            "Max profile velocity",
+            Access::Rw,
+            Value::Unsigned32(u32::MAX),
+        ),
+    );
+    od.insert(
+        o402::MAX_MOTOR_SPEED,
+        var("Max motor speed", Access::Rw, Value::Unsigned32(u32::MAX)),
+    );
     od
 }
 

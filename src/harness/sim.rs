@@ -78,6 +78,10 @@ pub struct SimOptions {
     pub solver: crate::emulator::Solver,
     /// Noise, friction model, payload and impulse of the emulated plant (`super::disturb`).
     pub plant: super::disturb::PlantSettings,
+    /// The master logs its supervisor's first trip instead of faulting (`urcan tune`: its
+    /// candidates are judged by the tuner's own bounds, so the gains it finds and the figures
+    /// they give do not depend on the supervision).
+    pub observe_supervision: bool,
 }
 
 impl SimOptions {
@@ -95,8 +99,27 @@ impl SimOptions {
             continue_after_fault: false,
             solver: crate::emulator::Solver::Reference,
             plant: Default::default(),
+            observe_supervision: false,
         }
     }
+}
+
+/// How the arm moved around a fault, from the plant's true link angles (what a laser tracker
+/// would see): the largest tracking error before the fault, and after it the largest distance
+/// from the reference in force at the fault and from where the arm was then.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct FaultMotion {
+    /// When the master latched the fault, s of bus time.
+    pub fault_at_s: f64,
+    /// The largest |q_ref − q| of any joint while running, before the fault, rad.
+    pub max_error_before_rad: f64,
+    /// The largest |q_ref(fault) − q| of any joint from the fault to the end of the run, rad.
+    pub max_error_after_rad: f64,
+    /// The largest |q − q(fault)| of any joint from the fault to the end of the run, rad: how
+    /// far the arm went once the fault had been called.
+    pub excursion_after_rad: f64,
+    /// The joint (1-based) of that excursion.
+    pub excursion_joint: usize,
 }
 
 /// One cycle of the series.
@@ -140,6 +163,8 @@ pub struct SimReport {
     pub fault: Option<String>,
     /// The same fault, typed.
     pub fault_detail: Option<crate::bridge::master::Fault>,
+    /// How the arm moved before and after the fault, if one.
+    pub fault_motion: Option<FaultMotion>,
     /// Planning/estimation errors.
     pub errors: Vec<String>,
     /// True if the run never reached the path (boot or enable failed).
@@ -278,6 +303,7 @@ pub fn simulate_on_with(
         Box::new(motion),
         MasterOptions {
             unattended: true,
+            observe_supervision: opts.observe_supervision,
             ..MasterOptions::from_config(cfg)
         },
     );
@@ -332,6 +358,11 @@ pub fn simulate_on_with(
         + 1_000_000;
     let mut stop_at: Option<Monotonic> = None;
     let mut saw_fault = false;
+    // Around a fault: the largest error while running, and (reference, pose, time) at the
+    // fault with the largest error and excursion after it.
+    let mut max_before = 0.0f64;
+    let mut at_fault: Option<([f64; 6], [f64; 6], f64)> = None;
+    let mut after = (0.0f64, 0.0f64, 0usize);
     loop {
         let mut peers: [&mut dyn Peer; 2] = [&mut master, &mut emu];
         if !started {
@@ -360,6 +391,29 @@ pub fn simulate_on_with(
         let tel = master.telemetry().clone();
         saw_fault |= tel.fault.is_some();
         if tel.seq != seen {
+            if let Some(truth) = emu.sync_truth() {
+                let q = truth.state.q;
+                let r = tel.motion.reference.q;
+                match (&at_fault, tel.fault.is_some()) {
+                    (None, false) if tel.phase == Phase::Running => {
+                        for j in 0..6 {
+                            max_before = max_before.max((r[j] - q[j]).abs());
+                        }
+                    }
+                    (None, true) => at_fault = Some((r, q, tel.at_us.as_secs_f64())),
+                    (Some((r0, q0, _)), _) => {
+                        for j in 0..6 {
+                            after.0 = after.0.max((r0[j] - q[j]).abs());
+                            let d = (q[j] - q0[j]).abs();
+                            if d > after.1 {
+                                after.1 = d;
+                                after.2 = j + 1;
+                            }
+                        }
+                    }
+                    _ => {}
+                }
+            }
             seen = tel.seq;
             cycle_walls.push(last_wall.elapsed().as_secs_f64() * 1e6);
             last_wall = Instant::now();
@@ -473,6 +527,13 @@ pub fn simulate_on_with(
             .unwrap_or(0.0),
         fault: master.fault().map(|f| f.to_string()),
         fault_detail: master.fault().cloned(),
+        fault_motion: at_fault.map(|(_, _, t)| FaultMotion {
+            fault_at_s: t,
+            max_error_before_rad: max_before,
+            max_error_after_rad: after.0,
+            excursion_after_rad: after.1,
+            excursion_joint: after.2,
+        }),
         errors,
         incomplete,
         saturated_cycles: tel.motion.saturated_cycles,

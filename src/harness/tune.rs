@@ -357,6 +357,10 @@ impl TuneOptions {
             .unwrap_or_else(|| SimOptions::new(kind, path));
         o.controller = kind;
         o.path = path;
+        // Candidates are judged by the tuner's own bounds (divergence, saturation, residual),
+        // not by the supervision: the search, its gains and their figures are what they were
+        // before the supervisor existed (a trip is logged, not acted on).
+        o.observe_supervision = true;
         o
     }
 }

@@ -295,12 +295,23 @@ def check(local_ids, tmp, urcan):
         # its multirate plant (`--plant fast`, PLANT), which keeps real time there.
         if "controller running" not in err:
             problems.append("the bridge never reached Running")
-        if rc != 0:
+        # At the guest's 50 ms SYNC the pd gains (tuned for 2 ms) cannot hold the emulated
+        # elbow: it sagged 1.02 rad here, and an arm that far off must stop. So in the guest the
+        # run either rides through or ends in the supervisor's following-error fault naming
+        # the joint (the protocol checks above and below hold either way: configured,
+        # running, quick-stopped out of Operation enabled); on a host at 10 ms it must ride
+        # through.
+        detail = (report or {}).get("fault_detail") or {}
+        following = (IN_GUEST and detail.get("kind") == "supervision"
+                     and detail.get("check") == "following_error"
+                     and f"node {detail.get('node')}: following error" in (report.get("fault") or ""))
+        if rc != 0 and not following:
             problems.append(f"urcan run exited with {rc}")
         # In the guest a few TPDOs are late (Python and the bridge's floating point under
         # TCG); on a real kernel none may be missing.
         missing_ok = 10 if IN_GUEST else 0
-        if report is None or report.get("tpdo_missing", 1 << 30) > missing_ok or report.get("fault"):
+        if (report is None or report.get("tpdo_missing", 1 << 30) > missing_ok
+                or (report.get("fault") and not following)):
             problems.append(f"report: {report}")
         for d in drives:
             if not d.reached_oe:

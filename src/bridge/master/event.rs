@@ -264,6 +264,21 @@ pub enum Fault {
         /// What it said.
         reason: String,
     },
+    /// A check of the bridge's supervisor (`[safety]`, [`crate::bridge::supervisor`]) tripped:
+    /// the arm no longer follows, left its range, overspeeds, its torque sensor disagrees with
+    /// the motor side, or a held joint moved.
+    Supervision {
+        /// The joint's node.
+        node: u8,
+        /// Which check.
+        check: crate::bridge::supervisor::Check,
+        /// The value that passed the limit (rad, rad/s or N·m, signed).
+        value: f64,
+        /// The limit.
+        limit: f64,
+        /// How long it had been beyond, ms.
+        for_ms: u64,
+    },
 }
 
 impl Fault {
@@ -274,7 +289,8 @@ impl Fault {
             | Fault::HeartbeatLost { node, .. }
             | Fault::Emcy { node, .. }
             | Fault::TpdoMissing { node, .. }
-            | Fault::LeftOperationEnabled { node, .. } => Some(*node),
+            | Fault::LeftOperationEnabled { node, .. }
+            | Fault::Supervision { node, .. } => Some(*node),
             Fault::BootTimeout { .. }
             | Fault::EnableTimeout { .. }
             | Fault::BusOff
@@ -368,6 +384,20 @@ impl fmt::Display for Fault {
                  are quick-stopped once the bus returns"
             ),
             Fault::Controller { reason } => write!(f, "controller: {reason}"),
+            Fault::Supervision {
+                node,
+                check,
+                value,
+                limit,
+                for_ms,
+            } => write!(
+                f,
+                "node {node}: {} {value:.4} {unit} beyond the limit of {limit:.4} {unit} for \
+                 {for_ms} ms ({})",
+                check.what(),
+                check.keys(),
+                unit = check.unit()
+            ),
         }
     }
 }
@@ -459,6 +489,12 @@ pub enum EventKind {
     /// (heartbeat lost, TPDO1 missing): added to the fault, which is shown as it now reads.
     SilentToo {
         /// The latched fault, with this node in its `also` list.
+        fault: Fault,
+    },
+    /// A supervision trip that only observing masters (`urcan tune`'s candidates) log instead
+    /// of faulting; the first of a run.
+    SupervisionObserved {
+        /// The fault it would have been.
         fault: Fault,
     },
     /// An operator reset the fault; booting again.
@@ -713,6 +749,9 @@ impl fmt::Display for EventKind {
             ),
             EventKind::Fault { fault } => write!(f, "FAULT: {fault}; quick stop of all drives"),
             EventKind::SilentToo { fault } => write!(f, "silent too; the fault now reads: {fault}"),
+            EventKind::SupervisionObserved { fault } => {
+                write!(f, "supervision observed, not acted on (tuning): {fault}")
+            }
             EventKind::FaultReset { was } => write!(f, "fault reset by operator (was: {was})"),
             EventKind::Command { command } => write!(f, "command: {command}"),
             EventKind::StopRequested => {

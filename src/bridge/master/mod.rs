@@ -28,6 +28,7 @@
 pub mod boot;
 pub mod codec;
 pub mod event;
+mod supervise;
 pub mod telemetry;
 
 pub use codec::{DriveCommand, Measured};
@@ -159,6 +160,10 @@ pub struct MasterOptions {
     /// Nobody will reset a fault (a run with a duration, a simulation): after the quick-stop
     /// time the master stops the arm by itself and ends in Stopped with the fault kept.
     pub unattended: bool,
+    /// The supervisor's trips are logged (`EventKind::SupervisionObserved`, the first of a
+    /// run) instead of faulting the arm: only for `urcan tune`, whose candidates are judged by
+    /// its own bounds and whose gains and figures must not depend on the supervision.
+    pub observe_supervision: bool,
 }
 
 impl MasterOptions {
@@ -172,6 +177,7 @@ impl MasterOptions {
             enable_timeout_us: us(cfg.bus.enable_timeout_ms),
             release_timeout_us: us(cfg.bus.release_timeout_ms),
             unattended: false,
+            observe_supervision: false,
         }
     }
 }
@@ -268,6 +274,10 @@ pub struct Master {
     bus_off: bool,
     /// Per [`BusCondition`]: when it was last reported, and how many since then.
     bus_reported: [(Option<Monotonic>, u64); BusCondition::ALL.len()],
+    /// `[safety]`'s checks, one call per computed cycle (`supervise`).
+    supervisor: crate::bridge::supervisor::Supervisor,
+    /// A trip was logged in `observe_supervision` mode.
+    observed_trip: bool,
 }
 
 impl Master {
@@ -338,6 +348,8 @@ impl Master {
             slot: TelemetrySlot::new(),
             bus_off: false,
             bus_reported: [(None, 0); BusCondition::ALL.len()],
+            supervisor: crate::bridge::supervisor::Supervisor::new(cfg),
+            observed_trip: false,
         }
     }
 
@@ -1292,6 +1304,7 @@ impl Master {
             let reason = reason.clone();
             self.enter_fault(now, Fault::Controller { reason });
         }
+        self.supervise(now, sync_at, &meas, &cmd);
         let phase = self.phase;
         let stop_elapsed = self.stop_at.map(|s| sync_at.saturating_since(s));
         let quick_from = self.opts.stop_hold_us;
@@ -1333,6 +1346,13 @@ impl Master {
         }
         let quiet = matches!(phase, Phase::Fault | Phase::Disabled);
         let csp = self.csp();
+        // While stopping the bridge's limit is lowered (`safety.stop_torque_limit_fraction`):
+        // a hold needs its gravity torque, not the full limit.
+        let stop_fraction = if phase == Phase::Stopping {
+            self.cfg.safety.stop_torque_limit_fraction
+        } else {
+            1.0
+        };
         for (j, n) in self.nodes.iter().enumerate() {
             if !active(&n.phase) {
                 continue;
@@ -1344,7 +1364,7 @@ impl Master {
                 csp,
                 &cmd,
                 &meas,
-                self.cfg.joints[j].torque_limit,
+                self.cfg.joints[j].torque_limit * stop_fraction,
                 &self.scaling[j],
                 quiet,
             ));

@@ -86,6 +86,9 @@ pub struct MotionStatus {
     pub jog: Option<JogStatus>,
     /// A latched controller fault (non-finite input or output).
     pub controller_fault: Option<String>,
+    /// The controller feeds the joint-torque sensor back (its plausibility is supervised).
+    #[serde(skip)]
+    pub torque_feedback: bool,
 }
 
 impl Clone for MotionStatus {
@@ -112,6 +115,7 @@ impl Clone for MotionStatus {
             path_window,
             jog,
             controller_fault,
+            torque_feedback,
         } = source;
         self.t = *t;
         self.reference = *reference;
@@ -127,6 +131,7 @@ impl Clone for MotionStatus {
         self.path_window = *path_window;
         self.jog.clone_from(jog);
         self.controller_fault.clone_from(controller_fault);
+        self.torque_feedback = *torque_feedback;
     }
 }
 

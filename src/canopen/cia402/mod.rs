@@ -54,4 +54,15 @@ pub mod objects {
     pub const ADDITIONAL_POSITION: u16 = 0x60E4;
     /// Supported drive modes, UNSIGNED32.
     pub const SUPPORTED_MODES: u16 = 0x6502;
+    /// Following error window, UNSIGNED32, motor counts (CSP/PP: |target − actual| beyond it
+    /// for 0x6066 is a following error).
+    pub const FOLLOWING_ERROR_WINDOW: u16 = 0x6065;
+    /// Following error time out, UNSIGNED16, ms.
+    pub const FOLLOWING_ERROR_TIMEOUT: u16 = 0x6066;
+    /// Software position limit, ARRAY of INTEGER32: 1 min, 2 max position, motor counts.
+    pub const SOFTWARE_POSITION_LIMIT: u16 = 0x607D;
+    /// Max profile velocity, UNSIGNED32, motor counts/s.
+    pub const MAX_PROFILE_VELOCITY: u16 = 0x607F;
+    /// Max motor speed, UNSIGNED32, rpm.
+    pub const MAX_MOTOR_SPEED: u16 = 0x6080;
 }

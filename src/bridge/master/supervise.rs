@@ -1,0 +1,80 @@
+//! The master's one call into [`crate::bridge::supervisor`] per computed cycle: what the master
+//! is doing (its phase and the stop's stage) as an [`Activity`], the commanded targets, and a
+//! trip turned into [`Fault::Supervision`] (the fault's quick stop uses the drives' ramp,
+//! 0x605A/0x6085 of the boot plan).
+
+use super::event::{EventKind, Fault};
+use super::{DriveCommand, Master, Measured, Phase};
+use crate::bridge::supervisor::{Activity, Inputs, Verdict};
+use crate::canopen::Monotonic;
+
+impl Master {
+    /// What the master is doing at `sync_at`, as the supervisor sees it.
+    fn activity(&self, sync_at: Monotonic) -> Activity {
+        match self.phase {
+            Phase::Running => Activity::Commanding,
+            Phase::Stopping => {
+                let hold = self
+                    .stop_at
+                    .is_some_and(|s| sync_at.saturating_since(s) < self.opts.stop_hold_us);
+                if hold && !self.releasing {
+                    Activity::Commanding
+                } else {
+                    Activity::Holding
+                }
+            }
+            Phase::Disabled => Activity::Holding,
+            _ => Activity::Idle,
+        }
+    }
+
+    /// Runs the supervisor on this cycle and faults on a trip (or, observing, logs the first).
+    pub(super) fn supervise(
+        &mut self,
+        now: Monotonic,
+        sync_at: Monotonic,
+        meas: &Measured,
+        cmd: &DriveCommand,
+    ) {
+        let activity = self.activity(sync_at);
+        let status = self.ctl.status();
+        // Every drive's TPDO1 carries its joint-torque sensor (0x2000): each is supervised
+        // when the controller feeds it back.
+        let torque_sensor = [status.torque_feedback; 6];
+        let targets = match cmd.position {
+            Some((theta, _)) if self.csp() => theta,
+            _ => status.reference.q,
+        };
+        let verdict = self.supervisor.check(&Inputs {
+            at_us: sync_at.as_micros(),
+            activity,
+            meas,
+            q: &status.estimate.q,
+            qd: &status.estimate.qd,
+            q_ref: &status.reference.q,
+            targets: &targets,
+            torque_sensor,
+        });
+        let Verdict::Trip(t) = verdict else {
+            return;
+        };
+        let Some(node) = self.nodes.get(t.joint).map(|n| n.id.get()) else {
+            return;
+        };
+        let fault = Fault::Supervision {
+            node,
+            check: t.check,
+            value: t.value,
+            limit: t.limit,
+            for_ms: t.for_ms,
+        };
+        if self.opts.observe_supervision {
+            if !self.observed_trip {
+                self.observed_trip = true;
+                self.log(now, Some(node), EventKind::SupervisionObserved { fault });
+            }
+            return;
+        }
+        self.enter_fault(now, fault);
+    }
+}
