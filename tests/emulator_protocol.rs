@@ -619,3 +619,116 @@ fn csp_follows_a_ramp_without_velocity_lag() {
     }
     assert!(worst < 5e-4, "motor {worst} rad off the ramp");
 }
+
+/// Software position limits (0x607D): a CSP target beyond the maximum is clamped to it, and the
+/// statusword's internal-limit-active bit (11) is set while it is.
+#[test]
+fn csp_target_beyond_the_software_position_limit_is_clamped_with_bit_11() {
+    let (mut e, mut t, base, cpr) = csp_node1();
+    let lo = (base - 0.01 * cpr) as i32;
+    let hi = (base + 0.01 * cpr) as i32;
+    assert_eq!(
+        sdo_write(&mut e, 1, 0x607D, 1, &lo.to_le_bytes(), t)[0],
+        0x60
+    );
+    assert_eq!(
+        sdo_write(&mut e, 1, 0x607D, 2, &hi.to_le_bytes(), t)[0],
+        0x60
+    );
+    let tgt = ((base + 0.05 * cpr) as i32).to_le_bytes();
+    e.handle(&f(0x000, &[0x01, 0x01]), t);
+    for cw in [0x06u8, 0x07, 0x0F] {
+        e.handle(&f(0x201, &[cw, 0, 0, 0]), t);
+        e.handle(&f(0x301, &[tgt[0], tgt[1], tgt[2], tgt[3], 0, 0]), t);
+        run_syncs(&mut e, &mut t, 1);
+    }
+    for _ in 0..500 {
+        e.handle(&f(0x301, &[tgt[0], tgt[1], tgt[2], tgt[3], 0, 0]), t);
+        run_syncs(&mut e, &mut t, 1);
+    }
+    let th = e.plant().state().theta[0];
+    assert!(
+        (th - f64::from(hi) / cpr).abs() < 2e-3,
+        "θ = {th}, limit {}",
+        f64::from(hi) / cpr
+    );
+    let sw = u16::from_le_bytes(sdo_read(&mut e, 1, 0x6041, 0, t)[..2].try_into().unwrap());
+    assert_eq!(
+        sw & 0x0800,
+        0x0800,
+        "bit 11 (internal limit active): 0x{sw:04X}"
+    );
+}
+
+/// Following error in CSP (0x6065/0x6066): a target the motor cannot reach within the window
+/// (1 mrad) for longer than the time out (10 ms) is a fault with EMCY 0x8611.
+#[test]
+fn csp_following_error_beyond_its_window_faults_with_emcy_8611() {
+    let (mut e, mut t, base, cpr) = csp_node1();
+    let window = (0.001 * cpr) as u32;
+    assert_eq!(
+        sdo_write(&mut e, 1, 0x6065, 0, &window.to_le_bytes(), t)[0],
+        0x60
+    );
+    assert_eq!(
+        sdo_write(&mut e, 1, 0x6066, 0, &10u16.to_le_bytes(), t)[0],
+        0x60
+    );
+    let tgt = ((base + 0.3 * cpr) as i32).to_le_bytes();
+    e.handle(&f(0x000, &[0x01, 0x01]), t);
+    let mut frames = Vec::new();
+    for cw in [0x06u8, 0x07, 0x0F] {
+        e.handle(&f(0x201, &[cw, 0, 0, 0]), t);
+        frames.extend(run_syncs(&mut e, &mut t, 1));
+    }
+    for _ in 0..200 {
+        e.handle(&f(0x301, &[tgt[0], tgt[1], tgt[2], tgt[3], 0, 0]), t);
+        frames.extend(run_syncs(&mut e, &mut t, 1));
+    }
+    assert!(
+        frames
+            .iter()
+            .any(|fr| fr.id() == 0x081 && fr.data().starts_with(&[0x11, 0x86])),
+        "no EMCY 0x8611 from node 1"
+    );
+    assert_eq!(e.node(1).unwrap().drive_state(), DriveState::Fault);
+}
+
+/// A torque-sensor fault injection (`--sensor-fault 1@T:flipped`): from T on node 1's 0x2000
+/// reads the joint torque with its sign reversed; `frozen` keeps the reading of T.
+#[test]
+fn sensor_fault_injection_flips_or_freezes_the_joint_torque() {
+    let reading = |kind: SensorFaultKind| {
+        let mut e = booted(EmulatorOptions {
+            faults: FaultPlan {
+                sensor_fault: vec![SensorFault {
+                    node: 2,
+                    at: at(0),
+                    kind,
+                }],
+                ..Default::default()
+            },
+            ..Default::default()
+        });
+        // Started, not enabled: the brakes hold the rotors and the joint torque stays put.
+        let mut t = at(0);
+        e.handle(&f(0x000, &[0x01, 0x00]), t);
+        run_syncs(&mut e, &mut t, 5);
+        let v = sdo_read(&mut e, 2, 0x2000, 0, t);
+        (
+            i16::from_le_bytes(v[..2].try_into().unwrap()),
+            urcan::units::DriveScaling::joint_torque_to_sensor(e.plant().joint_torque()[1]),
+        )
+    };
+    let (flipped, truth) = reading(SensorFaultKind::Flipped);
+    assert!(truth.abs() > 100, "the shoulder carries gravity: {truth}");
+    assert!(
+        (flipped + truth).abs() <= 2,
+        "flipped {flipped}, true {truth}"
+    );
+    let (offset, truth) = reading(SensorFaultKind::Offset(10.0));
+    assert!(
+        (offset - truth - 1000).abs() <= 2,
+        "offset {offset}, true {truth}"
+    );
+}

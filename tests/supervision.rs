@@ -1,8 +1,9 @@
 //! The bridge's supervision (`[safety]`, `bridge::supervisor`) closed loop on the virtual clock:
 //! a collision that wins faults on following error naming the joint, with the arm's excursion
 //! after the fault bounded; a lying torque sensor (frozen, offset, sign-flipped) faults naming
-//! the joint; a target beyond the joint limits and a joint over its speed limit fault naming
-//! it; and every shipped controller runs every case of docs/controllers.md without a fault.
+//! the joint; a link pushed past its position limit and a joint over its speed limit fault
+//! naming it (commanded targets beyond the limits: `bridge::supervisor`'s unit tests and the
+//! emulated drive's 0x607D clamp in tests/emulator_protocol.rs); and every shipped controller runs every case of docs/controllers.md without a fault.
 
 use urcan::bridge::master::{Fault, Phase};
 use urcan::bridge::supervisor::Check;
@@ -33,11 +34,13 @@ fn supervision(r: &SimReport) -> (u8, Check, f64, f64, u64) {
 
 /// `urcan sim --controller sp --trajectory hold --impulse 0,100,0 --impulse-for 0.2`: a
 /// 100 N·m push about y at the flange for 0.2 s, which the arm cannot hold (unsupervised it
-/// left joint 4 spinning, 4.3 rad off). The following error faults within the window's time
-/// after the error passes 0.5 rad, naming the joint; the quick stop and the brakes then hold
-/// the arm within a bound of where it was when the fault was called.
+/// left joint 4 spinning, 4.3 rad off). The wrist (node 4, a 28 N·m joint) is spun by it: its
+/// filtered speed passes the limit (π + 0.2 rad/s) for 10 ms before its error passes 0.5 rad
+/// for 20 ms, and the fault names node 4 while the arm is still within the following-error
+/// window. The drives' quick stop (ramp monitored: a motor faster than the ramp allows is
+/// braked at once) then holds the arm close to where it was when the fault was called.
 #[test]
-fn a_push_the_arm_cannot_hold_faults_on_following_error_naming_the_joint() {
+fn a_push_the_arm_cannot_hold_faults_naming_the_joint_with_a_bounded_excursion() {
     let mut o = SimOptions::new(ControllerKind::Sp, PathKind::Hold);
     let push = Impulse {
         torque_nm: [0.0, 100.0, 0.0],
@@ -49,34 +52,28 @@ fn a_push_the_arm_cannot_hold_faults_on_following_error_naming_the_joint() {
     let r = simulate(&ur5(), &o).unwrap();
     assert_eq!(r.phase, Phase::Fault, "{:#?}", r.events);
     let (node, check, value, limit, for_ms) = supervision(&r);
-    assert_eq!(check, Check::FollowingError, "{:?}", r.fault);
-    assert!((1..=6).contains(&node));
     assert!(
-        value.abs() > limit && limit == 0.5 && for_ms >= 20,
+        matches!(check, Check::SpeedLimit | Check::FollowingError),
         "{:?}",
         r.fault
     );
+    assert_eq!(node, 4, "{:?}", r.fault);
+    assert!(value.abs() > limit && for_ms >= 10, "{:?}", r.fault);
     let f = r.fault.as_deref().unwrap();
-    assert!(
-        f.starts_with(&format!("node {node}: following error")),
-        "{f}"
-    );
+    assert!(f.starts_with("node 4: "), "{f}");
     let m = r.fault_motion.expect("the fault's motion");
-    // The push began 0.3 s after the path (which starts after boot and a 0.1 s settle): the
-    // fault comes while it lasts.
-    let path_start = r.sim_time_s - (m.fault_at_s - 0.0).min(r.sim_time_s);
-    let _ = path_start;
-    assert!(m.max_error_before_rad < 0.5 + 0.5, "{m:?}");
     eprintln!(
-        "push: {f}; fault at {:.4} s, max error before {:.3} rad, after {:.3} rad, excursion \
-         after the fault {:.3} rad (joint {})",
+        "push: {f}; fault at {:.4} s, max error before {:.4} rad, after {:.4} rad, excursion \
+         after the fault {:.4} rad (joint {})",
         m.fault_at_s,
         m.max_error_before_rad,
         m.max_error_after_rad,
         m.excursion_after_rad,
         m.excursion_joint
     );
-    assert!(m.excursion_after_rad < 1.0, "{m:?}");
+    assert!(m.max_error_before_rad < 0.5, "{m:?}");
+    // Measured: 0.0395 rad (joint 4); without the drives' ramp monitoring it was 10.4 rad.
+    assert!(m.excursion_after_rad < 0.1, "{m:?}");
 }
 
 /// An impulse the arm rides out within the window is not a fault: docs/controllers.md's
@@ -97,28 +94,36 @@ fn an_impulse_the_arm_rides_out_is_not_a_fault() {
     }
 }
 
-fn sensor_run(kind: SensorFaultKind, path: PathKind) -> SimReport {
-    let mut o = SimOptions::new(ControllerKind::Sp, path);
+fn sensor_run(kind: SensorFaultKind, at_us: u64, push: Option<Impulse>) -> SimReport {
+    let mut o = SimOptions::new(ControllerKind::Sp, PathKind::Hold);
+    o.duration_s = Some(3.0);
+    o.plant.impulse = push;
     o.faults.sensor_fault.push(SensorFault {
         node: 2,
-        at: Monotonic::from_micros(1_200_000),
+        at: Monotonic::from_micros(at_us),
         kind,
     });
     simulate(&ur5(), &o).unwrap()
 }
 
-/// A joint-torque sensor that lies: sign-flipped or offset by 40 N·m on the shoulder (node 2)
-/// while holding, frozen while the circle moves it. `sp` feeds the sensor back, so the
-/// plausibility check against the motor side faults naming node 2, before the arm has moved
-/// far.
+/// A joint-torque sensor that lies, on the shoulder (node 2), while holding: sign-flipped,
+/// offset by 40 N·m, or frozen at 1.0 s while a 40 N·m push at the flange changes the torque
+/// it should read. `sp` feeds the sensor back, so the plausibility check against the motor
+/// side faults naming node 2, before the arm has moved far. (A frozen sensor is wrong only by
+/// how much the torque has changed since: on the shipped paths that stays under the bound.)
 #[test]
 fn a_lying_torque_sensor_faults_naming_its_joint() {
-    for (kind, path) in [
-        (SensorFaultKind::Flipped, PathKind::Hold),
-        (SensorFaultKind::Offset(40.0), PathKind::Hold),
-        (SensorFaultKind::Frozen, PathKind::Circle),
+    let push = Impulse {
+        torque_nm: [0.0, 40.0, 0.0],
+        at_s: 1.0,
+        duration_s: 0.3,
+    };
+    for (kind, at_us, push) in [
+        (SensorFaultKind::Flipped, 1_200_000, None),
+        (SensorFaultKind::Offset(40.0), 1_200_000, None),
+        (SensorFaultKind::Frozen, 1_000_000, Some(push)),
     ] {
-        let r = sensor_run(kind, path);
+        let r = sensor_run(kind, at_us, push);
         let (node, check, value, limit, _) = supervision(&r);
         assert_eq!(
             (node, check),
@@ -137,62 +142,58 @@ fn a_lying_torque_sensor_faults_naming_its_joint() {
             m.excursion_after_rad
         );
         assert!(m.max_error_before_rad < 0.1, "{kind}: {m:?}");
+        assert!(m.excursion_after_rad < 0.1, "{kind}: {m:?}");
     }
 }
 
-/// A target beyond a joint's limits: the circle takes the shoulder (joint 2) through angles a
-/// narrowed limit excludes. The bridge faults naming node 2 before it commands the target.
+/// A link past its position limit: the held pose sits 1 mrad inside joint 2's narrowed upper
+/// limit and a 20 N·m, 0.2 s push lifts it past; the bridge faults naming node 2 (the
+/// measured link angle) before the push is over.
 #[test]
-fn a_target_beyond_the_joint_limits_faults_naming_the_joint() {
+fn a_link_pushed_past_its_position_limit_faults_naming_the_joint() {
     let mut cfg = ur5();
     let q0 = urcan::control::trajectory::COMFORTABLE_POSE[1];
-    cfg.joints[1].position_limits = [q0 - 0.02, q0 + 0.02];
-    let r = simulate(&cfg, &SimOptions::new(ControllerKind::Pd, PathKind::Circle)).unwrap();
-    let (node, check, value, limit, _) = supervision(&r);
-    assert_eq!(node, 2, "{:?}", r.fault);
-    assert!(
-        matches!(check, Check::TargetLimit | Check::PositionLimit),
-        "{:?}",
-        r.fault
-    );
-    assert!(
-        (value - q0).abs() > 0.02 && (limit - q0).abs() <= 0.02 + 1e-12,
-        "{:?}",
-        r.fault
-    );
+    cfg.joints[1].position_limits = [q0 - 0.5, q0 + 0.001];
+    let mut o = SimOptions::new(ControllerKind::Sp, PathKind::Hold);
+    let mut faults = Vec::new();
+    for t in [20.0, -20.0] {
+        o.plant.impulse = Some(Impulse {
+            torque_nm: [0.0, t, 0.0],
+            at_s: 0.3,
+            duration_s: 0.2,
+        });
+        o.tail_s = 2.0;
+        let r = simulate(&cfg, &o).unwrap();
+        faults.push(r.fault_detail.clone());
+        if r.fault.is_some() {
+            let (node, check, value, limit, _) = supervision(&r);
+            assert_eq!((node, check), (2, Check::PositionLimit), "{:?}", r.fault);
+            assert!(value > limit && limit == q0 + 0.001, "{:?}", r.fault);
+        }
+    }
+    // One of the two directions lifts the shoulder toward its upper limit.
+    assert!(faults.iter().any(Option::is_some), "{faults:?}");
 }
 
-/// In CSP the drive's target is checked too (`pd-drive`).
-#[test]
-fn a_csp_target_beyond_the_joint_limits_faults_naming_the_joint() {
-    let mut cfg = ur5();
-    let q0 = urcan::control::trajectory::COMFORTABLE_POSE[2];
-    cfg.joints[2].position_limits = [q0 - 0.02, q0 + 0.02];
-    let r = simulate(
-        &cfg,
-        &SimOptions::new(ControllerKind::PdDrive, PathKind::Circle),
-    )
-    .unwrap();
-    let (node, check, ..) = supervision(&r);
-    assert_eq!(node, 3, "{:?}", r.fault);
-    assert!(
-        matches!(check, Check::TargetLimit | Check::PositionLimit),
-        "{:?}",
-        r.fault
-    );
-}
-
-/// A joint driven over its speed limit: the circle asks the base (joint 1) for more than a
-/// lowered velocity limit allows; the filtered speed trips naming node 1.
+/// A joint driven over its speed limit: a 30 N·m push about z at the flange for 0.1 s spins
+/// the last wrist joint (node 6) past a lowered limit (0.3 + 0.01 rad/s); the filtered speed
+/// trips naming node 6.
 #[test]
 fn a_joint_over_its_speed_limit_faults_naming_it() {
     let mut cfg = ur5();
-    cfg.joints[0].velocity_limit = 0.05;
+    cfg.joints[5].velocity_limit = 0.3;
     cfg.safety.speed_tolerance_rad_s = 0.01;
-    let r = simulate(&cfg, &SimOptions::new(ControllerKind::Pd, PathKind::Circle)).unwrap();
+    let mut o = SimOptions::new(ControllerKind::Sp, PathKind::Hold);
+    o.plant.impulse = Some(Impulse {
+        torque_nm: [0.0, 0.0, 30.0],
+        at_s: 0.3,
+        duration_s: 0.1,
+    });
+    o.tail_s = 2.0;
+    let r = simulate(&cfg, &o).unwrap();
     let (node, check, value, limit, for_ms) = supervision(&r);
-    assert_eq!((node, check), (1, Check::SpeedLimit), "{:?}", r.fault);
-    assert!(value.abs() > limit && (limit - 0.06).abs() < 1e-12 && for_ms >= 10);
+    assert_eq!((node, check), (6, Check::SpeedLimit), "{:?}", r.fault);
+    assert!(value.abs() > limit && (limit - 0.31).abs() < 1e-12 && for_ms >= 10);
 }
 
 /// Every shipped controller (config/ur5.toml's gains) on every case of docs/controllers.md
