@@ -311,6 +311,10 @@ enum Command {
         /// Include the CSP RPDO2 (controller pd-drive).
         #[arg(long)]
         csp: bool,
+        /// The controller whose PDO layout is counted (default pd, or pd-drive with --csp);
+        /// a drive whose EDS lacks what it needs is refused.
+        #[arg(long, value_parser = controller, conflicts_with = "csp")]
+        controller: Option<urcan::control::ControllerKind>,
         /// Print JSON.
         #[arg(long)]
         json: bool,
@@ -523,9 +527,19 @@ fn run(cli: Cli) -> Result<(), CommandError> {
             let input = std::io::stdin();
             commands::decode::run(&cfg, &mut input.lock(), &mut out)
         }
-        Command::Busload { config, csp, json } => {
+        Command::Busload {
+            config,
+            csp,
+            controller,
+            json,
+        } => {
             let cfg = Config::from_model_arg(&config)?;
-            let b = urcan::bridge::budget::compute(&cfg, csp);
+            let kind = controller.unwrap_or(if csp {
+                urcan::control::ControllerKind::PdDrive
+            } else {
+                urcan::control::ControllerKind::Pd
+            });
+            let b = commands::run::busload(&cfg, kind)?;
             if json {
                 writeln!(out, "{}", serde_json::to_string(&b).expect("serialisable"))?;
             } else {
@@ -661,6 +675,8 @@ fn run(cli: Cli) -> Result<(), CommandError> {
                     "--impulse is for `urcan sim`: the tuner scores tracking".into(),
                 ));
             }
+            // A drive that cannot run the controller is refused before the search.
+            commands::run::drive_profiles(&cfg, controller)?;
             // The file the gains go into must load before the (long) search, not after it.
             if let Some(p) = write.as_deref() {
                 Config::load(p)?;

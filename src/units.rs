@@ -108,6 +108,16 @@ impl DriveScaling {
             .link_torque(pm as f64 * self.rated_torque / 1000.0)
     }
 
+    /// Torque actual 0x6077 (‰ of rated motor torque) → motor-side N·m.
+    pub fn permille_to_motor_torque(&self, pm: i16) -> f64 {
+        f64::from(pm) * self.rated_torque / 1000.0
+    }
+
+    /// Velocity actual 0x606C (motor counts/s) → link-unit velocity (motor velocity / N), rad/s.
+    pub fn counts_per_s_to_omega(&self, c: i32) -> f64 {
+        f64::from(c) / self.counts_per_rev * TAU / self.gear_ratio
+    }
+
     /// Link-side N·m → ‰ of rated motor torque, saturated to i16.
     pub fn link_torque_to_permille(&self, tau: f64) -> i16 {
         sat_i16(self.motor.motor_torque_for_link(tau) / self.rated_torque * 1000.0)
@@ -144,6 +154,11 @@ impl DriveScaling {
     /// Joint-torque sensor 0x2000 (0.01 N·m) → N·m.
     pub fn sensor_to_joint_torque(raw: i16) -> f64 {
         raw as f64 * TORQUE_SENSOR_LSB
+    }
+
+    /// A configured joint-torque source's raw value × its scale (N·m per unit) → N·m.
+    pub fn raw_to_joint_torque(raw: i32, scale: f64) -> f64 {
+        f64::from(raw) * scale
     }
 
     /// N·m → joint-torque sensor value, rounded, saturated.
@@ -207,6 +222,15 @@ mod tests {
         assert!(s.wide_counts_to_theta(encoder_sample(c)) <= 1.0);
         assert_eq!(s.rated_current_milliamps(), 8000);
         assert_eq!(s.rated_torque_millinewton_metres(), 720);
+        // 1000 ‰ of torque actual is the rated motor torque; one motor revolution per second
+        // is 2π/N rad/s in link units.
+        assert!((s.permille_to_motor_torque(1000) - 0.72).abs() < 1e-12);
+        assert!((s.counts_per_s_to_omega(131072) - TAU / 101.0).abs() < 1e-12);
+        // The built-in sensor's scale gives what sensor_to_joint_torque gives.
+        assert_eq!(
+            DriveScaling::raw_to_joint_torque(-1234, TORQUE_SENSOR_LSB),
+            DriveScaling::sensor_to_joint_torque(-1234)
+        );
     }
 
     proptest::proptest! {

@@ -6,6 +6,7 @@
 //! SYNC + one RPDO and one TPDO1 per drive; event-driven TPDO2 and heartbeats are small and rare
 //! but are counted as an allowance so that the check is honest.
 
+use super::layout::CycleLayout;
 use crate::config::Config;
 use serde::Serialize;
 
@@ -57,11 +58,19 @@ pub enum Verdict {
 /// The RPDO is RPDO1 (4 bytes: controlword, target torque) in CST, RPDO2 (8 bytes: controlword,
 /// target position, torque offset) in CSP (`csp`).
 pub fn compute(cfg: &Config, csp: bool) -> Budget {
-    let n = cfg.joints.len();
+    let layouts = vec![CycleLayout::urcan(csp); cfg.joints.len()];
+    compute_layouts(cfg, &layouts)
+}
+
+/// Cyclic frames of the drives' own layouts (their profiles'): SYNC, and per drive its RPDO
+/// and measurement TPDO1 of the lengths their mappings give; the status TPDO2's length in the
+/// event-timer allowance.
+pub fn compute_layouts(cfg: &Config, layouts: &[CycleLayout]) -> Budget {
+    let n = layouts.len();
     let mut sizes = vec![0usize];
-    for _ in 0..n {
-        sizes.push(if csp { 8 } else { 4 });
-        sizes.push(8);
+    for l in layouts {
+        sizes.push(usize::from(l.rx.len));
+        sizes.push(usize::from(l.tx.len));
     }
     let bits_min: u32 = sizes.iter().map(|&s| frame_bits_min(s)).sum();
     let bits_max: u32 = sizes.iter().map(|&s| frame_bits_max(s)).sum();
@@ -71,9 +80,11 @@ pub fn compute(cfg: &Config, csp: bool) -> Budget {
         * (n as f64 * period_s / (b.drive_heartbeat_ms as f64 * 1e-3)
             + period_s / (b.master_heartbeat_ms as f64 * 1e-3));
     if b.tpdo2_event_timer_ms > 0 {
-        // TPDO2: statusword, mode display, error code (5 bytes).
-        hb += frame_bits_max(5) as f64 * n as f64 * period_s
-            / (f64::from(b.tpdo2_event_timer_ms) * 1e-3);
+        // TPDO2: statusword, mode display, error code (5 bytes in the default set).
+        for l in layouts {
+            hb += frame_bits_max(usize::from(l.status.len)) as f64 * period_s
+                / (f64::from(b.tpdo2_event_timer_ms) * 1e-3);
+        }
     }
     let capacity = b.bitrate as f64 * period_s;
     Budget {
@@ -144,5 +155,25 @@ mod tests {
         assert!(matches!(b.verdict(), Verdict::Refuse(_)));
         cfg.bus.sync_period_us = 4000;
         assert_eq!(compute(&cfg, false).verdict(), Verdict::Ok);
+    }
+
+    /// A CSP drive with a 6-byte RPDO (no torque offset) and a 6-byte TPDO1 costs what its
+    /// frames cost, not the default set's.
+    #[test]
+    fn the_budget_follows_the_layouts() {
+        let cfg = Config::preset("ur5").unwrap();
+        let small = CycleLayout::from_entries(
+            1,
+            vec![(0x6040, 0, 16), (0x607A, 0, 32)],
+            vec![(0x6064, 0, 32), (0x6077, 0, 16)],
+            vec![(0x6041, 0, 16)],
+            None,
+        )
+        .unwrap();
+        let b = compute_layouts(&cfg, &vec![small; 6]);
+        assert_eq!(b.frames_per_cycle, 13);
+        assert_eq!(b.bits_min, 47 + 6 * 2 * frame_bits_min(6));
+        let d = compute(&cfg, true);
+        assert!(b.bits_max < d.bits_max && b.heartbeat_bits_per_cycle < d.heartbeat_bits_per_cycle);
     }
 }

@@ -4,6 +4,10 @@
 //! - [`motion`]: the motion layer behind the master (estimator → reference → controller).
 //! - [`plan`]: the SDO configuration each drive gets at boot.
 //! - [`pdo_map`]: the default cyclic PDO set, encoded and decoded.
+//! - [`layout`]: one drive's cyclic layout (which object where in its PDOs), decoded and
+//!   encoded by offsets.
+//! - [`drive_profile`]: the boot plan and layout from what the controller needs and what the
+//!   drive's EDS offers, checked before the bus is opened.
 //! - [`budget`]: whether one cycle fits the bus's bit time.
 //! - [`service`]: the master as a service of the tokio driver ([`crate::driver`]): `urcan run`,
 //!   its signals, command inbox, status line and wall-clock figures.
@@ -12,7 +16,9 @@
 //! is [`crate::harness`], above both this module and [`crate::emulator`].
 
 pub mod budget;
+pub mod drive_profile;
 pub mod histogram;
+pub mod layout;
 pub mod master;
 pub mod motion;
 pub mod pdo_map;

@@ -199,6 +199,7 @@ fn check_target(target: &Joints, params: &JointParams) -> Result<(), String> {
 impl CycleController for Motion {
     fn setup(&self) -> DriveSetup {
         let mut s = DriveSetup::cst();
+        s.kind = Some(self.ctl.kind());
         if let Some(l) = self.ctl.drive_torque_loop() {
             s.torque_loop = Some(std::array::from_fn(|j| (l.k_tau[j], l.d_tau[j])));
         }

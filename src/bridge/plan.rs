@@ -6,10 +6,10 @@
 //! transmission type, validate the PDO. Drives that enforce the order (ours does, real ones do)
 //! abort any other sequence.
 
-use super::pdo_map::{
-    COMPOSITE_LOOP, CSP_GAINS, RPDO1_MAP, RPDO2_MAP, TORQUE_LOOP, TPDO1_MAP, TPDO2_MAP,
-};
+use super::layout::CycleLayout;
+use super::pdo_map::{COMPOSITE_LOOP, CSP_GAINS, TORQUE_LOOP};
 use crate::canopen::cia402::word::ModeOfOperation;
+use crate::config::control::ControllerKind;
 use crate::config::Config;
 use crate::units::DriveScaling;
 
@@ -44,6 +44,8 @@ pub struct DriveSetup {
     /// Composite (eq. 17) loop in the drive, CSP (`sp-drive`): (Kp, Kd on the link angle,
     /// nominal K) per joint, written to 0x2050 (Kτ, Dτ go to 0x2010 via `torque_loop`).
     pub composite: Option<[(f64, f64, f64); 6]>,
+    /// The controller this setup is for (named in refusals), `None` for a setup made by hand.
+    pub kind: Option<ControllerKind>,
 }
 
 impl DriveSetup {
@@ -55,7 +57,13 @@ impl DriveSetup {
             loop_rate_hz: 4000,
             csp_gains: None,
             composite: None,
+            kind: None,
         }
+    }
+
+    /// The controller's name for messages.
+    pub fn controller(&self) -> &'static str {
+        self.kind.map_or("the drive setup", ControllerKind::name)
     }
 }
 
@@ -111,6 +119,14 @@ pub enum Check {
     Profile402,
     /// The value (as u32 LE) equals this.
     Equals(u32),
+    /// A unit of the drive (0x608F, 0x6091, 0x6075, 0x6076) equals what the config's `key`
+    /// gives; a mismatch names both values.
+    Config {
+        /// The value the config gives.
+        expected: u32,
+        /// The config key it comes from (`encoder_counts`, `gear_ratio`, …).
+        key: &'static str,
+    },
 }
 
 impl Check {
@@ -127,6 +143,11 @@ impl Check {
             )),
             Check::Equals(e) if v == *e => Ok(()),
             Check::Equals(e) => Err(format!("expected 0x{e:08X}, found 0x{v:08X}")),
+            Check::Config { expected, .. } if v == *expected => Ok(()),
+            Check::Config { expected, key } => Err(format!(
+                "the drive has {v}, the config's {key} gives {expected}: a configuration fault \
+                 (fix the config or the drive)"
+            )),
         }
     }
 }
@@ -172,41 +193,73 @@ fn pdo_steps(
     v
 }
 
-/// The boot plan of joint `j` (0-based): checks, writes in CiA 301 order, then read-back of the
-/// final value of every object written.
+/// The boot plan of joint `j` (0-based) on urcan's own drive: checks, writes in CiA 301 order,
+/// then read-back of the final value of every object written. A drive described by another
+/// EDS gets [`plan_steps`] checked against it ([`super::drive_profile`]).
 pub fn plan(cfg: &Config, j: usize, setup: &DriveSetup) -> Vec<SdoStep> {
+    let identity = [
+        (1, "vendor id", VENDOR_ID),
+        (2, "product code", PRODUCT_CODE),
+    ];
+    let layout = CycleLayout::urcan(setup.mode == ModeOfOperation::CSP);
+    with_read_back(plan_steps(cfg, j, setup, &layout, &identity))
+}
+
+/// Appends the read-back of the final value of every object `steps` write.
+pub fn with_read_back(mut v: Vec<SdoStep>) -> Vec<SdoStep> {
+    let mut finals: Vec<(u16, u8, Vec<u8>)> = Vec::new();
+    for s in &v {
+        if let SdoStep::Write { index, sub, data } = s {
+            match finals.iter_mut().find(|(i, s2, _)| i == index && s2 == sub) {
+                Some(f) => f.2 = data.clone(),
+                None => finals.push((*index, *sub, data.clone())),
+            }
+        }
+    }
+    v.extend(
+        finals
+            .into_iter()
+            .map(|(index, sub, data)| SdoStep::Verify { index, sub, data }),
+    );
+    v
+}
+
+/// Everything urcan would check and write on joint `j`'s drive for `setup` with the cyclic
+/// `layout`, before any read-back: the device type, the `identity` checks (0x1018 sub, what,
+/// value), the mode, the PDOs, heartbeats, limits, fault reactions and the drive loops.
+pub fn plan_steps(
+    cfg: &Config,
+    j: usize,
+    setup: &DriveSetup,
+    layout: &CycleLayout,
+    identity: &[(u8, &'static str, u32)],
+) -> Vec<SdoStep> {
     let joint = &cfg.joints[j];
     let n = joint.node_id as u32;
     let b = &cfg.bus;
-    let mut v = vec![
-        SdoStep::Check {
-            index: 0x1000,
-            sub: 0,
-            what: "device type",
-            check: Check::Profile402,
-        },
-        SdoStep::Check {
+    let mut v = vec![SdoStep::Check {
+        index: 0x1000,
+        sub: 0,
+        what: "device type",
+        check: Check::Profile402,
+    }];
+    for &(sub, what, value) in identity {
+        v.push(SdoStep::Check {
             index: 0x1018,
-            sub: 1,
-            what: "vendor id",
-            check: Check::Equals(VENDOR_ID),
-        },
-        SdoStep::Check {
-            index: 0x1018,
-            sub: 2,
-            what: "product code",
-            check: Check::Equals(PRODUCT_CODE),
-        },
-        w(0x6060, 0, &[setup.mode as u8]),
-    ];
-    if setup.mode == ModeOfOperation::CSP {
+            sub,
+            what,
+            check: Check::Equals(value),
+        });
+    }
+    v.push(w(0x6060, 0, &[setup.mode as u8]));
+    if layout.rx.pdo == 2 {
         // One RPDO per drive: controlword and targets together in RPDO2; RPDO1 off.
         v.push(w(0x1400, 1, &(0x8000_0200 + n).to_le_bytes()));
         v.extend(pdo_steps(
             0x1401,
             0x1601,
             0x300 + n,
-            &RPDO2_MAP,
+            &layout.rx_entries,
             1,
             None,
             None,
@@ -216,7 +269,7 @@ pub fn plan(cfg: &Config, j: usize, setup: &DriveSetup) -> Vec<SdoStep> {
             0x1400,
             0x1600,
             0x200 + n,
-            &RPDO1_MAP,
+            &layout.rx_entries,
             1,
             None,
             None,
@@ -227,7 +280,7 @@ pub fn plan(cfg: &Config, j: usize, setup: &DriveSetup) -> Vec<SdoStep> {
         0x1800,
         0x1A00,
         0x4000_0180 + n,
-        &TPDO1_MAP,
+        &layout.tx_entries,
         1,
         None,
         None,
@@ -236,7 +289,7 @@ pub fn plan(cfg: &Config, j: usize, setup: &DriveSetup) -> Vec<SdoStep> {
         0x1801,
         0x1A01,
         0x4000_0280 + n,
-        &TPDO2_MAP,
+        &layout.status_entries,
         255,
         Some(b.tpdo2_inhibit_100us),
         // Statusword at least every event-timer period (0 = on change only): a lost TPDO2
@@ -299,21 +352,6 @@ pub fn plan(cfg: &Config, j: usize, setup: &DriveSetup) -> Vec<SdoStep> {
         }
         None => v.push(w(COMPOSITE_LOOP, 1, &[0])),
     }
-    // Read back the final value of every object written.
-    let mut finals: Vec<(u16, u8, Vec<u8>)> = Vec::new();
-    for s in &v {
-        if let SdoStep::Write { index, sub, data } = s {
-            match finals.iter_mut().find(|(i, s2, _)| i == index && s2 == sub) {
-                Some(f) => f.2 = data.clone(),
-                None => finals.push((*index, *sub, data.clone())),
-            }
-        }
-    }
-    v.extend(
-        finals
-            .into_iter()
-            .map(|(index, sub, data)| SdoStep::Verify { index, sub, data }),
-    );
     v
 }
 

@@ -4,7 +4,7 @@
 //! core and the loop is the driver's; this file adds what only a process on a real clock has,
 //! and measures what only a real clock can (period jitter, compute time, SYNC-to-RPDO latency).
 
-use super::budget::{self, Verdict};
+use super::budget::Verdict;
 use super::histogram::Histogram;
 use super::master::{Command, Event, Fault, Master, Phase, Refusal};
 use crate::bus::Bus;
@@ -129,10 +129,8 @@ pub fn bridge_send_timeout(cfg: &Config) -> Duration {
 /// The master as the tokio driver runs it for `urcan run`: the pure [`Master`] plus what only a
 /// process on a real clock has — the stop of a `--duration`, the events sent to subscribers,
 /// the status line, and the wall-clock figures of [`RunReport`].
-struct MasterService<'a> {
+struct MasterService {
     master: Master,
-    cfg: &'a Config,
-    csp: bool,
     opts: RunOptions,
     /// Wall time 0 (the driver clock's epoch): the figures describe the machine, whatever the
     /// pacing.
@@ -157,7 +155,7 @@ struct MasterService<'a> {
     reply: Option<(Reply, Result<(), Refusal>)>,
 }
 
-impl MasterService<'_> {
+impl MasterService {
     fn wall_us(&self) -> Micros {
         self.epoch.elapsed().as_micros() as Micros
     }
@@ -189,14 +187,14 @@ impl MasterService<'_> {
         tracing::info!(
             "{:?}: {:.0} cycles/s, jitter (last second) p50 {:.0} us p99 {:.0} us, missing {} late {}, statuswords [{}], bus load {:.0} % worst case",
             self.master.phase(), rate, p.p50, p.p99, st.tpdo_missing, st.tpdo_late, words.join(" "),
-            budget::compute(self.cfg, self.csp).load_max * 100.0
+            self.master.budget().load_max * 100.0
         );
         self.last_cycles = st.cycles;
         self.last_status = Instant::now();
     }
 }
 
-impl crate::driver::Peer for MasterService<'_> {
+impl crate::driver::Peer for MasterService {
     fn handle_into(&mut self, frame: &CanFrame, now: Monotonic, out: &mut Vec<CanFrame>) {
         let t = Instant::now();
         let from = out.len();
@@ -245,7 +243,7 @@ impl crate::driver::Peer for MasterService<'_> {
     }
 }
 
-impl crate::driver::Service for MasterService<'_> {
+impl crate::driver::Service for MasterService {
     type Input = Request;
 
     fn start(&mut self, now: Monotonic, out: &mut Vec<CanFrame>) {
@@ -354,8 +352,10 @@ pub async fn run(
     bus: Bus,
     mut opts: RunOptions,
 ) -> Result<RunReport, String> {
-    let csp = master.setup().mode == crate::canopen::cia402::word::ModeOfOperation::CSP;
-    match budget::compute(cfg, csp).verdict() {
+    if let Some(r) = master.refusal() {
+        return Err(r.to_string());
+    }
+    match master.budget().verdict() {
         Verdict::Refuse(m) => return Err(m),
         Verdict::Warn(m) => tracing::warn!("{m}"),
         Verdict::Ok => {}
@@ -369,8 +369,6 @@ pub async fn run(
     let inbox = opts.inbox.take();
     let mut service = MasterService {
         master,
-        cfg,
-        csp,
         opts,
         epoch: clock.epoch(),
         period: cfg.bus.sync_period_us as f64,

@@ -33,7 +33,12 @@ pub fn bridge_master(
     path: PathKind,
 ) -> Result<Master, CommandError> {
     let motion = Motion::new(cfg, kind, program(cfg, path)?);
-    Ok(Master::new(cfg, Box::new(motion)))
+    let master = Master::new(cfg, Box::new(motion));
+    // A drive whose EDS lacks what the controller needs: refused before any bus is opened.
+    match master.refusal() {
+        Some(r) => Err(CommandError(r.to_string())),
+        None => Ok(master),
+    }
 }
 
 /// The bridge on `bus` with its control socket at `socket` (None: no socket) until a signal,
@@ -122,8 +127,7 @@ pub fn run(
     // What can be refused without the interface is refused before it opens: the bus budget
     // and the control socket's path.
     let master = bridge_master(cfg, kind, path)?;
-    let csp = master.setup().mode == crate::canopen::cia402::word::ModeOfOperation::CSP;
-    if let budget::Verdict::Refuse(m) = budget::compute(cfg, csp).verdict() {
+    if let budget::Verdict::Refuse(m) = master.budget().verdict() {
         return Err(CommandError(m));
     }
     #[cfg(unix)]
@@ -497,4 +501,25 @@ fn demo_jog(
         plots[1].display()
     )?;
     Ok(())
+}
+
+/// The drives' profiles for controller `kind` (their boot plans and cyclic layouts from their
+/// EDS files), or the refusal naming what a drive lacks — what `run`, `sim`, `busload` and
+/// `tune` check before anything else.
+pub fn drive_profiles(
+    cfg: &Config,
+    kind: ControllerKind,
+) -> Result<Vec<crate::bridge::drive_profile::DriveProfile>, CommandError> {
+    use crate::bridge::master::CycleController;
+    let setup = Motion::new(cfg, kind, Program::Hold).setup();
+    crate::bridge::drive_profile::profiles(cfg, &setup).map_err(|e| CommandError(e.to_string()))
+}
+
+/// `urcan busload`: the bus budget of the drives' layouts for controller `kind`.
+pub fn busload(cfg: &Config, kind: ControllerKind) -> Result<budget::Budget, CommandError> {
+    let layouts: Vec<_> = drive_profiles(cfg, kind)?
+        .into_iter()
+        .map(|p| p.layout)
+        .collect();
+    Ok(budget::compute_layouts(cfg, &layouts))
 }

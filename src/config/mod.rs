@@ -9,10 +9,13 @@
 //!
 //! - [`control`]: the `[control]` table — controller choice, every controller's gains as data.
 //! - [`jog`]: the `[jog]` table — jogging limits and singularity thresholds.
+//! - [`drive`]: the `[drive]` table — the drives' EDS, identity, joint-torque source, vendor
+//!   settings (paths only: the EDS is read by `bridge::drive_profile`).
 //! - `validate`: the checks behind [`validate()`] (physical ranges, consistency between tables).
 //! - `fixed`: fixed-length arrays that name a wrong length instead of truncating.
 
 pub mod control;
+pub mod drive;
 pub(crate) mod fixed;
 pub mod jog;
 mod validate;
@@ -96,6 +99,10 @@ pub struct Config {
     /// Jogging limits and singularity thresholds (`[jog]`); the defaults when absent.
     #[serde(default)]
     pub jog: jog::JogLimits,
+    /// The drives (`[drive]`): EDS, identity, joint-torque source, vendor settings; urcan's own
+    /// drive when absent.
+    #[serde(default, skip_serializing_if = "drive::DriveConfig::is_default")]
+    pub drive: drive::DriveConfig,
 }
 
 /// CAN bus and CANopen communication parameters.
@@ -260,6 +267,16 @@ pub struct Joint {
     pub acceleration_limit: f64,
     /// Motor encoder resolution, counts per motor revolution.
     pub encoder_counts: u32,
+    /// This joint's drive's EDS instead of `[drive] eds` (absolute, or relative to the config
+    /// file).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub eds: Option<std::path::PathBuf>,
+    /// Serial number expected in 0x1018:04 (not checked when absent).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub serial: Option<u32>,
+    /// Vendor settings for this joint's drive, written after `[drive] sdo`, and read back.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub sdo: Vec<drive::SdoSetting>,
 }
 
 impl Joint {
@@ -298,9 +315,22 @@ impl Config {
     }
 
     /// Loads and validates a file (at most [`MAX_CONFIG_BYTES`], UTF-8).
+    ///
+    /// The EDS paths it names (`[drive] eds`, `[[joints]] eds`) are made relative to the file's
+    /// directory.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
         let text = read_capped(path)?;
-        Self::from_toml_str(&text, &path.display().to_string())
+        let mut cfg = Self::from_toml_str(&text, &path.display().to_string())?;
+        let base = path.parent().unwrap_or(Path::new("."));
+        if let Some(p) = &mut cfg.drive.eds {
+            *p = drive::resolve(p, base);
+        }
+        for j in &mut cfg.joints {
+            if let Some(p) = &mut j.eds {
+                *p = drive::resolve(p, base);
+            }
+        }
+        Ok(cfg)
     }
 
     /// A shipped preset by name (`ur5`, `UR10e`, …).

@@ -466,5 +466,78 @@ pub fn validate(cfg: &Config, origin: &str) -> Result<(), ConfigError> {
     if let Err((key, value, reason)) = cfg.control.check() {
         return Err(c.err(&key, fmt_f(value), reason));
     }
+    validate_drive(cfg, &c)?;
+    Ok(())
+}
+
+/// Objects urcan configures itself at boot, which a vendor setting must not change under it:
+/// the PDO parameters (its cycle), the mode, the controlword, the heartbeats, the torque limit.
+fn set_by_urcan(index: u16) -> bool {
+    matches!(
+        index,
+        0x1400..=0x1BFF | 0x1005 | 0x1006 | 0x1016 | 0x1017 | 0x6040 | 0x6060 | 0x6072
+    )
+}
+
+/// `[drive]` and the per-joint `eds`, `serial`, `sdo` keys.
+fn validate_drive(cfg: &Config, c: &Checker) -> Result<(), ConfigError> {
+    let d = &cfg.drive;
+    if d.eds.as_ref().is_some_and(|p| p.as_os_str().is_empty()) {
+        return Err(c.err("drive.eds", "\"\"", "must name an EDS file"));
+    }
+    match &d.joint_torque {
+        Some(super::drive::JointTorqueSource::Named(n)) if n != "none" => {
+            return Err(c.err(
+                "drive.joint_torque",
+                format!("{n:?}"),
+                "must be \"none\" or { index = 0x…, sub = …, scale = N*m per unit }",
+            ));
+        }
+        Some(super::drive::JointTorqueSource::Object { scale, .. })
+            if !scale.is_finite() || *scale == 0.0 =>
+        {
+            return Err(c.err(
+                "drive.joint_torque.scale",
+                fmt_f(*scale),
+                "must be a finite, non-zero N*m per unit",
+            ));
+        }
+        _ => {}
+    }
+    let settings = d
+        .sdo
+        .iter()
+        .enumerate()
+        .map(|(i, s)| (format!("drive.sdo[{i}]"), s))
+        .chain(cfg.joints.iter().enumerate().flat_map(|(j, jc)| {
+            jc.sdo
+                .iter()
+                .enumerate()
+                .map(move |(i, s)| (format!("joints[{j}].sdo[{i}]"), s))
+        }));
+    for (key, s) in settings {
+        if s.index < 0x1000 {
+            return Err(c.err(
+                &format!("{key}.index"),
+                format!("0x{:04X}", s.index),
+                "must be an object index 0x1000..=0xFFFF",
+            ));
+        }
+        if set_by_urcan(s.index) {
+            return Err(c.err(
+                &format!("{key}.index"),
+                format!("0x{:04X}", s.index),
+                "urcan configures this object itself at boot (PDOs, mode, heartbeats, torque limit)",
+            ));
+        }
+        if let super::drive::SdoValue::Real(v) = s.value {
+            c.finite(&format!("{key}.value"), v)?;
+        }
+    }
+    for (j, jc) in cfg.joints.iter().enumerate() {
+        if jc.eds.as_ref().is_some_and(|p| p.as_os_str().is_empty()) {
+            return Err(c.err(&format!("joints[{j}].eds"), "\"\"", "must name an EDS file"));
+        }
+    }
     Ok(())
 }

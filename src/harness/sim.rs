@@ -7,11 +7,10 @@
 //! only: the plant has friction they do not model.
 
 use super::lockstep::{Link, Lockstep, Peer};
-use crate::bridge::budget::{self, Verdict};
+use crate::bridge::budget::Verdict;
 use crate::bridge::master::{Command, MasterOptions};
 use crate::bridge::master::{Master, Phase};
 use crate::bridge::motion::Motion;
-use crate::canopen::cia402::word::ModeOfOperation;
 use crate::canopen::Monotonic;
 use crate::config::Config;
 use crate::control::trajectory::{CircleParams, SineParams, COMFORTABLE_POSE};
@@ -281,8 +280,10 @@ pub fn simulate_on_with(
             ..MasterOptions::from_config(cfg)
         },
     );
-    let csp = master.setup().mode == ModeOfOperation::CSP;
-    match budget::compute(cfg, csp).verdict() {
+    if let Some(r) = master.refusal() {
+        return Err(r.to_string());
+    }
+    match master.budget().verdict() {
         Verdict::Refuse(m) => return Err(m),
         Verdict::Warn(m) => tracing::warn!("{m}"),
         Verdict::Ok => {}

@@ -8,7 +8,7 @@
 
 use super::event::{ConfigFailure, EventKind, Fault, SdoFailure};
 use super::Master;
-use crate::bridge::pdo_map::Tpdo1;
+use crate::bridge::layout::TxSample;
 use crate::bridge::plan::SdoStep;
 use crate::canopen::cia402::sequencer::Sequencer;
 use crate::canopen::sdo::client::{ClientStep, Outcome};
@@ -42,7 +42,7 @@ pub(super) struct NodeCtl {
     pub retries: u32,
     pub seq: Sequencer,
     pub statusword: Option<u16>,
-    pub tpdo: Option<Tpdo1>,
+    pub tpdo: Option<TxSample>,
     pub fresh: bool,
     pub consecutive_missing: u32,
     /// The plan restarts at this time: a transfer was cancelled under it, and its answer may

@@ -1,8 +1,9 @@
 //! The cycle codec: the drives' TPDO1s → one [`Measured`] in SI units, and the controller's
-//! [`DriveCommand`] → RPDO1/RPDO2 in drive units, saturated to each joint's limit. Every unit
-//! conversion goes through [`crate::units::DriveScaling`]; nothing here knows about phases.
+//! [`DriveCommand`] → each drive's RPDO in drive units, saturated to each joint's limit, both
+//! by the drive's [`crate::bridge::layout`] (what its PDOs carry). Every unit conversion goes
+//! through [`crate::units::DriveScaling`]; nothing here knows about phases.
 
-use crate::bridge::pdo_map::{rpdo1, rpdo2, Tpdo1};
+use crate::bridge::layout::{RxLayout, TxLayout, TxSample};
 use crate::canopen::CanFrame;
 use crate::units::DriveScaling;
 use serde::Serialize;
@@ -16,10 +17,16 @@ pub struct Measured {
     pub isq: [f64; 6],
     /// Motor torque τm = 1.5·np·Ψf·isq, N·m (motor side).
     pub tau_m: [f64; 6],
-    /// Joint torque from the drive's sensor, N·m (link side).
+    /// Joint torque from the drive's sensor, N·m (link side); 0 for a joint without one.
     pub tau: [f64; 6],
     /// Which joints delivered fresh data this cycle.
     pub fresh: [bool; 6],
+    /// Which joints have a joint-torque sensor in their TPDO. Without one `tau` is 0, so the
+    /// estimator's link angle q = θ − τ/K is the motor angle: a motor-side estimate (N·τm)
+    /// would carry friction and the rotor's acceleration into the link angle.
+    pub torque_sensor: [bool; 6],
+    /// Velocity actual 0x606C in link units (motor velocity / N), rad/s, where mapped.
+    pub velocity: [Option<f64>; 6],
 }
 
 /// What the controller asks of the drives this cycle (link-side SI).
@@ -32,36 +39,52 @@ pub struct DriveCommand {
 }
 
 /// Builds a cycle's measurement from each joint's latest TPDO1 (`None` until every joint has
-/// reported once); `fresh` says which arrived this cycle.
+/// reported once); `fresh` says which arrived this cycle, `layouts` what each drive's TPDO1
+/// carries. Current comes from 0x6078, else from torque actual 0x6077 through the motor law,
+/// else it is 0 (a drive that reports neither: the controllers that use τm see none).
 pub fn measure(
-    tpdos: &[Option<Tpdo1>],
+    tpdos: &[Option<TxSample>],
     fresh: &[bool],
     scaling: &[DriveScaling],
+    layouts: &[TxLayout],
 ) -> Option<Measured> {
     let mut m = Measured::default();
     for j in 0..6.min(tpdos.len()) {
         let t = tpdos[j]?;
         let s = &scaling[j];
         m.theta[j] = s.counts_to_theta(t.position);
-        m.isq[j] = s.permille_to_current(t.current);
-        m.tau_m[j] = s.motor.motor_torque(m.isq[j]);
-        m.tau[j] = DriveScaling::sensor_to_joint_torque(t.joint_torque);
+        match (t.current, t.torque_actual) {
+            (Some(c), _) => {
+                m.isq[j] = s.permille_to_current(c);
+                m.tau_m[j] = s.motor.motor_torque(m.isq[j]);
+            }
+            (None, Some(pm)) => {
+                m.tau_m[j] = s.permille_to_motor_torque(pm);
+                m.isq[j] = s.motor.current_for_motor_torque(m.tau_m[j]);
+            }
+            (None, None) => {}
+        }
+        if let (Some(raw), Some((_, scale))) = (t.joint_torque, layouts[j].joint_torque) {
+            m.tau[j] = DriveScaling::raw_to_joint_torque(raw, scale);
+            m.torque_sensor[j] = true;
+        }
+        m.velocity[j] = t.velocity.map(|v| s.counts_per_s_to_omega(v));
         m.fresh[j] = fresh[j];
     }
     Some(m)
 }
 
-/// One joint's RPDO for this cycle: RPDO1 (controlword, target torque) in CST, RPDO2
-/// (controlword, target position, torque offset) in CSP (`csp`). Torques are clamped to `limit`
-/// (the drive enforces 0x6072 too); a non-finite torque becomes 0 and a missing or non-finite
-/// position the measured one. `quiet` sends zero torque whatever the command (the fault
-/// reaction owns the arm).
+/// One joint's RPDO for this cycle by its layout `rx`: controlword and target torque in CST;
+/// controlword, target position and (where the drive has it) torque offset in CSP. Torques
+/// are clamped to `limit` (the drive enforces 0x6072 too); a non-finite torque becomes 0 and a
+/// missing or non-finite position the measured one. `quiet` sends zero torque whatever the
+/// command (the fault reaction owns the arm).
 #[allow(clippy::too_many_arguments)]
 pub fn encode_targets(
     node: u8,
     controlword: u16,
     j: usize,
-    csp: bool,
+    rx: &RxLayout,
     cmd: &DriveCommand,
     measured: &Measured,
     limit: f64,
@@ -75,11 +98,13 @@ pub fn encode_targets(
             x.clamp(-limit, limit)
         }
     };
-    if !csp {
-        return rpdo1(
+    if !rx.csp() {
+        return rx.encode(
             node,
             controlword,
             torque_permille(scaling, clamp(cmd.torque[j]), limit),
+            0,
+            0,
         );
     }
     let (p, off) = match cmd.position {
@@ -87,9 +112,10 @@ pub fn encode_targets(
         Some((_, off)) => (measured.theta[j], off[j]),
         None => (measured.theta[j], 0.0),
     };
-    rpdo2(
+    rx.encode(
         node,
         controlword,
+        0,
         scaling.theta_to_counts(p),
         torque_permille(scaling, clamp(off), limit),
     )
@@ -109,7 +135,7 @@ fn torque_permille(scaling: &DriveScaling, tau: f64, limit: f64) -> i16 {
 pub fn disable_frame(
     node: u8,
     j: usize,
-    csp: bool,
+    rx: &RxLayout,
     measured: &Measured,
     scaling: &DriveScaling,
 ) -> CanFrame {
@@ -117,7 +143,7 @@ pub fn disable_frame(
         node,
         crate::canopen::cia402::word::controlword::CMD_DISABLE_VOLTAGE,
         j,
-        csp,
+        rx,
         &DriveCommand::default(),
         measured,
         0.0,
@@ -135,6 +161,10 @@ mod tests {
     #[test]
     fn a_torque_at_the_limit_never_encodes_above_it() {
         let cfg = crate::config::Config::preset("ur5").unwrap();
+        let (cst, csp) = (
+            crate::bridge::layout::CycleLayout::urcan(false).rx,
+            crate::bridge::layout::CycleLayout::urcan(true).rx,
+        );
         for (j, joint) in cfg.joints.iter().enumerate() {
             let s = DriveScaling::of_joint(joint);
             let max = i32::from(s.max_torque_permille(joint.torque_limit));
@@ -142,11 +172,11 @@ mod tests {
                 let mut cmd = DriveCommand::default();
                 cmd.torque[j] = tau;
                 let m = Measured::default();
-                let f = encode_targets(1, 0x0F, j, false, &cmd, &m, joint.torque_limit, &s, false);
+                let f = encode_targets(1, 0x0F, j, &cst, &cmd, &m, joint.torque_limit, &s, false);
                 let pm = i32::from(i16::from_le_bytes([f.data()[2], f.data()[3]]));
                 assert!(pm.abs() <= max, "joint {j}: {tau} N*m -> {pm}, limit {max}");
                 cmd.position = Some(([0.0; 6], cmd.torque));
-                let f = encode_targets(1, 0x0F, j, true, &cmd, &m, joint.torque_limit, &s, false);
+                let f = encode_targets(1, 0x0F, j, &csp, &cmd, &m, joint.torque_limit, &s, false);
                 let d = f.data();
                 let pm = i32::from(i16::from_le_bytes([d[d.len() - 2], d[d.len() - 1]]));
                 assert!(
@@ -161,7 +191,7 @@ mod tests {
                 1,
                 0x0F,
                 j,
-                false,
+                &cst,
                 &cmd,
                 &Measured::default(),
                 joint.torque_limit,

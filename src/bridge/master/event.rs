@@ -151,6 +151,12 @@ pub enum ConfigFailure {
         /// What was wrong with the value.
         reason: String,
     },
+    /// The drive's EDS does not offer what the controller needs (found before the bus was
+    /// opened, see `bridge::drive_profile`).
+    Profile {
+        /// The refusal, naming the EDS file, the joint, the object and the controller.
+        reason: String,
+    },
     /// A written object read back different.
     ReadBack {
         /// Object index.
@@ -168,6 +174,7 @@ impl fmt::Display for ConfigFailure {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             ConfigFailure::Sdo { failure } => write!(f, "{failure}"),
+            ConfigFailure::Profile { reason } => write!(f, "{reason}"),
             ConfigFailure::Check {
                 index,
                 sub,
@@ -510,6 +517,12 @@ pub enum EventKind {
         /// The frame, candump style.
         frame: String,
     },
+    /// A drive lacks an object the run can do without: what the run rests on instead (one per
+    /// object and drive, at start).
+    DriveNote {
+        /// The note.
+        text: String,
+    },
     /// The motion layer could not do what it was asked (planning, estimation).
     Motion {
         /// What it said.
@@ -746,6 +759,7 @@ impl fmt::Display for EventKind {
                 write!(f, "frame {frame} from a node not in the configuration")
             }
             EventKind::Motion { reason } => write!(f, "motion: {reason}"),
+            EventKind::DriveNote { text } => write!(f, "{text}"),
             EventKind::Bus {
                 text, repeats: 0, ..
             } => write!(f, "bus: {text}"),

@@ -36,8 +36,9 @@ pub use event::{
 };
 pub use telemetry::{JointTelemetry, MotionStatus, TcpPose, Telemetry, TelemetrySlot};
 
-use super::pdo_map::{Tpdo1, Tpdo2};
-use super::plan::{plan, DriveSetup};
+use super::drive_profile::DriveProfile;
+use super::layout::{CycleLayout, TxSample};
+use super::plan::DriveSetup;
 use crate::bus::BusErrorKind;
 use crate::canopen::cia402::sequencer::{Progress, Sequencer};
 use crate::canopen::cia402::word::{controlword as cw, DriveState};
@@ -239,6 +240,13 @@ pub struct Master {
     cfg: Config,
     opts: MasterOptions,
     scaling: Vec<DriveScaling>,
+    /// Each drive's cyclic layout (what its RPDO and TPDOs carry), from its profile.
+    layouts: Vec<CycleLayout>,
+    /// The profiles' notes (optional objects a drive lacks), logged at start.
+    notes: Vec<(u8, String)>,
+    /// Why the drives cannot run this controller, when a profile could not be made: the master
+    /// then faults at start and sends nothing.
+    refused: Option<(u8, String)>,
     nodes: Vec<NodeCtl>,
     sdo: SdoClient,
     hb: HeartbeatConsumer,
@@ -276,17 +284,47 @@ impl Master {
         Self::with_options(cfg, ctl, MasterOptions::from_config(cfg))
     }
 
-    /// With explicit options (an unattended run, other timings).
+    /// With explicit options (an unattended run, other timings). The drives' profiles are
+    /// made from the configuration's EDS files ([`super::drive_profile::profiles`]); callers
+    /// that open a bus check them first, so that a refusal comes before the bus is opened. One
+    /// that gets here anyway makes a master that faults at start, naming it.
     pub fn with_options(cfg: &Config, ctl: Box<dyn CycleController>, opts: MasterOptions) -> Self {
         let setup = ctl.setup();
+        match super::drive_profile::profiles(cfg, &setup) {
+            Ok(p) => Self::with_profiles(cfg, ctl, opts, p),
+            Err(e) => {
+                let p = (0..cfg.joints.len())
+                    .map(|j| DriveProfile::urcan(cfg, j, &setup))
+                    .collect();
+                let mut m = Self::with_profiles(cfg, ctl, opts, p);
+                m.refused = Some((e.node, e.to_string()));
+                m
+            }
+        }
+    }
+
+    /// With the drives' profiles (one per joint, in joint order) made by the caller.
+    pub fn with_profiles(
+        cfg: &Config,
+        ctl: Box<dyn CycleController>,
+        opts: MasterOptions,
+        profiles: Vec<DriveProfile>,
+    ) -> Self {
+        let setup = ctl.setup();
+        assert_eq!(profiles.len(), cfg.joints.len(), "one profile per joint");
+        let layouts = profiles.iter().map(|p| p.layout.clone()).collect();
+        let notes = profiles
+            .iter()
+            .flat_map(|p| p.notes.iter().map(move |n| (p.node, n.clone())))
+            .collect();
         let nodes = cfg
             .joints
             .iter()
-            .enumerate()
-            .map(|(j, jc)| {
+            .zip(profiles)
+            .map(|(jc, p)| {
                 NodeCtl::new(
                     NodeId::new(jc.node_id).expect("validated config"),
-                    plan(cfg, j, &setup),
+                    p.plan,
                     Sequencer::new(opts.enable_timeout_us),
                 )
             })
@@ -300,6 +338,9 @@ impl Master {
         }
         Self {
             scaling: cfg.joints.iter().map(DriveScaling::of_joint).collect(),
+            layouts,
+            notes,
+            refused: None,
             cfg: cfg.clone(),
             opts,
             nodes,
@@ -419,6 +460,19 @@ impl Master {
 
     /// Starts the boot: NMT reset communication to all nodes.
     pub fn start(&mut self, now: Monotonic) -> Vec<CanFrame> {
+        for (node, text) in std::mem::take(&mut self.notes) {
+            self.log(now, Some(node), EventKind::DriveNote { text });
+        }
+        if let Some((node, reason)) = self.refused.clone() {
+            self.enter_fault(
+                now,
+                Fault::Configuration {
+                    node,
+                    failure: ConfigFailure::Profile { reason },
+                },
+            );
+            return Vec::new();
+        }
         self.phase = Phase::Booting;
         self.phase_deadline = Some(now + self.cfg.bus.boot_timeout_ms as Micros * 1000);
         for n in &mut self.nodes {
@@ -595,12 +649,11 @@ impl Master {
 
     fn finish_stop(&mut self, now: Monotonic) -> Vec<CanFrame> {
         let mut out = Vec::new();
-        let csp = self.csp();
         for (j, n) in self.nodes.iter().enumerate() {
             out.push(codec::disable_frame(
                 n.id.get(),
                 j,
-                csp,
+                &self.layouts[j].rx,
                 &self.last_meas,
                 &self.scaling[j],
             ));
@@ -1078,7 +1131,7 @@ impl Master {
         let Some(i) = self.known(node, frame, now) else {
             return;
         };
-        match Tpdo1::decode(node.get(), frame) {
+        match self.layouts[i].tx.decode(node.get(), frame) {
             Ok(t) => {
                 if self.cycle_done {
                     self.stats.tpdo_late += 1;
@@ -1105,7 +1158,7 @@ impl Master {
         let Some(i) = self.known(node, frame, now) else {
             return;
         };
-        match Tpdo2::decode(node.get(), frame) {
+        match self.layouts[i].status.decode(node.get(), frame) {
             Ok(t) => {
                 let prev = self.nodes[i].statusword.replace(t.statusword);
                 let st = DriveState::from_statusword(t.statusword);
@@ -1241,16 +1294,19 @@ impl Master {
             }
         }
         // Fixed arrays, not Vecs: the cycle allocates nothing (six joints, as `Measured`).
-        let mut tpdos: [Option<Tpdo1>; 6] = [None; 6];
+        let mut tpdos: [Option<TxSample>; 6] = [None; 6];
         let mut fresh = [false; 6];
         for (j, n) in self.nodes.iter().take(6).enumerate() {
             tpdos[j] = n.tpdo;
             fresh[j] = n.fresh;
         }
         let n = self.nodes.len().min(6);
-        let Some(meas) = codec::measure(&tpdos[..n], &fresh[..n], &self.scaling) else {
+        let mut tx = [self.layouts[0].tx; 6];
+        for (t, l) in tx.iter_mut().zip(&self.layouts) {
+            *t = l.tx;
+        }
+        let Some(meas) = codec::measure(&tpdos[..n], &fresh[..n], &self.scaling, &tx[..n]) else {
             // Not every drive has reported yet: keep the drives where they are.
-            let csp = self.csp();
             for (j, n) in self.nodes.iter().enumerate() {
                 if active(&n.phase) {
                     // In CSP the position target is the drive's own, where it reported one.
@@ -1261,7 +1317,7 @@ impl Master {
                     out.push(codec::disable_frame(
                         n.id.get(),
                         j,
-                        csp,
+                        &self.layouts[j].rx,
                         &m,
                         &self.scaling[j],
                     ));
@@ -1332,7 +1388,6 @@ impl Master {
             };
         }
         let quiet = matches!(phase, Phase::Fault | Phase::Disabled);
-        let csp = self.csp();
         for (j, n) in self.nodes.iter().enumerate() {
             if !active(&n.phase) {
                 continue;
@@ -1341,7 +1396,7 @@ impl Master {
                 n.id.get(),
                 words[j],
                 j,
-                csp,
+                &self.layouts[j].rx,
                 &cmd,
                 &meas,
                 self.cfg.joints[j].torque_limit,
@@ -1408,9 +1463,20 @@ impl Master {
         &self.setup
     }
 
-    /// True when the drives run cyclic synchronous position (targets in RPDO2).
-    fn csp(&self) -> bool {
-        self.setup.mode == crate::canopen::cia402::word::ModeOfOperation::CSP
+    /// Why the drives cannot run this controller (their EDS lacks what it needs), when that is
+    /// so: a caller that opens a bus refuses the run with it first.
+    pub fn refusal(&self) -> Option<&str> {
+        self.refused.as_ref().map(|(_, r)| r.as_str())
+    }
+
+    /// Each drive's cyclic layout, in joint order.
+    pub fn layouts(&self) -> &[CycleLayout] {
+        &self.layouts
+    }
+
+    /// The bus budget of the drives' layouts.
+    pub fn budget(&self) -> super::budget::Budget {
+        super::budget::compute_layouts(&self.cfg, &self.layouts)
     }
 }
 
