@@ -3,6 +3,7 @@
 //! - [`master`]: the CANopen master as a pure state machine (phases, commands, faults, telemetry).
 //! - [`motion`]: the motion layer behind the master (estimator → reference → controller).
 //! - [`plan`]: the SDO configuration each drive gets at boot.
+//! - [`identity`]: the 0x1018 identity each joint's drive must report.
 //! - [`pdo_map`]: the default cyclic PDO set, encoded and decoded.
 //! - [`budget`]: whether one cycle fits the bus's bit time.
 //! - [`service`]: the master as a service of the tokio driver ([`crate::driver`]): `urcan run`,
@@ -13,6 +14,7 @@
 
 pub mod budget;
 pub mod histogram;
+pub mod identity;
 pub mod master;
 pub mod motion;
 pub mod pdo_map;

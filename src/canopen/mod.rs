@@ -15,11 +15,13 @@
 //! - [`sdo`]: SDO client and server (expedited, segmented, block), codec.
 //! - [`cia402`]: drive state machine (drive side) and enable sequencer (master side).
 //! - [`decode`]: [`decode_any`], one fuzzable entry point for every frame.
+//! - [`eds`]: CiA 306 EDS/DCF files: read, resolve values, write a DCF.
 
 pub mod abort;
 pub mod cia402;
 pub mod cob;
 pub mod decode;
+pub mod eds;
 pub mod emcy;
 pub mod frame;
 pub mod heartbeat;
