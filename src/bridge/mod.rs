@@ -3,6 +3,7 @@
 //! - [`master`]: the CANopen master as a pure state machine (phases, commands, faults, telemetry).
 //! - [`motion`]: the motion layer behind the master (estimator → reference → controller).
 //! - [`plan`]: the SDO configuration each drive gets at boot.
+//! - [`identity`]: the 0x1018 identity each joint's drive must report.
 //! - [`pdo_map`]: the default cyclic PDO set, encoded and decoded.
 //! - [`layout`]: one drive's cyclic layout (which object where in its PDOs), decoded and
 //!   encoded by offsets.
@@ -18,6 +19,7 @@
 pub mod budget;
 pub mod drive_profile;
 pub mod histogram;
+pub mod identity;
 pub mod layout;
 pub mod master;
 pub mod motion;
