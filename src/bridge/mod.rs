@@ -3,10 +3,15 @@
 //! - [`master`]: the CANopen master as a pure state machine (phases, commands, faults, telemetry).
 //! - [`motion`]: the motion layer behind the master (estimator → reference → controller).
 //! - [`plan`]: the SDO configuration each drive gets at boot.
+//! - [`identity`]: the 0x1018 identity each joint's drive must report.
 //! - [`pdo_map`]: the default cyclic PDO set, encoded and decoded.
 //! - [`supervisor`]: the checks of `[safety]` (following error, position and speed limits,
 //!   torque-sensor plausibility, standstill), pure, one call per computed cycle.
 //! - [`plan_safety`]: the drives' own limits (0x6065/0x6066, 0x607D, 0x607F, 0x6080) in the plan.
+//! - [`layout`]: one drive's cyclic layout (which object where in its PDOs), decoded and
+//!   encoded by offsets.
+//! - [`drive_profile`]: the boot plan and layout from what the controller needs and what the
+//!   drive's EDS offers, checked before the bus is opened.
 //! - [`budget`]: whether one cycle fits the bus's bit time.
 //! - [`service`]: the master as a service of the tokio driver ([`crate::driver`]): `urcan run`,
 //!   its signals, command inbox, status line and wall-clock figures.
@@ -15,7 +20,10 @@
 //! is [`crate::harness`], above both this module and [`crate::emulator`].
 
 pub mod budget;
+pub mod drive_profile;
 pub mod histogram;
+pub mod identity;
+pub mod layout;
 pub mod master;
 pub mod motion;
 pub mod pdo_map;
