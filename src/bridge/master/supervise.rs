@@ -38,11 +38,15 @@ impl Master {
     ) {
         let activity = self.activity(sync_at);
         let status = self.ctl.status();
-        // Every drive's TPDO1 carries its joint-torque sensor (0x2000): each is supervised
-        // when the controller feeds it back.
-        let torque_sensor = [status.torque_feedback; 6];
+        // A joint is supervised for its torque sensor when its drive has one in the cycle
+        // (`Measured::torque_sensor`, from the drive's layout) and the controller feeds it back.
+        let mut torque_sensor = meas.torque_sensor;
+        for s in &mut torque_sensor {
+            *s &= status.torque_feedback;
+        }
+        let csp = self.setup.mode == crate::canopen::cia402::word::ModeOfOperation::CSP;
         let targets = match cmd.position {
-            Some((theta, _)) if self.csp() => theta,
+            Some((theta, _)) if csp => theta,
             _ => status.reference.q,
         };
         let verdict = self.supervisor.check(&Inputs {
