@@ -1,4 +1,4 @@
-//! Runs the bodies of all eight fuzz targets over their seed corpora (fuzz/seeds/<target>/), on the stable toolchain: the seeds
+//! Runs the bodies of all nine fuzz targets over their seed corpora (fuzz/seeds/<target>/), on the stable toolchain: the seeds
 //! stay valid inputs and the targets' invariants hold on them without cargo-fuzz.
 
 mod config_loader {
@@ -6,6 +6,9 @@ mod config_loader {
 }
 mod sdo_client {
     include!("../fuzz/fuzz_targets/bodies/sdo_client.rs");
+}
+mod eds_reader {
+    include!("../fuzz/fuzz_targets/bodies/eds_reader.rs");
 }
 mod pdo_unpacker {
     include!("../fuzz/fuzz_targets/bodies/pdo_unpacker.rs");
@@ -174,4 +177,15 @@ fn bus_peers_seeds() {
         .unwrap(),
     );
     assert_eq!(quiet.torque_commands, 30, "{quiet:?}");
+}
+
+#[test]
+fn eds_reader_seeds() {
+    let all = seeds("eds_reader");
+    for (_, data) in &all {
+        eds_reader::eds_reader(data);
+    }
+    // urcan's own drive is among them and reads.
+    assert!(all.iter().any(|(n, d)| n.ends_with("drive.eds")
+        && urcan::canopen::eds::parse(std::str::from_utf8(d).unwrap(), "seed").is_ok()));
 }

@@ -641,19 +641,23 @@ pub(super) fn eds(sections: Vec<Section>, file: &str) -> Result<Eds, EdsError> {
         }
         let v = cx.var(sec, &k, None)?;
         o.subs.insert(s, v);
-        let n = o.sub_number.unwrap_or(0);
-        if o.subs.len() > usize::from(n) {
-            return Err(cx.err(
-                sec.line,
-                format!(
-                    "[{}]: sub-index 0x{s:02X} beyond SubNumber={n} of [{i:04X}] (line {})",
-                    sec.name, o.line
-                ),
-            ));
-        }
     }
     for o in objects.values() {
         if let Some(n) = o.sub_number {
+            if o.subs.len() > usize::from(n) {
+                // The highest sub-index is the one beyond: SubNumber counts sub 0 too.
+                let (s, v) = o.subs.iter().next_back().expect("more than n ≥ 0 subs");
+                return Err(cx.err(
+                    v.line,
+                    format!(
+                        "[{:04X}sub{s:X}]: sub-index 0x{s:02X} beyond SubNumber={n} of [{:04X}] (line {}), which has {} sub-index sections",
+                        o.index,
+                        o.index,
+                        o.line,
+                        o.subs.len()
+                    ),
+                ));
+            }
             if o.subs.len() != usize::from(n) {
                 return Err(cx.err(
                     o.line,

@@ -194,8 +194,9 @@ fn object(out: &mut String, o: &EdsObject, sec: &mut SecFn<'_>) {
         p.extend(v.extra.iter().cloned());
         sec(out, &name, &p);
     } else if let Some(n) = o.compact_sub_obj.filter(|n| compact_ok(o, *n)) {
-        let first = &o.subs[&1];
-        var_pairs(first, &mut p);
+        let mut template = o.subs[&1].clone();
+        template.parameter_value = None;
+        var_pairs(&template, &mut p);
         p.push(("CompactSubObj".into(), n.to_string()));
         if o.obj_flags != 0 {
             p.push(("ObjFlags".into(), format!("0x{:X}", o.obj_flags)));
