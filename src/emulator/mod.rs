@@ -13,11 +13,14 @@
 //! - [`drive_loop`]: the loops inside a drive (joint-torque loop, CSP, CSV, stop ramp).
 //! - [`node`]: one drive's CANopen stack.
 //! - [`objects`]: its object dictionary.
+//! - [`dictionary`]: where a drive's dictionary comes from (urcan's own, or a device's EDS) and
+//!   what of the physics it carries.
 //! - [`eds`]: the EDS generated from it (`config/drive.eds`).
 //! - [`fault`]: deterministic fault injection ([`FaultPlan`]).
 //! - `serve` (feature `tokio`): the drives on a [`crate::bus::Bus`], run by the tokio driver
 //!   ([`crate::driver::drive`]): `urcan emulate`, `urcan demo --serve`.
 
+pub mod dictionary;
 pub mod drive_loop;
 pub mod eds;
 pub mod fault;
@@ -39,14 +42,15 @@ use crate::canopen::emcy::codes;
 use crate::canopen::nmt::NmtState;
 use crate::canopen::sync::Sync;
 use crate::canopen::{CanFrame, Micros, Monotonic, NodeId};
-use crate::config::Config;
+use crate::config::{Config, Joint};
 use crate::units::{self, DriveScaling};
 
+pub use dictionary::DriveDictionary;
 pub use fault::FaultPlan;
 pub use node::Node;
 pub use plant::{ArmPlant, PlantState, Solver};
 #[cfg(feature = "tokio")]
-pub use service::{serve, ServeError};
+pub use service::{serve, serve_emulator, ServeError};
 
 /// The reference solver's RK4 sub-step, µs. Divides every supported drive tick
 /// (1000..=20000 Hz).
@@ -271,22 +275,57 @@ pub struct SyncTruth {
 }
 
 impl Emulator {
-    /// Drives for the joints of `cfg` (or the subset in `opts.nodes`) over one plant at rest
-    /// at q = 0. Nothing is sent until [`Emulator::power_on`].
+    /// urcan's own drives for the joints of `cfg` (or the subset in `opts.nodes`) over one plant
+    /// at rest at q = 0. Nothing is sent until [`Emulator::power_on`].
     pub fn new(cfg: &Config, opts: EmulatorOptions) -> Self {
+        let nodes = Self::emulated(cfg, &opts)
+            .map(|(i, id)| Node::new(i, id, &cfg.joints[i], &cfg.bus))
+            .collect();
+        Self::with_nodes(cfg, opts, nodes)
+    }
+
+    /// Drives whose dictionaries come from `dictionary` (joint index, joint, node id → the
+    /// drive's power-on dictionary): urcan's own ([`DriveDictionary::builtin`]) or a device's
+    /// EDS ([`dictionary::drive_from_eds`]), per node. The first error is returned, naming
+    /// the node.
+    pub fn with_dictionaries(
+        cfg: &Config,
+        opts: EmulatorOptions,
+        mut dictionary: impl FnMut(usize, &Joint, NodeId) -> Result<DriveDictionary, String>,
+    ) -> Result<Self, String> {
         let mut nodes = Vec::new();
-        for (i, j) in cfg.joints.iter().enumerate() {
+        for (i, id) in Self::emulated(cfg, &opts) {
+            let j = &cfg.joints[i];
+            let d = dictionary(i, j, id).map_err(|e| format!("node {}: {e}", id.get()))?;
+            nodes.push(Node::with_dictionary(
+                i,
+                id,
+                j,
+                &cfg.bus,
+                std::sync::Arc::new(d),
+            ));
+        }
+        Ok(Self::with_nodes(cfg, opts, nodes))
+    }
+
+    /// The joints to emulate and their node ids.
+    fn emulated<'a>(
+        cfg: &'a Config,
+        opts: &'a EmulatorOptions,
+    ) -> impl Iterator<Item = (usize, NodeId)> + 'a {
+        cfg.joints.iter().enumerate().filter_map(move |(i, j)| {
             if opts
                 .nodes
                 .as_ref()
                 .is_some_and(|ns| !ns.contains(&j.node_id))
             {
-                continue;
+                return None;
             }
-            if let Ok(id) = NodeId::new(j.node_id) {
-                nodes.push(Node::new(i, id, j, &cfg.bus));
-            }
-        }
+            NodeId::new(j.node_id).ok().map(|id| (i, id))
+        })
+    }
+
+    fn with_nodes(cfg: &Config, opts: EmulatorOptions, nodes: Vec<Node>) -> Self {
         let f = &opts.faults;
         Self {
             cfg: cfg.clone(),
@@ -467,6 +506,26 @@ impl Emulator {
     /// The configuration.
     pub fn config(&self) -> &Config {
         &self.cfg
+    }
+
+    /// The options the emulator runs with.
+    pub fn options(&self) -> &EmulatorOptions {
+        &self.opts
+    }
+
+    /// What the drives do in place of objects their dictionaries lack, as log lines
+    /// ("node N: …"), in node order; empty for urcan's own drives.
+    pub fn notes(&self) -> Vec<String> {
+        self.nodes
+            .iter()
+            .flat_map(|n| {
+                let id = n.id().get();
+                n.dictionary()
+                    .notes
+                    .iter()
+                    .map(move |m| format!("node {id}: {m}"))
+            })
+            .collect()
     }
 
     /// The SYNC period the plant steps per SYNC, µs: the lowest-numbered drive's 0x1006 if

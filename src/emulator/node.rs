@@ -18,8 +18,9 @@ use crate::canopen::pdo::{PdoDirection, PdoMapping, TpdoScheduler, Transmission}
 use crate::canopen::sdo::{ObjectAccess, SdoServer, ServerEvent};
 use crate::canopen::{AbortCode, CanFrame, Micros, Monotonic, NodeId};
 use crate::config::{BusConfig, Joint};
+use crate::emulator::dictionary::DriveDictionary;
 use crate::emulator::drive_loop::{self, DriveLoop, LoopCommand, Sensors, SUPPORTED_RATES_HZ};
-use crate::emulator::objects::{self, drive_od};
+use crate::emulator::objects;
 use crate::emulator::plant::{ArmPlant, PlantJoint};
 use crate::emulator::{Event, EventKind, Measurement};
 
@@ -69,22 +70,36 @@ const STOP_TIMEOUT: Micros = 1_000_000;
 /// records what was written so that the node can apply side effects afterwards.
 struct Access<'a> {
     od: &'a mut ObjectDictionary,
+    urcan_objects: bool,
     written: Vec<(u16, u8)>,
 }
 
-fn check_drive_write(index: u16, sub: u8, data: &[u8]) -> Result<(), AbortCode> {
+/// The modes the drive accepts in 0x6060: its 0x6502 where the dictionary has one, else the
+/// cyclic modes the emulator's loops run.
+fn supported_modes(od: &ObjectDictionary) -> u32 {
+    od.get_u64(o402::SUPPORTED_MODES, 0)
+        .map_or(objects::SUPPORTED_MODES, |v| v as u32)
+}
+
+fn check_drive_write(
+    od: &ObjectDictionary,
+    urcan_objects: bool,
+    index: u16,
+    sub: u8,
+    data: &[u8],
+) -> Result<(), AbortCode> {
     let u32v = || -> Option<u32> { data.try_into().ok().map(u32::from_le_bytes) };
     match (index, sub) {
         (o402::MODES_OF_OPERATION, 0) => {
             let m = ModeOfOperation::from_i8(*data.first().unwrap_or(&0) as i8);
             let ok = m
                 .supported_bit()
-                .is_some_and(|b| objects::SUPPORTED_MODES & b != 0);
+                .is_some_and(|b| supported_modes(od) & b != 0);
             if data.len() == 1 && !ok {
                 return Err(AbortCode::InvalidValue);
             }
         }
-        (objects::TORQUE_LOOP, 4) => {
+        (objects::TORQUE_LOOP, 4) if urcan_objects => {
             if let Some(v) = u32v() {
                 if (1000..=20000).contains(&v) && !SUPPORTED_RATES_HZ.contains(&v) {
                     return Err(AbortCode::InvalidValue);
@@ -109,7 +124,7 @@ impl ObjectAccess for Access<'_> {
     }
 
     fn write(&mut self, index: u16, sub: u8, data: &[u8]) -> Result<(), AbortCode> {
-        check_drive_write(index, sub, data)?;
+        check_drive_write(self.od, self.urcan_objects, index, sub, data)?;
         self.od.write(index, sub, data)?;
         self.written.push((index, sub));
         Ok(())
@@ -133,6 +148,9 @@ pub struct Node {
     cfg: Joint,
     bus: BusConfig,
     params: PlantJoint,
+    /// The power-on dictionary and what of the physics it carries (shared: a reboot or a fork
+    /// of the emulator copies only what changes).
+    dict: std::sync::Arc<DriveDictionary>,
     nmt: NmtSlave,
     od: ObjectDictionary,
     drive: Drive,
@@ -162,18 +180,41 @@ fn i64_at(od: &ObjectDictionary, i: u16, s: u8) -> i64 {
     od.get(i, s).ok().and_then(Value::as_i64).unwrap_or(0)
 }
 
+/// An integer object's value, or `default` where the dictionary has no such object.
+fn i64_or(od: &ObjectDictionary, i: u16, s: u8, default: i64) -> i64 {
+    od.get(i, s).ok().and_then(Value::as_i64).unwrap_or(default)
+}
+
 fn f64_at(od: &ObjectDictionary, i: u16, s: u8) -> f64 {
+    f64_or(od, i, s, 0.0)
+}
+
+/// A REAL32 object's value, or `default` where the dictionary has no such object.
+fn f64_or(od: &ObjectDictionary, i: u16, s: u8, default: f64) -> f64 {
     match od.get(i, s) {
         Ok(Value::Real32(v)) => f64::from(*v),
-        _ => 0.0,
+        _ => default,
     }
 }
 
 impl Node {
-    /// A drive at `id` for joint `joint` (configuration `cfg`), not yet powered.
+    /// urcan's own drive at `id` for joint `joint` (configuration `cfg`), not yet powered.
     pub fn new(joint: usize, id: NodeId, cfg: &Joint, bus: &BusConfig) -> Self {
+        let dict = DriveDictionary::builtin(cfg, id, bus);
+        Self::with_dictionary(joint, id, cfg, bus, std::sync::Arc::new(dict))
+    }
+
+    /// A drive at `id` for joint `joint` over the dictionary `dict` (urcan's own, or one made
+    /// from a device's EDS), not yet powered.
+    pub fn with_dictionary(
+        joint: usize,
+        id: NodeId,
+        cfg: &Joint,
+        bus: &BusConfig,
+        dict: std::sync::Arc<DriveDictionary>,
+    ) -> Self {
         let params = PlantJoint::of_joint(cfg);
-        let od = drive_od(cfg, id, bus);
+        let od = dict.od.clone();
         let drive = Self::drive_from(&od);
         let mut n = Self {
             joint,
@@ -181,6 +222,7 @@ impl Node {
             cfg: cfg.clone(),
             bus: bus.clone(),
             params,
+            dict,
             nmt: NmtSlave::new(id),
             od,
             drive,
@@ -203,8 +245,19 @@ impl Node {
     }
 
     fn drive_from(od: &ObjectDictionary) -> Drive {
-        let qs = i64_at(od, o402::QUICK_STOP_OPTION, 0) as i16;
-        let fr = i64_at(od, o402::FAULT_REACTION_OPTION, 0) as i16;
+        // A drive without the option codes reacts as urcan's drive does by default.
+        let qs = i64_or(
+            od,
+            o402::QUICK_STOP_OPTION,
+            0,
+            objects::QUICK_STOP_OPTION_DEFAULT,
+        ) as i16;
+        let fr = i64_or(
+            od,
+            o402::FAULT_REACTION_OPTION,
+            0,
+            objects::FAULT_REACTION_DEFAULT,
+        ) as i16;
         Drive::new(
             QuickStopOption::from_i16(qs).unwrap_or(QuickStopOption::ThenDisable(
                 crate::canopen::cia402::StopRamp::QuickStop,
@@ -232,6 +285,11 @@ impl Node {
     /// The object dictionary (read-only view; writes go over SDO or PDO).
     pub fn od(&self) -> &ObjectDictionary {
         &self.od
+    }
+
+    /// The dictionary the drive powers on with and what of the physics it carries.
+    pub fn dictionary(&self) -> &DriveDictionary {
+        &self.dict
     }
 
     /// The drive's loop (parameters, estimator state).
@@ -287,8 +345,18 @@ impl Node {
     fn load_pdos(&mut self, now: Monotonic) {
         self.rpdo.clear();
         self.tpdo.clear();
-        for n in 1..=4u8 {
+        let count = |d| match d {
+            PdoDirection::Rx => self.dict.rx_pdos,
+            PdoDirection::Tx => self.dict.tx_pdos,
+        };
+        // PDO numbers above 255 are not served (a u8 in the PDO objects' helpers; no drive
+        // urcan emulates has that many).
+        let most = self.dict.rx_pdos.max(self.dict.tx_pdos).min(255) as u8;
+        for n in 1..=most {
             for dir in [PdoDirection::Rx, PdoDirection::Tx] {
+                if u16::from(n) > count(dir) {
+                    continue;
+                }
                 let ci = comm::pdo_comm_index(dir, n);
                 let cob = self
                     .od
@@ -297,7 +365,9 @@ impl Node {
                 if cob & comm::COB_ID_INVALID != 0 {
                     continue;
                 }
+                // A mapping that does not validate (an EDS's default may not) is no PDO.
                 let Ok(mapping) = PdoMapping::from_od(&self.od, comm::pdo_mapping_index(dir, n))
+                    .and_then(|m| m.validate(&self.od, dir).map(|()| m))
                 else {
                     continue;
                 };
@@ -328,32 +398,48 @@ impl Node {
         }
     }
 
+    /// The loops' parameters from the dictionary: urcan's records (0x2010, 0x2040, 0x2050) where
+    /// the dictionary is urcan's, else the defaults of [`drive_loop`] (no torque loop, no
+    /// composite loop, the joint's default CSP gains); the torque limit from 0x6072, or the
+    /// joint's configured limit where the drive has no 0x6072.
     fn load_loop_params(&mut self) {
-        let od = &self.od;
+        let empty = ObjectDictionary::new();
+        let od = if self.dict.urcan_objects {
+            &self.od
+        } else {
+            &empty
+        };
         let t = &mut self.ctl.torque;
         let old_rate = t.rate_hz;
+        let d = drive_loop::TorqueLoopParams::default();
         t.enabled = od.get_u64(objects::TORQUE_LOOP, 1).unwrap_or(0) != 0;
-        t.k_tau = f64_at(od, objects::TORQUE_LOOP, 2);
-        t.d_tau = f64_at(od, objects::TORQUE_LOOP, 3);
-        let rate = od.get_u64(objects::TORQUE_LOOP, 4).unwrap_or(4000) as u32;
+        t.k_tau = f64_or(od, objects::TORQUE_LOOP, 2, d.k_tau);
+        t.d_tau = f64_or(od, objects::TORQUE_LOOP, 3, d.d_tau);
+        let rate = od
+            .get_u64(objects::TORQUE_LOOP, 4)
+            .unwrap_or(u64::from(d.rate_hz)) as u32;
         t.rate_hz = if SUPPORTED_RATES_HZ.contains(&rate) {
             rate
         } else {
-            4000
+            d.rate_hz
         };
-        t.filter_hz = f64_at(od, objects::TORQUE_LOOP, 5);
+        t.filter_hz = f64_or(od, objects::TORQUE_LOOP, 5, d.filter_hz);
+        let pl = drive_loop::PositionLoopParams::default_for(self.cfg.reflected_inertia());
         self.ctl.position = drive_loop::PositionLoopParams {
-            kp: f64_at(od, objects::POSITION_LOOP, 1),
-            kd: f64_at(od, objects::POSITION_LOOP, 2),
+            kp: f64_or(od, objects::POSITION_LOOP, 1, pl.kp),
+            kd: f64_or(od, objects::POSITION_LOOP, 2, pl.kd),
         };
         self.ctl.composite = drive_loop::CompositeLoopParams {
             enabled: od.get_u64(objects::COMPOSITE_LOOP, 1).unwrap_or(0) != 0,
             kp: f64_at(od, objects::COMPOSITE_LOOP, 2),
             kd: f64_at(od, objects::COMPOSITE_LOOP, 3),
-            stiffness: f64_at(od, objects::COMPOSITE_LOOP, 4),
+            stiffness: f64_or(od, objects::COMPOSITE_LOOP, 4, self.cfg.stiffness),
         };
-        self.ctl.torque_limit = crate::units::DriveScaling::of_joint(&self.cfg)
-            .max_torque_permille_to_link(u16_at(od, o402::MAX_TORQUE, 0));
+        self.ctl.torque_limit = match self.od.get_u64(o402::MAX_TORQUE, 0) {
+            Ok(p) => crate::units::DriveScaling::of_joint(&self.cfg)
+                .max_torque_permille_to_link(p as u16),
+            Err(_) => self.cfg.torque_limit,
+        };
         if old_rate != self.ctl.torque.rate_hz {
             self.ctl.reset();
         }
@@ -379,7 +465,13 @@ impl Node {
     pub fn power_on(&mut self, now: Monotonic, out: &mut Vec<CanFrame>, events: &mut Vec<Event>) {
         let silent = self.silent;
         let corrupt = self.corrupt_tpdo;
-        *self = Self::new(self.joint, self.id, &self.cfg.clone(), &self.bus.clone());
+        *self = Self::with_dictionary(
+            self.joint,
+            self.id,
+            &self.cfg.clone(),
+            &self.bus.clone(),
+            self.dict.clone(),
+        );
         self.silent = silent;
         self.corrupt_tpdo = corrupt;
         if let Some(f) = self.nmt.boot() {
@@ -491,7 +583,12 @@ impl Node {
         out: &mut Vec<CanFrame>,
         events: &mut Vec<Event>,
     ) {
-        let option = i64_at(&self.od, o402::ABORT_CONNECTION_OPTION, 0);
+        let option = i64_or(
+            &self.od,
+            o402::ABORT_CONNECTION_OPTION,
+            0,
+            i64::from(objects::ABORT_CONNECTION_DEFAULT),
+        );
         if option == 1 {
             return self.raise_fault(codes::HEARTBEAT, now, out, events);
         }
@@ -670,6 +767,7 @@ impl Node {
             }
             let mut acc = Access {
                 od: &mut self.od,
+                urcan_objects: self.dict.urcan_objects,
                 written: Vec::new(),
             };
             let step = self.sdo.handle(frame, now, &mut acc);
@@ -781,7 +879,9 @@ impl Node {
             0,
             Value::Integer16(scaling.link_torque_to_permille(scaling.motor.link_torque(tm))),
         );
-        let _ = od.set(objects::JOINT_TORQUE, 0, Value::Integer16(m.torque_lsb));
+        if self.dict.urcan_objects {
+            let _ = od.set(objects::JOINT_TORQUE, 0, Value::Integer16(m.torque_lsb));
+        }
         let _ = od.set(
             o402::ADDITIONAL_POSITION,
             1,

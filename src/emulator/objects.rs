@@ -28,6 +28,10 @@ pub const DEVICE_NAME: &str = "urcan joint drive";
 /// reaction of 0x605E, whose default (2) is the quick-stop ramp; the drive then waits in Fault
 /// for a fault reset.
 pub const ABORT_CONNECTION_DEFAULT: i16 = 1;
+/// 0x605A default: 2, quick-stop ramp, then Switch on disabled.
+pub const QUICK_STOP_OPTION_DEFAULT: i64 = 2;
+/// 0x605E default: 2, quick-stop ramp.
+pub const FAULT_REACTION_DEFAULT: i64 = 2;
 /// 0x6085 default, link side: the quick-stop ramp brings 3 rad/s to rest in 60 ms.
 pub const QUICK_STOP_DECEL_RAD_S2: f64 = 50.0;
 
@@ -382,8 +386,12 @@ pub fn drive_od(j: &Joint, node: NodeId, bus: &BusConfig) -> ObjectDictionary {
     od.insert(
         o402::QUICK_STOP_OPTION,
         Object::var(
-            Entry::new("Quick stop option code", Access::Rw, Value::Integer16(2))
-                .limits(Some(Value::Integer16(0)), Some(Value::Integer16(8))),
+            Entry::new(
+                "Quick stop option code",
+                Access::Rw,
+                Value::Integer16(QUICK_STOP_OPTION_DEFAULT as i16),
+            )
+            .limits(Some(Value::Integer16(0)), Some(Value::Integer16(8))),
         ),
     );
     od.insert(
@@ -392,7 +400,7 @@ pub fn drive_od(j: &Joint, node: NodeId, bus: &BusConfig) -> ObjectDictionary {
             Entry::new(
                 "Fault reaction option code",
                 Access::Rw,
-                Value::Integer16(2),
+                Value::Integer16(FAULT_REACTION_DEFAULT as i16),
             )
             .limits(Some(Value::Integer16(0)), Some(Value::Integer16(4))),
         ),

@@ -47,9 +47,20 @@ pub async fn serve(
     out: &mut dyn Write,
     stop: impl Future<Output = ()>,
 ) -> Result<Emulator, ServeError> {
-    let realtime = !opts.lockstep;
-    let paced = opts.lockstep && opts.sync_clock;
-    let emu = Emulator::new(cfg, opts);
+    serve_emulator(bus, Emulator::new(cfg, opts), out, stop).await
+}
+
+/// [`serve`] for drives built beforehand (e.g. [`Emulator::with_dictionaries`] from a device's
+/// EDS); after the header line it writes the drives' notes ([`Emulator::notes`]: what they do in
+/// place of objects their dictionaries lack), one `note:` line each.
+pub async fn serve_emulator(
+    bus: &Bus,
+    emu: Emulator,
+    out: &mut dyn Write,
+    stop: impl Future<Output = ()>,
+) -> Result<Emulator, ServeError> {
+    let realtime = !emu.options().lockstep;
+    let paced = emu.options().lockstep && emu.options().sync_clock;
     let period = emu.cycle_period_us();
     // `--clock sync`: the drives' timers on the plant's SYNC-paced time.
     let mut clock = if paced {
@@ -65,6 +76,9 @@ pub async fn serve(
         if realtime { "real time" } else { "lockstep" },
         period
     )?;
+    for n in emu.notes() {
+        writeln!(out, "note: {n}")?;
+    }
     let mut served = Served {
         emu,
         out,
