@@ -1,4 +1,5 @@
-//! `urcan emulate`: the six emulated drives on a CAN bus, for any CANopen master.
+//! `urcan emulate`: the six emulated drives on a CAN bus, for any CANopen master — urcan's own
+//! drive, or (`--eds FILE`) the drive an EDS describes.
 //!
 //! Argument parsing and checking; the drives on the bus are [`crate::emulator::serve`] (the
 //! generic tokio driver, [`crate::driver`]), whose log this prints: a header line, the drives'
@@ -8,7 +9,8 @@ use std::io::Write;
 
 use crate::commands::CommandError;
 use crate::config::Config;
-use crate::emulator::{fault, EmulatorOptions, FaultPlan, Noise};
+use crate::emulator::dictionary::drive_from_eds;
+use crate::emulator::{fault, Emulator, EmulatorOptions, FaultPlan, Noise};
 
 /// Arguments of `urcan emulate`.
 #[derive(Debug, Clone, clap::Args)]
@@ -68,8 +70,17 @@ pub struct EmulateArgs {
     #[arg(long, default_value = "home", value_parser = start_pose, allow_hyphen_values = true)]
     pub pose: [f64; 6],
     /// Write the drive's EDS (generated from its object dictionary) to this file and exit.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "eds")]
     pub write_eds: Option<std::path::PathBuf>,
+    /// Emulate the drive this EDS (CiA 306) describes: exactly its objects, data types, access
+    /// rights, defaults and limits, the arm's physics on the CiA 402 objects it has. Default:
+    /// urcan's own drive (config/drive.eds is its EDS).
+    #[arg(long)]
+    pub eds: Option<std::path::PathBuf>,
+    /// Build the drives (the config, the arguments, the EDS), print what they lack (the `note:`
+    /// lines) and exit without opening the bus.
+    #[arg(long = "check")]
+    pub check_only: bool,
 }
 
 /// `home`, `zero` or six comma-separated angles.
@@ -216,17 +227,38 @@ pub fn main(args: &EmulateArgs, out: &mut dyn Write) -> Result<(), CommandError>
         return Ok(());
     }
     args.check(&cfg)?;
-    run(&args.iface, &cfg, args.options(), out)
+    let emu = match &args.eds {
+        None => Emulator::new(&cfg, args.options()),
+        Some(p) => {
+            let eds = crate::canopen::eds::load(p).map_err(|e| CommandError::msg(e.to_string()))?;
+            Emulator::with_dictionaries(&cfg, args.options(), |_, j, id| {
+                drive_from_eds(&eds, id, j, &cfg.bus)
+            })
+            .map_err(|e| CommandError::msg(format!("--eds {}: {e}", p.display())))?
+        }
+    };
+    if args.check_only {
+        for n in emu.notes() {
+            writeln!(out, "note: {n}")?;
+        }
+        writeln!(
+            out,
+            "urcan emulate --check: nodes {:?} from {}: ok",
+            emu.nodes().iter().map(|n| n.id().get()).collect::<Vec<_>>(),
+            args.eds
+                .as_ref()
+                .map_or("urcan's own dictionary".to_string(), |p| p
+                    .display()
+                    .to_string())
+        )?;
+        return Ok(());
+    }
+    run(&args.iface, emu, out)
 }
 
-/// `urcan emulate --iface IFACE`: opens SocketCAN and serves until Ctrl-C.
+/// `urcan emulate --iface IFACE`: opens SocketCAN and serves `emu` until Ctrl-C.
 #[cfg(target_os = "linux")]
-pub fn run(
-    iface: &str,
-    cfg: &Config,
-    opts: EmulatorOptions,
-    out: &mut dyn Write,
-) -> Result<(), CommandError> {
+pub fn run(iface: &str, emu: Emulator, out: &mut dyn Write) -> Result<(), CommandError> {
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
@@ -236,7 +268,7 @@ pub fn run(
         let stop = async {
             let _ = tokio::signal::ctrl_c().await;
         };
-        crate::emulator::serve(&bus, cfg, opts, out, stop)
+        crate::emulator::serve_emulator(&bus, emu, out, stop)
             .await
             .map(|_| ())
             .map_err(CommandError::msg)
@@ -245,12 +277,7 @@ pub fn run(
 
 /// `urcan emulate` needs SocketCAN, which exists only on Linux.
 #[cfg(not(target_os = "linux"))]
-pub fn run(
-    iface: &str,
-    _cfg: &Config,
-    _opts: EmulatorOptions,
-    _out: &mut dyn Write,
-) -> Result<(), CommandError> {
+pub fn run(iface: &str, _emu: Emulator, _out: &mut dyn Write) -> Result<(), CommandError> {
     Err(CommandError::msg(format!(
         "cannot open {iface}: SocketCAN is Linux-only"
     )))

@@ -54,11 +54,18 @@ def var_of(od, index, sub):
     return obj if sub == 0 else None
 
 
-def drive_eds_files():
+def drive_eds_files(urcan):
     """The CiA 402 drive descriptions among the fixtures: those with a controlword, a statusword,
-    a position actual value and a target position (CSP)."""
+    a position actual value and a target position (CSP), which urcan reads (`urcan emulate --eds
+    FILE --check`: a fixture kept for the reader's error messages, tests/fixtures/eds/SOURCE.md,
+    is left out and said so)."""
     found = []
     for path in sorted(glob.glob(os.path.join(FIXTURES, "*.eds"))):
+        r = subprocess.run([urcan, "emulate", "--eds", path, "--check"], capture_output=True,
+                           text=True, stdin=subprocess.DEVNULL)
+        if r.returncode != 0:
+            print(f"{TAG}: {os.path.relpath(path, ROOT)} skipped: urcan: {r.stderr.strip()}")
+            continue
         try:
             od = canopen.objectdictionary.import_od(path, 1)
         except Exception as e:  # not every fixture is meant to load (bad files for the reader)
@@ -248,7 +255,7 @@ def main():
     if len(sys.argv) == 4 and sys.argv[1] == "--serve":
         return localnode.serve([int(x) for x in sys.argv[3].split(",")], sys.argv[2], IFACE, TAG)
     urcan = urcan_bin()
-    files = drive_eds_files()
+    files = drive_eds_files(urcan)
     if not files:
         print(f"{TAG}: FAILED: no CiA 402 drive EDS under {FIXTURES}", file=sys.stderr)
         return 1

@@ -1,0 +1,168 @@
+//! Drives described by third-party EDS files on a real SocketCAN vcan interface:
+//! `urcan emulate --eds FILE` (the six drives exactly as that EDS describes them) with
+//! `urcan run --controller pd-drive` whose config's `[drive] eds` names the same file: the
+//! master boots, configures, enables in CSP, runs and stops them cleanly; `sp`, which needs a
+//! joint-torque sensor and urcan's torque-loop record, is refused before the bus is opened.
+//!
+//! Ignored by a plain `cargo test`; scripts/vcan-tests.sh runs it (see tests/common/vcan.rs).
+#![cfg(target_os = "linux")]
+
+#[path = "common/vcan.rs"]
+mod vcan;
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use vcan::{bridge, config, emulator, report, stop_emulator, workdir, Proc, URCAN};
+
+/// The third-party CiA 402 drive descriptions among the fixtures (controlword, statusword,
+/// position actual value, target position; not urcan's vendor id).
+fn third_party_drives() -> Vec<PathBuf> {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/eds");
+    let mut v: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|x| x.eq_ignore_ascii_case("eds")))
+        .filter(|p| {
+            // A fixture kept for the reader's error messages is not a drive to run.
+            let Ok(e) = urcan::canopen::eds::load(p) else {
+                return false;
+            };
+            [0x6040, 0x6041, 0x6064, 0x607A]
+                .iter()
+                .all(|&i| e.has(i, 0))
+                && e.device_info.vendor_number != Some(urcan::emulator::objects::VENDOR_ID)
+        })
+        .collect();
+    v.sort();
+    assert!(
+        !v.is_empty(),
+        "no third-party CiA 402 drive under {}",
+        dir.display()
+    );
+    v
+}
+
+/// The vcan runs' config with every joint's drive described by `eds` (`[drive] eds`).
+fn config_with_eds(dir: &Path, eds: &Path) -> PathBuf {
+    let p = config(dir, "");
+    let text = std::fs::read_to_string(&p).unwrap();
+    let line = format!("eds = {:?}", eds.to_str().unwrap());
+    let text = match text.find("\n[drive]\n") {
+        Some(i) => {
+            let at = i + "\n[drive]\n".len();
+            // A preset's own `eds = …` line in [drive], if any, is replaced.
+            let rest: String = text[at..]
+                .lines()
+                .take_while(|l| !l.starts_with('['))
+                .filter(|l| l.split('=').next().map(str::trim) != Some("eds"))
+                .map(|l| format!("{l}\n"))
+                .collect();
+            let tail_at = at + text[at..].find("\n[").map_or(text.len() - at, |k| k + 1);
+            format!("{}{line}\n{rest}{}", &text[..at], &text[tail_at..])
+        }
+        None => format!("{text}\n[drive]\n{line}\n"),
+    };
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+#[test]
+#[ignore = "needs vcan: run by scripts/vcan-tests.sh"]
+fn pd_drive_runs_the_emulated_third_party_drives() {
+    for eds in third_party_drives() {
+        let name = eds.file_stem().unwrap().to_string_lossy().to_string();
+        let dir = workdir(&format!("eds-{name}"));
+        let cfg = config_with_eds(&dir, &eds);
+        let mut emu = emulator(
+            &dir,
+            &cfg,
+            &["--eds", eds.to_str().unwrap(), "--clock", "sync"],
+        );
+        // The emulator says what it runs in place of what the EDS lacks.
+        emu.wait_for("notes", Duration::from_secs(30), |s| {
+            s.contains("note: node 1:") && s.contains("default gains")
+        });
+        let mut run = bridge(
+            &dir,
+            &cfg,
+            &[
+                "--controller",
+                "pd-drive",
+                "--duration",
+                "5",
+                "--pace",
+                "bus",
+                "--no-socket",
+            ],
+        );
+        let st = run.wait(Duration::from_secs(300));
+        let r = report(&run);
+        let logs = format!("{}\n{}", run.logs(), emu.logs());
+        assert!(
+            st.success(),
+            "{name}: urcan run exited with {st}: {r}\n{logs}"
+        );
+        assert_eq!(r["phase"], "stopped", "{name}: {r}\n{logs}");
+        assert!(r["fault"].is_null(), "{name}: {r}\n{logs}");
+        let err = run.stderr();
+        for n in 1..=6 {
+            assert!(
+                err.contains(&format!("node {n}: configured and verified")),
+                "{name}: node {n}\n{logs}"
+            );
+        }
+        assert!(err.contains("controller running"), "{name}\n{logs}");
+        assert!(
+            !emu.stdout().contains("protocol error"),
+            "{name}: the emulated drives saw protocol errors\n{logs}"
+        );
+        stop_emulator(&mut emu);
+        println!("{name}: pd-drive ran against urcan emulate --eds: {r}");
+    }
+}
+
+/// `sp` needs a joint-torque sensor and urcan's torque-loop record 0x2010: a run against these
+/// drives is refused at load, naming the controller and the file, and nothing is sent.
+#[test]
+#[ignore = "needs vcan: run by scripts/vcan-tests.sh"]
+fn sp_is_refused_against_the_third_party_drives() {
+    for eds in third_party_drives() {
+        let name = eds.file_name().unwrap().to_string_lossy().to_string();
+        let dir = workdir(&format!("eds-sp-{name}"));
+        let cfg = config_with_eds(&dir, &eds);
+        let dump = vcan::candump(&dir);
+        let mut run = Proc::spawn(
+            &dir,
+            "run-sp",
+            URCAN,
+            &[
+                "run",
+                "--iface",
+                &vcan::iface(),
+                "--config",
+                cfg.to_str().unwrap(),
+                "--controller",
+                "sp",
+                "--duration",
+                "1",
+                "--no-socket",
+            ],
+        );
+        let st = run.wait(Duration::from_secs(60));
+        let err = run.stderr();
+        assert!(!st.success(), "{name}: sp was not refused\n{}", run.logs());
+        assert!(
+            err.contains("sp") && err.contains(&name),
+            "{name}: the refusal names neither the controller nor the file\n{}",
+            run.logs()
+        );
+        std::thread::sleep(Duration::from_millis(300));
+        let frames: Vec<_> = vcan::parse_candump(&dump.stdout())
+            .into_iter()
+            .filter(|f| f.id != 0x7F1)
+            .collect();
+        assert!(frames.is_empty(), "{name}: refused, yet sent {frames:?}");
+        println!("{name}: sp refused: {}", err.lines().last().unwrap_or(""));
+    }
+}
