@@ -2,9 +2,10 @@
 //! what `urcan scan --config` compares the bus with.
 //!
 //! One function answers it for both, so that a scan and a boot never disagree about which
-//! drive belongs on a joint. Today every joint expects urcan's emulated drive
-//! ([`super::plan::VENDOR_ID`], [`super::plan::PRODUCT_CODE`]); revision and serial number are
-//! not checked. The EDS argument is where a drive's own [DeviceInfo] comes in.
+//! drive belongs on a joint: the config's `[drive] vendor_id`/`product_code`/`revision` where
+//! it names them, else the drive's EDS [DeviceInfo] (VendorNumber, ProductNumber, and
+//! RevisionNumber where the EDS gives one), and the joint's `serial` where configured. Without
+//! an EDS the drive is urcan's own ([`super::plan::VENDOR_ID`], [`super::plan::PRODUCT_CODE`]).
 
 use crate::canopen::eds::Eds;
 use crate::config::Config;
@@ -45,12 +46,35 @@ impl ExpectedIdentity {
 
 /// What joint `j` (0-based) of `cfg` expects its drive to report, given that drive's EDS.
 pub fn expected_identity(cfg: &Config, j: usize, eds: Option<&Eds>) -> ExpectedIdentity {
-    let _ = (cfg, j, eds);
+    match eds {
+        Some(e) => {
+            let d = &e.device_info;
+            expected_from(cfg, j, d.vendor_number, d.product_number, d.revision_number)
+        }
+        None => expected_from(
+            cfg,
+            j,
+            Some(super::plan::VENDOR_ID),
+            Some(super::plan::PRODUCT_CODE),
+            None,
+        ),
+    }
+}
+
+/// [`expected_identity`] from the EDS's [DeviceInfo] numbers (the boot plan's form).
+pub fn expected_from(
+    cfg: &Config,
+    j: usize,
+    vendor: Option<u32>,
+    product: Option<u32>,
+    revision: Option<u32>,
+) -> ExpectedIdentity {
+    let d = &cfg.drive;
     ExpectedIdentity {
-        vendor: Some(super::plan::VENDOR_ID),
-        product: Some(super::plan::PRODUCT_CODE),
-        revision: None,
-        serial: None,
+        vendor: d.vendor_id.or(vendor),
+        product: d.product_code.or(product),
+        revision: d.revision.or(revision),
+        serial: cfg.joints[j].serial,
     }
 }
 
@@ -73,5 +97,26 @@ mod tests {
         let m = id.mismatches([Some(0x555), Some(0x402), None, None]);
         assert_eq!(m, vec![("vendor id", 1, 0x0055_5243, Some(0x555))]);
         assert_eq!(id.mismatches([None, None, None, None]).len(), 2);
+    }
+
+    #[test]
+    fn the_eds_gives_the_identity_unless_the_config_names_it() {
+        let text = crate::bridge::drive_profile::URCAN_EDS;
+        let eds = crate::canopen::eds::parse(text, "drive.eds").unwrap();
+        let mut cfg = Config::preset("ur5").unwrap();
+        let id = expected_identity(&cfg, 1, Some(&eds));
+        assert_eq!(
+            (id.vendor, id.product, id.revision, id.serial),
+            (Some(0x0055_5243), Some(0x402), Some(0x0001_0000), None)
+        );
+        cfg.drive.vendor_id = Some(7);
+        cfg.drive.revision = Some(9);
+        cfg.joints[1].serial = Some(42);
+        let id = expected_identity(&cfg, 1, Some(&eds));
+        assert_eq!(
+            (id.vendor, id.product, id.revision, id.serial),
+            (Some(7), Some(0x402), Some(9), Some(42))
+        );
+        assert_eq!(expected_identity(&cfg, 0, Some(&eds)).serial, None);
     }
 }

@@ -549,6 +549,74 @@ mod tests {
     }
 
     #[test]
+    fn the_drive_keys_load_resolve_relative_to_the_file_and_are_validated() {
+        let extra = "\n[drive]\neds = \"drives/x.eds\"\nvendor_id = 0x1234\njoint_torque = \"none\"\nsdo = [{ index = 0x2345, sub = 1, value = 500 }, { index = 0x2346, value = 0.5 }]\n";
+        let text = format!("{}{extra}", ur5_text());
+        let dir = std::env::temp_dir().join(format!("urcan-drive-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("robot.toml");
+        std::fs::write(&file, &text).unwrap();
+        let c = Config::load(&file).unwrap();
+        assert_eq!(
+            c.drive.eds.as_deref(),
+            Some(dir.join("drives/x.eds").as_path())
+        );
+        assert_eq!(c.drive.vendor_id, Some(0x1234));
+        assert_eq!(
+            c.drive.joint_torque,
+            Some(drive::JointTorqueSource::Named("none".into()))
+        );
+        assert_eq!(c.drive.sdo[1].sub, 0);
+        assert_eq!(c.drive.sdo[1].value, drive::SdoValue::Real(0.5));
+        let _ = std::fs::remove_dir_all(&dir);
+        // A preset has no [drive]: urcan's own drive, and its JSON is as before.
+        let p = Config::preset("ur5").unwrap();
+        assert!(p.drive.is_default() && p.joints.iter().all(|j| j.eds.is_none()));
+        assert!(!serde_json::to_string(&p).unwrap().contains("\"drive\":"));
+        for (bad, key) in [
+            ("joint_torque = \"sensor\"", "drive.joint_torque"),
+            (
+                "joint_torque = { index = 0x2000, scale = 0.0 }",
+                "drive.joint_torque.scale",
+            ),
+            (
+                "sdo = [{ index = 0x6060, value = 8 }]",
+                "drive.sdo[0].index",
+            ),
+            (
+                "sdo = [{ index = 0x0010, value = 8 }]",
+                "drive.sdo[0].index",
+            ),
+            (
+                "sdo = [{ index = 0x2000, value = nan }]",
+                "drive.sdo[0].value",
+            ),
+            ("colour = 1", "colour"),
+        ] {
+            let t = format!("{}\n[drive]\n{bad}\n", ur5_text());
+            let e = Config::from_toml_str(&t, "t").unwrap_err().to_string();
+            assert!(e.contains(key), "{bad}: {e}");
+        }
+        let t = ur5_text().replacen(
+            "node_id = 1\n",
+            "node_id = 1\nserial = 77\nsdo = [{ index = 0x1017, value = 1 }]\n",
+            1,
+        );
+        let e = Config::from_toml_str(&t, "t").unwrap_err().to_string();
+        assert!(e.contains("joints[0].sdo[0].index"), "{e}");
+        let t = ur5_text().replacen(
+            "node_id = 1\n",
+            "node_id = 1\nserial = 77\neds = \"a.eds\"\n",
+            1,
+        );
+        let c = Config::from_toml_str(&t, "t").unwrap();
+        assert_eq!(
+            (c.joints[0].serial, c.joints[0].eds.is_some()),
+            (Some(77), true)
+        );
+    }
+
+    #[test]
     fn unknown_model_is_explained() {
         let e = Config::from_model_arg("ur7").unwrap_err().to_string();
         assert!(e.contains("ur7") && e.contains("ur5"), "{e}");

@@ -1,0 +1,258 @@
+//! Drive profiles from EDS files: urcan's own drive gets today's plan and PDO set; a generic
+//! CSP-only drive without joint-torque sensor or torque offset runs `pd-drive` on position
+//! targets only and refuses the controllers it cannot serve, before any bus is opened.
+
+use std::path::PathBuf;
+use urcan::bridge::drive_profile::{self, profile, DriveObjects, URCAN_EDS};
+use urcan::bridge::layout::CycleLayout;
+use urcan::bridge::master::CycleController;
+use urcan::bridge::motion::Motion;
+use urcan::bridge::plan::{plan, Check, DriveSetup, SdoStep};
+use urcan::canopen::cia402::word::ModeOfOperation;
+use urcan::config::Config;
+use urcan::control::{ControllerKind, Program};
+
+fn fixture(name: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures")
+        .join(name)
+}
+
+fn setup(cfg: &Config, kind: ControllerKind) -> DriveSetup {
+    Motion::new(cfg, kind, Program::Hold).setup()
+}
+
+fn with_eds(path: PathBuf) -> Config {
+    let mut cfg = Config::preset("ur5").unwrap();
+    cfg.drive.eds = Some(path);
+    cfg
+}
+
+/// The steps the EDS adds on urcan's drive: its revision (the EDS gives one) and its rated
+/// current and torque (read and compared with the config).
+fn added_on_urcans_drive(s: &SdoStep) -> bool {
+    matches!(
+        s,
+        SdoStep::Check {
+            index: 0x1018,
+            sub: 3,
+            ..
+        } | SdoStep::Check {
+            check: Check::Config { .. },
+            ..
+        }
+    )
+}
+
+#[test]
+fn urcans_own_drive_gets_todays_plan_and_pdo_set() {
+    let cfg = Config::preset("ur5").unwrap();
+    for kind in ControllerKind::ALL {
+        let s = setup(&cfg, kind);
+        let ps = drive_profile::profiles(&cfg, &s).unwrap();
+        for (j, p) in ps.iter().enumerate() {
+            assert_eq!(p.file, "config/drive.eds");
+            assert_eq!(
+                p.layout,
+                CycleLayout::urcan(s.mode == ModeOfOperation::CSP),
+                "{kind} joint {j}"
+            );
+            let today = plan(&cfg, j, &s);
+            let kept: Vec<SdoStep> = p
+                .plan
+                .iter()
+                .filter(|s| !added_on_urcans_drive(s))
+                .cloned()
+                .collect();
+            assert_eq!(kept, today, "{kind} joint {j}");
+            assert!(p.notes.is_empty(), "{kind}: {:?}", p.notes);
+            // The added steps are reads: the revision and 0x6075/0x6076.
+            let added: Vec<(u16, u8)> = p
+                .plan
+                .iter()
+                .filter(|s| added_on_urcans_drive(s))
+                .map(SdoStep::object)
+                .collect();
+            assert_eq!(added, vec![(0x1018, 3), (0x6075, 0), (0x6076, 0)]);
+        }
+    }
+}
+
+#[test]
+fn the_built_in_eds_is_config_drive_eds() {
+    let file = std::fs::read_to_string(fixture("../../config/drive.eds")).unwrap();
+    assert_eq!(file, URCAN_EDS);
+}
+
+#[test]
+fn pd_drive_on_a_csp_only_drive_touches_only_writable_and_mappable_objects() {
+    let path = fixture("csp-only-drive.eds");
+    let cfg = with_eds(path.clone());
+    let eds = urcan::canopen::eds::load(&path).unwrap();
+    let s = setup(&cfg, ControllerKind::PdDrive);
+    let ps = drive_profile::profiles(&cfg, &s).unwrap();
+    for p in &ps {
+        for step in &p.plan {
+            let (i, sub) = step.object();
+            let v = eds
+                .var(i, sub)
+                .unwrap_or_else(|| panic!("0x{i:04X}:{sub} is not in the EDS"));
+            match step {
+                SdoStep::Write { .. } => assert!(v.access.writable(), "0x{i:04X}:{sub} written"),
+                _ => assert!(v.access.readable(), "0x{i:04X}:{sub} read"),
+            }
+        }
+        for (i, sub, _) in p
+            .layout
+            .rx_entries
+            .iter()
+            .chain(&p.layout.tx_entries)
+            .chain(&p.layout.status_entries)
+        {
+            assert!(eds.var(*i, *sub).unwrap().pdo_mapping, "0x{i:04X} mapped");
+        }
+        // Position targets only; no joint torque: link angle = motor angle.
+        assert!(p.layout.rx.target_position.is_some() && p.layout.rx.torque_offset.is_none());
+        assert!(p.layout.tx.joint_torque.is_none());
+        assert!(p
+            .notes
+            .iter()
+            .any(|n| n.contains("0x6072") && n.contains("the torque limit is the bridge's alone")));
+        // The identity is the EDS's.
+        assert!(p.plan.contains(&SdoStep::Check {
+            index: 0x1018,
+            sub: 1,
+            what: "vendor id",
+            check: Check::Equals(0x1234),
+        }));
+    }
+    // The budget follows: 6-byte RPDO2s and TPDO1s (position, torque actual).
+    let layouts: Vec<_> = ps.into_iter().map(|p| p.layout).collect();
+    let b = urcan::bridge::budget::compute_layouts(&cfg, &layouts);
+    let ours = urcan::bridge::budget::compute(&cfg, true);
+    assert!(b.bits_max < ours.bits_max);
+}
+
+#[test]
+fn sp_and_the_cst_controllers_are_refused_at_load_naming_what_is_missing() {
+    let cfg = with_eds(fixture("csp-only-drive.eds"));
+    for kind in [
+        ControllerKind::Sp,
+        ControllerKind::SpCentral,
+        ControllerKind::Pd,
+        ControllerKind::PdMotor,
+        ControllerKind::SpDrive,
+    ] {
+        let e = drive_profile::profiles(&cfg, &setup(&cfg, kind))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains(&format!("controller {}", kind.name()))
+                && e.contains("csp-only-drive.eds")
+                && e.contains("joint 1 (node 1)"),
+            "{kind}: {e}"
+        );
+        let what = if kind.is_position_mode() {
+            "joint-torque source"
+        } else {
+            "mode CST"
+        };
+        assert!(e.contains(what), "{kind}: {e}");
+    }
+    // The commands refuse the same way, before any interface is opened.
+    let e = urcan::commands::run::busload(&cfg, ControllerKind::Sp)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("controller sp"), "{e}");
+    let e = urcan::commands::run::bridge_master(
+        &cfg,
+        ControllerKind::Sp,
+        urcan::harness::sim::PathKind::Hold,
+    )
+    .err()
+    .unwrap()
+    .to_string();
+    assert!(e.contains("controller sp"), "{e}");
+    let o = urcan::harness::sim::SimOptions::new(
+        ControllerKind::Sp,
+        urcan::harness::sim::PathKind::Hold,
+    );
+    let e = urcan::harness::sim::simulate(&cfg, &o).err().unwrap();
+    assert!(e.contains("controller sp"), "{e}");
+}
+
+fn csp_only_with(from: &str, to: &str) -> DriveObjects {
+    let text = std::fs::read_to_string(fixture("csp-only-drive.eds")).unwrap();
+    assert!(text.contains(from), "{from}");
+    let changed = text.replacen(from, to, 1);
+    let eds = urcan::canopen::eds::parse(&changed, "changed.eds").unwrap();
+    DriveObjects::from_eds(&eds, 1)
+}
+
+#[test]
+fn a_read_only_object_with_urcans_value_is_read_and_compared_another_value_is_refused() {
+    let cfg = Config::preset("ur5").unwrap();
+    let s = setup(&cfg, ControllerKind::PdDrive);
+    let section = "[605E]\nParameterName=Fault reaction option code\nObjectType=0x7\nDataType=0x0003\nAccessType=ro\nDefaultValue=2";
+    let same = csp_only_with(section, section);
+    let p = profile(&cfg, 0, &s, &same).unwrap();
+    assert!(p.plan.contains(&SdoStep::Check {
+        index: 0x605E,
+        sub: 0,
+        what: "read-only: must hold what urcan would write",
+        check: Check::Equals(2),
+    }));
+    assert!(!p
+        .plan
+        .iter()
+        .any(|st| matches!(st, SdoStep::Write { index: 0x605E, .. })));
+    let other = csp_only_with(
+        section,
+        &section.replace("DefaultValue=2", "DefaultValue=1"),
+    );
+    let e = profile(&cfg, 0, &s, &other).unwrap_err().to_string();
+    assert!(
+        e.contains("0x605E:00 is read-only") && e.contains("changed.eds"),
+        "{e}"
+    );
+}
+
+#[test]
+fn third_party_cia402_eds_files_make_a_pd_drive_profile_or_say_why_not() {
+    for name in [
+        "eds/ros2_canopen_cia402_slave.eds",
+        "eds/python_canopen_e35.eds",
+        "eds/canopennode_DS301_profile.eds",
+        "eds/canopendemo_demoDevice.eds",
+    ] {
+        let cfg = with_eds(fixture(name));
+        let s = setup(&cfg, ControllerKind::PdDrive);
+        match drive_profile::profiles(&cfg, &s) {
+            Ok(ps) => {
+                for p in &ps {
+                    assert!(p.layout.rx.csp());
+                    eprintln!(
+                        "{name}: {:?} / {:?}",
+                        p.layout.rx_entries, p.layout.tx_entries
+                    );
+                }
+                for n in &ps[0].notes {
+                    eprintln!("  {n}");
+                }
+            }
+            Err(e) => {
+                let t = e.to_string();
+                eprintln!("{name}: {t}");
+                assert!(t.contains(name.rsplit('/').next().unwrap()), "{t}");
+                assert!(t.contains("joint 1 (node 1)"), "{t}");
+            }
+        }
+        let e = drive_profile::profiles(&cfg, &setup(&cfg, ControllerKind::Sp))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("controller sp") || e.contains("cannot use"),
+            "{name}: {e}"
+        );
+    }
+}
