@@ -347,6 +347,43 @@ fn torque_sensor_fault_on_the_wire_stops_the_bridge_naming_node_and_code() {
     stop_emulator(&mut w.emu);
 }
 
+/// A lying torque sensor on the wire: from 6 s on node 2's joint-torque sensor reads with its
+/// sign reversed (`urcan emulate --sensor-fault 2@6:flipped`). `sp` feeds the sensor back; the
+/// bridge's plausibility check (sensor against the motor side) faults naming node 2 and
+/// quick-stops every drive. Bus-paced, as the tests above.
+#[test]
+#[ignore = "needs vcan: run by scripts/vcan-tests.sh"]
+fn flipped_torque_sensor_on_the_wire_faults_naming_the_joint() {
+    let mut w = wired(
+        "sensor-flipped",
+        "",
+        "heartbeat_timeout_factor = 20.0\n",
+        &["--sensor-fault", "2@6:flipped", "--clock", "sync"],
+        &["--controller", "sp", "--duration", "30", "--pace", "bus"],
+        |_| {},
+    );
+    let f = w.fault();
+    assert!(
+        f.starts_with("node 2: torque sensor implausible"),
+        "fault {f:?}\n{}",
+        w.run.logs()
+    );
+    assert_eq!(w.r["fault_detail"]["kind"], "supervision", "{}", w.r);
+    assert_eq!(w.r["fault_detail"]["check"], "torque_sensor", "{}", w.r);
+    assert!(
+        quick_stop_seen_after(&w.log, 0),
+        "no quick stop to every node on the wire"
+    );
+    let c = check_rpdos(&w.log, &w.limits, &[]);
+    eprintln!(
+        "flipped sensor: {f}; {} RPDO1s checked, max {:.1} % of the limit",
+        c.rpdos,
+        100.0 * c.max_ratio
+    );
+    c.assert_within_limits();
+    stop_emulator(&mut w.emu);
+}
+
 /// Item 5, a short PDO on the wire: from 6 s on, node 2 sends its TPDO1 with 3 data bytes
 /// instead of its mapping's 8. The bridge uses none of them: each is a protocol error naming
 /// node 2 and the length (logged), counted missing; at `missed_tpdo_limit` consecutive cycles

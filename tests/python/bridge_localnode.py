@@ -297,14 +297,15 @@ def check(local_ids, tmp, urcan):
             problems.append("the bridge never reached Running")
         # At the guest's 50 ms SYNC the pd gains (tuned for 2 ms) cannot hold the emulated
         # elbow: it sagged 1.02 rad here, and an arm that far off must stop. So in the guest the
-        # run either rides through or ends in the supervisor's following-error fault naming
-        # the joint (the protocol checks above and below hold either way: configured,
-        # running, quick-stopped out of Operation enabled); on a host at 10 ms it must ride
-        # through.
+        # run either rides through or ends in the supervisor's fault naming the joint — its
+        # following error, or its speed as it falls (measured: "node 3: joint speed over the
+        # limit 3.5437 rad/s") — and the protocol checks above and below hold either way
+        # (configured, running, quick-stopped out of Operation enabled); on a host at 10 ms it
+        # must ride through.
         detail = (report or {}).get("fault_detail") or {}
         following = (IN_GUEST and detail.get("kind") == "supervision"
-                     and detail.get("check") == "following_error"
-                     and f"node {detail.get('node')}: following error" in (report.get("fault") or ""))
+                     and detail.get("check") in ("following_error", "speed_limit")
+                     and (report.get("fault") or "").startswith(f"node {detail.get('node')}: "))
         if rc != 0 and not following:
             problems.append(f"urcan run exited with {rc}")
         # In the guest a few TPDOs are late (Python and the bridge's floating point under
