@@ -118,6 +118,15 @@ print(
     "1 s): the residual error and torque ripple in the 0.5 s after it stops.\n"
 )
 print(
+    "Supervision (`[safety]`, `bridge::supervisor`) is on in every run of this page, as in any\n"
+    "`urcan sim`; the tuner runs its candidates with it observing only (a trip is logged, never\n"
+    "acted on), so the search, its gains and these figures do not depend on it. A run the\n"
+    "supervisor stops is reported as a fault: of the cases here only `sp-central` at 250 Hz with\n"
+    "the 2 kg payload trips (the torque-sensor check on node 2; its 250 Hz gains are the 500 Hz\n"
+    "ones, not valid there, and its ripple exceeds the sensor's ±327.67 N·m range), and its row\n"
+    "below is the run from before the supervision existed.\n"
+)
+print(
     "The last column applies the tuner's checks (no fault, torque clamped in at most 1 % of the\n"
     "time in the bridge and in the drives, residual error < 10 mrad and torque ripple < 5 N·m\n"
     "after the stop) to the runs the tuner never saw: a controller can score well on a held-out\n"

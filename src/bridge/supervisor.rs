@@ -576,7 +576,7 @@ mod tests {
         let (i, t) = r.until_trip(Activity::Commanding, 5).unwrap();
         assert_eq!(
             (i, t.check, t.joint, t.limit),
-            (0, Check::TargetLimit, 4, 6.283185307179586)
+            (0, Check::TargetLimit, 4, std::f64::consts::TAU)
         );
         let mut r = Run::new();
         r.meas.theta[0] = -6.4;
