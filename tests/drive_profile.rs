@@ -256,3 +256,136 @@ fn third_party_cia402_eds_files_make_a_pd_drive_profile_or_say_why_not() {
         );
     }
 }
+
+/// The master on a layout other than urcan's own: `pd-drive` with the profile of a drive that
+/// lacks the torque offset 0x60B2, the joint-torque sensor 0x2000, current 0x6078 and the
+/// max torque 0x6072 (urcan's drive with those objects taken out of its description). Urcan's
+/// emulator maps what the master writes, so the loop closes on 6-byte RPDO2s (controlword,
+/// target position) and 6-byte TPDO1s (position, torque actual): the boot never touches the
+/// missing objects, the link angle is the motor angle, and a joint move arrives.
+#[test]
+fn pd_drive_closes_the_loop_on_position_targets_only() {
+    use urcan::bridge::master::{Command, Master, MasterOptions, Phase};
+    use urcan::canopen::Monotonic;
+    use urcan::control::trajectory::{MoveTiming, COMFORTABLE_POSE};
+    use urcan::control::MotionCommand;
+    use urcan::emulator::{Emulator, EmulatorOptions};
+    use urcan::harness::lockstep::{Lockstep, Peer};
+
+    let cfg = Config::preset("ur5").unwrap();
+    let motion = Motion::new(&cfg, ControllerKind::PdDrive, Program::Hold);
+    let s = motion.setup();
+    let profiles: Vec<_> = (0..6)
+        .map(|j| {
+            let mut objs = drive_profile::load_objects(&cfg, j).unwrap();
+            for i in [0x60B2u16, 0x2000, 0x6078, 0x6072] {
+                objs.entries.retain(|(idx, _), _| *idx != i);
+            }
+            profile(&cfg, j, &s, &objs).unwrap()
+        })
+        .collect();
+    for p in &profiles {
+        assert_eq!(p.layout.rx_entries, vec![(0x6040, 0, 16), (0x607A, 0, 32)]);
+        assert_eq!(p.layout.tx_entries, vec![(0x6064, 0, 32), (0x6077, 0, 16)]);
+        for i in [0x60B2u16, 0x2000, 0x6078, 0x6072] {
+            assert!(!p.plan.iter().any(|st| st.object().0 == i), "0x{i:04X}");
+        }
+    }
+    let mut master = Master::with_profiles(
+        &cfg,
+        Box::new(motion),
+        MasterOptions::from_config(&cfg),
+        profiles,
+    );
+    let mut emu = Emulator::new(
+        &cfg,
+        EmulatorOptions {
+            start_pose: Some(COMFORTABLE_POSE),
+            ..EmulatorOptions::default()
+        },
+    );
+    let mut ls = Lockstep::new(2, true);
+    let b = emu.power_on(Monotonic::from_micros(0));
+    ls.inject(1, &b);
+    let st = master.start(Monotonic::from_micros(1000));
+    ls.inject(0, &st);
+    let run = |ls: &mut Lockstep, master: &mut Master, emu: &mut Emulator, until: Monotonic| {
+        let mut peers: [&mut dyn Peer; 2] = [master, emu];
+        while ls.step(&mut peers, until) {}
+    };
+    let limit = Monotonic::from_micros(10_000_000);
+    while master.phase() != Phase::Running {
+        let t = ls.now() + 2000;
+        assert!(
+            t < limit,
+            "phase {:?}, fault {:?}",
+            master.phase(),
+            master.fault()
+        );
+        run(&mut ls, &mut master, &mut emu, t);
+    }
+    let events = master.drain_events();
+    let notes: Vec<String> = events
+        .iter()
+        .filter(|e| matches!(e.kind, urcan::bridge::master::EventKind::DriveNote { .. }))
+        .map(|e| e.kind.to_string())
+        .collect();
+    assert!(
+        notes.iter().any(|n| n.contains("0x6072")),
+        "one note per missing optional object: {notes:?}"
+    );
+    let m = *master.measured();
+    assert!(m.torque_sensor.iter().all(|s| !s) && m.tau == [0.0; 6]);
+    let q0 = master.telemetry().motion.reference.q;
+    let mut target = q0;
+    target[1] += 0.1;
+    let now = ls.now();
+    let f = master
+        .command(
+            Command::Motion(MotionCommand::Program(Program::MoveJoints {
+                target,
+                timing: MoveTiming::Duration(1.0),
+            })),
+            now,
+        )
+        .unwrap();
+    ls.inject(0, &f);
+    let end = ls.now() + 2_500_000;
+    run(&mut ls, &mut master, &mut emu, end);
+    assert_eq!(master.phase(), Phase::Running, "{:?}", master.fault());
+    let tel = master.telemetry();
+    // Link angle = motor angle (no sensor), and the joint is where it was sent.
+    for j in 0..6 {
+        assert_eq!(tel.joints[j].q, tel.joints[j].theta, "joint {j}");
+    }
+    assert!(
+        (tel.joints[1].theta - target[1]).abs() < 5e-3,
+        "joint 2 at {} rad, sent to {}",
+        tel.joints[1].theta,
+        target[1]
+    );
+    // On the bus: 6-byte RPDO2s and TPDO1s only, no RPDO1.
+    let log = ls.log.as_ref().unwrap();
+    let frame = |l: &String| l.rsplit(' ').next().unwrap().to_string();
+    let (mut rpdo2, mut tpdo1) = (0, 0);
+    for f in log.iter().map(frame) {
+        let (id, data) = f.split_once('#').unwrap();
+        let id = u16::from_str_radix(id, 16).unwrap();
+        match id {
+            0x301..=0x306 => {
+                assert_eq!(data.len(), 12, "{f}");
+                rpdo2 += 1;
+            }
+            0x181..=0x186 => {
+                assert_eq!(data.len(), 12, "{f}");
+                tpdo1 += 1;
+            }
+            0x201..=0x206 => panic!("RPDO1 sent in CSP: {f}"),
+            _ => {}
+        }
+    }
+    assert!(
+        rpdo2 > 6 * 500 && tpdo1 > 6 * 500,
+        "{rpdo2} RPDO2, {tpdo1} TPDO1"
+    );
+}

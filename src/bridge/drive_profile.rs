@@ -278,7 +278,7 @@ impl Ctx<'_> {
 
     fn needs(&self, what: &str) -> ProfileError {
         self.refuse(format!(
-            "controller {} needs {what}, which the drive's EDS does not offer",
+            "controller {} needs {what}; the drive's EDS does not offer it",
             self.setup.controller()
         ))
     }
@@ -676,8 +676,10 @@ pub fn profile(
             } else {
                 "CST"
             };
-            return Err(c.needs(&format!(
-                "mode {name} ({}), not among the drive's supported modes 0x6502 = 0x{modes:08X}",
+            return Err(c.refuse(format!(
+                "controller {} needs mode {name} ({}); the drive's supported modes 0x6502 = \
+                 0x{modes:08X} do not include it",
+                setup.controller(),
                 setup.mode
             )));
         }
