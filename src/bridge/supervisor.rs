@@ -205,6 +205,7 @@ pub struct Supervisor {
     ts_time_us: u64,
     ss_window: f64,
     ss_time_us: u64,
+    period_s: f64,
     last_at: Option<u64>,
     last_activity: Option<Activity>,
     fe: [Since; 6],
@@ -249,6 +250,7 @@ impl Supervisor {
             ts_time_us: u64::from(s.torque_sensor_time_ms) * 1000,
             ss_window: s.standstill_window_rad,
             ss_time_us: u64::from(s.standstill_time_ms) * 1000,
+            period_s: f64::from(cfg.bus.sync_period_us) * 1e-6,
             last_at: None,
             last_activity: None,
             fe: Default::default(),
@@ -306,6 +308,8 @@ impl Supervisor {
                 .get(j)
                 .map_or(0.0, |l| m.theta[j] - m.tau[j] / l.stiffness)
         });
+        let regular = (dt == 0.0 || (dt - self.period_s).abs() <= 0.1 * self.period_s)
+            && m.fresh[..n].iter().all(|f| *f);
         let mut verdict = Verdict::Ok;
         let mut trip = |t: Trip| {
             if verdict == Verdict::Ok {
@@ -368,8 +372,11 @@ impl Supervisor {
                             });
                         }
                     }
-                    // Torque sensor.
-                    if inp.torque_sensor[j] && m.fresh[j] {
+                    // Torque sensor: only over regular cycles with every joint fresh. A late
+                    // or missing TPDO, or a SYNC off its period (a loaded host on the wall
+                    // clock), makes θ's difference quotient a poor B·θ̇: the observer starts
+                    // again rather than call that a sensor fault.
+                    if inp.torque_sensor[j] && regular {
                         let r = self.observe(j, m, dt);
                         if let Some(us) = self.ts[j].feed(beyond(r, l.torque_bound), inp.at_us) {
                             if us >= self.ts_time_us {
