@@ -28,22 +28,6 @@ fn with_eds(path: PathBuf) -> Config {
     cfg
 }
 
-/// The steps the EDS adds on urcan's drive: its revision (the EDS gives one) and its rated
-/// current and torque (read and compared with the config).
-fn added_on_urcans_drive(s: &SdoStep) -> bool {
-    matches!(
-        s,
-        SdoStep::Check {
-            index: 0x1018,
-            sub: 3,
-            ..
-        } | SdoStep::Check {
-            check: Check::Config { .. },
-            ..
-        }
-    )
-}
-
 #[test]
 fn urcans_own_drive_gets_todays_plan_and_pdo_set() {
     let cfg = Config::preset("ur5").unwrap();
@@ -57,23 +41,10 @@ fn urcans_own_drive_gets_todays_plan_and_pdo_set() {
                 CycleLayout::urcan(s.mode == ModeOfOperation::CSP),
                 "{kind} joint {j}"
             );
-            let today = plan(&cfg, j, &s);
-            let kept: Vec<SdoStep> = p
-                .plan
-                .iter()
-                .filter(|s| !added_on_urcans_drive(s))
-                .cloned()
-                .collect();
-            assert_eq!(kept, today, "{kind} joint {j}");
+            // Byte for byte today's boot: urcan's drive's units and revision are built from
+            // the same config, so they are not read (the unit checks are for other drives).
+            assert_eq!(p.plan, plan(&cfg, j, &s), "{kind} joint {j}");
             assert!(p.notes.is_empty(), "{kind}: {:?}", p.notes);
-            // The added steps are reads: the revision and 0x6075/0x6076.
-            let added: Vec<(u16, u8)> = p
-                .plan
-                .iter()
-                .filter(|s| added_on_urcans_drive(s))
-                .map(SdoStep::object)
-                .collect();
-            assert_eq!(added, vec![(0x1018, 3), (0x6075, 0), (0x6076, 0)]);
         }
     }
 }

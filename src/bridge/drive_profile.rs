@@ -481,19 +481,32 @@ fn choose_status(c: &Ctx) -> Result<Vec<(u16, u8, u8)>, ProfileError> {
     Ok(entries)
 }
 
-/// The identity to expect: the config's where it names one, else the EDS's [DeviceInfo]
-/// (revision only where the EDS gives one), and the joint's serial where configured.
+/// True for urcan's own drive (its EDS's VendorNumber and ProductNumber): the emulated drive,
+/// whose units (0x6075, 0x6076) and revision are built from the same config and program, so
+/// reading them proves nothing, and whose boot stays the one the recorded fuzz seeds, frame-loss
+/// campaigns and wire comparisons were made on.
+fn is_urcans_drive(objs: &DriveObjects) -> bool {
+    objs.vendor == Some(URCAN_VENDOR) && objs.product == Some(super::plan::PRODUCT_CODE)
+}
+
+/// The 0x1018 checks of the boot plan: [`super::identity`]'s expectation for this drive (on
+/// urcan's own drive the revision only where the config names one).
 pub fn identity_checks(
     cfg: &Config,
     j: usize,
     objs: &DriveObjects,
 ) -> Vec<(u8, &'static str, u32)> {
-    let d = &cfg.drive;
+    let revision = if is_urcans_drive(objs) {
+        None
+    } else {
+        objs.revision
+    };
+    let id = super::identity::expected_from(cfg, j, objs.vendor, objs.product, revision);
     [
-        (1, "vendor id", d.vendor_id.or(objs.vendor)),
-        (2, "product code", d.product_code.or(objs.product)),
-        (3, "revision", d.revision.or(objs.revision)),
-        (4, "serial number", cfg.joints[j].serial),
+        (1, "vendor id", id.vendor),
+        (2, "product code", id.product),
+        (3, "revision number", id.revision),
+        (4, "serial number", id.serial),
     ]
     .into_iter()
     .filter_map(|(s, w, v)| v.map(|v| (s, w, v)))
@@ -760,7 +773,11 @@ pub fn profile(
         .iter()
         .position(|s| !matches!(s, SdoStep::Check { .. }))
         .unwrap_or(steps.len());
-    let units = unit_checks(cfg, j, objs, &mut notes, &c);
+    let units = if is_urcans_drive(objs) {
+        Vec::new()
+    } else {
+        unit_checks(cfg, j, objs, &mut notes, &c)
+    };
     steps.splice(at..at, units);
     // Vendor settings, after urcan's own writes.
     let settings = cfg
