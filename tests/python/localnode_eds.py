@@ -27,6 +27,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import tomllib
 
 import canopen
 
@@ -190,7 +191,9 @@ def check(eds, urcan):
     try:
         # Time for candump to open its socket before the first boot-up.
         time.sleep(0.5)
-        drives = [localnode.Drive(network, n, eds, TAG) for n in range(1, 7)]
+        with open(cfg, "rb") as f:
+            joints = tomllib.load(f)["joints"]
+        drives = [localnode.Drive(network, n, eds, TAG, joints[n - 1]) for n in range(1, 7)]
         for d in drives:
             d.power_on()
         run_out, run_err = os.path.join(tmp, "run.out"), os.path.join(tmp, "run.err")

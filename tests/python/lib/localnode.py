@@ -59,7 +59,7 @@ class Drive:
     """LocalNode from `eds` at `node_id`, plus the NMT, heartbeat, PDO and CiA 402 behaviour it
     lacks."""
 
-    def __init__(self, network, node_id, eds, tag="localnode"):
+    def __init__(self, network, node_id, eds, tag="localnode", joint=None):
         self.id = node_id
         self.tag = tag
         self.node = canopen.LocalNode(node_id, eds)
@@ -88,6 +88,8 @@ class Drive:
         self.oe_modes = set()
         self.has = lambda index: index in od
         self.fill_undefined(0x0000, 0xFFFF)
+        if joint is not None:
+            self.fit_to(joint)
         self._store(0x6041, 0, struct.pack("<H", self.sw))
         self.node.add_write_callback(self.on_sdo_write)
         network.subscribe(0x000, self.on_nmt)
@@ -117,6 +119,22 @@ class Drive:
                 else:
                     raw = bytes(len(var.encode_raw(0))) if var.fixed_size else b""
                 self.node.data_store.setdefault(index, {})[sub] = raw
+
+    def fit_to(self, joint):
+        """The drive fitted to the joint it moves (a `[[joints]]` table of the config), as
+        `urcan emulate --eds` fits its drives: where the EDS has them, the position encoder
+        resolution 0x608F (increments per motor revolution) and the gear ratio 0x6091 (motor
+        revolutions per shaft revolution) are the joint's — a real drive reports its own, and
+        urcan's master compares them with the config."""
+        counts, ratio = joint.get("encoder_counts"), joint.get("gear_ratio")
+        if counts is not None:
+            self._store(0x608F, 1, struct.pack("<I", int(counts)))
+            self._store(0x608F, 2, struct.pack("<I", 1))
+        if ratio is not None:
+            den = next((d for d in range(1, 1001) if abs(ratio * d - round(ratio * d)) < 1e-9),
+                       1000)
+            self._store(0x6091, 1, struct.pack("<I", round(ratio * den)))
+            self._store(0x6091, 2, struct.pack("<I", den))
 
     def _store(self, index, sub, data):
         if self.has(index):
