@@ -20,6 +20,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import tomllib
 
 import canopen
 
@@ -55,7 +56,11 @@ OE = localnode.OE
 
 
 def Drive(network, node_id):
-    return localnode.Drive(network, node_id, EDS, "bridge_localnode")
+    """A LocalNode from config/drive.eds fitted to joint `node_id` of config/ur5.toml (the
+    EDS carries joint 1's rated current and torque)."""
+    with open(os.path.join(ROOT, "config", "ur5.toml"), "rb") as f:
+        joint = tomllib.load(f)["joints"][node_id - 1]
+    return localnode.Drive(network, node_id, EDS, "bridge_localnode", joint)
 
 
 def config_file(tmp):

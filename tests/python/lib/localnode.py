@@ -123,9 +123,14 @@ class Drive:
     def fit_to(self, joint):
         """The drive fitted to the joint it moves (a `[[joints]]` table of the config), as
         `urcan emulate --eds` fits its drives: where the EDS has them, the position encoder
-        resolution 0x608F (increments per motor revolution) and the gear ratio 0x6091 (motor
-        revolutions per shaft revolution) are the joint's — a real drive reports its own, and
+        resolution 0x608F (increments per motor revolution), the gear ratio 0x6091 (motor
+        revolutions per shaft revolution) and the motor's rated current 0x6075 and torque 0x6076
+        are the joint's — a real drive reports its own, and
         urcan's master compares them with the config."""
+        for index, key in ((0x6075, "rated_current"), (0x6076, "rated_torque")):
+            # Motor rated current (mA) and torque (mN*m): the units of the per-mille objects.
+            if joint.get(key) is not None:
+                self._store(index, 0, struct.pack("<I", round(joint[key] * 1000)))
         counts, ratio = joint.get("encoder_counts"), joint.get("gear_ratio")
         if counts is not None:
             self._store(0x608F, 1, struct.pack("<I", int(counts)))
