@@ -303,6 +303,22 @@ enum Command {
         #[arg(long, visible_alias = "model", default_value = "ur5")]
         config: String,
     },
+    /// Each drive's DCF as urcan configures it: its EDS with a ParameterValue for every object
+    /// the boot writes, and [DeviceComissioning] NodeID and Baudrate.
+    Dcf {
+        /// Preset or config file.
+        #[arg(long, visible_alias = "model", default_value = "ur5")]
+        config: String,
+        /// Only the joint on this node.
+        #[arg(long, value_parser = node_id, allow_hyphen_values = true)]
+        node: Option<u8>,
+        /// Write one file per drive into this directory (printed otherwise).
+        #[arg(long)]
+        out: Option<std::path::PathBuf>,
+        /// The controller the drives are configured for.
+        #[arg(long, default_value = "sp", value_parser = controller)]
+        controller: urcan::control::ControllerKind,
+    },
     /// Frames and worst-case bits per cycle, and the bus load at the configured bit rate.
     Busload {
         /// Preset or config file.
@@ -522,6 +538,18 @@ fn run(cli: Cli) -> Result<(), CommandError> {
             let cfg = Config::from_model_arg(&config)?;
             let input = std::io::stdin();
             commands::decode::run(&cfg, &mut input.lock(), &mut out)
+        }
+        Command::Dcf {
+            config,
+            node,
+            out: dir,
+            controller,
+        } => {
+            let cfg = Config::from_model_arg(&config)?;
+            // Every preset's drives are urcan's emulated drive, described by config/drive.eds.
+            let eds = commands::dcf::drive_eds();
+            commands::dcf::run(&cfg, &eds, controller, node, dir.as_deref(), &mut out)?;
+            Ok(())
         }
         Command::Busload { config, csp, json } => {
             let cfg = Config::from_model_arg(&config)?;

@@ -5,6 +5,7 @@
 //! - [`emulate`]: `urcan emulate`, the six emulated drives on a CAN bus.
 //! - [`sim`]: `urcan sim`, one closed-loop run on the virtual clock.
 //! - [`sdo`]: `urcan sdo`, read or write one object over SDO.
+//! - [`dcf`]: `urcan dcf`, each drive's DCF as urcan configures it.
 //! - [`decode`]: `urcan decode`, candump output → CANopen meaning.
 //! - [`kinematics`]: `urcan fk`, `ik`, `dyn`.
 //! - [`plot`]: SVG plots of simulation runs.
@@ -12,6 +13,7 @@
 
 #[cfg(unix)]
 pub mod control;
+pub mod dcf;
 pub mod decode;
 pub mod emulate;
 pub mod kinematics;

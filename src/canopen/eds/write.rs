@@ -130,7 +130,7 @@ fn commissioning_pairs(c: &Commissioning) -> Vec<(String, String)> {
         p.push(("CANopenManager".into(), u8::from(v).to_string()));
     }
     if let Some(v) = c.lss_serial_number {
-        p.push(("LSS_SerialNumber".into(), format!("0x{v:08X}")));
+        p.push(("LSS_SerialNumber".into(), v.to_string()));
     }
     p.extend(c.extra.iter().cloned());
     p
@@ -302,9 +302,18 @@ pub fn write_dcf(eds: &Eds, node_id: u8, baud_kbps: u32, writes: &[(u16, u8, Vec
             )),
         }
     }
+    let name = dcf.device_info.product_name.clone();
     let c = dcf.commissioning.get_or_insert_with(Commissioning::default);
     c.node_id = Some(node_id);
     c.baudrate = Some(baud_kbps);
+    // The rest of CiA 306's [DeviceComissioning], where the EDS had none: one network, no
+    // manager, no LSS serial number.
+    c.node_name
+        .get_or_insert_with(|| format!("{} node {node_id}", name.as_deref().unwrap_or("CANopen")));
+    c.net_number.get_or_insert(0);
+    c.network_name.get_or_insert_with(|| "CANopen".to_string());
+    c.canopen_manager.get_or_insert(false);
+    c.lss_serial_number.get_or_insert(0);
     if !comments.is_empty() {
         let pos = dcf
             .other_sections
