@@ -133,3 +133,29 @@ fn eds_validate_finds_nothing_but_the_parameter_values_it_does_not_know() {
     }
     let _ = std::fs::remove_dir_all(dir);
 }
+
+/// The binary: one drive's DCF printed reads as a DCF for that node; a node the config does
+/// not have is an error naming it.
+#[test]
+fn urcan_dcf_prints_one_drive_and_refuses_an_unknown_node() {
+    let bin = env!("CARGO_BIN_EXE_urcan");
+    let o = std::process::Command::new(bin)
+        .args(["dcf", "--node", "2", "--controller", "pd-drive"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = String::from_utf8(o.stdout).unwrap();
+    assert!(text.starts_with("; joint2_node2.dcf: joint 2, node 2, controller pd-drive\n"));
+    let d = urcan::canopen::eds::parse(&text, "stdout").unwrap();
+    assert_eq!(d.commissioning.as_ref().and_then(|c| c.node_id), Some(2));
+    // pd-drive is CSP (8): 0x6060 is configured so.
+    let mode = d.var(0x6060, 0).unwrap().configured_value(2).unwrap();
+    assert_eq!(mode, urcan::canopen::od::Value::Integer8(8));
+    let o = std::process::Command::new(bin)
+        .args(["dcf", "--node", "9"])
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("no joint of UR5 is node 9"), "{err}");
+}
