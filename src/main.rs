@@ -327,6 +327,10 @@ enum Command {
         /// Include the CSP RPDO2 (controller pd-drive).
         #[arg(long)]
         csp: bool,
+        /// The controller whose PDO layout is counted (default pd, or pd-drive with --csp);
+        /// a drive whose EDS lacks what it needs is refused.
+        #[arg(long, value_parser = controller, conflicts_with = "csp")]
+        controller: Option<urcan::control::ControllerKind>,
         /// Print JSON.
         #[arg(long)]
         json: bool,
@@ -384,6 +388,10 @@ enum Command {
         /// jogs may have "for") against the simulated arm instead of running a path.
         #[arg(long)]
         script: Option<std::path::PathBuf>,
+        /// Make a joint-torque sensor lie from a time on (bus time, s), as `urcan emulate
+        /// --sensor-fault`: NODE@SECONDS:KIND, KIND `frozen`, `flipped`, `offset=NM`, `noisy=NM`.
+        #[arg(long, allow_hyphen_values = true)]
+        sensor_fault: Vec<urcan::emulator::fault::SensorFault>,
         #[command(flatten)]
         plant_args: commands::sim::PlantArgs,
     },
@@ -551,9 +559,19 @@ fn run(cli: Cli) -> Result<(), CommandError> {
             commands::dcf::run(&cfg, &eds, controller, node, dir.as_deref(), &mut out)?;
             Ok(())
         }
-        Command::Busload { config, csp, json } => {
+        Command::Busload {
+            config,
+            csp,
+            controller,
+            json,
+        } => {
             let cfg = Config::from_model_arg(&config)?;
-            let b = urcan::bridge::budget::compute(&cfg, csp);
+            let kind = controller.unwrap_or(if csp {
+                urcan::control::ControllerKind::PdDrive
+            } else {
+                urcan::control::ControllerKind::Pd
+            });
+            let b = commands::run::busload(&cfg, kind)?;
             if json {
                 writeln!(out, "{}", serde_json::to_string(&b).expect("serialisable"))?;
             } else {
@@ -633,6 +651,7 @@ fn run(cli: Cli) -> Result<(), CommandError> {
             log,
             plant,
             script: Some(script),
+            sensor_fault: _,
             plant_args: _,
         } => {
             let cfg = Config::from_model_arg(&config)?;
@@ -649,11 +668,21 @@ fn run(cli: Cli) -> Result<(), CommandError> {
             log,
             plant,
             script: None,
+            sensor_fault,
             plant_args,
         } => {
             let cfg = Config::from_model_arg(&config)?;
             let kind = controller;
             let mut o = urcan::harness::sim::SimOptions::new(kind, trajectory);
+            for f in &sensor_fault {
+                if !cfg.joints.iter().any(|j| j.node_id == f.node) {
+                    return Err(CommandError(format!(
+                        "--sensor-fault: node {} is no joint of the configuration",
+                        f.node
+                    )));
+                }
+            }
+            o.faults.sensor_fault = sensor_fault;
             o.duration_s = duration;
             o.solver = plant;
             o.plant = plant_args.settings()?;
@@ -689,6 +718,8 @@ fn run(cli: Cli) -> Result<(), CommandError> {
                     "--impulse is for `urcan sim`: the tuner scores tracking".into(),
                 ));
             }
+            // A drive that cannot run the controller is refused before the search.
+            commands::run::drive_profiles(&cfg, controller)?;
             // The file the gains go into must load before the (long) search, not after it.
             if let Some(p) = write.as_deref() {
                 Config::load(p)?;

@@ -92,6 +92,44 @@ impl DriveScaling {
         sat_i32(omega * self.gear_ratio / TAU * self.counts_per_rev)
     }
 
+    /// A link-side angle magnitude, rad → motor counts, rounded, saturated to u32 (0x6065
+    /// following error window).
+    pub fn window_to_counts(&self, rad: f64) -> u32 {
+        (rad.abs() * self.gear_ratio / TAU * self.counts_per_rev)
+            .round()
+            .min(u32::MAX as f64) as u32
+    }
+
+    /// Motor counts (0x6065) → link-side angle, rad.
+    pub fn counts_to_window(&self, counts: u32) -> f64 {
+        f64::from(counts) / self.counts_per_rev * TAU / self.gear_ratio
+    }
+
+    /// A link-side speed magnitude, rad/s → motor counts/s, rounded down, saturated to u32
+    /// (0x607F max profile velocity): the drive's limit never above the bridge's.
+    pub fn speed_to_counts_per_s(&self, omega: f64) -> u32 {
+        (omega.abs() * self.gear_ratio / TAU * self.counts_per_rev)
+            .floor()
+            .min(u32::MAX as f64) as u32
+    }
+
+    /// Motor counts/s (0x607F) → link-side speed, rad/s.
+    pub fn counts_per_s_to_speed(&self, c: u32) -> f64 {
+        f64::from(c) / self.counts_per_rev * TAU / self.gear_ratio
+    }
+
+    /// A link-side speed magnitude, rad/s → motor rpm, rounded down (0x6080 max motor speed).
+    pub fn speed_to_motor_rpm(&self, omega: f64) -> u32 {
+        (omega.abs() * self.gear_ratio * 60.0 / TAU)
+            .floor()
+            .min(u32::MAX as f64) as u32
+    }
+
+    /// Motor rpm (0x6080) → link-side speed, rad/s.
+    pub fn motor_rpm_to_speed(&self, rpm: u32) -> f64 {
+        f64::from(rpm) * TAU / 60.0 / self.gear_ratio
+    }
+
     /// Current actual 0x6078 (‰ of rated current) → A.
     pub fn permille_to_current(&self, pm: i16) -> f64 {
         pm as f64 * self.rated_current / 1000.0
@@ -106,6 +144,16 @@ impl DriveScaling {
     pub fn permille_to_link_torque(&self, pm: i16) -> f64 {
         self.motor
             .link_torque(pm as f64 * self.rated_torque / 1000.0)
+    }
+
+    /// Torque actual 0x6077 (‰ of rated motor torque) → motor-side N·m.
+    pub fn permille_to_motor_torque(&self, pm: i16) -> f64 {
+        f64::from(pm) * self.rated_torque / 1000.0
+    }
+
+    /// Velocity actual 0x606C (motor counts/s) → link-unit velocity (motor velocity / N), rad/s.
+    pub fn counts_per_s_to_omega(&self, c: i32) -> f64 {
+        f64::from(c) / self.counts_per_rev * TAU / self.gear_ratio
     }
 
     /// Link-side N·m → ‰ of rated motor torque, saturated to i16.
@@ -144,6 +192,11 @@ impl DriveScaling {
     /// Joint-torque sensor 0x2000 (0.01 N·m) → N·m.
     pub fn sensor_to_joint_torque(raw: i16) -> f64 {
         raw as f64 * TORQUE_SENSOR_LSB
+    }
+
+    /// A configured joint-torque source's raw value × its scale (N·m per unit) → N·m.
+    pub fn raw_to_joint_torque(raw: i32, scale: f64) -> f64 {
+        f64::from(raw) * scale
     }
 
     /// N·m → joint-torque sensor value, rounded, saturated.
@@ -207,6 +260,15 @@ mod tests {
         assert!(s.wide_counts_to_theta(encoder_sample(c)) <= 1.0);
         assert_eq!(s.rated_current_milliamps(), 8000);
         assert_eq!(s.rated_torque_millinewton_metres(), 720);
+        // 1000 ‰ of torque actual is the rated motor torque; one motor revolution per second
+        // is 2π/N rad/s in link units.
+        assert!((s.permille_to_motor_torque(1000) - 0.72).abs() < 1e-12);
+        assert!((s.counts_per_s_to_omega(131072) - TAU / 101.0).abs() < 1e-12);
+        // The built-in sensor's scale gives what sensor_to_joint_torque gives.
+        assert_eq!(
+            DriveScaling::raw_to_joint_torque(-1234, TORQUE_SENSOR_LSB),
+            DriveScaling::sensor_to_joint_torque(-1234)
+        );
     }
 
     proptest::proptest! {

@@ -9,12 +9,18 @@
 //!
 //! - [`control`]: the `[control]` table — controller choice, every controller's gains as data.
 //! - [`jog`]: the `[jog]` table — jogging limits and singularity thresholds.
+//! - [`safety`]: the `[safety]` table — supervision limits (following error, speed, torque
+//!   sensor, standstill) and the drives' own limits written at boot.
+//! - [`drive`]: the `[drive]` table — the drives' EDS, identity, joint-torque source, vendor
+//!   settings (paths only: the EDS is read by `bridge::drive_profile`).
 //! - `validate`: the checks behind [`validate()`] (physical ranges, consistency between tables).
 //! - `fixed`: fixed-length arrays that name a wrong length instead of truncating.
 
 pub mod control;
+pub mod drive;
 pub(crate) mod fixed;
 pub mod jog;
+pub mod safety;
 mod validate;
 
 use serde::{Deserialize, Serialize};
@@ -96,6 +102,13 @@ pub struct Config {
     /// Jogging limits and singularity thresholds (`[jog]`); the defaults when absent.
     #[serde(default)]
     pub jog: jog::JogLimits,
+    /// Supervision limits (`[safety]`); the defaults when absent.
+    #[serde(default)]
+    pub safety: safety::SafetyConfig,
+    /// The drives (`[drive]`): EDS, identity, joint-torque source, vendor settings; urcan's own
+    /// drive when absent.
+    #[serde(default, skip_serializing_if = "drive::DriveConfig::is_default")]
+    pub drive: drive::DriveConfig,
 }
 
 /// CAN bus and CANopen communication parameters.
@@ -260,6 +273,16 @@ pub struct Joint {
     pub acceleration_limit: f64,
     /// Motor encoder resolution, counts per motor revolution.
     pub encoder_counts: u32,
+    /// This joint's drive's EDS instead of `[drive] eds` (absolute, or relative to the config
+    /// file).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub eds: Option<std::path::PathBuf>,
+    /// Serial number expected in 0x1018:04 (not checked when absent).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub serial: Option<u32>,
+    /// Vendor settings for this joint's drive, written after `[drive] sdo`, and read back.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub sdo: Vec<drive::SdoSetting>,
 }
 
 impl Joint {
@@ -298,9 +321,22 @@ impl Config {
     }
 
     /// Loads and validates a file (at most [`MAX_CONFIG_BYTES`], UTF-8).
+    ///
+    /// The EDS paths it names (`[drive] eds`, `[[joints]] eds`) are made relative to the file's
+    /// directory.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
         let text = read_capped(path)?;
-        Self::from_toml_str(&text, &path.display().to_string())
+        let mut cfg = Self::from_toml_str(&text, &path.display().to_string())?;
+        let base = path.parent().unwrap_or(Path::new("."));
+        if let Some(p) = &mut cfg.drive.eds {
+            *p = drive::resolve(p, base);
+        }
+        for j in &mut cfg.joints {
+            if let Some(p) = &mut j.eds {
+                *p = drive::resolve(p, base);
+            }
+        }
+        Ok(cfg)
     }
 
     /// A shipped preset by name (`ur5`, `UR10e`, …).
@@ -516,6 +552,74 @@ mod tests {
                 assert!(j.torque_limit <= 327.67, "{name}: {}", j.torque_limit);
             }
         }
+    }
+
+    #[test]
+    fn the_drive_keys_load_resolve_relative_to_the_file_and_are_validated() {
+        let extra = "\n[drive]\neds = \"drives/x.eds\"\nvendor_id = 0x1234\njoint_torque = \"none\"\nsdo = [{ index = 0x2345, sub = 1, value = 500 }, { index = 0x2346, value = 0.5 }]\n";
+        let text = format!("{}{extra}", ur5_text());
+        let dir = std::env::temp_dir().join(format!("urcan-drive-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("robot.toml");
+        std::fs::write(&file, &text).unwrap();
+        let c = Config::load(&file).unwrap();
+        assert_eq!(
+            c.drive.eds.as_deref(),
+            Some(dir.join("drives/x.eds").as_path())
+        );
+        assert_eq!(c.drive.vendor_id, Some(0x1234));
+        assert_eq!(
+            c.drive.joint_torque,
+            Some(drive::JointTorqueSource::Named("none".into()))
+        );
+        assert_eq!(c.drive.sdo[1].sub, 0);
+        assert_eq!(c.drive.sdo[1].value, drive::SdoValue::Real(0.5));
+        let _ = std::fs::remove_dir_all(&dir);
+        // A preset has no [drive]: urcan's own drive, and its JSON is as before.
+        let p = Config::preset("ur5").unwrap();
+        assert!(p.drive.is_default() && p.joints.iter().all(|j| j.eds.is_none()));
+        assert!(!serde_json::to_string(&p).unwrap().contains("\"drive\":"));
+        for (bad, key) in [
+            ("joint_torque = \"sensor\"", "drive.joint_torque"),
+            (
+                "joint_torque = { index = 0x2000, scale = 0.0 }",
+                "drive.joint_torque.scale",
+            ),
+            (
+                "sdo = [{ index = 0x6060, value = 8 }]",
+                "drive.sdo[0].index",
+            ),
+            (
+                "sdo = [{ index = 0x0010, value = 8 }]",
+                "drive.sdo[0].index",
+            ),
+            (
+                "sdo = [{ index = 0x2000, value = nan }]",
+                "drive.sdo[0].value",
+            ),
+            ("colour = 1", "colour"),
+        ] {
+            let t = format!("{}\n[drive]\n{bad}\n", ur5_text());
+            let e = Config::from_toml_str(&t, "t").unwrap_err().to_string();
+            assert!(e.contains(key), "{bad}: {e}");
+        }
+        let t = ur5_text().replacen(
+            "node_id = 1\n",
+            "node_id = 1\nserial = 77\nsdo = [{ index = 0x1017, value = 1 }]\n",
+            1,
+        );
+        let e = Config::from_toml_str(&t, "t").unwrap_err().to_string();
+        assert!(e.contains("joints[0].sdo[0].index"), "{e}");
+        let t = ur5_text().replacen(
+            "node_id = 1\n",
+            "node_id = 1\nserial = 77\neds = \"a.eds\"\n",
+            1,
+        );
+        let c = Config::from_toml_str(&t, "t").unwrap();
+        assert_eq!(
+            (c.joints[0].serial, c.joints[0].eds.is_some()),
+            (Some(77), true)
+        );
     }
 
     #[test]

@@ -151,6 +151,12 @@ pub enum ConfigFailure {
         /// What was wrong with the value.
         reason: String,
     },
+    /// The drive's EDS does not offer what the controller needs (found before the bus was
+    /// opened, see `bridge::drive_profile`).
+    Profile {
+        /// The refusal, naming the EDS file, the joint, the object and the controller.
+        reason: String,
+    },
     /// A written object read back different.
     ReadBack {
         /// Object index.
@@ -168,6 +174,7 @@ impl fmt::Display for ConfigFailure {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             ConfigFailure::Sdo { failure } => write!(f, "{failure}"),
+            ConfigFailure::Profile { reason } => write!(f, "{reason}"),
             ConfigFailure::Check {
                 index,
                 sub,
@@ -264,6 +271,21 @@ pub enum Fault {
         /// What it said.
         reason: String,
     },
+    /// A check of the bridge's supervisor (`[safety]`, [`crate::bridge::supervisor`]) tripped:
+    /// the arm no longer follows, left its range, overspeeds, its torque sensor disagrees with
+    /// the motor side, or a held joint moved.
+    Supervision {
+        /// The joint's node.
+        node: u8,
+        /// Which check.
+        check: crate::bridge::supervisor::Check,
+        /// The value that passed the limit (rad, rad/s or N·m, signed).
+        value: f64,
+        /// The limit.
+        limit: f64,
+        /// How long it had been beyond, ms.
+        for_ms: u64,
+    },
 }
 
 impl Fault {
@@ -274,7 +296,8 @@ impl Fault {
             | Fault::HeartbeatLost { node, .. }
             | Fault::Emcy { node, .. }
             | Fault::TpdoMissing { node, .. }
-            | Fault::LeftOperationEnabled { node, .. } => Some(*node),
+            | Fault::LeftOperationEnabled { node, .. }
+            | Fault::Supervision { node, .. } => Some(*node),
             Fault::BootTimeout { .. }
             | Fault::EnableTimeout { .. }
             | Fault::BusOff
@@ -368,6 +391,20 @@ impl fmt::Display for Fault {
                  are quick-stopped once the bus returns"
             ),
             Fault::Controller { reason } => write!(f, "controller: {reason}"),
+            Fault::Supervision {
+                node,
+                check,
+                value,
+                limit,
+                for_ms,
+            } => write!(
+                f,
+                "node {node}: {} {value:.4} {unit} beyond the limit of {limit:.4} {unit} for \
+                 {for_ms} ms ({})",
+                check.what(),
+                check.keys(),
+                unit = check.unit()
+            ),
         }
     }
 }
@@ -461,6 +498,12 @@ pub enum EventKind {
         /// The latched fault, with this node in its `also` list.
         fault: Fault,
     },
+    /// A supervision trip that only observing masters (`urcan tune`'s candidates) log instead
+    /// of faulting; the first of a run.
+    SupervisionObserved {
+        /// The fault it would have been.
+        fault: Fault,
+    },
     /// An operator reset the fault; booting again.
     FaultReset {
         /// The fault that was latched.
@@ -509,6 +552,12 @@ pub enum EventKind {
     UnknownNode {
         /// The frame, candump style.
         frame: String,
+    },
+    /// A drive lacks an object the run can do without: what the run rests on instead (one per
+    /// object and drive, at start).
+    DriveNote {
+        /// The note.
+        text: String,
     },
     /// The motion layer could not do what it was asked (planning, estimation).
     Motion {
@@ -713,6 +762,9 @@ impl fmt::Display for EventKind {
             ),
             EventKind::Fault { fault } => write!(f, "FAULT: {fault}; quick stop of all drives"),
             EventKind::SilentToo { fault } => write!(f, "silent too; the fault now reads: {fault}"),
+            EventKind::SupervisionObserved { fault } => {
+                write!(f, "supervision observed, not acted on (tuning): {fault}")
+            }
             EventKind::FaultReset { was } => write!(f, "fault reset by operator (was: {was})"),
             EventKind::Command { command } => write!(f, "command: {command}"),
             EventKind::StopRequested => {
@@ -746,6 +798,7 @@ impl fmt::Display for EventKind {
                 write!(f, "frame {frame} from a node not in the configuration")
             }
             EventKind::Motion { reason } => write!(f, "motion: {reason}"),
+            EventKind::DriveNote { text } => write!(f, "{text}"),
             EventKind::Bus {
                 text, repeats: 0, ..
             } => write!(f, "bus: {text}"),
