@@ -554,9 +554,7 @@ fn run(cli: Cli) -> Result<(), CommandError> {
             controller,
         } => {
             let cfg = Config::from_model_arg(&config)?;
-            // Every preset's drives are urcan's emulated drive, described by config/drive.eds.
-            let eds = commands::dcf::drive_eds();
-            commands::dcf::run(&cfg, &eds, controller, node, dir.as_deref(), &mut out)?;
+            commands::dcf::run(&cfg, controller, node, dir.as_deref(), &mut out)?;
             Ok(())
         }
         Command::Busload {

@@ -26,7 +26,7 @@ fn write_dcfs(kind: ControllerKind, tag: &str) -> (PathBuf, Vec<PathBuf>) {
         kind.name()
     ));
     let mut out = Vec::new();
-    let files = dcf::run(&cfg, &dcf::drive_eds(), kind, None, Some(&dir), &mut out).unwrap();
+    let files = dcf::run(&cfg, kind, None, Some(&dir), &mut out).unwrap();
     assert_eq!(files.len(), 6);
     assert_eq!(String::from_utf8(out).unwrap().lines().count(), 6);
     (dir, files)

@@ -1,6 +1,6 @@
 //! `urcan dcf`: each drive's DCF as urcan configures it — the drive's EDS with a
-//! ParameterValue for the final value of every object the boot plan writes
-//! ([`crate::bridge::plan::plan`]'s `SdoStep::Write`s) and [DeviceComissioning] NodeID and
+//! ParameterValue for the final value of every object the boot plan writes (the
+//! `SdoStep::Write`s of the drive's profiled plan, [`crate::bridge::drive_profile`]) and [DeviceComissioning] NodeID and
 //! Baudrate. What a configuration tool (or python-canopen, or a person) can read to see exactly
 //! what a drive will hold after urcan's boot.
 
@@ -8,9 +8,10 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use super::CommandError;
+use crate::bridge::drive_profile;
 use crate::bridge::master::CycleController;
 use crate::bridge::motion::Motion;
-use crate::bridge::plan::{plan, DriveSetup, SdoStep};
+use crate::bridge::plan::{DriveSetup, SdoStep};
 use crate::canopen::eds::{self, Eds};
 use crate::config::Config;
 use crate::control::{ControllerKind, Program};
@@ -20,10 +21,13 @@ pub fn setup_for(cfg: &Config, kind: ControllerKind) -> DriveSetup {
     Motion::new(cfg, kind, Program::Hold).setup()
 }
 
-/// The DCF of joint `j` (0-based) of `cfg` set up for `setup`, from the drive's `eds`.
-/// Every object the plan writes must be in the EDS and writable there, or the DCF would
-/// describe a configuration the drive refuses: an error names the object, the joint and the
-/// EDS file.
+/// The DCF of joint `j` (0-based) of `cfg` set up for `setup`, from the drive's `eds`: the
+/// writes of the boot plan urcan runs on that drive ([`drive_profile::profile`]: optional
+/// objects the drive lacks are not written, read-only ones only compared), each object's final
+/// value as its ParameterValue. A drive that cannot run the controller is refused as `urcan
+/// run` refuses it, naming the object, the joint and the EDS file; a write to an object the
+/// EDS lacks or keeps read-only cannot be in a profiled plan, and is refused here too should
+/// one ever be.
 pub fn dcf_text(
     cfg: &Config,
     j: usize,
@@ -31,8 +35,11 @@ pub fn dcf_text(
     eds: &Eds,
 ) -> Result<String, CommandError> {
     let joint = &cfg.joints[j];
+    let objs = drive_profile::DriveObjects::from_eds(eds, joint.node_id);
+    let profile =
+        drive_profile::profile(cfg, j, setup, &objs).map_err(|e| CommandError(e.to_string()))?;
     let mut writes = Vec::new();
-    for step in plan(cfg, j, setup) {
+    for step in profile.plan {
         if let SdoStep::Write { index, sub, data } = step {
             let Some(v) = eds.var(index, sub) else {
                 return Err(CommandError(format!(
@@ -68,29 +75,11 @@ pub fn file_name(cfg: &Config, j: usize) -> String {
     format!("joint{}_node{}.dcf", j + 1, cfg.joints[j].node_id)
 }
 
-/// config/drive.eds, built into the binary: the EDS of urcan's emulated drive, which every
-/// preset's joints are.
-pub const DRIVE_EDS: &str = include_str!("../../config/drive.eds");
-
-/// [`DRIVE_EDS`] parsed.
-pub fn drive_eds() -> Eds {
-    eds::parse(DRIVE_EDS, "config/drive.eds").expect("config/drive.eds is tested to parse")
-}
-
-/// The EDS at `path` (warnings printed to stderr), for a drive that is not urcan's.
-pub fn load_eds(path: &Path) -> Result<Eds, CommandError> {
-    let e = eds::load(path).map_err(CommandError::msg)?;
-    for w in &e.warnings {
-        eprintln!("warning: {w}");
-    }
-    Ok(e)
-}
-
-/// `urcan dcf`: the DCF of every joint (or of the joint on `node`) from the drives' `eds`,
+/// `urcan dcf`: the DCF of every joint (or of the joint on `node`) from each drive's EDS
+/// (`[[joints]] eds`, else `[drive] eds`, else urcan's own: [`drive_profile::load_eds`]),
 /// written into `out_dir` (one file per drive, the paths printed) or, without it, printed.
 pub fn run(
     cfg: &Config,
-    eds: &Eds,
     kind: ControllerKind,
     node: Option<u8>,
     out_dir: Option<&Path>,
@@ -112,7 +101,11 @@ pub fn run(
         std::fs::create_dir_all(d).map_err(|e| CommandError(format!("{}: {e}", d.display())))?;
     }
     for j in joints {
-        let text = dcf_text(cfg, j, &setup, eds)?;
+        let eds = drive_profile::load_eds(cfg, j).map_err(|e| CommandError(e.to_string()))?;
+        for w in &eds.warnings {
+            eprintln!("warning: {w}");
+        }
+        let text = dcf_text(cfg, j, &setup, &eds)?;
         match out_dir {
             Some(d) => {
                 let p = d.join(file_name(cfg, j));
@@ -140,6 +133,11 @@ pub fn run(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::bridge::plan::plan;
+
+    fn drive_eds() -> Eds {
+        drive_profile::urcan_eds().clone()
+    }
 
     /// Every write of the plan is in the DCF as the final value, for a CST and a CSP setup.
     #[test]
@@ -191,7 +189,7 @@ mod tests {
             .unwrap()
             .access = eds::AccessType::Ro;
         let err = dcf_text(&cfg, 0, &setup, &e).unwrap_err().to_string();
-        assert!(err.contains("0x6060:00") && err.contains("ro in"), "{err}");
+        assert!(err.contains("0x6060") && err.contains("joint 1"), "{err}");
         e.objects.remove(&0x2010);
         let mut e2 = drive_eds();
         e2.objects.remove(&0x2010);
