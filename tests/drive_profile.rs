@@ -360,3 +360,47 @@ fn pd_drive_closes_the_loop_on_position_targets_only() {
         "{rpdo2} RPDO2, {tpdo1} TPDO1"
     );
 }
+
+/// A drive whose EDS leaves TPDOs beyond the cycle's two valid at power-on (ros2_canopen's
+/// CiA 402 slave: TPDO3 and TPDO4) gets each switched off by bit 31 of its COB-ID, so that no
+/// frame urcan does not read is on the bus; urcan's own drive has no such TPDO (its plan is
+/// today's, above).
+#[test]
+fn tpdos_the_cycle_does_not_use_are_switched_off() {
+    let cfg = with_eds(fixture("eds/ros2_canopen_cia402_slave.eds"));
+    let s = setup(&cfg, ControllerKind::PdDrive);
+    let ps = drive_profile::profiles(&cfg, &s).unwrap();
+    let eds = urcan::canopen::eds::load(&fixture("eds/ros2_canopen_cia402_slave.eds")).unwrap();
+    for p in &ps {
+        let mut off = 0;
+        for comm in 0x1802u16..=0x19FF {
+            let Some(v) = eds.var(comm, 1) else { continue };
+            let Ok(urcan::canopen::od::Value::Unsigned32(cob)) = v.default_value(p.node) else {
+                continue;
+            };
+            let written = p.plan.iter().find_map(|st| match st {
+                SdoStep::Write {
+                    index,
+                    sub: 1,
+                    data,
+                } if *index == comm => Some(data.clone()),
+                _ => None,
+            });
+            if cob & 0x8000_0000 == 0 {
+                assert_eq!(
+                    written,
+                    Some((cob | 0x8000_0000).to_le_bytes().to_vec()),
+                    "node {}: 0x{comm:04X}:01 (default 0x{cob:08X}) is not switched off",
+                    p.node
+                );
+                off += 1;
+            } else {
+                assert_eq!(written, None, "0x{comm:04X}:01 is off already");
+            }
+        }
+        assert!(
+            off > 0,
+            "the fixture has a default-valid TPDO beyond the second"
+        );
+    }
+}

@@ -779,6 +779,7 @@ pub fn profile(
         unit_checks(cfg, j, objs, &mut notes, &c)
     };
     steps.splice(at..at, units);
+    steps.extend(unused_tpdos_off(objs, node, &mut notes));
     // Vendor settings, after urcan's own writes.
     let settings = cfg
         .drive
@@ -844,6 +845,43 @@ pub fn profile(
         layout,
         notes,
     })
+}
+
+/// Switches off every TPDO beyond the two urcan's cycle uses that the drive has valid at power
+/// on (a third-party EDS often leaves TPDO3/4 on, synchronous or by event): each would put
+/// frames on the bus that nothing reads — foreign to the master, counted as bus conditions,
+/// load the budget did not plan for. CiA 301 switches a PDO off by bit 31 of its COB-ID
+/// (0x18xx:01). One whose COB-ID is read-only stays on, with a note saying so. urcan's own
+/// drive has two TPDOs, so its plan is unchanged.
+fn unused_tpdos_off(objs: &DriveObjects, node: u8, notes: &mut Vec<String>) -> Vec<SdoStep> {
+    let mut v = Vec::new();
+    for comm in 0x1802u16..=0x19FF {
+        let Some(e) = objs.get(comm, 1) else {
+            continue;
+        };
+        let Some(cob) = e.default.as_ref().and_then(value_u32) else {
+            continue;
+        };
+        if cob & 0x8000_0000 != 0 {
+            continue;
+        }
+        let pdo = comm - 0x1800 + 1;
+        if e.writable {
+            v.push(SdoStep::Write {
+                index: comm,
+                sub: 1,
+                data: (cob | 0x8000_0000).to_le_bytes().to_vec(),
+            });
+        } else {
+            notes.push(format!(
+                "TPDO{pdo} of node {node} ({}) is valid at power-on and its COB-ID 0x{comm:04X}:01 \
+                 is read-only: it stays on, its frames (COB-ID 0x{:03X}) are not urcan's",
+                objs.file,
+                cob & 0x7FF
+            ));
+        }
+    }
+    v
 }
 
 fn hex(b: &[u8]) -> String {
