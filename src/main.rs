@@ -136,6 +136,14 @@ fn finite(s: &str) -> Result<f64, String> {
 }
 
 /// A positive SDO timeout, at most one minute (`--timeout-ms`).
+/// `urcan scan --nodes`: the parsed node ids.
+#[derive(Debug, Clone)]
+struct NodeList(Vec<u8>);
+
+fn node_list(s: &str) -> Result<NodeList, String> {
+    commands::scan::parse_nodes(s).map(NodeList)
+}
+
 fn timeout_ms(s: &str) -> Result<u32, String> {
     match s.trim().parse::<i64>() {
         Ok(n) if (1..=60_000).contains(&n) => Ok(n as u32),
@@ -355,6 +363,29 @@ enum Command {
         block: bool,
         /// Timeout per response, ms.
         #[arg(long, default_value_t = 1000, value_parser = timeout_ms, allow_hyphen_values = true)]
+        timeout_ms: u32,
+    },
+    /// Which nodes answer on a CAN interface: each one's device type and profile (0x1000),
+    /// identity (0x1018:01..04) and name (0x1008); objects a node refuses are reported as not
+    /// readable. With --config: which joint each node is, which joints are missing, which nodes
+    /// are unexpected, and whether each identity is the one the joint expects. Exit status 0
+    /// when the scan ran (even if nothing answered); 1 with the reasons when --config finds a
+    /// joint missing or a drive with another identity.
+    Scan {
+        /// CAN interface (e.g. vcan0).
+        #[arg(long)]
+        iface: String,
+        /// Node ids to ask: a list of ids and ranges, e.g. 1-6,10,20-22 (each 1..=127).
+        #[arg(long, default_value = "1-127", value_parser = node_list, allow_hyphen_values = true)]
+        nodes: NodeList,
+        /// Preset or config file to compare the bus with.
+        #[arg(long)]
+        config: Option<String>,
+        /// One JSON object instead of the table.
+        #[arg(long)]
+        json: bool,
+        /// Time to wait for each answer, ms (a node not answering 0x1000 in it is absent).
+        #[arg(long, default_value_t = 100, value_parser = timeout_ms, allow_hyphen_values = true)]
         timeout_ms: u32,
     },
     /// The closed loop (bridge + emulated drives over the in-process bus) on a virtual clock.
@@ -608,6 +639,22 @@ fn run(cli: Cli) -> Result<(), CommandError> {
             }
         }
         Command::Emulate(args) => commands::emulate::main(&args, &mut out),
+        Command::Scan {
+            iface,
+            nodes,
+            config,
+            json,
+            timeout_ms,
+        } => {
+            let cfg = config.as_deref().map(Config::from_model_arg).transpose()?;
+            let rt = tokio::runtime::Builder::new_current_thread()
+                .enable_all()
+                .build()?;
+            rt.block_on(async {
+                let bus = urcan::bus::Bus::socketcan(&iface).map_err(CommandError::msg)?;
+                commands::scan::run(&bus, &nodes.0, timeout_ms, cfg.as_ref(), json, &mut out).await
+            })
+        }
         Command::Sdo {
             iface,
             node,

@@ -5,6 +5,7 @@
 //! - [`emulate`]: `urcan emulate`, the six emulated drives on a CAN bus.
 //! - [`sim`]: `urcan sim`, one closed-loop run on the virtual clock.
 //! - [`sdo`]: `urcan sdo`, read or write one object over SDO.
+//! - [`scan`]: `urcan scan`, which nodes answer, their identity, against a config.
 //! - [`dcf`]: `urcan dcf`, each drive's DCF as urcan configures it.
 //! - [`decode`]: `urcan decode`, candump output → CANopen meaning.
 //! - [`kinematics`]: `urcan fk`, `ik`, `dyn`.
@@ -19,6 +20,7 @@ pub mod emulate;
 pub mod kinematics;
 pub mod plot;
 pub mod run;
+pub mod scan;
 pub mod sdo;
 pub mod sim;
 pub mod tune;
