@@ -177,26 +177,26 @@ mod tests {
     }
 
     #[test]
-    fn an_object_the_eds_lacks_or_keeps_read_only_is_refused() {
+    fn an_object_the_controller_needs_and_the_eds_lacks_is_refused() {
         let cfg = Config::preset("ur5").unwrap();
-        let mut e = drive_eds();
         let setup = setup_for(&cfg, ControllerKind::Sp);
-        e.objects
-            .get_mut(&0x6060)
-            .unwrap()
-            .var
-            .as_mut()
-            .unwrap()
-            .access = eds::AccessType::Ro;
+        let mut e = drive_eds();
+        e.objects.remove(&0x6060);
         let err = dcf_text(&cfg, 0, &setup, &e).unwrap_err().to_string();
         assert!(err.contains("0x6060") && err.contains("joint 1"), "{err}");
+        // `sp` needs the drive's torque loop.
+        let mut e = drive_eds();
         e.objects.remove(&0x2010);
-        let mut e2 = drive_eds();
-        e2.objects.remove(&0x2010);
-        let err = dcf_text(&cfg, 0, &setup, &e2).unwrap_err().to_string();
-        assert!(
-            err.contains("0x2010") && err.contains("does not have"),
-            "{err}"
-        );
+        let err = dcf_text(&cfg, 0, &setup, &e).unwrap_err().to_string();
+        assert!(err.contains("2010") && err.contains("joint 1"), "{err}");
+        // A read-only object holding what urcan would write is compared at boot, not written:
+        // the DCF has no ParameterValue for it.
+        let mut e = drive_eds();
+        let v = e.objects.get_mut(&0x605E).unwrap().var.as_mut().unwrap();
+        v.access = eds::AccessType::Ro;
+        v.default = Some("2".into());
+        let text = dcf_text(&cfg, 0, &setup, &e).unwrap();
+        let d = eds::parse(&text, "x.dcf").unwrap();
+        assert_eq!(d.var(0x605E, 0).unwrap().parameter_value, None);
     }
 }

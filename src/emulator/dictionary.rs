@@ -86,7 +86,7 @@ const GEAR_RATIO: u16 = 0x6091;
 /// The standard objects a node's physics and state machine read or write. Where an EDS has one,
 /// its entries' data types must be those CiA 301/402 give them (urcan's drive's): a value of
 /// another type would not be stored.
-const WIRED: [u16; 27] = [
+const WIRED: [u16; 32] = [
     0x1001,
     0x1003,
     0x1006,
@@ -114,6 +114,11 @@ const WIRED: [u16; 27] = [
     o402::ADDITIONAL_POSITION,
     objects::TARGET_VELOCITY,
     o402::SUPPORTED_MODES,
+    o402::FOLLOWING_ERROR_WINDOW,
+    o402::FOLLOWING_ERROR_TIMEOUT,
+    o402::SOFTWARE_POSITION_LIMIT,
+    o402::MAX_PROFILE_VELOCITY,
+    o402::MAX_MOTOR_SPEED,
 ];
 
 /// The objects the plant's measurements and the drive's set points go through, for the note
