@@ -13,6 +13,7 @@
 use std::collections::BTreeMap;
 use std::fmt::Write;
 
+use crate::canopen::eds::number::text as value_text;
 use crate::canopen::od::{Access, DataType, Entry, ObjectDictionary, ObjectKind, Value};
 use crate::canopen::NodeId;
 use crate::config::Config;
@@ -39,24 +40,6 @@ fn access_str(a: Access) -> &'static str {
     }
 }
 
-fn value_str(v: &Value) -> String {
-    match v {
-        Value::Boolean(b) => u8::from(*b).to_string(),
-        Value::Integer8(x) => x.to_string(),
-        Value::Integer16(x) => x.to_string(),
-        Value::Integer32(x) => x.to_string(),
-        Value::Integer64(x) => x.to_string(),
-        Value::Unsigned8(x) => format!("0x{x:02X}"),
-        Value::Unsigned16(x) => format!("0x{x:04X}"),
-        Value::Unsigned32(x) => format!("0x{x:08X}"),
-        Value::Unsigned64(x) => format!("0x{x:016X}"),
-        Value::Real32(x) => format!("{x:?}"),
-        Value::Real64(x) => format!("{x:?}"),
-        Value::VisibleString(s) => s.clone(),
-        Value::OctetString(b) | Value::Domain(b) => b.iter().map(|x| format!("{x:02X}")).collect(),
-    }
-}
-
 /// The default as written in the EDS: `$NODEID+0x…` when it differs between two node ids.
 fn default_str(a: &Entry, b: &Entry, node_a: u8) -> String {
     if a.default != b.default {
@@ -64,7 +47,7 @@ fn default_str(a: &Entry, b: &Entry, node_a: u8) -> String {
             return format!("$NODEID+0x{:X}", x - u64::from(node_a));
         }
     }
-    value_str(&a.default)
+    value_text(&a.default)
 }
 
 fn entry_section(out: &mut String, name: &str, e: &Entry, other: &Entry, node_a: u8) {
@@ -74,10 +57,10 @@ fn entry_section(out: &mut String, name: &str, e: &Entry, other: &Entry, node_a:
     let _ = writeln!(out, "DataType=0x{:04X}", e.data_type().code());
     let _ = writeln!(out, "AccessType={}", access_str(e.access));
     if let Some(v) = &e.min {
-        let _ = writeln!(out, "LowLimit={}", value_str(v));
+        let _ = writeln!(out, "LowLimit={}", value_text(v));
     }
     if let Some(v) = &e.max {
-        let _ = writeln!(out, "HighLimit={}", value_str(v));
+        let _ = writeln!(out, "HighLimit={}", value_text(v));
     }
     let _ = writeln!(out, "DefaultValue={}", default_str(e, other, node_a));
     let _ = writeln!(out, "PDOMapping={}", u8::from(e.pdo_mappable));
