@@ -745,6 +745,12 @@ fn csp_only_drive_reports_position_and_follows_targets() {
             download(&mut e, node, map, 0, &[entries.len() as u8], t).unwrap();
             u32w(&mut e, node, comm, 1, bit30 | u32::from(cob), t).unwrap();
         }
+        // A following error window the EDS gives no default for reads 0 (every error a
+        // following error): a master writes it (urcan's `safety.following_error_window_rad`);
+        // this test switches it off (0xFFFFFFFF, CiA 402).
+        if file.has(0x6065, 0) {
+            u32w(&mut e, node, 0x6065, 0, u32::MAX, t).unwrap();
+        }
         download(&mut e, node, 0x6060, 0, &[8], t).unwrap();
         e.handle(&common::f(0x000, &[0x01, node]), t);
         let p = e.cycle_period_us();
@@ -772,7 +778,8 @@ fn csp_only_drive_reports_position_and_follows_targets() {
         assert_eq!(
             sw & 0x6F,
             0x27,
-            "{what}: Operation enabled, statusword 0x{sw:04X}"
+            "{what}: Operation enabled, statusword 0x{sw:04X}, error code 0x{:04X}",
+            e.node(node).unwrap().od().get_u64(0x603F, 0).unwrap_or(0)
         );
         // 0.2 rad in 1 s, then 1 s of hold at the end.
         let cycles = 1_000_000 / p as i64;
