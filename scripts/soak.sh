@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# soak.sh [SECONDS] — a long run of `urcan emulate` + `urcan run` on vcan (issue 14, Build 8): the
+# soak.sh [SECONDS] — a long run of `urcan emulate` + `urcan run` on vcan: the
 # bridge drives the six emulated drives, each of which loses 1 % of the frames it sends, while a
 # jog pattern runs over the control socket (Cartesian ±x/±z and every joint both ways, renewed
 # every 50 ms). Default 1800 s (30 min), on the wall clock. scripts/test.sh runs 60 s of it

@@ -259,7 +259,7 @@ fn short_tpdo_is_treated_as_missing_and_reported_by_node() {
     );
 }
 
-/// The frame-loss campaign on the virtual clock (issue 14, Build 5; on the wire it is not yet
+/// The frame-loss campaign on the virtual clock (on the wire it is not yet
 /// a test): every drive loses 1 %, 5 % or 20 % of the frames it sends, from power-on (seeded).
 /// 1 % is ridden through with TPDOs counted missing; at 5 % and 20 % the run may stop, but only
 /// by a watchdog (TPDO1 missing, heartbeat lost, an SDO of the boot unanswered after its

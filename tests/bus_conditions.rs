@@ -1,4 +1,4 @@
-//! The master's policy for conditions the bus reports (issue 14, Build 3), on the virtual
+//! The master's policy for conditions the bus reports, on the virtual
 //! clock against the emulated drives: bus-off is a fault whose quick stop reaches the drives
 //! once the bus returns (and the drives, cut off from the master, fault on its heartbeat:
 //! EMCY 0x8130); warnings and overflows are events and counters, rate-limited; a full

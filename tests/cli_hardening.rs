@@ -1,4 +1,4 @@
-//! Bad inputs to the `urcan` binary (issue 14): each is refused with an error that names what
+//! Bad inputs to the `urcan` binary: each is refused with an error that names what
 //! was wrong, before anything is opened or run, and nothing prints NaN or hangs.
 
 use std::io::Write;

@@ -21,7 +21,7 @@ fn uniform(omega: f64, zeta: f64) -> Point {
 
 /// The drives' own clamps are seen: `pd-drive` at ω = 384 rad/s (ζ = 0.15) sits on the torque
 /// limit inside the drives while the bridge, which only clamps the offset it sends, reports no
-/// saturation (issue 12: it used to pass the 1 % rule). The tuner's check rejects it.
+/// saturation (it used to pass the 1 % rule). The tuner's check rejects it.
 #[test]
 fn saturation_inside_the_drives_is_counted_and_rejected() {
     let cfg = Config::preset("ur5").unwrap();

@@ -432,7 +432,7 @@ fn silent_node_on_the_wire_stops_the_bridge() {
     stop_emulator(&mut emu);
 }
 
-/// Issue 14, Build 5: SIGKILL of the bridge mid-run. Nobody releases the drives' heartbeat
+/// SIGKILL of the bridge mid-run. Nobody releases the drives' heartbeat
 /// consumers, so each drive sees the master's heartbeat stop: EMCY 0x8130 from all six, and
 /// the fault reaction the SDO plan configured (0x6007 = 1, 0x605E = 2: quick-stop ramp, then
 /// Fault) — no drive is left enabled with its last torque.
@@ -477,7 +477,7 @@ fn sigkill_of_the_bridge_quick_stops_every_drive_with_emcy_8130() {
     stop_emulator(&mut emu);
 }
 
-/// Issue 14, Build 5: SIGKILL of the emulator mid-run: the bridge faults within its heartbeat
+/// SIGKILL of the emulator mid-run: the bridge faults within its heartbeat
 /// timeout (or the TPDO limit, whichever comes first), exits non-zero and names every node:
 /// all six fell silent together.
 #[test]
@@ -536,7 +536,7 @@ fn sigkill_of_the_emulator_faults_the_bridge_naming_the_nodes() {
     );
 }
 
-/// Issue 14, Build 3 on the wire: an error frame reporting bus-off reaches the bridge's socket
+/// On the wire: an error frame reporting bus-off reaches the bridge's socket
 /// (vcan has no controller of its own, but delivers error frames a socket writes to every
 /// socket whose error mask selects them): the bridge latches a bus-off fault, quick-stops the
 /// drives (the bus is back at once: vcan never really goes off), exits non-zero and says so.

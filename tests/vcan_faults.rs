@@ -1,4 +1,4 @@
-//! Faults on the wire (issue 14, item 5): `urcan emulate`, `urcan run` and can-utils as separate
+//! Faults on the wire: `urcan emulate`, `urcan run` and can-utils as separate
 //! processes on a real SocketCAN vcan. Frame loss at the drives (1 %, 5 %, 20 %), a
 //! torque-sensor fault, a short TPDO, a foreign sender flooding a high-priority id (`cangen`)
 //! and random frames on every COB-ID the bridge and the drives listen to. Every run is captured
