@@ -479,7 +479,7 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
-    /// Emulator and bridge in one process: the paper's circle and sine with PD and SP control.
+    /// Emulator and bridge in one process: urcan's circle and sine paths under PD and SP control.
     Demo {
         /// Preset or config file.
         #[arg(long, visible_alias = "model", default_value = "ur5")]

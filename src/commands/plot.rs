@@ -287,7 +287,7 @@ pub struct PathPlane {
 
 impl PathPlane {
     /// The best-fit plane of `points` (least squares: its normal is the direction of least
-    /// spread). In-plane axes are the base axes closest to the plane, so the paper's paths (in
+    /// spread). In-plane axes are the base axes closest to the plane, so urcan's demo paths (in
     /// the base y–z plane) are drawn against y and z. A straight line or a point gets the
     /// base axes it spreads most along.
     pub fn fit(points: &[Vector3<f64>]) -> Self {

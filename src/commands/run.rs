@@ -1,5 +1,5 @@
 //! `urcan run` (the bridge on a CAN interface) and `urcan demo` (emulator + bridge in one
-//! process, PD vs SP on the paper's paths, a table, a candump log and a plot).
+//! process, PD vs SP on urcan's circle and sine paths, a table, a candump log and a plot).
 
 use super::CommandError;
 use crate::bridge::budget;
