@@ -30,6 +30,43 @@
 //!
 //! The architecture — layers, the data flow of one cycle, the clocks — is in
 //! docs/architecture.md.
+//!
+//! ## Example: the master and six emulated drives on the lock-step bus
+//!
+//! Both are sans-IO peers ([`driver::Peer`]): frames and the time go in, frames come out. The
+//! lock-step link delivers every frame before the clock moves on, so this run is exactly what
+//! `urcan sim` does, on the virtual clock: boot (NMT, SDO configuration read back, CiA 402
+//! enable), then the `sp` controller holding the arm against gravity.
+//!
+//! ```
+//! use urcan::bridge::master::{Master, Phase};
+//! use urcan::bridge::motion::Motion;
+//! use urcan::canopen::Monotonic;
+//! use urcan::config::Config;
+//! use urcan::control::{ControllerKind, Program};
+//! use urcan::emulator::{Emulator, EmulatorOptions};
+//! use urcan::harness::lockstep::{Lockstep, Peer};
+//!
+//! let cfg = Config::preset("ur5")?;
+//! let motion = Motion::new(&cfg, ControllerKind::Sp, Program::Hold);
+//! let mut master = Master::new(&cfg, Box::new(motion));
+//! let mut drives = Emulator::new(&cfg, EmulatorOptions::default());
+//! let mut bus = Lockstep::new(2, false);
+//! bus.inject(1, &drives.power_on(Monotonic::ZERO));
+//! bus.inject(0, &master.start(Monotonic::ZERO));
+//!
+//! // One second of bus time, one SYNC period (2 ms) at a time.
+//! let mut t = Monotonic::ZERO;
+//! while t < Monotonic::from_micros(1_000_000) {
+//!     t += 2000;
+//!     let mut peers: [&mut dyn Peer; 2] = [&mut master, &mut drives];
+//!     while bus.step(&mut peers, t) {}
+//! }
+//! assert_eq!(master.phase(), Phase::Running, "{:?}", master.fault());
+//! let shoulder = &master.telemetry().joints[1];
+//! assert!((shoulder.q - shoulder.q_ref).abs() < 0.01, "holding within 10 mrad");
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
 
 // Joint loops index several fixed-size arrays in lock-step (q[i], limits[i], links[i]); an index
 // reads more plainly there than zipped iterators.
