@@ -3,7 +3,8 @@
 # `apt-get update` only when a Debian package has to be installed.
 #
 #   Debian packages: can-utils, iproute2, xz-utils, tmux (tests/pendant_terminal.rs runs the pendant
-#                    in a tmux pane); plus qemu-system-x86 and busybox-static when the host kernel
+#                    in a tmux pane), rt-tests and stress-ng (scripts/rt-bench.sh: cyclictest, the
+#                    machine's latency floor, and a CPU load beside it); plus qemu-system-x86 and busybox-static when the host kernel
 #                    has no vcan (then the vcan tests run in a qemu guest).
 #   Python:          scripts/python-requirements.txt (python-can, canopen, cantools, eds-utils) into a
 #                    venv at .cache/venv (URCAN_VENV). The venv lives in the repository, so the guest
@@ -38,7 +39,7 @@ apt_install() {
 }
 
 # --- Debian packages -------------------------------------------------------------------------
-apt_install can-utils iproute2 xz-utils tmux
+apt_install can-utils iproute2 xz-utils tmux rt-tests stress-ng
 
 mode=$(urcan_vcan_mode)
 if [ "$mode" = guest ]; then

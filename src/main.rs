@@ -478,6 +478,8 @@ enum Command {
         /// Print the final report as JSON.
         #[arg(long)]
         json: bool,
+        #[command(flatten)]
+        cycle: commands::run::CycleArgs,
     },
     /// Emulator and bridge in one process: the paper's circle and sine with PD and SP control.
     Demo {
@@ -514,6 +516,15 @@ enum Command {
         /// 0x2310 over-current), as `urcan emulate --drive-fault` (to see a pendant show it).
         #[arg(long, requires = "serve", allow_hyphen_values = true)]
         drive_fault: Vec<urcan::emulator::fault::DriveFault>,
+        /// With --serve: stop after this many seconds of running, and print the run's report
+        /// (with --json as JSON: scripts/rt-bench.sh reads its SYNC lateness).
+        #[arg(long, requires = "serve", value_parser = run_seconds, allow_hyphen_values = true)]
+        duration: Option<f64>,
+        /// With --serve and --duration: the report as JSON.
+        #[arg(long, requires = "duration")]
+        json: bool,
+        #[command(flatten)]
+        cycle: commands::run::CycleArgs,
     },
 }
 
@@ -791,6 +802,7 @@ fn run(cli: Cli) -> Result<(), CommandError> {
             no_socket,
             pace,
             json,
+            cycle,
         } => {
             let cfg = Config::from_model_arg(&config)?;
             let kind = controller;
@@ -804,6 +816,7 @@ fn run(cli: Cli) -> Result<(), CommandError> {
                 duration,
                 socket.as_deref(),
                 pace,
+                &cycle,
                 json,
                 &mut out,
             )
@@ -875,6 +888,9 @@ fn run(cli: Cli) -> Result<(), CommandError> {
             socket,
             controller,
             drive_fault,
+            duration,
+            json,
+            cycle,
         } => {
             let cfg = Config::from_model_arg(&config)?;
             let socket = socket.unwrap_or_else(|| urcan::api::default_socket_path("demo"));
@@ -889,7 +905,10 @@ fn run(cli: Cli) -> Result<(), CommandError> {
                 drive_fault: drive_fault.clone(),
                 ..urcan::emulator::FaultPlan::default()
             };
-            commands::run::demo_serve(&cfg, controller, &socket, None, faults, &mut out).map(|_| {
+            commands::run::demo_serve(
+                &cfg, controller, &socket, duration, faults, &cycle, json, &mut out,
+            )
+            .map(|_| {
                 let _ = dir;
             })
         }
@@ -905,8 +924,15 @@ fn run(cli: Cli) -> Result<(), CommandError> {
             iface,
             plant,
             pace,
+            cycle,
             ..
         } => {
+            if cycle.rt || cycle.timer != commands::run::CycleTimer::default() {
+                return Err(CommandError(
+                    "--rt and --timer time the bridge's cycle of `urcan demo --serve`: add --serve"
+                        .into(),
+                ));
+            }
             let cfg = Config::from_model_arg(&config)?;
             let opts = commands::run::DemoOptions {
                 iface,

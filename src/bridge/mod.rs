@@ -13,6 +13,7 @@
 //! - [`drive_profile`]: the boot plan and layout from what the controller needs and what the
 //!   drive's EDS offers, checked before the bus is opened.
 //! - [`budget`]: whether one cycle fits the bus's bit time.
+//! - [`lateness`]: how late each SYNC leaves against its ideal grid (pure, in fixed memory).
 //! - [`service`]: the master as a service of the tokio driver ([`crate::driver`]): `urcan run`,
 //!   its signals, command inbox, status line and wall-clock figures.
 //!
@@ -23,6 +24,7 @@ pub mod budget;
 pub mod drive_profile;
 pub mod histogram;
 pub mod identity;
+pub mod lateness;
 pub mod layout;
 pub mod master;
 pub mod motion;

@@ -11,7 +11,7 @@ use crate::bus::Bus;
 use crate::canopen::{CanFrame, CobKind, Micros, Monotonic};
 use crate::config::Config;
 use crate::driver::clock::Pacing;
-use crate::driver::{drive, Clock};
+use crate::driver::{drive_timed, Clock, Wake};
 use serde::Serialize;
 use std::time::{Duration, Instant};
 
@@ -52,8 +52,15 @@ pub struct RunReport {
     pub tpdo_missing: u64,
     /// Late TPDOs.
     pub tpdo_late: u64,
-    /// SYNC send time minus its ideal time, µs.
+    /// Period jitter: each SYNC-to-SYNC interval minus the period, µs (absolute).
     pub sync_jitter_us: Percentiles,
+    /// How late each SYNC left against its ideal grid, µs, as cyclictest measures wake-up
+    /// latency ([`super::lateness`]).
+    pub sync_lateness_us: Percentiles,
+    /// How the cycle waited for its deadlines: `tokio` (the timer wheel) or `timerfd`.
+    pub timer: &'static str,
+    /// The real-time settings asked for, one line each: applied, or refused and why.
+    pub rt: Vec<String>,
     /// Time inside the master for the frame that completed a cycle (decode 6 TPDOs → 6 RPDOs), µs.
     pub compute_us: Percentiles,
     /// SYNC sent → last RPDO of that cycle sent, µs.
@@ -112,6 +119,64 @@ pub struct RunOptions {
     pub events: Option<tokio::sync::broadcast::Sender<Event>>,
     /// Wall clock (an arm) or bus-paced (tests between processes, slow machines).
     pub pacing: Pacing,
+    /// The events and status lines go here instead of to `tracing` on the cycle's thread.
+    pub log: Option<tokio::sync::mpsc::Sender<LogLine>>,
+    /// Wait for deadlines on the µs timerfd instead of tokio's millisecond wheel (feature
+    /// `rt`, Linux; real time only, so never with tokio's clock paused).
+    pub timerfd: bool,
+}
+
+/// How severe a [`LogLine`] is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Level {
+    /// Normal operation.
+    Info,
+    /// Something to look at.
+    Warn,
+    /// A fault.
+    Error,
+}
+
+/// A line the cycle reports (events, the status line), for a logger elsewhere.
+pub type LogLine = (Level, String);
+
+/// Where the cycle's log lines go: to `tracing` on the cycle's own thread, or through a
+/// bounded channel to a logger on another runtime ([`run_on_cycle_thread`]), so that a slow
+/// stderr (a pipe nobody drains) never blocks the cycle. Lines the channel has no room for
+/// are counted and the count is logged with the next line that fits: never lost unsaid.
+#[derive(Debug, Default)]
+struct Log {
+    tx: Option<tokio::sync::mpsc::Sender<LogLine>>,
+    dropped: u64,
+}
+
+impl Log {
+    fn emit(&mut self, level: Level, line: String) {
+        let Some(tx) = &self.tx else {
+            return log_line(level, &line);
+        };
+        if self.dropped > 0 {
+            let note = format!(
+                "{} log lines dropped (the logger fell behind)",
+                self.dropped
+            );
+            if tx.try_send((Level::Warn, note)).is_ok() {
+                self.dropped = 0;
+            }
+        }
+        if tx.try_send((level, line)).is_err() {
+            self.dropped += 1;
+        }
+    }
+}
+
+/// Logs one line with `tracing`.
+pub fn log_line(level: Level, line: &str) {
+    match level {
+        Level::Info => tracing::info!("{line}"),
+        Level::Warn => tracing::warn!("{line}"),
+        Level::Error => tracing::error!("{line}"),
+    }
 }
 
 /// A channel for [`RunOptions::inbox`] and its sender.
@@ -142,6 +207,8 @@ struct MasterService {
     latency: Histogram,
     /// Period jitter since the last status line.
     jitter_window: Histogram,
+    /// SYNC lateness since the last status line (the run's is the master's).
+    lateness_window: Histogram,
     last_sync_at: Micros,
     sync_count: u64,
     running_since: Option<u64>,
@@ -153,6 +220,7 @@ struct MasterService {
     completed_cycle: bool,
     /// The answer to a command, given once its frames are on the bus.
     reply: Option<(Reply, Result<(), Refusal>)>,
+    log: Log,
 }
 
 impl MasterService {
@@ -162,11 +230,12 @@ impl MasterService {
 
     fn report_events(&mut self) {
         for e in self.master.drain_events() {
-            if e.is_error() {
-                tracing::error!("{e}");
+            let level = if e.is_error() {
+                Level::Error
             } else {
-                tracing::info!("{e}");
-            }
+                Level::Info
+            };
+            self.log.emit(level, e.to_string());
             if let Some(tx) = &self.opts.events {
                 let _ = tx.send(e);
             }
@@ -178,17 +247,20 @@ impl MasterService {
         let rate = (st.cycles - self.last_cycles) as f64 / self.last_status.elapsed().as_secs_f64();
         let p = Percentiles::of(&self.jitter_window);
         self.jitter_window.clear();
+        let late = Percentiles::of(&self.lateness_window);
+        self.lateness_window.clear();
         let words: Vec<String> = self
             .master
             .statuswords()
             .iter()
             .map(|s| s.map_or("----".into(), |w| format!("{w:04X}")))
             .collect();
-        tracing::info!(
-            "{:?}: {:.0} cycles/s, jitter (last second) p50 {:.0} us p99 {:.0} us, missing {} late {}, statuswords [{}], bus load {:.0} % worst case",
-            self.master.phase(), rate, p.p50, p.p99, st.tpdo_missing, st.tpdo_late, words.join(" "),
+        let line = format!(
+            "{:?}: {:.0} cycles/s, jitter (last second) p50 {:.0} us p99 {:.0} us, SYNC late p99 {:.0} us max {:.0} us, missing {} late {}, statuswords [{}], bus load {:.0} % worst case",
+            self.master.phase(), rate, p.p50, p.p99, late.p99, late.max, st.tpdo_missing, st.tpdo_late, words.join(" "),
             self.master.budget().load_max * 100.0
         );
+        self.log.emit(Level::Info, line);
         self.last_cycles = st.cycles;
         self.last_status = Instant::now();
     }
@@ -224,6 +296,8 @@ impl crate::driver::Peer for MasterService {
             }
             self.sync_count += 1;
             self.last_sync_at = now;
+            self.lateness_window
+                .record(self.master.stats().sync_lateness.last_us as f64);
         }
     }
     fn next_deadline(&self) -> Option<Monotonic> {
@@ -313,16 +387,20 @@ impl crate::driver::Service for MasterService {
     }
 
     fn kernel_drops(&mut self, bus: &str, new: u64, total: u64) {
-        tracing::warn!(
-            bus = %bus,
-            dropped = new,
-            total,
-            "the kernel dropped frames from the bridge's receive queue (it fell behind)"
+        self.log.emit(
+            Level::Warn,
+            format!(
+                "the kernel dropped {new} frames from the bridge's receive queue on {bus} \
+                 ({total} in all): it fell behind"
+            ),
         );
     }
 
     fn kernel_drops_unreadable(&mut self, _bus: &str, error: &crate::bus::BusError) {
-        tracing::warn!(error = %error, "cannot read the kernel's receive-drop counter");
+        self.log.emit(
+            Level::Warn,
+            format!("cannot read the kernel's receive-drop counter: {error}"),
+        );
     }
 }
 
@@ -365,8 +443,13 @@ pub async fn run(
         master.set_unattended(true);
     }
     let stop = signals().await?;
+    let mut wake = timer(opts.timerfd).map_err(|e| format!("the cycle's timerfd: {e}"))?;
     let mut clock = Clock::paced(opts.pacing);
     let inbox = opts.inbox.take();
+    let log = Log {
+        tx: opts.log.take(),
+        dropped: 0,
+    };
     let mut service = MasterService {
         master,
         opts,
@@ -375,6 +458,7 @@ pub async fn run(
         jitter: Histogram::new(),
         compute: Histogram::new(),
         jitter_window: Histogram::new(),
+        lateness_window: Histogram::new(),
         latency: Histogram::new(),
         last_sync_at: 0,
         sync_count: 0,
@@ -385,8 +469,9 @@ pub async fn run(
         last_cycles: 0,
         completed_cycle: false,
         reply: None,
+        log,
     };
-    let drove = drive(&mut service, &bus, &mut clock, stop, inbox)
+    let drove = drive_timed(&mut service, &bus, &mut clock, &mut wake, stop, inbox)
         .await
         .map_err(|e| e.to_string())?;
     let s = &mut service;
@@ -407,6 +492,9 @@ pub async fn run(
         tpdo_missing: st.tpdo_missing,
         tpdo_late: st.tpdo_late,
         sync_jitter_us: Percentiles::of(&s.jitter),
+        sync_lateness_us: Percentiles::of(master.sync_lateness()),
+        timer: wake.name(),
+        rt: Vec::new(),
         compute_us: Percentiles::of(&s.compute),
         sync_to_last_rpdo_us: Percentiles::of(&s.latency),
         phase: Some(phase),
@@ -420,6 +508,71 @@ pub async fn run(
         bus_conditions: st.bus_conditions,
         tx_dropped: st.tx_dropped,
     })
+}
+
+/// The cycle's way of waiting: the timerfd if asked for (and built in), else tokio's wheel.
+fn timer(timerfd: bool) -> std::io::Result<Wake> {
+    #[cfg(all(target_os = "linux", feature = "rt"))]
+    if timerfd {
+        return Wake::monotonic();
+    }
+    #[cfg(not(all(target_os = "linux", feature = "rt")))]
+    if timerfd {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::Unsupported,
+            "needs Linux and urcan's `rt` feature",
+        ));
+    }
+    Ok(Wake::Tokio)
+}
+
+/// How [`run_on_cycle_thread`] gets its bus: one ready to move (the in-process bus), or one to
+/// open on the cycle thread (a SocketCAN socket registers with the reactor of the runtime it is
+/// opened in, and the cycle's frames must wake the cycle's epoll, not the caller's).
+pub enum BusSource {
+    /// Moved to the cycle thread as it is.
+    Ready(Bus),
+    /// Opened on the cycle thread.
+    Open(Box<dyn FnOnce() -> Result<Bus, String> + Send>),
+}
+
+/// [`run`] on a thread of its own (`driver::rt::thread`), waiting for its deadlines on the µs
+/// timerfd, with `rt`'s real-time settings applied to that thread (None: none asked for). The
+/// caller's runtime keeps what is not the cycle (the control socket, subscribers); the settings'
+/// outcomes are logged one line each and kept in [`RunReport::rt`].
+#[cfg(all(target_os = "linux", feature = "rt"))]
+pub async fn run_on_cycle_thread(
+    cfg: &Config,
+    master: Master,
+    bus: BusSource,
+    mut opts: RunOptions,
+    rt: Option<crate::config::rt::RtConfig>,
+) -> Result<RunReport, String> {
+    use crate::driver::rt::{settings, thread};
+    opts.timerfd = true;
+    // The cycle's lines are logged here, on the caller's runtime.
+    let (tx, mut rx) = tokio::sync::mpsc::channel::<LogLine>(256);
+    opts.log = Some(tx);
+    let logger = tokio::spawn(async move {
+        while let Some((level, line)) = rx.recv().await {
+            log_line(level, &line);
+        }
+    });
+    let cfg = cfg.clone();
+    let rx = thread::spawn_cycle("urcan-cycle", rt, move |outcomes| async move {
+        settings::report(&outcomes);
+        let bus = match bus {
+            BusSource::Ready(b) => b,
+            BusSource::Open(open) => open()?,
+        };
+        let mut r = run(&cfg, master, bus, opts).await?;
+        r.rt = outcomes.iter().map(ToString::to_string).collect();
+        Ok::<_, String>(r)
+    })?;
+    let r = thread::join(rx).await;
+    // Every sender is gone with the cycle: the logger ends once it has written the rest.
+    let _ = logger.await;
+    r?
 }
 
 #[cfg(test)]

@@ -27,6 +27,11 @@ pub struct EmulateArgs {
     /// Run the plant on the wall clock instead of one period per SYNC.
     #[arg(long)]
     pub realtime: bool,
+    /// Real-time scheduling for the drives' loop as `[rt]` gives it (SCHED_FIFO, mlockall, a
+    /// pre-faulted stack, CPU affinity): each setting applied where the system permits it, else
+    /// one line saying which was refused and why.
+    #[arg(long)]
+    pub rt: bool,
     /// The drives' timers (heartbeats, SDO timeouts): `wall`, or `sync` — one SYNC period per
     /// SYNC, for a bus-paced master (`urcan run --pace bus`) on a machine slower than the
     /// period. Lock-step only.
@@ -259,7 +264,26 @@ pub fn main(args: &EmulateArgs, out: &mut dyn Write) -> Result<(), CommandError>
         )?;
         return Ok(());
     }
+    if args.rt || cfg.rt.enabled {
+        apply_rt(&cfg.rt, out)?;
+    }
     run(&args.iface, emu, out)
+}
+
+/// `--rt`: the settings applied to this thread (the one the drives' loop runs on), one line
+/// each on `out`.
+#[cfg(target_os = "linux")]
+fn apply_rt(rt: &crate::config::rt::RtConfig, out: &mut dyn Write) -> Result<(), CommandError> {
+    for o in crate::driver::rt::settings::apply(rt) {
+        writeln!(out, "{o}")?;
+    }
+    Ok(())
+}
+
+/// `--rt` needs Linux's scheduler interfaces.
+#[cfg(not(target_os = "linux"))]
+fn apply_rt(_rt: &crate::config::rt::RtConfig, _out: &mut dyn Write) -> Result<(), CommandError> {
+    Err(CommandError::msg("--rt: real-time settings need Linux"))
 }
 
 /// `urcan emulate --iface IFACE`: opens SocketCAN and serves `emu` until Ctrl-C.

@@ -56,6 +56,46 @@ pub async fn serve_bridge(
     serve_bridge_tapped(cfg, master, bus, duration, socket, status, pacing, None).await
 }
 
+/// How the cycle is timed (`--timer`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum CycleTimer {
+    /// The cycle on a thread of its own, woken by an absolute monotonic timerfd (µs).
+    #[default]
+    Timerfd,
+    /// The cycle on the main runtime, woken by tokio's millisecond timer wheel: how urcan timed
+    /// it before the timerfd, kept to measure the difference (scripts/rt-bench.sh).
+    Tokio,
+}
+
+/// The cycle's timing options of `urcan run` and `urcan demo --serve`.
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct CycleArgs {
+    /// Real-time scheduling for the cycle thread as `[rt]` gives it (SCHED_FIFO, mlockall,
+    /// a pre-faulted stack, CPU affinity): each setting applied where the system permits it,
+    /// else one line saying which was refused and why.
+    #[arg(long)]
+    pub rt: bool,
+    /// `timerfd`: the cycle on its own thread, µs timer; `tokio`: tokio's millisecond wheel on
+    /// the main runtime (the former timing, for comparison; with it --rt is refused).
+    #[arg(long, value_enum, default_value = "timerfd")]
+    pub timer: CycleTimer,
+}
+
+impl CycleArgs {
+    /// The real-time settings to apply (None: none asked for, by `--rt` or `[rt] enabled`).
+    fn rt(&self, cfg: &Config) -> Result<Option<crate::config::rt::RtConfig>, CommandError> {
+        let wanted = self.rt || cfg.rt.enabled;
+        if wanted && self.timer == CycleTimer::Tokio {
+            return Err(CommandError(
+                "--rt needs the cycle thread (--timer timerfd): with --timer tokio the cycle \
+                 shares the main runtime's thread"
+                    .into(),
+            ));
+        }
+        Ok(wanted.then(|| cfg.rt.clone()))
+    }
+}
+
 /// [`serve_bridge`], with the frames of `tap` relayed to `subscribe_frames` clients.
 #[allow(clippy::too_many_arguments)]
 pub async fn serve_bridge_tapped(
@@ -68,6 +108,32 @@ pub async fn serve_bridge_tapped(
     pacing: Pacing,
     tap: Option<crate::api::tap::FrameTap>,
 ) -> Result<RunReport, CommandError> {
+    let cycle = CycleArgs {
+        timer: CycleTimer::Tokio,
+        ..CycleArgs::default()
+    };
+    let bus = service::BusSource::Ready(bus);
+    serve_bridge_with(
+        cfg, master, bus, duration, socket, status, pacing, tap, &cycle,
+    )
+    .await
+}
+
+/// [`serve_bridge_tapped`] with the cycle timed as `cycle` says, on a bus opened where the
+/// cycle runs ([`service::BusSource`]).
+#[allow(clippy::too_many_arguments)]
+pub async fn serve_bridge_with(
+    cfg: &Config,
+    master: Master,
+    bus: service::BusSource,
+    duration: Option<f64>,
+    socket: Option<&Path>,
+    status: bool,
+    pacing: Pacing,
+    tap: Option<crate::api::tap::FrameTap>,
+    cycle: &CycleArgs,
+) -> Result<RunReport, CommandError> {
+    let rt = cycle.rt(cfg)?;
     let mut opts = RunOptions {
         duration: duration.map(Duration::from_secs_f64),
         status,
@@ -98,9 +164,25 @@ pub async fn serve_bridge_tapped(
     };
     #[cfg(not(unix))]
     let _ = (socket, tap);
-    let r = service::run(cfg, master, bus, opts)
-        .await
-        .map_err(CommandError);
+    let r = match (cycle.timer, bus) {
+        #[cfg(target_os = "linux")]
+        (CycleTimer::Timerfd, bus) => {
+            service::run_on_cycle_thread(cfg, master, bus, opts, rt).await
+        }
+        #[cfg(not(target_os = "linux"))]
+        (CycleTimer::Timerfd, _) => {
+            let _ = rt;
+            Err("--timer timerfd needs Linux: use --timer tokio".to_owned())
+        }
+        (CycleTimer::Tokio, service::BusSource::Ready(bus)) => {
+            service::run(cfg, master, bus, opts).await
+        }
+        (CycleTimer::Tokio, service::BusSource::Open(open)) => match open() {
+            Ok(bus) => service::run(cfg, master, bus, opts).await,
+            Err(e) => Err(e),
+        },
+    }
+    .map_err(CommandError);
     #[cfg(unix)]
     if let Some(s) = server {
         // Dropping the server task drops the listener, which removes the socket file.
@@ -121,9 +203,11 @@ pub fn run(
     duration: Option<f64>,
     socket: Option<&Path>,
     pacing: Pacing,
+    cycle: &CycleArgs,
     json: bool,
     out: &mut dyn Write,
 ) -> Result<RunReport, CommandError> {
+    cycle.rt(cfg)?;
     // What can be refused without the interface is refused before it opens: the bus budget
     // and the control socket's path.
     let master = bridge_master(cfg, kind, path)?;
@@ -145,13 +229,30 @@ pub fn run(
             send_timeout: service::bridge_send_timeout(cfg),
             ..crate::bus::SocketCanOptions::default()
         };
-        let bus = crate::bus::SocketCanBus::open_with(iface, &opts)
-            .map(Bus::Socket)
-            .map_err(CommandError::msg)?;
+        let iface = iface.to_owned();
+        // Opened where the cycle runs: its frames wake the cycle's own epoll.
+        let open = move || {
+            crate::bus::SocketCanBus::open_with(&iface, &opts)
+                .map(Bus::Socket)
+                .map_err(|e| e.to_string())
+        };
+        let bus = service::BusSource::Open(Box::new(open));
         // No frame tap: on a real interface every client can read the bus itself (`urcan
         // pendant --iface`), which costs the bridge's cycle nothing.
-        serve_bridge(cfg, master, bus, duration, socket, true, pacing).await
+        serve_bridge_with(
+            cfg, master, bus, duration, socket, true, pacing, None, cycle,
+        )
+        .await
     })?;
+    print_report(&report, json, out)?;
+    if let Some(f) = &report.fault {
+        return Err(CommandError(format!("stopped by a fault: {f}")));
+    }
+    Ok(report)
+}
+
+/// The final report of a run: JSON, or the lines a person reads.
+fn print_report(report: &RunReport, json: bool, out: &mut dyn Write) -> Result<(), CommandError> {
     if json {
         writeln!(
             out,
@@ -173,11 +274,19 @@ pub fn run(
         writeln!(out, "SYNC jitter p50 {:.0} us p99 {:.0} us; compute p50 {:.1} us p99 {:.1} us; SYNC->last RPDO p50 {:.0} us p99 {:.0} us",
             report.sync_jitter_us.p50, report.sync_jitter_us.p99, report.compute_us.p50, report.compute_us.p99,
             report.sync_to_last_rpdo_us.p50, report.sync_to_last_rpdo_us.p99)?;
+        writeln!(
+            out,
+            "SYNC lateness ({} timer) p50 {:.0} us p99 {:.0} us max {:.0} us",
+            report.timer,
+            report.sync_lateness_us.p50,
+            report.sync_lateness_us.p99,
+            report.sync_lateness_us.max
+        )?;
+        for line in &report.rt {
+            writeln!(out, "{line}")?;
+        }
     }
-    if let Some(f) = &report.fault {
-        return Err(CommandError(format!("stopped by a fault: {f}")));
-    }
-    Ok(report)
+    Ok(())
 }
 
 /// `urcan demo --serve`: six emulated drives (plant on the wall clock) and the bridge in one
@@ -185,14 +294,20 @@ pub fn run(
 /// pendant or `urcan jog` needs when no CAN interface is at hand. The socket relays the bus
 /// (`subscribe_frames`); `faults` are injected into the drives (`--drive-fault`, on the
 /// emulator's clock: seconds since it started).
+#[allow(clippy::too_many_arguments)]
 pub fn demo_serve(
     cfg: &Config,
     kind: ControllerKind,
     socket: &Path,
     duration: Option<f64>,
     faults: crate::emulator::FaultPlan,
+    cycle: &CycleArgs,
+    json: bool,
     out: &mut dyn Write,
 ) -> Result<RunReport, CommandError> {
+    if let Some(rt) = cycle.rt(cfg)? {
+        drives_realtime(&rt);
+    }
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()?;
@@ -225,15 +340,16 @@ pub fn demo_serve(
         let motion = Motion::new(cfg, kind, Program::Hold);
         let master = Master::new(cfg, Box::new(motion));
         let bridge = async {
-            let r = serve_bridge_tapped(
+            let r = serve_bridge_with(
                 cfg,
                 master,
-                master_end,
+                service::BusSource::Ready(master_end),
                 duration,
                 Some(socket),
                 true,
                 Pacing::Wall,
                 Some(tap),
+                cycle,
             )
             .await;
             let _ = stop_tx.send(());
@@ -244,13 +360,53 @@ pub fn demo_serve(
         e.map_err(CommandError::msg)?;
         r
     })?;
-    writeln!(
-        out,
-        "{} cycles ({} complete), {} TPDOs missing",
-        report.cycles, report.complete_cycles, report.tpdo_missing
-    )?;
+    if json {
+        print_report(&report, true, out)?;
+    } else {
+        writeln!(
+            out,
+            "{} cycles ({} complete), {} TPDOs missing; SYNC lateness ({} timer) p50 {:.0} us p99 {:.0} us max {:.0} us",
+            report.cycles,
+            report.complete_cycles,
+            report.tpdo_missing,
+            report.timer,
+            report.sync_lateness_us.p50,
+            report.sync_lateness_us.p99,
+            report.sync_lateness_us.max
+        )?;
+        for line in &report.rt {
+            writeln!(out, "{line}")?;
+        }
+    }
     Ok(report)
 }
+
+/// `demo --serve --rt`: the emulated drives (this thread's runtime) at SCHED_FIFO one below the
+/// cycle's priority. They stand for hardware, which answers a SYNC whatever the machine's load:
+/// at normal priority on a busy machine they would miss the TPDO deadline the real-time cycle
+/// keeps, and the figures would be the emulator's, not the cycle's. Logged one line each.
+#[cfg(target_os = "linux")]
+fn drives_realtime(rt: &crate::config::rt::RtConfig) {
+    let drives = crate::config::rt::RtConfig {
+        priority: rt.priority.saturating_sub(1).max(1),
+        // Memory is locked by the cycle thread (mlockall is the process's); the drives need no
+        // particular CPU.
+        lock_memory: false,
+        cpus: Vec::new(),
+        prefault_stack_kib: 0,
+        ..rt.clone()
+    };
+    for o in crate::driver::rt::settings::apply(&drives) {
+        if o.refused() {
+            tracing::warn!("emulated drives: {o}");
+        } else {
+            tracing::info!("emulated drives: {o}");
+        }
+    }
+}
+
+#[cfg(not(target_os = "linux"))]
+fn drives_realtime(_rt: &crate::config::rt::RtConfig) {}
 
 /// Where `urcan demo` runs the loop.
 #[derive(Debug, Clone, Default)]

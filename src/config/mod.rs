@@ -20,6 +20,7 @@ pub mod control;
 pub mod drive;
 pub(crate) mod fixed;
 pub mod jog;
+pub mod rt;
 pub mod safety;
 mod validate;
 
@@ -109,6 +110,10 @@ pub struct Config {
     /// drive when absent.
     #[serde(default, skip_serializing_if = "drive::DriveConfig::is_default")]
     pub drive: drive::DriveConfig,
+    /// Real-time scheduling of the cycle (`[rt]`, applied with `urcan run --rt` or
+    /// `enabled = true`); the defaults when absent.
+    #[serde(default, skip_serializing_if = "rt::RtConfig::is_default")]
+    pub rt: rt::RtConfig,
 }
 
 /// CAN bus and CANopen communication parameters.

@@ -466,6 +466,9 @@ pub fn validate(cfg: &Config, origin: &str) -> Result<(), ConfigError> {
     if let Err((key, value, reason)) = cfg.control.check() {
         return Err(c.err(&key, fmt_f(value), reason));
     }
+    if let Err((key, value, reason)) = cfg.rt.check() {
+        return Err(c.err(key, value, reason));
+    }
     validate_safety(&c, cfg)?;
     validate_drive(cfg, &c)?;
     Ok(())

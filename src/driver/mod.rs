@@ -7,6 +7,9 @@
 //!   tokio driver adds the side inputs of a long-running process ([`Service`]).
 //! - [`sync_paced`]: the emulated drives' SYNC-paced clock (pure arithmetic).
 //! - [`clock`] (feature `tokio`): the wall and bus-paced clock ([`clock::DriverClock`]).
+//! - [`Wake`] (feature `tokio`): how the loop waits for a deadline — tokio's millisecond wheel,
+//!   or an absolute monotonic timerfd in the bus's epoll ([`rt`], feature `rt`, Linux, with the
+//!   cycle thread and its real-time settings).
 //! - [`drive`] (feature `tokio`): the tokio loop over any [`Service`] with any [`Clock`]:
 //!   biased frames-before-timers with a starvation guard, a full transmit queue counted (never
 //!   waited for), the kernel's receive-drop counter read every second and at the end, a stop
@@ -18,12 +21,18 @@
 
 #[cfg(feature = "tokio")]
 pub mod clock;
+#[cfg(all(target_os = "linux", feature = "rt"))]
+pub mod rt;
 #[cfg(feature = "tokio")]
 mod run;
 pub mod sync_paced;
+#[cfg(feature = "tokio")]
+mod wake;
 
 #[cfg(feature = "tokio")]
-pub use run::{drive, Clock, DriveError, Drove, Service, MAX_FRAMES_IN_ROW};
+pub use run::{drive, drive_timed, Clock, DriveError, Drove, Service, MAX_FRAMES_IN_ROW};
+#[cfg(feature = "tokio")]
+pub use wake::Wake;
 
 use crate::bus::BusErrorKind;
 use crate::canopen::{CanFrame, Monotonic};

@@ -12,10 +12,11 @@
 use std::future::Future;
 use std::time::Duration;
 
-use tokio::time::{sleep_until, Instant};
+use tokio::time::Instant;
 
 use super::clock::{DriverClock, Pacing, DEFAULT_STALL_LIMIT};
 use super::sync_paced::SyncPacedClock;
+use super::wake::Wake;
 use super::Peer;
 use crate::bus::{Bus, BusError, BusEvent};
 use crate::canopen::{CanFrame, Micros, Monotonic};
@@ -181,6 +182,9 @@ pub enum DriveError {
         /// What failed.
         source: BusError,
     },
+    /// The cycle's timer failed (a timerfd that cannot be armed or read).
+    #[error("the cycle timer failed: {0}")]
+    Timer(std::io::Error),
     /// Receiving failed.
     #[error("bus {bus} failed: {source}")]
     Receive {
@@ -257,11 +261,26 @@ async fn send_all<P: Peer + ?Sized>(
 
 /// Runs `service` on `bus` and `clock` until it is [`Peer::finished`]. `stop` is awaited
 /// alongside (once it completes, [`Service::stop`]); `inbox` carries side inputs until every
-/// sender is gone.
+/// sender is gone. Deadlines are waited for on tokio's timer ([`Wake::Tokio`]).
 pub async fn drive<S: Service>(
     service: &mut S,
     bus: &Bus,
     clock: &mut Clock,
+    stop: impl Future<Output = ()>,
+    inbox: Option<tokio::sync::mpsc::Receiver<S::Input>>,
+) -> Result<Drove, DriveError> {
+    drive_timed(service, bus, clock, &mut Wake::Tokio, stop, inbox).await
+}
+
+/// [`drive`], waiting for deadlines with `wake` (the cycle's µs timer on the wall clock). The
+/// clock decides when to wake and what time to tell the peer; `wake` only how the wait is done,
+/// so the frames and times a peer sees are the same with either, but for the wake-up's
+/// lateness.
+pub async fn drive_timed<S: Service>(
+    service: &mut S,
+    bus: &Bus,
+    clock: &mut Clock,
+    wake_timer: &mut Wake,
     stop: impl Future<Output = ()>,
     mut inbox: Option<tokio::sync::mpsc::Receiver<S::Input>>,
 ) -> Result<Drove, DriveError> {
@@ -344,7 +363,8 @@ pub async fn drive<S: Service>(
                     Err(e) => return Err(DriveError::Receive { bus: bus.name(), source: e }),
                 }
             }
-            _ = sleep_until(wake) => {
+            woke = wake_timer.until(wake) => {
+                woke.map_err(DriveError::Timer)?;
                 frames_in_row = 0;
                 if let (true, Some(d)) = (for_deadline, deadline) {
                     let fired = clock.fire(d);

@@ -206,6 +206,8 @@ pub struct Stats {
     pub rx_lost: u64,
     /// Frames of the master's not sent because the transmit queue was full.
     pub tx_dropped: u64,
+    /// How late each SYNC left against its ideal grid, µs ([`super::lateness`]).
+    pub sync_lateness: super::lateness::LatenessStats,
 }
 
 /// Where a stop in progress ends.
@@ -268,6 +270,8 @@ pub struct Master {
     cycle_done: bool,
     events: Vec<Event>,
     stats: Stats,
+    /// SYNC lateness against the producer's grid (its figures are copied into `stats`).
+    lateness: super::lateness::SyncLateness,
     fault: Option<Fault>,
     fault_at: Option<Monotonic>,
     last_meas: Measured,
@@ -371,6 +375,7 @@ impl Master {
             cycle_done: true,
             events: Vec::new(),
             stats: Stats::default(),
+            lateness: super::lateness::SyncLateness::new(Micros::from(cfg.bus.sync_period_us)),
             fault: None,
             fault_at: None,
             last_meas: Measured::default(),
@@ -411,6 +416,11 @@ impl Master {
     /// Counters.
     pub fn stats(&self) -> &Stats {
         &self.stats
+    }
+
+    /// Every SYNC's lateness against its ideal grid (the run's exact percentiles).
+    pub fn sync_lateness(&self) -> &super::histogram::Histogram {
+        self.lateness.histogram()
     }
 
     /// The last measurement.
@@ -788,7 +798,10 @@ impl Master {
             self.finish_cycle(now, out);
         }
         if let Some(sync) = self.sync.as_mut() {
+            let due = sync.next_deadline();
             if let Some(f) = sync.poll(now) {
+                self.lateness.record(due, now);
+                self.stats.sync_lateness = self.lateness.stats();
                 if !self.cycle_done {
                     self.finish_cycle(now, out);
                 }
