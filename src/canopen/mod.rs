@@ -8,6 +8,7 @@
 //! - [`nmt`]: NMT commands and the slave state machine.
 //! - [`sync`]: SYNC encode/decode and producer.
 //! - [`heartbeat`]: heartbeat producer and consumer.
+//! - [`lss`]: Layer Setting Services (CiA 305): LSS master with fastscan, LSS slave.
 //! - [`emcy`]: emergency frames and error codes.
 //! - [`od`]: the object dictionary and the communication objects with CiA 301's write rules.
 //! - [`abort`]: the SDO abort codes.
@@ -25,6 +26,7 @@ pub mod eds;
 pub mod emcy;
 pub mod frame;
 pub mod heartbeat;
+pub mod lss;
 pub mod nmt;
 pub mod od;
 pub mod pdo;
