@@ -388,6 +388,10 @@ enum Command {
         #[arg(long, default_value_t = 100, value_parser = timeout_ms, allow_hyphen_values = true)]
         timeout_ms: u32,
     },
+    /// Give new drives (no node-ID: CiA 305 LSS) the config's node-IDs and bit rate: fastscan,
+    /// assign by [[joints]] serial (or --assign-in-order), store, reset, verify as `urcan scan
+    /// --config` does. Prints identity -> joint -> node-ID; exit status 1 if anything is left.
+    Commission(commands::commission::CommissionArgs),
     /// The closed loop (bridge + emulated drives over the in-process bus) on a virtual clock.
     Sim {
         /// Preset or config file.
@@ -637,6 +641,7 @@ fn run(cli: Cli) -> Result<(), CommandError> {
             }
         }
         Command::Emulate(args) => commands::emulate::main(&args, &mut out),
+        Command::Commission(args) => commands::commission::main(&args, &mut out),
         Command::Scan {
             iface,
             nodes,

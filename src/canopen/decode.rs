@@ -1,13 +1,14 @@
 //! One entry point that classifies and decodes any frame: for logging, `candump`-style
 //! inspection, and fuzzing (it must return an error, never panic, whatever the bytes).
 //!
-//! SDO, PDO and TIME frames are returned raw: an SDO needs the client/server state to
+//! LSS frames (0x7E4/0x7E5) are decoded whole. SDO, PDO and TIME frames are returned raw: an SDO needs the client/server state to
 //! interpret, a PDO needs its mapping. The SDO module will add a decoded variant here.
 
 use super::cob::{CobKind, NodeId};
 use super::emcy::{Emcy, EmcyError};
 use super::frame::CanFrame;
 use super::heartbeat::{Heartbeat, HeartbeatError};
+use super::lss::{self, LssFrame, LssFrameError};
 use super::nmt::{NmtCommand, NmtError};
 use super::sync::{Sync, SyncError};
 
@@ -32,6 +33,8 @@ pub enum Decoded {
     SdoTx(NodeId, CanFrame),
     /// SDO request (client → server, 0x600 + n), undecoded.
     SdoRx(NodeId, CanFrame),
+    /// LSS (CiA 305, 0x7E5 master → slave, 0x7E4 slave → master).
+    Lss(LssFrame),
     /// Not in the pre-defined connection set.
     Unknown(CanFrame),
 }
@@ -51,11 +54,17 @@ pub enum DecodeError {
     /// Malformed heartbeat.
     #[error(transparent)]
     Heartbeat(#[from] HeartbeatError),
+    /// Malformed LSS.
+    #[error(transparent)]
+    Lss(#[from] LssFrameError),
 }
 
 /// Classifies `frame` by its COB-ID and decodes the services that need no context.
 pub fn decode_any(frame: &CanFrame) -> Result<Decoded, DecodeError> {
     let f = *frame;
+    if matches!(f.id(), lss::MASTER_TO_SLAVE | lss::SLAVE_TO_MASTER) {
+        return Ok(Decoded::Lss(lss::decode(frame)?));
+    }
     Ok(match CobKind::classify(frame.id()) {
         CobKind::Nmt => Decoded::Nmt(NmtCommand::decode(frame)?),
         CobKind::Sync => Decoded::Sync(Sync::decode(frame)?),
@@ -119,8 +128,17 @@ mod tests {
         assert_eq!(decode_any(&s), Ok(Decoded::SdoRx(n(1), s)));
         let s = frame(0x581, &[0x4B, 0x41, 0x60, 0, 0x37, 0x02, 0, 0]);
         assert_eq!(decode_any(&s), Ok(Decoded::SdoTx(n(1), s)));
-        let lss = frame(0x7E5, &[0; 8]);
-        assert_eq!(decode_any(&lss), Ok(Decoded::Unknown(lss)));
+        let lss = frame(0x7E5, &[0x11, 7, 0, 0, 0, 0, 0, 0]);
+        assert_eq!(
+            decode_any(&lss),
+            Ok(Decoded::Lss(LssFrame::Request(
+                lss::Request::ConfigureNodeId(7)
+            )))
+        );
+        assert!(matches!(
+            decode_any(&frame(0x7E4, &[0x4F])),
+            Err(DecodeError::Lss(LssFrameError::WrongLength(1)))
+        ));
     }
 
     #[test]

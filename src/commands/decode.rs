@@ -102,6 +102,7 @@ pub fn describe(cfg: &Config, frame: &CanFrame) -> String {
             n.get(),
             f.data()
         ),
+        Ok(Decoded::Lss(l)) => l.to_string(),
         Ok(Decoded::Unknown(f)) => format!("not a pre-defined CANopen COB-ID: {f}"),
     }
 }
@@ -192,7 +193,10 @@ mod tests {
                    (1.000500) vcan0 181#0000000000000000\n\
                    (1.000600) vcan0 201#0F00E803\n\
                    (1.000700) vcan0 081#1023000000000000\n\
-                   (1.000800) vcan0 581#8040600002000106\n";
+                   (1.000800) vcan0 581#8040600002000106\n\
+                   (1.000900) vcan0 7E5#5100000000800000\n\
+                   (1.001000) vcan0 7E4#4F00000000000000\n\
+                   (1.001100) vcan0 7E4#1101000000000000\n";
         let mut out = Vec::new();
         run(&cfg, &mut log.as_bytes(), &mut out).unwrap();
         let text = String::from_utf8(out).unwrap();
@@ -211,6 +215,18 @@ mod tests {
         );
         assert!(text.contains("EMCY node 1: 0x2310"), "{text}");
         assert!(text.contains("ABORT 0x6040:00: 0x06010002"), "{text}");
+        assert!(
+            text.contains("LSS master: fastscan: reset, any non-configured slave?"),
+            "{text}"
+        );
+        assert!(
+            text.contains("LSS slave: identify slave (a slave matches)"),
+            "{text}"
+        );
+        assert!(
+            text.contains("LSS slave: configure node-ID: node-ID out of range"),
+            "{text}"
+        );
     }
 
     #[test]

@@ -81,6 +81,17 @@ pub struct EmulateArgs {
     /// urcan's own drive (config/drive.eds is its EDS).
     #[arg(long)]
     pub eds: Option<std::path::PathBuf>,
+    /// Drives out of the box: node-ID 0xFF, silent but for LSS (CiA 305) until a master gives
+    /// them a node-ID (`urcan commission`).
+    #[arg(long, conflicts_with = "eds")]
+    pub unconfigured: bool,
+    /// With --unconfigured: each joint's drive serial number (0x1018:04), comma-separated.
+    #[arg(long, value_delimiter = ',', value_parser = serial_arg, requires = "unconfigured")]
+    pub serials: Option<Vec<u32>>,
+    /// With --unconfigured: the drives' non-volatile LSS memory, read at start, written at
+    /// every store.
+    #[arg(long, requires = "unconfigured")]
+    pub state: Option<std::path::PathBuf>,
     /// Build the drives (the config, the arguments, the EDS), print what they lack (the `note:`
     /// lines) and exit without opening the bus.
     #[arg(long = "check")]
@@ -110,6 +121,16 @@ fn start_pose(s: &str) -> Result<[f64; 6], String> {
     }
 }
 
+/// A serial number, decimal or 0x-hex (`--serials`).
+fn serial_arg(s: &str) -> Result<u32, String> {
+    let t = s.trim();
+    match t.strip_prefix("0x") {
+        Some(h) => u32::from_str_radix(h, 16),
+        None => t.parse::<u32>(),
+    }
+    .map_err(|e| format!("'{s}': {e} (expected a 32-bit serial number)"))
+}
+
 /// A node id 1..=127 (`--nodes`).
 fn node_arg(s: &str) -> Result<u8, String> {
     match s.trim().parse::<i64>() {
@@ -134,6 +155,14 @@ impl EmulateArgs {
                     )));
                 }
             }
+        }
+        if let Some(s) = self.serials.as_ref().filter(|s| s.len() != joints.len()) {
+            return Err(CommandError::msg(format!(
+                "--serials: {} serial numbers for the {} joints of {}",
+                s.len(),
+                joints.len(),
+                cfg.name
+            )));
         }
         let emulated = self.nodes.clone().unwrap_or_else(|| joints.clone());
         let f = &self.options().faults;
@@ -219,6 +248,11 @@ impl EmulateArgs {
             },
             solver: self.plant,
             start_pose: Some(self.pose),
+            lss: self.unconfigured.then(|| crate::emulator::lss::LssOptions {
+                serials: self.serials.clone().unwrap_or_default(),
+                memory: Default::default(),
+                state_file: self.state.clone(),
+            }),
         }
     }
 }
@@ -233,8 +267,17 @@ pub fn main(args: &EmulateArgs, out: &mut dyn Write) -> Result<(), CommandError>
         return Ok(());
     }
     args.check(&cfg)?;
+    let mut opts = args.options();
+    if let (Some(o), Some(p)) = (opts.lss.as_mut(), &args.state) {
+        if p.exists() {
+            let text = std::fs::read_to_string(p)
+                .map_err(|e| CommandError::msg(format!("--state {}: {e}", p.display())))?;
+            o.memory = crate::emulator::lss::StateFile::parse(&text)
+                .map_err(|e| CommandError::msg(format!("--state {}: {e}", p.display())))?;
+        }
+    }
     let emu = match &args.eds {
-        None => Emulator::new(&cfg, args.options()),
+        None => Emulator::new(&cfg, opts),
         Some(p) => {
             let eds = crate::canopen::eds::load(p).map_err(|e| CommandError::msg(e.to_string()))?;
             Emulator::with_dictionaries(&cfg, args.options(), |_, j, id| {

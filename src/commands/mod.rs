@@ -13,6 +13,7 @@
 //! - `control` (Unix): the control-socket clients (`urcan status`, `enable`, `jog`, `move`, …).
 
 #[cfg(unix)]
+pub mod commission;
 pub mod control;
 pub mod dcf;
 pub mod decode;

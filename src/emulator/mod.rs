@@ -17,6 +17,8 @@
 //!   what of the physics it carries.
 //! - [`eds`]: the EDS generated from it (`config/drive.eds`).
 //! - [`fault`]: deterministic fault injection ([`FaultPlan`]).
+//! - [`lss`]: the drives' LSS slaves (CiA 305) and their stored node-ID and bit rate
+//!   (`--unconfigured`).
 //! - `serve` (feature `tokio`): the drives on a [`crate::bus::Bus`], run by the tokio driver
 //!   ([`crate::driver::drive`]): `urcan emulate`, `urcan demo --serve`.
 
@@ -24,6 +26,7 @@ pub mod dictionary;
 pub mod drive_loop;
 pub mod eds;
 pub mod fault;
+pub mod lss;
 pub mod node;
 pub mod objects;
 pub mod plant;
@@ -102,6 +105,9 @@ pub struct EmulatorOptions {
     /// master on the wall clock: there late SYNCs are the machine stalling, and a clock that
     /// slowed with them would space the drives' heartbeats out.
     pub sync_clock: bool,
+    /// LSS: every drive has an LSS slave and powers on with the node-ID its memory holds
+    /// (none: silent but for LSS). `None`: the drives are at their joints' node-IDs, no LSS.
+    pub lss: Option<lss::LssOptions>,
 }
 
 impl Default for EmulatorOptions {
@@ -115,6 +121,7 @@ impl Default for EmulatorOptions {
             faults: FaultPlan::default(),
             solver: Solver::Reference,
             start_pose: None,
+            lss: None,
         }
     }
 }
@@ -176,6 +183,8 @@ pub enum EventKind {
     Protocol(String),
     /// A fault of the plan was injected.
     Injected(String),
+    /// An LSS configuration took effect (stored, node-ID changed, bit rate switched).
+    Lss(String),
 }
 
 impl fmt::Display for Event {
@@ -201,6 +210,7 @@ impl fmt::Display for Event {
             }
             EventKind::Protocol(m) => write!(f, "protocol error: {m}"),
             EventKind::Injected(m) => write!(f, "injected fault: {m}"),
+            EventKind::Lss(m) => write!(f, "LSS {m}"),
         }
     }
 }
@@ -262,6 +272,10 @@ pub struct Emulator {
     /// One node's outgoing frames before fault injection, reused (no allocation per call once
     /// it has grown).
     scratch: Vec<CanFrame>,
+    /// The drives' LSS slaves (empty without [`EmulatorOptions::lss`]).
+    lss: Vec<lss::LssDrive>,
+    /// A drive stored its LSS configuration since [`Emulator::take_stored`] was last called.
+    lss_stored: bool,
 }
 
 /// The true plant state at the last SYNC the drives sampled (before that period's physics):
@@ -280,6 +294,13 @@ impl Emulator {
     /// urcan's own drives for the joints of `cfg` (or the subset in `opts.nodes`) over one plant
     /// at rest at q = 0. Nothing is sent until [`Emulator::power_on`].
     pub fn new(cfg: &Config, opts: EmulatorOptions) -> Self {
+        if let Some(o) = &opts.lss {
+            let joints: Vec<usize> = Self::emulated(cfg, &opts).map(|(i, _)| i).collect();
+            let (drives, nodes) = lss::build(cfg, &joints, o);
+            let mut emu = Self::with_nodes(cfg, opts, nodes);
+            emu.lss = drives;
+            return emu;
+        }
         let nodes = Self::emulated(cfg, &opts)
             .map(|(i, id)| Node::new(i, id, &cfg.joints[i], &cfg.bus))
             .collect();
@@ -357,6 +378,8 @@ impl Emulator {
             sensor_faults: vec![None; n_nodes],
             sync_truth: None,
             scratch: Vec::new(),
+            lss: Vec::new(),
+            lss_stored: false,
             opts,
         }
     }
@@ -390,9 +413,19 @@ impl Emulator {
         let id = frame.id();
         if id == cob::SYNC {
             self.on_sync(frame, now, out);
+        } else if id == crate::canopen::lss::MASTER_TO_SLAVE && !self.lss.is_empty() {
+            self.on_lss(frame, now, out);
         } else {
+            let renumbered = if id == cob::NMT && !self.lss.is_empty() {
+                self.lss_nmt(frame, now, out)
+            } else {
+                Vec::new()
+            };
             for k in 0..self.nodes.len() {
-                if self.nodes[k].silent || !Self::concerns(&self.nodes[k], id) {
+                if self.nodes[k].silent
+                    || !Self::concerns(&self.nodes[k], id)
+                    || renumbered.contains(&self.nodes[k].joint)
+                {
                     continue;
                 }
                 let mut o = std::mem::take(&mut self.scratch);

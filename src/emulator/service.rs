@@ -220,6 +220,23 @@ impl Service for Served<'_> {
         for ev in self.emu.take_events() {
             self.say(ev);
         }
+        // An LSS store is the drives' non-volatile memory: it is on disk before the master
+        // could power-cycle them.
+        let path = self
+            .emu
+            .options()
+            .lss
+            .as_ref()
+            .and_then(|o| o.state_file.clone());
+        if let (Some(state), Some(path)) = (self.emu.take_stored(), path) {
+            match std::fs::write(&path, state.to_text()) {
+                Ok(()) => self.say(format_args!("LSS memory written to {}", path.display())),
+                Err(e) => self.say(format_args!(
+                    "warning: writing the LSS memory to {}: {e}; the drives will forget it",
+                    path.display()
+                )),
+            }
+        }
     }
 
     fn flushed(&mut self) {
