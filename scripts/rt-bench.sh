@@ -54,7 +54,7 @@ trap cleanup EXIT
 
 measure() { # PHASE: cyclictest, then urcan, both for SECONDS_EACH
   local phase=$1
-  echo "$phase: loadavg $(cut -d' ' -f1-3 /proc/loadavg) before" >"$OUT/$phase.load"
+  echo "loadavg $(cut -d' ' -f1-3 /proc/loadavg) before," >"$OUT/$phase.load"
   if [ "$phase" = stress ]; then
     # One CPU hog per CPU at normal priority: what a busy machine does beside the cycle.
     stress-ng --cpu "$(nproc)" --timeout $((2 * SECONDS_EACH + 30))s --quiet >/dev/null 2>&1 &
@@ -121,7 +121,7 @@ for ph in phases:
     rows.append((ph, c, n, u, r, load, rt))
     if first is None:
         first = {"seconds": int(secs), "urcan_sync_lateness_us": u, "cyclictest_latency_us": c,
-                 "load": f"{ph}" + (" (stress-ng --cpu %s beside)" % nproc if ph == "stress" else "") + f"; {load}"}
+                 "load": f"{ph}" + (" (stress-ng --cpu %s beside)" % nproc if ph == "stress" else "") + f": {load}"}
 
 print(f"rt-bench {date}: {nproc} CPUs, {cpu}, kernel {kernel}; period {period} us, SCHED_FIFO {prio}, {secs} s each; urcan timer {timer}")
 print(f"{'load':<7} {'measured':<44} {'p50':>7} {'p99':>7} {'max':>7}  (us)")
@@ -131,7 +131,8 @@ for ph, c, n, u, r, load, rt in rows:
     p99r = u["p99"] / max(c["p99"], 1.0)
     maxr = u["max"] / max(c["max"], 1.0)
     print(f"{'':<7} {'urcan/cyclictest: p99 %.1fx (goal 2x), max %.1fx (goal 3x)' % (p99r, maxr)}")
-    print(f"{'':<7} jitter p99 {r['sync_jitter_us']['p99']:.0f} us; {r['tpdo_missing']} TPDOs missing; {load}")
+    fault = f"; stopped by a fault: {r['fault']}" if r.get("fault") else ""
+    print(f"{'':<7} jitter p99 {r['sync_jitter_us']['p99']:.0f} us; {r['tpdo_missing']} TPDOs missing{fault}; {load}")
     for l in rt:
         print(f"{'':<7} {l}")
 print(json.dumps(first))

@@ -626,6 +626,52 @@ mod tests {
     /// An unattended run (with a duration) that faults must still stop the arm: quick stop to
     /// every drive, then disable and NMT pre-operational, and report the fault. It used to
     /// return at once, leaving the healthy drives enabled with their last torque.
+    /// The master on the cycle thread (timerfd), the drives on this test's runtime: the run
+    /// ends by its duration, and every SYNC sent was measured against its grid. Whether the
+    /// machine kept the period is not asserted.
+    #[cfg(all(target_os = "linux", feature = "rt"))]
+    #[tokio::test(flavor = "current_thread")]
+    async fn the_master_runs_on_the_cycle_thread() {
+        let cfg = Config::preset("ur5").unwrap();
+        let bus = InProcessBus::with_capacity(1 << 20);
+        let emu_end: Bus = bus.endpoint("emulator").into();
+        let master_end: Bus = bus.endpoint("master").into();
+        let motion = Motion::new(&cfg, ControllerKind::Pd, Program::Hold);
+        let master = Master::new(&cfg, Box::new(motion));
+        let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+        let mut sink = Vec::new();
+        let emu = crate::emulator::serve(
+            &emu_end,
+            &cfg,
+            EmulatorOptions::default(),
+            &mut sink,
+            async {
+                let _ = stop_rx.await;
+            },
+        );
+        let bridge = async {
+            let opts = RunOptions {
+                duration: Some(Duration::from_millis(300)),
+                ..RunOptions::default()
+            };
+            let r =
+                run_on_cycle_thread(&cfg, master, BusSource::Ready(master_end), opts, None).await;
+            let _ = stop_tx.send(());
+            r
+        };
+        let (r, e) =
+            tokio::time::timeout(Duration::from_secs(60), async { tokio::join!(bridge, emu) })
+                .await
+                .expect("finished");
+        e.expect("emulator");
+        let r = r.expect("run");
+        assert_eq!(r.timer, "timerfd");
+        assert!(r.rt.is_empty(), "no settings asked for: {:?}", r.rt);
+        assert!(r.cycles > 0, "{r:?}");
+        assert_eq!(r.sync_lateness_us.count as u64, r.cycles);
+        assert_eq!(r.sync_jitter_us.count as u64, r.cycles - 1);
+    }
+
     #[tokio::test(flavor = "current_thread")]
     async fn unattended_fault_quick_stops_disables_and_reports() {
         let cfg = Config::preset("ur5").unwrap();
