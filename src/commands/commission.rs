@@ -417,16 +417,18 @@ pub async fn commission(
     let mut seen: Vec<Address> = Vec::new();
     let mut configured = 0usize;
     loop {
-        let found = match link.call(Command::Fastscan).await {
+        let scanned = link.call(Command::Fastscan).await;
+        report.fastscan_steps += link.scan_steps();
+        let found = match scanned {
             Ok(Outcome::Found(Some(a))) => a,
             Ok(_) => break,
             Err(e) => {
-                report.fastscan_steps += link.scan_steps();
                 report.problems.push(e.0);
+                // Whatever the scan left in configuration goes back to waiting.
+                let _ = link.call(Command::SwitchGlobal(Mode::Waiting)).await;
                 break;
             }
         };
-        report.fastscan_steps += link.scan_steps();
         if seen.contains(&found) {
             report.problems.push(format!(
                 "{found} was found again after it was configured: it keeps no pending node-ID, \

@@ -197,6 +197,11 @@ impl Emulator {
         self.opts.lss.as_ref().map(|o| o.memory.clone())
     }
 
+    /// The drives' non-volatile LSS memory as it is now (`None` without LSS).
+    pub fn lss_memory(&self) -> Option<&StateFile> {
+        self.opts.lss.as_ref().map(|o| &o.memory)
+    }
+
     /// Each LSS drive's (joint index, serial, active node-ID) — 0xFF for one without.
     pub fn lss_drives(&self) -> Vec<(usize, u32, u8)> {
         self.lss

@@ -540,6 +540,13 @@ impl LssMaster {
                 }),
             };
         };
+        if matches!(
+            r.command,
+            Command::IdentifyRemote { .. } | Command::IdentifyNonConfigured
+        ) {
+            // Any number of slaves may match an identification.
+            return Ok(Outcome::Present(true));
+        }
         if r.answers > 1 {
             return Err(LssError::SeveralAnswered {
                 service,
