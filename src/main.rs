@@ -344,7 +344,7 @@ enum Command {
         json: bool,
     },
     /// Six emulated CiA 402 drives over one arm model on a CAN interface (Ctrl-C stops).
-    Emulate(commands::emulate::EmulateArgs),
+    Emulate(Box<commands::emulate::EmulateArgs>),
     /// Read or write one object of a node over SDO on a CAN interface.
     Sdo {
         /// CAN interface (e.g. vcan0).

@@ -306,7 +306,7 @@ impl Emulator {
         for k in 0..self.lss.len() {
             let d = &self.lss[k];
             let active = d.slave.active_node_id();
-            let addressed = c.target.map_or(true, |t| t.get() == active);
+            let addressed = c.target.is_none_or(|t| t.get() == active);
             if d.off_bus || !addressed || d.slave.pending_node_id() == active {
                 continue;
             }

@@ -207,7 +207,7 @@ impl Bus {
         }
         loop {
             let answers = self.deliver(&std::mem::take(&mut out));
-            self.now = self.now + 100;
+            self.now += 100;
             for a in answers {
                 if let Some(r) = self.master.handle(&a, self.now, &mut out) {
                     self.deliver(&out);
