@@ -1,4 +1,4 @@
-//! Runs the bodies of all nine fuzz targets over their seed corpora (fuzz/seeds/<target>/), on the stable toolchain: the seeds
+//! Runs the bodies of all ten fuzz targets over their seed corpora (fuzz/seeds/<target>/), on the stable toolchain: the seeds
 //! stay valid inputs and the targets' invariants hold on them without cargo-fuzz.
 
 mod config_loader {
@@ -12,6 +12,20 @@ mod eds_reader {
 }
 mod pdo_unpacker {
     include!("../fuzz/fuzz_targets/bodies/pdo_unpacker.rs");
+}
+mod lss_frames {
+    include!("../fuzz/fuzz_targets/bodies/lss_frames.rs");
+}
+
+/// Every seed runs through the decoders, the slave and a master's fastscan (the body's
+/// assertions: exact re-encoding, decodable answers, a scan that ends).
+#[test]
+fn lss_frames_seeds() {
+    let all = seeds("lss_frames");
+    for (_, data) in &all {
+        lss_frames::lss_frames(data);
+    }
+    assert!(all.len() >= 4, "{} seeds", all.len());
 }
 
 fn seeds(target: &str) -> Vec<(String, Vec<u8>)> {
