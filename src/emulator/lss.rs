@@ -197,6 +197,11 @@ impl Emulator {
         self.opts.lss.as_ref().map(|o| o.memory.clone())
     }
 
+    /// The drives' non-volatile LSS memory as it is now (`None` without LSS).
+    pub fn lss_memory(&self) -> Option<&StateFile> {
+        self.opts.lss.as_ref().map(|o| &o.memory)
+    }
+
     /// Each LSS drive's (joint index, serial, active node-ID) — 0xFF for one without.
     pub fn lss_drives(&self) -> Vec<(usize, u32, u8)> {
         self.lss
@@ -301,7 +306,7 @@ impl Emulator {
         for k in 0..self.lss.len() {
             let d = &self.lss[k];
             let active = d.slave.active_node_id();
-            let addressed = c.target.map_or(true, |t| t.get() == active);
+            let addressed = c.target.is_none_or(|t| t.get() == active);
             if d.off_bus || !addressed || d.slave.pending_node_id() == active {
                 continue;
             }
