@@ -222,10 +222,68 @@ pub fn link_encoder_counts(q: f64, counts_per_rev: u32) -> i64 {
     encoder_sample(q * f64::from(counts_per_rev) / TAU)
 }
 
+/// A gear ratio (motor revolutions per shaft revolution, ≥ 1) as the two UNSIGNED32 of CiA
+/// 402's 0x6091: the continued-fraction convergent closest to it with both numbers within
+/// u32 (exact for every ratio of whole numbers that fits: 101 → 101/1, 50.5 → 101/2, 50.123
+/// → 50123/1000, 100/3 → 100/3). NaN or below 1 gives 1/1 (the config refuses those).
+pub fn gear_ratio_fraction(ratio: f64) -> (u32, u32) {
+    if ratio.is_nan() || ratio < 1.0 {
+        return (1, 1);
+    }
+    let max = u64::from(u32::MAX);
+    // Convergents h/k: (h₋₂, h₋₁) = (0, 1), (k₋₂, k₋₁) = (1, 0).
+    let (mut h0, mut h1, mut k0, mut k1) = (0u64, 1u64, 1u64, 0u64);
+    let mut y = ratio;
+    for _ in 0..64 {
+        let a = y.floor();
+        if a > max as f64 {
+            break;
+        }
+        let a = a as u64;
+        let (h2, k2) = (a * h1 + h0, a * k1 + k0);
+        if h2 > max || k2 > max {
+            break;
+        }
+        (h0, h1, k0, k1) = (h1, h2, k1, k2);
+        let f = y - a as f64;
+        if f <= 0.0 || (h1 as f64 / k1 as f64 - ratio).abs() <= ratio * 1e-15 {
+            break;
+        }
+        y = 1.0 / f;
+    }
+    if k1 == 0 {
+        return (u32::MAX, 1);
+    }
+    (h1 as u32, k1 as u32)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::config::Config;
+
+    #[test]
+    fn gear_ratios_become_the_whole_numbers_of_0x6091() {
+        for (r, n, d) in [
+            (101.0, 101, 1),
+            (50.5, 101, 2),
+            (50.123, 50123, 1000),
+            (100.0 / 3.0, 100, 3),
+            (1.0, 1, 1),
+            (4e9, 4_000_000_000, 1),
+        ] {
+            assert_eq!(gear_ratio_fraction(r), (n, d), "{r}");
+        }
+        // An irrational ratio: close to 1e-15 relative, both numbers within u32.
+        let r = 100.0 * std::f64::consts::SQRT_2;
+        let (n, d) = gear_ratio_fraction(r);
+        assert!(
+            ((f64::from(n) / f64::from(d) - r) / r).abs() < 1e-12,
+            "{n}/{d}"
+        );
+        assert_eq!(gear_ratio_fraction(f64::NAN), (1, 1));
+        assert_eq!(gear_ratio_fraction(1e12), (u32::MAX, 1));
+    }
 
     #[test]
     fn ur5_joint1_scaling() {

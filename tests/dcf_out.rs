@@ -1,6 +1,13 @@
 //! `urcan dcf`: the DCFs it writes load in python-canopen with urcan's values and node id, and
-//! eds-utils' `eds-validate` finds nothing wrong in them but the one thing it does not know
-//! (CiA 306's ParameterValue, which eds-utils 0.3.1 does not read).
+//! eds-utils' `eds-validate` finds nothing wrong in them but the one thing it does not know.
+//!
+//! CiA 306 gives a DCF's object sections the entries ParameterValue (the value configured),
+//! Denotation, UploadFile and DownloadFile on top of an EDS's; ParameterValue is what makes a
+//! DCF a DCF. eds-utils 0.3.1 reads a DCF's [DeviceComissioning] and Denotation but has no
+//! ParameterValue in its list of known entries (`VARIABLE_ENTRIES` in its read_eds.py; nor
+//! ObjFlags, an EDS entry of CiA 306), so it calls every one "Unknown entry" and exits 1 —
+//! on a DCF from a drive maker's tool (SCHUNK's, tests/fixtures/eds/pilz_prbt_0_1.dcf) as on
+//! urcan's. The tool is wrong there, not the files; the test holds it to everything else.
 
 use std::path::{Path, PathBuf};
 use urcan::bridge::plan::{plan, SdoStep};
@@ -132,6 +139,24 @@ fn eds_validate_finds_nothing_but_the_parameter_values_it_does_not_know() {
         assert_eq!(n, in_file, "each of its complaints is one ParameterValue");
     }
     let _ = std::fs::remove_dir_all(dir);
+    // The same complaint, one per ParameterValue, on a DCF urcan did not write.
+    let prbt = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/eds/pilz_prbt_0_1.dcf");
+    let o = std::process::Command::new(&exe)
+        .arg(&prbt)
+        .output()
+        .unwrap();
+    assert!(!o.status.success(), "eds-validate accepted ParameterValue");
+    let text = String::from_utf8_lossy(&o.stdout).to_string() + &String::from_utf8_lossy(&o.stderr);
+    let complaints = text
+        .lines()
+        .filter(|l| l.contains("Unknown entry \"ParameterValue\""))
+        .count();
+    let in_file = std::fs::read_to_string(&prbt)
+        .unwrap()
+        .matches("\nParameterValue=")
+        .count();
+    assert!(in_file > 0);
+    assert_eq!(complaints, in_file, "{text}");
 }
 
 /// The binary: one drive's DCF printed reads as a DCF for that node; a node the config does

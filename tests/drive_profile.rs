@@ -195,6 +195,7 @@ fn third_party_cia402_eds_files_make_a_pd_drive_profile_or_say_why_not() {
         "eds/python_canopen_e35.eds",
         "eds/canopennode_DS301_profile.eds",
         "eds/canopendemo_demoDevice.eds",
+        "eds/pilz_prbt_0_1.dcf",
     ] {
         let cfg = with_eds(fixture(name));
         let s = setup(&cfg, ControllerKind::PdDrive);
@@ -225,6 +226,34 @@ fn third_party_cia402_eds_files_make_a_pd_drive_profile_or_say_why_not() {
             e.contains("controller sp") || e.contains("cannot use"),
             "{name}: {e}"
         );
+    }
+}
+
+/// A real drive that does neither cyclic mode (the PRBT's SCHUNK modules: 0x6502 = 0x43,
+/// profile position, velocity and interpolated position) is refused by every controller
+/// before the bus is opened, naming the mode, 0x6502's value, the joint and the file — the
+/// right answer, since urcan commands CSP or CST only. Its 0x2010 and 0x2050 are the vendor's
+/// objects, not urcan's loop records, and are never taken for them.
+#[test]
+fn a_drive_without_the_cyclic_modes_is_refused_naming_0x6502() {
+    let cfg = with_eds(fixture("eds/pilz_prbt_0_1.dcf"));
+    for kind in ControllerKind::ALL {
+        let s = setup(&cfg, kind);
+        let e = drive_profile::profiles(&cfg, &s).unwrap_err().to_string();
+        let mode = if s.mode == ModeOfOperation::CSP {
+            "CSP"
+        } else {
+            "CST"
+        };
+        for part in [
+            &format!("controller {kind}"),
+            &format!("needs mode {mode}"),
+            "0x6502 = 0x00000043",
+            "joint 1 (node 1)",
+            "pilz_prbt_0_1.dcf",
+        ] {
+            assert!(e.contains(part), "{kind}: {part:?} not in {e}");
+        }
     }
 }
 

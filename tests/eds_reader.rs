@@ -83,6 +83,61 @@ fn ros2_canopen_cia402_drive_reads_in_full() {
     );
 }
 
+/// SCHUNK's DCF of the Pilz PRBT's joint modules, a real drive's file with a real maker's
+/// slips: no VendorNumber or ProductNumber, two records with fewer sub-index sections than
+/// their SubNumber (read with a warning each, at the object's line; [2060] has no sub 0), a
+/// record section carrying DataType and AccessType, and manufacturer objects 0x20A0 and
+/// 0x2060 listed among the optional ones. Its ParameterValues are what ros_canopen configured.
+#[test]
+fn schunk_prbt_dcf_reads_in_full_with_its_warnings() {
+    let e = eds::load(&fixture("pilz_prbt_0_1.dcf")).unwrap();
+    assert_eq!(
+        e.device_info.vendor_name.as_deref(),
+        Some("Pilz GmbH & Co. KG")
+    );
+    assert_eq!(e.device_info.vendor_number, None);
+    assert_eq!(e.device_info.product_number, None);
+    assert_eq!(
+        (e.device_info.nr_of_rx_pdo, e.device_info.nr_of_tx_pdo),
+        (2, 4)
+    );
+    assert!(e.device_info.lss_supported);
+    assert_eq!(e.objects.len(), 94);
+    // 0x6502 = 0x43: profile position, velocity mode, interpolated position.
+    assert_eq!(u32v(&e, 0x6502, 0, 3), Value::Unsigned32(0x43));
+    let cob = e.var(0x1400, 1).unwrap();
+    assert_eq!(cob.default_value(3).unwrap(), Value::Unsigned32(0x203));
+    assert_eq!(cob.configured_value(3).unwrap(), Value::Unsigned32(0x203));
+    // The DCF's RPDO1 mapping: controlword, 0x6042, 0x60C1:01 (interpolation data).
+    assert_eq!(
+        e.var(0x1600, 2).unwrap().configured_value(3).unwrap(),
+        Value::Unsigned32(0x6042_0010)
+    );
+    assert_eq!(
+        e.var(0x6060, 0).unwrap().configured_value(3).unwrap(),
+        Value::Integer8(7)
+    );
+    // Not urcan's 0x2010 record: a REAL32 VAR of the vendor's.
+    assert_eq!(e.object(0x2010).unwrap().object_type, ObjectType::Var);
+    let mut w: Vec<(usize, &str)> = e
+        .warnings
+        .iter()
+        .map(|w| (w.line, w.message.as_str()))
+        .collect();
+    w.sort();
+    assert_eq!(w.len(), 2, "{w:#?}");
+    assert!(
+        w[0].1
+            .contains("[20A0] SubNumber=8 but 1 sub-index section(s)"),
+        "{w:?}"
+    );
+    assert!(
+        w[1].1.contains("[2060] SubNumber=4 but 3") && w[1].1.contains("sub 0"),
+        "{w:?}"
+    );
+    assert_eq!((w[0].0, w[1].0), (2006, 2020));
+}
+
 #[test]
 fn canopennode_example_reads_in_full() {
     let e = eds::load(&fixture("canopennode_DS301_profile.eds")).unwrap();
@@ -125,6 +180,9 @@ fn every_file_round_trips_through_the_writer() {
             s.pairs.iter_mut().for_each(|p| p.line = 0);
         });
         for o in e.objects.values_mut() {
+            // The writer's SubNumber counts the sections it writes: a file read with a
+            // SubNumber warning comes out consistent (checked below).
+            o.sub_number = o.sub_number.map(|_| o.subs.len() as u8);
             o.line = 0;
             o.var.iter_mut().for_each(|v| v.line = 0);
             o.subs.values_mut().for_each(|v| v.line = 0);
@@ -136,10 +194,20 @@ fn every_file_round_trips_through_the_writer() {
         fixture("ros2_canopen_cia402_slave.eds"),
         fixture("canopennode_DS301_profile.eds"),
         fixture("canopendemo_demoDevice.eds"),
+        fixture("pilz_prbt_0_1.dcf"),
     ] {
         let e = eds::load(&p).unwrap();
         let text = eds::write(&e);
         let again = eds::parse(&text, &e.file).unwrap_or_else(|x| panic!("{x}\n{text}"));
+        assert!(
+            again
+                .warnings
+                .iter()
+                .all(|w| !w.message.contains("SubNumber")),
+            "{}: {:?}",
+            p.display(),
+            again.warnings
+        );
         assert_eq!(strip(again), strip(e), "{}", p.display());
     }
 }

@@ -24,7 +24,7 @@ use urcan::harness::sim::{build_path, PathKind};
 
 const ROOT: &str = env!("CARGO_MANIFEST_DIR");
 
-/// config/drive.eds and every EDS file of tests/fixtures/eds/ that urcan reads (a fixture kept
+/// config/drive.eds and every EDS (or DCF) file of tests/fixtures/eds/ that urcan reads (a fixture kept
 /// for the reader's error messages, tests/fixtures/eds/SOURCE.md, is left out here).
 fn eds_files() -> Vec<PathBuf> {
     let mut v = vec![Path::new(ROOT).join("config/drive.eds")];
@@ -32,7 +32,10 @@ fn eds_files() -> Vec<PathBuf> {
     let mut found: Vec<PathBuf> = std::fs::read_dir(&dir)
         .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
         .map(|e| e.unwrap().path())
-        .filter(|p| p.extension().is_some_and(|x| x.eq_ignore_ascii_case("eds")))
+        .filter(|p| {
+            p.extension()
+                .is_some_and(|x| x.eq_ignore_ascii_case("eds") || x.eq_ignore_ascii_case("dcf"))
+        })
         .collect();
     found.sort();
     found.retain(|p| match eds::load(p) {
@@ -490,7 +493,8 @@ fn pdo_mapping_follows_the_eds() {
 }
 
 /// A drive whose EDS lists no 0x6502 CST bit refuses mode 10 (0x06090030); one with CSP takes
-/// mode 8.
+/// mode 8. The same holds for 0x6060 mapped into an RPDO: a mode 0x6502 does not list leaves
+/// 0x6060 as it was.
 #[test]
 fn modes_of_operation_follow_0x6502() {
     let cfg = common::ur5();
@@ -517,6 +521,43 @@ fn modes_of_operation_follow_0x6502() {
                 "{}: mode {mode}, 0x6502 = 0x{modes:X}",
                 path.display()
             );
+        }
+        // RPDO1 carrying 0x6060 alone, asynchronous (applied on arrival), where the EDS lets
+        // a master map it there.
+        let mappable = file.var(0x6060, 0).is_some_and(|v| v.pdo_mapping)
+            && [(0x1400, 1), (0x1400, 2), (0x1600, 0), (0x1600, 1)]
+                .iter()
+                .all(|&(i, s)| file.var(i, s).is_some_and(|v| v.access.writable()));
+        if !mappable {
+            continue;
+        }
+        u32w(&mut e, 1, 0x1400, 1, 0x8000_0201, t).unwrap();
+        download(&mut e, 1, 0x1400, 2, &[255], t).unwrap();
+        download(&mut e, 1, 0x1600, 0, &[0], t).unwrap();
+        u32w(&mut e, 1, 0x1600, 1, 0x6060_0008, t).unwrap();
+        download(&mut e, 1, 0x1600, 0, &[1], t).unwrap();
+        u32w(&mut e, 1, 0x1400, 1, 0x201, t).unwrap();
+        e.handle(&common::f(0x000, &[0x01, 1]), t);
+        let mut last = upload(&mut e, 1, 0x6060, 0, t).unwrap();
+        for mode in [8i8, 9, 10, 1] {
+            e.handle(&common::f(0x201, &[mode as u8]), t);
+            let now = upload(&mut e, 1, 0x6060, 0, t).unwrap();
+            if modes & (1 << (mode - 1)) != 0 {
+                assert_eq!(
+                    now,
+                    vec![mode as u8],
+                    "{}: RPDO mode {mode}",
+                    path.display()
+                );
+            } else {
+                assert_eq!(
+                    now,
+                    last,
+                    "{}: RPDO mode {mode} is not in 0x6502 = 0x{modes:X}",
+                    path.display()
+                );
+            }
+            last = now;
         }
     }
 }

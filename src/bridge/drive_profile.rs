@@ -76,6 +76,8 @@ pub struct DriveObjects {
     pub nr_tx_pdo: u16,
     /// Every entry by (index, sub); a VAR is sub 0.
     pub entries: BTreeMap<(u16, u8), ObjectEntry>,
+    /// What the EDS reader accepted with a warning (file:line: …), said in the profile's notes.
+    pub warnings: Vec<String>,
 }
 
 impl DriveObjects {
@@ -550,36 +552,6 @@ fn unit_checks(
         1,
         "encoder_counts (per 1 revolution)",
     );
-    // The gear ratio as motor revolutions per shaft revolutions, in the smallest whole
-    // numbers that give it (101 → 101/1, 50.5 → 101/2).
-    if objs.has_object(0x6091) {
-        match (1..=1000u32).find(|d| {
-            let n = joint.gear_ratio * f64::from(*d);
-            (n - n.round()).abs() < 1e-9 && n.round() <= f64::from(u32::MAX)
-        }) {
-            Some(d) => {
-                let n = (joint.gear_ratio * f64::from(d)).round() as u32;
-                push(
-                    0x6091,
-                    1,
-                    "motor revolutions",
-                    n,
-                    "gear_ratio (motor revolutions)",
-                );
-                push(
-                    0x6091,
-                    2,
-                    "shaft revolutions",
-                    d,
-                    "gear_ratio (shaft revolutions)",
-                );
-            }
-            None => notes.push(c.note(&format!(
-                "gear_ratio {} is no ratio of whole numbers up to 1000: 0x6091 is not compared",
-                joint.gear_ratio
-            ))),
-        }
-    }
     push(
         0x6075,
         0,
@@ -594,6 +566,31 @@ fn unit_checks(
         s.rated_torque_millinewton_metres(),
         "rated_torque (mN*m)",
     );
+    // The gear ratio as motor revolutions (sub 1) over shaft revolutions (sub 2), in
+    // whatever whole numbers the drive keeps it: sub 1 is read first, sub 2's check divides.
+    let readable = |sub| objs.get(0x6091, sub).is_some_and(|e| e.readable);
+    if readable(1) && readable(2) {
+        v.push(SdoStep::Check {
+            index: 0x6091,
+            sub: 1,
+            what: "motor revolutions",
+            check: Check::Numerator,
+        });
+        v.push(SdoStep::Check {
+            index: 0x6091,
+            sub: 2,
+            what: "shaft revolutions",
+            check: Check::Ratio {
+                expected: joint.gear_ratio,
+                key: "gear_ratio (motor revolutions per shaft revolution)",
+            },
+        });
+    } else if objs.has_object(0x6091) {
+        notes.push(c.note(
+            "0x6091 lacks a readable motor or shaft revolutions entry: the gear ratio is not \
+             compared",
+        ));
+    }
     v
 }
 
@@ -671,7 +668,11 @@ pub fn profile(
         joint: j,
         node,
     };
-    let mut notes = Vec::new();
+    let mut notes: Vec<String> = objs
+        .warnings
+        .iter()
+        .map(|w| c.note(&format!("the EDS was read with a warning: {w}")))
+        .collect();
     for (i, what) in [
         (0x1000, "the device type 0x1000"),
         (o402::MODES_OF_OPERATION, "modes of operation 0x6060"),
@@ -983,6 +984,7 @@ impl DriveObjects {
             nr_rx_pdo: d.nr_of_rx_pdo,
             nr_tx_pdo: d.nr_of_tx_pdo,
             entries,
+            warnings: eds.warnings.iter().map(|w| w.to_string()).collect(),
         }
     }
 }
@@ -1055,6 +1057,7 @@ mod tests {
             nr_rx_pdo: 4,
             nr_tx_pdo: 4,
             entries: m,
+            warnings: Vec::new(),
         }
     }
 
@@ -1285,8 +1288,32 @@ mod tests {
         };
         assert_eq!(check(0x608F, 1), Some(j.encoder_counts));
         assert_eq!(check(0x608F, 2), Some(1));
-        assert_eq!(check(0x6091, 1), Some(101));
-        assert_eq!(check(0x6091, 2), Some(1));
+        let gear: Vec<_> = p
+            .plan
+            .iter()
+            .filter_map(|s| match s {
+                SdoStep::Check {
+                    index: 0x6091,
+                    sub,
+                    check,
+                    ..
+                } => Some((*sub, *check)),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(
+            gear,
+            vec![
+                (1, Check::Numerator),
+                (
+                    2,
+                    Check::Ratio {
+                        expected: j.gear_ratio,
+                        key: "gear_ratio (motor revolutions per shaft revolution)"
+                    }
+                )
+            ]
+        );
         assert_eq!(check(0x6075, 0), Some(8000));
         assert_eq!(check(0x6076, 0), None);
         // Before any write.
@@ -1313,11 +1340,47 @@ mod tests {
             expected: 131072,
             key: "encoder_counts",
         }
-        .check(&4096u32.to_le_bytes())
+        .check(&4096u32.to_le_bytes(), None)
         .unwrap_err();
         assert!(
             m.contains("4096") && m.contains("131072") && m.contains("encoder_counts"),
             "{m}"
         );
+    }
+
+    /// 0x6091 is compared as a quotient: any whole numbers giving the config's ratio pass,
+    /// a ratio with no small whole-number form (the config's 50.123) is compared too.
+    #[test]
+    fn the_gear_ratio_is_compared_in_any_whole_numbers() {
+        let ratio = |expected: f64, n: u32, d: u32| {
+            let c = Check::Ratio {
+                expected,
+                key: "gear_ratio",
+            };
+            Check::Numerator.check(&n.to_le_bytes(), None)?;
+            c.check(&d.to_le_bytes(), Some(n))
+        };
+        for (r, n, d) in [
+            (101.0, 101, 1),
+            (101.0, 202, 2),
+            (101.0, 3636, 36),
+            (50.5, 101, 2),
+            (50.123, 50123, 1000),
+            (1.0 / 3.0, 1, 3),
+            (4_000_000.0, 4_000_000, 1),
+        ] {
+            assert_eq!(ratio(r, n, d), Ok(()), "{n}/{d} for {r}");
+        }
+        let m = ratio(101.0, 100, 1).unwrap_err();
+        assert!(m.contains("100/1") && m.contains("101"), "{m}");
+        assert!(ratio(50.123, 50, 1).is_err());
+        assert!(ratio(101.0, 0, 1).is_err(), "numerator 0");
+        assert!(ratio(101.0, 101, 0).is_err(), "denominator 0");
+        assert!(Check::Ratio {
+            expected: 101.0,
+            key: "k"
+        }
+        .check(&1u32.to_le_bytes(), None)
+        .is_err());
     }
 }

@@ -113,7 +113,7 @@ impl SdoStep {
 }
 
 /// A check on an uploaded value.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Check {
     /// 0x1000: a CiA 402 device (low 16 bits = 0x0192).
     Profile402,
@@ -127,11 +127,25 @@ pub enum Check {
         /// The config key it comes from (`encoder_counts`, `gear_ratio`, …).
         key: &'static str,
     },
+    /// A ratio's numerator (0x6091:01 motor revolutions): any value but 0, which the next
+    /// step, [`Check::Ratio`], divides by its own.
+    Numerator,
+    /// A ratio's denominator (0x6091:02 shaft revolutions): the value the step before read
+    /// (its numerator) over this one equals `expected` within a relative 1e-9. The drive may
+    /// give the ratio in any whole numbers (101/1, 202/2, 3636/36), so the quotient is
+    /// compared, not the two numbers.
+    Ratio {
+        /// The ratio the config gives.
+        expected: f64,
+        /// The config key it comes from.
+        key: &'static str,
+    },
 }
 
 impl Check {
-    /// Checks uploaded bytes; `Err` says what was found.
-    pub fn check(&self, data: &[u8]) -> Result<(), String> {
+    /// Checks uploaded bytes; `previous` is the value the node's step before uploaded (for
+    /// [`Check::Ratio`]); `Err` says what was found.
+    pub fn check(&self, data: &[u8], previous: Option<u32>) -> Result<(), String> {
         let mut b = [0u8; 4];
         let n = data.len().min(4);
         b[..n].copy_from_slice(&data[..n]);
@@ -148,6 +162,23 @@ impl Check {
                 "the drive has {v}, the config's {key} gives {expected}: a configuration fault \
                  (fix the config or the drive)"
             )),
+            Check::Numerator if v != 0 => Ok(()),
+            Check::Numerator => Err("the drive has 0, which no ratio has as numerator".into()),
+            Check::Ratio { expected, key } => match previous {
+                Some(n) if v != 0 && n != 0 => {
+                    let r = f64::from(n) / f64::from(v);
+                    if ((r - expected) / expected).abs() <= 1e-9 {
+                        Ok(())
+                    } else {
+                        Err(format!(
+                            "the drive has {n}/{v} = {r}, the config's {key} gives {expected}: \
+                             a configuration fault (fix the config or the drive)"
+                        ))
+                    }
+                }
+                Some(n) => Err(format!("the drive has {n}/{v}, which is no ratio")),
+                None => Err("no numerator was read before the denominator".into()),
+            },
         }
     }
 }
@@ -460,14 +491,14 @@ mod tests {
     #[test]
     fn checks_explain_mismatch() {
         assert!(Check::Profile402
-            .check(&0x0002_0192u32.to_le_bytes())
+            .check(&0x0002_0192u32.to_le_bytes(), None)
             .is_ok());
         let e = Check::Profile402
-            .check(&0x0000_0191u32.to_le_bytes())
+            .check(&0x0000_0191u32.to_le_bytes(), None)
             .unwrap_err();
         assert!(e.contains("0x00000191") && e.contains("402"));
         assert!(Check::Equals(5)
-            .check(&[6, 0, 0, 0])
+            .check(&[6, 0, 0, 0], None)
             .unwrap_err()
             .contains("expected 0x00000005"));
     }

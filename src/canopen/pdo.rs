@@ -120,6 +120,19 @@ impl PdoMapping {
     /// stored, so a refused PDO leaves the dictionary unchanged: one pass decodes and checks
     /// every entry, a second decodes again and stores (no buffer of values, no allocation).
     pub fn unpack(&self, od: &mut ObjectDictionary, data: &[u8]) -> Result<(), PdoError> {
+        self.unpack_checked(od, data, |_, _, _, _| Ok(()))
+    }
+
+    /// [`PdoMapping::unpack`] with a device's own rules on top of the dictionary's type and
+    /// range checks: `check(od, index, sub, value)` sees every decoded value in the first
+    /// pass, so a value the device refuses through an SDO (a mode 0x6502 does not list) is
+    /// refused the same way when it arrives in a PDO, and nothing of that PDO is stored.
+    pub fn unpack_checked(
+        &self,
+        od: &mut ObjectDictionary,
+        data: &[u8],
+        check: impl Fn(&ObjectDictionary, u16, u8, &Value) -> Result<(), AbortCode>,
+    ) -> Result<(), PdoError> {
         let expected = self.byte_len();
         if data.len() < expected {
             return Err(PdoError::TooShort {
@@ -141,6 +154,7 @@ impl PdoMapping {
         for e in self.entries() {
             let v = Self::decode(od, e, whole, offset)?;
             od.check(e.index, e.sub, &v).map_err(|code| e.error(code))?;
+            check(od, e.index, e.sub, &v).map_err(|code| e.error(code))?;
             offset += u32::from(e.bits);
         }
         let mut offset = 0u32;

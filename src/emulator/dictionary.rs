@@ -220,13 +220,7 @@ fn entry(
 
 /// The joint's encoder resolution and gear ratio as 0x608F/0x6091 hold them.
 fn encoder_and_gear(j: &Joint) -> [(u16, u8, Value); 4] {
-    // Motor revolutions per shaft revolution as a fraction with a denominator up to 1000.
-    let den = (1..=1000u32)
-        .find(|&d| (j.gear_ratio * f64::from(d)).fract().abs() < 1e-9)
-        .unwrap_or(1000);
-    let num = (j.gear_ratio * f64::from(den))
-        .round()
-        .clamp(1.0, f64::from(u32::MAX)) as u32;
+    let (num, den) = crate::units::gear_ratio_fraction(j.gear_ratio);
     [
         (ENCODER_RESOLUTION, 1, Value::Unsigned32(j.encoder_counts)),
         (ENCODER_RESOLUTION, 2, Value::Unsigned32(1)),
@@ -283,7 +277,12 @@ pub fn drive_from_eds(
             .find(|(i, s, _)| (*i, *s) == (index, sub))
             .map(|(_, _, v)| v)
     };
-    let mut notes = Vec::new();
+    // What the reader accepted with a warning is said, not passed over.
+    let mut notes: Vec<String> = eds
+        .warnings
+        .iter()
+        .map(|w| format!("the EDS was read with a warning: {w}"))
+        .collect();
     let mut od = ObjectDictionary::new();
     for (&index, o) in &eds.objects {
         let at = |line: usize| format!("{}:{line}: 0x{index:04X} ({})", eds.file, o.name);

@@ -896,9 +896,18 @@ impl Node {
         out: &mut Vec<CanFrame>,
         events: &mut Vec<Event>,
     ) -> Result<(), String> {
+        // The drive's own rules apply to a PDO as to an SDO download: a mode 0x6502 does not
+        // list is refused in an RPDO too, and nothing of that RPDO is applied.
+        let urcan_objects = self.dict.urcan_objects;
         self.rpdo[k]
             .mapping
-            .unpack(&mut self.od, data)
+            .unpack_checked(&mut self.od, data, |od, index, sub, v| {
+                // On the stack: the RPDO path allocates nothing (a mapped value has a
+                // bit size, so it fits in 8 bytes).
+                let n = v.data_type().byte_size().unwrap_or(0).min(8);
+                let raw = v.to_le_u64().unwrap_or(0).to_le_bytes();
+                check_drive_write(od, urcan_objects, index, sub, &raw[..n])
+            })
             .map_err(|e| format!("RPDO 0x{:03X}: {e}", self.rpdo[k].cob))?;
         // The entries copied to the stack (a mapping that unpacked has at most 8): the writes'
         // side effects need the whole node, and one of them may reload the PDOs.

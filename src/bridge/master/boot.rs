@@ -40,6 +40,9 @@ pub(super) struct NodeCtl {
     /// The configuration plan, kept while `plan` holds the release step of a stop.
     pub config_plan: Arc<[SdoStep]>,
     pub retries: u32,
+    /// The value the last [`SdoStep::Check`] uploaded: a [`crate::bridge::plan::Check::Ratio`]
+    /// divides it by its own.
+    pub last_checked: Option<u32>,
     pub seq: Sequencer,
     pub statusword: Option<u16>,
     pub tpdo: Option<TxSample>,
@@ -69,6 +72,7 @@ impl NodeCtl {
             config_plan: Arc::clone(&plan),
             plan,
             retries: 0,
+            last_checked: None,
             seq,
             statusword: None,
             tpdo: None,
@@ -220,12 +224,19 @@ impl Master {
                     Err(ConfigFailure::Sdo { failure })
                 }
                 (SdoStep::Check { what, check, .. }, Ok(Outcome::Upload(data))) => {
-                    check.check(&data).map_err(|reason| ConfigFailure::Check {
-                        index,
-                        sub,
-                        what: what.to_string(),
-                        reason,
-                    })
+                    let previous = self.nodes[i].last_checked;
+                    let mut b = [0u8; 4];
+                    let n = data.len().min(4);
+                    b[..n].copy_from_slice(&data[..n]);
+                    self.nodes[i].last_checked = Some(u32::from_le_bytes(b));
+                    check
+                        .check(&data, previous)
+                        .map_err(|reason| ConfigFailure::Check {
+                            index,
+                            sub,
+                            what: what.to_string(),
+                            reason,
+                        })
                 }
                 (SdoStep::Verify { data: want, .. }, Ok(Outcome::Upload(got))) => {
                     if &got == want {

@@ -658,13 +658,30 @@ pub(super) fn eds(sections: Vec<Section>, file: &str) -> Result<Eds, EdsError> {
                     ),
                 ));
             }
+            // Fewer sections than SubNumber declares: nothing is lost or guessed (the
+            // sub-indices described are the object's, an absent one answers "no such
+            // sub-index"), so the file is read with a warning at the object's line, as a
+            // miscounted object list is. Published drive files do this (SCHUNK's DCF of the
+            // PRBT's modules: [2060] SubNumber=4 without a sub 0).
             if o.subs.len() != usize::from(n) {
-                return Err(cx.err(
+                let missing: Vec<String> = (0..=u8::MAX)
+                    .filter(|s| !o.subs.contains_key(s))
+                    .take(usize::from(n).saturating_sub(o.subs.len()).min(4))
+                    .map(|s| format!("{s}"))
+                    .collect();
+                warnings.push(cx.err(
                     o.line,
                     format!(
-                        "[{:04X}] SubNumber={n} but {} sub-index section(s) follow",
+                        "[{:04X}] SubNumber={n} but {} sub-index section(s) follow (none for \
+                         sub {}{}); the sections given are used",
                         o.index,
-                        o.subs.len()
+                        o.subs.len(),
+                        missing.join(", "),
+                        if usize::from(n) - o.subs.len() > 4 {
+                            ", …"
+                        } else {
+                            ""
+                        }
                     ),
                 ));
             }
