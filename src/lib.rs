@@ -25,6 +25,9 @@
 //! - [`api`]: the control socket (protocol, server, client) of a running bridge.
 //! - [`commands`]: one function per CLI subcommand.
 //! - `pendant` (Unix): `urcan pendant`, the terminal teach pendant and bus monitor.
+//! - [`ros2`]: ROS 2 messages without ROS — CDR, the message types, their `.msg` texts and type hashes.
+//! - [`mcap`]: the MCAP container (writer and reader) recordings are written in.
+//! - [`record`]: `--record`: a run's telemetry and frames as ROS 2 messages in an MCAP file, on a thread of its own.
 //! - [`units`]: drive units (counts, ‰ of rated current and torque, sensor LSB) ↔ SI.
 //! - [`bench`]: the in-process timings behind `urcan bench`.
 //!
@@ -48,9 +51,12 @@ pub mod driver;
 pub mod emulator;
 pub mod harness;
 pub mod logging;
+pub mod mcap;
 pub mod model;
 #[cfg(all(unix, feature = "cli"))]
 pub mod pendant;
 #[cfg(feature = "cli")]
 pub mod progress;
+pub mod record;
+pub mod ros2;
 pub mod units;

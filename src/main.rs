@@ -423,6 +423,9 @@ enum Command {
         /// --sensor-fault`: NODE@SECONDS:KIND, KIND `frozen`, `flipped`, `offset=NM`, `noisy=NM`.
         #[arg(long, allow_hyphen_values = true)]
         sensor_fault: Vec<urcan::emulator::fault::SensorFault>,
+        /// Record the run as MCAP (ROS 2 messages, every CAN frame) into this .mcap file.
+        #[arg(long)]
+        record: Option<std::path::PathBuf>,
         #[command(flatten)]
         plant_args: commands::sim::PlantArgs,
     },
@@ -478,6 +481,9 @@ enum Command {
         /// Print the final report as JSON.
         #[arg(long)]
         json: bool,
+        /// Record the run as MCAP (ROS 2 messages, every CAN frame) into this .mcap file.
+        #[arg(long)]
+        record: Option<std::path::PathBuf>,
     },
     /// Emulator and bridge in one process: the paper's circle and sine with PD and SP control.
     Demo {
@@ -514,6 +520,9 @@ enum Command {
         /// 0x2310 over-current), as `urcan emulate --drive-fault` (to see a pendant show it).
         #[arg(long, requires = "serve", allow_hyphen_values = true)]
         drive_fault: Vec<urcan::emulator::fault::DriveFault>,
+        /// Record the run as MCAP (ROS 2 messages, every CAN frame) into this .mcap file.
+        #[arg(long)]
+        record: Option<std::path::PathBuf>,
     },
 }
 
@@ -697,8 +706,14 @@ fn run(cli: Cli) -> Result<(), CommandError> {
             plant,
             script: Some(script),
             sensor_fault: _,
+            record,
             plant_args: _,
         } => {
+            if record.is_some() {
+                return Err(CommandError(
+                    "--record records a path's run; --script runs are not recorded".into(),
+                ));
+            }
             let cfg = Config::from_model_arg(&config)?;
             let _ = (trajectory, duration, plot, log);
             commands::sim::script(&cfg, controller, plant, &script, json, &mut out)
@@ -714,6 +729,7 @@ fn run(cli: Cli) -> Result<(), CommandError> {
             plant,
             script: None,
             sensor_fault,
+            record,
             plant_args,
         } => {
             let cfg = Config::from_model_arg(&config)?;
@@ -745,8 +761,8 @@ fn run(cli: Cli) -> Result<(), CommandError> {
                 // Record the response for 1.5 s after the pulse.
                 o.tail_s = o.tail_s.max(i.at_s + i.duration_s + 1.5);
             }
-            commands::sim::run(&cfg, &o, json, plot.as_deref(), log.as_deref(), &mut out)
-                .map(|_| ())
+            let (plot, log, record) = (plot.as_deref(), log.as_deref(), record.as_deref());
+            commands::sim::run(&cfg, &o, json, plot, log, record, &mut out).map(|_| ())
         }
         Command::Tune {
             config,
@@ -791,6 +807,7 @@ fn run(cli: Cli) -> Result<(), CommandError> {
             no_socket,
             pace,
             json,
+            record,
         } => {
             let cfg = Config::from_model_arg(&config)?;
             let kind = controller;
@@ -805,6 +822,7 @@ fn run(cli: Cli) -> Result<(), CommandError> {
                 socket.as_deref(),
                 pace,
                 json,
+                record.as_deref(),
                 &mut out,
             )
             .map(|_| ())
@@ -875,6 +893,7 @@ fn run(cli: Cli) -> Result<(), CommandError> {
             socket,
             controller,
             drive_fault,
+            record,
         } => {
             let cfg = Config::from_model_arg(&config)?;
             let socket = socket.unwrap_or_else(|| urcan::api::default_socket_path("demo"));
@@ -889,9 +908,11 @@ fn run(cli: Cli) -> Result<(), CommandError> {
                 drive_fault: drive_fault.clone(),
                 ..urcan::emulator::FaultPlan::default()
             };
-            commands::run::demo_serve(&cfg, controller, &socket, None, faults, &mut out).map(|_| {
-                let _ = dir;
-            })
+            let record = record.as_deref();
+            commands::run::demo_serve(&cfg, controller, &socket, None, faults, record, &mut out)
+                .map(|_| {
+                    let _ = dir;
+                })
         }
         #[cfg(unix)]
         Command::Pendant { socket, iface } => urcan::pendant::run(&urcan::pendant::Options {
@@ -905,6 +926,7 @@ fn run(cli: Cli) -> Result<(), CommandError> {
             iface,
             plant,
             pace,
+            record,
             ..
         } => {
             let cfg = Config::from_model_arg(&config)?;
@@ -912,6 +934,7 @@ fn run(cli: Cli) -> Result<(), CommandError> {
                 iface,
                 solver: plant,
                 pacing: pace,
+                record,
             };
             commands::run::demo(&cfg, &dir, &opts, &mut out).map(|_| ())
         }

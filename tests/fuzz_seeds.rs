@@ -1,4 +1,4 @@
-//! Runs the bodies of all nine fuzz targets over their seed corpora (fuzz/seeds/<target>/), on the stable toolchain: the seeds
+//! Runs the bodies of all eleven fuzz targets over their seed corpora (fuzz/seeds/<target>/), on the stable toolchain: the seeds
 //! stay valid inputs and the targets' invariants hold on them without cargo-fuzz.
 
 mod config_loader {
@@ -188,4 +188,34 @@ fn eds_reader_seeds() {
     // urcan's own drive is among them and reads.
     assert!(all.iter().any(|(n, d)| n.ends_with("drive.eds")
         && urcan::canopen::eds::parse(std::str::from_utf8(d).unwrap(), "seed").is_ok()));
+}
+
+mod ros2_cdr {
+    include!("../fuzz/fuzz_targets/bodies/ros2_cdr.rs");
+}
+
+#[test]
+fn ros2_cdr_seeds() {
+    for (name, data) in seeds("ros2_cdr") {
+        let decoded = ros2_cdr::ros2_cdr(&data);
+        // Every seed but the malformed one is a message of at least one type.
+        assert_eq!(
+            decoded == 0,
+            name.ends_with("huge_count"),
+            "{name}: {decoded}"
+        );
+    }
+}
+
+mod mcap_reader {
+    include!("../fuzz/fuzz_targets/bodies/mcap_reader.rs");
+}
+
+#[test]
+fn mcap_reader_seeds() {
+    let all = seeds("mcap_reader");
+    for (name, data) in &all {
+        let n = mcap_reader::mcap_reader(data);
+        assert!(n > 0 || name.ends_with("garbage"), "{name}: no messages");
+    }
 }

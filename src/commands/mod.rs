@@ -19,6 +19,7 @@ pub mod decode;
 pub mod emulate;
 pub mod kinematics;
 pub mod plot;
+pub mod record;
 pub mod run;
 pub mod scan;
 pub mod sdo;

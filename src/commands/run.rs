@@ -122,6 +122,7 @@ pub fn run(
     socket: Option<&Path>,
     pacing: Pacing,
     json: bool,
+    record: Option<&Path>,
     out: &mut dyn Write,
 ) -> Result<RunReport, CommandError> {
     // What can be refused without the interface is refused before it opens: the bus budget
@@ -149,9 +150,17 @@ pub fn run(
             .map(Bus::Socket)
             .map_err(CommandError::msg)?;
         // No frame tap: on a real interface every client can read the bus itself (`urcan
-        // pendant --iface`), which costs the bridge's cycle nothing.
-        serve_bridge(cfg, master, bus, duration, socket, true, pacing).await
+        // pendant --iface`), which costs the bridge's cycle nothing. A recording reads it the
+        // same way, on a socket and a thread of its own.
+        let recording = match record {
+            Some(p) => Some(record_socketcan(cfg, p, iface, &master)?),
+            None => None,
+        };
+        let r = serve_bridge(cfg, master, bus, duration, socket, true, pacing).await;
+        Ok::<_, CommandError>((r, recording.map(RecordingBus::finish).transpose()?))
     })?;
+    let (report, recorded) = report;
+    let report = report?;
     if json {
         writeln!(
             out,
@@ -174,6 +183,9 @@ pub fn run(
             report.sync_jitter_us.p50, report.sync_jitter_us.p99, report.compute_us.p50, report.compute_us.p99,
             report.sync_to_last_rpdo_us.p50, report.sync_to_last_rpdo_us.p99)?;
     }
+    if let Some(s) = &recorded {
+        super::record::report(s, json, out)?;
+    }
     if let Some(f) = &report.fault {
         return Err(CommandError(format!("stopped by a fault: {f}")));
     }
@@ -191,11 +203,13 @@ pub fn demo_serve(
     socket: &Path,
     duration: Option<f64>,
     faults: crate::emulator::FaultPlan,
+    record: Option<&Path>,
     out: &mut dyn Write,
 ) -> Result<RunReport, CommandError> {
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()?;
+    let mut recorder = None;
     let report = rt.block_on(async {
         let bus = crate::bus::InProcessBus::with_capacity(1 << 16);
         let emu_end: Bus = bus.endpoint("emulator").into();
@@ -224,6 +238,16 @@ pub fn demo_serve(
         };
         let motion = Motion::new(cfg, kind, Program::Hold);
         let master = Master::new(cfg, Box::new(motion));
+        if let Some(p) = record {
+            // The in-process bus's times count from its creation, as the master's clock does.
+            let rec = super::record::start_wall(cfg, p)?;
+            master
+                .telemetry_slot()
+                .set_tap(rec.telemetry_tap())
+                .map_err(CommandError::msg)?;
+            record_tap(&tap, rec.frames())?;
+            recorder = Some(rec);
+        }
         let bridge = async {
             let r = serve_bridge_tapped(
                 cfg,
@@ -243,13 +267,131 @@ pub fn demo_serve(
         fwd.abort();
         e.map_err(CommandError::msg)?;
         r
-    })?;
+    });
+    // Closed on every outcome: a stop, a fault, an error of the run.
+    let recorded = recorder
+        .map(|r| r.finish())
+        .transpose()
+        .map_err(CommandError)?;
+    let report = report?;
     writeln!(
         out,
         "{} cycles ({} complete), {} TPDOs missing",
         report.cycles, report.complete_cycles, report.tpdo_missing
     )?;
+    if let Some(s) = &recorded {
+        super::record::report(s, false, out)?;
+    }
     Ok(report)
+}
+
+/// Copies the frame tap's frames into a recording, on a thread of its own (the tap is a
+/// broadcast: a recorder that falls behind loses frames, counted, and slows nobody).
+fn record_tap(
+    tap: &crate::api::tap::FrameTap,
+    sink: crate::record::FrameSink,
+) -> Result<(), CommandError> {
+    use tokio::sync::broadcast::error::RecvError;
+    let mut rx = tap.subscribe();
+    std::thread::Builder::new()
+        .name("urcan-record-tap".into())
+        .spawn(move || loop {
+            match rx.blocking_recv() {
+                Ok(crate::api::tap::Tapped::Frame(f)) => sink.offer(f.t_us, &f.frame),
+                Ok(crate::api::tap::Tapped::Lost(n)) | Err(RecvError::Lagged(n)) => sink.lost(n),
+                Err(RecvError::Closed) => break,
+            }
+        })
+        .map(|_| ())
+        .map_err(|e| CommandError(format!("--record: starting the frame reader: {e}")))
+}
+
+/// A recording of `urcan run`: the recorder, and the thread that reads the interface.
+struct RecordingBus {
+    rec: crate::record::Recorder,
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    reader: std::thread::JoinHandle<()>,
+}
+
+impl RecordingBus {
+    fn finish(self) -> Result<crate::record::RecordSummary, CommandError> {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        let _ = self.reader.join();
+        self.rec.finish().map_err(CommandError)
+    }
+}
+
+/// Starts recording `urcan run`: the master's telemetry through its slot, and every frame on
+/// `iface` from a listen-only socket of its own on its own thread (as candump would see the
+/// bus: the bridge's frames and the drives'), its kernel timestamps laid on the master's clock.
+fn record_socketcan(
+    cfg: &Config,
+    path: &Path,
+    iface: &str,
+    master: &Master,
+) -> Result<RecordingBus, CommandError> {
+    use std::sync::atomic::{AtomicBool, Ordering};
+    let rec = super::record::start_wall(cfg, path)?;
+    let epoch_ns = rec.epoch_ns();
+    master
+        .telemetry_slot()
+        .set_tap(rec.telemetry_tap())
+        .map_err(CommandError::msg)?;
+    let sink = rec.frames();
+    let stop = std::sync::Arc::new(AtomicBool::new(false));
+    let (ready_tx, ready_rx) = std::sync::mpsc::channel::<Result<(), String>>();
+    let iface = iface.to_string();
+    let stop2 = stop.clone();
+    let reader = std::thread::Builder::new()
+        .name("urcan-record-bus".into())
+        .spawn(move || {
+            let rt = match tokio::runtime::Builder::new_current_thread()
+                .enable_all()
+                .build()
+            {
+                Ok(rt) => rt,
+                Err(e) => {
+                    let _ = ready_tx.send(Err(e.to_string()));
+                    return;
+                }
+            };
+            rt.block_on(async {
+                let bus = match crate::bus::SocketCanBus::open(&iface) {
+                    Ok(b) => b,
+                    Err(e) => {
+                        let _ = ready_tx.send(Err(format!("--record: opening {iface}: {e}")));
+                        return;
+                    }
+                };
+                let _ = ready_tx.send(Ok(()));
+                let epoch_us = epoch_ns / 1000;
+                while !stop2.load(Ordering::Relaxed) {
+                    let ev =
+                        tokio::time::timeout(std::time::Duration::from_millis(100), bus.recv())
+                            .await;
+                    match ev {
+                        Ok(Ok(crate::bus::BusEvent::Frame {
+                            frame,
+                            timestamp_us,
+                        })) => sink.offer(timestamp_us.saturating_sub(epoch_us), &frame),
+                        Ok(Ok(crate::bus::BusEvent::Error(
+                            crate::bus::BusErrorKind::RxOverflow { dropped },
+                        ))) => sink.lost(dropped),
+                        Ok(Ok(_)) | Err(_) => {}
+                        Ok(Err(e)) => {
+                            tracing::warn!("--record: reading {iface}: {e}");
+                            break;
+                        }
+                    }
+                }
+            })
+        })
+        .map_err(|e| CommandError(format!("--record: starting the bus reader: {e}")))?;
+    ready_rx
+        .recv()
+        .map_err(|_| CommandError("--record: the bus reader ended at once".into()))?
+        .map_err(CommandError)?;
+    Ok(RecordingBus { rec, stop, reader })
 }
 
 /// Where `urcan demo` runs the loop.
@@ -263,6 +405,8 @@ pub struct DemoOptions {
     /// With `iface`: the wall clock, or bus-paced (the frames and the figures of the
     /// in-process run, at any speed of the machine).
     pub pacing: Pacing,
+    /// An MCAP recording of the four runs, one after the other on the virtual clock.
+    pub record: Option<std::path::PathBuf>,
 }
 
 /// One closed-loop run on the link `opts` asks for.
@@ -297,6 +441,17 @@ pub fn demo(
 ) -> Result<Vec<SimReport>, CommandError> {
     std::fs::create_dir_all(out_dir)
         .map_err(|e| CommandError(format!("creating {}: {e}", out_dir.display())))?;
+    if let (Some(_), Some(i)) = (&opts.record, &opts.iface) {
+        return Err(CommandError(format!(
+            "--record with --iface {i}: the wall link does not hand its frames on; record the \
+             in-process demo, or `urcan run --record` against `urcan emulate` on {i}"
+        )));
+    }
+    let recorder = opts
+        .record
+        .as_deref()
+        .map(|p| super::record::start_virtual(cfg, p))
+        .transpose()?;
     let b = budget::compute(cfg, false);
     let on = match &opts.iface {
         None => "the in-process bus, lock-step virtual clock".to_string(),
@@ -337,7 +492,11 @@ pub fn demo(
             o.series = true;
             o.record_log = true;
             o.solver = opts.solver;
+            o.record = recorder.as_ref().map(super::record::sim_hooks);
             let mut r = demo_run(cfg, &o, opts)?;
+            if let Some(rec) = &recorder {
+                rec.restart();
+            }
             writeln!(
                 out,
                 "{} cycles, {:.2} s of bus time in {:.2} s, {} TPDOs missing",
@@ -400,6 +559,10 @@ pub fn demo(
         plots[0].display(),
         plots[1].display()
     )?;
+    if let Some(rec) = recorder {
+        let s = rec.finish().map_err(CommandError)?;
+        super::record::report(&s, false, out)?;
+    }
     demo_jog(cfg, out_dir, opts.solver, out)?;
     Ok(reports)
 }

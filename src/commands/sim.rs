@@ -102,13 +102,16 @@ fn check_writable(flag: &str, p: &std::path::Path) -> Result<(), CommandError> {
 ///
 /// Refuses a configuration over the bus budget as `urcan busload` and `urcan run` do (the
 /// in-process bus would carry it, a real one could not), checks the output paths first, and
-/// prints no metrics for a run that never reached its path.
+/// prints no metrics for a run that never reached its path. `record`: an MCAP recording of
+/// the run (on the virtual clock: its times start at 0).
+#[allow(clippy::too_many_arguments)]
 pub fn run(
     cfg: &Config,
     opts: &SimOptions,
     json: bool,
     plot: Option<&std::path::Path>,
     log: Option<&std::path::Path>,
+    record: Option<&std::path::Path>,
     out: &mut dyn Write,
 ) -> Result<SimReport, CommandError> {
     // The bus budget is checked by the simulation itself, as `urcan run` checks it.
@@ -121,7 +124,14 @@ pub fn run(
     let mut o = opts.clone();
     o.series |= plot.is_some();
     o.record_log |= log.is_some();
-    let r = simulate_with_progress(cfg, &o)?;
+    let rec = record
+        .map(|p| super::record::start_virtual(cfg, p))
+        .transpose()?;
+    o.record = rec.as_ref().map(super::record::sim_hooks);
+    let r = simulate_with_progress(cfg, &o);
+    // The recording is closed whatever the run's outcome (a fault included).
+    let recorded = rec.map(|r| r.finish()).transpose().map_err(CommandError)?;
+    let r = r?;
     if !r.incomplete {
         // (A run that never reached its path has no figures; it is reported below.)
         check_finite(&r)?;
@@ -146,6 +156,9 @@ pub fn run(
         writeln!(out, "{v}")?;
     } else if !r.incomplete {
         print_report(&r, out)?;
+    }
+    if let Some(s) = &recorded {
+        super::record::report(s, json, out)?;
     }
     if let Some(p) = plot {
         crate::commands::plot::tracking_plot(p, &[&r])
@@ -404,7 +417,7 @@ mod tests {
     fn json_of(o: &SimOptions) -> (Result<SimReport, CommandError>, serde_json::Value) {
         let cfg = Config::preset("ur5").unwrap();
         let mut out = Vec::new();
-        let r = run(&cfg, o, true, None, None, &mut out);
+        let r = run(&cfg, o, true, None, None, None, &mut out);
         let text = String::from_utf8(out).unwrap();
         let v = serde_json::from_str(text.trim()).unwrap_or_else(|e| panic!("{e}: {text}"));
         (r, v)

@@ -283,6 +283,32 @@ pub struct Joint {
     /// Vendor settings for this joint's drive, written after `[drive] sdo`, and read back.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub sdo: Vec<drive::SdoSetting>,
+    /// The joint's name in ROS 2 messages (`/joint_states`), default UR's
+    /// (`shoulder_pan_joint` … `wrist_3_joint`, as ur_description names them).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub name: Option<String>,
+}
+
+/// UR's joint names, the default of `[[joints]] name`.
+pub const UR_JOINT_NAMES: [&str; 6] = [
+    "shoulder_pan_joint",
+    "shoulder_lift_joint",
+    "elbow_joint",
+    "wrist_1_joint",
+    "wrist_2_joint",
+    "wrist_3_joint",
+];
+
+impl Config {
+    /// The six joints' names: `[[joints]] name`, else UR's.
+    pub fn joint_names(&self) -> [String; 6] {
+        std::array::from_fn(|i| {
+            self.joints
+                .get(i)
+                .and_then(|j| j.name.clone())
+                .unwrap_or_else(|| UR_JOINT_NAMES[i].to_string())
+        })
+    }
 }
 
 impl Joint {
@@ -488,6 +514,25 @@ mod tests {
         let text = ur5_text().replacen("mass = 3.7", "mass = inf", 1);
         let e = Config::from_toml_str(&text, "t").unwrap_err().to_string();
         assert!(e.contains("links[0].mass"), "{e}");
+    }
+
+    #[test]
+    fn joint_names_default_to_ur_s_and_are_checked() {
+        let mut c = Config::preset("ur5").unwrap();
+        assert_eq!(c.joint_names()[0], "shoulder_pan_joint");
+        assert_eq!(c.joint_names()[5], "wrist_3_joint");
+        c.joints[2].name = Some("forearm".into());
+        assert_eq!(c.joint_names()[2], "forearm");
+        super::validate::validate(&c, "t").unwrap();
+        c.joints[3].name = Some("forearm".into());
+        let e = super::validate::validate(&c, "t").unwrap_err().to_string();
+        assert!(
+            e.contains("joints[3].name") && e.contains("another joint"),
+            "{e}"
+        );
+        c.joints[3].name = Some("wrist 1".into());
+        let e = super::validate::validate(&c, "t").unwrap_err().to_string();
+        assert!(e.contains("joints[3].name") && e.contains("letter"), "{e}");
     }
 
     #[test]

@@ -180,6 +180,14 @@ pub fn validate(cfg: &Config, origin: &str) -> Result<(), ConfigError> {
             "exactly 6 [[joints]] tables are required",
         ));
     }
+    let names = cfg.joint_names();
+    if let Some(i) = (1..6).find(|&i| names[..i].contains(&names[i])) {
+        return Err(c.err(
+            &format!("joints[{i}].name"),
+            &names[i],
+            "joint name used by another joint",
+        ));
+    }
     let mut seen = [false; 128];
     for (i, j) in cfg.joints.iter().enumerate() {
         let p = format!("joints[{i}]");
@@ -198,6 +206,18 @@ pub fn validate(cfg: &Config, origin: &str) -> Result<(), ConfigError> {
             ));
         }
         seen[j.node_id as usize] = true;
+        if let Some(name) = &j.name {
+            // ROS 2 names: a letter, then letters, digits and underscores.
+            let ok = name.chars().next().is_some_and(|c| c.is_ascii_alphabetic())
+                && name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_');
+            if !ok {
+                return Err(c.err(
+                    &format!("{p}.name"),
+                    name,
+                    "a joint name is a letter, then letters, digits or underscores",
+                ));
+            }
+        }
         let n = c.positive(&format!("{p}.gear_ratio"), j.gear_ratio)?;
         if n < 1.0 {
             return Err(c.err(&format!("{p}.gear_ratio"), fmt_f(n), "must be >= 1"));

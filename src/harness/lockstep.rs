@@ -34,7 +34,17 @@ pub trait Link {
     fn take_log(&mut self) -> Vec<String>;
     /// What the link is, for reports ("in-process bus, virtual clock", "vcan0, wall clock").
     fn describe(&self) -> String;
+    /// Hands every frame sent from now on, with its bus time, to `tap` (a recording). A link
+    /// that cannot says why.
+    fn tap_frames(&mut self, tap: FrameTap) -> Result<(), String> {
+        let _ = tap;
+        Err(format!("{} cannot record its frames", self.describe()))
+    }
 }
+
+/// Called with each frame a [`Link`] carries and its bus time, on the loop's thread: it must
+/// only hand the frame on (a recorder's bounded channel).
+pub type FrameTap = std::sync::Arc<dyn Fn(Monotonic, &CanFrame) + Send + Sync>;
 
 impl Link for Lockstep {
     fn now(&self) -> Monotonic {
@@ -60,6 +70,10 @@ impl Link for Lockstep {
     fn describe(&self) -> String {
         "in-process bus, lock-step virtual clock".to_string()
     }
+    fn tap_frames(&mut self, tap: FrameTap) -> Result<(), String> {
+        self.tap = Some(tap);
+        Ok(())
+    }
 }
 
 /// The virtual-clock loop over a set of peers.
@@ -72,6 +86,8 @@ pub struct Lockstep {
     frames: u64,
     /// The peers' output, reused for every call.
     out: Vec<CanFrame>,
+    /// Where every frame goes besides the bus, if recording.
+    tap: Option<FrameTap>,
 }
 
 /// Safety valve: a frame storm (peers answering each other forever) is a bug, not a run.
@@ -89,6 +105,7 @@ impl Lockstep {
             log: record.then(Vec::new),
             frames: 0,
             out: Vec::new(),
+            tap: None,
         }
     }
 
@@ -113,6 +130,9 @@ impl Lockstep {
         self.frames += 1;
         if let Some(log) = self.log.as_mut() {
             log.push(format_line(self.now.as_micros(), "vcan0", f));
+        }
+        if let Some(tap) = &self.tap {
+            tap(self.now, f);
         }
         self.endpoints[i].send(f);
     }

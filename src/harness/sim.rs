@@ -81,6 +81,24 @@ pub struct SimOptions {
     /// candidates are judged by the tuner's own bounds, so the gains it finds and the figures
     /// they give do not depend on the supervision).
     pub observe_supervision: bool,
+    /// Where the master's telemetry and the link's frames go besides the run (`--record`).
+    pub record: Option<SimRecording>,
+}
+
+/// The hooks a recording of a simulation sets: the master's telemetry slot and the link's
+/// frames.
+#[derive(Clone)]
+pub struct SimRecording {
+    /// Every snapshot the master publishes.
+    pub telemetry: crate::bridge::master::TelemetryTap,
+    /// Every frame the link carries.
+    pub frames: super::lockstep::FrameTap,
+}
+
+impl std::fmt::Debug for SimRecording {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("SimRecording")
+    }
 }
 
 impl SimOptions {
@@ -99,6 +117,7 @@ impl SimOptions {
             solver: crate::emulator::Solver::Reference,
             plant: Default::default(),
             observe_supervision: false,
+            record: None,
         }
     }
 }
@@ -308,6 +327,10 @@ pub fn simulate_on_with(
     );
     if let Some(r) = master.refusal() {
         return Err(r.to_string());
+    }
+    if let Some(rec) = &opts.record {
+        master.telemetry_slot().set_tap(rec.telemetry.clone())?;
+        ls.tap_frames(rec.frames.clone())?;
     }
     match master.budget().verdict() {
         Verdict::Refuse(m) => return Err(m),

@@ -35,7 +35,9 @@ pub use codec::{DriveCommand, Measured};
 pub use event::{
     BusCondition, ConfigFailure, Event, EventKind, Fault, Refusal, SdoFailure, SdoFailureKind,
 };
-pub use telemetry::{JointTelemetry, MotionStatus, TcpPose, Telemetry, TelemetrySlot};
+pub use telemetry::{
+    JointTelemetry, MotionStatus, TcpPose, Telemetry, TelemetrySlot, TelemetryTap,
+};
 
 use super::drive_profile::DriveProfile;
 use super::layout::{CycleLayout, TxSample};

@@ -9,7 +9,7 @@ use crate::canopen::cia402::word::DriveState;
 use crate::canopen::Monotonic;
 use crate::control::{JogStatus, Reference};
 use serde::Serialize;
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, Mutex, OnceLock};
 
 /// A TCP (or flange) pose as UR writes it.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
@@ -223,9 +223,29 @@ impl Telemetry {
     }
 }
 
+/// Called with every snapshot the master publishes, on the cycle's thread: a recorder's hook.
+/// It must not block or do real work (a clone and a `try_send` into a bounded channel is the
+/// intended use); the slot calls it after releasing its lock.
+pub type TelemetryTap = Arc<dyn Fn(&Telemetry) + Send + Sync>;
+
+#[derive(Default)]
+struct SlotInner {
+    latest: Mutex<Option<Telemetry>>,
+    tap: OnceLock<TelemetryTap>,
+}
+
 /// Where the master publishes its latest [`Telemetry`]; cheap to clone, `Send + Sync`.
-#[derive(Debug, Clone, Default)]
-pub struct TelemetrySlot(Arc<Mutex<Option<Telemetry>>>);
+#[derive(Clone, Default)]
+pub struct TelemetrySlot(Arc<SlotInner>);
+
+impl std::fmt::Debug for TelemetrySlot {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("TelemetrySlot")
+            .field("seq", &self.seq())
+            .field("tapped", &self.0.tap.get().is_some())
+            .finish()
+    }
+}
 
 impl TelemetrySlot {
     /// A new, empty slot.
@@ -233,23 +253,42 @@ impl TelemetrySlot {
         Self::default()
     }
 
-    /// Replaces the snapshot (the cycle's side: a short lock, never a wait on a reader's work).
+    /// Replaces the snapshot (the cycle's side: a short lock, never a wait on a reader's work),
+    /// then hands it to the tap, if one is set.
     pub fn publish(&self, t: &Telemetry) {
-        let mut g = self.0.lock().unwrap_or_else(|p| p.into_inner());
-        match g.as_mut() {
-            Some(old) => old.clone_from(t),
-            None => *g = Some(t.clone()),
+        {
+            let mut g = self.0.latest.lock().unwrap_or_else(|p| p.into_inner());
+            match g.as_mut() {
+                Some(old) => old.clone_from(t),
+                None => *g = Some(t.clone()),
+            }
         }
+        if let Some(tap) = self.0.tap.get() {
+            tap(t);
+        }
+    }
+
+    /// Sets the hook every later snapshot is handed to (one per slot; a second is refused).
+    pub fn set_tap(&self, tap: TelemetryTap) -> Result<(), &'static str> {
+        self.0
+            .tap
+            .set(tap)
+            .map_err(|_| "the telemetry slot already has a tap")
     }
 
     /// The latest snapshot, if any.
     pub fn latest(&self) -> Option<Telemetry> {
-        self.0.lock().unwrap_or_else(|p| p.into_inner()).clone()
+        self.0
+            .latest
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .clone()
     }
 
     /// The latest snapshot's number (0 before the first).
     pub fn seq(&self) -> u64 {
         self.0
+            .latest
             .lock()
             .unwrap_or_else(|p| p.into_inner())
             .as_ref()
