@@ -427,6 +427,9 @@ enum Command {
         /// --sensor-fault`: NODE@SECONDS:KIND, KIND `frozen`, `flipped`, `offset=NM`, `noisy=NM`.
         #[arg(long, allow_hyphen_values = true)]
         sensor_fault: Vec<urcan::emulator::fault::SensorFault>,
+        /// Record the run as MCAP (ROS 2 messages, every CAN frame) into this .mcap file.
+        #[arg(long)]
+        record: Option<std::path::PathBuf>,
         #[command(flatten)]
         plant_args: commands::sim::PlantArgs,
     },
@@ -484,6 +487,9 @@ enum Command {
         json: bool,
         #[command(flatten)]
         cycle: commands::run::CycleArgs,
+        /// Record the run as MCAP (ROS 2 messages, every CAN frame) into this .mcap file.
+        #[arg(long)]
+        record: Option<std::path::PathBuf>,
     },
     /// Emulator and bridge in one process: urcan's circle and sine paths under PD and SP control.
     Demo {
@@ -529,6 +535,9 @@ enum Command {
         json: bool,
         #[command(flatten)]
         cycle: commands::run::CycleArgs,
+        /// Record the run as MCAP (ROS 2 messages, every CAN frame) into this .mcap file.
+        #[arg(long)]
+        record: Option<std::path::PathBuf>,
     },
 }
 
@@ -713,8 +722,14 @@ fn run(cli: Cli) -> Result<(), CommandError> {
             plant,
             script: Some(script),
             sensor_fault: _,
+            record,
             plant_args: _,
         } => {
+            if record.is_some() {
+                return Err(CommandError(
+                    "--record records a path's run; --script runs are not recorded".into(),
+                ));
+            }
             let cfg = Config::from_model_arg(&config)?;
             let _ = (trajectory, duration, plot, log);
             commands::sim::script(&cfg, controller, plant, &script, json, &mut out)
@@ -730,6 +745,7 @@ fn run(cli: Cli) -> Result<(), CommandError> {
             plant,
             script: None,
             sensor_fault,
+            record,
             plant_args,
         } => {
             let cfg = Config::from_model_arg(&config)?;
@@ -761,8 +777,8 @@ fn run(cli: Cli) -> Result<(), CommandError> {
                 // Record the response for 1.5 s after the pulse.
                 o.tail_s = o.tail_s.max(i.at_s + i.duration_s + 1.5);
             }
-            commands::sim::run(&cfg, &o, json, plot.as_deref(), log.as_deref(), &mut out)
-                .map(|_| ())
+            let (plot, log, record) = (plot.as_deref(), log.as_deref(), record.as_deref());
+            commands::sim::run(&cfg, &o, json, plot, log, record, &mut out).map(|_| ())
         }
         Command::Tune {
             config,
@@ -808,6 +824,7 @@ fn run(cli: Cli) -> Result<(), CommandError> {
             pace,
             json,
             cycle,
+            record,
         } => {
             let cfg = Config::from_model_arg(&config)?;
             let kind = controller;
@@ -823,6 +840,7 @@ fn run(cli: Cli) -> Result<(), CommandError> {
                 pace,
                 &cycle,
                 json,
+                record.as_deref(),
                 &mut out,
             )
             .map(|_| ())
@@ -896,6 +914,7 @@ fn run(cli: Cli) -> Result<(), CommandError> {
             duration,
             json,
             cycle,
+            record,
         } => {
             let cfg = Config::from_model_arg(&config)?;
             let socket = socket.unwrap_or_else(|| urcan::api::default_socket_path("demo"));
@@ -911,7 +930,15 @@ fn run(cli: Cli) -> Result<(), CommandError> {
                 ..urcan::emulator::FaultPlan::default()
             };
             commands::run::demo_serve(
-                &cfg, controller, &socket, duration, faults, &cycle, json, &mut out,
+                &cfg,
+                controller,
+                &socket,
+                duration,
+                faults,
+                &cycle,
+                json,
+                record.as_deref(),
+                &mut out,
             )
             .map(|_| {
                 let _ = dir;
@@ -930,6 +957,7 @@ fn run(cli: Cli) -> Result<(), CommandError> {
             plant,
             pace,
             cycle,
+            record,
             ..
         } => {
             if cycle.rt || cycle.timer != commands::run::CycleTimer::default() {
@@ -943,6 +971,7 @@ fn run(cli: Cli) -> Result<(), CommandError> {
                 iface,
                 solver: plant,
                 pacing: pace,
+                record,
             };
             commands::run::demo(&cfg, &dir, &opts, &mut out).map(|_| ())
         }
