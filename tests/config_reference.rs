@@ -13,6 +13,7 @@ use std::path::PathBuf;
 use urcan::config::control::{ControlConfig, EstimatorConfig, PdGains, SpGains};
 use urcan::config::drive::{DriveConfig, JointTorqueSource, SdoSetting, SdoValue};
 use urcan::config::jog::JogLimits;
+use urcan::config::rt::RtConfig;
 use urcan::config::safety::SafetyConfig;
 use urcan::config::{BusConfig, Config, Joint, Kinematics, Link, Payload};
 
@@ -33,6 +34,7 @@ fn every_key_set() -> Config {
         jog,
         safety,
         drive,
+        rt,
     } = &mut cfg;
     let Kinematics {
         d: _,
@@ -71,6 +73,7 @@ fn every_key_set() -> Config {
         eds,
         serial,
         sdo,
+        name,
     } in joints.iter_mut()
     {
         *static_friction = Some(1.3);
@@ -78,6 +81,7 @@ fn every_key_set() -> Config {
         *eds = Some(PathBuf::from("drive.eds"));
         *serial = Some(1);
         *sdo = vec![setting()];
+        *name = Some("joint".into());
     }
     let BusConfig {
         bitrate: _,
@@ -165,6 +169,15 @@ fn every_key_set() -> Config {
         standstill_time_ms: _,
         stop_torque_limit_fraction: _,
     } = safety;
+    let RtConfig {
+        enabled,
+        priority: _,
+        lock_memory: _,
+        prefault_stack_kib: _,
+        cpus,
+    } = rt;
+    *enabled = true;
+    *cpus = vec![1];
     *drive = DriveConfig {
         eds: Some(PathBuf::from("drive.eds")),
         vendor_id: Some(1),
