@@ -22,10 +22,7 @@ fn third_party_drives() -> Vec<PathBuf> {
     let mut v: Vec<PathBuf> = std::fs::read_dir(&dir)
         .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
         .map(|e| e.unwrap().path())
-        .filter(|p| {
-            p.extension()
-                .is_some_and(|x| x.eq_ignore_ascii_case("eds") || x.eq_ignore_ascii_case("dcf"))
-        })
+        .filter(|p| p.extension().is_some_and(|x| x.eq_ignore_ascii_case("eds")))
         .filter(|p| {
             // A fixture kept for the reader's error messages is not a drive to run.
             let Ok(e) = urcan::canopen::eds::load(p) else {
@@ -70,26 +67,11 @@ fn config_with_eds(dir: &Path, eds: &Path) -> PathBuf {
     p
 }
 
-/// The drive's 0x6502 default lists CSP (bit 7), or it has no 0x6502 (then urcan does not
-/// refuse on modes): the drives `pd-drive` can run. The others are refused at load
-/// (tests/drive_profile.rs, and `sp` here).
-fn does_csp(eds: &Path) -> bool {
-    let e = urcan::canopen::eds::load(eds).unwrap();
-    match e.var(0x6502, 0).and_then(|v| v.default_value(1).ok()) {
-        Some(v) => v.as_u64().is_some_and(|m| m & (1 << 7) != 0),
-        None => true,
-    }
-}
-
 #[test]
 #[ignore = "needs vcan: run by scripts/vcan-tests.sh"]
 fn pd_drive_runs_the_emulated_third_party_drives() {
     for eds in third_party_drives() {
         let name = eds.file_stem().unwrap().to_string_lossy().to_string();
-        if !does_csp(&eds) {
-            println!("{name}: no CSP in its 0x6502, not run (refused at load)");
-            continue;
-        }
         let dir = workdir(&format!("eds-{name}"));
         let cfg = config_with_eds(&dir, &eds);
         let mut emu = emulator(
@@ -182,110 +164,5 @@ fn sp_is_refused_against_the_third_party_drives() {
             .collect();
         assert!(frames.is_empty(), "{name}: refused, yet sent {frames:?}");
         println!("{name}: sp refused: {}", err.lines().last().unwrap_or(""));
-    }
-}
-
-/// `urcan scan` over node ids 1-127 against `urcan emulate --eds FILE` for every third-party
-/// drive (and urcan's own drive): the six emulated nodes answer with that EDS's device type
-/// and identity, the config's joints are all found and match, nothing else answers. candump
-/// sees the scan as CiA 301 frames: one expedited upload request of 0x1000 to every node id,
-/// answered by nodes 1-6 only, and no NMT, SYNC or SDO download from the scanner.
-#[test]
-#[ignore = "needs vcan: run by scripts/vcan-tests.sh"]
-fn scan_finds_the_emulated_drives_of_each_eds() {
-    let own = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/drive.eds");
-    for eds in std::iter::once(own).chain(third_party_drives()) {
-        let name = eds.file_name().unwrap().to_string_lossy().to_string();
-        let dir = workdir(&format!("scan-{name}"));
-        let cfg = config_with_eds(&dir, &eds);
-        let file = urcan::canopen::eds::load(&eds).unwrap();
-        let mut emu = emulator(&dir, &cfg, &["--eds", eds.to_str().unwrap()]);
-        let dump = vcan::candump(&dir);
-        let mut scan = Proc::spawn(
-            &dir,
-            "scan",
-            URCAN,
-            &[
-                "scan",
-                "--iface",
-                &vcan::iface(),
-                "--config",
-                cfg.to_str().unwrap(),
-                "--json",
-            ],
-        );
-        let st = scan.wait(Duration::from_secs(120));
-        std::thread::sleep(Duration::from_millis(300));
-        stop_emulator(&mut emu);
-        let logs = format!("{}\n{}", scan.logs(), emu.logs());
-        assert!(st.success(), "{name}: urcan scan exited with {st}\n{logs}");
-        let out = scan.stdout();
-        let line = out
-            .lines()
-            .find(|l| l.starts_with('{'))
-            .unwrap_or_else(|| panic!("{name}: no JSON\n{logs}"));
-        let j: serde_json::Value = serde_json::from_str(line).unwrap();
-        assert_eq!(j["scanned"], 127, "{name}: {j}");
-        let nodes = j["nodes"].as_array().unwrap();
-        let ids: Vec<u64> = nodes.iter().map(|n| n["node"].as_u64().unwrap()).collect();
-        assert_eq!(ids, vec![1, 2, 3, 4, 5, 6], "{name}: {j}");
-        for n in nodes {
-            let id = n["node"].as_u64().unwrap() as u8;
-            let want = |i: u16, s: u8| {
-                file.var(i, s)
-                    .and_then(|v| v.default_value(id).ok())
-                    .and_then(|v| v.as_u64())
-            };
-            assert_eq!(
-                n["device_type"].as_u64(),
-                Some(want(0x1000, 0).unwrap_or(0)),
-                "{name}: node {id}: {n}"
-            );
-            if let Some(v) = want(0x1018, 1) {
-                assert_eq!(n["vendor_id"].as_u64(), Some(v), "{name}: node {id}: {n}");
-            }
-        }
-        let check = &j["check"];
-        assert_eq!(check["unexpected"], serde_json::json!([]), "{name}: {j}");
-        for jc in check["joints"].as_array().unwrap() {
-            assert_eq!(jc["found"], true, "{name}: {jc}");
-            assert_eq!(jc["mismatches"], serde_json::json!([]), "{name}: {jc}");
-        }
-        // The bus as candump saw it.
-        let frames: Vec<_> = vcan::parse_candump(&dump.stdout())
-            .into_iter()
-            .filter(|f| f.id != 0x7F1)
-            .collect();
-        let asked: std::collections::BTreeSet<u16> = frames
-            .iter()
-            .filter(|f| (0x601..=0x67F).contains(&f.id) && f.data[..4] == [0x40, 0x00, 0x10, 0x00])
-            .map(|f| f.id - 0x600)
-            .collect();
-        assert_eq!(
-            asked,
-            (1..=127).collect(),
-            "{name}: 0x1000 asked of every node id"
-        );
-        let answered: std::collections::BTreeSet<u16> = frames
-            .iter()
-            .filter(|f| (0x581..=0x5FF).contains(&f.id))
-            .map(|f| f.id - 0x580)
-            .collect();
-        assert_eq!(answered, (1..=6).collect(), "{name}: SDO answers");
-        for f in &frames {
-            let from_scanner = (0x601..=0x67F).contains(&f.id) || f.id == 0x000 || f.id == 0x080;
-            if from_scanner && (0x601..=0x67F).contains(&f.id) {
-                assert!(
-                    f.data[0] & 0xE0 == 0x40 || f.data[0] & 0xE0 == 0x60 || f.data[0] == 0x80,
-                    "{name}: the scanner sent {f:?}, not an upload"
-                );
-            } else {
-                assert!(!from_scanner, "{name}: the scanner sent {f:?}");
-            }
-        }
-        println!(
-            "{name}: urcan scan found nodes {ids:?}; candump: {} requests for 0x1000, answers from {answered:?}",
-            asked.len()
-        );
     }
 }

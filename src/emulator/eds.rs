@@ -10,11 +10,11 @@
 //! Regenerate the committed file with `URCAN_WRITE_EDS=1 cargo test --test emulator_eds`
 //! (or `urcan emulate --write-eds config/drive.eds`).
 
-use std::collections::BTreeMap;
 use std::fmt::Write;
 
 use crate::canopen::eds::number::text as value_text;
-use crate::canopen::od::{Access, DataType, Entry, ObjectDictionary, ObjectKind, Value};
+use crate::canopen::eds::AccessType;
+use crate::canopen::od::{Access, Entry, ObjectDictionary, ObjectKind};
 use crate::canopen::NodeId;
 use crate::config::Config;
 use crate::emulator::objects::{self, drive_od};
@@ -160,134 +160,12 @@ fn eds_text(a: &ObjectDictionary, b: &ObjectDictionary, node_a: u8, robot: &str)
     out
 }
 
-/// One entry of a parsed EDS.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct EdsEntry {
-    /// ParameterName.
-    pub name: String,
-    /// DataType code.
-    pub data_type: u16,
-    /// AccessType as written (ro, wo, rw, const…).
-    pub access: String,
-    /// DefaultValue as written.
-    pub default: String,
-    /// PDOMapping.
-    pub pdo_mapping: bool,
-}
-
-/// Parses the variable sections of an EDS: (index, sub) → entry. Object (RECORD/ARRAY)
-/// header sections are skipped; VAR objects are at sub 0.
-pub fn parse_eds(text: &str) -> Result<BTreeMap<(u16, u8), EdsEntry>, String> {
-    let mut out = BTreeMap::new();
-    let mut section: Option<(u16, u8)> = None;
-    let mut kv: BTreeMap<String, String> = BTreeMap::new();
-    let mut flush =
-        |sec: Option<(u16, u8)>, kv: &mut BTreeMap<String, String>| -> Result<(), String> {
-            if let Some(key) = sec {
-                if kv.get("ObjectType").is_none_or_7() {
-                    let get = |k: &str| {
-                        kv.get(k)
-                            .cloned()
-                            .ok_or_else(|| format!("[{:04X}sub{:X}] has no {k}", key.0, key.1))
-                    };
-                    let dt = get("DataType")?;
-                    let data_type = u16::from_str_radix(dt.trim_start_matches("0x"), 16)
-                        .map_err(|e| format!("DataType {dt}: {e}"))?;
-                    out.insert(
-                        key,
-                        EdsEntry {
-                            name: get("ParameterName")?,
-                            data_type,
-                            access: get("AccessType")?,
-                            default: kv.get("DefaultValue").cloned().unwrap_or_default(),
-                            pdo_mapping: kv.get("PDOMapping").is_some_and(|v| v == "1"),
-                        },
-                    );
-                }
-            }
-            kv.clear();
-            Ok(())
-        };
-    for line in text.lines() {
-        let line = line.trim();
-        if line.is_empty() || line.starts_with(';') {
-            continue;
-        }
-        if let Some(name) = line.strip_prefix('[').and_then(|l| l.strip_suffix(']')) {
-            flush(section, &mut kv)?;
-            section = parse_section(name);
-            continue;
-        }
-        if let Some((k, v)) = line.split_once('=') {
-            kv.insert(k.trim().to_string(), v.trim().to_string());
-        }
-    }
-    flush(section, &mut kv)?;
-    Ok(out)
-}
-
-trait ObjType7 {
-    fn is_none_or_7(&self) -> bool;
-}
-
-impl ObjType7 for Option<&String> {
-    fn is_none_or_7(&self) -> bool {
-        self.is_none_or(|v| v == "0x7" || v == "7")
-    }
-}
-
-fn parse_section(name: &str) -> Option<(u16, u8)> {
-    let (i, s) = match name.split_once("sub") {
-        Some((i, s)) => (i, Some(s)),
-        None => (name, None),
-    };
-    if i.len() != 4 {
-        return None;
-    }
-    let index = u16::from_str_radix(i, 16).ok()?;
-    let sub = match s {
-        Some(s) => u8::from_str_radix(s, 16).ok()?,
-        None => 0,
-    };
-    Some((index, sub))
-}
-
-/// An EDS default resolved for `node` into a typed value (`None` if it does not parse).
-pub fn eds_value(ty: DataType, s: &str, node: u8) -> Option<Value> {
-    let int = |s: &str| -> Option<i128> {
-        let s = s.trim();
-        let (rel, s) = match s.strip_prefix("$NODEID+") {
-            Some(r) => (i128::from(node), r),
-            None => (0, s),
-        };
-        let v = if let Some(h) = s.strip_prefix("0x").or_else(|| s.strip_prefix("0X")) {
-            i128::from_str_radix(h, 16).ok()?
-        } else {
-            s.parse().ok()?
-        };
-        Some(v + rel)
-    };
-    Some(match ty {
-        DataType::Boolean => Value::Boolean(int(s)? != 0),
-        DataType::Integer8 => Value::Integer8(int(s)?.try_into().ok()?),
-        DataType::Integer16 => Value::Integer16(int(s)?.try_into().ok()?),
-        DataType::Integer32 => Value::Integer32(int(s)?.try_into().ok()?),
-        DataType::Integer64 => Value::Integer64(int(s)?.try_into().ok()?),
-        DataType::Unsigned8 => Value::Unsigned8(int(s)?.try_into().ok()?),
-        DataType::Unsigned16 => Value::Unsigned16(int(s)?.try_into().ok()?),
-        DataType::Unsigned32 => Value::Unsigned32(int(s)?.try_into().ok()?),
-        DataType::Unsigned64 => Value::Unsigned64(int(s)?.try_into().ok()?),
-        DataType::Real32 => Value::Real32(s.trim().parse().ok()?),
-        DataType::Real64 => Value::Real64(s.trim().parse().ok()?),
-        DataType::VisibleString => Value::VisibleString(s.to_string()),
-        DataType::OctetString | DataType::Domain => return None,
-    })
-}
-
 /// Compares an EDS with a dictionary entry for entry (index, sub, type, access, default with
-/// `$NODEID` resolved for `node`); returns every difference.
+/// `$NODEID` resolved for `node`); returns every difference. The text is read by
+/// [`crate::canopen::eds::parse`], the reader every other EDS goes through, so the generated
+/// file is held to the same rules as a third-party one.
 pub fn compare(eds: &str, od: &ObjectDictionary, node: u8) -> Result<Vec<String>, String> {
-    let parsed = parse_eds(eds)?;
+    let parsed = crate::canopen::eds::parse(eds, "generated EDS").map_err(|e| e.to_string())?;
     let mut diffs = Vec::new();
     let mut seen = 0usize;
     for i in od.indices() {
@@ -295,7 +173,7 @@ pub fn compare(eds: &str, od: &ObjectDictionary, node: u8) -> Result<Vec<String>
         for s in obj.sub_indices() {
             let Some(e) = obj.entry(s) else { continue };
             seen += 1;
-            let Some(x) = parsed.get(&(i, s)) else {
+            let Some(x) = parsed.var(i, s) else {
                 diffs.push(format!("0x{i:04X}:{s} missing from the EDS"));
                 continue;
             };
@@ -306,9 +184,15 @@ pub fn compare(eds: &str, od: &ObjectDictionary, node: u8) -> Result<Vec<String>
                     e.data_type().code()
                 ));
             }
-            if x.access != access_str(e.access) {
+            let access = match e.access {
+                Access::Ro => AccessType::Ro,
+                Access::Wo => AccessType::Wo,
+                Access::Rw => AccessType::Rw,
+                Access::Const => AccessType::Const,
+            };
+            if x.access != access {
                 diffs.push(format!(
-                    "0x{i:04X}:{s} AccessType {} in the EDS, {} in the OD",
+                    "0x{i:04X}:{s} AccessType {:?} in the EDS, {} in the OD",
                     x.access,
                     access_str(e.access)
                 ));
@@ -316,19 +200,21 @@ pub fn compare(eds: &str, od: &ObjectDictionary, node: u8) -> Result<Vec<String>
             if x.pdo_mapping != e.pdo_mappable {
                 diffs.push(format!("0x{i:04X}:{s} PDOMapping differs"));
             }
-            if eds_value(e.data_type(), &x.default, node).as_ref() != Some(&e.default) {
+            if x.default_value(node).as_ref() != Ok(&e.default) {
                 diffs.push(format!(
-                    "0x{i:04X}:{s} DefaultValue '{}' in the EDS, {:?} in the OD",
+                    "0x{i:04X}:{s} DefaultValue {:?} in the EDS, {:?} in the OD",
                     x.default, e.default
                 ));
             }
         }
     }
-    if parsed.len() != seen {
-        diffs.push(format!(
-            "the EDS has {} entries, the OD {seen}",
-            parsed.len()
-        ));
+    let entries: usize = parsed
+        .objects
+        .values()
+        .map(|o| usize::from(o.var.is_some()) + o.subs.len())
+        .sum();
+    if entries != seen {
+        diffs.push(format!("the EDS has {entries} entries, the OD {seen}"));
     }
     Ok(diffs)
 }

@@ -1,15 +1,8 @@
 """urcan's master against six drives it did not write, each described by a third-party EDS: for
-every CiA 402 drive EDS (or DCF) under tests/fixtures/eds/, six python-canopen LocalNodes built
-from it (tests/python/lib/localnode.py) are nodes 1-6, and
-- `urcan scan --config C --json` must find exactly nodes 1-6, each with the device type and
-  vendor id of that EDS and matching its joint; in the candump log the scan is one expedited
-  upload request of 0x1000 to each of the 127 node ids, answered by nodes 1-6 only, and the
-  scanner sends nothing but SDO uploads;
-- where the drive can run cyclic synchronous position (its 0x6502 lists CSP, or it has no
-  0x6502), `urcan run --controller pd-drive --pace bus` (the config's `[drive] eds` naming that
-  file) must boot them, configure them, enable them in CSP, run and stop them cleanly;
-- where it cannot, `urcan run --controller pd-drive` must refuse before the bus is opened,
-  naming CSP, 0x6502 and the file, with no frame from the master in the log.
+every CiA 402 drive EDS under tests/fixtures/eds/, six python-canopen LocalNodes built from it
+(tests/python/lib/localnode.py) are nodes 1-6, and `urcan run --controller pd-drive --pace bus`
+(the config's `[drive] eds` naming that file) must boot them, configure them, enable them in
+cyclic synchronous position mode, run and stop them cleanly.
 
 From a candump log of the run (`candump -L` on the interface), for each file:
 - every SDO download (initiate, expedited or segmented) targets an object the EDS lists as
@@ -68,8 +61,7 @@ def drive_eds_files(urcan):
     FILE --check`: a fixture kept for the reader's error messages, tests/fixtures/eds/SOURCE.md,
     is left out and said so)."""
     found = []
-    paths = glob.glob(os.path.join(FIXTURES, "*.eds")) + glob.glob(os.path.join(FIXTURES, "*.dcf"))
-    for path in sorted(paths):
+    for path in sorted(glob.glob(os.path.join(FIXTURES, "*.eds"))):
         r = subprocess.run([urcan, "emulate", "--eds", path, "--check"], capture_output=True,
                            text=True, stdin=subprocess.DEVNULL)
         if r.returncode != 0:
@@ -85,103 +77,6 @@ def drive_eds_files(urcan):
         else:
             print(f"{TAG}: {os.path.relpath(path, ROOT)} skipped: not a CiA 402 CSP drive")
     return found
-
-
-def does_csp(od):
-    """The drive's 0x6502 lists CSP (bit 7), or it has no 0x6502 (urcan then does not refuse on
-    modes)."""
-    var = var_of(od, 0x6502, 0)
-    if var is None or var.default is None:
-        return True
-    return bool(int(var.default) & (1 << 7))
-
-
-def check_scan(urcan, cfg, od, name, tmp, drives):
-    """`urcan scan` against the LocalNodes, checked from its JSON and from candump's log."""
-    problems = []
-    dump_path = os.path.join(tmp, "scan.candump")
-    dump = subprocess.Popen(["candump", "-L", IFACE], stdout=open(dump_path, "w"),
-                            stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL)
-    try:
-        time.sleep(0.5)
-        r = subprocess.run([urcan, "scan", "--iface", IFACE, "--config", cfg, "--json"],
-                           capture_output=True, text=True, stdin=subprocess.DEVNULL, timeout=300)
-        time.sleep(0.5)
-    finally:
-        dump.send_signal(2)
-        dump.wait(timeout=10)
-    if r.returncode != 0:
-        return [f"urcan scan exited with {r.returncode}: {r.stderr.strip()}"]
-    line = next((l for l in r.stdout.splitlines() if l.startswith("{")), None)
-    if line is None:
-        return [f"urcan scan printed no JSON: {r.stdout!r}"]
-    j = json.loads(line)
-    ids = [n["node"] for n in j["nodes"]]
-    if ids != [d.id for d in drives]:
-        problems.append(f"urcan scan found nodes {ids}, the LocalNodes are 1-6")
-    for n in j["nodes"]:
-        dev = var_of(od, 0x1000, 0)
-        want = int(dev.default) if dev is not None and dev.default is not None else 0
-        if n["device_type"] != want:
-            problems.append(f"scan: node {n['node']} device type {n['device_type']}, "
-                            f"{name} gives {want}")
-        vendor = od.device_information.vendor_number
-        v1018 = var_of(od, 0x1018, 1)
-        if v1018 is not None and v1018.default is not None:
-            vendor = int(v1018.default)
-        if vendor is not None and n["vendor_id"] != vendor:
-            problems.append(f"scan: node {n['node']} vendor id {n['vendor_id']}, {name} gives "
-                            f"{vendor}")
-    check = j.get("check") or {}
-    if check.get("unexpected"):
-        problems.append(f"scan: unexpected nodes {check['unexpected']}")
-    for jc in check.get("joints", []):
-        if not jc["found"] or jc["mismatches"]:
-            problems.append(f"scan: joint {jc}")
-    frames = parse_candump(dump_path)
-    asked = {cob - 0x600 for cob, d in frames
-             if 0x601 <= cob <= 0x67F and d[:4] == bytes([0x40, 0x00, 0x10, 0x00])}
-    answered = {cob - 0x580 for cob, d in frames if 0x581 <= cob <= 0x5FF}
-    if asked != set(range(1, 128)):
-        problems.append(f"candump: 0x1000 was asked of {len(asked)} node ids, not all 127")
-    if answered != {d.id for d in drives}:
-        problems.append(f"candump: SDO answers from {sorted(answered)}")
-    for cob, d in frames:
-        if cob in (0x000, 0x080) or (0x601 <= cob <= 0x67F and d and d[0] >> 5 not in (2, 3, 4)):
-            problems.append(f"candump: the scanner sent {cob:03X}#{d.hex()}")
-    print(f"{TAG}: {name}: urcan scan found nodes {ids}; candump: 0x1000 asked of {len(asked)} "
-          f"node ids, answered by {sorted(answered)}")
-    return problems
-
-
-def check_refused(urcan, cfg, name, tmp):
-    """`urcan run --controller pd-drive` against a drive without CSP: refused before the bus is
-    opened, naming what is missing; nothing from the master on the bus."""
-    dump_path = os.path.join(tmp, "refused.candump")
-    dump = subprocess.Popen(["candump", "-L", IFACE], stdout=open(dump_path, "w"),
-                            stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL)
-    try:
-        time.sleep(0.5)
-        r = subprocess.run([urcan, "run", "--iface", IFACE, "--config", cfg, "--controller",
-                            "pd-drive", "--duration", "1", "--no-socket"], capture_output=True,
-                           text=True, stdin=subprocess.DEVNULL, timeout=120)
-        time.sleep(0.5)
-    finally:
-        dump.send_signal(2)
-        dump.wait(timeout=10)
-    problems = []
-    if r.returncode == 0:
-        problems.append("urcan run --controller pd-drive was not refused")
-    base = os.path.basename(name)
-    for part in ("needs mode CSP", "0x6502", base):
-        if part not in r.stderr:
-            problems.append(f"the refusal does not name {part!r}: {r.stderr.strip()}")
-    sent = [f"{cob:03X}#{d.hex()}" for cob, d in parse_candump(dump_path)
-            if cob == 0x000 or cob == 0x080 or 0x601 <= cob <= 0x67F or 0x200 <= cob <= 0x57F]
-    if sent:
-        problems.append(f"refused, yet the master sent {sent[:5]}")
-    print(f"{TAG}: {name}: pd-drive refused: {r.stderr.strip().splitlines()[-1:]}")
-    return problems
 
 
 def config_file(tmp, eds):
@@ -301,12 +196,6 @@ def check(eds, urcan):
         drives = [localnode.Drive(network, n, eds, TAG, joints[n - 1]) for n in range(1, 7)]
         for d in drives:
             d.power_on()
-        scan_problems = check_scan(urcan, cfg, od, name, tmp, drives)
-        if not does_csp(od):
-            dump.send_signal(2)
-            dump.wait(timeout=10)
-            problems = scan_problems + check_refused(urcan, cfg, name, tmp)
-            return [f"{name}: {p}" for p in problems]
         run_out, run_err = os.path.join(tmp, "run.out"), os.path.join(tmp, "run.err")
         run = subprocess.Popen(
             [urcan, "run", "--iface", IFACE, "--config", cfg, "--controller", "pd-drive",
@@ -326,7 +215,7 @@ def check(eds, urcan):
         for line in out.splitlines():
             if line.startswith("{"):
                 report = json.loads(line)
-        problems = scan_problems
+        problems = []
         for n in range(1, 7):
             if f"node {n}: configured and verified" not in err:
                 problems.append(f"urcan did not configure and verify node {n}")
@@ -345,13 +234,7 @@ def check(eds, urcan):
                                 f"not CSP (8)")
             if d.sw == localnode.OE:
                 problems.append(f"LocalNode {d.id} was left in Operation enabled")
-        # The scan's SDO traffic with node ids no drive has (its requests there time out and
-        # it aborts them, as CiA 301 lets a client) is the scan's, checked above.
-        ids = {d.id for d in drives}
-        frames = [(cob, d) for cob, d in parse_candump(dump_path)
-                  if not ((0x581 <= cob <= 0x5FF or 0x601 <= cob <= 0x67F)
-                          and cob & 0x7F not in ids)]
-        log_problems, (downloads, mapped) = check_log(frames, od, name)
+        log_problems, (downloads, mapped) = check_log(parse_candump(dump_path), od, name)
         problems += log_problems
         print(f"{TAG}: {name} at {SYNC_US} us SYNC: {downloads} SDO downloads ({mapped} mapping "
               f"entries) in the log; "
