@@ -423,6 +423,10 @@ enum Command {
         /// --sensor-fault`: NODE@SECONDS:KIND, KIND `frozen`, `flipped`, `offset=NM`, `noisy=NM`.
         #[arg(long, allow_hyphen_values = true)]
         sensor_fault: Vec<urcan::emulator::fault::SensorFault>,
+        /// The supervisor only observes: its first trip is logged (an event), never acted on,
+        /// so the run shows what the arm does unsupervised (whether a fault was a true one).
+        #[arg(long)]
+        observe_supervision: bool,
         #[command(flatten)]
         plant_args: commands::sim::PlantArgs,
     },
@@ -697,6 +701,7 @@ fn run(cli: Cli) -> Result<(), CommandError> {
             plant,
             script: Some(script),
             sensor_fault: _,
+            observe_supervision: _,
             plant_args: _,
         } => {
             let cfg = Config::from_model_arg(&config)?;
@@ -714,6 +719,7 @@ fn run(cli: Cli) -> Result<(), CommandError> {
             plant,
             script: None,
             sensor_fault,
+            observe_supervision,
             plant_args,
         } => {
             let cfg = Config::from_model_arg(&config)?;
@@ -728,6 +734,7 @@ fn run(cli: Cli) -> Result<(), CommandError> {
                 }
             }
             o.faults.sensor_fault = sensor_fault;
+            o.observe_supervision = observe_supervision;
             o.duration_s = duration;
             o.solver = plant;
             o.plant = plant_args.settings()?;

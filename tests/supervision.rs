@@ -125,9 +125,16 @@ fn a_lying_torque_sensor_faults_naming_its_joint() {
     ] {
         let r = sensor_run(kind, at_us, push);
         let (node, check, value, limit, _) = supervision(&r);
-        assert_eq!(
-            (node, check),
-            (2, Check::TorqueSensor),
+        // A flipped sensor turns `sp`'s joint-torque loop in the drive into positive feedback:
+        // the joint's torque swings past the sensor's range before the residual passes the
+        // bound (measured: the sensor at its range end in 526 of the 1051 cycles after the flip,
+        // the link within 0.02 mrad of its reference), and the fault says so.
+        let expected: &[Check] = match kind {
+            SensorFaultKind::Flipped => &[Check::TorqueSensorSaturated],
+            _ => &[Check::TorqueSensor],
+        };
+        assert!(
+            node == 2 && expected.contains(&check),
             "{kind}: {:?}",
             r.fault
         );

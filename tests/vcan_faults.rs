@@ -123,8 +123,23 @@ fn wired(
     run_args: &[&str],
     during: impl FnOnce(&mut Proc),
 ) -> Wired {
+    wired_with(test, filter, bus_extra, |t| t, emu_args, run_args, during)
+}
+
+/// [`wired`] with the configuration's text changed by `edit` (both processes read it).
+fn wired_with(
+    test: &str,
+    filter: &str,
+    bus_extra: &str,
+    edit: impl FnOnce(String) -> String,
+    emu_args: &[&str],
+    run_args: &[&str],
+    during: impl FnOnce(&mut Proc),
+) -> Wired {
     let dir = workdir(test);
     let cfg = config(&dir, bus_extra);
+    let text = std::fs::read_to_string(&cfg).expect("config");
+    std::fs::write(&cfg, edit(text)).expect("write config");
     let limits = limits(&cfg);
     let mut dump = candump_filtered(&dir, filter);
     let (emu, mut run) = running_pair(&dir, &cfg, emu_args, run_args, 120);
@@ -165,10 +180,15 @@ impl Wired {
 /// The bridge's quick stop on the wire: after frame `from` of the log, an RPDO1 with
 /// controlword "quick stop" (0x0002) to every node.
 fn quick_stop_seen_after(log: &[Logged], from: usize) -> bool {
+    quick_stop_on(log, from, 0x200)
+}
+
+/// The same on the RPDOs at `base` + node (0x300: RPDO2, the CSP targets).
+fn quick_stop_on(log: &[Logged], from: usize, base: u16) -> bool {
     (1..=6u16).all(|n| {
         log[from..]
             .iter()
-            .any(|f| f.id == 0x200 + n && f.data.starts_with(&[0x02, 0x00]))
+            .any(|f| f.id == base + n && f.data.starts_with(&[0x02, 0x00]))
     })
 }
 
@@ -369,7 +389,14 @@ fn flipped_torque_sensor_on_the_wire_faults_naming_the_joint() {
         w.run.logs()
     );
     assert_eq!(w.r["fault_detail"]["kind"], "supervision", "{}", w.r);
-    assert_eq!(w.r["fault_detail"]["check"], "torque_sensor", "{}", w.r);
+    // A flipped sensor may swing `sp`'s drive torque loop past the sensor's range first
+    // (tests/supervision.rs `a_lying_torque_sensor_faults_naming_its_joint`).
+    let check = w.r["fault_detail"]["check"].as_str().unwrap_or_default();
+    assert!(
+        check == "torque_sensor" || check == "torque_sensor_saturated",
+        "{}",
+        w.r
+    );
     assert!(
         quick_stop_seen_after(&w.log, 0),
         "no quick stop to every node on the wire"
@@ -663,5 +690,223 @@ fn random_frames_on_every_cob_id_leave_the_arm_safe() {
         _ => panic!("phase {}: {}\n{}", w.r["phase"], w.r, w.run.logs()),
     }
     assert!(w.emu.running(), "the emulator died\n{}", w.emu.logs());
+    stop_emulator(&mut w.emu);
+}
+
+/// A torque-sensor fault on the wire that the plausibility check must call: the run and its
+/// checks common to the offset and frozen sensors (node 2, `sp`, bus-paced as above).
+fn lying_sensor_on_the_wire(test: &str, emu: &[&str], run: &[&str]) {
+    let mut w = wired(
+        test,
+        "",
+        "heartbeat_timeout_factor = 20.0\n",
+        emu,
+        run,
+        |_| {},
+    );
+    let f = w.fault();
+    assert!(
+        f.starts_with("node 2: torque sensor implausible"),
+        "fault {f:?}\n{}",
+        w.run.logs()
+    );
+    assert_eq!(w.r["fault_detail"]["check"], "torque_sensor", "{}", w.r);
+    assert!(
+        quick_stop_seen_after(&w.log, 0),
+        "no quick stop to every node on the wire"
+    );
+    let c = check_rpdos(&w.log, &w.limits, &[]);
+    eprintln!(
+        "{test}: {f}; {} RPDO1s checked, max {:.1} % of the limit",
+        c.rpdos,
+        100.0 * c.max_ratio
+    );
+    c.assert_within_limits();
+    stop_emulator(&mut w.emu);
+}
+
+/// A torque sensor that reads 40 N·m too much from 6 s on (`--sensor-fault 2@6:offset=40`):
+/// the plausibility check faults naming node 2, every drive is quick-stopped.
+#[test]
+#[ignore = "needs vcan: run by scripts/vcan-tests.sh"]
+fn offset_torque_sensor_on_the_wire_faults_naming_the_joint() {
+    lying_sensor_on_the_wire(
+        "sensor-offset",
+        &["--sensor-fault", "2@6:offset=40", "--clock", "sync"],
+        &["--controller", "sp", "--duration", "30", "--pace", "bus"],
+    );
+}
+
+/// A torque sensor frozen from power-on: it keeps reading the torque its brake held at the
+/// start pose. The arm powers on with the shoulder 0.6 rad off the path's start, so the move
+/// to the start changes the shoulder's gravity torque while the sensor still reads the old
+/// one; the plausibility check faults naming node 2.
+#[test]
+#[ignore = "needs vcan: run by scripts/vcan-tests.sh"]
+fn frozen_torque_sensor_on_the_wire_faults_naming_the_joint() {
+    let q = urcan::control::trajectory::COMFORTABLE_POSE;
+    let pose = format!(
+        "{},{},{},{},{},{}",
+        q[0],
+        q[1] + 0.6,
+        q[2],
+        q[3],
+        q[4],
+        q[5]
+    );
+    lying_sensor_on_the_wire(
+        "sensor-frozen",
+        &[
+            "--sensor-fault",
+            "2@0.01:frozen",
+            "--pose",
+            &pose,
+            "--clock",
+            "sync",
+        ],
+        &[
+            "--controller",
+            "sp",
+            "--trajectory",
+            "circle",
+            "--duration",
+            "30",
+            "--pace",
+            "bus",
+        ],
+    );
+}
+
+/// A joint driven over its speed limit: joint 6's limit lowered to 0.3 + 0.01 rad/s, and a
+/// 5 N·m push on its link for 0.2 s from 6 s (`urcan emulate --push 6@6..6.2:5`, a collision
+/// the 28 N·m wrist cannot hold at once). The bridge's filtered speed check faults naming
+/// node 6 and quick-stops every drive.
+#[test]
+#[ignore = "needs vcan: run by scripts/vcan-tests.sh"]
+fn a_joint_over_its_speed_limit_on_the_wire_faults_naming_it() {
+    let mut w = wired_with(
+        "speed-limit",
+        "",
+        "heartbeat_timeout_factor = 20.0\n",
+        |text| {
+            // The sixth joint's velocity_limit, and the tolerance over it.
+            let mut seen = 0;
+            let mut out: String = text
+                .lines()
+                .map(|l| {
+                    if l.starts_with("velocity_limit = ") {
+                        seen += 1;
+                        if seen == 6 {
+                            return "velocity_limit = 0.3".to_string();
+                        }
+                    }
+                    l.to_string()
+                })
+                .collect::<Vec<_>>()
+                .join("\n");
+            assert_eq!(seen, 6, "six joints with a velocity_limit");
+            assert!(
+                !out.contains("\n[safety]"),
+                "the base config has a [safety] table"
+            );
+            out.push_str("\n[safety]\nspeed_tolerance_rad_s = 0.01\n");
+            out
+        },
+        &["--push", "6@6..6.2:5", "--clock", "sync"],
+        &["--controller", "sp", "--duration", "30", "--pace", "bus"],
+        |_| {},
+    );
+    let f = w.fault();
+    assert!(
+        f.starts_with("node 6: joint speed over the limit"),
+        "fault {f:?}\n{}",
+        w.run.logs()
+    );
+    assert_eq!(w.r["fault_detail"]["check"], "speed_limit", "{}", w.r);
+    assert!(
+        quick_stop_seen_after(&w.log, 0),
+        "no quick stop to every node on the wire"
+    );
+    let c = check_rpdos(&w.log, &w.limits, &[]);
+    eprintln!(
+        "speed limit: {f}; {} RPDO1s checked, max {:.1} % of the limit",
+        c.rpdos,
+        100.0 * c.max_ratio
+    );
+    c.assert_within_limits();
+    stop_emulator(&mut w.emu);
+}
+
+/// A CSP target beyond the drive's software position limits: `pd-drive` holds the arm, then
+/// at 6 s `cansend` (a commissioning tool) writes node 1's 0x607D:02 to 0.05 rad below the held
+/// joint 1 (an expedited SDO download). The drive clamps the bridge's next target to it and
+/// reports so (statusword bit 11, internal limit active, in its TPDO2); the bridge faults naming
+/// node 1 and quick-stops every drive on their CSP RPDOs. The bus shows the write, its answer,
+/// the statusword and the quick stop, in that order.
+#[test]
+#[ignore = "needs vcan: run by scripts/vcan-tests.sh"]
+fn a_csp_target_beyond_0x607d_is_clamped_by_the_drive_and_faults_naming_it() {
+    let ifname = iface();
+    let cfg = urcan::config::Config::load(&base_config()).expect("config");
+    let q = urcan::control::trajectory::COMFORTABLE_POSE;
+    let counts = urcan::units::DriveScaling::of_joint(&cfg.joints[0]).theta_to_counts(q[0] - 0.05);
+    let sdo = format!("601#237D6002{}", hex(&counts.to_le_bytes()));
+    let mut w = wired(
+        "csp-0x607d",
+        "",
+        "heartbeat_timeout_factor = 20.0\n",
+        &["--clock", "sync"],
+        &[
+            "--controller",
+            "pd-drive",
+            "--duration",
+            "30",
+            "--pace",
+            "bus",
+        ],
+        |run| {
+            sleep(Duration::from_secs(6));
+            assert!(run.running(), "the bridge ended early\n{}", run.logs());
+            let o = std::process::Command::new("cansend")
+                .args([&ifname, &sdo])
+                .output()
+                .expect("cansend");
+            assert!(o.status.success(), "cansend {sdo}: {o:?}");
+        },
+    );
+    let f = w.fault();
+    assert!(
+        f.starts_with("node 1: the drive limited the commanded target"),
+        "fault {f:?}\n{}",
+        w.run.logs()
+    );
+    assert_eq!(w.r["fault_detail"]["kind"], "drive_limited", "{}", w.r);
+    let write = w
+        .log
+        .iter()
+        .position(|l| l.id == 0x601 && l.data.starts_with(&[0x23, 0x7D, 0x60, 0x02]))
+        .unwrap_or_else(|| panic!("no SDO write of 0x607D:02 on the wire"));
+    let answer = w.log[write..]
+        .iter()
+        .position(|l| l.id == 0x581 && l.data.starts_with(&[0x60, 0x7D, 0x60, 0x02]))
+        .map(|i| i + write)
+        .unwrap_or_else(|| panic!("no SDO answer of node 1 to the write"));
+    let limited = w.log[answer..]
+        .iter()
+        .position(|l| {
+            l.id == 0x281
+                && l.data.len() >= 2
+                && u16::from_le_bytes([l.data[0], l.data[1]]) & (1 << 11) != 0
+        })
+        .map(|i| i + answer)
+        .unwrap_or_else(|| panic!("no statusword of node 1 with bit 11 after the write"));
+    assert!(
+        quick_stop_on(&w.log, limited, 0x300),
+        "no quick stop to every node on the CSP RPDOs after the clamp"
+    );
+    eprintln!(
+        "0x607D on the wire: {f}; write at frame {write}, answer {answer}, statusword {:02X?}",
+        w.log[limited].data
+    );
     stop_emulator(&mut w.emu);
 }

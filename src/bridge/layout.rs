@@ -29,6 +29,17 @@ impl Field {
         }
     }
 
+    /// Whether a signed value read from this field is the end of its range (an INTEGER16
+    /// sensor's −32768 or 32767): a sensor there is saturated, what it measures lies beyond.
+    pub fn at_range_end(self, raw: i32) -> bool {
+        let (lo, hi) = match self.bits {
+            8 => (i32::from(i8::MIN), i32::from(i8::MAX)),
+            16 => (i32::from(i16::MIN), i32::from(i16::MAX)),
+            _ => (i32::MIN, i32::MAX),
+        };
+        raw <= lo || raw >= hi
+    }
+
     fn read_unsigned(self, d: &[u8]) -> u32 {
         let o = usize::from(self.offset);
         match self.bits {

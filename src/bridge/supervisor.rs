@@ -8,7 +8,8 @@
 //!   `following_error_window_rad` for `following_error_time_ms` (UR's "position deviates from
 //!   path");
 //! - **position limits** [SLP]: every commanded target (the reference in CST, the position
-//!   target in CSP) and the measured link angle within the joint's `position_limits`;
+//!   target in CSP, a motor angle allowed the spring's deflection at the torque limit beyond)
+//!   and the measured link angle within the joint's `position_limits`;
 //! - **speed limits** [SLS]: the estimated |q̇|, low-passed at `speed_filter_hz`, over
 //!   `velocity_limit + speed_tolerance_rad_s` for `speed_time_ms`;
 //! - **torque-sensor plausibility** (as DLR's and Franka's joint-torque arms check theirs): a
@@ -16,7 +17,10 @@
 //!   read from the motor side alone; its residual beyond `torque_sensor_bound_fraction` of the
 //!   torque limit for `torque_sensor_time_ms` faults. Only for joints with a sensor and
 //!   controllers that feed it back, and only while the drives are enabled (a braked rotor
-//!   takes a torque the model does not know);
+//!   takes a torque the model does not know). A sensor that read the end of its range before
+//!   the residual passed the bound is reported as saturated too: the joint's torque was beyond
+//!   what it measures (an arm oscillating harder than the sensor's range, or a lying sensor
+//!   that turned a torque loop unstable), which the residual then shows;
 //! - **standstill** [SOS] while holding: the link within `standstill_window_rad` of where the
 //!   hold began.
 //!
@@ -43,6 +47,9 @@ pub enum Check {
     SpeedLimit,
     /// The torque sensor disagrees with the motor side too long.
     TorqueSensor,
+    /// The same, with the sensor at the end of its range: the joint's torque exceeds what the
+    /// sensor measures.
+    TorqueSensorSaturated,
     /// The held link moved beyond the standstill window too long.
     Standstill,
 }
@@ -56,6 +63,10 @@ impl Check {
             Check::TargetLimit => "commanded target outside the position limits",
             Check::SpeedLimit => "joint speed over the limit",
             Check::TorqueSensor => "torque sensor implausible (sensor minus motor side)",
+            Check::TorqueSensorSaturated => {
+                "torque sensor implausible and saturated, it read the end of its range before \
+                 (the joint's torque beyond what it measures) (sensor minus motor side)"
+            }
             Check::Standstill => "standstill lost (link moved while held)",
         }
     }
@@ -64,7 +75,7 @@ impl Check {
     pub fn unit(self) -> &'static str {
         match self {
             Check::SpeedLimit => "rad/s",
-            Check::TorqueSensor => "N·m",
+            Check::TorqueSensor | Check::TorqueSensorSaturated => "N·m",
             _ => "rad",
         }
     }
@@ -77,7 +88,7 @@ impl Check {
             Check::SpeedLimit => {
                 "joints[].velocity_limit + safety.speed_tolerance_rad_s / speed_time_ms"
             }
-            Check::TorqueSensor => {
+            Check::TorqueSensor | Check::TorqueSensorSaturated => {
                 "safety.torque_sensor_bound_fraction × joints[].torque_limit / torque_sensor_time_ms"
             }
             Check::Standstill => "safety.standstill_window_rad / standstill_time_ms",
@@ -144,6 +155,9 @@ pub struct Inputs<'a> {
     pub q_ref: &'a [f64; 6],
     /// The angles commanded this cycle, rad: the reference in CST, the position target in CSP.
     pub targets: &'a [f64; 6],
+    /// The targets are motor angles (CSP's θ = q + τ/K): a link held at its limit against
+    /// gravity has its motor up to the torque limit's deflection beyond it, which is no fault.
+    pub motor_targets: bool,
     /// Joints whose torque sensor is supervised (it exists and the controller feeds it back).
     pub torque_sensor: [bool; 6],
 }
@@ -152,6 +166,8 @@ pub struct Inputs<'a> {
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct JointLimits {
     position: [f64; 2],
+    /// The spring's deflection at the torque limit, rad.
+    deflection: f64,
     speed: f64,
     torque_bound: f64,
     gear: f64,
@@ -212,6 +228,10 @@ pub struct Supervisor {
     speed: [Since; 6],
     speed_f: [f64; 6],
     ts: [Since; 6],
+    /// When each joint's torque sensor last read the end of its range, µs.
+    ts_saturated_at: [Option<u64>; 6],
+    /// Whether it had when the residual last passed the bound.
+    ts_saturated_first: [bool; 6],
     obs: [Observer; 6],
     hold_at: Option<[f64; 6]>,
     ss: [Since; 6],
@@ -230,6 +250,7 @@ impl Supervisor {
             .iter()
             .map(|j| JointLimits {
                 position: j.position_limits,
+                deflection: j.torque_limit / j.stiffness,
                 speed: j.velocity_limit + s.speed_tolerance_rad_s,
                 torque_bound: s.torque_sensor_bound_fraction * j.torque_limit,
                 gear: j.gear_ratio,
@@ -257,6 +278,8 @@ impl Supervisor {
             speed: Default::default(),
             speed_f: [0.0; 6],
             ts: Default::default(),
+            ts_saturated_at: [None; 6],
+            ts_saturated_first: [false; 6],
             obs: Default::default(),
             hold_at: None,
             ss: Default::default(),
@@ -277,6 +300,8 @@ impl Supervisor {
         self.speed = Default::default();
         self.speed_f = [0.0; 6];
         self.ts = Default::default();
+        self.ts_saturated_at = [None; 6];
+        self.ts_saturated_first = [false; 6];
         self.obs = Default::default();
         self.hold_at = None;
         self.ss = Default::default();
@@ -295,6 +320,8 @@ impl Supervisor {
             self.speed = Default::default();
             self.speed_f = [0.0; 6];
             self.ts = Default::default();
+            self.ts_saturated_at = [None; 6];
+            self.ts_saturated_first = [false; 6];
             self.obs = Default::default();
             self.ss = Default::default();
             self.hold_at = None;
@@ -322,11 +349,13 @@ impl Supervisor {
                 for j in 0..n {
                     let l = self.joints[j];
                     // Position limits: the measured link angle and the commanded target.
-                    for (check, v) in [
-                        (Check::PositionLimit, link_q[j]),
-                        (Check::TargetLimit, inp.targets[j]),
+                    let d = if inp.motor_targets { l.deflection } else { 0.0 };
+                    let [lo, hi] = l.position;
+                    for (check, v, range) in [
+                        (Check::PositionLimit, link_q[j], l.position),
+                        (Check::TargetLimit, inp.targets[j], [lo - d, hi + d]),
                     ] {
-                        if let Some(limit) = outside(v, l.position) {
+                        if let Some(limit) = outside(v, range) {
                             trip(Trip {
                                 check,
                                 joint: j,
@@ -378,10 +407,27 @@ impl Supervisor {
                     // again rather than call that a sensor fault.
                     if inp.torque_sensor[j] && regular {
                         let r = self.observe(j, m, dt);
+                        if m.torque_saturated[j] {
+                            self.ts_saturated_at[j] = Some(inp.at_us);
+                        }
                         if let Some(us) = self.ts[j].feed(beyond(r, l.torque_bound), inp.at_us) {
+                            if us == 0 {
+                                // The residual passes the bound now: if the sensor read its
+                                // range's end within the check's time before (the residual lags
+                                // the sensor by the observer's time constant), the clipped
+                                // reading is what the residual shows. A sensor that lies first
+                                // and saturates later (a flipped sensor turning a torque loop
+                                // unstable) is a lying sensor.
+                                self.ts_saturated_first[j] = self.ts_saturated_at[j]
+                                    .is_some_and(|t| t + self.ts_time_us >= inp.at_us);
+                            }
                             if us >= self.ts_time_us {
                                 trip(Trip {
-                                    check: Check::TorqueSensor,
+                                    check: if self.ts_saturated_first[j] {
+                                        Check::TorqueSensorSaturated
+                                    } else {
+                                        Check::TorqueSensor
+                                    },
                                     joint: j,
                                     value: r,
                                     limit: l.torque_bound,
@@ -394,6 +440,8 @@ impl Supervisor {
                         // fresh sample.
                         self.obs[j] = Observer::default();
                         self.ts[j] = Since::default();
+                        self.ts_saturated_at[j] = None;
+                        self.ts_saturated_first[j] = false;
                     }
                 }
             }
@@ -536,6 +584,7 @@ mod tests {
                 qd: &self.qd,
                 q_ref: &self.q_ref,
                 targets: &self.targets,
+                motor_targets: false,
                 torque_sensor: self.sensor,
             })
         }
@@ -647,6 +696,37 @@ mod tests {
         r.hold_torque(2, 30.0);
         r.meas.tau[2] = -30.0;
         assert!(r.until_trip(Activity::Commanding, 500).is_none());
+    }
+
+    /// A joint whose torque lies beyond the sensor's range: the sensor reads its full scale,
+    /// the motor side the true torque; the fault names the sensor saturated, not lying.
+    #[test]
+    fn a_sensor_at_the_end_of_its_range_is_named_saturated() {
+        let mut r = Run::new();
+        r.hold_torque(1, 400.0);
+        r.meas.tau[1] = 327.67;
+        r.meas.torque_saturated[1] = true;
+        let (_, t) = r.until_trip(Activity::Commanding, 500).unwrap();
+        assert_eq!((t.check, t.joint), (Check::TorqueSensorSaturated, 1));
+        assert!(t.value < -15.0, "{t:?}");
+        // The same disagreement without the range's end is a sensor that lies.
+        let mut r = Run::new();
+        r.hold_torque(1, 100.0);
+        r.meas.tau[1] = 27.67;
+        let (_, t) = r.until_trip(Activity::Commanding, 500).unwrap();
+        assert_eq!((t.check, t.joint), (Check::TorqueSensor, 1));
+        // A sensor that lies first and reads its range's end only once the residual has
+        // passed the bound (a lying sensor driving a loop unstable) is a lying sensor.
+        let mut r = Run::new();
+        r.hold_torque(1, 100.0);
+        r.meas.tau[1] = 160.0;
+        for _ in 0..8 {
+            assert_eq!(r.cycle(Activity::Commanding), Verdict::Ok);
+        }
+        assert!(r.sup.torque_residual()[1] > 15.0);
+        r.meas.torque_saturated[1] = true;
+        let (_, t) = r.until_trip(Activity::Commanding, 500).unwrap();
+        assert_eq!((t.check, t.joint), (Check::TorqueSensor, 1));
     }
 
     #[test]

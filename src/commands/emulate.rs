@@ -68,6 +68,10 @@ pub struct EmulateArgs {
     /// `flipped`, `offset=NM` or `noisy=NM` (standard deviation).
     #[arg(long, allow_hyphen_values = true)]
     pub sensor_fault: Vec<fault::SensorFault>,
+    /// Push one joint's link with an external torque for a while (a collision):
+    /// NODE@SECONDS..SECONDS:NM.
+    #[arg(long, allow_hyphen_values = true)]
+    pub push: Vec<fault::Push>,
     /// Where the arm is at power-on (rad, six comma-separated angles), at rest; `home` is
     /// [0, −1.9, 1.9, −1.57, −1.57, 0], clear of every singularity; `zero` stretches the arm
     /// out horizontally.
@@ -146,7 +150,8 @@ impl EmulateArgs {
             .chain(f.reboot.iter().map(|x| ("--reboot", x.node)))
             .chain(f.drive_fault.iter().map(|x| ("--drive-fault", x.node)))
             .chain(f.corrupt_pdo.iter().map(|x| ("--corrupt-pdo", x.node)))
-            .chain(f.sensor_fault.iter().map(|x| ("--sensor-fault", x.node)));
+            .chain(f.sensor_fault.iter().map(|x| ("--sensor-fault", x.node)))
+            .chain(f.push.iter().map(|x| ("--push", x.node)));
         for (flag, n) in named {
             if !emulated.contains(&n) {
                 return Err(CommandError::msg(format!(
@@ -216,6 +221,7 @@ impl EmulateArgs {
                 drive_fault: self.drive_fault.clone(),
                 corrupt_pdo: self.corrupt_pdo.clone(),
                 sensor_fault: self.sensor_fault.clone(),
+                push: self.push.clone(),
             },
             solver: self.plant,
             start_pose: Some(self.pose),

@@ -101,6 +101,20 @@ pub struct SensorFault {
     pub kind: SensorFaultKind,
 }
 
+/// An external torque on one joint's link from `at` until `until` (a collision, a person
+/// pushing the arm): what the bridge's supervision must notice from the motion alone.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Push {
+    /// Node id.
+    pub node: u8,
+    /// Start, on the emulator's clock (µs since it powered on).
+    pub at: Monotonic,
+    /// End.
+    pub until: Monotonic,
+    /// The torque, N·m (link side).
+    pub torque_nm: f64,
+}
+
 /// Everything to inject in one run.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct FaultPlan {
@@ -120,6 +134,8 @@ pub struct FaultPlan {
     pub corrupt_pdo: Vec<CorruptPdo>,
     /// Joint-torque sensor faults.
     pub sensor_fault: Vec<SensorFault>,
+    /// External torques on single joints.
+    pub push: Vec<Push>,
 }
 
 impl FaultPlan {
@@ -132,6 +148,7 @@ impl FaultPlan {
             && self.drive_fault.is_empty()
             && self.corrupt_pdo.is_empty()
             && self.sensor_fault.is_empty()
+            && self.push.is_empty()
     }
 }
 
@@ -298,6 +315,40 @@ impl FromStr for CorruptPdo {
     }
 }
 
+/// The largest `--push` torque accepted, N·m (above the largest joint's torque limit).
+pub const MAX_PUSH_NM: f64 = 1000.0;
+
+impl FromStr for Push {
+    type Err = String;
+    /// `NODE@T..T2:NM`.
+    fn from_str(s: &str) -> Result<Self, String> {
+        let (n, rest) = split2(s, '@', "NODE@SECONDS..SECONDS:NM")?;
+        let (t, nm) = split2(rest, ':', "NODE@SECONDS..SECONDS:NM")?;
+        let Some((a, b)) = t.split_once("..") else {
+            return Err(format!("'{s}': expected NODE@SECONDS..SECONDS:NM"));
+        };
+        let (at, until) = (seconds(a)?, seconds(b)?);
+        if until <= at {
+            return Err(format!("'{s}': the push must end after it starts"));
+        }
+        let torque_nm: f64 = nm
+            .trim()
+            .parse()
+            .map_err(|e| format!("push torque '{nm}' (N·m): {e}"))?;
+        if !(torque_nm.is_finite() && torque_nm.abs() <= MAX_PUSH_NM) {
+            return Err(format!(
+                "push torque {torque_nm} N·m is outside ±{MAX_PUSH_NM}"
+            ));
+        }
+        Ok(Self {
+            node: node(n)?,
+            at,
+            until,
+            torque_nm,
+        })
+    }
+}
+
 /// The largest sensor offset or noise accepted, N·m (the sensor reads ±327.67 N·m).
 pub const MAX_SENSOR_FAULT_NM: f64 = 1000.0;
 
@@ -402,6 +453,32 @@ mod tests {
                 at: Monotonic::from_micros(500_000)
             })
         );
+    }
+
+    #[test]
+    fn parses_pushes() {
+        assert_eq!(
+            "6@6..6.1:-30".parse::<Push>(),
+            Ok(Push {
+                node: 6,
+                at: Monotonic::from_micros(6_000_000),
+                until: Monotonic::from_micros(6_100_000),
+                torque_nm: -30.0
+            })
+        );
+        assert!("6@6:30".parse::<Push>().unwrap_err().contains("expected"));
+        assert!("6@6..5:30"
+            .parse::<Push>()
+            .unwrap_err()
+            .contains("end after"));
+        assert!("6@6..7:1e4"
+            .parse::<Push>()
+            .unwrap_err()
+            .contains("outside"));
+        assert!("6@6..7:x"
+            .parse::<Push>()
+            .unwrap_err()
+            .contains("push torque"));
     }
 
     #[test]

@@ -258,6 +258,8 @@ pub struct Emulator {
     faults_done: Vec<bool>,
     /// Per node: the sensor fault in force and, when frozen, the reading it froze at.
     sensor_faults: Vec<Option<(fault::SensorFaultKind, i16)>>,
+    /// Which of the plan's pushes are on.
+    pushes_on: Vec<bool>,
     sync_truth: Option<SyncTruth>,
     /// One node's outgoing frames before fault injection, reused (no allocation per call once
     /// it has grown).
@@ -355,6 +357,7 @@ impl Emulator {
             reboots_done: vec![false; f.reboot.len()],
             faults_done: vec![false; f.drive_fault.len()],
             sensor_faults: vec![None; n_nodes],
+            pushes_on: vec![false; f.push.len()],
             sync_truth: None,
             scratch: Vec::new(),
             opts,
@@ -753,6 +756,35 @@ impl Emulator {
             let held = self.measure(k).torque_lsb;
             self.sensor_faults[k] = Some((f.kind, held));
             self.injected(now, f.node, format!("torque sensor {}", f.kind));
+        }
+        let mut pushes_changed = false;
+        for idx in 0..self.opts.faults.push.len() {
+            let p = self.opts.faults.push[idx];
+            let Some(k) = self.find(p.node) else { continue };
+            let on = now >= p.at && now < p.until;
+            if on != self.pushes_on[idx] {
+                self.pushes_on[idx] = on;
+                pushes_changed = true;
+                let what = if on {
+                    format!("pushed with {} N·m", p.torque_nm)
+                } else {
+                    "push ends".into()
+                };
+                self.injected(now, self.nodes[k].id().get(), what);
+            }
+        }
+        if pushes_changed {
+            // The sum of the pushes in force, on each joint's link.
+            let mut tau = [0.0; 6];
+            for (p, on) in self.opts.faults.push.iter().zip(&self.pushes_on) {
+                if let (true, Some(k)) = (*on, self.find(p.node)) {
+                    let j = self.nodes[k].joint;
+                    if j < 6 {
+                        tau[j] += p.torque_nm;
+                    }
+                }
+            }
+            self.plant.set_external_torque(tau);
         }
         for done in 0..self.opts.faults.reboot.len() {
             let r = self.opts.faults.reboot[done];

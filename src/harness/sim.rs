@@ -176,6 +176,9 @@ pub struct SimReport {
     pub drive_saturated_ticks: u64,
     /// Drive ticks spent following a target, of the drive that spent most.
     pub drive_ticks: u64,
+    /// Cycles in which a joint's torque sensor read the end of its range (the joint's torque
+    /// beyond what it measures: an arm oscillating harder than the sensor's range).
+    pub torque_sensor_saturated_cycles: u64,
     /// The response to `plant.impulse`, if any.
     pub impulse: Option<super::disturb::ImpulseReport>,
     /// RMS link tracking error per joint over the same samples, rad.
@@ -538,6 +541,7 @@ pub fn simulate_on_with(
         errors,
         incomplete,
         saturated_cycles: tel.motion.saturated_cycles,
+        torque_sensor_saturated_cycles: st.torque_sensor_saturated,
         drive_saturated_ticks: emu
             .nodes()
             .iter()

@@ -25,6 +25,9 @@ pub struct Measured {
     /// estimator's link angle q = θ − τ/K is the motor angle: a motor-side estimate (N·τm)
     /// would carry friction and the rotor's acceleration into the link angle.
     pub torque_sensor: [bool; 6],
+    /// Which joints' torque sensors read the end of their range this cycle (saturated: the
+    /// joint's torque lies beyond what the sensor measures, so `tau` is not the torque).
+    pub torque_saturated: [bool; 6],
     /// Velocity actual 0x606C in link units (motor velocity / N), rad/s, where mapped.
     pub velocity: [Option<f64>; 6],
 }
@@ -64,9 +67,10 @@ pub fn measure(
             }
             (None, None) => {}
         }
-        if let (Some(raw), Some((_, scale))) = (t.joint_torque, layouts[j].joint_torque) {
+        if let (Some(raw), Some((field, scale))) = (t.joint_torque, layouts[j].joint_torque) {
             m.tau[j] = DriveScaling::raw_to_joint_torque(raw, scale);
             m.torque_sensor[j] = true;
+            m.torque_saturated[j] = field.at_range_end(raw);
         }
         m.velocity[j] = t.velocity.map(|v| s.counts_per_s_to_omega(v));
         m.fresh[j] = fresh[j];

@@ -271,6 +271,17 @@ pub enum Fault {
         /// What it said.
         reason: String,
     },
+    /// A drive in Operation enabled in CSP reported that it limited what the bridge commanded
+    /// (statusword bit 11, internal limit active: a position target clamped to its software
+    /// limits 0x607D, the target's rate to 0x607F, the motor's torque cut at its max speed
+    /// 0x6080). The bridge's own checks should have stopped first; the drive is the second line
+    /// of defence, and an arm whose drive overrides its master no longer follows the path.
+    DriveLimited {
+        /// The node.
+        node: u8,
+        /// Its statusword.
+        statusword: u16,
+    },
     /// A check of the bridge's supervisor (`[safety]`, [`crate::bridge::supervisor`]) tripped:
     /// the arm no longer follows, left its range, overspeeds, its torque sensor disagrees with
     /// the motor side, or a held joint moved.
@@ -297,6 +308,7 @@ impl Fault {
             | Fault::Emcy { node, .. }
             | Fault::TpdoMissing { node, .. }
             | Fault::LeftOperationEnabled { node, .. }
+            | Fault::DriveLimited { node, .. }
             | Fault::Supervision { node, .. } => Some(*node),
             Fault::BootTimeout { .. }
             | Fault::EnableTimeout { .. }
@@ -384,6 +396,12 @@ impl fmt::Display for Fault {
             } => write!(
                 f,
                 "node {node} left Operation enabled (statusword 0x{statusword:04X}, error code 0x{error_code:04X})"
+            ),
+            Fault::DriveLimited { node, statusword } => write!(
+                f,
+                "node {node}: the drive limited the commanded target (statusword \
+                 0x{statusword:04X}, bit 11 internal limit active: software position limits \
+                 0x607D, max profile velocity 0x607F or max motor speed 0x6080)"
             ),
             Fault::BusOff => write!(
                 f,
@@ -498,8 +516,8 @@ pub enum EventKind {
         /// The latched fault, with this node in its `also` list.
         fault: Fault,
     },
-    /// A supervision trip that only observing masters (`urcan tune`'s candidates) log instead
-    /// of faulting; the first of a run.
+    /// A supervision trip that only observing masters (`urcan tune`'s candidates, `urcan sim
+    /// --observe-supervision`) log instead of faulting; the first of a run.
     SupervisionObserved {
         /// The fault it would have been.
         fault: Fault,
@@ -763,7 +781,7 @@ impl fmt::Display for EventKind {
             EventKind::Fault { fault } => write!(f, "FAULT: {fault}; quick stop of all drives"),
             EventKind::SilentToo { fault } => write!(f, "silent too; the fault now reads: {fault}"),
             EventKind::SupervisionObserved { fault } => {
-                write!(f, "supervision observed, not acted on (tuning): {fault}")
+                write!(f, "supervision observed, not acted on: {fault}")
             }
             EventKind::FaultReset { was } => write!(f, "fault reset by operator (was: {was})"),
             EventKind::Command { command } => write!(f, "command: {command}"),

@@ -162,8 +162,10 @@ pub struct MasterOptions {
     /// time the master stops the arm by itself and ends in Stopped with the fault kept.
     pub unattended: bool,
     /// The supervisor's trips are logged (`EventKind::SupervisionObserved`, the first of a
-    /// run) instead of faulting the arm: only for `urcan tune`, whose candidates are judged by
-    /// its own bounds and whose gains and figures must not depend on the supervision.
+    /// run) instead of faulting the arm: for `urcan tune`, whose candidates are judged by its
+    /// own bounds and whose gains and figures must not depend on the supervision, and for
+    /// `urcan sim --observe-supervision`, which shows what an unsupervised arm does (whether a
+    /// trip was a true one). Never for a master driving drives on a bus.
     pub observe_supervision: bool,
 }
 
@@ -206,6 +208,9 @@ pub struct Stats {
     pub rx_lost: u64,
     /// Frames of the master's not sent because the transmit queue was full.
     pub tx_dropped: u64,
+    /// Cycles computed with a joint's torque sensor at the end of its range (saturated: the
+    /// joint's torque beyond what it measures).
+    pub torque_sensor_saturated: u64,
 }
 
 /// Where a stop in progress ends.
@@ -1186,6 +1191,19 @@ impl Master {
                         },
                     );
                 }
+                // In CSP bit 11 says the drive no longer follows the streamed target (clamped
+                // to 0x607D or 0x607F, or its torque cut at 0x6080). In CST it is the motor-speed
+                // limiter alone, which CiA 402 leaves to the drive and whose cause, an overspeed,
+                // the supervisor's speed check faults on by itself.
+                if self.phase == Phase::Running
+                    && self.setup.mode == crate::canopen::cia402::word::ModeOfOperation::CSP
+                    && st == Some(DriveState::OperationEnabled)
+                    && t.statusword
+                        & crate::canopen::cia402::word::statusword::INTERNAL_LIMIT_ACTIVE
+                        != 0
+                {
+                    self.drive_limited(now, node.get(), t.statusword);
+                }
                 if self.phase == Phase::Running && st != Some(DriveState::OperationEnabled) {
                     self.enter_fault(
                         now,
@@ -1338,6 +1356,9 @@ impl Master {
             return;
         };
         self.last_meas = meas;
+        if meas.torque_saturated.iter().any(|s| *s) {
+            self.stats.torque_sensor_saturated += 1;
+        }
         let sync_at = self.cycle_sync_at;
         let phase = self.phase;
         let t0 = *self.t0.get_or_insert(sync_at);

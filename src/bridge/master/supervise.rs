@@ -1,7 +1,8 @@
 //! The master's one call into [`crate::bridge::supervisor`] per computed cycle: what the master
 //! is doing (its phase and the stop's stage) as an [`Activity`], the commanded targets, and a
 //! trip turned into [`Fault::Supervision`] (the fault's quick stop uses the drives' ramp,
-//! 0x605A/0x6085 of the boot plan).
+//! 0x605A/0x6085 of the boot plan); and a drive that reports it limited the bridge's command
+//! (statusword bit 11) turned into [`Fault::DriveLimited`].
 
 use super::event::{EventKind, Fault};
 use super::{DriveCommand, Master, Measured, Phase};
@@ -57,6 +58,7 @@ impl Master {
             qd: &status.estimate.qd,
             q_ref: &status.reference.q,
             targets: &targets,
+            motor_targets: csp && cmd.position.is_some(),
             torque_sensor,
         });
         let Verdict::Trip(t) = verdict else {
@@ -72,6 +74,17 @@ impl Master {
             limit: t.limit,
             for_ms: t.for_ms,
         };
+        self.supervision_fault(now, node, fault);
+    }
+
+    /// A drive's statusword in Running with bit 11 (internal limit active): the drive clamped a
+    /// target or cut the torque the bridge asked for, the second line behind the supervisor.
+    pub(super) fn drive_limited(&mut self, now: Monotonic, node: u8, statusword: u16) {
+        self.supervision_fault(now, node, Fault::DriveLimited { node, statusword });
+    }
+
+    /// A supervision fault acted on, or, observing, the first of a run logged.
+    fn supervision_fault(&mut self, now: Monotonic, node: u8, fault: Fault) {
         if self.opts.observe_supervision {
             if !self.observed_trip {
                 self.observed_trip = true;
