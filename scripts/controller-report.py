@@ -123,8 +123,10 @@ print(
     "acted on), so the search, its gains and these figures do not depend on it. A run the\n"
     "supervisor stops is reported as a fault: of the cases here only `sp-central` at 250 Hz with\n"
     "the 2 kg payload trips (the torque-sensor check on node 2; its 250 Hz gains are the 500 Hz\n"
-    "ones, not valid there, and its ripple exceeds the sensor's ±327.67 N·m range), and its row\n"
-    "below is the run from before the supervision existed.\n"
+    "ones, not valid there). The stop is the right outcome: observed unsupervised\n"
+    "(`urcan sim --observe-supervision`, `scripts/supervision-sweep.py`) that loop is unstable,\n"
+    "its shoulder sensor at the end of its ±327.67 N·m range in most cycles, and the fault names\n"
+    "the sensor saturated. Its row below is the unsupervised run of before the supervision.\n"
 )
 print(
     "The last column applies the tuner's checks (no fault, torque clamped in at most 1 % of the\n"
