@@ -430,6 +430,10 @@ enum Command {
         /// Record the run as MCAP (ROS 2 messages, every CAN frame) into this .mcap file.
         #[arg(long)]
         record: Option<std::path::PathBuf>,
+        /// The supervisor only observes: its first trip is logged (an event), never acted on,
+        /// so the run shows what the arm does unsupervised (whether a fault was a true one).
+        #[arg(long)]
+        observe_supervision: bool,
         #[command(flatten)]
         plant_args: commands::sim::PlantArgs,
     },
@@ -723,6 +727,7 @@ fn run(cli: Cli) -> Result<(), CommandError> {
             script: Some(script),
             sensor_fault: _,
             record,
+            observe_supervision: _,
             plant_args: _,
         } => {
             if record.is_some() {
@@ -746,6 +751,7 @@ fn run(cli: Cli) -> Result<(), CommandError> {
             script: None,
             sensor_fault,
             record,
+            observe_supervision,
             plant_args,
         } => {
             let cfg = Config::from_model_arg(&config)?;
@@ -760,6 +766,7 @@ fn run(cli: Cli) -> Result<(), CommandError> {
                 }
             }
             o.faults.sensor_fault = sensor_fault;
+            o.observe_supervision = observe_supervision;
             o.duration_s = duration;
             o.solver = plant;
             o.plant = plant_args.settings()?;
