@@ -480,8 +480,22 @@ if diag_labels:
         "  tuner's Dτ factor, or Kτ = 3 with that factor doubled, lower `sp-drive`'s held-out RMS;\n"
         f"  {best_txt}. {margin_txt}\n"
         "  Kτ = 3 at the tuner's Dτ factor is unstable with and without noise, and Kτ = 6 (Dτ doubled)\n"
-        "  is unstable: the torque loop itself limits Kτ (hence ω_τ, hence the slow loop), noise or not.\n"
-        "  In that loop are the one-tick (250 µs) computation delay at 4 kHz and the 500 Hz first-order\n"
-        "  filter on τ̇ (0x2010:5, not settable from the config file); this report does not separate the two.\n"
+        "  is unstable, noise or not. What in the drive's loop limits Kτ is separated on the bench of\n"
+        "  the next section.\n"
         + imp_txt
     )
+
+if len(sys.argv) > 2:
+    print("\n## The torque loop's limits, separated (`urcan torque-loop`)\n")
+    print(
+        "One drive's loop on a bench (`harness::torque_rig`): joint 1's motor against its spring,\n"
+        "the plant's current lag (0.3 ms) and peak-current clamp kept, the drive's own `DriveLoop`;\n"
+        "each row changes one factor of the shipped loop (4 kHz, one tick of computation delay,\n"
+        "500 Hz first-order filter on the differenced τ, 0x2010:6 = 0). Each cell is the largest Kτ\n"
+        "up to which every Kτ is stable (a scan ×1.5, then a bisection to 0.2 %: not the scan's\n"
+        "step), with Dτ by the tuner's rule at the shipped factor f or with f searched (the smallest\n"
+        "stable f is shown). The first table holds the link (the torque loop alone, a τd step); the\n"
+        "second frees it and runs the whole of eq. 17 in the drive with the shipped `sp-drive` slow\n"
+        "gains (a 1 mrad link-target step).\n"
+    )
+    print(open(sys.argv[2]).read())

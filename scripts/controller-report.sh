@@ -172,5 +172,9 @@ fi
 wait "${pids[@]}"
 cat "$work"/k*.jsonl ${URCAN_REPORT_MERGE:-} >"$work/results.jsonl"
 [ -z "${URCAN_REPORT_KEEP:-}" ] || cp "$work/results.jsonl" "$URCAN_REPORT_KEEP"
-python3 scripts/controller-report.py "$work/results.jsonl" >docs/controllers.md
+# The torque loop alone on the drive bench (harness::torque_rig): its stable Kτ range as each
+# factor of the loop changes alone. About 30 s of CPU in a release build.
+"$URCAN" torque-loop >"$work/torque-loop.md"
+note "torque-loop bench"
+python3 scripts/controller-report.py "$work/results.jsonl" "$work/torque-loop.md" >docs/controllers.md
 note "wrote docs/controllers.md"

@@ -447,6 +447,16 @@ enum Command {
         #[command(flatten)]
         plant_args: commands::sim::PlantArgs,
     },
+    /// The stable Kτ range of one drive's joint-torque loop on a bench (link held), as the
+    /// loop's delay, τ̇ filter, rate and τ̇ source change one at a time (docs/controllers.md).
+    TorqueLoop {
+        /// Preset or config file (the joint and the shipped `sp-drive` Dτ factor).
+        #[arg(long, visible_alias = "model", default_value = "ur5")]
+        config: String,
+        /// Joint, 1..=6.
+        #[arg(long, default_value_t = 1)]
+        joint: usize,
+    },
     /// The bridge: boot, configure and drive the arm on a CAN interface until Ctrl-C/SIGTERM.
     Run {
         /// CAN interface (e.g. vcan0).
@@ -747,6 +757,10 @@ fn run(cli: Cli) -> Result<(), CommandError> {
             }
             commands::sim::run(&cfg, &o, json, plot.as_deref(), log.as_deref(), &mut out)
                 .map(|_| ())
+        }
+        Command::TorqueLoop { config, joint } => {
+            let cfg = Config::from_model_arg(&config)?;
+            commands::torque_loop::run(&cfg, joint.wrapping_sub(1), &mut out)
         }
         Command::Tune {
             config,

@@ -201,8 +201,13 @@ impl CycleController for Motion {
     fn setup(&self) -> DriveSetup {
         let mut s = DriveSetup::cst();
         s.kind = Some(self.ctl.kind());
+        // The rate is the drive's tick for every loop it runs (CSP too); the τ̇ estimate only
+        // matters to the torque loop.
+        let o = self.ctl.config().torque_loop;
+        s.loop_rate_hz = o.rate_hz;
         if let Some(l) = self.ctl.drive_torque_loop() {
             s.torque_loop = Some(std::array::from_fn(|j| (l.k_tau[j], l.d_tau[j])));
+            s.tau_dot = (o.tau_dot, o.tau_dot_hz);
         }
         if let Some(p) = self.ctl.drive_position_loop() {
             s.mode = ModeOfOperation::CSP;

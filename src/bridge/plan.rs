@@ -9,7 +9,7 @@
 use super::layout::CycleLayout;
 use super::pdo_map::{COMPOSITE_LOOP, CSP_GAINS, TORQUE_LOOP};
 use crate::canopen::cia402::word::ModeOfOperation;
-use crate::config::control::ControllerKind;
+use crate::config::control::{ControllerKind, TauDotSource};
 use crate::config::Config;
 use crate::units::DriveScaling;
 
@@ -39,6 +39,9 @@ pub struct DriveSetup {
     pub torque_loop: Option<[(f64, f64); 6]>,
     /// Drive loop rate, Hz.
     pub loop_rate_hz: u32,
+    /// The torque loop's τ̇ source (0x2010:6) and its filter cutoff or observer bandwidth,
+    /// Hz (0x2010:5), written with the loop.
+    pub tau_dot: (TauDotSource, f64),
     /// CSP position-loop gains (Kp, Kd) per joint.
     pub csp_gains: Option<[(f64, f64); 6]>,
     /// Composite (eq. 17) loop in the drive, CSP (`sp-drive`): (Kp, Kd on the link angle,
@@ -55,6 +58,7 @@ impl DriveSetup {
             mode: ModeOfOperation::CST,
             torque_loop: None,
             loop_rate_hz: 4000,
+            tau_dot: (TauDotSource::FilteredDifference, 500.0),
             csp_gains: None,
             composite: None,
             kind: None,
@@ -333,9 +337,18 @@ pub fn plan_steps(
             v.push(w(TORQUE_LOOP, 2, &(kt as f32).to_le_bytes()));
             v.push(w(TORQUE_LOOP, 3, &(dt as f32).to_le_bytes()));
             v.push(w(TORQUE_LOOP, 4, &setup.loop_rate_hz.to_le_bytes()));
+            let (source, hz) = setup.tau_dot;
+            v.push(w(TORQUE_LOOP, 5, &(hz as f32).to_le_bytes()));
+            v.push(w(TORQUE_LOOP, 6, &[source.code()]));
             v.push(w(TORQUE_LOOP, 1, &[1]));
         }
-        None => v.push(w(TORQUE_LOOP, 1, &[0])),
+        None => {
+            v.push(w(TORQUE_LOOP, 1, &[0]));
+            // Another tick than the drive's default is the tick of its other loops (CSP).
+            if setup.loop_rate_hz != DriveSetup::cst().loop_rate_hz {
+                v.push(w(TORQUE_LOOP, 4, &setup.loop_rate_hz.to_le_bytes()));
+            }
+        }
     }
     if let Some(g) = setup.csp_gains {
         let (kp, kd) = g[j];
@@ -359,6 +372,11 @@ pub fn plan_steps(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn setup_of(cfg: &Config, kind: ControllerKind) -> DriveSetup {
+        use crate::bridge::master::CycleController;
+        crate::bridge::motion::Motion::new(cfg, kind, crate::control::Program::Hold).setup()
+    }
 
     #[test]
     fn plan_follows_cia301_order_and_verifies_everything() {
@@ -455,6 +473,60 @@ mod tests {
             sub: 1,
             data: vec![0]
         }));
+    }
+
+    #[test]
+    fn the_torque_loop_options_are_written_and_read_back() {
+        // Rate, τ̇ estimate and its bandwidth travel with the loop (0x2010:4–6), from the
+        // config's [control.torque_loop] through the controller's drive setup.
+        let mut cfg = Config::preset("ur5").unwrap();
+        cfg.control.torque_loop = crate::config::control::TorqueLoopOptions {
+            rate_hz: 10000,
+            tau_dot: TauDotSource::ObserverPredicted,
+            tau_dot_hz: 800.0,
+        };
+        let setup = setup_of(&cfg, ControllerKind::SpDrive);
+        assert_eq!(setup.loop_rate_hz, 10000);
+        let p = plan(&cfg, 0, &setup);
+        for (sub, data) in [
+            (4u8, 10000u32.to_le_bytes().to_vec()),
+            (5, 800.0f32.to_le_bytes().to_vec()),
+            (6, vec![2u8]),
+        ] {
+            let w = SdoStep::Write {
+                index: TORQUE_LOOP,
+                sub,
+                data: data.clone(),
+            };
+            let v = SdoStep::Verify {
+                index: TORQUE_LOOP,
+                sub,
+                data,
+            };
+            let iw = p.iter().position(|s| *s == w).expect("written");
+            let iv = p.iter().position(|s| *s == v).expect("read back");
+            assert!(iw < iv);
+        }
+        // pd-drive has no torque loop: it is switched off, and only the rate (its CSP loop's
+        // tick) is written besides.
+        let pd = plan(&cfg, 0, &setup_of(&cfg, ControllerKind::PdDrive));
+        let subs: Vec<u8> = pd
+            .iter()
+            .filter_map(|s| match s {
+                SdoStep::Write {
+                    index: TORQUE_LOOP,
+                    sub,
+                    ..
+                } => Some(*sub),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(subs, vec![1, 4]);
+        cfg.control.torque_loop.rate_hz = 4000;
+        let pd = plan(&cfg, 0, &setup_of(&cfg, ControllerKind::PdDrive));
+        assert!(!pd
+            .iter()
+            .any(|s| matches!(s, SdoStep::Write { index: TORQUE_LOOP, sub, .. } if *sub != 1)));
     }
 
     #[test]

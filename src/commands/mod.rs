@@ -7,6 +7,7 @@
 //! - [`sdo`]: `urcan sdo`, read or write one object over SDO.
 //! - [`scan`]: `urcan scan`, which nodes answer, their identity, against a config.
 //! - [`dcf`]: `urcan dcf`, each drive's DCF as urcan configures it.
+//! - [`torque_loop`]: `urcan torque-loop`, the torque loop's stable Kτ range on a bench.
 //! - [`decode`]: `urcan decode`, candump output → CANopen meaning.
 //! - [`kinematics`]: `urcan fk`, `ik`, `dyn`.
 //! - [`plot`]: SVG plots of simulation runs.
@@ -23,6 +24,7 @@ pub mod run;
 pub mod scan;
 pub mod sdo;
 pub mod sim;
+pub mod torque_loop;
 pub mod tune;
 
 /// An error a command reports to the person running it: printed without a backtrace, exit 1.

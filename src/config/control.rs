@@ -200,6 +200,68 @@ impl Default for EstimatorConfig {
     }
 }
 
+/// Where the drive's joint-torque loop takes τ̇ from (object 0x2010:6). See
+/// `emulator::drive_loop` for each estimate and the literature behind it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TauDotSource {
+    /// 0: the first-order filtered difference of the torque sensor.
+    #[default]
+    FilteredDifference,
+    /// 1: an observer of motor and spring driven by the drive's own torque command.
+    Observer,
+    /// 2: the observer's τ and τ̇ predicted one tick ahead (the tick of computation delay).
+    ObserverPredicted,
+    /// 3: K(θ̇ − q̇_t): the motor velocity against the link-rate target of the CSP stream.
+    MotorSide,
+}
+
+impl TauDotSource {
+    /// The 0x2010:6 value.
+    pub fn code(self) -> u8 {
+        match self {
+            Self::FilteredDifference => 0,
+            Self::Observer => 1,
+            Self::ObserverPredicted => 2,
+            Self::MotorSide => 3,
+        }
+    }
+
+    /// From the 0x2010:6 value (`None`: not a source urcan's drive has).
+    pub fn from_code(c: u64) -> Option<Self> {
+        match c {
+            0 => Some(Self::FilteredDifference),
+            1 => Some(Self::Observer),
+            2 => Some(Self::ObserverPredicted),
+            3 => Some(Self::MotorSide),
+            _ => None,
+        }
+    }
+}
+
+/// The drives' joint-torque loop (`[control.torque_loop]`, object 0x2010:4–6), written at
+/// boot when a controller runs that loop in the drive (`sp`, `sp-drive`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TorqueLoopOptions {
+    /// Loop rate, Hz (0x2010:4; the drive refuses a rate it cannot run).
+    pub rate_hz: u32,
+    /// τ̇ source (0x2010:6).
+    pub tau_dot: TauDotSource,
+    /// τ̇ filter cutoff, or the observer's bandwidth, Hz (0x2010:5).
+    pub tau_dot_hz: f64,
+}
+
+impl Default for TorqueLoopOptions {
+    fn default() -> Self {
+        Self {
+            rate_hz: 4000,
+            tau_dot: TauDotSource::FilteredDifference,
+            tau_dot_hz: 500.0,
+        }
+    }
+}
+
 /// The `[control]` table.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -239,6 +301,13 @@ pub struct ControlConfig {
     /// what the feedback does. `sp.feed_forward` switches it for `sp`/`sp-central` alone.
     #[serde(default)]
     pub feed_forward: bool,
+    /// The drives' joint-torque loop: rate and τ̇ estimate.
+    #[serde(default, skip_serializing_if = "is_default_torque_loop")]
+    pub torque_loop: TorqueLoopOptions,
+}
+
+fn is_default_torque_loop(t: &TorqueLoopOptions) -> bool {
+    *t == TorqueLoopOptions::default()
 }
 
 fn default_integral_limit() -> f64 {
@@ -303,6 +372,7 @@ impl Default for ControlConfig {
             feed_forward: false,
             friction_feed_forward: false,
             integral_limit_fraction: default_integral_limit(),
+            torque_loop: TorqueLoopOptions::default(),
         }
     }
 }
@@ -364,6 +434,18 @@ impl ControlConfig {
             "control.estimator.torque_rate_cutoff_hz",
             self.estimator.torque_rate_cutoff_hz,
         )?;
+        pos(
+            "control.torque_loop.tau_dot_hz",
+            self.torque_loop.tau_dot_hz,
+        )?;
+        let rate = self.torque_loop.rate_hz;
+        if !(1000..=20000).contains(&rate) {
+            return Err((
+                "control.torque_loop.rate_hz".into(),
+                f64::from(rate),
+                "must be 1000..=20000 (0x2010:4)",
+            ));
+        }
         for (name, g) in [
             ("pd", &self.pd),
             ("pd_motor", &self.pd_motor),

@@ -11,7 +11,9 @@
 //! ```
 //!
 //! with τ from the drive's own joint-torque sensor (quantised) and τ̇ from its filtered
-//! difference. Like every digital drive the closed loops (torque loop, CSP, CSV) have one
+//! difference, or (0x2010:6, [`TauDotSource`]) from a small observer of the motor and spring
+//! driven by the drive's own torque command, with or without a one-tick prediction, or from
+//! the motor side K(θ̇ − q̇_t). Like every digital drive the closed loops (torque loop, CSP, CSV) have one
 //! tick of computation delay: the torque computed from the samples of tick k reaches the
 //! current command at tick k+1. Open-loop CST (loop disabled) is a pure set-point: the target
 //! torque becomes the motor torque command at once, as CiA 402 has it.
@@ -30,9 +32,53 @@ pub struct TorqueLoopParams {
     pub d_tau: f64,
     /// Sub 4: loop rate, Hz.
     pub rate_hz: u32,
-    /// Sub 5: cutoff of the first-order filter on the differenced torque, Hz.
+    /// Sub 5: cutoff of the first-order filter on the differenced torque, Hz (infinite: the
+    /// raw difference, no filter); with the observer of sub 6, the observer's bandwidth.
     pub filter_hz: f64,
+    /// Sub 6: where τ̇ of the fast term comes from.
+    pub tau_dot_source: TauDotSource,
 }
+
+/// Where the torque loop's τ̇ comes from (object 0x2010:6).
+///
+/// The filtered difference of the quantised sensor lags τ̇ by the filter (0.3 ms at 500 Hz)
+/// on top of the tick of computation delay and the current loop's lag; the observer uses what
+/// the drive knows besides the sensor — its own torque command and the motor's reflected
+/// inertia B and the nominal stiffness K — so its τ̇ follows the command without that lag
+/// (the motor-side estimation of joint torque of flexible-joint robots: Albu-Schäffer, Ott,
+/// Hirzinger, "A unified passivity-based control framework for position, torque and impedance
+/// control of flexible joint robots", IJRR 26(1), 2007, which take τ̇ = K(θ̇ − q̇) where the
+/// link is measured; and De Luca, Schröder, Thümmel, "An acceleration-based state observer
+/// for robot manipulators with elastic joints", ICRA 2007, for an observer of that state).
+/// The prediction compensates the one tick of computation delay as a Smith predictor does:
+/// the command computed from the samples of tick k acts from tick k+1, so the loop is closed
+/// on the observer's τ and τ̇ predicted to k+1 (the one-sample delay compensation of digital
+/// current regulators, Bae and Sul, IEEE Trans. Ind. Appl. 39(3), 2003).
+pub use crate::config::control::TauDotSource;
+
+/// The torque observer of [`TauDotSource::Observer`]: τ, τ̇ and a disturbance d (link
+/// acceleration and motor friction, K/B·f + K·q̈) from τ̈ = K/B·(τm − τ) − d, with τm the
+/// drive's own command through its current loop's lag. Discrete, at the loop's tick T, in
+/// predictor form (x̂(k+1|k) = A·x̂(k|k−1) + B·τm(k) + L·(τ(k) − τ̂(k|k−1)), A the forward-Euler
+/// step of the model): L places the error dynamics' three poles at z = e^(−ω_o·T), exactly
+/// for this A, so the observer is stable at any rate and bandwidth.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+struct TorqueObserver {
+    /// x̂(k|k−1): τ, τ̇, d.
+    tau: f64,
+    tau_dot: f64,
+    dist: f64,
+    /// The motor torque after the current loop's lag, as the observer models it.
+    tau_m: f64,
+    /// (τ, τ̇) at this tick (τ the sensor's).
+    now: (f64, f64),
+    /// (τ, τ̇) predicted to the next tick, where this tick's command acts.
+    ahead: (f64, f64),
+    started: bool,
+}
+
+/// The plant's current loop as the drive knows its own: a first-order lag, s.
+const CURRENT_LAG_S: f64 = crate::emulator::plant::CURRENT_LOOP_TIME_CONSTANT;
 
 impl Default for TorqueLoopParams {
     fn default() -> Self {
@@ -42,6 +88,7 @@ impl Default for TorqueLoopParams {
             d_tau: 0.0,
             rate_hz: 4000,
             filter_hz: 500.0,
+            tau_dot_source: TauDotSource::FilteredDifference,
         }
     }
 }
@@ -162,6 +209,11 @@ pub struct DriveLoop {
     /// Of those, ticks in which the loop's torque was clamped to the torque limit or its
     /// current to the peak current.
     saturated_ticks: u64,
+    observer: TorqueObserver,
+    /// The one tick of computation delay of the closed loops (true in every drive). Off only
+    /// in [`crate::harness::torque_rig`], which puts a delay of its own choosing (0, half a
+    /// tick…) between the loop and the plant to measure what that tick costs.
+    pub computation_delay: bool,
 }
 
 impl DriveLoop {
@@ -185,6 +237,8 @@ impl DriveLoop {
             ramp_v: None,
             active_ticks: 0,
             saturated_ticks: 0,
+            observer: TorqueObserver::default(),
+            computation_delay: true,
         }
     }
 
@@ -231,12 +285,75 @@ impl DriveLoop {
         self.delayed = 0.0;
         self.last_torque = 0.0;
         self.ramp_v = None;
+        self.observer = TorqueObserver::default();
+    }
+
+    /// Nominal stiffness K the drive's estimates use (0x2050:4, else the joint's).
+    fn nominal_stiffness(&self) -> f64 {
+        if self.composite.stiffness > 0.0 {
+            self.composite.stiffness
+        } else {
+            self.joint.stiffness
+        }
+    }
+
+    /// One observer step at tick k with the sensor's τ(k); the torque applied over the coming
+    /// tick is the one computed at the last tick (the tick of computation delay).
+    fn observe(&mut self, tau_meas: f64) {
+        let ts = self.tick_s();
+        let kb = self.nominal_stiffness() / self.joint.rotor_inertia;
+        let wo = 2.0 * std::f64::consts::PI * self.torque.filter_hz.max(1.0);
+        let u = self.delayed;
+        let o = &mut self.observer;
+        if !o.started {
+            *o = TorqueObserver {
+                tau: tau_meas,
+                tau_m: u,
+                now: (tau_meas, 0.0),
+                ahead: (tau_meas, 0.0),
+                started: true,
+                ..TorqueObserver::default()
+            };
+            return;
+        }
+        // (w + r)³ with w = z − 1, r = 1 − e^(−ω_o·T): the characteristic polynomial of
+        // A − L·C is w³ + a·w² + T(K/B·T + b)·w − T²·c.
+        let r = 1.0 - (-wo * ts).exp();
+        let (a, b, c) = (3.0 * r, 3.0 * r * r / ts - kb * ts, -r * r * r / (ts * ts));
+        let e = tau_meas - o.tau;
+        let acc = kb * (o.tau_m - o.tau) - o.dist;
+        let tau = o.tau + ts * o.tau_dot + a * e;
+        let tau_dot = o.tau_dot + ts * acc + b * e;
+        o.dist += c * e;
+        o.tau_m += (1.0 - (-ts / CURRENT_LAG_S).exp()) * (u - o.tau_m);
+        o.tau = tau;
+        o.tau_dot = tau_dot;
+        o.ahead = (tau, tau_dot);
+        // τ̇ now: the prediction taken one model step back.
+        o.now = (tau_meas, tau_dot - ts * (kb * (o.tau_m - tau) - o.dist));
+    }
+
+    /// τ and τ̇ the fast term is closed on this tick (the sensor's τ, and τ̇ by
+    /// [`TauDotSource`]); `link_rate` is the link-rate target (0 in CST).
+    fn fast_feedback(&self, s: Sensors, link_rate: f64) -> (f64, f64) {
+        match self.torque.tau_dot_source {
+            TauDotSource::FilteredDifference => (s.tau, self.tau_dot),
+            TauDotSource::Observer => self.observer.now,
+            TauDotSource::ObserverPredicted => self.observer.ahead,
+            TauDotSource::MotorSide => (
+                s.tau,
+                self.nominal_stiffness() * (self.theta_dot - link_rate),
+            ),
+        }
     }
 
     fn filter(&self, prev: Option<f64>, now: f64, state: f64) -> f64 {
         let ts = self.tick_s();
         let Some(p) = prev else { return 0.0 };
         let raw = (now - p) / ts;
+        if !self.torque.filter_hz.is_finite() {
+            return raw;
+        }
         let wc = 2.0 * std::f64::consts::PI * self.torque.filter_hz.max(1.0);
         let a = ts * wc / (1.0 + ts * wc);
         state + a * (raw - state)
@@ -248,6 +365,9 @@ impl DriveLoop {
         self.theta_dot = self.filter(self.prev_theta, s.theta, self.theta_dot);
         self.prev_tau = Some(s.tau);
         self.prev_theta = Some(s.theta);
+        if self.torque.tau_dot_source != TauDotSource::FilteredDifference {
+            self.observe(s.tau);
+        }
         let lim = self.torque_limit;
         let sat = |t: f64| t.clamp(-lim, lim);
         let following = matches!(
@@ -262,16 +382,13 @@ impl DriveLoop {
                 return 0.0;
             }
             LoopCommand::Torque(td) if !self.torque.enabled => (Some(sat(td)), 0.0),
-            LoopCommand::Torque(td) => (
-                None,
-                eq17::fast(
-                    td,
-                    s.tau,
-                    self.tau_dot,
-                    self.torque.k_tau,
-                    self.torque.d_tau,
-                ),
-            ),
+            LoopCommand::Torque(td) => {
+                let (tau, tau_dot) = self.fast_feedback(s, 0.0);
+                (
+                    None,
+                    eq17::fast(td, tau, tau_dot, self.torque.k_tau, self.torque.d_tau),
+                )
+            }
             LoopCommand::Position {
                 theta,
                 theta_dot,
@@ -288,7 +405,10 @@ impl DriveLoop {
                 let q = eq17::link_angle(s.theta, s.tau, k);
                 let qd = self.theta_dot - self.tau_dot / k;
                 let q_t = eq17::link_angle(theta, offset, k);
-                let (_, tm) = law.torque(q_t - q, theta_dot - qd, offset, s.tau, self.tau_dot, lim);
+                // The slow part's q̇ keeps the filtered differences; only the fast term's τ, τ̇
+                // follow 0x2010:6.
+                let (tau, tau_dot) = self.fast_feedback(s, theta_dot);
+                let (_, tm) = law.torque(q_t - q, theta_dot - qd, offset, tau, tau_dot, lim);
                 (None, tm)
             }
             LoopCommand::Position {
@@ -329,10 +449,14 @@ impl DriveLoop {
                 self.delayed = t;
                 (t, false)
             }
-            (None, _) => (
+            (None, _) if self.computation_delay => (
                 std::mem::replace(&mut self.delayed, sat(computed)),
                 computed.abs() > lim,
             ),
+            (None, _) => {
+                self.delayed = sat(computed);
+                (self.delayed, computed.abs() > lim)
+            }
         };
         self.last_torque = out;
         let amps = self.joint.motor.current_for_link_torque(out);

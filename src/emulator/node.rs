@@ -470,6 +470,7 @@ impl Node {
         };
         let t = &mut self.ctl.torque;
         let old_rate = t.rate_hz;
+        let old_source = t.tau_dot_source;
         let d = drive_loop::TorqueLoopParams::default();
         t.enabled = od.get_u64(objects::TORQUE_LOOP, 1).unwrap_or(0) != 0;
         t.k_tau = f64_or(od, objects::TORQUE_LOOP, 2, d.k_tau);
@@ -483,6 +484,12 @@ impl Node {
             d.rate_hz
         };
         t.filter_hz = f64_or(od, objects::TORQUE_LOOP, 5, d.filter_hz);
+        // The dictionary's limits refuse a value outside 0..=3 before it gets here.
+        t.tau_dot_source = od
+            .get_u64(objects::TORQUE_LOOP, 6)
+            .ok()
+            .and_then(drive_loop::TauDotSource::from_code)
+            .unwrap_or(d.tau_dot_source);
         let pl = drive_loop::PositionLoopParams::default_for(self.cfg.reflected_inertia());
         self.ctl.position = drive_loop::PositionLoopParams {
             kp: f64_or(od, objects::POSITION_LOOP, 1, pl.kp),
@@ -499,7 +506,7 @@ impl Node {
                 .max_torque_permille_to_link(p as u16),
             Err(_) => self.cfg.torque_limit,
         };
-        if old_rate != self.ctl.torque.rate_hz {
+        if old_rate != self.ctl.torque.rate_hz || old_source != self.ctl.torque.tau_dot_source {
             self.ctl.reset();
         }
     }

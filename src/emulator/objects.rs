@@ -267,6 +267,13 @@ pub fn drive_od(j: &Joint, node: NodeId, bus: &BusConfig) -> ObjectDictionary {
                     r32("Torque derivative filter cutoff", Access::Rw, 500.0)
                         .limits(Some(Value::Real32(1.0)), None),
                 ),
+                (
+                    6,
+                    // drive_loop::TauDotSource: 0 filtered difference, 1 observer, 2 observer
+                    // with one-tick prediction, 3 motor side.
+                    Entry::new("Torque derivative source", Access::Rw, Value::Unsigned8(0))
+                        .limits(None, Some(Value::Unsigned8(3))),
+                ),
             ],
         ),
     );

@@ -241,7 +241,9 @@ impl Point {
     }
 }
 
-fn inertias(cfg: &Config) -> ([f64; 6], [f64; 6]) {
+/// The link inertias M_jj at the start of the first training path and the reflected rotor
+/// inertias B_j: what the search's parametrisation scales the gains by.
+pub fn start_inertias(cfg: &Config) -> ([f64; 6], [f64; 6]) {
     let q0 = build_path(cfg, TRAINING[0])
         .map(|p| p.sample(0.0).q)
         .unwrap_or(crate::control::trajectory::COMFORTABLE_POSE);
@@ -259,7 +261,7 @@ pub fn candidate_gains(
     kind: ControllerKind,
     p: &Point,
 ) -> ControlConfig {
-    let (m, b) = inertias(cfg);
+    let (m, b) = start_inertias(cfg);
     let mut g = base.clone();
     let pd = |scale_b: f64| PdGains {
         kp: std::array::from_fn(|j| (m[j] + b[j] * scale_b) * p.omega[j] * p.omega[j]),
