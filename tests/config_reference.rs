@@ -10,7 +10,9 @@
 use std::collections::BTreeSet;
 use std::path::PathBuf;
 
-use urcan::config::control::{ControlConfig, EstimatorConfig, PdGains, SpGains};
+use urcan::config::control::{
+    ControlConfig, EstimatorConfig, PdGains, SpGains, TauDotSource, TorqueLoopOptions,
+};
 use urcan::config::drive::{DriveConfig, JointTorqueSource, SdoSetting, SdoValue};
 use urcan::config::jog::JogLimits;
 use urcan::config::rt::RtConfig;
@@ -114,7 +116,15 @@ fn every_key_set() -> Config {
         friction_feed_forward: _,
         integral_limit_fraction: _,
         feed_forward: _,
+        torque_loop,
     } = control;
+    let TorqueLoopOptions {
+        rate_hz,
+        tau_dot,
+        tau_dot_hz: _,
+    } = torque_loop;
+    *rate_hz = 8000;
+    *tau_dot = TauDotSource::Observer;
     let EstimatorConfig {
         velocity_cutoff_hz: _,
         torque_rate_cutoff_hz: _,
