@@ -981,7 +981,7 @@ fn run(cli: Cli) -> Result<(), CommandError> {
             record,
             ..
         } => {
-            if cycle.rt || cycle.timer != commands::run::CycleTimer::default() {
+            if cycle.rt || cycle.timer.is_some() {
                 return Err(CommandError(
                     "--rt and --timer time the bridge's cycle of `urcan demo --serve`: add --serve"
                         .into(),

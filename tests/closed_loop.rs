@@ -1,12 +1,12 @@
 //! The closed loop with the shipped config (gains from `urcan tune`, config/ur5.toml) on the
 //! default plant of `urcan sim` (stick-slip friction, sensor noise on): every figure the
-//! README's results table quotes, each within a stated tolerance, so that a regression in any
+//! docs/control.md's results table quotes, each within a stated tolerance, so that a regression in any
 //! controller fails CI. Every run is the real master and the emulated drives exchanging frames
 //! over the in-process bus on the virtual clock.
 //!
 //! The figures come from `scripts/controller-report.sh` (`urcan sim --controller C
 //! --trajectory P --json`, and `--trajectory hold --impulse 0,20,0` for the pulse); when the
-//! plant, a controller or the shipped gains change, re-run it and update the README and these
+//! plant, a controller or the shipped gains change, re-run it and update docs/control.md, the README and these
 //! tables together.
 
 use urcan::config::Config;

@@ -53,7 +53,7 @@ fn every_key_set() -> Config {
     {}
     let Payload { mass: _, com: _ } = payload;
     for Joint {
-        node_id: _,
+        node_id,
         gear_ratio: _,
         stiffness: _,
         spring_damping: _,
@@ -83,7 +83,7 @@ fn every_key_set() -> Config {
         *eds = Some(PathBuf::from("drive.eds"));
         *serial = Some(1);
         *sdo = vec![setting()];
-        *name = Some("joint".into());
+        *name = Some(format!("joint_{}", *node_id));
     }
     let BusConfig {
         bitrate: _,
@@ -234,7 +234,6 @@ fn leaf_paths(prefix: &str, value: &toml::Value, out: &mut BTreeSet<String>) {
             }
         }
         toml::Value::Array(a) if a.first().is_some_and(toml::Value::is_table) => {
-            out.insert(format!("{prefix}[]"));
             for v in a {
                 leaf_paths(&format!("{prefix}[]"), v, out);
             }

@@ -668,8 +668,19 @@ mod tests {
         assert_eq!(r.timer, "timerfd");
         assert!(r.rt.is_empty(), "no settings asked for: {:?}", r.rt);
         assert!(r.cycles > 0, "{r:?}");
-        assert_eq!(r.sync_lateness_us.count as u64, r.cycles);
-        assert_eq!(r.sync_jitter_us.count as u64, r.cycles - 1);
+        // Every SYNC's lateness is counted: one per cycle, and the stop's last SYNC when it
+        // went out before the run ended.
+        let n = r.sync_lateness_us.count as u64;
+        assert!(
+            n == r.cycles || n == r.cycles + 1,
+            "{n} SYNCs for {} cycles",
+            r.cycles
+        );
+        let j = r.sync_jitter_us.count as u64;
+        assert!(
+            j + 1 == n || j + 1 == r.cycles,
+            "{j} jitter samples for {n} SYNCs"
+        );
     }
 
     #[tokio::test(flavor = "current_thread")]

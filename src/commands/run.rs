@@ -76,16 +76,33 @@ pub struct CycleArgs {
     #[arg(long)]
     pub rt: bool,
     /// `timerfd`: the cycle on its own thread, µs timer; `tokio`: tokio's millisecond wheel on
-    /// the main runtime (the former timing, for comparison; with it --rt is refused).
-    #[arg(long, value_enum, default_value = "timerfd")]
-    pub timer: CycleTimer,
+    /// the main runtime (the former timing; with it --rt is refused). Default: `timerfd` for
+    /// `urcan run`; for `urcan demo --serve` `tokio` unless --rt is given, because its
+    /// emulated drives share the process: on a busy machine drives at normal priority answer
+    /// a SYNC that leaves on time too late for the TPDO deadline, and the demo would fault on
+    /// the machine's load, not on anything of the arm's.
+    #[arg(long, value_enum)]
+    pub timer: Option<CycleTimer>,
 }
 
 impl CycleArgs {
+    /// These options with the timer settled: the one asked for, else `default`.
+    pub fn with_default_timer(&self, default: CycleTimer) -> Self {
+        Self {
+            rt: self.rt,
+            timer: Some(self.timer.unwrap_or(default)),
+        }
+    }
+
+    /// The timer (`timerfd` where none was settled).
+    fn timer(&self) -> CycleTimer {
+        self.timer.unwrap_or_default()
+    }
+
     /// The real-time settings to apply (None: none asked for, by `--rt` or `[rt] enabled`).
     fn rt(&self, cfg: &Config) -> Result<Option<crate::config::rt::RtConfig>, CommandError> {
         let wanted = self.rt || cfg.rt.enabled;
-        if wanted && self.timer == CycleTimer::Tokio {
+        if wanted && self.timer() == CycleTimer::Tokio {
             return Err(CommandError(
                 "--rt needs the cycle thread (--timer timerfd): with --timer tokio the cycle \
                  shares the main runtime's thread"
@@ -109,7 +126,7 @@ pub async fn serve_bridge_tapped(
     tap: Option<crate::api::tap::FrameTap>,
 ) -> Result<RunReport, CommandError> {
     let cycle = CycleArgs {
-        timer: CycleTimer::Tokio,
+        timer: Some(CycleTimer::Tokio),
         ..CycleArgs::default()
     };
     let bus = service::BusSource::Ready(bus);
@@ -164,7 +181,7 @@ pub async fn serve_bridge_with(
     };
     #[cfg(not(unix))]
     let _ = (socket, tap);
-    let r = match (cycle.timer, bus) {
+    let r = match (cycle.timer(), bus) {
         #[cfg(target_os = "linux")]
         (CycleTimer::Timerfd, bus) => {
             service::run_on_cycle_thread(cfg, master, bus, opts, rt).await
@@ -208,6 +225,7 @@ pub fn run(
     record: Option<&Path>,
     out: &mut dyn Write,
 ) -> Result<RunReport, CommandError> {
+    let cycle = &cycle.with_default_timer(CycleTimer::Timerfd);
     cycle.rt(cfg)?;
     // What can be refused without the interface is refused before it opens: the bus budget
     // and the control socket's path.
@@ -318,6 +336,12 @@ pub fn demo_serve(
     record: Option<&Path>,
     out: &mut dyn Write,
 ) -> Result<RunReport, CommandError> {
+    let default_timer = if cycle.rt || cfg.rt.enabled {
+        CycleTimer::Timerfd
+    } else {
+        CycleTimer::Tokio
+    };
+    let cycle = &cycle.with_default_timer(default_timer);
     if let Some(rt) = cycle.rt(cfg)? {
         drives_realtime(&rt);
     }

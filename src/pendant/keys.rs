@@ -1,5 +1,5 @@
 //! The key map: which key does what. Pure — a key event in, an [`Action`] out — so the map is
-//! tested without a terminal and the help screen and the README are printed from the same
+//! tested without a terminal and the help screen and docs/pendant.md are printed from the same
 //! table ([`KEYMAP`]).
 //!
 //! Jog keys come in pairs on neighbouring keys (arrows for X and Y, PgUp/PgDn for Z, u/j, i/k,
@@ -142,7 +142,7 @@ pub fn action(key: &KeyEvent) -> Option<Action> {
     })
 }
 
-/// Every key and what it does, for the help screen and the README.
+/// Every key and what it does, for the help screen and docs/pendant.md.
 pub const KEYMAP: &[(&str, &str)] = &[
     (
         "e",
@@ -248,13 +248,13 @@ mod tests {
         assert!(HELP_LINE.starts_with("␣ STOP"));
     }
 
-    /// The README's key map is this table, row for row.
+    /// The key map of docs/pendant.md is this table, row for row.
     #[test]
     fn the_readme_shows_this_keymap() {
-        let readme = include_str!("../../README.md");
+        let readme = include_str!("../../docs/pendant.md");
         for (k, what) in KEYMAP {
             let row = format!("| `{k}` | {what} |");
-            assert!(readme.contains(&row), "README.md lacks the row {row}");
+            assert!(readme.contains(&row), "docs/pendant.md lacks the row {row}");
         }
     }
 }

@@ -1,6 +1,6 @@
 //! The bridge's telemetry and configuration as the pendant reads them off the control socket:
 //! typed, with defaults for anything missing, so a bridge that sends a field more or less still
-//! draws (the status JSON is documented in the README, not versioned).
+//! draws (the status JSON is documented in docs/control-socket.md, not versioned).
 
 use crate::config::Config;
 use crate::control::JogLimits;
