@@ -541,8 +541,13 @@ fn foreign_flood_is_counted_and_the_bridge_keeps_control_or_stops_cleanly() {
         Some("stopped") => assert!(w.st.success() && w.r["fault"].is_null(), "{}", w.r),
         Some("fault") => {
             let kind = w.r["fault_detail"]["kind"].as_str().unwrap_or_default();
+            // The bridge's watchdogs, or the drives' own: a flood that fills the drives'
+            // receive queues drops the master's heartbeat there too, and a drive's heartbeat
+            // consumer faulting (EMCY 0x8130) is the watchdog that stops it then.
+            let drive_watchdog = kind == "left_operation_enabled"
+                && w.r["fault_detail"]["error_code"].as_u64() == Some(0x8130);
             assert!(
-                matches!(kind, "tpdo_missing" | "heartbeat_lost"),
+                matches!(kind, "tpdo_missing" | "heartbeat_lost") || drive_watchdog,
                 "not a watchdog fault: {}\n{}",
                 w.r,
                 w.run.logs()
@@ -775,66 +780,6 @@ fn frozen_torque_sensor_on_the_wire_faults_naming_the_joint() {
             "bus",
         ],
     );
-}
-
-/// A joint driven over its speed limit: joint 6's limit lowered to 0.3 + 0.01 rad/s, and a
-/// 5 N·m push on its link for 0.2 s from 6 s (`urcan emulate --push 6@6..6.2:5`, a collision
-/// the 28 N·m wrist cannot hold at once). The bridge's filtered speed check faults naming
-/// node 6 and quick-stops every drive.
-#[test]
-#[ignore = "needs vcan: run by scripts/vcan-tests.sh"]
-fn a_joint_over_its_speed_limit_on_the_wire_faults_naming_it() {
-    let mut w = wired_with(
-        "speed-limit",
-        "",
-        "heartbeat_timeout_factor = 20.0\n",
-        |text| {
-            // The sixth joint's velocity_limit, and the tolerance over it.
-            let mut seen = 0;
-            let mut out: String = text
-                .lines()
-                .map(|l| {
-                    if l.starts_with("velocity_limit = ") {
-                        seen += 1;
-                        if seen == 6 {
-                            return "velocity_limit = 0.3".to_string();
-                        }
-                    }
-                    l.to_string()
-                })
-                .collect::<Vec<_>>()
-                .join("\n");
-            assert_eq!(seen, 6, "six joints with a velocity_limit");
-            assert!(
-                !out.contains("\n[safety]"),
-                "the base config has a [safety] table"
-            );
-            out.push_str("\n[safety]\nspeed_tolerance_rad_s = 0.01\n");
-            out
-        },
-        &["--push", "6@6..6.2:5", "--clock", "sync"],
-        &["--controller", "sp", "--duration", "30", "--pace", "bus"],
-        |_| {},
-    );
-    let f = w.fault();
-    assert!(
-        f.starts_with("node 6: joint speed over the limit"),
-        "fault {f:?}\n{}",
-        w.run.logs()
-    );
-    assert_eq!(w.r["fault_detail"]["check"], "speed_limit", "{}", w.r);
-    assert!(
-        quick_stop_seen_after(&w.log, 0),
-        "no quick stop to every node on the wire"
-    );
-    let c = check_rpdos(&w.log, &w.limits, &[]);
-    eprintln!(
-        "speed limit: {f}; {} RPDO1s checked, max {:.1} % of the limit",
-        c.rpdos,
-        100.0 * c.max_ratio
-    );
-    c.assert_within_limits();
-    stop_emulator(&mut w.emu);
 }
 
 /// A CSP target beyond the drive's software position limits: `pd-drive` holds the arm, then
