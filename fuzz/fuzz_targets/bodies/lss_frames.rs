@@ -46,11 +46,13 @@ pub fn lss_frames(data: &[u8]) {
             lss::SLAVE_TO_MASTER
         };
         let frame = CanFrame::new(id, payload).expect("at most 8 bytes");
+        // Reserved bytes are ignored on receipt (CiA 305), so a frame with some set does not
+        // re-encode to itself; what it decoded to must survive a round trip.
         if let Ok(r) = Request::decode(&frame) {
-            assert_eq!(r.encode(), frame, "{r:?} re-encodes");
+            assert_eq!(Request::decode(&r.encode()).ok(), Some(r), "{r:?} re-decodes");
         }
         if let Ok(r) = Response::decode(&frame) {
-            assert_eq!(r.encode(), frame, "{r:?} re-encodes");
+            assert_eq!(Response::decode(&r.encode()).ok(), Some(r), "{r:?} re-decodes");
         }
         let _ = lss::decode(&frame).map(|f| f.to_string());
         let (answer, _) = slave.handle(&frame);
