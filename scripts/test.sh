@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # urcan's test command (README): everything CI runs, in order. Fails on the first failure.
 #   1. scripts/deps.sh      Debian/PyPI packages and the vcan guest kernel, idempotently
-#   2. cargo fmt --check, cargo clippy --all-targets -D warnings
+#   2. cargo fmt --check, cargo clippy --all-targets -D warnings, cargo doc --no-deps without warnings
 #   2b. cargo build --no-default-features --lib: the core builds without tokio, socketcan, clap
 #       and plotters (and none of them is in its dependency graph)
 #   3. cargo test           unit, integration and property tests (in-process, deterministic)
@@ -23,6 +23,9 @@ cargo fmt --check
 
 step "cargo clippy --all-targets -- -D warnings"
 cargo clippy --all-targets -- -D warnings
+
+step "cargo doc --no-deps (RUSTDOCFLAGS=-D warnings)"
+RUSTDOCFLAGS="-D warnings" cargo doc --no-deps
 
 step "cargo build --no-default-features --lib (the core without tokio, socketcan, clap, plotters)"
 cargo build --no-default-features --lib

@@ -29,7 +29,7 @@
 //! - [`mcap`]: the MCAP container (writer and reader) recordings are written in.
 //! - [`record`]: `--record`: a run's telemetry and frames as ROS 2 messages in an MCAP file, on a thread of its own.
 //! - [`units`]: drive units (counts, ‰ of rated current and torque, sensor LSB) ↔ SI.
-//! - [`bench`]: the in-process timings behind `urcan bench`.
+//! - [`bench`](mod@bench): the in-process timings behind `urcan bench`.
 //!
 //! The architecture — layers, the data flow of one cycle, the clocks — is in
 //! docs/architecture.md.

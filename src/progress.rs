@@ -146,7 +146,7 @@ pub fn line(label: &str, done: u64, total: u64, elapsed: Duration, message: &str
     line_in(Unit::Count, label, done, total, elapsed, message)
 }
 
-/// [`line`] for steps of `unit`.
+/// [`line`](fn@line) for steps of `unit`.
 pub fn line_in(
     unit: Unit,
     label: &str,

@@ -64,11 +64,11 @@ pub struct ObjectEntry {
 pub struct DriveObjects {
     /// The EDS file, for messages.
     pub file: String,
-    /// [DeviceInfo] VendorNumber.
+    /// \[DeviceInfo\] VendorNumber.
     pub vendor: Option<u32>,
-    /// [DeviceInfo] ProductNumber.
+    /// \[DeviceInfo\] ProductNumber.
     pub product: Option<u32>,
-    /// [DeviceInfo] RevisionNumber.
+    /// \[DeviceInfo\] RevisionNumber.
     pub revision: Option<u32>,
     /// NrOfRXPDO (0: not given).
     pub nr_rx_pdo: u16,

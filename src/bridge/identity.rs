@@ -3,7 +3,7 @@
 //!
 //! One function answers it for both, so that a scan and a boot never disagree about which
 //! drive belongs on a joint: the config's `[drive] vendor_id`/`product_code`/`revision` where
-//! it names them, else the drive's EDS [DeviceInfo] (VendorNumber, ProductNumber, and
+//! it names them, else the drive's EDS \[DeviceInfo\] (VendorNumber, ProductNumber, and
 //! RevisionNumber where the EDS gives one), and the joint's `serial` where configured. Without
 //! an EDS the drive is urcan's own ([`super::plan::VENDOR_ID`], [`super::plan::PRODUCT_CODE`]).
 
@@ -61,7 +61,7 @@ pub fn expected_identity(cfg: &Config, j: usize, eds: Option<&Eds>) -> ExpectedI
     }
 }
 
-/// [`expected_identity`] from the EDS's [DeviceInfo] numbers (the boot plan's form).
+/// [`expected_identity`] from the EDS's \[DeviceInfo\] numbers (the boot plan's form).
 pub fn expected_from(
     cfg: &Config,
     j: usize,

@@ -7,10 +7,10 @@
 //! - **following error** while commanding motion: |q_ref − q| beyond
 //!   `following_error_window_rad` for `following_error_time_ms` (UR's "position deviates from
 //!   path");
-//! - **position limits** [SLP]: every commanded target (the reference in CST, the position
+//! - **position limits** \[SLP\]: every commanded target (the reference in CST, the position
 //!   target in CSP, a motor angle allowed the spring's deflection at the torque limit beyond)
 //!   and the measured link angle within the joint's `position_limits`;
-//! - **speed limits** [SLS]: the estimated |q̇|, low-passed at `speed_filter_hz`, over
+//! - **speed limits** \[SLS\]: the estimated |q̇|, low-passed at `speed_filter_hz`, over
 //!   `velocity_limit + speed_tolerance_rad_s` for `speed_time_ms`;
 //! - **torque-sensor plausibility** (as DLR's and Franka's joint-torque arms check theirs): a
 //!   momentum observer on the rotor, B·θ̈ = N·τm − f(θ̇) − τ, gives the torque the sensor should
@@ -21,7 +21,7 @@
 //!   the residual passed the bound is reported as saturated too: the joint's torque was beyond
 //!   what it measures (an arm oscillating harder than the sensor's range, or a lying sensor
 //!   that turned a torque loop unstable), which the residual then shows;
-//! - **standstill** [SOS] while holding: the link within `standstill_window_rad` of where the
+//! - **standstill** \[SOS\] while holding: the link within `standstill_window_rad` of where the
 //!   hold began.
 //!
 //! The link angle for the position-limit and standstill checks is the supervisor's own,

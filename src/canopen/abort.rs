@@ -2,7 +2,7 @@
 //!
 //! An abort code is a *device's answer*: the server (or client) tells its peer why a transfer
 //! ended. It is kept apart from link failures (timeouts, malformed frames) in
-//! [`SdoError`](super::SdoError). Codes this crate does not know are preserved verbatim as
+//! `SdoError` (in `canopen::sdo`). Codes this crate does not know are preserved verbatim as
 //! [`AbortCode::Other`], because manufacturers do send private codes and a log line that
 //! hides the number is useless for a support call.
 

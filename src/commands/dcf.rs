@@ -1,6 +1,6 @@
 //! `urcan dcf`: each drive's DCF as urcan configures it — the drive's EDS with a
 //! ParameterValue for the final value of every object the boot plan writes (the
-//! `SdoStep::Write`s of the drive's profiled plan, [`crate::bridge::drive_profile`]) and [DeviceComissioning] NodeID and
+//! `SdoStep::Write`s of the drive's profiled plan, [`crate::bridge::drive_profile`]) and \[DeviceComissioning\] NodeID and
 //! Baudrate. What a configuration tool (or python-canopen, or a person) can read to see exactly
 //! what a drive will hold after urcan's boot.
 

@@ -63,7 +63,7 @@ pub struct EmulateArgs {
     /// Reboot a node (boot-up mid-run): NODE@SECONDS.
     #[arg(long, allow_hyphen_values = true)]
     pub reboot: Vec<fault::AtTime>,
-    /// Raise a drive fault: NODE@SECONDS[:CODE] (default 0x2310 over-current; 0x73xx sensor).
+    /// Raise a drive fault: NODE@SECONDS\[:CODE\] (default 0x2310 over-current; 0x73xx sensor).
     #[arg(long, allow_hyphen_values = true)]
     pub drive_fault: Vec<fault::DriveFault>,
     /// Send a TPDO with a wrong length: NODE:TPDO:LEN@SECONDS.

@@ -6,7 +6,7 @@
 //! [`IN_FLIGHT`] probes at a time so that a small transmit queue is not flooded. A node is
 //! present when it answers the upload of 0x1000 at all (a value or an abort); it is then asked
 //! for 0x1018:01..=04 and 0x1008, each read that the node refuses being reported as "not
-//! readable: <abort>", never as a failure of the scan. [`check`] compares the result with a
+//! readable: `<abort>`", never as a failure of the scan. [`check`] compares the result with a
 //! config; [`write_table`]/[`to_json`] print it; [`run`] is the only part doing I/O.
 
 use std::collections::{BTreeMap, VecDeque};

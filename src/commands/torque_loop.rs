@@ -1,5 +1,5 @@
 //! `urcan torque-loop`: the stable Kτ range of one drive's joint-torque loop on the bench of
-//! [`urcan::harness::torque_rig`], as each factor of the loop changes alone, with ideal
+//! [`crate::harness::torque_rig`], as each factor of the loop changes alone, with ideal
 //! sensors and with the shipped noise. Prints the Markdown table of docs/controllers.md.
 
 use super::CommandError;

@@ -244,8 +244,8 @@ pub fn od_from_eds(
 /// (VAR, ARRAY, RECORD; DOMAIN and DEFTYPE objects as VARs, DEFSTRUCT as RECORDs; NULL objects
 /// hold nothing and are left out, said in a note) with their data types, access rights (rwr and
 /// rww are rw), PDOMapping, limits and defaults resolved for the node (`$NODEID`; where 0x1018
-/// gives no default, [DeviceInfo]'s identity), fitted to the joint and bus where the EDS has the
-/// objects in [`COMMISSIONED`]. Errors name file:line and the object: a default or a limit that
+/// gives no default, \[DeviceInfo\]'s identity), fitted to the joint and bus where the EDS has the
+/// objects in `COMMISSIONED`. Errors name file:line and the object: a default or a limit that
 /// does not parse, a default outside its limits, a CiA 301/402 object the physics uses declared
 /// with another data type.
 pub fn drive_from_eds(

@@ -100,7 +100,7 @@ pub struct EmulatorOptions {
     /// stretched out horizontally).
     pub start_pose: Option<[f64; 6]>,
     /// `urcan emulate --clock sync`: in lock-step, the drives' timers on the SYNC-paced clock
-    /// of [`clock`] instead of the process's wall clock — for a bus-paced master
+    /// of `clock` instead of the process's wall clock — for a bus-paced master
     /// (`urcan run --pace bus`), whose heartbeats are on its virtual time. Off (the wall) for a
     /// master on the wall clock: there late SYNCs are the machine stalling, and a clock that
     /// slowed with them would space the drives' heartbeats out.

@@ -19,7 +19,7 @@ pub const ENCAPSULATION_CDR_LE: [u8; 4] = [0x00, 0x01, 0x00, 0x00];
 pub struct CdrError {
     /// Offset of the offending byte in the payload.
     pub at: usize,
-    /// The field being read when it went wrong ("JointJog.joint_names[2]").
+    /// The field being read when it went wrong ("JointJog.joint_names\[2\]").
     pub field: String,
     /// What was wrong.
     pub kind: CdrErrorKind,

@@ -462,7 +462,7 @@ impl Master {
 
     /// While the current cycle still waits for some active drive's TPDO1: the time at which
     /// the master will call them missing (3/4 of the period after the SYNC). A bus-paced
-    /// driver ([`crate::bridge::service::Pacing::Bus`]) holds its clock before this instant
+    /// driver (`Pacing::Bus`) holds its clock before this instant
     /// until the frames are in, so a slow machine delays the cycle instead of losing it.
     pub fn tpdos_due_by(&self) -> Option<Monotonic> {
         let waiting = !self.cycle_done

@@ -2,10 +2,10 @@
 //! object dictionary as its vendor describes it, read into typed sections and written back.
 //!
 //! - [`parse`] / [`load`]: the text (or a file, at most [`MAX_BYTES`]) into an [`Eds`]. Every
-//!   section is accounted for: [FileInfo], [DeviceInfo], [DummyUsage], the three object lists,
+//!   section is accounted for: [FileInfo], [DeviceInfo], \[DummyUsage\], the three object lists,
 //!   each object `[XXXX]` and its `[XXXXsubY]` sections, CompactSubObj arrays with their
-//!   `[XXXXName]`/`[XXXXValue]`, `[XXXXObjectLinks]`, [DeviceComissioning]; any other section
-//!   ([Comments], [Tools], modular-device sections) is kept as it is written
+//!   `[XXXXName]`/`[XXXXValue]`, `[XXXXObjectLinks]`, \[DeviceComissioning\]; any other section
+//!   (\[Comments\], \[Tools\], modular-device sections) is kept as it is written
 //!   ([`Eds::other_sections`]) and written back, and a key an entry does not interpret is kept
 //!   in its `extra` list. A malformed file is an [`EdsError`] naming file:line and what is
 //!   wrong — a duplicate section or key, an object listed but without a section (or the other
@@ -13,8 +13,8 @@
 //!   DataType, binary data — never a panic and never a section dropped.
 //! - [`EdsVar::default_value`] and friends: a raw value resolved for a node id into urcan's
 //!   [`Value`] (decimal, `0x` hex, leading-`0` octal, `$NODEID+…`/`…+$NODEID`, reals, strings).
-//! - [`write`] / [`write_dcf`]: the text back; a DCF is the EDS with a ParameterValue for each
-//!   value written to the drive and [DeviceComissioning] NodeID/Baudrate.
+//! - [`write`](fn@write) / [`write_dcf`]: the text back; a DCF is the EDS with a ParameterValue for each
+//!   value written to the drive and \[DeviceComissioning\] NodeID/Baudrate.
 //!
 //! urcan reads EDS files with its own parser on a small INI layer ([`ini`]) rather than a crate:
 //! docs/architecture.md ("EDS files") says why.
@@ -58,19 +58,19 @@ pub struct Eds {
     pub file_info: FileInfo,
     /// [DeviceInfo].
     pub device_info: DeviceInfo,
-    /// [DummyUsage]: data type index (0x0001..=0x0007) → whether it may be mapped as a dummy.
+    /// \[DummyUsage\]: data type index (0x0001..=0x0007) → whether it may be mapped as a dummy.
     pub dummy_usage: BTreeMap<u16, bool>,
-    /// [DeviceComissioning] (CiA 306's spelling), in a DCF.
+    /// \[DeviceComissioning\] (CiA 306's spelling), in a DCF.
     pub commissioning: Option<Commissioning>,
     /// Every object, by index.
     pub objects: BTreeMap<u16, EdsObject>,
-    /// [MandatoryObjects], in file order.
+    /// \[MandatoryObjects\], in file order.
     pub mandatory: Vec<u16>,
-    /// [OptionalObjects], in file order.
+    /// \[OptionalObjects\], in file order.
     pub optional: Vec<u16>,
-    /// [ManufacturerObjects], in file order.
+    /// \[ManufacturerObjects\], in file order.
     pub manufacturer: Vec<u16>,
-    /// Sections urcan does not interpret ([Comments], [Tools], …), as written.
+    /// Sections urcan does not interpret (\[Comments\], \[Tools\], …), as written.
     pub other_sections: Vec<ini::Section>,
     /// What is inconsistent but readable (an object list whose SupportedObjects disagrees with
     /// its entries), each naming file:line; `urcan` prints them. Not part of the written file.
@@ -131,7 +131,7 @@ pub struct DeviceInfo {
     pub extra: Vec<(String, String)>,
 }
 
-/// [DeviceComissioning] of a DCF: how this device is configured on its network.
+/// \[DeviceComissioning\] of a DCF: how this device is configured on its network.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct Commissioning {
     /// NodeID.

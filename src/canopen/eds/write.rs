@@ -264,10 +264,10 @@ fn object(out: &mut String, o: &EdsObject, sec: &mut SecFn<'_>) {
 
 /// The DCF of a device configured from `eds`: the EDS with a ParameterValue for each written
 /// `(index, sub, little-endian bytes)` (the last write of an entry wins: its final value) and
-/// [DeviceComissioning] NodeID = `node_id`, Baudrate = `baud_kbps`.
+/// \[DeviceComissioning\] NodeID = `node_id`, Baudrate = `baud_kbps`.
 ///
 /// A write the EDS cannot hold — an entry it does not have, bytes of the wrong length for its
-/// DataType — is not dropped: it is listed in the DCF's [Comments] section. Callers that want
+/// DataType — is not dropped: it is listed in the DCF's \[Comments\] section. Callers that want
 /// such a write refused check [`super::Eds::has`] first (`urcan dcf` does).
 pub fn write_dcf(eds: &Eds, node_id: u8, baud_kbps: u32, writes: &[(u16, u8, Vec<u8>)]) -> String {
     let mut dcf = eds.clone();
