@@ -304,17 +304,25 @@ fn print_report(report: &RunReport, json: bool, out: &mut dyn Write) -> Result<(
         writeln!(out, "SYNC jitter p50 {:.0} us p99 {:.0} us; compute p50 {:.1} us p99 {:.1} us; SYNC->last RPDO p50 {:.0} us p99 {:.0} us",
             report.sync_jitter_us.p50, report.sync_jitter_us.p99, report.compute_us.p50, report.compute_us.p99,
             report.sync_to_last_rpdo_us.p50, report.sync_to_last_rpdo_us.p99)?;
-        writeln!(
-            out,
-            "SYNC lateness ({} timer) p50 {:.0} us p99 {:.0} us max {:.0} us",
-            report.timer,
-            report.sync_lateness_us.p50,
-            report.sync_lateness_us.p99,
-            report.sync_lateness_us.max
-        )?;
-        for line in &report.rt {
-            writeln!(out, "{line}")?;
-        }
+        write!(out, "SYNC ")?;
+        print_lateness_and_rt(report, out)?;
+    }
+    Ok(())
+}
+
+/// "lateness (T timer) p50 … max … us" and the real-time settings' lines, as the two reports
+/// of `run` and `demo --serve` end.
+fn print_lateness_and_rt(report: &RunReport, out: &mut dyn Write) -> Result<(), CommandError> {
+    writeln!(
+        out,
+        "lateness ({} timer) p50 {:.0} us p99 {:.0} us max {:.0} us",
+        report.timer,
+        report.sync_lateness_us.p50,
+        report.sync_lateness_us.p99,
+        report.sync_lateness_us.max
+    )?;
+    for line in &report.rt {
+        writeln!(out, "{line}")?;
     }
     Ok(())
 }
@@ -417,20 +425,12 @@ pub fn demo_serve(
     if json {
         print_report(&report, true, out)?;
     } else {
-        writeln!(
+        write!(
             out,
-            "{} cycles ({} complete), {} TPDOs missing; SYNC lateness ({} timer) p50 {:.0} us p99 {:.0} us max {:.0} us",
-            report.cycles,
-            report.complete_cycles,
-            report.tpdo_missing,
-            report.timer,
-            report.sync_lateness_us.p50,
-            report.sync_lateness_us.p99,
-            report.sync_lateness_us.max
+            "{} cycles ({} complete), {} TPDOs missing; SYNC ",
+            report.cycles, report.complete_cycles, report.tpdo_missing,
         )?;
-        for line in &report.rt {
-            writeln!(out, "{line}")?;
-        }
+        print_lateness_and_rt(&report, out)?;
     }
     if let Some(s) = &recorded {
         super::record::report(s, json, out)?;
