@@ -544,8 +544,10 @@ fn foreign_flood_is_counted_and_the_bridge_keeps_control_or_stops_cleanly() {
             // The bridge's watchdogs, or the drives' own: a flood that fills the drives'
             // receive queues drops the master's heartbeat there too, and a drive's heartbeat
             // consumer faulting (EMCY 0x8130) is the watchdog that stops it then.
-            let drive_watchdog = kind == "left_operation_enabled"
-                && w.r["fault_detail"]["error_code"].as_u64() == Some(0x8130);
+            let d = &w.r["fault_detail"];
+            let drive_watchdog = (kind == "left_operation_enabled"
+                && d["error_code"].as_u64() == Some(0x8130))
+                || (kind == "emcy" && d["code"].as_u64() == Some(0x8130));
             assert!(
                 matches!(kind, "tpdo_missing" | "heartbeat_lost") || drive_watchdog,
                 "not a watchdog fault: {}\n{}",
