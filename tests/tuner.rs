@@ -49,9 +49,9 @@ fn saturation_inside_the_drives_is_counted_and_rejected() {
     assert!(why.contains("drive torque saturated"), "{why}");
 }
 
-/// On the plant the fine grid was measured on (smooth friction, ideal sensors), the
-/// search finds `pd` at least as good as that grid's best, 0.466 / 0.397 mrad on circle /
-/// sine — with a budget of 40 evaluations, under a third of the shipped one.
+/// On the plant an exhaustive fine grid of `pd` gains was once measured on (smooth friction,
+/// ideal sensors), the search finds `pd` at least as good as that grid's best, 0.466 / 0.397 mrad
+/// on circle / sine — with a budget of 40 evaluations, under a third of the shipped one.
 #[test]
 fn tuner_finds_pd_at_least_as_good_as_the_fine_grid() {
     let cfg = Config::preset("ur5").unwrap();

@@ -800,7 +800,7 @@ fn rot_between(a: [f64; 3], b: [f64; 3]) -> f64 {
     urcan::model::pose::rotation_angle(&(m(a).transpose() * m(b)))
 }
 
-/// Issue "Cartesian jogging": `urcan emulate` and `urcan run` as separate processes on vcan,
+/// Cartesian jogging end to end: `urcan emulate` and `urcan run` as separate processes on vcan,
 /// jogged with `urcan jog` over the control socket, measured with `urcan status --json` before
 /// and after (the bridge's estimate of the TCP).
 #[test]

@@ -773,8 +773,8 @@ mod tests {
     #[test]
     fn segmented_upload_initiate_response_with_size() {
         // 0x41 = scs 2, e = 0, s = 1; size 20 = 0x14 LE in bytes 4..8.
-        // 0x1008:00 (device name, VISIBLE_STRING) is a realistic segmented object; the brief's
-        // 0x1018 example has the same layout: 41 18 10 00 14 00 00 00.
+        // 0x1008:00 (device name, VISIBLE_STRING) is a realistic segmented object; a 20-byte
+        // upload of 0x1018 has the same layout: 41 18 10 00 14 00 00 00.
         let resp = Response::InitiateUpload {
             mux: Mux::new(0x1008, 0),
             data: InitiateData::Segmented { size: Some(20) },
