@@ -298,8 +298,8 @@ fn a_frame_the_transmit_queue_refused_is_counted_and_reported() {
 #[test]
 fn every_kernel_error_class_maps_to_a_condition() {
     use urcan::bus::{decode_error_frame, err_class};
-    // One kernel error frame (`linux/can/error.h`) of each condition a supervisor acts on: the
-    // controller states, both overflows, lost arbitration and a missing ACK.
+    // One kernel error frame (`linux/can/error.h`) of each everyday kind: the controller's error
+    // levels, bus-off and its restart, both overflows, lost arbitration and a missing ACK.
     let cases: [(u32, [u8; 8], &[BusCondition]); 8] = [
         (
             err_class::CRTL,
