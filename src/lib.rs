@@ -71,6 +71,9 @@
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 
+// Every public item says what it is for: the API is read by people wiring urcan into their own
+// code, and `cargo doc` is where they read it.
+#![warn(missing_docs)]
 // Joint loops index several fixed-size arrays in lock-step (q[i], limits[i], links[i]); an index
 // reads more plainly there than zipped iterators.
 #![allow(clippy::needless_range_loop)]
