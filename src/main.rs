@@ -135,7 +135,6 @@ fn finite(s: &str) -> Result<f64, String> {
     }
 }
 
-/// A positive SDO timeout, at most one minute (`--timeout-ms`).
 /// `urcan scan --nodes`: the parsed node ids.
 #[derive(Debug, Clone)]
 struct NodeList(Vec<u8>);
@@ -144,6 +143,7 @@ fn node_list(s: &str) -> Result<NodeList, String> {
     commands::scan::parse_nodes(s).map(NodeList)
 }
 
+/// A positive SDO timeout, at most one minute (`--timeout-ms`).
 fn timeout_ms(s: &str) -> Result<u32, String> {
     match s.trim().parse::<i64>() {
         Ok(n) if (1..=60_000).contains(&n) => Ok(n as u32),

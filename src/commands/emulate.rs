@@ -37,8 +37,8 @@ pub struct EmulateArgs {
     /// period. Lock-step only.
     #[arg(long, default_value = "wall", value_parser = ["wall", "sync"], conflicts_with = "realtime")]
     pub clock: String,
-    /// Plant integrator: `fast` (multirate, 125 µs: within 0.04 % of the reference in closed-
-    /// loop RMS at ~1/15 of its cost, so that it keeps real time on a slow host or the vcan
+    /// Plant integrator: `fast` (multirate, 125 µs: within 0.04 % of the reference in
+    /// closed-loop RMS at ~1/15 of its cost, so that it keeps real time on a slow host or the vcan
     /// guest) or `reference` (full model every RK4 stage, 50 µs: what `urcan sim` measures with).
     #[arg(long, default_value = "fast")]
     pub plant: crate::emulator::Solver,
@@ -63,7 +63,7 @@ pub struct EmulateArgs {
     /// Reboot a node (boot-up mid-run): NODE@SECONDS.
     #[arg(long, allow_hyphen_values = true)]
     pub reboot: Vec<fault::AtTime>,
-    /// Raise a drive fault: NODE@SECONDS\[:CODE\] (default 0x2310 over-current; 0x73xx sensor).
+    /// Raise a drive fault: `NODE@SECONDS[:CODE]` (default 0x2310 over-current; 0x73xx sensor).
     #[arg(long, allow_hyphen_values = true)]
     pub drive_fault: Vec<fault::DriveFault>,
     /// Send a TPDO with a wrong length: NODE:TPDO:LEN@SECONDS.

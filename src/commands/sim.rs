@@ -318,7 +318,7 @@ pub struct PlantArgs {
     #[arg(long, default_value = "on", value_parser = ["on", "off"])]
     pub noise: String,
     /// Friction of the emulated motors: stick-slip (Stribeck with a stick phase, the default)
-    /// or smooth (the earlier tanh model, a damper near standstill).
+    /// or smooth (a tanh-smoothed Coulomb model, a damper near standstill).
     #[arg(long, value_enum, default_value = "stick-slip")]
     pub friction: crate::emulator::plant::FrictionModel,
     /// A payload at the flange the controller does not know, kg (centre of mass 5 cm out

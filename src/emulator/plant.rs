@@ -26,7 +26,7 @@
 //! slipping rotor's friction keeps the sign of its velocity for the whole step; a rotor whose
 //! velocity crosses zero within a step is stopped there and is stuck at the next. fs and the
 //! Stribeck velocity vs come from the joint's `static_friction` (default 1.3·fc) and
-//! `stribeck_velocity` (default 0.01 rad/s, link side). [`FrictionModel::Smooth`] is the earlier
+//! `stribeck_velocity` (default 0.01 rad/s, link side). [`FrictionModel::Smooth`] is a smooth
 //! model, fc·tanh(θ̇/0.01 rad/s): near standstill it is a ~fc/0.01 ≈ 100 N·m·s/rad damper,
 //! kept only to reproduce figures measured on it.
 //!
@@ -80,7 +80,8 @@ pub enum FrictionModel {
     /// Stribeck friction with a stick phase (static friction holds a stopped rotor).
     #[default]
     StickSlip,
-    /// The earlier tanh-smoothed Coulomb friction (acts as a damper near standstill).
+    /// Tanh-smoothed Coulomb friction (acts as a damper near standstill), kept to reproduce
+    /// figures measured on it.
     Smooth,
 }
 

@@ -29,8 +29,8 @@ use std::time::Instant;
 #[serde(rename_all = "lowercase")]
 pub enum PathKind {
     /// urcan's circle (the training path of `urcan tune`): 0.10 m radius in the vertical yz
-    /// plane, 2 s per revolution (0.31 m/s), two revolutions. The seed paper gives no radius,
-    /// period or duration; these are urcan's choice.
+    /// plane, 2 s per revolution (0.31 m/s), two revolutions. Radius, period and duration are
+    /// urcan's choice: the paper the controllers follow gives none.
     Circle,
     /// urcan's sine (training): 0.15 m excursion along z over a 0.3 m sweep along y, 3 s period.
     Sine,
