@@ -76,7 +76,7 @@ pub enum Request {
         /// Which frame the twist is in.
         frame: Frame,
     },
-    /// Joint jog.
+    /// Jog one joint instead of the tool.
     JogJoint {
         /// Joint number, 1..=6.
         joint: usize,
@@ -547,7 +547,7 @@ pub struct Reply {
     pub error: Option<ReplyError>,
 }
 
-/// The error of a reply.
+/// Why a request was refused or failed: a class a program can act on and a text for people.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct ReplyError {
     /// Class.

@@ -40,7 +40,7 @@ pub struct TappedFrame {
 /// What the tap carries.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Tapped {
-    /// A frame.
+    /// A frame seen on the bus.
     Frame(TappedFrame),
     /// Frames the tap's own bus endpoint lost (its receive queue overflowed).
     Lost(u64),

@@ -93,7 +93,7 @@ pub struct RunReport {
 /// A command for the running master and where its answer goes.
 #[derive(Debug)]
 pub struct Request {
-    /// The command.
+    /// What the master is asked to do.
     pub command: Command,
     /// Accepted, or why not.
     pub reply: tokio::sync::oneshot::Sender<Result<(), Refusal>>,
@@ -105,7 +105,8 @@ type Reply = tokio::sync::oneshot::Sender<Result<(), Refusal>>;
 /// The sending side of a running master's inbox (cheap to clone, `Send`).
 pub type CommandSender = tokio::sync::mpsc::Sender<Request>;
 
-/// Options of [`run`].
+/// How [`run`] runs the master beyond what the configuration says: when it stops, where its
+/// commands come from and its events and log lines go, how the cycle is timed.
 #[derive(Debug, Default)]
 pub struct RunOptions {
     /// Stop by itself after this long in Running (None: until a signal or a `Stop`).

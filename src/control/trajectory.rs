@@ -318,7 +318,7 @@ impl JointMove {
         self.duration
     }
 
-    /// The target.
+    /// Where the move ends: the joint angles, rad.
     pub fn target(&self) -> &Joints {
         &self.target
     }

@@ -107,7 +107,7 @@ pub struct Candidate {
     pub d_tau_factor: f64,
     /// The full point.
     pub point: Point,
-    /// Stage.
+    /// The stage of the search that proposed this point.
     pub stage: Stage,
     /// Mean RMS tracking error over the training paths, rad (∞ if rejected).
     pub score: f64,

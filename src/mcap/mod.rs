@@ -20,7 +20,8 @@ pub use writer::McapWriter;
 /// The 8 bytes that open and close every MCAP file.
 pub const MAGIC: [u8; 8] = [0x89, b'M', b'C', b'A', b'P', b'0', b'\r', b'\n'];
 
-/// Record opcodes.
+/// Record opcodes: the first byte of every record, named as the MCAP specification names the
+/// records.
 pub mod op {
     /// Header.
     pub const HEADER: u8 = 0x01;

@@ -190,21 +190,23 @@ pub enum ModeOfOperation {
 }
 
 impl ModeOfOperation {
-    /// PP.
+    /// Profile position (PP), 1.
     pub const PP: i8 = 1;
-    /// PV.
+    /// Profile velocity (PV), 3.
     pub const PV: i8 = 3;
-    /// TQ.
+    /// Profile torque (TQ), 4.
     pub const TQ: i8 = 4;
-    /// HM.
+    /// Homing (HM), 6.
     pub const HM: i8 = 6;
-    /// IP.
+    /// Interpolated position (IP), 7.
     pub const IP: i8 = 7;
-    /// CSP.
+    /// Cyclic synchronous position (CSP), 8: a position target each SYNC (`pd-drive`,
+    /// `sp-drive`).
     pub const CSP: i8 = 8;
-    /// CSV.
+    /// Cyclic synchronous velocity (CSV), 9.
     pub const CSV: i8 = 9;
-    /// CST.
+    /// Cyclic synchronous torque (CST), 10: a torque command each SYNC (`pd`, `pd-motor`,
+    /// `sp`, `sp-central`).
     pub const CST: i8 = 10;
 
     /// From the 0x6060/0x6061 value.

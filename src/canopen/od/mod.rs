@@ -248,7 +248,7 @@ impl ObjectDictionary {
         self.objects.insert(index, object);
     }
 
-    /// An object.
+    /// The object at `index`, if the dictionary has one.
     pub fn object(&self, index: u16) -> Option<&Object> {
         self.objects.get(&index)
     }

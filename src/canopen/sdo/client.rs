@@ -64,7 +64,7 @@ pub struct Completion {
     pub node: u8,
     /// Object transferred.
     pub mux: Mux,
-    /// Result.
+    /// The bytes read or the confirmed write, or why the transfer failed.
     pub result: Result<Outcome, SdoError>,
     /// The transfer was a download (a write).
     pub download: bool,
