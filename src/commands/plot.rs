@@ -27,7 +27,7 @@ use plotters::prelude::*;
 use std::path::Path;
 
 /// The one style of urcan's plots.
-pub mod style {
+pub(crate) mod style {
     use plotters::style::RGBColor;
 
     /// One colour per joint, J1..J6 (Okabe–Ito: distinguishable with colour-vision deficiency).
@@ -67,7 +67,7 @@ pub mod style {
 
 /// Output format, from the file name: `.png` is PNG, anything else SVG.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Format {
+pub(crate) enum Format {
     /// Scalable vector graphics.
     Svg,
     /// Portable network graphics (8-bit RGB).
@@ -107,7 +107,7 @@ macro_rules! render {
 
 /// Registers the embedded font for plotters' text (once per process). Without it, plotters'
 /// `ab_glyph` text has no font and every chart with text fails to draw.
-pub fn register_fonts() {
+pub(crate) fn register_fonts() {
     static ONCE: std::sync::Once = std::sync::Once::new();
     ONCE.call_once(|| {
         // DejaVu Sans is a valid TrueType font: registration cannot fail.
@@ -118,7 +118,7 @@ pub fn register_fonts() {
 }
 
 /// Size in pixels of the tracking figure for `rows` runs.
-pub fn tracking_size(rows: usize) -> (u32, u32) {
+pub(crate) fn tracking_size(rows: usize) -> (u32, u32) {
     (4 * style::PANEL.0, style::PANEL.1 * rows.max(1) as u32)
 }
 
@@ -349,7 +349,7 @@ impl PathPlane {
 }
 
 /// The largest of 1, 2, 5 × 10ⁿ (n ≥ 0) not above `x`, and 1 below 1.
-pub fn nice_factor(x: f64) -> f64 {
+pub(crate) fn nice_factor(x: f64) -> f64 {
     if !x.is_finite() || x <= 1.0 {
         return 1.0;
     }

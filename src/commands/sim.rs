@@ -63,7 +63,10 @@ pub fn print_report(r: &SimReport, out: &mut dyn Write) -> std::io::Result<()> {
 /// One run on the virtual clock with its progress on stderr. Most runs take a second or two and
 /// show nothing; a long one (`--duration 300`) gets a bar after 2 s, or a log line every 10 s
 /// when stderr is not a terminal.
-pub fn simulate_with_progress(cfg: &Config, o: &SimOptions) -> Result<SimReport, CommandError> {
+pub(crate) fn simulate_with_progress(
+    cfg: &Config,
+    o: &SimOptions,
+) -> Result<SimReport, CommandError> {
     let label = format!(
         "sim {} {}",
         o.controller.name(),

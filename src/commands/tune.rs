@@ -11,7 +11,7 @@ use std::path::Path;
 use std::time::Duration;
 
 /// What the bar and the progress lines say about the search so far.
-pub fn progress_message(p: &TuneProgress<'_>) -> String {
+pub(crate) fn progress_message(p: &TuneProgress<'_>) -> String {
     match p.best {
         Some(b) => format!(
             "best {:.3e} rad (omega {:.1}, zeta {:.2})",
