@@ -30,6 +30,8 @@
 //! - [`record`]: `--record`: a run's telemetry and frames as ROS 2 messages in an MCAP file, on a thread of its own.
 //! - [`units`]: drive units (counts, ‰ of rated current and torque, sensor LSB) ↔ SI.
 //! - [`bench`](mod@bench): the in-process timings behind `urcan bench`.
+//! - [`logging`]: the binary's log lines on stderr (`URCAN_LOG`, UTC timestamps, colour only on a terminal).
+//! - `progress` (feature `cli`): progress bars and plain progress lines of long work on stderr.
 //!
 //! The architecture — layers, the data flow of one cycle, the clocks — is in
 //! docs/architecture.md.
