@@ -510,7 +510,8 @@ enum Command {
         /// Preset or config file.
         #[arg(long, visible_alias = "model", default_value = "ur5")]
         config: String,
-        /// Where to write demo.log (candump -L), demo.svg and demo.png.
+        /// Where to write demo.log (candump -L), the plots demo.svg and demo.png, and the jog
+        /// part's demo-jog.svg and demo-jog.png.
         #[arg(long, default_value = "out")]
         out: std::path::PathBuf,
         /// Run on this SocketCAN interface (e.g. vcan0) on the wall clock, the bridge and the
