@@ -107,7 +107,7 @@ print(
     "all, integral action searched for all, friction feed-forward on for all), **tuned on\n"
     "`circle` and `sine` and reported here on the held-out `circle-b` and `sine-b`** (another\n"
     "radius, plane and speed; src/harness/sim.rs `PathKind`). The paths are urcan's choice: the\n"
-    "seed paper gives no radius, period or duration for its paths.\n"
+    "paper (Li, Wang & Cao 2018) gives no radius, period or duration for its paths.\n"
 )
 print(
     "Disturbances: `+2 kg` is a 2 kg payload at the flange in the plant only (`--payload 2`);\n"

@@ -15,7 +15,7 @@
 //!
 //! ## Why the slow/fast split (`sp`)
 //! With K = Kε/ε² the elastic arm separates into a slow rigid model in q and a fast, lightly
-//! damped oscillation of the joint torque τ (seed paper eq. 8–13). Eq. 17 controls them apart:
+//! damped oscillation of the joint torque τ (Li, Wang & Cao 2018, eq. 8–13; docs/control.md). Eq. 17 controls them apart:
 //! τd is an ordinary rigid-arm law on (q, q̇) — it only needs the bus rate — while the torque
 //! feedback −Kτ(τ − τd) − Dτ·τ̇ acts on the fast mode at 15–60 Hz and must run where τ is
 //! measured, at the drive's 4 kHz, not behind a 2 ms bus period with a period of delay (that delay

@@ -1,4 +1,4 @@
-//! Eq. 17 of the seed paper, per joint: the one implementation of the composite
+//! Eq. 17 of Li, Wang & Cao (2018; docs/control.md), per joint: the one implementation of the composite
 //! (singular-perturbation) law, used by `sp` (slow part in the bridge, fast part in the drive's
 //! torque loop), `sp-central` (both in the bridge), `sp-drive` (both in the drive) and the tests.
 //!

@@ -519,7 +519,7 @@ impl Default for DlsOptions {
 }
 
 /// Numerical IK by damped least squares (Levenberg–Marquardt-style damping that fades near the
-/// solution, so it converges quadratically once close): the seed paper's "numerical iteration",
+/// solution, so it converges quadratically once close): Li, Wang & Cao's (2018, docs/control.md) "numerical iteration",
 /// used to refine a closed-form answer and for geometry that is not nominal.
 pub fn solve_dls(
     arm: &Arm,
