@@ -379,3 +379,71 @@ async fn an_interrupted_run_is_finished_by_the_next_and_a_dry_run_changes_nothin
     assert_eq!(emu.lss_memory().unwrap().drives.len(), 6);
     let _ = default_serial(0);
 }
+
+#[tokio::test]
+async fn a_new_bit_rate_is_stored_everywhere_and_taken_at_the_next_power_on() {
+    // The bus runs at 500 kbit/s now; the config's rate is 1 Mbit/s. Joint 4's drive is at its
+    // node-ID already (stored before, at the bus's rate).
+    let new = cfg_with_serials(&SERIALS);
+    let mut now = new.clone();
+    now.bus.bitrate = 500_000;
+    let memory = StateFile::parse(&format!(
+        "[[drive]]\nserial = {}\nnode_id = {}\n",
+        SERIALS[3], new.joints[3].node_id
+    ))
+    .unwrap();
+    let emu = unconfigured(&now, &SERIALS, memory);
+    assert_eq!(emu.nodes().len(), 1);
+    let opts = Options {
+        current_bitrate: Some(500_000),
+        ..fast()
+    };
+    let ((report, r), emu, _) = on_bus(emu, None, async |bus: &Bus| {
+        run_commission(bus, &new, &opts).await
+    })
+    .await;
+    r.unwrap();
+    let table = commission::write_table(&report);
+    println!("{table}");
+    assert!(report.failures().is_empty(), "{:?}", report.failures());
+    // Verified at the current rate: nothing was activated (a drive switched to 1 Mbit/s would
+    // have left this 500 kbit/s bus).
+    assert_eq!(report.verified, Some(vec![]));
+    assert_eq!(report.bit_rate_change, Some((500_000, 1_000_000)));
+    assert!(
+        table.contains("bit rate: the drives stored 1000 kbit/s and run at 500 kbit/s until they are powered off and on"),
+        "{table}"
+    );
+    assert_eq!(
+        report
+            .rows
+            .iter()
+            .map(|r| &r.status)
+            .filter(|s| **s == Status::AlreadyThere)
+            .count(),
+        1
+    );
+    // Every drive stored the new rate, the one already there too.
+    let m = emu.lss_memory().unwrap().clone();
+    assert_eq!(m.drives.len(), 6);
+    assert!(
+        m.drives.iter().all(|d| d.bit_rate == Some(1_000_000)),
+        "{m:?}"
+    );
+    // Powered on at the new rate they are all there; a bus still at the old one sees none.
+    assert_eq!(unconfigured(&new, &SERIALS, m.clone()).nodes().len(), 6);
+    assert!(unconfigured(&now, &SERIALS, m).nodes().is_empty());
+
+    // A rate outside CiA 305's table is refused, naming it.
+    let bad = Options {
+        current_bitrate: Some(100_000),
+        ..fast()
+    };
+    let emu = unconfigured(&now, &SERIALS, StateFile::default());
+    let ((_, r), _, _) = on_bus(emu, None, async |bus: &Bus| {
+        run_commission(bus, &new, &bad).await
+    })
+    .await;
+    let e = r.unwrap_err();
+    assert!(e.contains("--current-bitrate 100000"), "{e}");
+}

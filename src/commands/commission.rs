@@ -8,7 +8,8 @@
 //! 1. NMT reset communication to every node (not with `--dry-run`): a drive configured and
 //!    stored by an interrupted run takes its node-ID now, so a run again sees it as done.
 //! 2. SDO scan of every node-ID ([`scan::scan`]): which node-IDs are taken, and by whom.
-//! 3. Fastscan until no non-configured drive answers. Each drive found is assigned to the joint
+//! 3. Switch state global to waiting (a drive an interrupted run left in LSS configuration
+//!    takes part in fastscan again), then fastscan until no non-configured drive answers. Each drive found is assigned to the joint
 //!    whose `[[joints]] serial` is its serial number (or, only with `--assign-in-order`, to the
 //!    next joint without a drive), then given the joint's node-ID and the config's bit rate and
 //!    told to store them. A drive that cannot be assigned (no joint for it, its joint's node-ID
@@ -17,6 +18,14 @@
 //!    With `--dry-run` every drive is parked: nothing is stored, nothing reset.
 //! 4. NMT reset communication: the drives boot at their new node-IDs.
 //! 5. SDO scan of the joints' node-IDs and [`scan::check`] against the config.
+//!
+//! A new bit rate (`--current-bitrate` other than the config's `bus.bitrate`) is configured
+//! and stored, in the drives found and in those already at their node-ID, but never activated
+//! (CiA 305's activate bit timing): the drives keep the current rate until they are powered off
+//! and on, and the report says so. urcan cannot retune the interface it runs on, and an
+//! activation reaches only the LSS slaves in configuration, unconfirmed, so a device that
+//! missed it or has no LSS would be left at the old rate on a bus at the new one
+//! (docs/drives.md).
 //!
 //! Every outcome is a row of the report (identity → joint → node-ID → what happened); the
 //! command fails, after printing it, if any joint is left without its drive or any drive was
@@ -66,6 +75,11 @@ pub struct CommissionArgs {
     /// How long the SDO scans wait for each answer, ms.
     #[arg(long, default_value_t = 200)]
     pub sdo_timeout_ms: u32,
+    /// The bit rate the drives and the interface run at now, bit/s, when it is not the
+    /// config's `bus.bitrate`: the drives are given and store the config's rate, keep running
+    /// at this one, and take the new one when powered off and on (no activate bit timing).
+    #[arg(long)]
+    pub current_bitrate: Option<u32>,
 }
 
 /// What the run options are, apart from the interface.
@@ -81,6 +95,8 @@ pub struct Options {
     pub sdo_timeout_ms: u32,
     /// How long drives are given to boot after an NMT reset, ms.
     pub boot_wait_ms: u64,
+    /// `--current-bitrate`: the rate the bus runs at now, if not the config's.
+    pub current_bitrate: Option<u32>,
 }
 
 impl Default for Options {
@@ -91,6 +107,7 @@ impl Default for Options {
             lss: MasterConfig::default(),
             sdo_timeout_ms: 200,
             boot_wait_ms: 300,
+            current_bitrate: None,
         }
     }
 }
@@ -149,6 +166,9 @@ pub struct Report {
     /// The verification after the reset: what `urcan scan --config` says is wrong (empty:
     /// the bus is the configured arm). `None`: not run.
     pub verified: Option<Vec<String>>,
+    /// `--current-bitrate` other than the config's: (now, stored), bit/s. The drives run at
+    /// the first until they are powered off and on, so the report tells the user to do that.
+    pub bit_rate_change: Option<(u32, u32)>,
 }
 
 impl Report {
@@ -222,6 +242,16 @@ pub fn write_table(r: &Report) -> String {
         let _ = writeln!(s, "problem: {p}");
     }
     let _ = writeln!(s, "fastscan: {} steps", r.fastscan_steps);
+    if let Some((now, new)) = r.bit_rate_change {
+        let _ = writeln!(
+            s,
+            "bit rate: the drives stored {} kbit/s and run at {} kbit/s until they are powered \
+             off and on; then set the interface to {new} bit/s (`ip link set IF type can \
+             bitrate {new}`)",
+            new / 1000,
+            now / 1000
+        );
+    }
     match &r.verified {
         Some(p) if p.is_empty() => {
             let _ = writeln!(
@@ -384,6 +414,19 @@ pub async fn commission(
              serial, or in the order found, not both",
         ));
     }
+    let change = match opts.current_bitrate {
+        Some(now) if now != bit_rate => {
+            if lss::bit_timing_index(now).is_none() {
+                return Err(CommandError(format!(
+                    "--current-bitrate {now}: not a bit rate of CiA 305's table (1000, 800, \
+                     500, 250, 125, 50, 20, 10 kbit/s)"
+                )));
+            }
+            report.bit_rate_change = Some((now, bit_rate));
+            true
+        }
+        _ => false,
+    };
     let mut link = Link::new(bus, opts.lss);
     let reset = NmtCommand {
         kind: NmtCommandKind::ResetCommunication,
@@ -410,6 +453,22 @@ pub async fn commission(
                     node_id: Some(joint.node_id),
                     status: Status::AlreadyThere,
                 });
+            }
+        }
+    }
+    // A drive an interrupted run left in LSS configuration would not take part in fastscan
+    // (CiA 305: only slaves in LSS waiting do): every slave to waiting first.
+    link.call(Command::SwitchGlobal(Mode::Waiting)).await?;
+    if change && !opts.dry_run {
+        // Drives already at their node-ID need the new bit rate too, or after the power cycle
+        // they would be the only ones left at the old one.
+        for row in report.rows.iter_mut() {
+            let Some(a) = row.identity else { continue };
+            if let Err(e) = restore_bit_rate(&mut link, a, bit_rate).await {
+                row.status = Status::Failed(format!(
+                    "at its node-ID, but could not be given {} kbit/s: {e}",
+                    bit_rate / 1000
+                ));
             }
         }
     }
@@ -482,7 +541,18 @@ pub async fn commission(
                     row.status = Status::WouldCommission;
                     done[j] = true;
                 } else {
-                    match configure(&mut link, node, bit_rate).await {
+                    // Until the drive has confirmed all three, an interruption leaves it
+                    // holding the node-ID (pending, perhaps stored): the report says so.
+                    report.rows.push(Row {
+                        status: Status::Failed(format!(
+                            "interrupted while it was being given node-ID {node}: it may hold \
+                             it (pending, perhaps stored); run again, which resets first"
+                        )),
+                        ..row.clone()
+                    });
+                    let configured_now = configure(&mut link, node, bit_rate).await;
+                    report.rows.pop();
+                    match configured_now {
                         Ok(()) => {
                             row.status = Status::Commissioned;
                             done[j] = true;
@@ -548,6 +618,18 @@ pub async fn commission(
     let found = scan::scan(bus, &nodes, opts.sdo_timeout_ms).await?;
     report.verified = Some(scan::check(cfg, &expected, &found).problems());
     Ok(())
+}
+
+/// A new bit rate, stored, for the drive at `a` that keeps its node-ID.
+async fn restore_bit_rate(link: &mut Link<'_>, a: Address, bit_rate: u32) -> Result<(), String> {
+    let r = async {
+        link.call(Command::SwitchSelective(a)).await?;
+        link.call(Command::ConfigureBitRate(bit_rate)).await?;
+        link.call(Command::Store).await
+    }
+    .await;
+    let _ = link.call(Command::SwitchGlobal(Mode::Waiting)).await;
+    r.map(|_| ()).map_err(|e| e.0)
 }
 
 /// Node-ID, bit rate, store, for the drive in configuration; the error says which step failed.
@@ -616,6 +698,7 @@ pub fn main(a: &CommissionArgs, out: &mut dyn Write) -> Result<(), CommandError>
             ..MasterConfig::default()
         },
         sdo_timeout_ms: a.sdo_timeout_ms,
+        current_bitrate: a.current_bitrate,
         ..Options::default()
     };
     let rt = tokio::runtime::Builder::new_current_thread()
