@@ -4,6 +4,11 @@
 //! master boots, configures, enables in CSP, runs and stops them cleanly; `sp`, which needs a
 //! joint-torque sensor and urcan's torque-loop record, is refused before the bus is opened.
 //!
+//! `urcan scan --config` on the wire: against `urcan emulate` (urcan's six drives) every joint
+//! is found with its identity; against python-canopen LocalNodes built from a third-party EDS
+//! for joints 1-5 (tests/python/localnode_eds.py --serve) the identities match that EDS and
+//! joint 6 is named missing.
+//!
 //! Ignored by a plain `cargo test`; scripts/vcan-tests.sh runs it (see tests/common/vcan.rs).
 #![cfg(target_os = "linux")]
 
@@ -165,4 +170,101 @@ fn sp_is_refused_against_the_third_party_drives() {
         assert!(frames.is_empty(), "{name}: refused, yet sent {frames:?}");
         println!("{name}: sp refused: {}", err.lines().last().unwrap_or(""));
     }
+}
+
+/// `urcan scan` (and `args`) on the interface; returns (exit success, stdout, stderr).
+fn scan(dir: &Path, name: &str, args: &[&str]) -> (bool, String, String) {
+    let ifname = vcan::iface();
+    let mut a = vec!["scan", "--iface", ifname.as_str(), "--timeout-ms", "500"];
+    a.extend_from_slice(args);
+    let mut p = Proc::spawn(dir, name, URCAN, &a);
+    let st = p.wait(Duration::from_secs(120));
+    (st.success(), p.stdout(), p.stderr())
+}
+
+#[test]
+#[ignore = "needs vcan: run by scripts/vcan-tests.sh"]
+fn scan_finds_the_emulated_drives_and_names_their_joints() {
+    let dir = workdir("scan-emulate");
+    let cfg = config(&dir, "");
+    let mut emu = emulator(&dir, &cfg, &[]);
+    emu.wait_for("six boot-ups", Duration::from_secs(30), |s| {
+        s.contains("node   6: NMT BootUp")
+    });
+    let (ok, out, err) = scan(&dir, "scan", &["--config", cfg.to_str().unwrap()]);
+    println!("urcan scan --config against urcan emulate on {}:\n{out}", vcan::iface());
+    assert!(ok, "scan failed: {err}\n{out}");
+    assert!(out.starts_with("6 of 127 node ids answered\n"), "{out}");
+    for n in 1..=6 {
+        let block = format!(
+            "node {n} = joint {n}\n  device type  0x00020192 profile 402 CiA 402 (drive)\n  \
+             vendor id    0x00555243\n  product code 0x00000402\n  revision     0x00010000\n  \
+             serial       0x{n:08X}\n  name         \"urcan joint drive\"\n"
+        );
+        assert!(out.contains(&block), "node {n}:\n{out}");
+        assert!(out.contains(&format!("joint {n} node {n}: ok\n")), "{out}");
+    }
+    // The JSON form says the same.
+    let (ok, json, _) = scan(&dir, "scan-json", &["--config", cfg.to_str().unwrap(), "--json"]);
+    assert!(ok);
+    let v: serde_json::Value = serde_json::from_str(json.trim()).unwrap();
+    let nodes = v["nodes"].as_array().unwrap();
+    assert_eq!(nodes.len(), 6, "{v}");
+    for (k, n) in nodes.iter().enumerate() {
+        assert_eq!(n["node"], k + 1, "{n}");
+        assert_eq!(n["vendor_id"], 0x0055_5243, "{n}");
+        assert_eq!(n["serial"], k + 1, "{n}");
+    }
+    stop_emulator(&mut emu);
+}
+
+#[test]
+#[ignore = "needs vcan: run by scripts/vcan-tests.sh"]
+fn scan_checks_localnodes_against_their_eds_and_names_the_missing_joint() {
+    let eds = third_party_drives().remove(0);
+    let name = eds.file_name().unwrap().to_string_lossy().to_string();
+    let dir = workdir("scan-localnodes");
+    let cfg = config_with_eds(&dir, &eds);
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/localnode_eds.py");
+    let mut nodes = Proc::spawn(
+        &dir,
+        "localnodes",
+        "python3",
+        &[
+            script.to_str().unwrap(),
+            "--serve",
+            eds.to_str().unwrap(),
+            "1,2,3,4,5",
+        ],
+    );
+    nodes.wait_for("LocalNodes serving", Duration::from_secs(60), |s| {
+        s.contains("serving LocalNode(s)")
+    });
+    let e = urcan::canopen::eds::load(&eds).unwrap();
+    let vendor = e.device_info.vendor_number.unwrap_or(0);
+    let (ok, out, err) = scan(&dir, "scan", &["--config", cfg.to_str().unwrap()]);
+    println!("urcan scan --config ({name}) against five LocalNodes:\n{out}{err}");
+    assert!(!ok, "joint 6 is missing, yet the scan exited 0\n{out}");
+    assert!(out.starts_with("5 of 127 node ids answered\n"), "{out}");
+    for n in 1..=5 {
+        assert!(out.contains(&format!("node {n} = joint {n}\n")), "{out}");
+        assert!(out.contains(&format!("joint {n} node {n}: ok\n")), "{out}");
+    }
+    assert!(
+        out.contains(&format!("  vendor id    0x{vendor:08X}\n")),
+        "the EDS's vendor 0x{vendor:08X}\n{out}"
+    );
+    assert!(out.contains("joint 6 node 6: MISSING\n"), "{out}");
+    assert!(
+        err.contains("the bus is not the configured arm") && err.contains("joint 6"),
+        "{err}"
+    );
+    // Against a config expecting urcan's own drive, the same nodes are the wrong ones.
+    let ours = config(&dir, "");
+    let (ok, out, _) = scan(&dir, "scan-ours", &["--config", ours.to_str().unwrap(), "--nodes", "1-6"]);
+    println!("the same LocalNodes against urcan's drive identity:\n{out}");
+    assert!(!ok);
+    assert!(out.contains("joint 1 node 1: MISMATCH"), "{out}");
+    nodes.signal(libc::SIGINT);
+    nodes.wait(Duration::from_secs(30));
 }

@@ -134,7 +134,7 @@ fn hex_u32(s: &str) -> Option<u32> {
 
 /// The rows of the table `urcan commission` printed (identity columns checked to be urcan's
 /// drive where given).
-fn rows(table: &str) -> Vec<Row> {
+fn table_rows(table: &str) -> Vec<Row> {
     table
         .lines()
         .skip_while(|l| !l.starts_with("vendor"))
@@ -305,7 +305,7 @@ fn six_new_drives_are_commissioned_then_run_then_boot_configured() {
         step_ms()
     );
     assert!(st.success(), "commission exited with {st}\n{}\n{}", c.logs(), emu.logs());
-    let rows = rows(&table);
+    let rows = table_rows(&table);
     assert_eq!(rows.len(), 6, "{table}");
     let mut found_order = Vec::new();
     for r in &rows {
@@ -447,7 +447,7 @@ fn six_new_drives_are_commissioned_then_run_then_boot_configured() {
     let table = c.stdout();
     println!("again:\n{table}");
     assert!(st.success(), "{st}\n{}", c.logs());
-    let rows = rows(&table);
+    let rows = table_rows(&table);
     assert_eq!(rows.len(), 6, "{table}");
     assert!(rows.iter().all(|r| r.status == "already commissioned"), "{table}");
     let log = parse_candump(&dump.stdout());
@@ -494,7 +494,7 @@ fn a_seventh_drive_is_left_unassigned_and_unconfigured() {
     let table = c.stdout();
     println!("seven drives, six joints:\n{table}\n{}", c.stderr());
     assert!(!st.success(), "a drive was left over, yet exit 0\n{}", c.logs());
-    let rows = rows(&table);
+    let rows = table_rows(&table);
     assert_eq!(rows.len(), 7, "{table}");
     for (k, r) in rows.iter().take(6).enumerate() {
         assert_eq!(
@@ -525,7 +525,7 @@ fn a_seventh_drive_is_left_unassigned_and_unconfigured() {
     let table = dry.stdout();
     println!("dry run after it:\n{table}");
     assert!(!st.success());
-    let rows = rows(&table);
+    let rows = table_rows(&table);
     assert_eq!(
         rows.iter()
             .filter(|r| r.status == "already commissioned")
@@ -620,7 +620,7 @@ fn an_interrupted_commissioning_is_finished_by_the_next_run() {
     println!("interrupted:\n{table}\n{}", c.stderr());
     assert!(!st.success(), "an interrupted run exited 0\n{}", c.logs());
     assert!(table.contains("problem: interrupted"), "{table}");
-    let first = rows(&table);
+    let first = table_rows(&table);
     assert!(
         first.iter().any(|r| r.status == "commissioned"),
         "the interrupted run's table does not show the drive it stored\n{table}"
@@ -630,7 +630,7 @@ fn an_interrupted_commissioning_is_finished_by_the_next_run() {
     let table = c.stdout();
     println!("run again:\n{table}");
     assert!(st.success(), "{st}\n{}\n{}", c.logs(), emu.logs());
-    let again = rows(&table);
+    let again = table_rows(&table);
     assert_eq!(again.len(), 6, "{table}");
     for r in &first {
         if r.status == "commissioned" {
