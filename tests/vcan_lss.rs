@@ -47,6 +47,14 @@ fn step_ms() -> String {
     std::env::var("URCAN_LSS_STEP_MS").unwrap_or_else(|_| "500".into())
 }
 
+/// The settle time of the LSS master, ms: `URCAN_LSS_SETTLE_MS`, default 100. The drives of
+/// two emulator processes answer one question tens of milliseconds apart in the guest (seen
+/// there with the default 10 ms: the second process's answer to one fastscan bit was taken
+/// for the next bit's, and the scan lost its slave).
+fn settle_ms() -> String {
+    std::env::var("URCAN_LSS_SETTLE_MS").unwrap_or_else(|_| "100".into())
+}
+
 fn serials_arg(s: &[u32]) -> String {
     s.iter()
         .map(|x| format!("0x{x:X}"))
@@ -102,8 +110,11 @@ fn unconfigured(dir: &Path, name: &str, cfg: &Path, extra: &[&str]) -> Proc {
 fn commission(dir: &Path, name: &str, cfg: &Path, extra: &[&str]) -> Proc {
     let ifname = iface();
     let step = step_ms();
+    let settle = settle_ms();
     let mut args = vec![
         "commission",
+        "--settle-ms",
+        &settle,
         "--iface",
         &ifname,
         "--config",

@@ -72,6 +72,11 @@ pub struct CommissionArgs {
     /// How long a fastscan step waits before silence counts as "no", ms.
     #[arg(long, default_value_t = 100)]
     pub step_timeout_ms: u32,
+    /// After the first answer to an LSS request, how long further answers are counted, ms.
+    /// Longer where the devices answer far apart (several on a slow gateway, emulated drives
+    /// in separate processes): an answer later than this is taken for the next question's.
+    #[arg(long, default_value_t = 10)]
+    pub settle_ms: u32,
     /// How long the SDO scans wait for each answer, ms.
     #[arg(long, default_value_t = 200)]
     pub sdo_timeout_ms: u32,
@@ -695,7 +700,7 @@ pub fn main(a: &CommissionArgs, out: &mut dyn Write) -> Result<(), CommandError>
         lss: MasterConfig {
             timeout: u64::from(a.lss_timeout_ms) * 1000,
             scan_timeout: u64::from(a.step_timeout_ms) * 1000,
-            ..MasterConfig::default()
+            settle: u64::from(a.settle_ms) * 1000,
         },
         sdo_timeout_ms: a.sdo_timeout_ms,
         current_bitrate: a.current_bitrate,

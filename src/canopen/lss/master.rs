@@ -162,7 +162,7 @@ pub enum LssError {
         hint: &'static str,
     },
     /// Fastscan: the slave being scanned stopped answering part way.
-    #[error("LSS fastscan: no slave confirmed the {part} 0x{value:08X} found so far (a slave left the bus or was configured during the scan)")]
+    #[error("LSS fastscan: no slave confirmed the {part} 0x{value:08X} found so far (a slave left the bus or was configured during the scan, or answered a question after the settle time and was taken for an answer to the next)")]
     FastscanLost {
         /// The part being confirmed.
         part: Part,
