@@ -192,7 +192,10 @@ fn scan_finds_the_emulated_drives_and_names_their_joints() {
         s.contains("node   6: NMT BootUp")
     });
     let (ok, out, err) = scan(&dir, "scan", &["--config", cfg.to_str().unwrap()]);
-    println!("urcan scan --config against urcan emulate on {}:\n{out}", vcan::iface());
+    println!(
+        "urcan scan --config against urcan emulate on {}:\n{out}",
+        vcan::iface()
+    );
     assert!(ok, "scan failed: {err}\n{out}");
     assert!(out.starts_with("6 of 127 node ids answered\n"), "{out}");
     for n in 1..=6 {
@@ -205,7 +208,11 @@ fn scan_finds_the_emulated_drives_and_names_their_joints() {
         assert!(out.contains(&format!("joint {n} node {n}: ok\n")), "{out}");
     }
     // The JSON form says the same.
-    let (ok, json, _) = scan(&dir, "scan-json", &["--config", cfg.to_str().unwrap(), "--json"]);
+    let (ok, json, _) = scan(
+        &dir,
+        "scan-json",
+        &["--config", cfg.to_str().unwrap(), "--json"],
+    );
     assert!(ok);
     let v: serde_json::Value = serde_json::from_str(json.trim()).unwrap();
     let nodes = v["nodes"].as_array().unwrap();
@@ -261,7 +268,11 @@ fn scan_checks_localnodes_against_their_eds_and_names_the_missing_joint() {
     );
     // Against a config expecting urcan's own drive, the same nodes are the wrong ones.
     let ours = config(&dir, "");
-    let (ok, out, _) = scan(&dir, "scan-ours", &["--config", ours.to_str().unwrap(), "--nodes", "1-6"]);
+    let (ok, out, _) = scan(
+        &dir,
+        "scan-ours",
+        &["--config", ours.to_str().unwrap(), "--nodes", "1-6"],
+    );
     println!("the same LocalNodes against urcan's drive identity:\n{out}");
     assert!(!ok);
     assert!(out.contains("joint 1 node 1: MISMATCH"), "{out}");

@@ -178,7 +178,12 @@ fn lss_frames(log: &[Logged]) -> Vec<&Logged> {
         .filter(|f| f.id == 0x7E5 || f.id == 0x7E4)
         .collect();
     for f in &v {
-        assert_eq!(f.data.len(), 8, "LSS frame with {} bytes: {f:?}", f.data.len());
+        assert_eq!(
+            f.data.len(),
+            8,
+            "LSS frame with {} bytes: {f:?}",
+            f.data.len()
+        );
     }
     v
 }
@@ -218,7 +223,6 @@ fn replay_fastscans(lss: &[&Logged]) -> Vec<([u32; 4], Vec<Vec<u8>>)> {
             .take_while(|g| g.id == 0x7E4)
             .any(|g| g.data[0] == 0x4F);
         let (idn, bit, sub, next) = (u32_at(d, 1), d[5], usize::from(d[6]), usize::from(d[7]));
-        assert_eq!(&d[5..5], &[] as &[u8]);
         if bit == 0x80 {
             assert_eq!((idn, sub, next), (0, 0, 0), "fastscan reset {d:02X?}");
             id = [0; 4];
@@ -315,7 +319,12 @@ fn six_new_drives_are_commissioned_then_run_then_boot_configured() {
         took.as_secs_f64(),
         step_ms()
     );
-    assert!(st.success(), "commission exited with {st}\n{}\n{}", c.logs(), emu.logs());
+    assert!(
+        st.success(),
+        "commission exited with {st}\n{}\n{}",
+        c.logs(),
+        emu.logs()
+    );
     let rows = table_rows(&table);
     assert_eq!(rows.len(), 6, "{table}");
     let mut found_order = Vec::new();
@@ -329,7 +338,10 @@ fn six_new_drives_are_commissioned_then_run_then_boot_configured() {
     }
     let mut sorted = found_order.clone();
     sorted.sort_unstable();
-    assert_eq!(found_order, sorted, "fastscan finds the lowest address first");
+    assert_eq!(
+        found_order, sorted,
+        "fastscan finds the lowest address first"
+    );
     assert!(
         table.contains("verified: every joint answers at its node-ID with its identity"),
         "{table}"
@@ -361,7 +373,11 @@ fn six_new_drives_are_commissioned_then_run_then_boot_configured() {
         );
     }
     // Each configuration request answered by its slave with error code 0.
-    for (cs, name) in [(0x11u8, "configure node-ID"), (0x13, "configure bit timing"), (0x17, "store")] {
+    for (cs, name) in [
+        (0x11u8, "configure node-ID"),
+        (0x13, "configure bit timing"),
+        (0x17, "store"),
+    ] {
         let ok = lss
             .iter()
             .filter(|f| f.id == 0x7E4 && f.data == [cs, 0, 0, 0, 0, 0, 0, 0])
@@ -371,7 +387,10 @@ fn six_new_drives_are_commissioned_then_run_then_boot_configured() {
     // Every slave answer is one CiA 305 defines for a slave.
     for f in lss.iter().filter(|f| f.id == 0x7E4) {
         assert!(
-            matches!(f.data[0], 0x11 | 0x13 | 0x17 | 0x44 | 0x4F | 0x50 | 0x5A..=0x5E),
+            matches!(
+                f.data[0],
+                0x11 | 0x13 | 0x17 | 0x44 | 0x4F | 0x50 | 0x5A..=0x5E
+            ),
             "slave frame {}",
             hexs(&f.data)
         );
@@ -395,7 +414,10 @@ fn six_new_drives_are_commissioned_then_run_then_boot_configured() {
             "no boot-up of node {n} after the reset"
         );
     }
-    let steps = lss.iter().filter(|f| f.id == 0x7E5 && f.data[0] == 0x51).count();
+    let steps = lss
+        .iter()
+        .filter(|f| f.id == 0x7E5 && f.data[0] == 0x51)
+        .count();
     assert!(
         table.contains(&format!("fastscan: {steps} steps")),
         "{steps} fastscan frames on the bus\n{table}"
@@ -416,7 +438,15 @@ fn six_new_drives_are_commissioned_then_run_then_boot_configured() {
     let mut run = bridge(
         &dir,
         &cfg,
-        &["--controller", "pd", "--duration", "2", "--pace", "bus", "--no-socket"],
+        &[
+            "--controller",
+            "pd",
+            "--duration",
+            "2",
+            "--pace",
+            "bus",
+            "--no-socket",
+        ],
     );
     let st = run.wait(Duration::from_secs(300));
     let r = report(&run);
@@ -426,7 +456,8 @@ fn six_new_drives_are_commissioned_then_run_then_boot_configured() {
     assert!(r["fault"].is_null(), "{r}\n{logs}");
     for n in 1..=6 {
         assert!(
-            run.stderr().contains(&format!("node {n}: configured and verified")),
+            run.stderr()
+                .contains(&format!("node {n}: configured and verified")),
             "node {n}\n{logs}"
         );
     }
@@ -460,7 +491,10 @@ fn six_new_drives_are_commissioned_then_run_then_boot_configured() {
     assert!(st.success(), "{st}\n{}", c.logs());
     let rows = table_rows(&table);
     assert_eq!(rows.len(), 6, "{table}");
-    assert!(rows.iter().all(|r| r.status == "already commissioned"), "{table}");
+    assert!(
+        rows.iter().all(|r| r.status == "already commissioned"),
+        "{table}"
+    );
     let log = parse_candump(&dump.stdout());
     assert!(
         !log.iter().any(|f| f.id == 0x7E5 && f.data[0] == 0x17),
@@ -483,7 +517,12 @@ fn a_seventh_drive_is_left_unassigned_and_unconfigured() {
         &dir,
         "emulate-six",
         &cfg,
-        &["--serials", &serials_arg(&six), "--state", s6.to_str().unwrap()],
+        &[
+            "--serials",
+            &serials_arg(&six),
+            "--state",
+            s6.to_str().unwrap(),
+        ],
     );
     let mut seventh_serials = six;
     seventh_serials[0] = extra;
@@ -504,7 +543,11 @@ fn a_seventh_drive_is_left_unassigned_and_unconfigured() {
     let st = c.wait(Duration::from_secs(900));
     let table = c.stdout();
     println!("seven drives, six joints:\n{table}\n{}", c.stderr());
-    assert!(!st.success(), "a drive was left over, yet exit 0\n{}", c.logs());
+    assert!(
+        !st.success(),
+        "a drive was left over, yet exit 0\n{}",
+        c.logs()
+    );
     let rows = table_rows(&table);
     assert_eq!(rows.len(), 7, "{table}");
     for (k, r) in rows.iter().take(6).enumerate() {
@@ -515,11 +558,11 @@ fn a_seventh_drive_is_left_unassigned_and_unconfigured() {
         );
     }
     let last = &rows[6];
-    assert_eq!((last.serial, last.joint, last.node), (Some(extra), None, None));
-    assert!(
-        last.status.contains("more drives than joints"),
-        "{table}"
+    assert_eq!(
+        (last.serial, last.joint, last.node),
+        (Some(extra), None, None)
     );
+    assert!(last.status.contains("more drives than joints"), "{table}");
     assert!(
         c.stderr().contains("commissioning incomplete")
             && c.stderr().contains(&format!("drive serial 0x{extra:08X}")),
@@ -529,7 +572,10 @@ fn a_seventh_drive_is_left_unassigned_and_unconfigured() {
     assert!(table.contains("verified: every joint answers"), "{table}");
     // The seventh stored nothing and is non-configured still: a dry run finds it again, and
     // finds the six at their node-IDs.
-    assert!(state_entries(&s7).is_empty(), "the seventh drive stored something");
+    assert!(
+        state_entries(&s7).is_empty(),
+        "the seventh drive stored something"
+    );
     assert_eq!(state_entries(&s6).len(), 6);
     let mut dry = commission(&dir, "dry-run", &cfg, &["--assign-in-order", "--dry-run"]);
     let st = dry.wait(Duration::from_secs(600));
@@ -564,7 +610,12 @@ fn two_drives_with_one_identity_are_named_and_left_alone() {
         &dir,
         "emulate-six",
         &cfg,
-        &["--serials", &serials_arg(&SERIALS), "--state", sa.to_str().unwrap()],
+        &[
+            "--serials",
+            &serials_arg(&SERIALS),
+            "--state",
+            sa.to_str().unwrap(),
+        ],
     );
     let mut twin = SERIALS;
     twin[0] = SERIALS[2];
@@ -584,7 +635,11 @@ fn two_drives_with_one_identity_are_named_and_left_alone() {
     let mut c = commission(&dir, "commission", &cfg, &[]);
     let st = c.wait(Duration::from_secs(900));
     let table = c.stdout();
-    println!("two drives with serial 0x{:08X}:\n{table}\n{}", SERIALS[2], c.stderr());
+    println!(
+        "two drives with serial 0x{:08X}:\n{table}\n{}",
+        SERIALS[2],
+        c.stderr()
+    );
     assert!(!st.success(), "{}", c.logs());
     assert!(table.contains("cannot be told apart"), "{table}");
     // Neither twin was given joint 3's node-ID.
@@ -609,7 +664,12 @@ fn an_interrupted_commissioning_is_finished_by_the_next_run() {
         &dir,
         "emulate",
         &cfg,
-        &["--serials", &serials_arg(&SERIALS), "--state", state.to_str().unwrap()],
+        &[
+            "--serials",
+            &serials_arg(&SERIALS),
+            "--state",
+            state.to_str().unwrap(),
+        ],
     );
     let mut c = commission(&dir, "commission", &cfg, &[]);
     // Ctrl-C as soon as the first drive has confirmed its store (7E4: 17 00 ...).
@@ -622,7 +682,11 @@ fn an_interrupted_commissioning_is_finished_by_the_next_run() {
             break;
         }
         assert!(c.running(), "commission ended before a store\n{}", c.logs());
-        assert!(Instant::now() < deadline, "no store within 600 s\n{}", c.logs());
+        assert!(
+            Instant::now() < deadline,
+            "no store within 600 s\n{}",
+            c.logs()
+        );
         std::thread::sleep(Duration::from_millis(20));
     }
     c.signal(libc::SIGINT);
@@ -650,6 +714,11 @@ fn an_interrupted_commissioning_is_finished_by_the_next_run() {
         }
     }
     assert!(table.contains("verified: every joint answers"), "{table}");
-    assert_eq!(state_entries(&state).len(), 6, "{}", std::fs::read_to_string(&state).unwrap());
+    assert_eq!(
+        state_entries(&state).len(),
+        6,
+        "{}",
+        std::fs::read_to_string(&state).unwrap()
+    );
     vcan::stop_emulator(&mut emu);
 }
