@@ -695,9 +695,18 @@ fn an_interrupted_commissioning_is_finished_by_the_next_run() {
     println!("interrupted:\n{table}\n{}", c.stderr());
     assert!(!st.success(), "an interrupted run exited 0\n{}", c.logs());
     assert!(table.contains("problem: interrupted"), "{table}");
-    let first = table_rows(&table);
+    // The drive that confirmed its store is in the table: commissioned, or — when the signal
+    // came before the master's settle time after the confirmation was over — as the drive
+    // the run was configuring, which may hold its node-ID.
+    let first: Vec<Row> = table_rows(&table)
+        .into_iter()
+        .filter(|r| {
+            r.status == "commissioned"
+                || r.status.starts_with("FAILED: interrupted while it was being given node-ID")
+        })
+        .collect();
     assert!(
-        first.iter().any(|r| r.status == "commissioned"),
+        !first.is_empty(),
         "the interrupted run's table does not show the drive it stored\n{table}"
     );
     let mut c = commission(&dir, "commission-again", &cfg, &[]);
@@ -708,10 +717,8 @@ fn an_interrupted_commissioning_is_finished_by_the_next_run() {
     let again = table_rows(&table);
     assert_eq!(again.len(), 6, "{table}");
     for r in &first {
-        if r.status == "commissioned" {
-            let row = again.iter().find(|x| x.serial == r.serial).unwrap();
-            assert_eq!(row.status, "already commissioned", "{table}");
-        }
+        let row = again.iter().find(|x| x.serial == r.serial).unwrap();
+        assert_eq!(row.status, "already commissioned", "{table}");
     }
     assert!(table.contains("verified: every joint answers"), "{table}");
     assert_eq!(
