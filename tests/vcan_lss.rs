@@ -206,6 +206,14 @@ fn replay_fastscans(lss: &[&Logged]) -> Vec<([u32; 4], Vec<Vec<u8>>)> {
     let mut id = [0u32; 4];
     let mut in_scan = false;
     let mut after_found = false;
+    // The LSS frames around the k-th, for a failure message.
+    let around = |k: usize| {
+        lss[k.saturating_sub(12)..(k + 4).min(lss.len())]
+            .iter()
+            .map(|f| format!("{:03X}#{}", f.id, hexs(&f.data)))
+            .collect::<Vec<_>>()
+            .join("\n")
+    };
     for (k, f) in lss.iter().enumerate() {
         if f.id != 0x7E5 {
             continue;
@@ -224,25 +232,57 @@ fn replay_fastscans(lss: &[&Logged]) -> Vec<([u32; 4], Vec<Vec<u8>>)> {
             .any(|g| g.data[0] == 0x4F);
         let (idn, bit, sub, next) = (u32_at(d, 1), d[5], usize::from(d[6]), usize::from(d[7]));
         if bit == 0x80 {
-            assert_eq!((idn, sub, next), (0, 0, 0), "fastscan reset {d:02X?}");
+            assert_eq!(
+                (idn, sub, next),
+                (0, 0, 0),
+                "fastscan reset {d:02X?}\n{}",
+                around(k)
+            );
             id = [0; 4];
             in_scan = answered;
             continue;
         }
-        assert!(in_scan, "fastscan question outside a scan: {d:02X?}");
-        assert!(bit <= 31 && sub <= 3 && next <= 3, "{d:02X?}");
+        assert!(
+            in_scan,
+            "fastscan question outside a scan: {d:02X?}\n{}",
+            around(k)
+        );
+        assert!(
+            bit <= 31 && sub <= 3 && next <= 3,
+            "{d:02X?}\n{}",
+            around(k)
+        );
         let mask = u32::MAX.checked_shl(u32::from(bit) + 1).unwrap_or(0);
         if next == sub {
             // A bit question: the bits above BitChecked as found, the bit asked about 0.
-            assert_eq!(idn & mask, id[sub] & mask, "IDNumber of {d:02X?}");
-            assert_eq!(idn >> bit & 1, 0, "{d:02X?}");
+            assert_eq!(
+                idn & mask,
+                id[sub] & mask,
+                "IDNumber of {d:02X?}\n{}",
+                around(k)
+            );
+            assert_eq!(idn >> bit & 1, 0, "{d:02X?}\n{}", around(k));
             if !answered {
                 id[sub] |= 1 << bit;
             }
         } else {
-            assert_eq!((bit, next), (0, (sub + 1) & 3), "confirmation {d:02X?}");
-            assert_eq!(idn, id[sub], "confirmation of part {sub}: {d:02X?}");
-            assert!(answered, "nobody confirmed part {sub} = 0x{idn:08X}");
+            assert_eq!(
+                (bit, next),
+                (0, (sub + 1) & 3),
+                "confirmation {d:02X?}\n{}",
+                around(k)
+            );
+            assert_eq!(
+                idn,
+                id[sub],
+                "confirmation of part {sub}: {d:02X?}\n{}",
+                around(k)
+            );
+            assert!(
+                answered,
+                "nobody confirmed part {sub} = 0x{idn:08X}\n{}",
+                around(k)
+            );
             if sub == 3 {
                 found.push((id, Vec::new()));
                 in_scan = false;
@@ -348,7 +388,10 @@ fn six_new_drives_are_commissioned_then_run_then_boot_configured() {
     );
 
     // The bus as CiA 305 spells it.
-    let log = parse_candump(&dump.stdout());
+    let text = dump.stdout();
+    let drops: Vec<&str> = text.lines().filter(|l| l.contains("DROPCOUNT")).collect();
+    assert!(drops.is_empty(), "candump lost frames: {drops:?}");
+    let log = parse_candump(&text);
     let lss = lss_frames(&log);
     let scans = replay_fastscans(&lss);
     // Six scans found a drive each; the seventh's reset found nobody.
@@ -702,7 +745,8 @@ fn an_interrupted_commissioning_is_finished_by_the_next_run() {
         .into_iter()
         .filter(|r| {
             r.status == "commissioned"
-                || r.status.starts_with("FAILED: interrupted while it was being given node-ID")
+                || r.status
+                    .starts_with("FAILED: interrupted while it was being given node-ID")
         })
         .collect();
     assert!(
