@@ -192,32 +192,29 @@ fn u32_at(d: &[u8], i: usize) -> u32 {
     u32::from_le_bytes([d[i], d[i + 1], d[i + 2], d[i + 3]])
 }
 
-/// What a log's fastscans found, replayed from the frames alone as CiA 305 §8.4.2 defines the
-/// service: a request 0x51 with IDNumber (bytes 1-4), BitChecked (5), LSSSub (6), LSSNext (7);
-/// a step is answered when a slave's 0x4F (identify slave) follows it before the master's next
-/// frame. BitChecked 0x80 starts a scan; a bit question (BitChecked 31..=0, LSSNext = LSSSub)
-/// unanswered means that bit of the part is 1; the confirmation (BitChecked 0, LSSNext the next
-/// part) of part 3 answered means the slave with that 128-bit address is found. Each question's
-/// IDNumber must carry the bits found so far (above BitChecked), with the bit asked about 0.
+/// What a log's fastscans found, replayed from the master's frames and the drives' known
+/// addresses as CiA 305 §8.4.2 defines the service: a request 0x51 with IDNumber (bytes 1-4),
+/// BitChecked (5), LSSSub (6), LSSNext (7). BitChecked 0x80 starts a scan, which every
+/// non-configured slave answers; a bit question (BitChecked 31..=0, LSSNext = LSSSub) is
+/// answered by every slave still in the scan whose part LSSSub has the bits above BitChecked and
+/// BitChecked itself equal to IDNumber's; the confirmation (BitChecked 0, LSSNext the next part)
+/// by the slaves whose part equals IDNumber, which alone stay in the scan; confirming part 3
+/// puts that one slave in configuration. Each scan must find the lowest address of the
+/// non-configured slaves, so every question's IDNumber must carry that address's bits above
+/// BitChecked with the bit asked about 0; and the log must hold exactly as many 0x4F answers
+/// (identify slave) as the questions call for. (Which answer follows which question is not
+/// checked frame by frame: on the guest's two CPUs a drive's answer can reach candump's socket
+/// before the question it answers does.)
 /// Returns the addresses found, in order, and the frames the master sent after each (up to the
 /// next fastscan) — what it did with the slave found.
-fn replay_fastscans(lss: &[&Logged]) -> Vec<([u32; 4], Vec<Vec<u8>>)> {
+fn replay_fastscans(lss: &[&Logged], drives: &[[u32; 4]]) -> Vec<([u32; 4], Vec<Vec<u8>>)> {
     let mut found: Vec<([u32; 4], Vec<Vec<u8>>)> = Vec::new();
-    let mut id = [0u32; 4];
-    let mut in_scan = false;
+    let mut unconfigured: Vec<[u32; 4]> = drives.to_vec();
+    let mut in_scan: Vec<[u32; 4]> = Vec::new();
+    let mut target: Option<[u32; 4]> = None;
+    let mut answers = 0usize;
     let mut after_found = false;
-    // The LSS frames around the k-th, for a failure message.
-    let around = |k: usize| {
-        lss[k.saturating_sub(12)..(k + 4).min(lss.len())]
-            .iter()
-            .map(|f| format!("{:03X}#{}", f.id, hexs(&f.data)))
-            .collect::<Vec<_>>()
-            .join("\n")
-    };
-    for (k, f) in lss.iter().enumerate() {
-        if f.id != 0x7E5 {
-            continue;
-        }
+    for f in lss.iter().filter(|f| f.id == 0x7E5) {
         let d = &f.data;
         if d[0] != 0x51 {
             if after_found {
@@ -226,70 +223,54 @@ fn replay_fastscans(lss: &[&Logged]) -> Vec<([u32; 4], Vec<Vec<u8>>)> {
             continue;
         }
         after_found = false;
-        let answered = lss[k + 1..]
-            .iter()
-            .take_while(|g| g.id == 0x7E4)
-            .any(|g| g.data[0] == 0x4F);
         let (idn, bit, sub, next) = (u32_at(d, 1), d[5], usize::from(d[6]), usize::from(d[7]));
         if bit == 0x80 {
-            assert_eq!(
-                (idn, sub, next),
-                (0, 0, 0),
-                "fastscan reset {d:02X?}\n{}",
-                around(k)
-            );
-            id = [0; 4];
-            in_scan = answered;
+            assert_eq!((idn, sub, next), (0, 0, 0), "fastscan reset {}", hexs(d));
+            in_scan = unconfigured.clone();
+            answers += in_scan.len();
+            target = in_scan.iter().min().copied();
             continue;
         }
-        assert!(
-            in_scan,
-            "fastscan question outside a scan: {d:02X?}\n{}",
-            around(k)
-        );
-        assert!(
-            bit <= 31 && sub <= 3 && next <= 3,
-            "{d:02X?}\n{}",
-            around(k)
-        );
-        let mask = u32::MAX.checked_shl(u32::from(bit) + 1).unwrap_or(0);
+        let t = target.unwrap_or_else(|| panic!("fastscan question outside a scan: {}", hexs(d)));
+        assert!(bit <= 31 && sub <= 3 && next <= 3, "{}", hexs(d));
+        let mask = u32::MAX << bit;
         if next == sub {
-            // A bit question: the bits above BitChecked as found, the bit asked about 0.
+            // A bit question: the lowest address's bits above BitChecked, the bit asked 0.
+            let above = u32::MAX.checked_shl(u32::from(bit) + 1).unwrap_or(0);
             assert_eq!(
-                idn & mask,
-                id[sub] & mask,
-                "IDNumber of {d:02X?}\n{}",
-                around(k)
+                idn & above,
+                t[sub] & above,
+                "question {}: not the bits of the lowest address 0x{:08X}",
+                hexs(d),
+                t[sub]
             );
-            assert_eq!(idn >> bit & 1, 0, "{d:02X?}\n{}", around(k));
-            if !answered {
-                id[sub] |= 1 << bit;
-            }
+            assert_eq!(idn >> bit & 1, 0, "{}", hexs(d));
+            answers += in_scan
+                .iter()
+                .filter(|a| a[sub] & mask == idn & mask)
+                .count();
         } else {
-            assert_eq!(
-                (bit, next),
-                (0, (sub + 1) & 3),
-                "confirmation {d:02X?}\n{}",
-                around(k)
-            );
-            assert_eq!(
-                idn,
-                id[sub],
-                "confirmation of part {sub}: {d:02X?}\n{}",
-                around(k)
-            );
-            assert!(
-                answered,
-                "nobody confirmed part {sub} = 0x{idn:08X}\n{}",
-                around(k)
-            );
+            assert_eq!((bit, next), (0, (sub + 1) & 3), "confirmation {}", hexs(d));
+            assert_eq!(idn, t[sub], "confirmation of part {sub}: {}", hexs(d));
+            in_scan.retain(|a| a[sub] == idn);
+            answers += in_scan.len();
             if sub == 3 {
-                found.push((id, Vec::new()));
-                in_scan = false;
+                assert_eq!(in_scan, vec![t], "one slave confirms the whole address");
+                found.push((t, Vec::new()));
+                unconfigured.retain(|a| *a != t);
+                target = None;
                 after_found = true;
             }
         }
     }
+    let logged = lss
+        .iter()
+        .filter(|f| f.id == 0x7E4 && f.data == [0x4F, 0, 0, 0, 0, 0, 0, 0])
+        .count();
+    assert_eq!(
+        logged, answers,
+        "identify-slave answers on the bus against the questions' count"
+    );
     found
 }
 
@@ -393,7 +374,11 @@ fn six_new_drives_are_commissioned_then_run_then_boot_configured() {
     assert!(drops.is_empty(), "candump lost frames: {drops:?}");
     let log = parse_candump(&text);
     let lss = lss_frames(&log);
-    let scans = replay_fastscans(&lss);
+    let drives: Vec<[u32; 4]> = SERIALS
+        .iter()
+        .map(|s| [VENDOR, PRODUCT, REVISION, *s])
+        .collect();
+    let scans = replay_fastscans(&lss, &drives);
     // Six scans found a drive each; the seventh's reset found nobody.
     assert_eq!(scans.len(), 6, "{scans:?}");
     for ((addr, after), s) in scans.iter().zip(&found_order) {
