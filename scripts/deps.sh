@@ -6,7 +6,8 @@
 #                    in a tmux pane), rt-tests and stress-ng (scripts/rt-bench.sh: cyclictest, the
 #                    machine's latency floor, and a CPU load beside it); plus qemu-system-x86 and busybox-static when the host kernel
 #                    has no vcan (then the vcan tests run in a qemu guest).
-#   Python:          scripts/python-requirements.txt (python-can, canopen, cantools, eds-utils) into a
+#   Python:          scripts/python-requirements.txt (python-can, canopen, cantools, eds-utils, mcap,
+#                    eclipse-zenoh, rosbags) into a
 #                    venv at .cache/venv (URCAN_VENV). The venv lives in the repository, so the guest
 #                    (which sees the host's root read-only) sees it.
 #   Guest:           the Debian kernel and initramfs, by scripts/guest/build.sh (cached in .cache/guest).
@@ -65,10 +66,10 @@ fi
 stamp=$URCAN_VENV/.urcan-requirements
 want=$( (cat "$req"; "$URCAN_VENV/bin/python" -VV) | sha256sum | cut -d' ' -f1)
 if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ] ||
-    ! "$URCAN_VENV/bin/python" -c 'import can, canopen, cantools, eds_utils' 2>/dev/null; then
+    ! "$URCAN_VENV/bin/python" -c 'import can, canopen, cantools, eds_utils, zenoh, rosbags' 2>/dev/null; then
     urcan_log "installing Python packages from ${req#"$URCAN_ROOT"/}"
     PIP_DISABLE_PIP_VERSION_CHECK=1 "$URCAN_VENV/bin/python" -m pip install -q -r "$req"
-    "$URCAN_VENV/bin/python" -c 'import can, canopen, cantools, eds_utils'
+    "$URCAN_VENV/bin/python" -c 'import can, canopen, cantools, eds_utils, zenoh, rosbags'
     echo "$want" >"$stamp"
 fi
 

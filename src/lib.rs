@@ -90,6 +90,7 @@ pub mod harness;
 pub mod logging;
 pub mod mcap;
 pub mod model;
+pub mod net;
 #[cfg(all(unix, feature = "cli"))]
 pub mod pendant;
 #[cfg(feature = "cli")]

@@ -1,4 +1,4 @@
-//! Log lines of the `urcan` binary: on stderr, filtered by `URCAN_LOG` (default `info`), each
+//! Log lines of the `urcan` binary: on stderr, filtered by `URCAN_LOG` (default [`DEFAULT_FILTER`]), each
 //! with a UTC timestamp, in colour only when stderr is a terminal and `NO_COLOR` is unset or
 //! empty (<https://no-color.org>). A log written to a file or a pipe (`urcan run … 2> run.log`,
 //! CI) therefore holds no escape codes. Machine-readable output (`--json`) goes to stdout and
@@ -30,6 +30,12 @@ impl Write for StderrAroundBar {
     }
 }
 
+/// urcan's lines from `info` up; the Zenoh crates' (`zenoh`, `zenoh_transport`, …) from
+/// `warn` up, since at `info` they narrate every link and scouting step of a session.
+/// `URCAN_LOG` replaces it (e.g. `URCAN_LOG=info,zenoh=debug`).
+pub const DEFAULT_FILTER: &str = "info,zenoh=warn,zenoh_transport=warn,zenoh_link_tcp=warn,\
+zenoh_config=warn,zenoh_runtime=warn";
+
 /// Installs the global subscriber. Called once, by `main`.
 pub fn init() {
     let colour = use_colour(
@@ -42,7 +48,7 @@ pub fn init() {
         .with_timer(tracing_subscriber::fmt::time::SystemTime)
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_env("URCAN_LOG")
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(DEFAULT_FILTER)),
         )
         .init();
 }

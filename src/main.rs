@@ -161,6 +161,18 @@ enum Command {
         /// Print the whole status as JSON.
         #[arg(long)]
         json: bool,
+        /// Read it over Zenoh from the bridge named ARM (its `--arm`), not from a socket.
+        #[arg(long, value_name = "ARM")]
+        zenoh: Option<String>,
+        /// With --zenoh: connect to this endpoint (repeatable), e.g. tcp/127.0.0.1:7447.
+        #[arg(long, requires = "zenoh")]
+        zenoh_connect: Vec<String>,
+        /// With --zenoh: Zenoh's JSON5 configuration file (endpoints, authentication).
+        #[arg(long, requires = "zenoh")]
+        zenoh_config: Option<std::path::PathBuf>,
+        /// With --zenoh: how long to wait for the first status, s.
+        #[arg(long, default_value_t = 10.0, requires = "zenoh")]
+        timeout: f64,
     },
     /// Enable the drives of a running bridge.
     Enable {
@@ -504,6 +516,8 @@ enum Command {
         /// Record the run as MCAP (ROS 2 messages, every CAN frame) into this .mcap file.
         #[arg(long)]
         record: Option<std::path::PathBuf>,
+        #[command(flatten)]
+        zenoh: commands::run::ZenohArgs,
     },
     /// Emulator and bridge in one process: urcan's circle and sine paths under PD and SP control.
     Demo {
@@ -552,6 +566,9 @@ enum Command {
         /// Record the run as MCAP (ROS 2 messages, every CAN frame) into this .mcap file.
         #[arg(long)]
         record: Option<std::path::PathBuf>,
+        /// With --serve: the bridge on Zenoh too (see `urcan run --help`).
+        #[command(flatten)]
+        zenoh: commands::run::ZenohArgs,
     },
 }
 
@@ -846,7 +863,9 @@ fn run(cli: Cli) -> Result<(), CommandError> {
             json,
             cycle,
             record,
+            zenoh,
         } => {
+            let net = zenoh.options()?;
             let cfg = Config::from_model_arg(&config)?;
             let kind = controller;
             let socket = (!no_socket)
@@ -862,12 +881,40 @@ fn run(cli: Cli) -> Result<(), CommandError> {
                 &cycle,
                 json,
                 record.as_deref(),
+                net.as_ref(),
                 &mut out,
             )
             .map(|_| ())
         }
-        Command::Status { socket, json } => {
-            commands::control::status(socket.socket.as_deref(), json, &mut out)
+        Command::Status {
+            socket,
+            json,
+            zenoh: None,
+            ..
+        } => commands::control::status(socket.socket.as_deref(), json, &mut out),
+        Command::Status {
+            json,
+            zenoh: Some(arm),
+            zenoh_connect,
+            zenoh_config,
+            timeout,
+            ..
+        } => {
+            let args = commands::run::ZenohArgs {
+                zenoh: true,
+                zenoh_config,
+                zenoh_listen: Vec::new(),
+                zenoh_connect,
+                arm,
+                ros_domain: 0,
+                joint_states_rate: urcan::net::options::DEFAULT_JOINT_STATES_HZ,
+            };
+            let opts = args.options()?.expect("--zenoh given");
+            if !(timeout > 0.0 && timeout.is_finite()) {
+                return Err(CommandError(format!("--timeout {timeout}: seconds > 0")));
+            }
+            let wait = std::time::Duration::from_secs_f64(timeout);
+            commands::control::status_zenoh(&opts, wait, json, &mut out)
         }
         Command::Enable { socket } => {
             commands::control::simple(socket.socket.as_deref(), "enable", &mut out)
@@ -936,7 +983,9 @@ fn run(cli: Cli) -> Result<(), CommandError> {
             json,
             cycle,
             record,
+            zenoh,
         } => {
+            let net = zenoh.options()?;
             let cfg = Config::from_model_arg(&config)?;
             let socket = socket.unwrap_or_else(|| urcan::api::default_socket_path("demo"));
             let nodes: Vec<u8> = cfg.joints.iter().map(|j| j.node_id).collect();
@@ -959,6 +1008,7 @@ fn run(cli: Cli) -> Result<(), CommandError> {
                 &cycle,
                 json,
                 record.as_deref(),
+                net.as_ref(),
                 &mut out,
             )
             .map(|_| {
@@ -979,8 +1029,14 @@ fn run(cli: Cli) -> Result<(), CommandError> {
             pace,
             cycle,
             record,
+            zenoh,
             ..
         } => {
+            if zenoh.zenoh {
+                return Err(CommandError(
+                    "--zenoh puts `urcan demo --serve`'s bridge on the network: add --serve".into(),
+                ));
+            }
             if cycle.rt || cycle.timer.is_some() {
                 return Err(CommandError(
                     "--rt and --timer time the bridge's cycle of `urcan demo --serve`: add --serve"

@@ -597,6 +597,27 @@ impl Reply {
     }
 }
 
+/// The status a client sees (the socket's `status` reply, the Zenoh bridge's
+/// `urcan/<arm>/status`): the telemetry, with the TCP pose at the top. Pure, so every
+/// transport shows the same JSON.
+pub fn status_json(t: &crate::bridge::master::Telemetry, arm: &crate::model::Arm) -> Value {
+    let t = &t.clone().with_tcp(arm);
+    let mut v = serde_json::to_value(t).expect("serialisable");
+    if let Value::Object(m) = &mut v {
+        m.insert(
+            "tcp".into(),
+            serde_json::to_value(t.motion.tcp).expect("serialisable"),
+        );
+        m.insert(
+            "fault_text".into(),
+            t.fault
+                .as_ref()
+                .map_or(Value::Null, |f| Value::from(f.to_string())),
+        );
+    }
+    v
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

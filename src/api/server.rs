@@ -12,7 +12,7 @@
 
 use super::protocol::{parse, ErrorCode, Reply, Request, MAX_LINE};
 use super::to_command;
-use crate::bridge::master::{Command, Event, Telemetry, TelemetrySlot};
+use crate::bridge::master::{Command, Event, TelemetrySlot};
 use crate::bridge::service::{CommandSender, Request as MasterRequest};
 use crate::control::MotionCommand;
 use serde_json::Value;
@@ -205,24 +205,7 @@ async fn read_line<R: tokio::io::AsyncBufRead + Unpin>(
     }
 }
 
-/// The status a client sees: the telemetry, with the TCP pose at the top.
-pub fn status_json(t: &Telemetry, arm: &crate::model::Arm) -> Value {
-    let t = &t.clone().with_tcp(arm);
-    let mut v = serde_json::to_value(t).expect("serialisable");
-    if let Value::Object(m) = &mut v {
-        m.insert(
-            "tcp".into(),
-            serde_json::to_value(t.motion.tcp).expect("serialisable"),
-        );
-        m.insert(
-            "fault_text".into(),
-            t.fault
-                .as_ref()
-                .map_or(Value::Null, |f| Value::from(f.to_string())),
-        );
-    }
-    v
-}
+pub use super::protocol::status_json;
 
 /// Sends a command to the master and waits for its answer.
 pub async fn ask(commands: &CommandSender, command: Command) -> Result<(), (ErrorCode, String)> {

@@ -54,6 +54,27 @@ pub fn status(
 ) -> Result<(), CommandError> {
     let mut c = connect(socket)?;
     let s = c.status().map_err(CommandError::msg)?;
+    print_status(&s, as_json, out)
+}
+
+/// `urcan status --zenoh ARM`: the same status, read from the bridge's `urcan/<arm>/status`
+/// over Zenoh (the first sample within `timeout`).
+pub fn status_zenoh(
+    opts: &crate::net::NetOptions,
+    timeout: std::time::Duration,
+    as_json: bool,
+    out: &mut dyn Write,
+) -> Result<(), CommandError> {
+    let s = crate::net::session::read_status(opts, timeout).map_err(CommandError)?;
+    print_status(&s, as_json, out)
+}
+
+/// The status as a person reads it, or the JSON.
+fn print_status(
+    s: &serde_json::Value,
+    as_json: bool,
+    out: &mut dyn Write,
+) -> Result<(), CommandError> {
     if as_json {
         writeln!(out, "{s}")?;
         return Ok(());

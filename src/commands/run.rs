@@ -131,9 +131,69 @@ pub async fn serve_bridge_tapped(
     };
     let bus = service::BusSource::Ready(bus);
     serve_bridge_with(
-        cfg, master, bus, duration, socket, status, pacing, tap, &cycle,
+        cfg, master, bus, duration, socket, status, pacing, tap, &cycle, None,
     )
     .await
+}
+
+/// `--zenoh` and its options, shared by `urcan run` and `urcan demo --serve`.
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct ZenohArgs {
+    /// Put the bridge on Zenoh: ROS 2 topics as rmw_zenoh maps them (`/joint_states`,
+    /// `/<arm>/tcp_pose`, `/diagnostics`), telemetry only unless peers authenticate
+    /// (docs/zenoh.md). Peer mode, multicast scouting off unless --zenoh-config turns it on.
+    #[arg(long)]
+    pub zenoh: bool,
+    /// Zenoh's own JSON5 configuration file (listen/connect endpoints, authentication, ACL).
+    #[arg(long, requires = "zenoh")]
+    pub zenoh_config: Option<std::path::PathBuf>,
+    /// Listen on this endpoint (repeatable; replaces the file's), e.g. tcp/127.0.0.1:7447.
+    #[arg(long, requires = "zenoh")]
+    pub zenoh_listen: Vec<String>,
+    /// Connect to this endpoint (repeatable; replaces the file's), e.g. a router's.
+    #[arg(long, requires = "zenoh")]
+    pub zenoh_connect: Vec<String>,
+    /// This bridge's name on the network: the ROS 2 node and the `/<arm>/…` topics.
+    #[arg(long, default_value = crate::net::options::DEFAULT_ARM, requires = "zenoh")]
+    pub arm: String,
+    /// ROS domain id (as ROS_DOMAIN_ID), 0..=232.
+    #[arg(long, default_value_t = 0, requires = "zenoh")]
+    pub ros_domain: u32,
+    /// `/joint_states` and `/<arm>/tcp_pose` rate, Hz.
+    #[arg(long, default_value_t = crate::net::options::DEFAULT_JOINT_STATES_HZ, requires = "zenoh")]
+    pub joint_states_rate: f64,
+}
+
+impl ZenohArgs {
+    /// The checked options (None without `--zenoh`); the config file is read here, so a bad
+    /// one is refused before any bus opens.
+    pub fn options(&self) -> Result<Option<crate::net::NetOptions>, CommandError> {
+        if !self.zenoh {
+            return Ok(None);
+        }
+        let file = match &self.zenoh_config {
+            Some(p) => {
+                let text = std::fs::read_to_string(p)
+                    .map_err(|e| CommandError(format!("--zenoh-config {}: {e}", p.display())))?;
+                Some(
+                    crate::net::options::parse_config(&text).map_err(|e| {
+                        CommandError(format!("--zenoh-config {}: {e}", p.display()))
+                    })?,
+                )
+            }
+            None => None,
+        };
+        crate::net::NetOptions::new(
+            &self.arm,
+            self.ros_domain,
+            file,
+            self.zenoh_listen.clone(),
+            self.zenoh_connect.clone(),
+            self.joint_states_rate,
+        )
+        .map(Some)
+        .map_err(CommandError)
+    }
 }
 
 /// [`serve_bridge_tapped`] with the cycle timed as `cycle` says, on a bus opened where the
@@ -149,6 +209,7 @@ pub async fn serve_bridge_with(
     pacing: Pacing,
     tap: Option<crate::api::tap::FrameTap>,
     cycle: &CycleArgs,
+    net: Option<&crate::net::NetOptions>,
 ) -> Result<RunReport, CommandError> {
     let rt = cycle.rt(cfg)?;
     let mut opts = RunOptions {
@@ -156,6 +217,12 @@ pub async fn serve_bridge_with(
         status,
         pacing,
         ..RunOptions::default()
+    };
+    // Before the socket: a session that cannot open (an endpoint in use) refuses the run
+    // before anything else is set up.
+    let network = match net {
+        Some(n) => Some(start_network(n, cfg, &master).await?),
+        None => None,
     };
     #[cfg(unix)]
     let server = match socket {
@@ -206,7 +273,39 @@ pub async fn serve_bridge_with(
         s.abort();
         let _ = s.await;
     }
+    if let Some(n) = network {
+        let summary = n.stop().await.map_err(CommandError)?;
+        tracing::info!(
+            "zenoh: {} /joint_states and {} /diagnostics samples published",
+            summary.joint_states,
+            summary.diagnostics
+        );
+    }
     r
+}
+
+/// Opens the bridge's Zenoh session and says at start what the network may do with it.
+async fn start_network(
+    n: &crate::net::NetOptions,
+    cfg: &Config,
+    master: &Master,
+) -> Result<crate::net::NetBridge, CommandError> {
+    let bridge = crate::net::NetBridge::start(n.clone(), cfg, master.telemetry_slot())
+        .await
+        .map_err(CommandError)?;
+    tracing::info!(
+        "zenoh: session {} up, ROS 2 node /{} on domain {}",
+        bridge.zid(),
+        n.arm,
+        n.domain
+    );
+    if !n.authenticates() {
+        tracing::warn!(
+            "zenoh: no authentication configured (--zenoh-config: transport.auth.usrpwd or \
+             TLS client certificates): telemetry only, every command from the network is refused"
+        );
+    }
+    Ok(bridge)
 }
 
 /// Runs the bridge on `iface` until a signal, a `stop` on the control socket (or `duration` in
@@ -223,6 +322,7 @@ pub fn run(
     cycle: &CycleArgs,
     json: bool,
     record: Option<&Path>,
+    net: Option<&crate::net::NetOptions>,
     out: &mut dyn Write,
 ) -> Result<RunReport, CommandError> {
     let cycle = &cycle.with_default_timer(CycleTimer::Timerfd);
@@ -264,7 +364,7 @@ pub fn run(
             None => None,
         };
         let r = serve_bridge_with(
-            cfg, master, bus, duration, socket, true, pacing, None, cycle,
+            cfg, master, bus, duration, socket, true, pacing, None, cycle, net,
         )
         .await;
         Ok::<_, CommandError>((r, recording.map(RecordingBus::finish).transpose()?))
@@ -342,6 +442,7 @@ pub fn demo_serve(
     cycle: &CycleArgs,
     json: bool,
     record: Option<&Path>,
+    net: Option<&crate::net::NetOptions>,
     out: &mut dyn Write,
 ) -> Result<RunReport, CommandError> {
     let default_timer = if cycle.rt || cfg.rt.enabled {
@@ -406,6 +507,7 @@ pub fn demo_serve(
                 Pacing::Wall,
                 Some(tap),
                 cycle,
+                net,
             )
             .await;
             let _ = stop_tx.send(());

@@ -8,5 +8,9 @@ pub mod msg;
 pub mod schema;
 mod sha256;
 
+/// The SHA-256 digest, for whoever else needs a stable digest of a name (the GIDs of
+/// `crate::net::rmw`).
+pub(crate) use sha256::sha256;
+
 pub use cdr::{CdrError, CdrErrorKind};
 pub use msg::Message;
