@@ -96,7 +96,16 @@ def check(a):
     conf.insert_json5("mode", '"client"')
     conf.insert_json5("connect/endpoints", f'["{a.connect}"]')
     conf.insert_json5("scouting/multicast/enabled", "false")
-    session = zenoh.open(conf)
+    # The bridge may still be starting: its endpoint is retried until the deadline.
+    deadline = time.monotonic() + a.timeout
+    while True:
+        try:
+            session = zenoh.open(conf)
+            break
+        except zenoh.ZError as e:
+            if time.monotonic() > deadline:
+                fail([f"cannot connect to {a.connect}: {e}"])
+            time.sleep(0.5)
     ts = get_typestore(Stores.ROS2_JAZZY)
     errors = []
 
@@ -107,7 +116,6 @@ def check(a):
     }
 
     # The graph: every token of the domain. Retried until the bridge's are all there.
-    deadline = time.monotonic() + a.timeout
     while True:
         tokens = [str(r.ok.key_expr) for r in
                   session.liveliness().get(f"@ros2_lv/{a.domain}/**", timeout=5.0) if r.ok]
