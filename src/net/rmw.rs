@@ -396,7 +396,7 @@ mod tests {
         assert!(t
             .keyexpr(0)
             .starts_with("0/joint_states/sensor_msgs::msg::dds_::JointState_/RIHS01_"));
-        assert_eq!(t.keyexpr(0).len(), "0/joint_states/".len() + 36 + 1 + 71);
+        assert_eq!(t.keyexpr(0).len(), "0/joint_states/".len() + 35 + 1 + 71);
     }
 
     #[test]

@@ -60,7 +60,9 @@ def serve_and_check(a):
         proc = subprocess.Popen(
             [urcan_bin(), "demo", "--serve", "--socket", os.path.join(tmp, "urcan.sock"),
              "--duration", str(int(a.timeout) + 60), "--zenoh", "--zenoh-listen", a.connect,
-             "--arm", a.arm, "--ros-domain", str(a.domain)],
+             "--arm", a.arm, "--ros-domain", str(a.domain),
+             # In the TCG guest the 4 ms preset: the guest's rate (docs/testing.md).
+             *(["--config", "ur5-250hz"] if os.environ.get("URCAN_IN_GUEST") == "1" else [])],
             stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT)
         try:
             check(a)
