@@ -176,7 +176,13 @@ fn without_the_feature_zenoh_is_refused_saying_how_to_build_it() {
     for args in [
         &["demo", "--serve", "--zenoh"][..],
         &["run", "--iface", "vcan-none", "--zenoh"][..],
-        &["status", "--zenoh", "urcan", "--zenoh-connect", "tcp/127.0.0.1:7447"][..],
+        &[
+            "status",
+            "--zenoh",
+            "urcan",
+            "--zenoh-connect",
+            "tcp/127.0.0.1:7447",
+        ][..],
     ] {
         let out = Command::new(BIN).args(args).output().unwrap();
         assert!(!out.status.success(), "{args:?} was accepted");

@@ -98,7 +98,7 @@ fn print_status(
             ""
         }
     )?;
-    writeln!(out, "{}", fmt_pose(&s))?;
+    writeln!(out, "{}", fmt_pose(s))?;
     if let Some(f) = s["fault_text"].as_str() {
         writeln!(out, "FAULT: {f}")?;
     }
