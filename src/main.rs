@@ -427,6 +427,11 @@ enum Command {
         /// --sensor-fault`: NODE@SECONDS:KIND, KIND `frozen`, `flipped`, `offset=NM`, `noisy=NM`.
         #[arg(long, allow_hyphen_values = true)]
         sensor_fault: Vec<urcan::emulator::fault::SensorFault>,
+        /// Push one joint's link with an external torque for a while, as `urcan emulate
+        /// --push` (a collision): NODE@SECONDS..SECONDS:NM, bus time. Shows what a wire test's
+        /// push does to the arm before it is run on the wire.
+        #[arg(long, allow_hyphen_values = true)]
+        push: Vec<urcan::emulator::fault::Push>,
         /// Record the run as MCAP (ROS 2 messages, every CAN frame) into this .mcap file.
         #[arg(long)]
         record: Option<std::path::PathBuf>,
@@ -735,11 +740,17 @@ fn run(cli: Cli) -> Result<(), CommandError> {
             log,
             plant,
             script: Some(script),
-            sensor_fault: _,
+            sensor_fault,
+            push,
             record,
             observe_supervision: _,
             plant_args: _,
         } => {
+            if !sensor_fault.is_empty() || !push.is_empty() {
+                return Err(CommandError(
+                    "--sensor-fault and --push are for a path's run, not --script".into(),
+                ));
+            }
             if record.is_some() {
                 return Err(CommandError(
                     "--record records a path's run; --script runs are not recorded".into(),
@@ -760,6 +771,7 @@ fn run(cli: Cli) -> Result<(), CommandError> {
             plant,
             script: None,
             sensor_fault,
+            push,
             record,
             observe_supervision,
             plant_args,
@@ -775,7 +787,16 @@ fn run(cli: Cli) -> Result<(), CommandError> {
                     )));
                 }
             }
+            for p in &push {
+                if !cfg.joints.iter().any(|j| j.node_id == p.node) {
+                    return Err(CommandError(format!(
+                        "--push: node {} is no joint of the configuration",
+                        p.node
+                    )));
+                }
+            }
             o.faults.sensor_fault = sensor_fault;
+            o.faults.push = push;
             o.observe_supervision = observe_supervision;
             o.duration_s = duration;
             o.solver = plant;

@@ -196,6 +196,7 @@ fn third_party_cia402_eds_files_make_a_pd_drive_profile_or_say_why_not() {
         "eds/canopennode_DS301_profile.eds",
         "eds/canopendemo_demoDevice.eds",
         "eds/pilz_prbt_0_1.dcf",
+        "eds/mab_md_v1.0.0.eds",
     ] {
         let cfg = with_eds(fixture(name));
         let s = setup(&cfg, ControllerKind::PdDrive);
@@ -390,46 +391,181 @@ fn pd_drive_closes_the_loop_on_position_targets_only() {
     );
 }
 
-/// A drive whose EDS leaves TPDOs beyond the cycle's two valid at power-on (ros2_canopen's
-/// CiA 402 slave: TPDO3 and TPDO4) gets each switched off by bit 31 of its COB-ID, so that no
-/// frame urcan does not read is on the bus; urcan's own drive has no such TPDO (its plan is
-/// today's, above).
+/// A drive whose EDS leaves PDOs beyond the cycle's two TPDOs and two RPDOs valid at power-on
+/// gets each switched off by bit 31 of its COB-ID: ros2_canopen's CiA 402 slave (RPDO3, TPDO3,
+/// TPDO4), so that no frame urcan does not read is on the bus, and MAB's MD drive (RPDO3 and
+/// RPDO4 map the controlword and a target at COB-IDs 0x400 and 0x500 on every node, TPDO3/4
+/// send by event at 0x380 and 0x480), so that no frame urcan did not send reaches a drive's
+/// controlword. urcan's own drive has no such PDO (its plan is today's, above).
 #[test]
-fn tpdos_the_cycle_does_not_use_are_switched_off() {
-    let cfg = with_eds(fixture("eds/ros2_canopen_cia402_slave.eds"));
-    let s = setup(&cfg, ControllerKind::PdDrive);
-    let ps = drive_profile::profiles(&cfg, &s).unwrap();
-    let eds = urcan::canopen::eds::load(&fixture("eds/ros2_canopen_cia402_slave.eds")).unwrap();
-    for p in &ps {
-        let mut off = 0;
-        for comm in 0x1802u16..=0x19FF {
-            let Some(v) = eds.var(comm, 1) else { continue };
-            let Ok(urcan::canopen::od::Value::Unsigned32(cob)) = v.default_value(p.node) else {
-                continue;
-            };
-            let written = p.plan.iter().find_map(|st| match st {
-                SdoStep::Write {
-                    index,
-                    sub: 1,
-                    data,
-                } if *index == comm => Some(data.clone()),
-                _ => None,
-            });
-            if cob & 0x8000_0000 == 0 {
-                assert_eq!(
-                    written,
-                    Some((cob | 0x8000_0000).to_le_bytes().to_vec()),
-                    "node {}: 0x{comm:04X}:01 (default 0x{cob:08X}) is not switched off",
-                    p.node
-                );
-                off += 1;
-            } else {
-                assert_eq!(written, None, "0x{comm:04X}:01 is off already");
+fn pdos_the_cycle_does_not_use_are_switched_off() {
+    for (name, identity) in [
+        ("eds/ros2_canopen_cia402_slave.eds", None),
+        ("eds/mab_md_v1.0.0.eds", Some((0, 0))),
+    ] {
+        let mut cfg = with_eds(fixture(name));
+        if let Some((vendor, product)) = identity {
+            cfg.drive.vendor_id = Some(vendor);
+            cfg.drive.product_code = Some(product);
+        }
+        let s = setup(&cfg, ControllerKind::PdDrive);
+        let ps = drive_profile::profiles(&cfg, &s).unwrap();
+        let eds = urcan::canopen::eds::load(&fixture(name)).unwrap();
+        for p in &ps {
+            let mut off = [0, 0];
+            for (k, range) in [(0, 0x1402u16..=0x15FF), (1, 0x1802u16..=0x19FF)] {
+                for comm in range {
+                    let Some(v) = eds.var(comm, 1) else { continue };
+                    let Ok(urcan::canopen::od::Value::Unsigned32(cob)) = v.default_value(p.node)
+                    else {
+                        continue;
+                    };
+                    let written = p.plan.iter().find_map(|st| match st {
+                        SdoStep::Write {
+                            index,
+                            sub: 1,
+                            data,
+                        } if *index == comm => Some(data.clone()),
+                        _ => None,
+                    });
+                    if cob & 0x8000_0000 == 0 {
+                        assert_eq!(
+                            written,
+                            Some((cob | 0x8000_0000).to_le_bytes().to_vec()),
+                            "{name} node {}: 0x{comm:04X}:01 (default 0x{cob:08X}) is not \
+                             switched off",
+                            p.node
+                        );
+                        off[k] += 1;
+                    } else {
+                        assert_eq!(written, None, "{name}: 0x{comm:04X}:01 is off already");
+                    }
+                }
+            }
+            assert!(
+                off[0] > 0 && off[1] > 0,
+                "{name}: the fixture has default-valid RPDOs and TPDOs beyond the second: {off:?}"
+            );
+        }
+    }
+}
+
+fn mab_md(vendor: Option<u32>, product: Option<u32>) -> Config {
+    let mut cfg = with_eds(fixture("eds/mab_md_v1.0.0.eds"));
+    cfg.drive.vendor_id = vendor;
+    cfg.drive.product_code = product;
+    cfg
+}
+
+/// MAB Robotics' MD drive (tests/fixtures/eds/mab_md_v1.0.0.eds), a real servo drive's EDS:
+/// - its [DeviceInfo] (VendorNumber 1, ProductNumber 1) contradicts its own 0x1018:01/02
+///   DefaultValue (0, 0): every controller is refused at load, naming both values and the
+///   config key that settles it, until the config names the identity;
+/// - then `pd-drive` runs on position targets only: RPDO2 (controlword, target position),
+///   TPDO1 (position, torque actual 0x6077), no joint torque, no torque offset (no 0x60B2);
+///   every write is to a writable object, every mapped object mappable; its PDO COB-IDs, which
+///   carry no `$NODEID` in the file, are the node's;
+/// - the CST controllers are refused although 0x6502 (0x287) lists CST: the EDS has no
+///   target torque 0x6071; `sp-drive` is refused for want of a joint-torque source.
+#[test]
+fn mabs_md_drive_runs_pd_drive_once_its_identity_is_named_and_refuses_the_rest() {
+    let cfg = mab_md(None, None);
+    for kind in ControllerKind::ALL {
+        let e = drive_profile::profiles(&cfg, &setup(&cfg, kind))
+            .unwrap_err()
+            .to_string();
+        for part in [
+            "mab_md_v1.0.0.eds",
+            "joint 1 (node 1)",
+            "the EDS contradicts itself",
+            "VendorNumber = 0x00000001",
+            "0x1018:01 DefaultValue = 0x00000000",
+            "[drive] vendor_id",
+        ] {
+            if kind == ControllerKind::PdDrive {
+                assert!(e.contains(part), "{kind}: {part:?} not in {e}");
             }
         }
+        if !e.contains("contradicts") {
+            // A controller the drive cannot serve is refused for that first.
+            assert!(e.contains(&format!("controller {kind}")), "{kind}: {e}");
+        }
+    }
+    let e = drive_profile::profiles(&mab_md(Some(0), None), &setup(&cfg, ControllerKind::PdDrive))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("ProductNumber = 0x00000001") && e.contains("[drive] product_code"),
+        "{e}"
+    );
+
+    let cfg = mab_md(Some(0), Some(0));
+    let eds = urcan::canopen::eds::load(&fixture("eds/mab_md_v1.0.0.eds")).unwrap();
+    let s = setup(&cfg, ControllerKind::PdDrive);
+    let ps = drive_profile::profiles(&cfg, &s).unwrap();
+    for p in &ps {
+        for step in &p.plan {
+            let (i, sub) = step.object();
+            let v = eds
+                .var(i, sub)
+                .unwrap_or_else(|| panic!("0x{i:04X}:{sub} is not in the EDS"));
+            match step {
+                SdoStep::Write { .. } => assert!(v.access.writable(), "0x{i:04X}:{sub} written"),
+                _ => assert!(v.access.readable(), "0x{i:04X}:{sub} read"),
+            }
+        }
+        let l = &p.layout;
+        for (i, sub, _) in l.rx_entries.iter().chain(&l.tx_entries).chain(&l.status_entries) {
+            assert!(eds.var(*i, *sub).unwrap().pdo_mapping, "0x{i:04X} mapped");
+        }
+        assert_eq!(l.rx_entries, vec![(0x6040, 0, 16), (0x607A, 0, 32)]);
+        assert_eq!(l.tx_entries, vec![(0x6064, 0, 32), (0x6077, 0, 16)]);
+        assert!(l.rx.torque_offset.is_none() && l.tx.joint_torque.is_none());
+        // The node's own COB-IDs, where the file has none: RPDO2 0x300 + node, TPDO1/2.
+        let n = u32::from(p.node);
+        for (index, cob) in [(0x1401, 0x300 + n), (0x1800, 0x180 + n), (0x1801, 0x280 + n)] {
+            let written = p.plan.iter().find_map(|st| match st {
+                SdoStep::Write {
+                    index: i,
+                    sub: 1,
+                    data,
+                } if *i == index => Some(u32::from_le_bytes(data[..4].try_into().unwrap())),
+                _ => None,
+            });
+            assert_eq!(
+                written.map(|c| c & 0x7FF),
+                Some(cob),
+                "node {}: 0x{index:04X}:01",
+                p.node
+            );
+        }
+        // The identity checked is the one the config names.
+        assert!(p.plan.contains(&SdoStep::Check {
+            index: 0x1018,
+            sub: 1,
+            what: "vendor id",
+            check: Check::Equals(0),
+        }));
+    }
+    for kind in [
+        ControllerKind::Sp,
+        ControllerKind::SpCentral,
+        ControllerKind::Pd,
+        ControllerKind::PdMotor,
+    ] {
+        let e = drive_profile::profiles(&cfg, &setup(&cfg, kind))
+            .unwrap_err()
+            .to_string();
         assert!(
-            off > 0,
-            "the fixture has a default-valid TPDO beyond the second"
+            e.contains(&format!("controller {kind} needs target torque 0x6071")),
+            "{kind}: {e}"
         );
     }
+    let e = drive_profile::profiles(&cfg, &setup(&cfg, ControllerKind::SpDrive))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("controller sp-drive needs a joint-torque source"),
+        "{e}"
+    );
 }

@@ -83,6 +83,47 @@ fn ros2_canopen_cia402_drive_reads_in_full() {
     );
 }
 
+/// MAB Robotics' MD servo drive, as their `candletool` ships its EDS: a real drive's file
+/// with an editor's habits — `FileVersion=1.0` (CiA 306: an Unsigned8; read with a warning),
+/// BOOLEAN defaults written `false`, PDO COB-IDs without `$NODEID`, 0x6060 `rwr`, and a
+/// [DeviceInfo] identity (1, 1) its own 0x1018 defaults (0, 0) contradict (the drive profile
+/// refuses that until the config names the identity: tests/drive_profile.rs).
+#[test]
+fn mab_md_drive_reads_in_full() {
+    let e = eds::load(&fixture("mab_md_v1.0.0.eds")).unwrap();
+    assert_eq!(e.warnings.len(), 1, "{:?}", e.warnings);
+    assert!(e.warnings[0].to_string().contains(":3: [FileInfo] FileVersion=1.0"));
+    assert_eq!(e.device_info.vendor_name.as_deref(), Some("MAB ROBOTICS"));
+    assert_eq!(
+        (
+            e.device_info.vendor_number,
+            e.device_info.product_number,
+            e.device_info.revision_number
+        ),
+        (Some(1), Some(1), Some(0))
+    );
+    assert_eq!(u32v(&e, 0x1018, 1, 4), Value::Unsigned32(0));
+    assert!(e.device_info.lss_supported);
+    assert_eq!(
+        (e.device_info.nr_of_rx_pdo, e.device_info.nr_of_tx_pdo),
+        (4, 4)
+    );
+    assert_eq!((e.mandatory.len(), e.optional.len(), e.manufacturer.len()), (3, 61, 15));
+    assert_eq!(e.objects.len(), 79);
+    // 0x287: PP, VL, PV, CSP, CST — yet no target torque 0x6071.
+    assert_eq!(u32v(&e, 0x6502, 0, 4), Value::Unsigned32(0x287));
+    assert!(!e.has(0x6071, 0));
+    let mode = e.var(0x6060, 0).unwrap();
+    assert_eq!((mode.data_type, mode.access), (0x0002, AccessType::Rwr));
+    assert!(mode.pdo_mapping && mode.access.writable());
+    assert_eq!(u32v(&e, 0x1402, 1, 4), Value::Unsigned32(0x400));
+    assert_eq!(u32v(&e, 0x1602, 1, 4), Value::Unsigned32(0x6040_0010));
+    assert_eq!(u32v(&e, 0x1A03, 2, 4), Value::Unsigned32(0x6077_0010));
+    assert_eq!(u32v(&e, 0x607D, 1, 4), Value::Integer32(i32::MIN));
+    assert_eq!(u32v(&e, 0x2000, 0xD, 4), Value::Boolean(false));
+    assert_eq!(e.dummy_usage.get(&2), Some(&true));
+}
+
 /// SCHUNK's DCF of the Pilz PRBT's joint modules, a real drive's file with a real maker's
 /// slips: no VendorNumber or ProductNumber, two records with fewer sub-index sections than
 /// their SubNumber (read with a warning each, at the object's line; [2060] has no sub 0), a
@@ -195,6 +236,7 @@ fn every_file_round_trips_through_the_writer() {
         fixture("canopennode_DS301_profile.eds"),
         fixture("canopendemo_demoDevice.eds"),
         fixture("pilz_prbt_0_1.dcf"),
+        fixture("mab_md_v1.0.0.eds"),
     ] {
         let e = eds::load(&p).unwrap();
         let text = eds::write(&e);

@@ -43,11 +43,38 @@ fn third_party_drives() -> Vec<PathBuf> {
     v
 }
 
-/// The vcan runs' config with every joint's drive described by `eds` (`[drive] eds`).
+/// The `[drive]` identity keys an EDS needs whose \[DeviceInfo\] contradicts its own 0x1018
+/// DefaultValue (urcan refuses it until the config names the identity): the value the
+/// emulated drive reports, the DefaultValue, as a user names what `urcan scan` read.
+fn identity_keys(eds: &Path) -> String {
+    let e = urcan::canopen::eds::load(eds).unwrap();
+    let d = &e.device_info;
+    let mut keys = String::new();
+    for (sub, key, named) in [
+        (1, "vendor_id", d.vendor_number),
+        (2, "product_code", d.product_number),
+        (3, "revision", d.revision_number),
+    ] {
+        let default = e
+            .var(0x1018, sub)
+            .filter(|v| v.default.is_some())
+            .and_then(|v| v.default_value(1).ok())
+            .and_then(|v| v.as_u64());
+        if let (Some(n), Some(v)) = (named, default) {
+            if u64::from(n) != v {
+                keys.push_str(&format!("\n{key} = {v}"));
+            }
+        }
+    }
+    keys
+}
+
+/// The vcan runs' config with every joint's drive described by `eds` (`[drive] eds`, and the
+/// identity where the EDS contradicts itself).
 fn config_with_eds(dir: &Path, eds: &Path) -> PathBuf {
     let p = config(dir, "");
     let text = std::fs::read_to_string(&p).unwrap();
-    let line = format!("eds = {:?}", eds.to_str().unwrap());
+    let line = format!("eds = {:?}{}", eds.to_str().unwrap(), identity_keys(eds));
     let text = match text.find("\n[drive]\n") {
         Some(i) => {
             let at = i + "\n[drive]\n".len();

@@ -784,6 +784,60 @@ fn frozen_torque_sensor_on_the_wire_faults_naming_the_joint() {
     );
 }
 
+/// A joint driven over its speed limit: a 200 N·m push on joint 6's link for 0.2 s from 6 s
+/// (`urcan emulate --push 6@6..6.2:200`, a collision seven times what the 28 N·m wrist can
+/// hold) while `sp` holds the arm. The bridge's filtered speed check faults naming node 6 and
+/// its speed, and quick-stops every drive; its torque stays within the limit throughout.
+///
+/// Sized so that the trip does not depend on the machine: the arm's response is the plant's,
+/// and bus-paced with the emulator on the SYNC clock it is the same in the guest as in
+/// `urcan sim --config config/ur5-250hz.toml --controller sp --trajectory hold --push
+/// 6@6..6.2:200 --duration 10 --json` (2026-12-24): the speed check trips at 6.024 s at
+/// 10.0 rad/s against the 3.34 rad/s limit (3.0 times over; 8.6 rad/s at 6.022 s with
+/// config/ur5.toml, the host's). The 5 N·m push an earlier version of this test used is one the
+/// wrist holds: the same sim shows a largest error of 21 µrad and no fault, which is why it never
+/// faulted in the guest.
+#[test]
+#[ignore = "needs vcan: run by scripts/vcan-tests.sh"]
+fn a_joint_over_its_speed_limit_on_the_wire_faults_naming_it() {
+    let mut w = wired_with(
+        "speed-limit",
+        "",
+        "heartbeat_timeout_factor = 20.0\n",
+        |text| text,
+        &["--push", "6@6..6.2:200", "--clock", "sync"],
+        &["--controller", "sp", "--duration", "30", "--pace", "bus"],
+        |_| {},
+    );
+    let f = w.fault();
+    assert!(
+        f.starts_with("node 6: joint speed over the limit"),
+        "fault {f:?}\n{}",
+        w.run.logs()
+    );
+    assert_eq!(w.r["fault_detail"]["check"], "speed_limit", "{}", w.r);
+    // The speed it names is over the limit it names.
+    let speed = w.r["fault_detail"]["value"].as_f64().unwrap_or(0.0).abs();
+    let limit = w.r["fault_detail"]["limit"].as_f64().unwrap_or(f64::INFINITY);
+    assert!(speed > limit, "{speed} rad/s, limit {limit}: {}", w.r);
+    assert!(
+        f.contains(&format!("{:.4} rad/s", w.r["fault_detail"]["value"].as_f64().unwrap())),
+        "the fault text does not name the speed: {f}"
+    );
+    assert!(
+        quick_stop_seen_after(&w.log, 0),
+        "no quick stop to every node on the wire"
+    );
+    let c = check_rpdos(&w.log, &w.limits, &[]);
+    eprintln!(
+        "speed limit: {f}; {} RPDO1s checked, max {:.1} % of the limit",
+        c.rpdos,
+        100.0 * c.max_ratio
+    );
+    c.assert_within_limits();
+    stop_emulator(&mut w.emu);
+}
+
 /// A CSP target beyond the drive's software position limits: `pd-drive` holds the arm, then
 /// at 6 s `cansend` (a commissioning tool) writes node 1's 0x607D:02 to 0.05 rad below the held
 /// joint 1 (an expedited SDO download). The drive clamps the bridge's next target to it and

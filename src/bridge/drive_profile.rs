@@ -515,6 +515,36 @@ pub fn identity_checks(
     .collect()
 }
 
+/// An EDS whose \[DeviceInfo\] names one identity and whose 0x1018 DefaultValue another (a
+/// file exported from an editor with its placeholders left in, as real drives' EDS files are)
+/// does not say which one the drive reports. The boot would check \[DeviceInfo\]'s and fail
+/// on the bus at the first drive; refused here, before the bus is opened, naming both values
+/// and the config key that settles it, unless the config already names that entry.
+pub fn identity_consistent(cfg: &Config, objs: &DriveObjects) -> Result<(), String> {
+    let d = &cfg.drive;
+    for (sub, key, what, info, named) in [
+        (1, "VendorNumber", "vendor_id", objs.vendor, d.vendor_id),
+        (2, "ProductNumber", "product_code", objs.product, d.product_code),
+        (3, "RevisionNumber", "revision", objs.revision, d.revision),
+    ] {
+        let (Some(info), None) = (info, named) else {
+            continue;
+        };
+        match objs.default_u32(0x1018, sub) {
+            Some(default) if default != info => {
+                return Err(format!(
+                    "the EDS contradicts itself: [DeviceInfo] {key} = 0x{info:08X}, its \
+                     0x1018:{sub:02X} DefaultValue = 0x{default:08X}; which one the drive \
+                     reports is unknown: name it with [drive] {what} (`urcan scan` reads it \
+                     from the drive)"
+                ))
+            }
+            _ => {}
+        }
+    }
+    Ok(())
+}
+
 /// The unit checks: 0x608F (encoder increments per motor revolutions), 0x6091 (gear ratio,
 /// motor per shaft revolutions), 0x6075, 0x6076 (rated current mA, torque mN·m), each where the
 /// EDS has it, read at boot and compared with what the config gives.
@@ -716,6 +746,7 @@ pub fn profile(
             return Err(c.refuse(format!("its {name} mapping is {len} bytes, more than 8")));
         }
     }
+    identity_consistent(cfg, objs).map_err(|m| c.refuse(m))?;
     let identity = identity_checks(cfg, j, objs);
     let wishes = plan_steps(cfg, j, setup, &layout, &identity);
     let mut steps = Vec::new();
@@ -780,7 +811,7 @@ pub fn profile(
         unit_checks(cfg, j, objs, &mut notes, &c)
     };
     steps.splice(at..at, units);
-    steps.extend(unused_tpdos_off(objs, node, &mut notes));
+    steps.extend(unused_pdos_off(objs, node, &mut notes));
     // Vendor settings, after urcan's own writes.
     let settings = cfg
         .drive
@@ -848,38 +879,48 @@ pub fn profile(
     })
 }
 
-/// Switches off every TPDO beyond the two urcan's cycle uses that the drive has valid at power
-/// on (a third-party EDS often leaves TPDO3/4 on, synchronous or by event): each would put
-/// frames on the bus that nothing reads — foreign to the master, counted as bus conditions,
-/// load the budget did not plan for. CiA 301 switches a PDO off by bit 31 of its COB-ID
-/// (0x18xx:01). One whose COB-ID is read-only stays on, with a note saying so. urcan's own
-/// drive has two TPDOs, so its plan is unchanged.
-fn unused_tpdos_off(objs: &DriveObjects, node: u8, notes: &mut Vec<String>) -> Vec<SdoStep> {
+/// Switches off every PDO beyond the two TPDOs and two RPDOs urcan's cycle uses that the drive
+/// has valid at power-on. A third-party EDS often leaves TPDO3/4 on, synchronous or by event:
+/// each would put frames on the bus that nothing reads — foreign to the master, counted as bus
+/// conditions, load the budget did not plan for. A valid RPDO3/4 is worse: the drive applies
+/// any frame with its COB-ID to what it maps, often the controlword and a target (MAB's MD
+/// drives map them at COB-ID 0x400 and 0x500 on every node, no `$NODEID`), so a frame urcan
+/// never sent could move a joint. CiA 301 switches a PDO off by bit 31 of its COB-ID (0x14xx:01,
+/// 0x18xx:01). One whose COB-ID is read-only stays on, with a note saying so. urcan's own drive
+/// has its RPDO3/4 off and two TPDOs, so its plan is unchanged.
+fn unused_pdos_off(objs: &DriveObjects, node: u8, notes: &mut Vec<String>) -> Vec<SdoStep> {
     let mut v = Vec::new();
-    for comm in 0x1802u16..=0x19FF {
-        let Some(e) = objs.get(comm, 1) else {
-            continue;
-        };
-        let Some(cob) = e.default.as_ref().and_then(value_u32) else {
-            continue;
-        };
-        if cob & 0x8000_0000 != 0 {
-            continue;
-        }
-        let pdo = comm - 0x1800 + 1;
-        if e.writable {
-            v.push(SdoStep::Write {
-                index: comm,
-                sub: 1,
-                data: (cob | 0x8000_0000).to_le_bytes().to_vec(),
-            });
-        } else {
-            notes.push(format!(
-                "TPDO{pdo} of node {node} ({}) is valid at power-on and its COB-ID 0x{comm:04X}:01 \
-                 is read-only: it stays on, its frames (COB-ID 0x{:03X}) are not urcan's",
-                objs.file,
-                cob & 0x7FF
-            ));
+    for (kind, first, base) in [("RPDO", 0x1402u16, 0x1400u16), ("TPDO", 0x1802, 0x1800)] {
+        for comm in first..=base + 0x1FF {
+            let Some(e) = objs.get(comm, 1) else {
+                continue;
+            };
+            let Some(cob) = e.default.as_ref().and_then(value_u32) else {
+                continue;
+            };
+            if cob & 0x8000_0000 != 0 {
+                continue;
+            }
+            let pdo = comm - base + 1;
+            if e.writable {
+                v.push(SdoStep::Write {
+                    index: comm,
+                    sub: 1,
+                    data: (cob | 0x8000_0000).to_le_bytes().to_vec(),
+                });
+            } else {
+                let what = if kind == "RPDO" {
+                    "frames with it reach what it maps"
+                } else {
+                    "its frames are not urcan's"
+                };
+                notes.push(format!(
+                    "{kind}{pdo} of node {node} ({}) is valid at power-on and its COB-ID \
+                     0x{comm:04X}:01 is read-only: it stays on, {what} (COB-ID 0x{:03X})",
+                    objs.file,
+                    cob & 0x7FF
+                ));
+            }
         }
     }
     v

@@ -15,9 +15,14 @@ The LocalNodes enforce the EDS's access rights themselves (python-canopen's SDO 
 write to an object the EDS does not list as writable), so a plan that asked for too much would
 show up twice: as an abort and as a download the log check names.
 
+Where a file's [DeviceInfo] contradicts its own 0x1018 DefaultValue, urcan refuses it until the
+config names the identity (`[drive] vendor_id`, `product_code`, `revision`); the config here then
+names what the LocalNode reports, the DefaultValue, as a user names what `urcan scan` read.
+
 Run by scripts/vcan-tests.sh as `python3 tests/python/localnode_eds.py`; exit 0 = pass. Finds
 urcan at $URCAN_BIN, else $CARGO_TARGET_DIR (or target)/release/urcan.
-`--serve FILE 1,2,...` serves only the LocalNodes (for tests/vcan_*.rs).
+`--eds FILE [--eds FILE ...]` runs only those files (any CiA 402 drive EDS, not only the
+fixtures); `--serve FILE 1,2,...` serves only the LocalNodes (for tests/vcan_*.rs).
 """
 import glob
 import json
@@ -79,11 +84,27 @@ def drive_eds_files(urcan):
     return found
 
 
+def identity_keys(od):
+    """The `[drive]` identity keys for an EDS whose [DeviceInfo] contradicts its 0x1018
+    DefaultValue: the value the drive (the LocalNode) reports."""
+    info = od.device_information
+    keys = []
+    for sub, key, named in ((1, "vendor_id", info.vendor_number),
+                            (2, "product_code", info.product_number),
+                            (3, "revision", info.revision_number)):
+        var = var_of(od, 0x1018, sub)
+        default = var.default if var is not None else None
+        if named is not None and default is not None and int(default) != int(named):
+            keys.append(f"{key} = {int(default)}")
+    return keys
+
+
 def config_file(tmp, eds):
     """config/ur5.toml at SYNC_US with every joint's drive described by `eds`."""
     with open(os.path.join(ROOT, "config", "ur5.toml")) as f:
         base = f.read()
-    line = f"eds = {json.dumps(os.path.abspath(eds))}"
+    od = canopen.objectdictionary.import_od(eds, 1)
+    line = "\n".join([f"eds = {json.dumps(os.path.abspath(eds))}"] + identity_keys(od))
     if re.search(r"(?m)^\[drive\]\s*$", base):
         base = re.sub(r"(?m)^(\[drive\]\s*\n(?:(?!\[).*\n)*?)eds\s*=.*$", lambda m: m.group(1) + line,
                       base)
@@ -258,7 +279,19 @@ def main():
     if len(sys.argv) == 4 and sys.argv[1] == "--serve":
         return localnode.serve([int(x) for x in sys.argv[3].split(",")], sys.argv[2], IFACE, TAG)
     urcan = urcan_bin()
-    files = drive_eds_files(urcan)
+    args = sys.argv[1:]
+    if args:
+        if len(args) % 2 or any(a != "--eds" for a in args[::2]):
+            print(f"{TAG}: usage: localnode_eds.py [--eds FILE]... | --serve FILE IDS",
+                  file=sys.stderr)
+            return 2
+        files = [os.path.abspath(f) for f in args[1::2]]
+        for f in files:
+            if not os.path.isfile(f):
+                print(f"{TAG}: FAILED: --eds {f}: no such file", file=sys.stderr)
+                return 1
+    else:
+        files = drive_eds_files(urcan)
     if not files:
         print(f"{TAG}: FAILED: no CiA 402 drive EDS under {FIXTURES}", file=sys.stderr)
         return 1

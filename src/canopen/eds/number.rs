@@ -112,6 +112,15 @@ pub fn integer(text: &str, node_id: u8) -> Result<i128, String> {
 /// that fits its width unsigned is its two's complement (`0xFFFFFFFF` is -1 for INTEGER32), as
 /// vendors' files and python-canopen's reader have it.
 fn typed(text: &str, kind: Kind, name: &str, node_id: u8) -> Result<i128, String> {
+    if kind == Kind::Bool {
+        // CiA 306 writes a BOOLEAN as 0/1; editors also write `true`/`false` (in any case: the
+        // meaning is not in doubt).
+        match text.trim().to_ascii_lowercase().as_str() {
+            "true" => return Ok(1),
+            "false" => return Ok(0),
+            _ => {}
+        }
+    }
     let v = integer(text, node_id)?;
     if let Kind::Signed(b) = kind {
         let t = text.trim().to_ascii_lowercase();

@@ -99,6 +99,15 @@ impl Ctx<'_> {
     }
 }
 
+/// "1.0", "2.13": decimal numbers joined by single dots, as editors write a file's version.
+fn dotted_version(v: &str) -> bool {
+    let v = v.trim();
+    v.contains('.')
+        && v.split('.').all(|p| {
+            !p.is_empty() && p.len() <= 3 && p.bytes().all(|b| b.is_ascii_digit())
+        })
+}
+
 /// The value-carrying keys of an entry section, with their lines for the value checks.
 #[derive(Default)]
 struct VarKeys<'a> {
@@ -470,7 +479,23 @@ pub(super) fn eds(sections: Vec<Section>, file: &str) -> Result<Eds, EdsError> {
                     for p in &sec.pairs {
                         let k = p.key.to_ascii_lowercase();
                         if k == "fileversion" || k == "filerevision" {
-                            cx.opt_int(p, sec, 0xFF)?;
+                            // CiA 306 wants an Unsigned8; drive makers' tools write "1.0".
+                            // A dotted version numbers the file, says nothing of the drive,
+                            // and is kept as written with a warning; anything else is refused.
+                            if let Err(e) = cx.opt_int(p, sec, 0xFF) {
+                                if !dotted_version(&p.value) {
+                                    return Err(e);
+                                }
+                                warnings.push(cx.err(
+                                    p.line,
+                                    format!(
+                                        "[FileInfo] {}={}: a dotted version, not the Unsigned8 \
+                                         CiA 306 asks for; kept as written",
+                                        p.key,
+                                        p.value.trim()
+                                    ),
+                                ));
+                            }
                         }
                         fi.pairs.push((p.key.clone(), p.value.clone()));
                     }

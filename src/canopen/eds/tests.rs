@@ -288,3 +288,38 @@ fn compact_dcf_seed_round_trips() {
     };
     assert_eq!(strip(a), strip(e));
 }
+
+#[test]
+fn a_dotted_file_version_is_kept_with_a_warning_and_garbage_is_refused() {
+    let text = file("", "").replace("FileName=t.eds\n", "FileName=t.eds\nFileVersion=1.0\n");
+    let e = parse(&text, "t.eds").unwrap();
+    assert_eq!(e.warnings.len(), 1, "{:?}", e.warnings);
+    let w = e.warnings[0].to_string();
+    assert!(w.starts_with("t.eds:3:") && w.contains("FileVersion=1.0"), "{w}");
+    assert!(e
+        .file_info
+        .pairs
+        .contains(&("FileVersion".to_string(), "1.0".to_string())));
+    for bad in ["one", "1..0", "1.0a", "256"] {
+        let text = file("", "").replace(
+            "FileName=t.eds\n",
+            &format!("FileName=t.eds\nFileRevision={bad}\n"),
+        );
+        let err = parse(&text, "t.eds").unwrap_err().to_string();
+        assert!(err.starts_with("t.eds:3:") && err.contains("FileRevision"), "{bad}: {err}");
+    }
+}
+
+#[test]
+fn a_boolean_is_0_1_true_or_false() {
+    for (text, want) in [("0", false), ("1", true), ("false", false), ("TRUE", true)] {
+        assert_eq!(
+            super::number::value(0x0001, Some(text), 1),
+            Ok(Value::Boolean(want)),
+            "{text}"
+        );
+    }
+    assert!(super::number::value(0x0001, Some("maybe"), 1).is_err());
+    assert!(super::number::check(0x0001, "false", 1).is_ok());
+    assert!(super::number::check(0x0001, "2", 1).is_err());
+}
