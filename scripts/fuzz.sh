@@ -2,6 +2,8 @@
 # Runs every cargo-fuzz target in fuzz/fuzz_targets for SECONDS each (default 10), or, with
 # `--runs N`, for N executions each (the long campaign: `scripts/fuzz.sh --runs 10000000`), and
 # prints one line per target with the executions, the time and the rate libFuzzer reported.
+# Either form may name targets to run only those (`scripts/fuzz.sh 600 eds_reader`: one target
+# for ten minutes).
 #
 # cargo fuzz needs nightly compiler features (sanitizers, -Z flags). CI machines may have only
 # the stable toolchain and nothing can be downloaded, so RUSTC_BOOTSTRAP=1 unlocks those
@@ -23,8 +25,8 @@ set -euo pipefail
 SANITIZER=${URCAN_FUZZ_SANITIZER:-address}
 
 usage() {
-    echo "usage: $0 [SECONDS] | --runs N [TARGET...]   (whole seconds per target, default 10;" >&2
-    echo "       or N executions per target, optionally only the named targets)" >&2
+    echo "usage: $0 [SECONDS [TARGET...]] | --runs N [TARGET...]   (whole seconds per target," >&2
+    echo "       default 10; or N executions per target; optionally only the named targets)" >&2
     exit 2
 }
 RUNS=
@@ -38,6 +40,8 @@ if [ "${1:-}" = --runs ]; then
 elif [ $# -gt 0 ]; then
     SECONDS_PER_TARGET="$1"
     [[ "$SECONDS_PER_TARGET" =~ ^[0-9]+$ ]] && [ "$SECONDS_PER_TARGET" -ge 1 ] || usage
+    shift
+    ONLY=("$@")
 fi
 
 cd "$(dirname "$0")/.."

@@ -470,30 +470,35 @@ fn mab_md(vendor: Option<u32>, product: Option<u32>) -> Config {
 #[test]
 fn mabs_md_drive_runs_pd_drive_once_its_identity_is_named_and_refuses_the_rest() {
     let cfg = mab_md(None, None);
+    let e = drive_profile::profiles(&cfg, &setup(&cfg, ControllerKind::PdDrive))
+        .unwrap_err()
+        .to_string();
+    for part in [
+        "mab_md_v1.0.0.eds",
+        "joint 1 (node 1)",
+        "the EDS contradicts itself",
+        "VendorNumber = 0x00000001",
+        "0x1018:01 DefaultValue = 0x00000000",
+        "[drive] vendor_id",
+    ] {
+        assert!(e.contains(part), "{part:?} not in {e}");
+    }
+    // A controller the drive cannot serve at all is refused for that first.
     for kind in ControllerKind::ALL {
         let e = drive_profile::profiles(&cfg, &setup(&cfg, kind))
             .unwrap_err()
             .to_string();
-        for part in [
-            "mab_md_v1.0.0.eds",
-            "joint 1 (node 1)",
-            "the EDS contradicts itself",
-            "VendorNumber = 0x00000001",
-            "0x1018:01 DefaultValue = 0x00000000",
-            "[drive] vendor_id",
-        ] {
-            if kind == ControllerKind::PdDrive {
-                assert!(e.contains(part), "{kind}: {part:?} not in {e}");
-            }
-        }
-        if !e.contains("contradicts") {
-            // A controller the drive cannot serve is refused for that first.
-            assert!(e.contains(&format!("controller {kind}")), "{kind}: {e}");
-        }
+        assert!(
+            e.contains("contradicts") || e.contains(&format!("controller {kind}")),
+            "{kind}: {e}"
+        );
     }
-    let e = drive_profile::profiles(&mab_md(Some(0), None), &setup(&cfg, ControllerKind::PdDrive))
-        .unwrap_err()
-        .to_string();
+    let e = drive_profile::profiles(
+        &mab_md(Some(0), None),
+        &setup(&cfg, ControllerKind::PdDrive),
+    )
+    .unwrap_err()
+    .to_string();
     assert!(
         e.contains("ProductNumber = 0x00000001") && e.contains("[drive] product_code"),
         "{e}"
@@ -515,7 +520,12 @@ fn mabs_md_drive_runs_pd_drive_once_its_identity_is_named_and_refuses_the_rest()
             }
         }
         let l = &p.layout;
-        for (i, sub, _) in l.rx_entries.iter().chain(&l.tx_entries).chain(&l.status_entries) {
+        for (i, sub, _) in l
+            .rx_entries
+            .iter()
+            .chain(&l.tx_entries)
+            .chain(&l.status_entries)
+        {
             assert!(eds.var(*i, *sub).unwrap().pdo_mapping, "0x{i:04X} mapped");
         }
         assert_eq!(l.rx_entries, vec![(0x6040, 0, 16), (0x607A, 0, 32)]);
@@ -523,7 +533,11 @@ fn mabs_md_drive_runs_pd_drive_once_its_identity_is_named_and_refuses_the_rest()
         assert!(l.rx.torque_offset.is_none() && l.tx.joint_torque.is_none());
         // The node's own COB-IDs, where the file has none: RPDO2 0x300 + node, TPDO1/2.
         let n = u32::from(p.node);
-        for (index, cob) in [(0x1401, 0x300 + n), (0x1800, 0x180 + n), (0x1801, 0x280 + n)] {
+        for (index, cob) in [
+            (0x1401, 0x300 + n),
+            (0x1800, 0x180 + n),
+            (0x1801, 0x280 + n),
+        ] {
             let written = p.plan.iter().find_map(|st| match st {
                 SdoStep::Write {
                     index: i,

@@ -92,7 +92,9 @@ fn ros2_canopen_cia402_drive_reads_in_full() {
 fn mab_md_drive_reads_in_full() {
     let e = eds::load(&fixture("mab_md_v1.0.0.eds")).unwrap();
     assert_eq!(e.warnings.len(), 1, "{:?}", e.warnings);
-    assert!(e.warnings[0].to_string().contains(":3: [FileInfo] FileVersion=1.0"));
+    assert!(e.warnings[0]
+        .to_string()
+        .contains(":3: [FileInfo] FileVersion=1.0"));
     assert_eq!(e.device_info.vendor_name.as_deref(), Some("MAB ROBOTICS"));
     assert_eq!(
         (
@@ -108,7 +110,10 @@ fn mab_md_drive_reads_in_full() {
         (e.device_info.nr_of_rx_pdo, e.device_info.nr_of_tx_pdo),
         (4, 4)
     );
-    assert_eq!((e.mandatory.len(), e.optional.len(), e.manufacturer.len()), (3, 61, 15));
+    assert_eq!(
+        (e.mandatory.len(), e.optional.len(), e.manufacturer.len()),
+        (3, 61, 15)
+    );
     assert_eq!(e.objects.len(), 79);
     // 0x287: PP, VL, PV, CSP, CST — yet no target torque 0x6071.
     assert_eq!(u32v(&e, 0x6502, 0, 4), Value::Unsigned32(0x287));

@@ -818,10 +818,15 @@ fn a_joint_over_its_speed_limit_on_the_wire_faults_naming_it() {
     assert_eq!(w.r["fault_detail"]["check"], "speed_limit", "{}", w.r);
     // The speed it names is over the limit it names.
     let speed = w.r["fault_detail"]["value"].as_f64().unwrap_or(0.0).abs();
-    let limit = w.r["fault_detail"]["limit"].as_f64().unwrap_or(f64::INFINITY);
+    let limit = w.r["fault_detail"]["limit"]
+        .as_f64()
+        .unwrap_or(f64::INFINITY);
     assert!(speed > limit, "{speed} rad/s, limit {limit}: {}", w.r);
     assert!(
-        f.contains(&format!("{:.4} rad/s", w.r["fault_detail"]["value"].as_f64().unwrap())),
+        f.contains(&format!(
+            "{:.4} rad/s",
+            w.r["fault_detail"]["value"].as_f64().unwrap()
+        )),
         "the fault text does not name the speed: {f}"
     );
     assert!(

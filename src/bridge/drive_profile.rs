@@ -524,22 +524,24 @@ pub fn identity_consistent(cfg: &Config, objs: &DriveObjects) -> Result<(), Stri
     let d = &cfg.drive;
     for (sub, key, what, info, named) in [
         (1, "VendorNumber", "vendor_id", objs.vendor, d.vendor_id),
-        (2, "ProductNumber", "product_code", objs.product, d.product_code),
+        (
+            2,
+            "ProductNumber",
+            "product_code",
+            objs.product,
+            d.product_code,
+        ),
         (3, "RevisionNumber", "revision", objs.revision, d.revision),
     ] {
         let (Some(info), None) = (info, named) else {
             continue;
         };
-        match objs.default_u32(0x1018, sub) {
-            Some(default) if default != info => {
-                return Err(format!(
-                    "the EDS contradicts itself: [DeviceInfo] {key} = 0x{info:08X}, its \
-                     0x1018:{sub:02X} DefaultValue = 0x{default:08X}; which one the drive \
-                     reports is unknown: name it with [drive] {what} (`urcan scan` reads it \
-                     from the drive)"
-                ))
-            }
-            _ => {}
+        if let Some(default) = objs.default_u32(0x1018, sub).filter(|d| *d != info) {
+            return Err(format!(
+                "the EDS contradicts itself: [DeviceInfo] {key} = 0x{info:08X}, its \
+                 0x1018:{sub:02X} DefaultValue = 0x{default:08X}; which one the drive reports \
+                 is unknown: name it with [drive] {what} (`urcan scan` reads it from the drive)"
+            ));
         }
     }
     Ok(())

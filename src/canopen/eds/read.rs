@@ -103,9 +103,8 @@ impl Ctx<'_> {
 fn dotted_version(v: &str) -> bool {
     let v = v.trim();
     v.contains('.')
-        && v.split('.').all(|p| {
-            !p.is_empty() && p.len() <= 3 && p.bytes().all(|b| b.is_ascii_digit())
-        })
+        && v.split('.')
+            .all(|p| !p.is_empty() && p.len() <= 3 && p.bytes().all(|b| b.is_ascii_digit()))
 }
 
 /// The value-carrying keys of an entry section, with their lines for the value checks.

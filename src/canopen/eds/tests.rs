@@ -295,7 +295,10 @@ fn a_dotted_file_version_is_kept_with_a_warning_and_garbage_is_refused() {
     let e = parse(&text, "t.eds").unwrap();
     assert_eq!(e.warnings.len(), 1, "{:?}", e.warnings);
     let w = e.warnings[0].to_string();
-    assert!(w.starts_with("t.eds:3:") && w.contains("FileVersion=1.0"), "{w}");
+    assert!(
+        w.starts_with("t.eds:3:") && w.contains("FileVersion=1.0"),
+        "{w}"
+    );
     assert!(e
         .file_info
         .pairs
@@ -306,7 +309,10 @@ fn a_dotted_file_version_is_kept_with_a_warning_and_garbage_is_refused() {
             &format!("FileName=t.eds\nFileRevision={bad}\n"),
         );
         let err = parse(&text, "t.eds").unwrap_err().to_string();
-        assert!(err.starts_with("t.eds:3:") && err.contains("FileRevision"), "{bad}: {err}");
+        assert!(
+            err.starts_with("t.eds:3:") && err.contains("FileRevision"),
+            "{bad}: {err}"
+        );
     }
 }
 
