@@ -888,11 +888,16 @@ pub fn profile(
 /// any frame with its COB-ID to what it maps, often the controlword and a target (MAB's MD
 /// drives map them at COB-ID 0x400 and 0x500 on every node, no `$NODEID`), so a frame urcan
 /// never sent could move a joint. CiA 301 switches a PDO off by bit 31 of its COB-ID (0x14xx:01,
-/// 0x18xx:01). One whose COB-ID is read-only stays on, with a note saying so. urcan's own drive
-/// has its RPDO3/4 off and two TPDOs, so its plan is unchanged.
+/// 0x18xx:01); a TPDO's also gets bit 30 (no RTR), which every device accepts and one without
+/// RTR requires (urcan's emulated drives abort a TPDO COB-ID without it: 0x06090030). One whose
+/// COB-ID is read-only stays on, with a note saying so. urcan's own drive has its RPDO3/4 off and
+/// two TPDOs, so its plan is unchanged.
 fn unused_pdos_off(objs: &DriveObjects, node: u8, notes: &mut Vec<String>) -> Vec<SdoStep> {
     let mut v = Vec::new();
-    for (kind, first, base) in [("RPDO", 0x1402u16, 0x1400u16), ("TPDO", 0x1802, 0x1800)] {
+    for (kind, first, base, off) in [
+        ("RPDO", 0x1402u16, 0x1400u16, 0x8000_0000u32),
+        ("TPDO", 0x1802, 0x1800, 0xC000_0000),
+    ] {
         for comm in first..=base + 0x1FF {
             let Some(e) = objs.get(comm, 1) else {
                 continue;
@@ -908,7 +913,7 @@ fn unused_pdos_off(objs: &DriveObjects, node: u8, notes: &mut Vec<String>) -> Ve
                 v.push(SdoStep::Write {
                     index: comm,
                     sub: 1,
-                    data: (cob | 0x8000_0000).to_le_bytes().to_vec(),
+                    data: (cob | off).to_le_bytes().to_vec(),
                 });
             } else {
                 let what = if kind == "RPDO" {
