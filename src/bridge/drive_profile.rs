@@ -147,6 +147,10 @@ pub struct DriveProfile {
     pub layout: CycleLayout,
     /// One line per optional object the drive lacks: what the run's safety rests on instead.
     pub notes: Vec<String>,
+    /// The drive's producer heartbeat time at power-on, ms (its EDS's 0x1017 DefaultValue; 0:
+    /// none or not given). Until the boot plan has written 0x1017 the drive beats at this
+    /// period (MAB's MD drive: 1000 ms), so the master's watchdog must allow for it then.
+    pub power_on_heartbeat_ms: u16,
 }
 
 /// PDO mapping entries (index, sub, bits).
@@ -878,6 +882,9 @@ pub fn profile(
         plan,
         layout,
         notes,
+        power_on_heartbeat_ms: objs
+            .default_u32(0x1017, 0)
+            .map_or(0, |v| v.min(u32::from(u16::MAX)) as u16),
     })
 }
 
@@ -952,6 +959,7 @@ impl DriveProfile {
             plan: super::plan::plan(cfg, j, setup),
             layout: CycleLayout::urcan(setup.mode == ModeOfOperation::CSP),
             notes: Vec::new(),
+            power_on_heartbeat_ms: cfg.bus.drive_heartbeat_ms,
         }
     }
 }

@@ -220,6 +220,15 @@ impl HeartbeatConsumer {
         );
     }
 
+    /// Changes a monitored node's timeout, keeping what was seen of it: a deadline already
+    /// armed stands, the next heartbeat arms the new one. For a drive whose producer period
+    /// the master changes (0x1017) after it has started monitoring it.
+    pub fn set_timeout(&mut self, node: NodeId, time_ms: u16) {
+        if let Some(m) = self.monitors.get_mut(&node) {
+            m.timeout = Micros::from(time_ms) * 1000;
+        }
+    }
+
     /// Stops monitoring a node.
     pub fn remove(&mut self, node: NodeId) {
         self.monitors.remove(&node);

@@ -150,6 +150,9 @@ impl Master {
                 return;
             }
             self.nodes[i].phase = NodePhase::Configured;
+            // 0x1017 is written: from the next heartbeat on, the configured watchdog.
+            let ms = Self::heartbeat_timeout_ms(&self.cfg).min(u32::from(u16::MAX)) as u16;
+            self.hb.set_timeout(self.nodes[i].id, ms);
             let transfers = self.nodes[i].plan.len();
             self.log(now, Some(id), EventKind::Configured { transfers });
             self.on_configured(i, now, out);

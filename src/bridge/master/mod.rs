@@ -265,6 +265,10 @@ pub struct Master {
     nodes: Vec<NodeCtl>,
     sdo: SdoClient,
     hb: HeartbeatConsumer,
+    /// Per node: the heartbeat timeout until its boot plan has written 0x1017 (the configured
+    /// one, or longer for a drive whose power-on producer period is longer) — see
+    /// [`Master::boot_heartbeat_timeout_ms`].
+    hb_boot_ms: Vec<u16>,
     hb_out: Option<HeartbeatProducer>,
     sync: Option<SyncProducer>,
     phase: Phase,
@@ -338,6 +342,10 @@ impl Master {
             .iter()
             .flat_map(|p| p.notes.iter().map(move |n| (p.node, n.clone())))
             .collect();
+        let hb_boot_ms: Vec<u16> = profiles
+            .iter()
+            .map(|p| Self::boot_heartbeat_timeout_ms(cfg, p.power_on_heartbeat_ms))
+            .collect();
         let nodes = cfg
             .joints
             .iter()
@@ -351,10 +359,10 @@ impl Master {
             })
             .collect();
         let mut hb = HeartbeatConsumer::new();
-        for jc in &cfg.joints {
+        for (jc, &ms) in cfg.joints.iter().zip(&hb_boot_ms) {
             hb.add(ConsumerEntry {
                 node: NodeId::new(jc.node_id).expect("validated"),
-                time_ms: Self::heartbeat_timeout_ms(cfg) as u16,
+                time_ms: ms,
             });
         }
         Self {
@@ -370,6 +378,7 @@ impl Master {
                 ..ClientConfig::default()
             }),
             hb,
+            hb_boot_ms,
             hb_out: None,
             sync: None,
             phase: Phase::Idle,
@@ -408,6 +417,19 @@ impl Master {
 
     fn heartbeat_timeout_ms(cfg: &Config) -> u32 {
         (cfg.bus.drive_heartbeat_ms as f64 * cfg.bus.heartbeat_timeout_factor).round() as u32
+    }
+
+    /// A drive's heartbeat timeout from its boot-up until its plan has written 0x1017: it
+    /// still beats at its power-on period then (its EDS's 0x1017; MAB's MD drive 1000 ms
+    /// against the 100 ms urcan writes), and a 300 ms watchdog would call it lost before the
+    /// configuration reached it. The configured timeout, or the same factor of the power-on
+    /// period where that is longer.
+    fn boot_heartbeat_timeout_ms(cfg: &Config, power_on_ms: u16) -> u16 {
+        let f = cfg.bus.heartbeat_timeout_factor;
+        let boot = (f64::from(power_on_ms) * f).round() as u32;
+        Self::heartbeat_timeout_ms(cfg)
+            .max(boot)
+            .min(u32::from(u16::MAX)) as u16
     }
 
     /// The current phase.
@@ -1083,6 +1105,8 @@ impl Master {
 
     fn on_boot_up(&mut self, i: usize, now: Monotonic, out: &mut Vec<CanFrame>) {
         let id = self.nodes[i].id.get();
+        // Back at its power-on heartbeat period until configured again.
+        self.hb.set_timeout(self.nodes[i].id, self.hb_boot_ms[i]);
         match self.phase {
             Phase::Booting => {
                 self.log(now, Some(id), EventKind::BootUp);
