@@ -315,6 +315,25 @@ mod tests {
         CanFrame::new(id, data).unwrap()
     }
 
+    /// A new timeout applies from the next heartbeat; the deadline already armed stands.
+    #[test]
+    fn a_changed_timeout_applies_from_the_next_heartbeat() {
+        let mut c = HeartbeatConsumer::new();
+        c.add(ConsumerEntry {
+            node: n(2),
+            time_ms: 3000,
+        });
+        let beat = frame(0x702, &[0x7F]);
+        c.on_frame(&beat, at(0)).unwrap();
+        c.set_timeout(n(2), 300);
+        assert_eq!(c.next_deadline(), Some(at(3_000_000)));
+        assert!(c.poll(at(1_000_000)).is_empty());
+        c.on_frame(&beat, at(1_000_000)).unwrap();
+        assert_eq!(c.next_deadline(), Some(at(1_300_000)));
+        assert_eq!(c.poll(at(1_300_000)).len(), 1);
+        assert_eq!(c.state(n(2)), Some(NmtState::PreOperational));
+    }
+
     #[test]
     fn frames_by_hand() {
         let hb = Heartbeat {
