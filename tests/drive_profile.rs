@@ -414,7 +414,7 @@ fn pdos_the_cycle_does_not_use_are_switched_off() {
         for p in &ps {
             let mut off = [0, 0];
             // Bit 31 switches a PDO off; a TPDO's also gets bit 30 (no RTR).
-            for (k, range, off) in [
+            for (k, range, bits) in [
                 (0, 0x1402u16..=0x15FF, 0x8000_0000u32),
                 (1, 0x1802u16..=0x19FF, 0xC000_0000),
             ] {
@@ -435,7 +435,7 @@ fn pdos_the_cycle_does_not_use_are_switched_off() {
                     if cob & 0x8000_0000 == 0 {
                         assert_eq!(
                             written,
-                            Some((cob | off).to_le_bytes().to_vec()),
+                            Some((cob | bits).to_le_bytes().to_vec()),
                             "{name} node {}: 0x{comm:04X}:01 (default 0x{cob:08X}) is not \
                              switched off",
                             p.node
