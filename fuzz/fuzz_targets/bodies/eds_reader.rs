@@ -3,9 +3,14 @@
 
 use urcan::canopen::eds;
 
-/// `e` without line numbers and warnings (what a rewritten file cannot keep).
+/// `e` without line numbers and warnings (what a rewritten file cannot keep). A SubNumber
+/// read with a warning (fewer sub-index sections than it says) is written as the count of the
+/// sections, which is what it reads back as.
 fn without_lines(mut e: eds::Eds) -> eds::Eds {
     e.warnings.clear();
+    for o in e.objects.values_mut() {
+        o.sub_number = o.sub_number.map(|_| o.subs.len() as u8);
+    }
     for s in &mut e.other_sections {
         s.line = 0;
         s.pairs.iter_mut().for_each(|p| p.line = 0);
@@ -32,7 +37,18 @@ pub fn eds_reader(data: &[u8]) {
                     let _ = v.high_value(5);
                 }
                 if let Some(n) = o.sub_number {
-                    assert_eq!(o.subs.len(), usize::from(n), "0x{:04X}", o.index);
+                    // Never more sections than SubNumber (an error); fewer only with a warning
+                    // naming the object (a real drive's DCF has them).
+                    let n = usize::from(n);
+                    assert!(o.subs.len() <= n, "0x{:04X}", o.index);
+                    let named = format!("[{:04X}] SubNumber=", o.index);
+                    assert!(
+                        o.subs.len() == n
+                            || e.warnings.iter().any(|w| w.to_string().contains(&named)),
+                        "0x{:04X}: {} of {n} sub-indices without a warning",
+                        o.index,
+                        o.subs.len()
+                    );
                 }
             }
             let written = eds::write(&e);
