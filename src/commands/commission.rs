@@ -551,7 +551,9 @@ pub async fn commission(
                     report.rows.push(Row {
                         status: Status::Failed(format!(
                             "interrupted while it was being given node-ID {node}: it may hold \
-                             it (pending, perhaps stored); run again, which resets first"
+                             it (pending, perhaps stored); power it off and on, then run again \
+                             (a node-ID never stored is gone at power-off and the drive is \
+                             found unconfigured; one stored is found already commissioned)"
                         )),
                         ..row.clone()
                     });
