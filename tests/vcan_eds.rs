@@ -274,8 +274,16 @@ fn scan_checks_localnodes_against_their_eds_and_names_the_missing_joint() {
     nodes.wait_for("LocalNodes serving", Duration::from_secs(60), |s| {
         s.contains("serving LocalNode(s)")
     });
+    // What a LocalNode reports is its 0x1018:01 DefaultValue, which is not always
+    // [DeviceInfo]'s VendorNumber (MAB's MD drive names vendor 1 there and defaults to 0).
     let e = urcan::canopen::eds::load(&eds).unwrap();
-    let vendor = e.device_info.vendor_number.unwrap_or(0);
+    let vendor = e
+        .var(0x1018, 1)
+        .filter(|v| v.default.is_some())
+        .and_then(|v| v.default_value(1).ok())
+        .and_then(|v| v.as_u64())
+        .or(e.device_info.vendor_number.map(u64::from))
+        .unwrap_or(0);
     let (ok, out, err) = scan(&dir, "scan", &["--config", cfg.to_str().unwrap()]);
     println!("urcan scan --config ({name}) against five LocalNodes:\n{out}{err}");
     assert!(!ok, "joint 6 is missing, yet the scan exited 0\n{out}");
