@@ -28,6 +28,30 @@ fn with_eds(path: PathBuf) -> Config {
     cfg
 }
 
+/// Every step of a drive's plan is an object its EDS has, written only where writable and read
+/// only where readable, and every object its PDO layout maps is mappable there.
+fn assert_plan_fits(p: &drive_profile::DriveProfile, eds: &urcan::canopen::eds::Eds) {
+    for step in &p.plan {
+        let (i, sub) = step.object();
+        let v = eds
+            .var(i, sub)
+            .unwrap_or_else(|| panic!("0x{i:04X}:{sub} is not in the EDS"));
+        match step {
+            SdoStep::Write { .. } => assert!(v.access.writable(), "0x{i:04X}:{sub} written"),
+            _ => assert!(v.access.readable(), "0x{i:04X}:{sub} read"),
+        }
+    }
+    let l = &p.layout;
+    for (i, sub, _) in l
+        .rx_entries
+        .iter()
+        .chain(&l.tx_entries)
+        .chain(&l.status_entries)
+    {
+        assert!(eds.var(*i, *sub).unwrap().pdo_mapping, "0x{i:04X} mapped");
+    }
+}
+
 #[test]
 fn urcans_own_drive_gets_todays_plan_and_pdo_set() {
     let cfg = Config::preset("ur5").unwrap();
@@ -63,25 +87,7 @@ fn pd_drive_on_a_csp_only_drive_touches_only_writable_and_mappable_objects() {
     let s = setup(&cfg, ControllerKind::PdDrive);
     let ps = drive_profile::profiles(&cfg, &s).unwrap();
     for p in &ps {
-        for step in &p.plan {
-            let (i, sub) = step.object();
-            let v = eds
-                .var(i, sub)
-                .unwrap_or_else(|| panic!("0x{i:04X}:{sub} is not in the EDS"));
-            match step {
-                SdoStep::Write { .. } => assert!(v.access.writable(), "0x{i:04X}:{sub} written"),
-                _ => assert!(v.access.readable(), "0x{i:04X}:{sub} read"),
-            }
-        }
-        for (i, sub, _) in p
-            .layout
-            .rx_entries
-            .iter()
-            .chain(&p.layout.tx_entries)
-            .chain(&p.layout.status_entries)
-        {
-            assert!(eds.var(*i, *sub).unwrap().pdo_mapping, "0x{i:04X} mapped");
-        }
+        assert_plan_fits(p, &eds);
         // Position targets only; no joint torque: link angle = motor angle.
         assert!(p.layout.rx.target_position.is_some() && p.layout.rx.torque_offset.is_none());
         assert!(p.layout.tx.joint_torque.is_none());
@@ -513,25 +519,8 @@ fn mabs_md_drive_runs_pd_drive_once_its_identity_is_named_and_refuses_the_rest()
     let s = setup(&cfg, ControllerKind::PdDrive);
     let ps = drive_profile::profiles(&cfg, &s).unwrap();
     for p in &ps {
-        for step in &p.plan {
-            let (i, sub) = step.object();
-            let v = eds
-                .var(i, sub)
-                .unwrap_or_else(|| panic!("0x{i:04X}:{sub} is not in the EDS"));
-            match step {
-                SdoStep::Write { .. } => assert!(v.access.writable(), "0x{i:04X}:{sub} written"),
-                _ => assert!(v.access.readable(), "0x{i:04X}:{sub} read"),
-            }
-        }
+        assert_plan_fits(p, &eds);
         let l = &p.layout;
-        for (i, sub, _) in l
-            .rx_entries
-            .iter()
-            .chain(&l.tx_entries)
-            .chain(&l.status_entries)
-        {
-            assert!(eds.var(*i, *sub).unwrap().pdo_mapping, "0x{i:04X} mapped");
-        }
         assert_eq!(l.rx_entries, vec![(0x6040, 0, 16), (0x607A, 0, 32)]);
         assert_eq!(l.tx_entries, vec![(0x6064, 0, 32), (0x6077, 0, 16)]);
         assert!(l.rx.torque_offset.is_none() && l.tx.joint_torque.is_none());

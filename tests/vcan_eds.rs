@@ -48,6 +48,15 @@ fn third_party_drives() -> Vec<PathBuf> {
     v
 }
 
+/// The 0x1018 sub-object's DefaultValue (what a drive built from the EDS reports; node 1 for
+/// `$NODEID`), where the EDS gives one.
+fn identity_default(e: &urcan::canopen::eds::Eds, sub: u8) -> Option<u64> {
+    e.var(0x1018, sub)
+        .filter(|v| v.default.is_some())
+        .and_then(|v| v.default_value(1).ok())
+        .and_then(|v| v.as_u64())
+}
+
 /// The `[drive]` identity keys an EDS needs whose \[DeviceInfo\] contradicts its own 0x1018
 /// DefaultValue (urcan refuses it until the config names the identity): the value the
 /// emulated drive reports, the DefaultValue, as a user names what `urcan scan` read.
@@ -60,11 +69,7 @@ fn identity_keys(eds: &Path) -> String {
         (2, "product_code", d.product_number),
         (3, "revision", d.revision_number),
     ] {
-        let default = e
-            .var(0x1018, sub)
-            .filter(|v| v.default.is_some())
-            .and_then(|v| v.default_value(1).ok())
-            .and_then(|v| v.as_u64());
+        let default = identity_default(&e, sub);
         if let (Some(n), Some(v)) = (named, default) {
             if u64::from(n) != v {
                 keys.push_str(&format!("\n{key} = {v}"));
@@ -277,11 +282,7 @@ fn scan_checks_localnodes_against_their_eds_and_names_the_missing_joint() {
     // What a LocalNode reports is its 0x1018:01 DefaultValue, which is not always
     // [DeviceInfo]'s VendorNumber (MAB's MD drive names vendor 1 there and defaults to 0).
     let e = urcan::canopen::eds::load(&eds).unwrap();
-    let vendor = e
-        .var(0x1018, 1)
-        .filter(|v| v.default.is_some())
-        .and_then(|v| v.default_value(1).ok())
-        .and_then(|v| v.as_u64())
+    let vendor = identity_default(&e, 1)
         .or(e.device_info.vendor_number.map(u64::from))
         .unwrap_or(0);
     let (ok, out, err) = scan(&dir, "scan", &["--config", cfg.to_str().unwrap()]);
